@@ -1,0 +1,63 @@
+# sd: top-level GNU Makefile. One build for everything (docs/building.md).
+#
+#   make              build libsd, sdray (and sdinspect when VTK is present)
+#   make check        build and run every test (installs missing Debian packages as root)
+#   make bench        run the benchmarks (tables on stdout)
+#   make render       render the default scene to warehouse.png
+#   make install PREFIX=/usr/local     make uninstall     make clean
+#
+# Each component keeps its rules in its own fragment (libsd/libsd.mk, sdray/sdray.mk,
+# sdinspect/sdinspect.mk, tests/*.mk); they append to ALL_TARGETS, CHECK_TARGETS and
+# BENCH_TARGETS. Build products go to build/ (BUILD=...), never beside the sources.
+
+.DEFAULT_GOAL := all
+SHELL   := /bin/sh
+PREFIX  ?= /usr/local
+BUILD   ?= build
+SD_DIM  ?= 4
+
+CC      ?= cc
+CXX     ?= c++
+AR      ?= ar
+CSTD    := -std=c99 -Wall -Wextra -Wpedantic -Werror
+CXXSTD  := -std=c++17 -Wall -Wextra -Wpedantic -Werror
+OPT     ?= -O2 -g
+SAN     := -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all
+CPPFLAGS_COMMON := -D_POSIX_C_SOURCE=200809L
+
+DEPS    := tools/deps.sh
+# Stamp files under build/ record that a dependency group was checked this build.
+define need
+$(BUILD)/.deps-$(1):
+	@mkdir -p $(BUILD)
+	@sh $(DEPS) $(1)
+	@touch $$@
+endef
+$(foreach g,build image oracle vtk memcheck fuzz peer,$(eval $(call need,$(g))))
+
+ALL_TARGETS   :=
+CHECK_TARGETS :=
+BENCH_TARGETS :=
+INSTALL_TARGETS :=
+UNINSTALL_TARGETS :=
+
+include version.mk
+-include libsd/libsd.mk
+-include sdray/sdray.mk
+-include sdinspect/sdinspect.mk
+-include tests/tests.mk
+
+.PHONY: all check bench clean install uninstall render
+all: $(ALL_TARGETS)
+
+# Every check target prints its own PASS/FAIL lines; the summary line is the one CI reads.
+check: $(CHECK_TARGETS)
+	@echo "make check: all test groups passed ($(words $(CHECK_TARGETS)) groups: $(CHECK_TARGETS))"
+
+bench: $(BENCH_TARGETS)
+
+install: $(INSTALL_TARGETS)
+uninstall: $(UNINSTALL_TARGETS)
+
+clean:
+	rm -rf $(BUILD)
