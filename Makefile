@@ -50,9 +50,16 @@ include version.mk
 .PHONY: all check bench clean install uninstall render
 all: $(ALL_TARGETS)
 
-# Every check target prints its own PASS/FAIL lines; the summary line is the one CI reads.
-check: $(CHECK_TARGETS)
-	@echo "make check: all test groups passed ($(words $(CHECK_TARGETS)) groups: $(CHECK_TARGETS))"
+# Each test runs through tools/runtest.sh (one PASS/FAIL line each, logs in build/test-logs);
+# the closing "N passed, N failed" line is the one CI reads.
+RESULTS := $(BUILD)/test-results
+RUNTEST  = sh tools/runtest.sh $(RESULTS)
+check:
+	@mkdir -p $(BUILD); rm -f $(RESULTS)
+	@$(MAKE) --no-print-directory check-groups
+	@sh tools/summarize.sh $(RESULTS)
+.PHONY: check-groups
+check-groups: $(CHECK_TARGETS)
 
 bench: $(BENCH_TARGETS)
 

@@ -1,0 +1,78 @@
+# sdray: the scene language, the smoke shader, the marcher, image output, the CLI (C99).
+#
+# sdray/src/*.c except main.c form libsdr.a; main.c is the command line. Tests:
+# tests/sdray/test_*.c (C programs, linked with libsdr.a; run from the repository root) and
+# tests/sdray/test_*.sh (shell tests, given SDRAY=<binary>), built normally and under ASan.
+
+SDRAY_SRC     := $(filter-out sdray/src/main.c,$(wildcard sdray/src/*.c))
+SDRAY_HDR     := $(wildcard sdray/src/*.h)
+SDRAY_CTESTS  := $(basename $(notdir $(wildcard tests/sdray/test_*.c)))
+SDRAY_SHTESTS := $(notdir $(wildcard tests/sdray/test_*.sh))
+SDRAY_LIBS    := -lOpenEXRCore -lpng16 -lz -lm -lpthread
+SDRAY_CFLAGS  := $(CSTD) $(CPPFLAGS_COMMON) -Isdray/src -Ilibsd/include \
+                 -DSD_VERSION_STRING='"$(SD_VERSION)"' -DSD_DIM=4
+
+SDRAY_VFLAGS_rel  := $(OPT) -O3
+SDRAY_VFLAGS_asan := -O1 -g $(SAN)
+SDRAY_LIBSD_rel   := $(BUILD)/libsd/d4/libsd.a
+SDRAY_LIBSD_asan  := $(BUILD)/libsd/asan/libsd.a
+
+define sdray_variant
+$(BUILD)/sdray/$(1)/%.o: sdray/src/%.c $(SDRAY_HDR) $(LIBSD_HDR) | $(BUILD)/.deps-build $(BUILD)/.deps-image
+	@mkdir -p $$(@D)
+	$$(CC) $$(SDRAY_CFLAGS) $$(SDRAY_VFLAGS_$(1)) -c $$< -o $$@
+$(BUILD)/sdray/$(1)/libsdr.a: $(patsubst sdray/src/%.c,$(BUILD)/sdray/$(1)/%.o,$(SDRAY_SRC))
+	@rm -f $$@
+	$$(AR) rcs $$@ $$^
+$(BUILD)/sdray/$(1)/sdray: $(BUILD)/sdray/$(1)/main.o $(BUILD)/sdray/$(1)/libsdr.a $(SDRAY_LIBSD_$(1))
+	$$(CC) $$(SDRAY_VFLAGS_$(1)) $$^ $(SDRAY_LIBS) -o $$@
+$(BUILD)/tests/sdray/$(1)/%: tests/sdray/%.c $(BUILD)/sdray/$(1)/libsdr.a $(SDRAY_LIBSD_$(1)) $(SDRAY_HDR)
+	@mkdir -p $$(@D)
+	$$(CC) $$(SDRAY_CFLAGS) $$(SDRAY_VFLAGS_$(1)) -Itests/sdray $$< $(BUILD)/sdray/$(1)/libsdr.a \
+	  $(SDRAY_LIBSD_$(1)) $(SDRAY_LIBS) -o $$@
+endef
+$(foreach v,rel asan,$(eval $(call sdray_variant,$(v))))
+
+SDRAY := $(BUILD)/bin/sdray
+$(SDRAY): $(BUILD)/sdray/rel/sdray
+	@mkdir -p $(@D); cp $< $@
+ifneq ($(wildcard sdray/src/main.c),)
+ALL_TARGETS += $(SDRAY)
+endif
+
+.PHONY: check-sdray
+SDRAY_TEST_BINS := $(foreach v,rel asan,$(addprefix $(BUILD)/tests/sdray/$(v)/,$(SDRAY_CTESTS)))
+check-sdray: $(SDRAY_TEST_BINS) $(if $(wildcard sdray/src/main.c),$(SDRAY) $(BUILD)/sdray/asan/sdray)
+	@fail=0; for v in rel asan; do \
+	  for t in $(SDRAY_CTESTS); do $(RUNTEST) sdray/$$v/$$t $(BUILD)/tests/sdray/$$v/$$t || fail=1; done; \
+	  for t in $(SDRAY_SHTESTS); do SDRAY=$(BUILD)/sdray/$$v/sdray TMPDIR=$(BUILD)/tmp \
+	    $(RUNTEST) sdray/$$v/$$t sh tests/sdray/$$t || fail=1; done; done; exit $$fail
+ifneq ($(SDRAY_CTESTS)$(SDRAY_SHTESTS),)
+CHECK_TARGETS += check-sdray
+endif
+
+# The default scene, as in the README.
+.PHONY: render
+render: $(SDRAY)
+	$(SDRAY) -o warehouse.png scenes/warehouse.sds
+
+.PHONY: install-sdray uninstall-sdray
+install-sdray: $(SDRAY)
+	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PREFIX)/share/man/man1
+	install -m 755 $(SDRAY) $(DESTDIR)$(PREFIX)/bin/
+	if [ -f docs/man/sdray.1 ]; then install -m 644 docs/man/sdray.1 $(DESTDIR)$(PREFIX)/share/man/man1/; fi
+uninstall-sdray:
+	rm -f $(DESTDIR)$(PREFIX)/bin/sdray $(DESTDIR)$(PREFIX)/share/man/man1/sdray.1
+ifneq ($(wildcard sdray/src/main.c),)
+INSTALL_TARGETS += install-sdray
+UNINSTALL_TARGETS += uninstall-sdray
+endif
+
+# Benchmarks for sdray live in bench/sdray/*.sh (given SDRAY=<binary>).
+SDRAY_BENCH := $(wildcard bench/sdray/*.sh)
+.PHONY: bench-sdray
+bench-sdray: $(SDRAY)
+	@for b in $(SDRAY_BENCH); do echo "== $$b"; SDRAY=$(SDRAY) sh $$b || exit 1; done
+ifneq ($(SDRAY_BENCH),)
+BENCH_TARGETS += bench-sdray
+endif
