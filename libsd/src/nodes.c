@@ -1,0 +1,241 @@
+/* nodes.c: the node table and the hierarchy queries that need only it (location, neighbours). */
+#include "sd/sd_nodes.h"
+
+#include <string.h>
+
+#include "internal.h"
+#include "table.h"
+
+struct sd_nodes {
+  sd__table_t tab;
+};
+
+sd_status_t
+sd_nodes_new(size_t capacity, const sd_allocator_t *alloc, sd_nodes_t **out)
+{
+  *out = NULL;
+  const sd_allocator_t *a = alloc ? alloc : sd_allocator_default();
+  sd_nodes_t *t = sd__alloc(a, sizeof *t);
+  if (!t)
+    return SD_ERR_OUT_OF_MEMORY;
+  sd_status_t st = sd__table_init(&t->tab, sizeof(sd_node_t), capacity, a);
+  if (st != SD_OK) {
+    sd__free(a, t, sizeof *t);
+    return st;
+  }
+  *out = t;
+  return SD_OK;
+}
+
+void
+sd_nodes_destroy(sd_nodes_t *t)
+{
+  if (!t)
+    return;
+  sd_allocator_t a = t->tab.alloc;
+  sd__table_free(&t->tab);
+  sd__free(&a, t, sizeof *t);
+}
+
+size_t
+sd_nodes_count(const sd_nodes_t *t)
+{
+  return t->tab.count;
+}
+
+size_t
+sd_nodes_bytes(const sd_nodes_t *t)
+{
+  return sizeof *t + t->tab.cap * t->tab.stride;
+}
+
+sd_node_t *
+sd_nodes_find(const sd_nodes_t *t, sd_key_t key)
+{
+  return sd__table_find(&t->tab, key);
+}
+
+sd_status_t
+sd_nodes_insert(sd_nodes_t *t, sd_key_t key, sd_node_t **node, int *created)
+{
+  void *slot;
+  int fresh = 0;
+  sd_status_t st = sd__table_insert(&t->tab, key, &slot, &fresh);
+  if (st != SD_OK)
+    return st;
+  sd_node_t *n = slot;
+  if (fresh)
+    n->error = -1.0f;
+  if (created)
+    *created = fresh;
+  *node = n;
+  return SD_OK;
+}
+
+int
+sd_nodes_remove(sd_nodes_t *t, sd_key_t key)
+{
+  return sd__table_remove(&t->tab, key);
+}
+
+sd_status_t
+sd_nodes_reserve(sd_nodes_t *t, size_t extra)
+{
+  return sd__table_reserve(&t->tab, extra);
+}
+
+sd_node_t *
+sd_nodes_next(const sd_nodes_t *t, size_t *cursor)
+{
+  return sd__table_next(&t->tab, cursor);
+}
+
+sd_status_t
+sd_nodes_add_roots(sd_nodes_t *t)
+{
+  sd_status_t st = sd_nodes_reserve(t, SD_ROOTS);
+  if (st != SD_OK)
+    return st;
+  for (int id = 0; id < SD_ROOTS; id++) {
+    sd_simplex_t r;
+    sd_node_t *n;
+    sd_simplex_root(id, &r);
+    st = sd_nodes_insert(t, sd_simplex_key(&r), &n, NULL);
+    if (st != SD_OK)
+      return st; /* cannot happen after the reserve */
+  }
+  return SD_OK;
+}
+
+sd_status_t
+sd_nodes_bisect(sd_nodes_t *t, const sd_simplex_t *s)
+{
+  const sd_key_t key = sd_simplex_key(s);
+  sd_node_t *n = sd_nodes_find(t, key);
+  if (!n || (n->flags & SD_NODE_REFINED))
+    return SD_ERR_INVALID_ARGUMENT;
+  if (s->level >= SD_MAX_LEVEL)
+    return SD_ERR_LIMIT;
+  sd_status_t st = sd_nodes_reserve(t, 2); /* then neither insert can fail */
+  if (st != SD_OK)
+    return st;
+  for (int c = 0; c < 2; c++) {
+    sd_simplex_t ch;
+    sd_node_t *cn;
+    sd_simplex_child(s, c, &ch);
+    st = sd_nodes_insert(t, sd_simplex_key(&ch), &cn, NULL);
+    if (st != SD_OK)
+      return st;
+  }
+  n = sd_nodes_find(t, key); /* the inserts may have moved it */
+  n->flags = (n->flags | SD_NODE_REFINED) & ~(uint32_t)(SD_NODE_FINAL | SD_NODE_DEPTH_STOP);
+  return SD_OK;
+}
+
+int
+sd_nodes_is_leaf(const sd_nodes_t *t, const sd_simplex_t *s)
+{
+  const sd_node_t *n = sd_nodes_find(t, sd_simplex_key(s));
+  return n && !(n->flags & SD_NODE_REFINED);
+}
+
+sd_node_t *
+sd_nodes_locate(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *leaf,
+                double lambda[SD_CORNERS])
+{
+  sd_simplex_t s;
+  sd_simplex_locate_root(p, &s, lambda);
+  sd_node_t *n = sd_nodes_find(t, sd_simplex_key(&s));
+  while (n && (n->flags & SD_NODE_REFINED) && s.level < SD_MAX_LEVEL) {
+    sd_simplex_descend(&s, lambda);
+    n = sd_nodes_find(t, sd_simplex_key(&s));
+  }
+  *leaf = s;
+  return n;
+}
+
+sd_node_t *
+sd_nodes_locate_fast(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *leaf,
+                     double lambda[SD_CORNERS])
+{
+  /* path[l] and lam[l] are p's simplex and barycentrics at level l, computed lazily */
+  sd_simplex_t path[SD_MAX_LEVEL + 1];
+  double lam[SD_MAX_LEVEL + 1][SD_CORNERS];
+  int have = 0;
+  sd_simplex_locate_root(p, &path[0], lam[0]);
+  sd_node_t *found = sd_nodes_find(t, sd_simplex_key(&path[0]));
+  int lo = 0, hi = -1;
+  if (found && (found->flags & SD_NODE_REFINED)) {
+    /* gallop: probe every 8 levels until a level is missing, then bisect [lo, hi) */
+    for (int step = 8;;) {
+      int target = lo + step > SD_MAX_LEVEL ? SD_MAX_LEVEL : lo + step;
+      if (target == lo)
+        break;
+      for (; have < target; have++) {
+        path[have + 1] = path[have];
+        memcpy(lam[have + 1], lam[have], sizeof lam[have]);
+        sd_simplex_descend(&path[have + 1], lam[have + 1]);
+      }
+      sd_node_t *n = sd_nodes_find(t, sd_simplex_key(&path[target]));
+      if (!n) {
+        hi = target;
+        break;
+      }
+      lo = target;
+      found = n;
+      if (!(n->flags & SD_NODE_REFINED))
+        break;
+    }
+    while (hi - lo > 1) {
+      int mid = lo + (hi - lo) / 2;
+      sd_node_t *n = sd_nodes_find(t, sd_simplex_key(&path[mid]));
+      if (!n) {
+        hi = mid;
+        continue;
+      }
+      lo = mid;
+      found = n;
+      if (!(n->flags & SD_NODE_REFINED))
+        break;
+    }
+  }
+  *leaf = path[lo];
+  memcpy(lambda, lam[lo], sizeof lam[lo]);
+  return found;
+}
+
+int
+sd_nodes_leaf_neighbor(const sd_nodes_t *t, const sd_simplex_t *s, int i, sd_simplex_t *out)
+{
+  sd_simplex_t nb;
+  int j;
+  if (!sd_simplex_neighbor(s, i, &nb, &j))
+    return 0;
+  const sd_node_t *n = sd_nodes_find(t, sd_simplex_key(&nb));
+  if (n) {
+    if (!(n->flags & SD_NODE_REFINED)) {
+      *out = nb;
+      return 1;
+    }
+    /* One level finer: the child of nb that keeps the whole shared facet, i.e. the one that
+     * drops nb's non-shared vertex j, which must be an end of nb's refinement edge. */
+    const int kn = sd_simplex_tag(&nb);
+    if (j != 0 && j != kn)
+      return -1;
+    sd_simplex_t ch;
+    sd_simplex_child(&nb, j == 0 ? 1 : 0, &ch);
+    if (!sd_nodes_is_leaf(t, &ch))
+      return -1;
+    *out = ch;
+    return 1;
+  }
+  /* One level coarser: nb is missing, so its parent must be a stored leaf. */
+  if (nb.level == 0)
+    return -1;
+  sd_simplex_t par;
+  sd_simplex_parent(&nb, &par);
+  if (!sd_nodes_is_leaf(t, &par))
+    return -1;
+  *out = par;
+  return 1;
+}
