@@ -3,12 +3,26 @@
  * Pixels are linear, premultiplied-free RGBA floats, row-major from the top row, 4 floats per
  * pixel. Writers never leave a partial file: they write to a temporary file beside the target
  * and rename it on success (or write a memory buffer to a FILE* in one go).
+ *
+ * Colour encoding of the files: EXR stores the linear values as half floats (RGBA, scanline,
+ * ZIP by default); PNG stores sRGB-encoded 8- or 16-bit samples (colour clamped to [0,1] and
+ * passed through the sRGB transfer curve, alpha stored linearly) with an sRGB chunk, so image
+ * viewers show the render as intended. The readers undo exactly that, so reading back a file
+ * gives the linear values up to quantisation.
+ *
+ * Errors: every function that can fail returns 0 on success and -1 on failure with a message
+ * ("what: why", no "error:" prefix, no newline) in the caller's buffer err[errlen] (truncated to
+ * fit; err may be NULL when errlen is 0). Nothing here prints or exits.
  */
 #ifndef SDR_IMAGE_H
 #define SDR_IMAGE_H
 
 #include <stdio.h>
 #include <stddef.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
 
 typedef struct sdr_image {
   int width, height;
@@ -21,5 +35,125 @@ int sdr_image_init(sdr_image_t *img, int width, int height, char *err, size_t er
 
 /* Free the pixels; safe on a zeroed or freed image. */
 void sdr_image_free(sdr_image_t *img);
+
+/* ---- file formats and write options --------------------------------------------------- */
+
+typedef enum sdr_image_format {
+  SDR_FORMAT_EXR = 0, /* half-float RGBA OpenEXR, linear */
+  SDR_FORMAT_PNG = 1  /* 8- or 16-bit RGBA PNG, sRGB-encoded */
+} sdr_image_format_t;
+
+/* The EXR compressions OpenEXRCore 3.1 can write losslessly (DWAA/DWAB are not implemented
+ * there, B44 is lossy); the values are sdray's own, not OpenEXR's. */
+typedef enum sdr_exr_compression {
+  SDR_EXR_NONE = 0,
+  SDR_EXR_RLE = 1,
+  SDR_EXR_ZIPS = 2,
+  SDR_EXR_ZIP = 3, /* default: zlib over 16 lines */
+  SDR_EXR_PIZ = 4
+} sdr_exr_compression_t;
+
+/* How to encode an image. Fill with sdr_write_opts_init, then change fields. */
+typedef struct sdr_write_opts {
+  sdr_image_format_t format;             /* default SDR_FORMAT_EXR */
+  int png_bit_depth;                     /* 8 (default) or 16 */
+  int png_alpha;                         /* 1 (default): RGBA PNG; 0: RGB, alpha dropped */
+  sdr_exr_compression_t exr_compression; /* default SDR_EXR_ZIP */
+  const char *comment; /* optional text stored in the file (EXR "comments" attribute, PNG tEXt
+                        * "Comment"); NULL = none (default). Not owned; must outlive the call. */
+} sdr_write_opts_t;
+
+/* Set every field of *o to its default (above). O(1). */
+void sdr_write_opts_init(sdr_write_opts_t *o);
+
+/* The format a file name asks for by its extension (case-insensitive ".exr" or ".png").
+ * Returns 0 and sets *fmt, or -1 for any other name (nothing written to *fmt). O(strlen). */
+int sdr_image_format_from_path(const char *path, sdr_image_format_t *fmt);
+
+/* Name of a format ("exr", "png") and of an EXR compression ("none", "rle", "zips", "zip",
+ * "piz"); static strings, never NULL ("?" for an out-of-range value). */
+const char *sdr_image_format_name(sdr_image_format_t fmt);
+const char *sdr_exr_compression_name(sdr_exr_compression_t c);
+
+/* Parse an EXR compression name as printed by sdr_exr_compression_name. Returns 0 or -1. */
+int sdr_exr_compression_parse(const char *name, sdr_exr_compression_t *out);
+
+/* ---- encoding to memory ----------------------------------------------------------------- */
+
+/* A growable byte buffer; zero-initialise it ({0}) before first use. */
+typedef struct sdr_buffer {
+  unsigned char *data; /* owned, size bytes valid */
+  size_t size, cap;
+} sdr_buffer_t;
+
+/* Free the buffer's memory and zero it; safe on a zeroed buffer. */
+void sdr_buffer_free(sdr_buffer_t *b);
+
+/* Encode img as a complete file image in memory according to *opts (NULL = defaults).
+ * On success *out (zeroed or previously freed by the caller) holds the bytes; the caller
+ * frees it with sdr_buffer_free. On failure *out is left empty. Cost: O(pixels) time and
+ * about 8 bytes per pixel (EXR) or 4-8 (PNG) of extra memory. */
+int sdr_image_encode(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffer_t *out,
+                     char *err, size_t errlen);
+
+/* ---- writing ---------------------------------------------------------------------------- */
+
+/* Encode img and write it to path, or to stdout when path is "-". A file is written as a
+ * temporary file in the target's directory that is renamed over the target only when every
+ * byte was written, flushed and closed, so a failure never leaves a partial (or a clobbered)
+ * output file. Errors name the path and the reason (strerror; "broken pipe" for EPIPE: the
+ * caller should ignore SIGPIPE so that a closed pipe is reported instead of killing it). */
+int sdr_image_write(const sdr_image_t *img, const sdr_write_opts_t *opts, const char *path,
+                    char *err, size_t errlen);
+
+/* Encode img and write it to an open stream fp (not closed; flushed). name is used in error
+ * messages only ("<stdout>" if NULL). The bytes are exactly those sdr_image_write puts in a
+ * file. */
+int sdr_image_write_stream(const sdr_image_t *img, const sdr_write_opts_t *opts, FILE *fp,
+                           const char *name, char *err, size_t errlen);
+
+/* Write n bytes to path atomically (temporary file in the same directory, fsync, rename), or
+ * to stdout for "-". Used for images and for sdray's --stats=FILE. O(n). */
+int sdr_file_write_atomic(const char *path, const void *data, size_t n, char *err,
+                          size_t errlen);
+
+/* Write n bytes to fp and flush it, reporting short writes and flush errors (ENOSPC, EPIPE).
+ * name as in sdr_image_write_stream. O(n). */
+int sdr_stream_write(FILE *fp, const char *name, const void *data, size_t n, char *err,
+                     size_t errlen);
+
+/* Check, before a long render, that path could be written: creates and removes a temporary
+ * file in its directory and refuses a directory as the target. "-" is always accepted.
+ * This is a probe, not a reservation: the real write can still fail (disk full). */
+int sdr_file_check_writable(const char *path, char *err, size_t errlen);
+
+/* ---- reading ---------------------------------------------------------------------------- */
+
+/* Read a scanline EXR with R, G, B and optionally A channels (half or float; A defaults
+ * to 1; other channels are ignored) into *img, which the function initialises (the caller
+ * frees it with sdr_image_free). path "-" reads stdin. The data window's size is the image
+ * size. Tiled, deep, multi-part and sub-sampled files are refused. O(pixels). */
+int sdr_image_read_exr(const char *path, sdr_image_t *img, char *err, size_t errlen);
+
+/* Read a PNG of any colour type and bit depth into *img (initialised here; caller frees),
+ * converting sRGB-encoded colour to linear with the inverse of the writer's curve (alpha stays
+ * linear; missing alpha becomes 1). *bit_depth (may be NULL) receives the file's bit depth.
+ * path "-" reads stdin. O(pixels). */
+int sdr_image_read_png(const char *path, sdr_image_t *img, int *bit_depth, char *err,
+                       size_t errlen);
+
+/* Read an EXR or a PNG, recognised by its first bytes (not its name). As the readers above. */
+int sdr_image_read(const char *path, sdr_image_t *img, char *err, size_t errlen);
+
+/* ---- colour ----------------------------------------------------------------------------- */
+
+/* The sRGB transfer curve (IEC 61966-2-1) on [0,1]; inputs outside are clamped, NaN gives 0.
+ * O(1). */
+double sdr_srgb_encode(double linear);
+double sdr_srgb_decode(double encoded);
+
+#ifdef __cplusplus
+}
+#endif
 
 #endif
