@@ -1,0 +1,701 @@
+/* geometry.c: interval CSG ray queries (see geometry.h). */
+#include "geometry.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+
+#define MAX_DEPTH 64
+#define FACE_NONE (-1)           /* span end made by clipping to the query window: no surface */
+#define FACE_SPHERE 6
+#define FACE_PLANE 7
+
+/* A direction prepared for slab tests: components, reciprocals, and which are zero (a zero
+ * component would make 0 * inf = NaN in the slab formula, so it is tested separately). */
+typedef struct dir3 {
+  double d[3], inv[3];
+  int zero[3];
+} dir3_t;
+
+/* One piece of a ray inside a solid, t0 < t1; f0/f1 name the surface at each end as
+ * object index * 8 + face, or FACE_NONE. */
+typedef struct span {
+  double t0, t1;
+  long f0, f1;
+} span_t;
+
+typedef struct span_list {
+  int n;
+  span_t s[SDR_GEOM_MAX_SPANS];
+} span_list_t;
+
+typedef struct ray {
+  double o[3];
+  dir3_t w;            /* world-space direction */
+  const dir3_t *dirs;  /* per object: object-space direction, or NULL (compute) */
+} ray_t;
+
+typedef struct bbox {
+  double lo[3], hi[3];
+} bbox_t;
+
+typedef struct light_data {
+  double toward[3];    /* parallel: unit direction toward the light */
+  dir3_t w;            /* parallel: the same, prepared */
+  dir3_t *dirs;        /* parallel: per object, object-space direction */
+} light_data_t;
+
+struct sdr_geom {
+  const sdr_scene_t *s;
+  bbox_t *box;          /* per object, world space (infinite for planes) */
+  double (*corner)[2][3]; /* per object: box corners sorted (min, max), object space */
+  size_t *vis, n_vis;   /* visible roots */
+  size_t *cast, n_cast; /* shadow-casting roots */
+  light_data_t *light;  /* per light */
+};
+
+static void dir_prepare(dir3_t *p, const double d[3])
+{
+  int k;
+  for (k = 0; k < 3; k++) {
+    p->d[k] = d[k];
+    p->zero[k] = d[k] == 0.0;
+    p->inv[k] = p->zero[k] ? 0.0 : 1.0 / d[k];
+  }
+}
+
+static void to_object_point(const sdr_object_t *ob, const double p[3], double out[3])
+{
+  int k;
+  if (!ob->has_xform) {
+    out[0] = p[0], out[1] = p[1], out[2] = p[2];
+    return;
+  }
+  for (k = 0; k < 3; k++)
+    out[k] = ob->xform.inv_m[k][0] * p[0] + ob->xform.inv_m[k][1] * p[1] +
+             ob->xform.inv_m[k][2] * p[2] + ob->xform.inv_c[k];
+}
+
+static void to_object_dir(const sdr_object_t *ob, const double d[3], double out[3])
+{
+  int k;
+  for (k = 0; k < 3; k++)
+    out[k] = ob->xform.inv_m[k][0] * d[0] + ob->xform.inv_m[k][1] * d[1] +
+             ob->xform.inv_m[k][2] * d[2];
+}
+
+/* Clip [*t0, *t1] by the slab lo <= o + t d <= hi on every axis; 0 if it becomes empty. */
+static int clip_slabs(const double o[3], const dir3_t *d, const double lo[3], const double hi[3],
+                      double *t0, double *t1, int *ax0, int *ax1)
+{
+  int k;
+  for (k = 0; k < 3; k++) {
+    double a, b;
+    if (d->zero[k]) {
+      if (o[k] < lo[k] || o[k] > hi[k])
+        return 0;
+      continue;
+    }
+    a = (lo[k] - o[k]) * d->inv[k];
+    b = (hi[k] - o[k]) * d->inv[k];
+    if (a > b) {
+      double t = a;
+      a = b;
+      b = t;
+    }
+    if (a > *t0) {
+      *t0 = a;
+      *ax0 = k;
+    }
+    if (b < *t1) {
+      *t1 = b;
+      *ax1 = k;
+    }
+    if (*t0 >= *t1)
+      return 0;
+  }
+  return 1;
+}
+
+static int bbox_hit(const bbox_t *b, const ray_t *r, double tmin, double tmax)
+{
+  int a0 = -1, a1 = -1;
+  return clip_slabs(r->o, &r->w, b->lo, b->hi, &tmin, &tmax, &a0, &a1);
+}
+
+/* The spans of primitive number oi, clipped to (tmin, tmax). */
+static void eval_prim(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin, double tmax,
+                      span_list_t *out)
+{
+  const sdr_object_t *ob = &g->s->objects[oi];
+  double o[3], dbuf[3];
+  dir3_t local;
+  const dir3_t *d;
+  long id = (long)oi * 8;
+  out->n = 0;
+  to_object_point(ob, r->o, o);
+  if (!ob->has_xform)
+    d = &r->w;
+  else if (r->dirs)
+    d = &r->dirs[oi];
+  else {
+    to_object_dir(ob, r->w.d, dbuf);
+    dir_prepare(&local, dbuf);
+    d = &local;
+  }
+  if (ob->kind == SDR_SHAPE_BOX) {
+    double t0 = -HUGE_VAL, t1 = HUGE_VAL;
+    int a0 = 0, a1 = 0;
+    if (!clip_slabs(o, d, g->corner[oi][0], g->corner[oi][1], &t0, &t1, &a0, &a1))
+      return;
+    /* the face an end lies on: axis * 2, + 1 for the max side */
+    out->s[0].f0 = id + a0 * 2 + (d->d[a0] < 0.0);
+    out->s[0].f1 = id + a1 * 2 + (d->d[a1] > 0.0);
+    out->s[0].t0 = t0;
+    out->s[0].t1 = t1;
+  } else if (ob->kind == SDR_SHAPE_SPHERE) {
+    double oc[3] = {o[0] - ob->a.x, o[1] - ob->a.y, o[2] - ob->a.z};
+    double A = d->d[0] * d->d[0] + d->d[1] * d->d[1] + d->d[2] * d->d[2];
+    double B = oc[0] * d->d[0] + oc[1] * d->d[1] + oc[2] * d->d[2];
+    double C = oc[0] * oc[0] + oc[1] * oc[1] + oc[2] * oc[2] - ob->r * ob->r;
+    double disc = B * B - A * C, q;
+    if (disc <= 0.0 || A == 0.0)
+      return;
+    q = sqrt(disc);
+    out->s[0].t0 = (-B - q) / A;
+    out->s[0].t1 = (-B + q) / A;
+    out->s[0].f0 = out->s[0].f1 = id + FACE_SPHERE;
+  } else { /* plane: inside a.p < r */
+    double ao = ob->a.x * o[0] + ob->a.y * o[1] + ob->a.z * o[2];
+    double ad = ob->a.x * d->d[0] + ob->a.y * d->d[1] + ob->a.z * d->d[2];
+    out->s[0].f0 = out->s[0].f1 = id + FACE_PLANE;
+    if (ad == 0.0) {
+      if (ao >= ob->r)
+        return;
+      out->s[0].t0 = -HUGE_VAL;
+      out->s[0].t1 = HUGE_VAL;
+    } else if (ad > 0.0) {
+      out->s[0].t0 = -HUGE_VAL;
+      out->s[0].t1 = (ob->r - ao) / ad;
+    } else {
+      out->s[0].t0 = (ob->r - ao) / ad;
+      out->s[0].t1 = HUGE_VAL;
+    }
+  }
+  if (out->s[0].t0 <= tmin) {
+    out->s[0].t0 = tmin;
+    out->s[0].f0 = FACE_NONE;
+  }
+  if (out->s[0].t1 >= tmax) {
+    out->s[0].t1 = tmax;
+    out->s[0].f1 = FACE_NONE;
+  }
+  if (out->s[0].t0 < out->s[0].t1)
+    out->n = 1;
+}
+
+static void push(span_list_t *l, double t0, long f0, double t1, long f1)
+{
+  if (t0 >= t1 || l->n >= SDR_GEOM_MAX_SPANS)
+    return;
+  /* touching pieces become one (a union of adjacent boxes has no inner surface) */
+  if (l->n > 0 && l->s[l->n - 1].t1 >= t0) {
+    if (t1 > l->s[l->n - 1].t1) {
+      l->s[l->n - 1].t1 = t1;
+      l->s[l->n - 1].f1 = f1;
+    }
+    return;
+  }
+  l->s[l->n].t0 = t0;
+  l->s[l->n].f0 = f0;
+  l->s[l->n].t1 = t1;
+  l->s[l->n].f1 = f1;
+  l->n++;
+}
+
+static void list_union(span_list_t *acc, const span_list_t *b)
+{
+  span_list_t out;
+  int i = 0, j = 0;
+  out.n = 0;
+  while (i < acc->n || j < b->n) {
+    const span_t *s;
+    if (j >= b->n || (i < acc->n && acc->s[i].t0 <= b->s[j].t0))
+      s = &acc->s[i++];
+    else
+      s = &b->s[j++];
+    push(&out, s->t0, s->f0, s->t1, s->f1);
+  }
+  *acc = out;
+}
+
+static void list_intersect(span_list_t *acc, const span_list_t *b)
+{
+  span_list_t out;
+  int i = 0, j = 0;
+  out.n = 0;
+  while (i < acc->n && j < b->n) {
+    const span_t *x = &acc->s[i], *y = &b->s[j];
+    double t0 = x->t0 > y->t0 ? x->t0 : y->t0;
+    long f0 = x->t0 > y->t0 ? x->f0 : y->f0;
+    double t1 = x->t1 < y->t1 ? x->t1 : y->t1;
+    long f1 = x->t1 < y->t1 ? x->f1 : y->f1;
+    push(&out, t0, f0, t1, f1);
+    if (x->t1 < y->t1)
+      i++;
+    else
+      j++;
+  }
+  *acc = out;
+}
+
+static void list_subtract(span_list_t *acc, const span_list_t *b)
+{
+  span_list_t out;
+  int i, j = 0;
+  out.n = 0;
+  for (i = 0; i < acc->n; i++) {
+    double t0 = acc->s[i].t0, t1 = acc->s[i].t1;
+    long f0 = acc->s[i].f0, f1 = acc->s[i].f1;
+    while (j < b->n && b->s[j].t1 <= t0)
+      j++;
+    /* walk the cutters overlapping [t0, t1]; a cutter may also overlap the next span */
+    {
+      int k = j;
+      while (k < b->n && b->s[k].t0 < t1) {
+        if (b->s[k].t0 > t0)
+          push(&out, t0, f0, b->s[k].t0, b->s[k].f0);
+        if (b->s[k].t1 > t0) {
+          t0 = b->s[k].t1;
+          f0 = b->s[k].f1;
+        }
+        if (t0 >= t1)
+          break;
+        k++;
+      }
+    }
+    push(&out, t0, f0, t1, f1);
+  }
+  *acc = out;
+}
+
+static void eval(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin, double tmax,
+                 span_list_t *out, int depth)
+{
+  const sdr_scene_t *s = g->s;
+  const sdr_object_t *ob = &s->objects[oi];
+  span_list_t tmp;
+  size_t c;
+  out->n = 0;
+  if (ob->kind <= SDR_SHAPE_PLANE) {
+    eval_prim(g, oi, r, tmin, tmax, out);
+    return;
+  }
+  if (depth >= MAX_DEPTH || !bbox_hit(&g->box[oi], r, tmin, tmax))
+    return;
+  for (c = 0; c < ob->n_children; c++) {
+    size_t ci = s->children[ob->first_child + c];
+    if (ob->kind == SDR_SHAPE_UNION) {
+      if (!bbox_hit(&g->box[ci], r, tmin, tmax))
+        continue;
+      eval(g, ci, r, tmin, tmax, &tmp, depth + 1);
+      list_union(out, &tmp);
+    } else if (c == 0) {
+      eval(g, ci, r, tmin, tmax, out, depth + 1);
+    } else {
+      double lo, hi;
+      if (out->n == 0)
+        return;
+      /* later children only matter where the first ones left something */
+      lo = out->s[0].t0;
+      hi = out->s[out->n - 1].t1;
+      if (ob->kind == SDR_SHAPE_DIFFERENCE && !bbox_hit(&g->box[ci], r, lo, hi))
+        continue;
+      eval(g, ci, r, lo, hi, &tmp, depth + 1);
+      if (ob->kind == SDR_SHAPE_DIFFERENCE)
+        list_subtract(out, &tmp);
+      else
+        list_intersect(out, &tmp);
+    }
+  }
+}
+
+/* ---- preparation ------------------------------------------------------------------------- */
+
+static void bbox_empty(bbox_t *b)
+{
+  int k;
+  for (k = 0; k < 3; k++) {
+    b->lo[k] = HUGE_VAL;
+    b->hi[k] = -HUGE_VAL;
+  }
+}
+
+static void bbox_add(bbox_t *b, const double p[3])
+{
+  int k;
+  for (k = 0; k < 3; k++) {
+    if (p[k] < b->lo[k])
+      b->lo[k] = p[k];
+    if (p[k] > b->hi[k])
+      b->hi[k] = p[k];
+  }
+}
+
+/* World box of the object-space box [lo, hi] under ob's transform (its 8 corners). */
+static void bbox_of_local(const sdr_object_t *ob, const double lo[3], const double hi[3],
+                          bbox_t *out)
+{
+  int c, k;
+  bbox_empty(out);
+  for (c = 0; c < 8; c++) {
+    double p[3] = {(c & 1) ? hi[0] : lo[0], (c & 2) ? hi[1] : lo[1], (c & 4) ? hi[2] : lo[2]};
+    double w[3];
+    if (ob->has_xform)
+      for (k = 0; k < 3; k++)
+        w[k] = ob->xform.m[k][0] * p[0] + ob->xform.m[k][1] * p[1] + ob->xform.m[k][2] * p[2] +
+               ob->xform.c[k];
+    else
+      w[0] = p[0], w[1] = p[1], w[2] = p[2];
+    bbox_add(out, w);
+  }
+}
+
+static int prepare_bounds(sdr_geom_t *g, size_t oi, int depth, char *err, size_t errlen)
+{
+  const sdr_scene_t *s = g->s;
+  const sdr_object_t *ob = &s->objects[oi];
+  bbox_t *b = &g->box[oi];
+  size_t c;
+  int k;
+  if (depth >= MAX_DEPTH) {
+    snprintf(err, errlen, "CSG nested deeper than %d (object at line %d)", MAX_DEPTH, ob->line);
+    return -1;
+  }
+  if (ob->kind == SDR_SHAPE_BOX) {
+    double a[3] = {ob->a.x, ob->a.y, ob->a.z}, bb[3] = {ob->b.x, ob->b.y, ob->b.z};
+    for (k = 0; k < 3; k++) {
+      g->corner[oi][0][k] = a[k] < bb[k] ? a[k] : bb[k];
+      g->corner[oi][1][k] = a[k] < bb[k] ? bb[k] : a[k];
+    }
+    bbox_of_local(ob, g->corner[oi][0], g->corner[oi][1], b);
+    return 0;
+  }
+  if (ob->kind == SDR_SHAPE_SPHERE) {
+    double lo[3] = {ob->a.x - ob->r, ob->a.y - ob->r, ob->a.z - ob->r};
+    double hi[3] = {ob->a.x + ob->r, ob->a.y + ob->r, ob->a.z + ob->r};
+    bbox_of_local(ob, lo, hi, b);
+    return 0;
+  }
+  if (ob->kind == SDR_SHAPE_PLANE) {
+    for (k = 0; k < 3; k++) {
+      b->lo[k] = -HUGE_VAL;
+      b->hi[k] = HUGE_VAL;
+    }
+    return 0;
+  }
+  if (ob->kind > SDR_SHAPE_INTERSECTION || ob->first_child + ob->n_children > s->n_children) {
+    snprintf(err, errlen, "malformed object at line %d", ob->line);
+    return -1;
+  }
+  bbox_empty(b);
+  for (c = 0; c < ob->n_children; c++) {
+    size_t ci = s->children[ob->first_child + c];
+    const bbox_t *cb;
+    if (ci >= s->n_objects || ci == oi) {
+      snprintf(err, errlen, "malformed CSG child list at line %d", ob->line);
+      return -1;
+    }
+    if (prepare_bounds(g, ci, depth + 1, err, errlen) != 0)
+      return -1;
+    cb = &g->box[ci];
+    for (k = 0; k < 3; k++) {
+      if (ob->kind == SDR_SHAPE_UNION || c == 0) {
+        if (cb->lo[k] < b->lo[k])
+          b->lo[k] = cb->lo[k];
+        if (cb->hi[k] > b->hi[k])
+          b->hi[k] = cb->hi[k];
+      } else if (ob->kind == SDR_SHAPE_INTERSECTION) {
+        if (cb->lo[k] > b->lo[k])
+          b->lo[k] = cb->lo[k];
+        if (cb->hi[k] < b->hi[k])
+          b->hi[k] = cb->hi[k];
+      }
+    }
+  }
+  return 0;
+}
+
+static void normalize3(double v[3])
+{
+  double l = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+  if (l > 0.0) {
+    v[0] /= l;
+    v[1] /= l;
+    v[2] /= l;
+  }
+}
+
+int sdr_geom_new(const sdr_scene_t *s, sdr_geom_t **out, char *err, size_t errlen)
+{
+  sdr_geom_t *g;
+  size_t i, j, n = s->n_objects ? s->n_objects : 1;
+  *out = NULL;
+  g = calloc(1, sizeof *g);
+  if (!g) {
+    snprintf(err, errlen, "out of memory");
+    return -1;
+  }
+  g->s = s;
+  g->box = calloc(n, sizeof *g->box);
+  g->corner = calloc(n, sizeof *g->corner);
+  g->vis = calloc(s->n_roots + 1, sizeof *g->vis);
+  g->cast = calloc(s->n_roots + 1, sizeof *g->cast);
+  g->light = calloc(s->n_lights + 1, sizeof *g->light);
+  if (!g->box || !g->corner || !g->vis || !g->cast || !g->light) {
+    snprintf(err, errlen, "out of memory");
+    sdr_geom_destroy(g);
+    return -1;
+  }
+  for (i = 0; i < s->n_roots; i++) {
+    size_t oi = s->roots[i];
+    const sdr_object_t *ob;
+    if (oi >= s->n_objects) {
+      snprintf(err, errlen, "malformed scene: root object %zu of %zu", oi, s->n_objects);
+      sdr_geom_destroy(g);
+      return -1;
+    }
+    if (prepare_bounds(g, oi, 0, err, errlen) != 0) {
+      sdr_geom_destroy(g);
+      return -1;
+    }
+    ob = &s->objects[oi];
+    if (ob->mat.transmit >= 1.0)
+      continue;
+    g->vis[g->n_vis++] = oi;
+    if (!ob->no_shadow)
+      g->cast[g->n_cast++] = oi;
+  }
+  for (i = 0; i < s->n_lights; i++) {
+    const sdr_light_t *L = &s->lights[i];
+    light_data_t *ld = &g->light[i];
+    if (!L->parallel)
+      continue;
+    ld->toward[0] = L->location.x - L->point_at.x;
+    ld->toward[1] = L->location.y - L->point_at.y;
+    ld->toward[2] = L->location.z - L->point_at.z;
+    normalize3(ld->toward);
+    dir_prepare(&ld->w, ld->toward);
+    ld->dirs = calloc(n, sizeof *ld->dirs);
+    if (!ld->dirs) {
+      snprintf(err, errlen, "out of memory");
+      sdr_geom_destroy(g);
+      return -1;
+    }
+    for (j = 0; j < s->n_objects; j++) {
+      double od[3];
+      if (s->objects[j].has_xform)
+        to_object_dir(&s->objects[j], ld->toward, od);
+      else
+        od[0] = ld->toward[0], od[1] = ld->toward[1], od[2] = ld->toward[2];
+      dir_prepare(&ld->dirs[j], od);
+    }
+  }
+  *out = g;
+  return 0;
+}
+
+void sdr_geom_destroy(sdr_geom_t *g)
+{
+  size_t i;
+  if (!g)
+    return;
+  if (g->light)
+    for (i = 0; i < g->s->n_lights; i++)
+      free(g->light[i].dirs);
+  free(g->light);
+  free(g->box);
+  free(g->corner);
+  free(g->vis);
+  free(g->cast);
+  free(g);
+}
+
+/* ---- queries ----------------------------------------------------------------------------- */
+
+static void ray_init(ray_t *r, sdr_vec3_t o, sdr_vec3_t d)
+{
+  double dd[3] = {d.x, d.y, d.z};
+  r->o[0] = o.x, r->o[1] = o.y, r->o[2] = o.z;
+  dir_prepare(&r->w, dd);
+  r->dirs = NULL;
+}
+
+static sdr_vec3_t face_normal(const sdr_geom_t *g, long f, const ray_t *r, double t)
+{
+  const sdr_object_t *ob = &g->s->objects[f / 8];
+  int face = (int)(f % 8);
+  double n[3] = {0, 0, 0}, w[3];
+  sdr_vec3_t res;
+  int k;
+  if (face < 6) {
+    n[face / 2] = 1.0;
+  } else if (face == FACE_SPHERE) {
+    double p[3] = {r->o[0] + t * r->w.d[0], r->o[1] + t * r->w.d[1], r->o[2] + t * r->w.d[2]};
+    double q[3];
+    to_object_point(ob, p, q);
+    n[0] = q[0] - ob->a.x;
+    n[1] = q[1] - ob->a.y;
+    n[2] = q[2] - ob->a.z;
+  } else {
+    n[0] = ob->a.x, n[1] = ob->a.y, n[2] = ob->a.z;
+  }
+  if (ob->has_xform) /* normals map by the inverse transpose */
+    for (k = 0; k < 3; k++)
+      w[k] = ob->xform.inv_m[0][k] * n[0] + ob->xform.inv_m[1][k] * n[1] +
+             ob->xform.inv_m[2][k] * n[2];
+  else
+    w[0] = n[0], w[1] = n[1], w[2] = n[2];
+  normalize3(w);
+  res.x = w[0], res.y = w[1], res.z = w[2];
+  return res;
+}
+
+int sdr_geom_intersect(const sdr_geom_t *g, sdr_vec3_t o, sdr_vec3_t d, double tmin, double tmax,
+                       sdr_hit_t *hit)
+{
+  ray_t r;
+  span_list_t l;
+  size_t i;
+  double best = tmax;
+  long best_f = FACE_NONE;
+  ray_init(&r, o, d);
+  for (i = 0; i < g->n_vis; i++) {
+    size_t oi = g->vis[i];
+    int k;
+    if (!bbox_hit(&g->box[oi], &r, tmin, best))
+      continue;
+    eval(g, oi, &r, tmin, best, &l, 0);
+    /* the first real surface: a span start, or the far end of a span we start inside */
+    for (k = 0; k < l.n; k++) {
+      if (l.s[k].f0 != FACE_NONE && l.s[k].t0 > tmin && l.s[k].t0 < best) {
+        best = l.s[k].t0;
+        best_f = l.s[k].f0;
+        break;
+      }
+      if (l.s[k].f1 != FACE_NONE && l.s[k].t1 < best) {
+        best = l.s[k].t1;
+        best_f = l.s[k].f1;
+        break;
+      }
+    }
+  }
+  if (best_f == FACE_NONE)
+    return 0;
+  hit->t = best;
+  hit->normal = face_normal(g, best_f, &r, best);
+  hit->prim = &g->s->objects[best_f / 8];
+  return 1;
+}
+
+static int occluded_ray(const sdr_geom_t *g, const ray_t *r, double tmin, double tmax)
+{
+  span_list_t l;
+  size_t i;
+  for (i = 0; i < g->n_cast; i++) {
+    size_t oi = g->cast[i];
+    if (!bbox_hit(&g->box[oi], r, tmin, tmax))
+      continue;
+    eval(g, oi, r, tmin, tmax, &l, 0);
+    if (l.n > 0)
+      return 1;
+  }
+  return 0;
+}
+
+int sdr_geom_occluded(const sdr_geom_t *g, sdr_vec3_t o, sdr_vec3_t d, double tmin, double tmax)
+{
+  ray_t r;
+  ray_init(&r, o, d);
+  return occluded_ray(g, &r, tmin, tmax);
+}
+
+/* Shadow rays start this far (relative to the size of the coordinates) from the point, so a
+ * point on a surface does not shadow itself. */
+static double self_eps(const double p[3])
+{
+  double m = fabs(p[0]);
+  if (fabs(p[1]) > m)
+    m = fabs(p[1]);
+  if (fabs(p[2]) > m)
+    m = fabs(p[2]);
+  return 1e-7 * (1.0 + m);
+}
+
+int sdr_geom_light_blocked(const sdr_geom_t *g, size_t li, sdr_vec3_t p)
+{
+  const sdr_light_t *L = &g->s->lights[li];
+  ray_t r;
+  double eps;
+  r.o[0] = p.x, r.o[1] = p.y, r.o[2] = p.z;
+  eps = self_eps(r.o);
+  if (L->shadowless || g->n_cast == 0)
+    return 0;
+  if (L->parallel) {
+    const light_data_t *ld = &g->light[li];
+    double tmax = (L->location.x - p.x) * ld->toward[0] + (L->location.y - p.y) * ld->toward[1] +
+                  (L->location.z - p.z) * ld->toward[2];
+    if (tmax <= eps)
+      return 0;
+    r.w = ld->w;
+    r.dirs = ld->dirs;
+    return occluded_ray(g, &r, eps, tmax);
+  } else {
+    double d[3] = {L->location.x - p.x, L->location.y - p.y, L->location.z - p.z};
+    double len = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+    if (len <= eps)
+      return 0;
+    dir_prepare(&r.w, d);
+    r.dirs = NULL;
+    /* t in units of the full vector to the light: the light sits at t = 1 */
+    return occluded_ray(g, &r, eps / len, 1.0 - eps / len);
+  }
+}
+
+sdr_vec3_t sdr_geom_light_dir(const sdr_geom_t *g, size_t li, sdr_vec3_t p, double *dist)
+{
+  const sdr_light_t *L = &g->s->lights[li];
+  sdr_vec3_t v;
+  if (L->parallel) {
+    v.x = g->light[li].toward[0];
+    v.y = g->light[li].toward[1];
+    v.z = g->light[li].toward[2];
+    *dist = HUGE_VAL;
+  } else {
+    double d[3] = {L->location.x - p.x, L->location.y - p.y, L->location.z - p.z};
+    double len = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+    *dist = len;
+    if (len > 0.0)
+      d[0] /= len, d[1] /= len, d[2] /= len;
+    v.x = d[0], v.y = d[1], v.z = d[2];
+  }
+  return v;
+}
+
+int sdr_geom_inside(const sdr_geom_t *g, sdr_vec3_t p)
+{
+  /* p is inside a solid iff an (arbitrary) ray through it has a span containing t = 0 */
+  sdr_vec3_t d = {0.5773502691896258, 0.5773502691896258, 0.5773502691896257};
+  ray_t r;
+  span_list_t l;
+  size_t i;
+  int k;
+  ray_init(&r, p, d);
+  for (i = 0; i < g->n_vis; i++) {
+    eval(g, g->vis[i], &r, -HUGE_VAL, HUGE_VAL, &l, 0);
+    for (k = 0; k < l.n; k++)
+      if (l.s[k].t0 < 0.0 && l.s[k].t1 > 0.0)
+        return 1;
+  }
+  return 0;
+}

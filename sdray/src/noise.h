@@ -1,0 +1,34 @@
+/* noise.h: improved Perlin noise (Perlin, SIGGRAPH 2002) and its fBm, for the smoke density.
+ *
+ * Exactly the reference algorithm of smoke-shader.md 2.1: Perlin's permutation table, the
+ * quintic fade, and Perlin's own gradient rule for hash values 12..15 (NOT pbrt's variant), so
+ * that values can be pinned by test vectors. Pure functions of their arguments, no state,
+ * allocate nothing, thread-safe.
+ */
+#ifndef SDR_NOISE_H
+#define SDR_NOISE_H
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* Signed improved noise at (x, y, z): 0 at every integer lattice point, nominal range [-1, 1]
+ * (sampled extremes slightly beyond, see smoke-shader.md 2.4), mean 0, period 256 per axis.
+ * C2-continuous. Cost: one lattice cell, 8 gradient dot products, about 20 ns. */
+double sdr_noise3(double x, double y, double z);
+
+/* fBm: sum_{i=first}^{first+count-1} gain^i * noise(lacunarity^i * (x, y, z)), i.e. octaves
+ * first .. first+count-1 of the series (first = 0, count = n gives the usual n-octave fBm; the
+ * AppNote shader adds octaves 1 .. n-1 only at lit points, hence the range). count <= 0 gives 0.
+ * Cost: count noise evaluations. */
+double sdr_fbm(double x, double y, double z, int first, int count, double lacunarity, double gain);
+
+/* smoothstep(a, b, x): 0 below a, 1 above b, t^2 (3 - 2t) with t = (x - a) / (b - a) between
+ * (RenderMan's definition). Requires a < b. */
+double sdr_smoothstep(double a, double b, double x);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif
