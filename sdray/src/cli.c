@@ -1,0 +1,591 @@
+/* cli.c: sdray's option parser.
+ *
+ * A table of options drives both the parser and the option list in --help, so the two cannot
+ * drift apart. Hand-written rather than getopt_long: that is a GNU extension (the build is
+ * strict POSIX), and we want exact messages and full number checks.
+ */
+#include "cli.h"
+
+#include <ctype.h>
+#include <errno.h>
+#include <math.h>
+#include <stddef.h>
+#include <stdarg.h>
+#include <stdlib.h>
+#include <string.h>
+
+static void
+set_err(char *err, size_t errlen, const char *fmt, ...)
+{
+  va_list ap;
+  if (err == NULL || errlen == 0)
+    return;
+  va_start(ap, fmt);
+  vsnprintf(err, errlen, fmt, ap);
+  va_end(ap);
+}
+
+/* ---- modes -------------------------------------------------------------------------------- */
+
+/* ORDER sdr_mode_t */
+static const char *const mode_names[] = {"march", "compatible", "on-demand", "none"};
+#define N_MODES (sizeof mode_names / sizeof mode_names[0])
+
+const char *
+sdr_mode_name(sdr_mode_t mode)
+{
+  if ((unsigned)mode >= N_MODES)
+    return "?";
+  return mode_names[mode];
+}
+
+int
+sdr_mode_parse(const char *name, sdr_mode_t *out)
+{
+  size_t i;
+  if (strcmp(name, "on_demand") == 0)
+    name = "on-demand";
+  for (i = 0; i < N_MODES; i++) {
+    if (strcmp(name, mode_names[i]) == 0) {
+      *out = (sdr_mode_t)i;
+      return 0;
+    }
+  }
+  return -1;
+}
+
+/* ---- numbers ------------------------------------------------------------------------------ */
+
+/* The whole of s is one decimal integer in [lo, hi]. Leading blanks (which strtol skips) are
+ * refused too: "--width ' 5'" is more likely a quoting slip than intent. */
+static int
+parse_int(const char *opt, const char *s, long lo, long hi, int *out, char *err, size_t errlen)
+{
+  char *end;
+  long v;
+  if (*s == '\0' || isspace((unsigned char)*s)) {
+    set_err(err, errlen, "%s: expected an integer, got '%s'", opt, s);
+    return -1;
+  }
+  errno = 0;
+  v = strtol(s, &end, 10);
+  if (*end != '\0') {
+    set_err(err, errlen, "%s: expected an integer, got '%s'", opt, s);
+    return -1;
+  }
+  if (errno == ERANGE || v < lo || v > hi) {
+    set_err(err, errlen, "%s: %s is out of range (%ld to %ld)", opt, s, lo, hi);
+    return -1;
+  }
+  *out = (int)v;
+  return 0;
+}
+
+/* The whole of s is one finite number with lo <= v <= hi (lo_open: lo < v). */
+static int
+parse_double(const char *opt, const char *s, double lo, int lo_open, double hi, double *out,
+             char *err, size_t errlen)
+{
+  char *end;
+  double v;
+  if (*s == '\0' || isspace((unsigned char)*s)) {
+    set_err(err, errlen, "%s: expected a number, got '%s'", opt, s);
+    return -1;
+  }
+  errno = 0;
+  v = strtod(s, &end);
+  if (*end != '\0' || !isfinite(v)) {
+    set_err(err, errlen, "%s: expected a finite number, got '%s'", opt, s);
+    return -1;
+  }
+  if (errno == ERANGE || v > hi || (lo_open ? !(v > lo) : !(v >= lo))) {
+    set_err(err, errlen, "%s: %s is out of range (%s %g, at most %g)", opt, s,
+            lo_open ? "more than" : "at least", lo, hi);
+    return -1;
+  }
+  *out = v;
+  return 0;
+}
+
+/* ---- option handlers ---------------------------------------------------------------------- */
+
+/* Each handler gets the option's name as written (for messages) and its value (NULL for a
+ * flag); returns 0 or -1 with a message. */
+typedef int (*opt_fn)(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen);
+
+static int
+opt_output(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  if (*val == '\0') {
+    set_err(err, errlen, "%s: empty file name", opt);
+    return -1;
+  }
+  c->output = val;
+  return 0;
+}
+
+static int
+opt_format(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  if (strcmp(val, "exr") == 0) {
+    c->format = SDR_FORMAT_EXR;
+  } else if (strcmp(val, "png") == 0) {
+    c->format = SDR_FORMAT_PNG;
+  } else {
+    set_err(err, errlen, "%s: unknown format '%s' (exr or png)", opt, val);
+    return -1;
+  }
+  c->has_format = 1;
+  return 0;
+}
+
+static int
+opt_bit_depth(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  if (strcmp(val, "8") != 0 && strcmp(val, "16") != 0) {
+    set_err(err, errlen, "%s: PNG bit depth must be 8 or 16, not '%s'", opt, val);
+    return -1;
+  }
+  c->png_bit_depth = val[0] == '8' ? 8 : 16;
+  return 0;
+}
+
+static int
+opt_png16(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  (void)opt, (void)val, (void)err, (void)errlen;
+  c->png_bit_depth = 16;
+  return 0;
+}
+
+static int
+opt_exr_compression(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  if (sdr_exr_compression_parse(val, &c->exr_compression) != 0) {
+    set_err(err, errlen, "%s: unknown EXR compression '%s' (none, rle, zips, zip, piz)", opt,
+            val);
+    return -1;
+  }
+  c->has_exr_compression = 1;
+  return 0;
+}
+
+static int
+opt_width(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  c->has_width = 1;
+  return parse_int(opt, val, 1, SDR_CLI_MAX_SIDE, &c->width, err, errlen);
+}
+
+static int
+opt_height(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  c->has_height = 1;
+  return parse_int(opt, val, 1, SDR_CLI_MAX_SIDE, &c->height, err, errlen);
+}
+
+/* WxH, e.g. 320x240 */
+static int
+opt_size(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  const char *x = strchr(val, 'x');
+  char w[32];
+  size_t n;
+  if (x == NULL || (n = (size_t)(x - val)) == 0 || n >= sizeof w || x[1] == '\0') {
+    set_err(err, errlen, "%s: expected WIDTHxHEIGHT (e.g. 320x240), got '%s'", opt, val);
+    return -1;
+  }
+  memcpy(w, val, n);
+  w[n] = '\0';
+  c->has_width = c->has_height = 1;
+  if (parse_int(opt, w, 1, SDR_CLI_MAX_SIDE, &c->width, err, errlen) != 0)
+    return -1;
+  return parse_int(opt, x + 1, 1, SDR_CLI_MAX_SIDE, &c->height, err, errlen);
+}
+
+static int
+opt_rays(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  int k;
+  if (parse_int(opt, val, 1, SDR_CLI_MAX_RAYS, &c->rays, err, errlen) != 0)
+    return -1;
+  /* the rays of a pixel sit on a k x k stratified grid */
+  for (k = 1; k * k < c->rays; k++)
+    ;
+  if (k * k != c->rays) {
+    set_err(err, errlen, "%s: %d is not a perfect square (1, 4, 9, 16, ...)", opt, c->rays);
+    return -1;
+  }
+  c->has_rays = 1;
+  return 0;
+}
+
+static int
+opt_threads(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  c->has_threads = 1;
+  return parse_int(opt, val, 0, SDR_CLI_MAX_THREADS, &c->threads, err, errlen);
+}
+
+static int
+opt_mode(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  if (sdr_mode_parse(val, &c->mode) != 0) {
+    set_err(err, errlen, "%s: unknown mode '%s' (march, compatible, on-demand, none)", opt, val);
+    return -1;
+  }
+  c->has_mode = 1;
+  return 0;
+}
+
+static int
+opt_threshold(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  c->has_threshold = 1;
+  return parse_double(opt, val, 0.0, 1, 1e9, &c->threshold, err, errlen);
+}
+
+static int
+opt_depth(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  c->has_depth = 1;
+  return parse_int(opt, val, 1, SDR_CLI_MAX_DEPTH, &c->depth, err, errlen);
+}
+
+static int
+opt_cache_mb(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  c->has_cache_mb = 1;
+  return parse_double(opt, val, 0.0, 0, 1e9, &c->cache_mb, err, errlen);
+}
+
+static int
+opt_passes(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  c->has_passes = 1;
+  return parse_int(opt, val, 1, SDR_CLI_MAX_PASSES, &c->passes, err, errlen);
+}
+
+static int
+opt_stats(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  if (val != NULL && *val == '\0') {
+    set_err(err, errlen, "%s: empty file name", opt);
+    return -1;
+  }
+  c->stats = 1;
+  c->stats_path = val;
+  return 0;
+}
+
+/* ---- the option table --------------------------------------------------------------------- */
+
+typedef enum arg_kind {
+  ARG_NONE,     /* a flag */
+  ARG_REQUIRED, /* --name VALUE, --name=VALUE, -x VALUE, -xVALUE */
+  ARG_OPTIONAL  /* --name or --name=VALUE only (a following word is not taken) */
+} arg_kind_t;
+
+typedef struct opt_def {
+  const char *name; /* long name without "--" */
+  char short_name;  /* 0 = none */
+  arg_kind_t arg;
+  const char *metavar;
+  opt_fn fn;        /* NULL: a flag, setting the int at flag_offset to 1 */
+  size_t flag_offset;
+  const char *help;
+} opt_def_t;
+
+static const opt_def_t options[] = {
+  {"output", 'o', ARG_REQUIRED, "FILE", opt_output, 0,
+   "write the image to FILE (.exr or .png; '-' = stdout). Default: EXR to"
+   " stdout, which must not be a terminal"},
+  {"format", 'f', ARG_REQUIRED, "exr|png", opt_format, 0,
+   "image format; needed for PNG on stdout, else taken from -o's extension"},
+  {"bit-depth", 0, ARG_REQUIRED, "8|16", opt_bit_depth, 0, "PNG bit depth (default 8)"},
+  {"png16", 0, ARG_NONE, NULL, opt_png16, 0, "the same as --bit-depth 16"},
+  {"exr-compression", 0, ARG_REQUIRED, "NAME", opt_exr_compression, 0,
+   "none, rle, zips, zip (default) or piz"},
+  {"width", 'W', ARG_REQUIRED, "N", opt_width, 0, "image width in pixels (scene: width)"},
+  {"height", 'H', ARG_REQUIRED, "N", opt_height, 0, "image height in pixels (scene: height)"},
+  {"size", 's', ARG_REQUIRED, "WxH", opt_size, 0, "width and height at once, e.g. 320x240"},
+  {"rays", 'r', ARG_REQUIRED, "N", opt_rays, 0,
+   "rays per pixel, a perfect square: 1, 4, 9 (3x3 stratified), ..."},
+  {"threads", 't', ARG_REQUIRED, "N", opt_threads, 0,
+   "render threads; 0 = all cores (default). The image does not depend on it"},
+  {"mode", 'm', ARG_REQUIRED, "MODE", opt_mode, 0,
+   "march (every ray marched; the only mode available yet), compatible,"
+   " on-demand, none (the sd-tree modes)"},
+  {"threshold", 0, ARG_REQUIRED, "X", opt_threshold, 0, "sd-tree distance threshold (> 0)"},
+  {"depth", 0, ARG_REQUIRED, "N", opt_depth, 0, "sd-tree depth constraint (1-255)"},
+  {"cache-mb", 0, ARG_REQUIRED, "X", opt_cache_mb, 0,
+   "sd-tree cache budget in MiB (0 = unbounded)"},
+  {"passes", 0, ARG_REQUIRED, "N", opt_passes, 0, "on-demand passes (1-3)"},
+  {"quiet", 'q', ARG_NONE, NULL, NULL, offsetof(sdr_cli_t, quiet), "no progress bar"},
+  {"progress", 0, ARG_NONE, NULL, NULL, offsetof(sdr_cli_t, progress),
+   "a progress bar even when stderr is not a terminal"},
+  {"stats", 0, ARG_OPTIONAL, "FILE", opt_stats, 0,
+   "print a JSON summary of the render to stderr, or to FILE with --stats=FILE"},
+  {"dump-scene", 0, ARG_NONE, NULL, NULL, offsetof(sdr_cli_t, dump_scene),
+   "print the parsed scene (with the options applied) to stdout and exit"},
+  {"help", 'h', ARG_NONE, NULL, NULL, offsetof(sdr_cli_t, help), "this help"},
+  {"version", 'V', ARG_NONE, NULL, NULL, offsetof(sdr_cli_t, version), "print the version"},
+};
+#define N_OPTIONS (sizeof options / sizeof options[0])
+
+static const opt_def_t *
+find_long(const char *name, size_t len)
+{
+  size_t i;
+  for (i = 0; i < N_OPTIONS; i++)
+    if (strlen(options[i].name) == len && strncmp(options[i].name, name, len) == 0)
+      return &options[i];
+  return NULL;
+}
+
+static const opt_def_t *
+find_short(char c)
+{
+  size_t i;
+  for (i = 0; i < N_OPTIONS; i++)
+    if (options[i].short_name == c)
+      return &options[i];
+  return NULL;
+}
+
+/* ---- parsing ------------------------------------------------------------------------------ */
+
+static void
+cli_init(sdr_cli_t *c)
+{
+  memset(c, 0, sizeof *c);
+  c->format = SDR_FORMAT_EXR;
+  c->exr_compression = SDR_EXR_ZIP;
+  c->mode = SDR_MODE_MARCH;
+}
+
+/* One option at argv[*i]; advances *i past a separate value. */
+static int
+parse_option(int argc, char *const argv[], int *i, sdr_cli_t *c, char *err, size_t errlen)
+{
+  const char *arg = argv[*i], *val = NULL;
+  const opt_def_t *d;
+  char shown[64];
+
+  if (arg[1] == '-') { /* --name, --name=value */
+    const char *name = arg + 2, *eq = strchr(name, '=');
+    size_t len = eq != NULL ? (size_t)(eq - name) : strlen(name);
+    d = find_long(name, len);
+    snprintf(shown, sizeof shown, "--%.*s", (int)(len < 40 ? len : 40), name);
+    if (d == NULL) {
+      set_err(err, errlen, "unknown option '%s' (see --help)", shown);
+      return -1;
+    }
+    if (eq != NULL) {
+      if (d->arg == ARG_NONE) {
+        set_err(err, errlen, "%s takes no value", shown);
+        return -1;
+      }
+      val = eq + 1;
+    } else if (d->arg == ARG_REQUIRED) {
+      if (*i + 1 >= argc) {
+        set_err(err, errlen, "%s needs a value (%s)", shown, d->metavar);
+        return -1;
+      }
+      val = argv[++*i];
+    }
+  } else { /* -x, -x value, -xvalue */
+    d = find_short(arg[1]);
+    snprintf(shown, sizeof shown, "-%c", arg[1]);
+    if (d == NULL) {
+      set_err(err, errlen, "unknown option '%s' (see --help)", shown);
+      return -1;
+    }
+    if (d->arg == ARG_NONE) {
+      if (arg[2] != '\0') {
+        set_err(err, errlen, "%s takes no value (short options cannot be combined): '%s'", shown,
+                arg);
+        return -1;
+      }
+    } else if (arg[2] != '\0') {
+      val = arg + 2;
+    } else {
+      if (*i + 1 >= argc) {
+        set_err(err, errlen, "%s needs a value (%s)", shown, d->metavar);
+        return -1;
+      }
+      val = argv[++*i];
+    }
+  }
+  if (d->fn == NULL) {
+    *(int *)((char *)c + d->flag_offset) = 1;
+    return 0;
+  }
+  return d->fn(c, shown, val, err, errlen);
+}
+
+int
+sdr_cli_parse(int argc, char *const argv[], sdr_cli_t *c, char *err, size_t errlen)
+{
+  int i, only_files = 0;
+  cli_init(c);
+  for (i = 1; i < argc; i++) {
+    const char *arg = argv[i];
+    if (!only_files && strcmp(arg, "--") == 0) {
+      only_files = 1;
+      continue;
+    }
+    if (!only_files && arg[0] == '-' && arg[1] != '\0') {
+      if (parse_option(argc, argv, &i, c, err, errlen) != 0)
+        return SDR_EXIT_USAGE;
+      if (c->help || c->version)
+        return SDR_EXIT_OK;
+      continue;
+    }
+    if (c->scene_path != NULL) {
+      set_err(err, errlen, "one scene file only, got '%s' and '%s'", c->scene_path, arg);
+      return SDR_EXIT_USAGE;
+    }
+    c->scene_path = arg;
+  }
+  if (c->scene_path == NULL) {
+    set_err(err, errlen, "no scene file given (usage: sdray [options] scene.sds; see --help)");
+    return SDR_EXIT_USAGE;
+  }
+  if (c->quiet && c->progress) {
+    set_err(err, errlen, "--quiet and --progress contradict each other");
+    return SDR_EXIT_USAGE;
+  }
+  return SDR_EXIT_OK;
+}
+
+void
+sdr_cli_apply(const sdr_cli_t *c, sdr_settings_t *s)
+{
+  if (c->has_width)
+    s->width = c->width;
+  if (c->has_height)
+    s->height = c->height;
+  if (c->has_rays)
+    s->rays_per_pixel = c->rays;
+  if (c->has_threads)
+    s->threads = c->threads;
+  if (c->has_mode)
+    s->mode = c->mode;
+  if (c->has_threshold)
+    s->threshold = c->threshold;
+  if (c->has_depth)
+    s->depth = c->depth;
+  if (c->has_cache_mb)
+    s->cache_mb = c->cache_mb;
+  if (c->has_passes)
+    s->passes = c->passes;
+}
+
+int
+sdr_cli_write_opts(const sdr_cli_t *c, sdr_write_opts_t *o, char *err, size_t errlen)
+{
+  int to_stdout = c->output == NULL || strcmp(c->output, "-") == 0;
+  sdr_image_format_t by_name;
+
+  sdr_write_opts_init(o);
+  if (!to_stdout && sdr_image_format_from_path(c->output, &by_name) == 0) {
+    if (c->has_format && c->format != by_name) {
+      set_err(err, errlen, "--format %s contradicts the output name '%s'",
+              sdr_image_format_name(c->format), c->output);
+      return SDR_EXIT_USAGE;
+    }
+    o->format = by_name;
+  } else if (c->has_format) {
+    o->format = c->format;
+  } else if (!to_stdout) {
+    set_err(err, errlen,
+            "cannot tell the image format of '%s' from its extension (use .exr or .png, "
+            "or --format)", c->output);
+    return SDR_EXIT_USAGE;
+  }
+  if (c->png_bit_depth != 0 && o->format != SDR_FORMAT_PNG) {
+    set_err(err, errlen, "--bit-depth/--png16 apply to PNG output only (the output is EXR)");
+    return SDR_EXIT_USAGE;
+  }
+  if (c->has_exr_compression && o->format != SDR_FORMAT_EXR) {
+    set_err(err, errlen, "--exr-compression applies to EXR output only (the output is PNG)");
+    return SDR_EXIT_USAGE;
+  }
+  if (c->png_bit_depth != 0)
+    o->png_bit_depth = c->png_bit_depth;
+  o->exr_compression = c->exr_compression;
+  return SDR_EXIT_OK;
+}
+
+/* ---- help --------------------------------------------------------------------------------- */
+
+void
+sdr_cli_usage(FILE *fp)
+{
+  size_t i;
+  fputs("usage: sdray [options] scene.sds\n"
+        "\n"
+        "Renders a smoke scene (.sds) by ray marching. The image goes to -o FILE, whose\n"
+        "extension picks the format, or as EXR to stdout. EXR is linear half-float RGBA;\n"
+        "PNG is sRGB-encoded RGBA. Options given here override the scene's render\n"
+        "settings.\n"
+        "\n"
+        "options:\n",
+        fp);
+  for (i = 0; i < N_OPTIONS; i++) {
+    const opt_def_t *d = &options[i];
+    char head[64];
+    const char *h = d->help;
+    size_t col;
+    int n;
+    if (d->short_name)
+      n = snprintf(head, sizeof head, "  -%c, --%s", d->short_name, d->name);
+    else
+      n = snprintf(head, sizeof head, "      --%s", d->name);
+    if (d->arg == ARG_REQUIRED)
+      snprintf(head + n, sizeof head - (size_t)n, " %s", d->metavar);
+    else if (d->arg == ARG_OPTIONAL)
+      snprintf(head + n, sizeof head - (size_t)n, "[=%s]", d->metavar);
+    fprintf(fp, "%-30s", head);
+    col = 30;
+    if (strlen(head) >= 30) {
+      fprintf(fp, "\n%30s", "");
+    }
+    /* word-wrap the help text to 79 columns, continuation lines under its first line */
+    while (*h) {
+      size_t w = strcspn(h, " ");
+      if (col > 30 && col + 1 + w > 79) {
+        fprintf(fp, "\n%30s", "");
+        col = 30;
+      } else if (col > 30) {
+        fputc(' ', fp);
+        col++;
+      }
+      fwrite(h, 1, w, fp);
+      col += w;
+      h += w;
+      while (*h == ' ')
+        h++;
+    }
+    fputc('\n', fp);
+  }
+  fputs("\n"
+        "Short options take their value as the next word or attached (-o out.png,\n"
+        "-oout.png); they cannot be combined (-qt2 is an error). '--' ends the options.\n"
+        "\n"
+        "examples:\n"
+        "  sdray -o warehouse.png scenes/warehouse.sds\n"
+        "  sdray --size 200x150 --rays 1 -o preview.exr scenes/warehouse.sds\n"
+        "  sdray scenes/warehouse.sds > warehouse.exr      (EXR on stdout)\n"
+        "  sdray --format png --png16 scene.sds | display -\n"
+        "  sdray --stats=stats.json -q -o out.exr scene.sds\n"
+        "  sdray --dump-scene scene.sds\n"
+        "\n"
+        "exit codes:\n"
+        "  0  success\n"
+        "  1  render or I/O failure (nothing is written on failure)\n"
+        "  2  usage error: bad option, value or output name; stdout is a terminal\n"
+        "  3  scene error: the scene cannot be read or parsed\n",
+        fp);
+}

@@ -1,0 +1,91 @@
+/* cli.h: sdray's command line: option parsing, validation and the help text.
+ *
+ * Kept apart from main.c so that the parser is a plain function over (argc, argv) with no I/O
+ * except the help text: main.c decides what to do with the result. Numbers are parsed with
+ * strtol/strtod and checked completely (no trailing junk, no overflow, ranges below).
+ */
+#ifndef SDR_CLI_H
+#define SDR_CLI_H
+
+#include <stdio.h>
+#include <stddef.h>
+
+#include "image.h"
+#include "scene.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* sdray's exit codes (also in --help and sdray(1)). */
+typedef enum sdr_exit {
+  SDR_EXIT_OK = 0,      /* success */
+  SDR_EXIT_FAILURE = 1, /* render or I/O failure (output not written, write error, ...) */
+  SDR_EXIT_USAGE = 2,   /* bad command line (unknown option, bad number, bad output name...) */
+  SDR_EXIT_SCENE = 3    /* the scene file cannot be read or has an error */
+} sdr_exit_t;
+
+/* Ranges the options accept. */
+#define SDR_CLI_MAX_SIDE 65536    /* --width, --height */
+#define SDR_CLI_MAX_RAYS 1024     /* --rays: a perfect square k*k <= this */
+#define SDR_CLI_MAX_THREADS 1024  /* --threads (0 = all cores) */
+#define SDR_CLI_MAX_DEPTH 255     /* --depth */
+#define SDR_CLI_MAX_PASSES 3      /* --passes */
+
+/* The parsed command line. Strings point into argv (borrowed: argv must outlive it). For every
+ * scene setting there is a has_* flag: only given options override the scene. */
+typedef struct sdr_cli {
+  const char *scene_path;      /* the one positional argument; NULL only with help/version */
+  const char *output;          /* -o: a file name, "-" for stdout; NULL = not given (stdout) */
+  int has_format;              /* --format given */
+  sdr_image_format_t format;
+  int png_bit_depth;           /* --bit-depth / --png16: 8 or 16; 0 = not given */
+  int has_exr_compression;
+  sdr_exr_compression_t exr_compression;
+
+  int has_width, has_height, has_rays, has_threads, has_mode;
+  int has_threshold, has_depth, has_cache_mb, has_passes;
+  int width, height, rays, threads, depth, passes;
+  double threshold, cache_mb;
+  sdr_mode_t mode;
+
+  int quiet;                   /* --quiet: no progress bar */
+  int progress;                /* --progress: a progress bar even when stderr is no terminal */
+  int stats;                   /* --stats given */
+  const char *stats_path;      /* --stats=FILE; NULL = stderr */
+  int dump_scene;              /* --dump-scene */
+  int help, version;           /* --help / --version: print and exit, nothing else checked */
+} sdr_cli_t;
+
+/* Parse argv[1..argc-1] into *cli (fully overwritten). Returns SDR_EXIT_OK, or SDR_EXIT_USAGE
+ * with a one-line message in err (no "sdray: error:" prefix, no newline). With --help or
+ * --version it returns OK at once (later arguments are not examined). Errors: unknown option,
+ * missing or extra value, bad or out-of-range number, no or two scene files, unknown mode or
+ * format, options that contradict each other (--bit-depth with EXR output, --quiet with
+ * --progress). The output name's extension is checked by sdr_cli_write_opts. O(argc). */
+int sdr_cli_parse(int argc, char *const argv[], sdr_cli_t *cli, char *err, size_t errlen);
+
+/* Overwrite the scene settings the command line gave (width, height, rays, threads, mode and
+ * the sd-tree parameters). O(1). */
+void sdr_cli_apply(const sdr_cli_t *cli, sdr_settings_t *settings);
+
+/* The image write options the command line asks for: the format from --format or else the
+ * output name's extension (EXR for stdout), the PNG bit depth, the EXR compression. Returns
+ * SDR_EXIT_OK or SDR_EXIT_USAGE with a message (unknown extension, --format contradicting the
+ * extension, PNG-only or EXR-only options for the other format). o->comment is left NULL. */
+int sdr_cli_write_opts(const sdr_cli_t *cli, sdr_write_opts_t *o, char *err, size_t errlen);
+
+/* Print the usage text (options, examples, exit codes) to fp. */
+void sdr_cli_usage(FILE *fp);
+
+/* Names of the render modes, as --mode and the scene file spell them: "march", "compatible",
+ * "on-demand", "none". sdr_mode_name returns "?" for an unknown value; sdr_mode_parse returns
+ * 0, or -1 for an unknown name ("on_demand" is accepted too). */
+const char *sdr_mode_name(sdr_mode_t mode);
+int sdr_mode_parse(const char *name, sdr_mode_t *out);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif
