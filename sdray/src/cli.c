@@ -170,20 +170,6 @@ opt_exr_compression(sdr_cli_t *c, const char *opt, const char *val, char *err, s
   return 0;
 }
 
-static int
-opt_width(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
-{
-  c->has_width = 1;
-  return parse_int(opt, val, 1, SDR_CLI_MAX_SIDE, &c->width, err, errlen);
-}
-
-static int
-opt_height(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
-{
-  c->has_height = 1;
-  return parse_int(opt, val, 1, SDR_CLI_MAX_SIDE, &c->height, err, errlen);
-}
-
 /* WxH, e.g. 320x240 */
 static int
 opt_size(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
@@ -221,13 +207,6 @@ opt_rays(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errle
 }
 
 static int
-opt_threads(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
-{
-  c->has_threads = 1;
-  return parse_int(opt, val, 0, SDR_CLI_MAX_THREADS, &c->threads, err, errlen);
-}
-
-static int
 opt_mode(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
 {
   if (sdr_mode_parse(val, &c->mode) != 0) {
@@ -236,34 +215,6 @@ opt_mode(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errle
   }
   c->has_mode = 1;
   return 0;
-}
-
-static int
-opt_threshold(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
-{
-  c->has_threshold = 1;
-  return parse_double(opt, val, 0.0, 1, 1e9, &c->threshold, err, errlen);
-}
-
-static int
-opt_depth(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
-{
-  c->has_depth = 1;
-  return parse_int(opt, val, 1, SDR_CLI_MAX_DEPTH, &c->depth, err, errlen);
-}
-
-static int
-opt_cache_mb(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
-{
-  c->has_cache_mb = 1;
-  return parse_double(opt, val, 0.0, 0, 1e9, &c->cache_mb, err, errlen);
-}
-
-static int
-opt_passes(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
-{
-  c->has_passes = 1;
-  return parse_int(opt, val, 1, SDR_CLI_MAX_PASSES, &c->passes, err, errlen);
 }
 
 static int
@@ -286,50 +237,71 @@ typedef enum arg_kind {
   ARG_OPTIONAL  /* --name or --name=VALUE only (a following word is not taken) */
 } arg_kind_t;
 
+typedef enum val_kind {
+  VAL_CUSTOM, /* fn handles the value */
+  VAL_FLAG,   /* sets the int at `at` to 1 */
+  VAL_INT,    /* an integer in [lo, hi] into the int at `at`; sets the int at `has` */
+  VAL_REAL    /* a finite number in [lo, hi] (lo excluded if lo_open) into the double at `at` */
+} val_kind_t;
+
 typedef struct opt_def {
   const char *name; /* long name without "--" */
   char short_name;  /* 0 = none */
   arg_kind_t arg;
   const char *metavar;
-  opt_fn fn;        /* NULL: a flag, setting the int at flag_offset to 1 */
-  size_t flag_offset;
+  val_kind_t kind;
+  opt_fn fn;
+  size_t at, has;   /* offsets into sdr_cli_t */
+  double lo, hi;
+  int lo_open;
   const char *help;
 } opt_def_t;
 
+#define CUSTOM(fn) VAL_CUSTOM, fn, 0, 0, 0, 0, 0
+#define FLAG(f) VAL_FLAG, NULL, offsetof(sdr_cli_t, f), 0, 0, 0, 0
+#define INT(f, lo, hi) VAL_INT, NULL, offsetof(sdr_cli_t, f), offsetof(sdr_cli_t, has_##f), lo, hi, 0
+#define REAL(f, lo, open, hi) \
+  VAL_REAL, NULL, offsetof(sdr_cli_t, f), offsetof(sdr_cli_t, has_##f), lo, hi, open
+
 static const opt_def_t options[] = {
-  {"output", 'o', ARG_REQUIRED, "FILE", opt_output, 0,
+  {"output", 'o', ARG_REQUIRED, "FILE", CUSTOM(opt_output),
    "write the image to FILE (.exr or .png; '-' = stdout). Default: EXR to"
    " stdout, which must not be a terminal"},
-  {"format", 'f', ARG_REQUIRED, "exr|png", opt_format, 0,
+  {"format", 'f', ARG_REQUIRED, "exr|png", CUSTOM(opt_format),
    "image format; needed for PNG on stdout, else taken from -o's extension"},
-  {"bit-depth", 0, ARG_REQUIRED, "8|16", opt_bit_depth, 0, "PNG bit depth (default 8)"},
-  {"png16", 0, ARG_NONE, NULL, opt_png16, 0, "the same as --bit-depth 16"},
-  {"exr-compression", 0, ARG_REQUIRED, "NAME", opt_exr_compression, 0,
+  {"bit-depth", 0, ARG_REQUIRED, "8|16", CUSTOM(opt_bit_depth), "PNG bit depth (default 8)"},
+  {"png16", 0, ARG_NONE, NULL, CUSTOM(opt_png16), "the same as --bit-depth 16"},
+  {"exr-compression", 0, ARG_REQUIRED, "NAME", CUSTOM(opt_exr_compression),
    "none, rle, zips, zip (default) or piz"},
-  {"width", 'W', ARG_REQUIRED, "N", opt_width, 0, "image width in pixels (scene: width)"},
-  {"height", 'H', ARG_REQUIRED, "N", opt_height, 0, "image height in pixels (scene: height)"},
-  {"size", 's', ARG_REQUIRED, "WxH", opt_size, 0, "width and height at once, e.g. 320x240"},
-  {"rays", 'r', ARG_REQUIRED, "N", opt_rays, 0,
+  {"width", 'W', ARG_REQUIRED, "N", INT(width, 1, SDR_CLI_MAX_SIDE),
+   "image width in pixels (scene: width)"},
+  {"height", 'H', ARG_REQUIRED, "N", INT(height, 1, SDR_CLI_MAX_SIDE),
+   "image height in pixels (scene: height)"},
+  {"size", 's', ARG_REQUIRED, "WxH", CUSTOM(opt_size), "width and height at once, e.g. 320x240"},
+  {"rays", 'r', ARG_REQUIRED, "N", CUSTOM(opt_rays),
    "rays per pixel, a perfect square: 1, 4, 9 (3x3 stratified), ..."},
-  {"threads", 't', ARG_REQUIRED, "N", opt_threads, 0,
+  {"threads", 't', ARG_REQUIRED, "N", INT(threads, 0, SDR_CLI_MAX_THREADS),
    "render threads; 0 = all cores (default). The image does not depend on it"},
-  {"mode", 'm', ARG_REQUIRED, "MODE", opt_mode, 0,
+  {"mode", 'm', ARG_REQUIRED, "MODE", CUSTOM(opt_mode),
    "march (every ray marched; the only mode available yet), compatible,"
    " on-demand, none (the sd-tree modes)"},
-  {"threshold", 0, ARG_REQUIRED, "X", opt_threshold, 0, "sd-tree distance threshold (> 0)"},
-  {"depth", 0, ARG_REQUIRED, "N", opt_depth, 0, "sd-tree depth constraint (1-255)"},
-  {"cache-mb", 0, ARG_REQUIRED, "X", opt_cache_mb, 0,
+  {"threshold", 0, ARG_REQUIRED, "X", REAL(threshold, 0.0, 1, 1e9),
+   "sd-tree distance threshold (> 0)"},
+  {"depth", 0, ARG_REQUIRED, "N", INT(depth, 1, SDR_CLI_MAX_DEPTH),
+   "sd-tree depth constraint (1-255)"},
+  {"cache-mb", 0, ARG_REQUIRED, "X", REAL(cache_mb, 0.0, 0, 1e9),
    "sd-tree cache budget in MiB (0 = unbounded)"},
-  {"passes", 0, ARG_REQUIRED, "N", opt_passes, 0, "on-demand passes (1-3)"},
-  {"quiet", 'q', ARG_NONE, NULL, NULL, offsetof(sdr_cli_t, quiet), "no progress bar"},
-  {"progress", 0, ARG_NONE, NULL, NULL, offsetof(sdr_cli_t, progress),
+  {"passes", 0, ARG_REQUIRED, "N", INT(passes, 1, SDR_CLI_MAX_PASSES),
+   "on-demand passes (1-3)"},
+  {"quiet", 'q', ARG_NONE, NULL, FLAG(quiet), "no progress bar"},
+  {"progress", 0, ARG_NONE, NULL, FLAG(progress),
    "a progress bar even when stderr is not a terminal"},
-  {"stats", 0, ARG_OPTIONAL, "FILE", opt_stats, 0,
+  {"stats", 0, ARG_OPTIONAL, "FILE", CUSTOM(opt_stats),
    "print a JSON summary of the render to stderr, or to FILE with --stats=FILE"},
-  {"dump-scene", 0, ARG_NONE, NULL, NULL, offsetof(sdr_cli_t, dump_scene),
+  {"dump-scene", 0, ARG_NONE, NULL, FLAG(dump_scene),
    "print the parsed scene (with the options applied) to stdout and exit"},
-  {"help", 'h', ARG_NONE, NULL, NULL, offsetof(sdr_cli_t, help), "this help"},
-  {"version", 'V', ARG_NONE, NULL, NULL, offsetof(sdr_cli_t, version), "print the version"},
+  {"help", 'h', ARG_NONE, NULL, FLAG(help), "this help"},
+  {"version", 'V', ARG_NONE, NULL, FLAG(version), "print the version"},
 };
 #define N_OPTIONS (sizeof options / sizeof options[0])
 
@@ -417,9 +389,19 @@ parse_option(int argc, char *const argv[], int *i, sdr_cli_t *c, char *err, size
       val = argv[++*i];
     }
   }
-  if (d->fn == NULL) {
-    *(int *)((char *)c + d->flag_offset) = 1;
+  switch (d->kind) {
+  case VAL_FLAG:
+    *(int *)((char *)c + d->at) = 1;
     return 0;
+  case VAL_INT:
+    *(int *)((char *)c + d->has) = 1;
+    return parse_int(shown, val, (long)d->lo, (long)d->hi, (int *)((char *)c + d->at), err,
+                     errlen);
+  case VAL_REAL:
+    *(int *)((char *)c + d->has) = 1;
+    return parse_double(shown, val, d->lo, d->lo_open, d->hi, (double *)((char *)c + d->at), err,
+                        errlen);
+  case VAL_CUSTOM: break;
   }
   return d->fn(c, shown, val, err, errlen);
 }
