@@ -48,11 +48,14 @@ typedef struct sdr_object {
   double r;
   size_t first_child; /* CSG: children are scene->children[first_child .. +n_children) */
   size_t n_children;  /*   (indices into scene->objects) */
-  int has_xform;      /* object -> world transform present */
+  int has_xform;      /* object -> world transform present; for a CSG child this is the whole
+                       * map to world (the enclosing CSGs' transforms are folded in by the
+                       * parser), so a CSG's own xform is never applied again to its children */
   sdr_xform_t xform;
   sdr_material_t mat; /* resolved: inherited from the enclosing CSG when not given */
   int no_shadow;      /* casts no shadow */
   int line;           /* source line that opened it, for messages */
+  int hollow;         /* POV `hollow` given (recorded only: sdray has no atmospheric media) */
 } sdr_object_t;
 
 typedef struct sdr_camera {
