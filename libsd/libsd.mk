@@ -26,7 +26,7 @@ $(BUILD)/libsd/$(1)/%.o: libsd/src/%.c $(LIBSD_HDR) | $(BUILD)/.deps-build
 $(BUILD)/libsd/$(1)/libsd.a: $(patsubst libsd/src/%.c,$(BUILD)/libsd/$(1)/%.o,$(LIBSD_SRC))
 	@rm -f $$@
 	$$(AR) rcs $$@ $$^
-$(BUILD)/tests/libsd/$(1)/%: tests/libsd/%.c tests/libsd/test_util.h $(BUILD)/libsd/$(1)/libsd.a $(LIBSD_HDR)
+$(BUILD)/tests/libsd/$(1)/%: tests/libsd/%.c $(wildcard tests/libsd/*.h) $(BUILD)/libsd/$(1)/libsd.a $(LIBSD_HDR)
 	@mkdir -p $$(@D)
 	$$(CC) $$(LIBSD_CFLAGS) $$(LIBSD_VFLAGS_$(1)) -Itests/libsd $$< $(BUILD)/libsd/$(1)/libsd.a -lm -lpthread -o $$@
 endef
