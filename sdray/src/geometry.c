@@ -4,6 +4,7 @@
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 
 #define MAX_DEPTH 64
 #define FACE_NONE (-1)           /* span end made by clipping to the query window: no surface */
@@ -213,6 +214,13 @@ static void push(span_list_t *l, double t0, long f0, double t1, long f1)
   l->n++;
 }
 
+/* Copy only the used spans: a whole list is 1 KiB, far more than the few spans a ray meets. */
+static void list_copy(span_list_t *dst, const span_list_t *src)
+{
+  dst->n = src->n;
+  memcpy(dst->s, src->s, (size_t)src->n * sizeof src->s[0]);
+}
+
 static void list_union(span_list_t *acc, const span_list_t *b)
 {
   span_list_t out;
@@ -226,7 +234,7 @@ static void list_union(span_list_t *acc, const span_list_t *b)
       s = &b->s[j++];
     push(&out, s->t0, s->f0, s->t1, s->f1);
   }
-  *acc = out;
+  list_copy(acc, &out);
 }
 
 static void list_intersect(span_list_t *acc, const span_list_t *b)
@@ -236,17 +244,18 @@ static void list_intersect(span_list_t *acc, const span_list_t *b)
   out.n = 0;
   while (i < acc->n && j < b->n) {
     const span_t *x = &acc->s[i], *y = &b->s[j];
-    double t0 = x->t0 > y->t0 ? x->t0 : y->t0;
-    long f0 = x->t0 > y->t0 ? x->f0 : y->f0;
-    double t1 = x->t1 < y->t1 ? x->t1 : y->t1;
-    long f1 = x->t1 < y->t1 ? x->f1 : y->f1;
+    /* on a tie keep the real surface: the other end may only be the clipping window */
+    int xs = x->t0 > y->t0 || (x->t0 == y->t0 && y->f0 == FACE_NONE);
+    int xe = x->t1 < y->t1 || (x->t1 == y->t1 && y->f1 == FACE_NONE);
+    double t0 = xs ? x->t0 : y->t0, t1 = xe ? x->t1 : y->t1;
+    long f0 = xs ? x->f0 : y->f0, f1 = xe ? x->f1 : y->f1;
     push(&out, t0, f0, t1, f1);
     if (x->t1 < y->t1)
       i++;
     else
       j++;
   }
-  *acc = out;
+  list_copy(acc, &out);
 }
 
 static void list_subtract(span_list_t *acc, const span_list_t *b)
@@ -276,7 +285,7 @@ static void list_subtract(span_list_t *acc, const span_list_t *b)
     }
     push(&out, t0, f0, t1, f1);
   }
-  *acc = out;
+  list_copy(acc, &out);
 }
 
 static void eval(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin, double tmax,

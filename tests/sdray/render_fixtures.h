@@ -30,14 +30,14 @@
           (double)(tol));                                                                   \
   } while (0)
 
-static sdr_vec3_t fx_v(double x, double y, double z)
+static inline sdr_vec3_t fx_v(double x, double y, double z)
 {
   sdr_vec3_t v;
   v.x = x, v.y = y, v.z = z;
   return v;
 }
 
-static sdr_rgb_t fx_c(double r, double g, double b)
+static inline sdr_rgb_t fx_c(double r, double g, double b)
 {
   sdr_rgb_t c;
   c.r = r, c.g = g, c.b = b;
@@ -45,7 +45,7 @@ static sdr_rgb_t fx_c(double r, double g, double b)
 }
 
 /* An empty scene with room for FX_CAP objects and lights. */
-static void fx_scene(sdr_scene_t *s)
+static inline void fx_scene(sdr_scene_t *s)
 {
   sdr_scene_init(s);
   s->objects = calloc(FX_CAP, sizeof *s->objects);
@@ -59,7 +59,7 @@ static void fx_scene(sdr_scene_t *s)
 }
 
 /* Add an object (not yet a root); returns its index. Material: grey 0.5, POV defaults. */
-static size_t fx_obj(sdr_scene_t *s, sdr_shape_kind_t kind, sdr_vec3_t a, sdr_vec3_t b, double r)
+static inline size_t fx_obj(sdr_scene_t *s, sdr_shape_kind_t kind, sdr_vec3_t a, sdr_vec3_t b, double r)
 {
   sdr_object_t *o = &s->objects[s->n_objects];
   if (s->n_objects >= FX_CAP) {
@@ -78,13 +78,13 @@ static size_t fx_obj(sdr_scene_t *s, sdr_shape_kind_t kind, sdr_vec3_t a, sdr_ve
   return s->n_objects++;
 }
 
-static size_t fx_box(sdr_scene_t *s, sdr_vec3_t a, sdr_vec3_t b)
+static inline size_t fx_box(sdr_scene_t *s, sdr_vec3_t a, sdr_vec3_t b)
 {
   return fx_obj(s, SDR_SHAPE_BOX, a, b, 0.0);
 }
 
 /* A CSG node over the n objects in kids (all added before). */
-static size_t fx_csg(sdr_scene_t *s, sdr_shape_kind_t kind, const size_t *kids, size_t n)
+static inline size_t fx_csg(sdr_scene_t *s, sdr_shape_kind_t kind, const size_t *kids, size_t n)
 {
   size_t i, o = fx_obj(s, kind, fx_v(0, 0, 0), fx_v(0, 0, 0), 0.0);
   s->objects[o].first_child = s->n_children;
@@ -94,12 +94,12 @@ static size_t fx_csg(sdr_scene_t *s, sdr_shape_kind_t kind, const size_t *kids, 
   return o;
 }
 
-static void fx_root(sdr_scene_t *s, size_t o)
+static inline void fx_root(sdr_scene_t *s, size_t o)
 {
   s->roots[s->n_roots++] = o;
 }
 
-static sdr_light_t *fx_light(sdr_scene_t *s, sdr_vec3_t pos, sdr_rgb_t color)
+static inline sdr_light_t *fx_light(sdr_scene_t *s, sdr_vec3_t pos, sdr_rgb_t color)
 {
   sdr_light_t *l = &s->lights[s->n_lights++];
   memset(l, 0, sizeof *l);
@@ -112,7 +112,7 @@ static sdr_light_t *fx_light(sdr_scene_t *s, sdr_vec3_t pos, sdr_rgb_t color)
 /* The warehouse of the paper's section 4, as shared/peer/warehouse-peer.pov builds it: a closed
  * room with four windows in the left wall, a parallel sun shining in, the smoke box filling the
  * room in front of the eye. Media parameters are the calibrated ones of scenes/warehouse.sds. */
-static void fx_warehouse(sdr_scene_t *s)
+static inline void fx_warehouse(sdr_scene_t *s)
 {
   size_t kids[6], room, i;
   sdr_vec3_t sun_dir;
