@@ -28,7 +28,7 @@ set_err(char *err, size_t errlen, const char *fmt, ...)
 /* ---- modes -------------------------------------------------------------------------------- */
 
 /* ORDER sdr_mode_t */
-static const char *const mode_names[] = {"march", "compatible", "on-demand", "none"};
+static const char *const mode_names[] = {"march", "compatible", "on_demand", "none"};
 #define N_MODES (sizeof mode_names / sizeof mode_names[0])
 
 const char *
@@ -43,8 +43,8 @@ int
 sdr_mode_parse(const char *name, sdr_mode_t *out)
 {
   size_t i;
-  if (strcmp(name, "on_demand") == 0)
-    name = "on-demand";
+  if (strcmp(name, "on-demand") == 0)
+    name = "on_demand";
   for (i = 0; i < N_MODES; i++) {
     if (strcmp(name, mode_names[i]) == 0) {
       *out = (sdr_mode_t)i;
@@ -210,7 +210,8 @@ static int
 opt_mode(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
 {
   if (sdr_mode_parse(val, &c->mode) != 0) {
-    set_err(err, errlen, "%s: unknown mode '%s' (march, compatible, on-demand, none)", opt, val);
+    set_err(err, errlen, "%s: unknown mode '%s' (march, compatible, on_demand, none)", opt,
+            val);
     return -1;
   }
   c->has_mode = 1;
@@ -259,7 +260,8 @@ typedef struct opt_def {
 
 #define CUSTOM(fn) VAL_CUSTOM, fn, 0, 0, 0, 0, 0
 #define FLAG(f) VAL_FLAG, NULL, offsetof(sdr_cli_t, f), 0, 0, 0, 0
-#define INT(f, lo, hi) VAL_INT, NULL, offsetof(sdr_cli_t, f), offsetof(sdr_cli_t, has_##f), lo, hi, 0
+#define INT(f, lo, hi) \
+  VAL_INT, NULL, offsetof(sdr_cli_t, f), offsetof(sdr_cli_t, has_##f), lo, hi, 0
 #define REAL(f, lo, open, hi) \
   VAL_REAL, NULL, offsetof(sdr_cli_t, f), offsetof(sdr_cli_t, has_##f), lo, hi, open
 
@@ -284,11 +286,11 @@ static const opt_def_t options[] = {
    "render threads; 0 = all cores (default). The image does not depend on it"},
   {"mode", 'm', ARG_REQUIRED, "MODE", CUSTOM(opt_mode),
    "march (every ray marched; the only mode available yet), compatible,"
-   " on-demand, none (the sd-tree modes)"},
+   " on_demand, none (the sd-tree modes)"},
   {"threshold", 0, ARG_REQUIRED, "X", REAL(threshold, 0.0, 1, 1e9),
    "sd-tree distance threshold (> 0)"},
   {"depth", 0, ARG_REQUIRED, "N", INT(depth, 1, SDR_CLI_MAX_DEPTH),
-   "sd-tree depth constraint (1-255)"},
+   "sd-tree depth constraint (1-51)"},
   {"cache-mb", 0, ARG_REQUIRED, "X", REAL(cache_mb, 0.0, 0, 1e9),
    "sd-tree cache budget in MiB (0 = unbounded)"},
   {"passes", 0, ARG_REQUIRED, "N", INT(passes, 1, SDR_CLI_MAX_PASSES),

@@ -26,10 +26,10 @@ typedef enum sdr_exit {
 } sdr_exit_t;
 
 /* Ranges the options accept. */
-#define SDR_CLI_MAX_SIDE 65536    /* --width, --height */
+#define SDR_CLI_MAX_SIDE 16384    /* --width, --height (as the scene file) */
 #define SDR_CLI_MAX_RAYS 1024     /* --rays: a perfect square k*k <= this */
 #define SDR_CLI_MAX_THREADS 1024  /* --threads (0 = all cores) */
-#define SDR_CLI_MAX_DEPTH 255     /* --depth */
+#define SDR_CLI_MAX_DEPTH 51      /* --depth (as the scene file) */
 #define SDR_CLI_MAX_PASSES 3      /* --passes */
 
 /* The parsed command line. Strings point into argv (borrowed: argv must outlive it). For every
@@ -79,8 +79,8 @@ int sdr_cli_write_opts(const sdr_cli_t *cli, sdr_write_opts_t *o, char *err, siz
 void sdr_cli_usage(FILE *fp);
 
 /* Names of the render modes, as --mode and the scene file spell them: "march", "compatible",
- * "on-demand", "none". sdr_mode_name returns "?" for an unknown value; sdr_mode_parse returns
- * 0, or -1 for an unknown name ("on_demand" is accepted too). */
+ * "on_demand", "none". sdr_mode_name returns "?" for an unknown value; sdr_mode_parse returns
+ * 0, or -1 for an unknown name ("on-demand" is accepted too). */
 const char *sdr_mode_name(sdr_mode_t mode);
 int sdr_mode_parse(const char *name, sdr_mode_t *out);
 

@@ -1,0 +1,332 @@
+/* main.c: the sdray command line: parse options, load the scene, render, write the image.
+ *
+ * Order matters for the "no partial output" promise and for failing early: everything that
+ * can be checked before the (long) render is checked first: options, the output name and
+ * format, a terminal on stdout, the output directory (a probe file), the scene. The image
+ * is written only after a successful render, atomically (image.h).
+ */
+#include <errno.h>
+#include <math.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "cli.h"
+#include "image.h"
+#include "parser.h"
+#include "render.h"
+#include "scene.h"
+
+#define ERRLEN 1024
+
+/* ---- render modes ------------------------------------------------------------------------- */
+
+typedef int (*render_fn)(const sdr_scene_t *s, const sdr_render_opts_t *o, sdr_image_t *img,
+                         sdr_render_stats_t *st, char *err, size_t errlen);
+
+/* The renderer of each mode, NULL while a mode is not implemented. The sd-tree modes plug in
+ * here (and nowhere else in this file). */
+static render_fn
+mode_renderer(sdr_mode_t mode)
+{
+  switch (mode) {
+  case SDR_MODE_MARCH: return sdr_render;
+  case SDR_MODE_COMPATIBLE:
+  case SDR_MODE_ON_DEMAND:
+  case SDR_MODE_NONE: return NULL;
+  }
+  return NULL;
+}
+
+/* ---- progress bar ------------------------------------------------------------------------- */
+
+typedef struct progress {
+  FILE *fp;
+  double t0;     /* monotonic start time */
+  int shown;     /* last percentage drawn, -1 = none yet */
+} progress_t;
+
+static double
+now_seconds(void)
+{
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return (double)ts.tv_sec + ts.tv_nsec * 1e-9;
+}
+
+/* Called by sdr_render from worker threads, never concurrently (render.h): no lock needed. */
+static void
+progress_update(void *user, double fraction)
+{
+  progress_t *p = user;
+  enum { BAR = 40 };
+  char bar[BAR + 1];
+  int pct, i, fill;
+  double el;
+  if (!(fraction >= 0.0))
+    fraction = 0.0;
+  if (fraction > 1.0)
+    fraction = 1.0;
+  pct = (int)(fraction * 100.0);
+  if (pct == p->shown)
+    return;
+  p->shown = pct;
+  fill = (int)(fraction * BAR);
+  for (i = 0; i < BAR; i++)
+    bar[i] = i < fill ? '#' : '.';
+  bar[BAR] = '\0';
+  el = now_seconds() - p->t0;
+  if (fraction > 0.0 && fraction < 1.0)
+    fprintf(p->fp, "\rsdray: [%s] %3d%%  %.1f s, about %.0f s left ", bar, pct, el,
+            el / fraction * (1.0 - fraction));
+  else
+    fprintf(p->fp, "\rsdray: [%s] %3d%%  %.1f s                ", bar, pct, el);
+  fflush(p->fp);
+}
+
+static void
+progress_end(progress_t *p)
+{
+  if (p->shown >= 0)
+    fputc('\n', p->fp);
+}
+
+/* ---- stats -------------------------------------------------------------------------------- */
+
+static void
+json_string(FILE *f, const char *s)
+{
+  fputc('"', f);
+  for (; *s; s++) {
+    unsigned char ch = (unsigned char)*s;
+    if (ch == '"' || ch == '\\')
+      fprintf(f, "\\%c", ch);
+    else if (ch < 0x20)
+      fprintf(f, "\\u%04x", ch);
+    else
+      fputc(ch, f);
+  }
+  fputc('"', f);
+}
+
+/* JSON has no NaN or infinity. */
+static void
+json_number(FILE *f, double v)
+{
+  if (isfinite(v))
+    fprintf(f, "%.9g", v);
+  else
+    fputs("null", f);
+}
+
+static void
+json_range(FILE *f, const char *name, double lo, double hi, double mean, int last)
+{
+  fprintf(f, "  \"%s\": {\"min\": ", name);
+  json_number(f, lo);
+  fputs(", \"max\": ", f);
+  json_number(f, hi);
+  fputs(", \"mean\": ", f);
+  json_number(f, mean);
+  fputs(last ? "}\n" : "},\n", f);
+}
+
+/* The --stats summary as one JSON object. Returns a malloc'd string, or NULL (out of memory). */
+static char *
+stats_json(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_opts_t *wo,
+           const sdr_render_stats_t *st)
+{
+  char *text = NULL;
+  size_t len = 0;
+  FILE *f = open_memstream(&text, &len);
+  const sdr_settings_t *set = &s->settings;
+  if (f == NULL)
+    return NULL;
+  fputs("{\n  \"sdray\": ", f);
+  json_string(f, SD_VERSION_STRING);
+  fputs(",\n  \"scene\": ", f);
+  json_string(f, cli->scene_path);
+  fputs(",\n  \"output\": ", f);
+  json_string(f, cli->output != NULL ? cli->output : "-");
+  fprintf(f, ",\n  \"format\": \"%s\",\n", sdr_image_format_name(wo->format));
+  if (wo->format == SDR_FORMAT_PNG)
+    fprintf(f, "  \"bit_depth\": %d,\n", wo->png_bit_depth);
+  fprintf(f, "  \"mode\": \"%s\",\n", sdr_mode_name(set->mode));
+  fprintf(f, "  \"width\": %d,\n  \"height\": %d,\n", set->width, set->height);
+  fprintf(f, "  \"samples_per_pixel\": %d,\n", set->rays_per_pixel);
+  fprintf(f, "  \"threads\": %d,\n", st->threads);
+  fputs("  \"seconds\": ", f);
+  json_number(f, st->seconds);
+  fprintf(f, ",\n  \"rays\": %lld,\n  \"steps\": %lld,\n", st->rays, st->steps);
+  fputs("  \"steps_per_ray\": ", f);
+  json_number(f, st->rays > 0 ? (double)st->steps / (double)st->rays : 0.0);
+  fputs(",\n  \"seconds_per_ray\": ", f);
+  json_number(f, st->rays > 0 ? st->seconds / (double)st->rays : 0.0);
+  fputs(",\n", f);
+  json_range(f, "color", st->color_min, st->color_max, st->color_mean, 0);
+  json_range(f, "opacity", st->opacity_min, st->opacity_max, st->opacity_mean, 1);
+  fputs("}\n", f);
+  if (ferror(f)) {
+    fclose(f);
+    free(text);
+    return NULL;
+  }
+  fclose(f);
+  return text;
+}
+
+/* ---- main --------------------------------------------------------------------------------- */
+
+static int
+usage_error(const char *msg)
+{
+  fprintf(stderr, "sdray: error: %s\n", msg);
+  return SDR_EXIT_USAGE;
+}
+
+/* Text on stdout (--help, --version, --dump-scene) must reach its reader too. */
+static int
+finish_stdout(void)
+{
+  if (fflush(stdout) != 0 || ferror(stdout)) {
+    int e = errno;
+    fprintf(stderr, "sdray: error: <stdout>: write failed: %s\n",
+            e == EPIPE ? "broken pipe (the reading end was closed)" : strerror(e ? e : EIO));
+    return SDR_EXIT_FAILURE;
+  }
+  return SDR_EXIT_OK;
+}
+
+static int
+run(const sdr_cli_t *cli)
+{
+  char err[ERRLEN];
+  sdr_write_opts_t wo;
+  sdr_scene_t scene;
+  sdr_render_opts_t ro;
+  sdr_render_stats_t st;
+  sdr_image_t img = {0, 0, NULL};
+  progress_t prog;
+  render_fn render;
+  char comment[512];
+  const char *out = cli->output != NULL ? cli->output : "-";
+  int rc, to_stdout = strcmp(out, "-") == 0;
+
+  if (!cli->dump_scene) {
+    if (sdr_cli_write_opts(cli, &wo, err, sizeof err) != SDR_EXIT_OK)
+      return usage_error(err);
+    if (to_stdout && isatty(STDOUT_FILENO))
+      return usage_error("refusing to write a binary image to a terminal: redirect stdout "
+                         "(sdray scene.sds > out.exr) or use -o FILE");
+    if (to_stdout && cli->stats_path != NULL && strcmp(cli->stats_path, "-") == 0)
+      return usage_error("--stats=- and the image both on stdout: give -o FILE or --stats");
+    if (cli->has_mode && mode_renderer(cli->mode) == NULL) {
+      snprintf(err, sizeof err, "--mode %s is not available yet (only 'march' is)",
+               sdr_mode_name(cli->mode));
+      return usage_error(err);
+    }
+    /* fail before the render, not after it, when the output cannot be created */
+    if (sdr_file_check_writable(out, err, sizeof err) != 0 ||
+        (cli->stats_path != NULL && sdr_file_check_writable(cli->stats_path, err, sizeof err))) {
+      fprintf(stderr, "sdray: error: %s\n", err);
+      return SDR_EXIT_FAILURE;
+    }
+  }
+
+  sdr_scene_init(&scene); /* so that freeing is safe whatever the loader did */
+  if (sdr_scene_load(cli->scene_path, &scene, err, sizeof err) != 0) {
+    fprintf(stderr, "%s\n", err); /* already "file:line:col: error: ..." */
+    sdr_scene_free(&scene);
+    return SDR_EXIT_SCENE;
+  }
+  sdr_cli_apply(cli, &scene.settings);
+  if (cli->dump_scene) {
+    sdr_scene_print(&scene, stdout);
+    sdr_scene_free(&scene);
+    return finish_stdout();
+  }
+  render = mode_renderer(scene.settings.mode);
+  if (render == NULL) {
+    fprintf(stderr, "%s: error: mode %s is not available yet (only 'march' is; use --mode march)\n",
+            cli->scene_path, sdr_mode_name(scene.settings.mode));
+    sdr_scene_free(&scene);
+    return SDR_EXIT_SCENE;
+  }
+
+  sdr_render_opts_init(&ro);
+  ro.threads = scene.settings.threads;
+  if (ro.threads <= 0) {
+    long n = sysconf(_SC_NPROCESSORS_ONLN);
+    ro.threads = n >= 1 && n <= SDR_CLI_MAX_THREADS ? (int)n : 1;
+  }
+  prog.fp = stderr;
+  prog.t0 = now_seconds();
+  prog.shown = -1;
+  if (!cli->quiet && (cli->progress || isatty(STDERR_FILENO))) {
+    ro.progress = progress_update;
+    ro.user = &prog;
+  }
+  memset(&st, 0, sizeof st);
+  rc = render(&scene, &ro, &img, &st, err, sizeof err);
+  if (rc == 0 && ro.progress != NULL)
+    progress_update(&prog, 1.0); /* the bar ends at 100% whatever the renderer reported */
+  progress_end(&prog);
+  if (rc != 0) {
+    fprintf(stderr, "sdray: error: render failed: %s\n", err);
+    sdr_image_free(&img);
+    sdr_scene_free(&scene);
+    return SDR_EXIT_FAILURE;
+  }
+
+  snprintf(comment, sizeof comment, "sdray %s, %s, mode %s, %d rays per pixel",
+           SD_VERSION_STRING, cli->scene_path, sdr_mode_name(scene.settings.mode),
+           scene.settings.rays_per_pixel);
+  wo.comment = comment;
+  rc = SDR_EXIT_OK;
+  if (sdr_image_write(&img, &wo, out, err, sizeof err) != 0) {
+    fprintf(stderr, "sdray: error: %s\n", err);
+    rc = SDR_EXIT_FAILURE;
+  }
+  if (rc == SDR_EXIT_OK && cli->stats) {
+    char *json = stats_json(cli, &scene, &wo, &st);
+    if (json == NULL) {
+      fprintf(stderr, "sdray: error: out of memory for the statistics\n");
+      rc = SDR_EXIT_FAILURE;
+    } else if (cli->stats_path != NULL) {
+      if (sdr_file_write_atomic(cli->stats_path, json, strlen(json), err, sizeof err) != 0) {
+        fprintf(stderr, "sdray: error: %s\n", err);
+        rc = SDR_EXIT_FAILURE;
+      }
+    } else {
+      fputs(json, stderr);
+    }
+    free(json);
+  }
+  sdr_image_free(&img);
+  sdr_scene_free(&scene);
+  return rc;
+}
+
+int
+main(int argc, char **argv)
+{
+  sdr_cli_t cli;
+  char err[ERRLEN];
+
+  /* a closed pipe on stdout must be an error message and exit code 1, not a silent death */
+  signal(SIGPIPE, SIG_IGN);
+  if (sdr_cli_parse(argc, argv, &cli, err, sizeof err) != SDR_EXIT_OK)
+    return usage_error(err);
+  if (cli.help) {
+    sdr_cli_usage(stdout);
+    return finish_stdout();
+  }
+  if (cli.version) {
+    printf("sdray %s\n", SD_VERSION_STRING);
+    return finish_stdout();
+  }
+  return run(&cli);
+}
