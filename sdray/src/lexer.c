@@ -185,7 +185,11 @@ static int lex_number(sdr_lexer_t *lx, sdr_token_t *t)
     return fail(lx, "malformed number");
   }
   n = lx->pos - start;
-  if (n > 64) return fail(lx, "number too long");
+  if (n > 64) {
+    memcpy(t->text, lx->src + start, 40);
+    t->text[40] = '\0';
+    return fail(lx, "number too long");
+  }
   memcpy(t->text, lx->src + start, n);
   t->text[n] = '\0';
   errno = 0;
@@ -204,7 +208,7 @@ static int lex_string(sdr_lexer_t *lx, sdr_token_t *t)
   for (;;) {
     int c = peek_at(lx, 0);
     if (c < 0 || c == '\n') {
-      t->text[0] = '\0';
+      strcpy(t->text, "\"");
       return fail(lx, "missing '\"' to close the string");
     }
     if (c == '"') break;
@@ -213,7 +217,7 @@ static int lex_string(sdr_lexer_t *lx, sdr_token_t *t)
       c = peek_at(lx, 0);
     }
     if (n == SDR_LEX_MAX_STRING) {
-      t->text[0] = '\0';
+      strcpy(t->text, "\"");
       return fail(lx, "string too long (max 1023 characters)");
     }
     t->text[n++] = (char)c;
@@ -261,8 +265,8 @@ int sdr_lexer_next(sdr_lexer_t *lx, sdr_token_t *t)
     while (is_ident_start(peek_at(lx, 0)) || is_digit(peek_at(lx, 0))) advance(lx);
     n = lx->pos - start;
     if (n > SDR_LEX_MAX_IDENT) {
-      memcpy(t->text, lx->src + start, 40);
-      strcpy(t->text + 40, "...");
+      memcpy(t->text, lx->src + start, 36); /* messages show 40 characters at most */
+      strcpy(t->text + 36, "...");
       return t->kind = fail(lx, "identifier too long (max 63 characters)");
     }
     t->text[0] = '#';

@@ -30,7 +30,7 @@
 #define MAX_INCLUDE_DEPTH 16
 #define MAX_NESTING 64           /* blocks, expressions, CSG trees, directives */
 #define MAX_FILE_SIZE (16L << 20)
-#define MAX_OBJECTS 1000000
+#define MAX_OBJECTS 100000       /* in the store, declared objects and copies included */
 #define MAX_WHILE_ITERATIONS 100000L
 #define MAX_ARGS 16
 #define FALSE_EPSILON 1e-10 /* POV-Ray: |v| below this is false, and a = b means |a-b| below it */
@@ -127,6 +127,7 @@ typedef struct sdr_parser {
   int nframes;
   int expr_depth;
   int dir_depth;
+  int drop_semicolon; /* the next token may be an optional ';' after a declared object */
   int rel_ok; /* inside parentheses: comparisons, & | and ?: are allowed (POV's rule) */
   int noeval; /* > 0 in the branch ?: does not take: no arithmetic errors there */
   int camera_line;
@@ -359,6 +360,10 @@ static const sdr_token_t *peek(sdr_parser_t *p)
     }
     k = raw_next(p, &p->tok);
     if (p->failed) continue;
+    if (p->drop_semicolon) {
+      p->drop_semicolon = 0;
+      if (k == ';') continue;
+    }
     if (k == SDR_TOK_EOF) {
       int depth = p->nfiles - 1;
       if (p->nframes > 0 && p->frames[p->nframes - 1].file == depth) {
@@ -447,7 +452,7 @@ static int end_block(sdr_parser_t *p)
     return 1;
   }
   if (peek(p)->kind == SDR_TOK_EOF) {
-    perr_here(p, "unexpected end of file");
+    perr_here(p, "%s", ""); /* at end of file perr_here names the open block */
     return 1;
   }
   return 0;
@@ -482,18 +487,19 @@ static void sym_set(sdr_parser_t *p, const char *name, int depth, const value_t 
 
 /* ---- values ----------------------------------------------------------------------------- */
 
+/* The type of a value with its article, for messages: "a float", "an object". */
 static const char *type_name(const value_t *v, char buf[32])
 {
   switch (v->type) {
-  case VT_FLOAT: return "float";
+  case VT_FLOAT: return "a float";
   case VT_VECTOR:
-    if (v->n == 3) return "vector";
-    snprintf(buf, 32, "%d-component vector", v->n);
+    if (v->n == 3) return "a vector";
+    snprintf(buf, 32, "a %d-component vector", v->n);
     return buf;
-  case VT_COLOR: return "colour";
-  case VT_OBJECT: return "object";
-  case VT_PIGMENT: return "pigment";
-  default: return "finish";
+  case VT_COLOR: return "a colour";
+  case VT_OBJECT: return "an object";
+  case VT_PIGMENT: return "a pigment";
+  default: return "a finish";
   }
 }
 
@@ -524,7 +530,7 @@ static int check_float(sdr_parser_t *p, const value_t *v, const loc_t *at)
 {
   char b[32];
   if (v->type == VT_FLOAT) return 1;
-  perr(p, at, "expected a float, found a %s", type_name(v, b));
+  perr(p, at, "expected a float, found %s", type_name(v, b));
   return 0;
 }
 
@@ -533,7 +539,7 @@ static int check_arith(sdr_parser_t *p, const value_t *v, const loc_t *at)
 {
   char b[32];
   if (v->type == VT_FLOAT || v->type == VT_VECTOR || v->type == VT_COLOR) return 1;
-  perr(p, at, "a %s cannot be used in an expression", type_name(v, b));
+  perr(p, at, "%s cannot be used in an expression", type_name(v, b));
   return 0;
 }
 
@@ -571,7 +577,7 @@ static int unify(sdr_parser_t *p, value_t *a, value_t *b, const loc_t *at)
     for (i = 0; i < b->n; i++) b->v[i] = f;
     return 1;
   }
-  perr(p, at, "cannot combine a %s and a %s", type_name(a, b1), type_name(b, b2));
+  perr(p, at, "cannot combine %s and %s", type_name(a, b1), type_name(b, b2));
   return 0;
 }
 
@@ -681,7 +687,7 @@ static void make_color(sdr_parser_t *p, int kw, value_t *v, const loc_t *at)
   } else if (v->type == VT_VECTOR && v->n == want) {
     for (i = 0; i < want; i++) c[i] = v->v[i];
   } else {
-    perr(p, at, "'%s' needs a float or a %d-component vector, found a %s",
+    perr(p, at, "'%s' needs a float or a %d-component vector, found %s",
          sdr_token_kind_name(kw), want, type_name(v, b));
     return;
   }
@@ -709,7 +715,7 @@ static int to_color(sdr_parser_t *p, value_t *v, const loc_t *at)
     make_color(p, v->n == 3 ? SDR_KW_RGB : v->n == 4 ? SDR_KW_RGBF : SDR_KW_RGBFT, v, at);
     return !p->failed;
   }
-  perr(p, at, "expected a colour, found a %s", type_name(v, b));
+  perr(p, at, "expected a colour, found %s", type_name(v, b));
   return 0;
 }
 
@@ -721,7 +727,7 @@ static int to_vec3(sdr_parser_t *p, value_t *v, const loc_t *at)
     return 1;
   }
   if (v->type == VT_VECTOR && v->n == 3) return 1;
-  perr(p, at, "expected a vector, found a %s", type_name(v, b));
+  perr(p, at, "expected a vector, found %s", type_name(v, b));
   return 0;
 }
 
@@ -964,7 +970,7 @@ static void parse_postfix(sdr_parser_t *p, value_t *out)
       if (peek(p)->kind == SDR_TOK_IDENT && strcmp(name, comp[i]) == 0) idx = i;
   }
   if (idx < 0) {
-    perr(p, &at, "not a component of a %s", type_name(out, b));
+    perr(p, &at, "not a component of %s", type_name(out, b));
     return;
   }
   consume(p);
@@ -1206,7 +1212,7 @@ static void bad_item(sdr_parser_t *p, const char *what)
 {
   int k = peek(p)->kind;
   if (k == SDR_TOK_EOF)
-    perr_here(p, "unexpected end of file");
+    perr_here(p, "%s", ""); /* names the open block */
   else if (k > SDR_KW_FIRST_)
     perr_here(p, "keyword not allowed in '%s'", what);
   else if (k == SDR_TOK_IDENT)
@@ -1415,7 +1421,10 @@ static void directive_declare(sdr_parser_t *p, int local)
   }
   if (p->failed) return;
   sym_set(p, name, depth, &v);
-  accept(p, ';');
+  /* An optional ';' may follow. Looking for it here would run the directive after it inside
+   * this one (and a long run of declarations would nest deeper and deeper), so the token
+   * fetch drops it instead. */
+  p->drop_semicolon = 1;
 }
 
 /* include -> '#include' STRING   (relative to the including file) */
@@ -1565,12 +1574,8 @@ static size_t copy_object(sdr_parser_t *p, size_t src)
 }
 
 /* A colour into a material's pigment. */
-static void set_pigment(sdr_parser_t *p, sdr_material_t *m, const double c[5], const loc_t *at)
+static void set_pigment(sdr_material_t *m, const double c[5])
 {
-  if (c[3] != 0.0) {
-    perr(p, at, "filter (rgbf) is not supported; use transmit (rgbt)");
-    return;
-  }
   m->color.r = c[0];
   m->color.g = c[1];
   m->color.b = c[2];
@@ -1591,7 +1596,10 @@ static void parse_pigment_block(sdr_parser_t *p, double color[5])
     perr_here(p, "expected a colour");
     return;
   } else {
+    loc_t at = here(p);
     parse_color5(p, color);
+    if (!p->failed && color[3] != 0.0)
+      perr(p, &at, "filter (rgbf) is not supported; use transmit (rgbt)");
   }
   if (!p->failed && !end_block(p)) bad_item(p, "pigment");
 }
@@ -1612,7 +1620,7 @@ static void parse_finish_block(sdr_parser_t *p, double fin[2])
       return;
     }
     if (s->val.type != VT_FINISH) {
-      perr_here(p, "expected a finish, found a %s", type_name(&s->val, b));
+      perr_here(p, "expected a finish, found %s", type_name(&s->val, b));
       return;
     }
     fin[0] = s->val.v[0];
@@ -1631,11 +1639,10 @@ static void parse_finish_block(sdr_parser_t *p, double fin[2])
 
 static void parse_pigment_into(sdr_parser_t *p, size_t idx)
 {
-  loc_t at = here(p);
   double c[5];
   parse_pigment_block(p, c);
   if (p->failed) return;
-  set_pigment(p, &p->objs[idx].o.mat, c, &at);
+  set_pigment(&p->objs[idx].o.mat, c);
   p->objs[idx].has_pigment = 1;
 }
 
@@ -1852,8 +1859,7 @@ static size_t parse_shape(sdr_parser_t *p, int top)
       return NO_INDEX;
     }
     if (po->has_pigment && bo->mat.transmit != 1.0) {
-      perr(p, &kw, "the media box must be fully transparent (pigment { rgbt 1 }) or have no "
-                   "pigment");
+      perr(p, &kw, "the media box must be fully transparent (pigment { rgbt 1 } or none)");
       return NO_INDEX;
     }
     m->box_min.x = lo.x < hi.x ? lo.x : hi.x;
@@ -1892,7 +1898,7 @@ static size_t parse_csg(sdr_parser_t *p)
         return NO_INDEX;
       }
       if (s->val.type != VT_OBJECT) {
-        perr_here(p, "expected an object, found a %s", type_name(&s->val, b));
+        perr_here(p, "expected an object, found %s", type_name(&s->val, b));
         return NO_INDEX;
       }
       consume(p);
@@ -1979,9 +1985,25 @@ static int parse_noise_item(sdr_parser_t *p, sdr_media_t *m)
   }
 }
 
-/* density_block -> '{' {noise_item | transform} '}'   (transforms move the noise space) */
+/* The inverse of a transform: swap the two halves. */
+static void xform_invert(sdr_xform_t *t)
+{
+  sdr_xform_t r;
+  memcpy(r.m, t->inv_m, sizeof r.m);
+  memcpy(r.c, t->inv_c, sizeof r.c);
+  memcpy(r.inv_m, t->m, sizeof r.inv_m);
+  memcpy(r.inv_c, t->c, sizeof r.inv_c);
+  *t = r;
+}
+
+/* density_block -> '{' {noise_item | transform} '}'
+ * The transforms move the density pattern as in POV-Ray (`scale 2` makes the noise features
+ * twice as large); the scene stores the world -> noise map, which is their inverse. */
 static void parse_density_block(sdr_parser_t *p, sdr_media_t *m, const loc_t *kw)
 {
+  /* noise_xform holds world -> noise; compose the pattern's own map (noise -> world) in the
+   * order written, continuing an earlier density block, and invert at the end */
+  xform_invert(&m->noise_xform);
   if (!begin_block(p, "density", kw)) return;
   while (!p->failed && !end_block(p)) {
     sdr_xform_t t;
@@ -1994,6 +2016,7 @@ static void parse_density_block(sdr_parser_t *p, sdr_media_t *m, const loc_t *kw
       bad_item(p, "density");
     }
   }
+  xform_invert(&m->noise_xform);
 }
 
 /* scattering -> 'scattering' '{' int [','] colour {'eccentricity' float | 'extinction' float}
@@ -2351,13 +2374,17 @@ static size_t count_tree(const sdr_parser_t *p, size_t idx, size_t *nkids)
 
 /* Copy a tree into the scene in depth-first order, resolving materials: a shape or CSG without
  * its own pigment (finish) takes the enclosing CSG's, as POV-Ray's textures do. */
-static size_t emit(sdr_parser_t *p, size_t idx, const sdr_material_t *inherited)
+static size_t emit(sdr_parser_t *p, size_t idx, const sdr_material_t *inherited, int no_shadow,
+                   int hollow)
 {
   sdr_scene_t *s = p->scene;
   const pobj_t *po = &p->objs[idx];
   size_t me = s->n_objects++, first, i, n = po->o.n_children;
   sdr_object_t *o = &s->objects[me];
   *o = po->o;
+  /* no_shadow and hollow of a CSG hold for all of it, so they are passed down to its parts */
+  o->no_shadow |= no_shadow;
+  o->hollow |= hollow;
   if (!po->has_pigment) {
     o->mat.color = inherited->color;
     o->mat.transmit = inherited->transmit;
@@ -2371,7 +2398,8 @@ static size_t emit(sdr_parser_t *p, size_t idx, const sdr_material_t *inherited)
   o->first_child = first;
   for (i = 0; i < n; i++) {
     sdr_material_t m = s->objects[me].mat;
-    s->children[first + i] = emit(p, p->kids[po->o.first_child + i], &m);
+    s->children[first + i] =
+        emit(p, p->kids[po->o.first_child + i], &m, s->objects[me].no_shadow, s->objects[me].hollow);
     po = &p->objs[idx];
   }
   return me;
@@ -2389,7 +2417,7 @@ static int emit_scene(sdr_parser_t *p)
   s->children = calloc(nkids ? nkids : 1, sizeof *s->children);
   if (s->objects == NULL || s->roots == NULL || s->children == NULL) return -1;
   material_default(&def);
-  for (i = 0; i < p->nroots; i++) s->roots[i] = emit(p, p->roots[i], &def);
+  for (i = 0; i < p->nroots; i++) s->roots[i] = emit(p, p->roots[i], &def, 0, 0);
   s->n_roots = p->nroots;
   return 0;
 }

@@ -1,0 +1,3 @@
+// a wrong type
+#declare V = <1, 2, 3>;
+camera { angle V }

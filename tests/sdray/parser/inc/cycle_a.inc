@@ -1,0 +1,2 @@
+// half of a cycle
+#include "cycle_b.inc"

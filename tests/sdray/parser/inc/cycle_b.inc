@@ -1,0 +1,3 @@
+// the other half
+
+#include "cycle_a.inc"

@@ -1,0 +1,3 @@
+// opens a block
+union {
+  sphere { 0, 1 }

@@ -1,0 +1,3 @@
+// included by ../values.inc, found relative to it
+#declare Height = 2;
+#declare Radius = Width / 2;

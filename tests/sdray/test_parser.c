@@ -1,0 +1,800 @@
+/* test_parser.c: the scene language (lexer.c, parser.c).
+ *
+ *  - golden files: every tests/sdray/parser/NAME.sds is parsed; its dump (sdr_scene_print) must
+ *    equal NAME.out, or its error message NAME.err. SDR_REGEN=1 rewrites those files instead of
+ *    comparing (review the diff before committing them);
+ *  - one test per error message: err_cases below, each with its exact text, and a check that
+ *    every message format in parser.c and lexer.c is provoked by some case or golden .err file;
+ *  - expressions (precedence, functions, types), includes (relative paths, depth limit, cycles),
+ *    and the structure of what the parser builds (CSG child lists, inherited materials,
+ *    transforms folded into CSG children, copies of declared objects).
+ * Run from the repository root.
+ */
+#include "lexer.h"
+#include "parser.h"
+#include "scene.h"
+
+#include <dirent.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#define GOLDEN_DIR "tests/sdray/parser"
+#define SDR_TEST_PI 3.14159265358979323846
+
+static int failures;
+
+#define CHECK(cond, label)                                                        \
+  do {                                                                            \
+    if (!(cond)) {                                                                \
+      fprintf(stderr, "%s:%d: FAIL %s (%s)\n", __FILE__, __LINE__, label, #cond); \
+      failures++;                                                                 \
+    }                                                                             \
+  } while (0)
+
+/* ---- helpers ---------------------------------------------------------------------------- */
+
+static char *read_all(const char *path, size_t *len)
+{
+  FILE *f = fopen(path, "rb");
+  char *buf = NULL;
+  size_t n = 0, cap = 0, got;
+  if (f == NULL) return NULL;
+  do {
+    if (n + 4096 + 1 > cap) {
+      cap = (n + 4096 + 1) * 2;
+      buf = realloc(buf, cap);
+      if (buf == NULL) {
+        fclose(f);
+        return NULL;
+      }
+    }
+    got = fread(buf + n, 1, 4096, f);
+    n += got;
+  } while (got > 0);
+  fclose(f);
+  buf[n] = '\0';
+  if (len) *len = n;
+  return buf;
+}
+
+static int write_all(const char *path, const char *text)
+{
+  FILE *f = fopen(path, "wb");
+  int ok;
+  if (f == NULL) return -1;
+  ok = fputs(text, f) >= 0;
+  ok = (fclose(f) == 0) && ok;
+  return ok ? 0 : -1;
+}
+
+/* The dump of a scene as a malloc'd string. */
+static char *dump(const sdr_scene_t *s)
+{
+  char *buf = NULL;
+  size_t len = 0;
+  FILE *f = open_memstream(&buf, &len);
+  if (f == NULL) return NULL;
+  sdr_scene_print(s, f);
+  fclose(f);
+  return buf;
+}
+
+/* Parse src as "t.sds"; returns 0/-1 and the message. */
+static int parse(const char *src, sdr_scene_t *s, char *err, size_t errlen)
+{
+  return sdr_scene_parse("t.sds", src, strlen(src), s, err, errlen);
+}
+
+/* The message part of "file:line:col: error: MESSAGE". */
+static const char *message_of(const char *err)
+{
+  const char *m = strstr(err, ": error: ");
+  return m ? m + 9 : err;
+}
+
+/* ---- golden files ----------------------------------------------------------------------- */
+
+static char golden_errors[64][1024]; /* the .err texts, for the message coverage check */
+static int n_golden_errors;
+
+static void test_golden(void)
+{
+  DIR *d = opendir(GOLDEN_DIR);
+  struct dirent *e;
+  int regen = getenv("SDR_REGEN") != NULL, count = 0;
+  CHECK(d != NULL, "golden directory exists");
+  if (d == NULL) return;
+  while ((e = readdir(d)) != NULL) {
+    char path[512], out_path[512], err_path[512], err[1024];
+    size_t n = strlen(e->d_name);
+    sdr_scene_t s;
+    int rc;
+    char *want_out, *want_err;
+    if (n < 5 || strcmp(e->d_name + n - 4, ".sds") != 0) continue;
+    snprintf(path, sizeof path, "%s/%s", GOLDEN_DIR, e->d_name);
+    snprintf(out_path, sizeof out_path, "%s/%.*s.out", GOLDEN_DIR, (int)(n - 4), e->d_name);
+    snprintf(err_path, sizeof err_path, "%s/%.*s.err", GOLDEN_DIR, (int)(n - 4), e->d_name);
+    count++;
+    rc = sdr_scene_load(path, &s, err, sizeof err);
+    want_out = read_all(out_path, NULL);
+    want_err = read_all(err_path, NULL);
+    if (regen) {
+      char *got = rc == 0 ? dump(&s) : NULL;
+      if (rc == 0) {
+        write_all(out_path, got);
+        remove(err_path);
+      } else {
+        char line[1100];
+        snprintf(line, sizeof line, "%s\n", err);
+        write_all(err_path, line);
+        remove(out_path);
+      }
+      printf("regenerated %s\n", rc == 0 ? out_path : err_path);
+      free(got);
+    } else if (want_out != NULL) {
+      char *got = rc == 0 ? dump(&s) : NULL;
+      if (rc != 0) fprintf(stderr, "%s: unexpected error: %s\n", path, err);
+      CHECK(rc == 0, path);
+      if (got && strcmp(got, want_out) != 0) {
+        fprintf(stderr, "%s: dump differs from %s; got:\n%s", path, out_path, got);
+        CHECK(0, "golden dump");
+      }
+      free(got);
+    } else if (want_err != NULL) {
+      char line[1100];
+      snprintf(line, sizeof line, "%s\n", err);
+      if (rc == 0) fprintf(stderr, "%s: parsed, but %s expects an error\n", path, err_path);
+      CHECK(rc != 0, path);
+      if (rc != 0 && strcmp(line, want_err) != 0) {
+        fprintf(stderr, "%s: error differs:\n got  %s want %s", path, line, want_err);
+        CHECK(0, "golden error");
+      }
+      if (n_golden_errors < 64) snprintf(golden_errors[n_golden_errors++], 1024, "%s", want_err);
+    } else {
+      fprintf(stderr, "%s: no .out or .err beside it (run with SDR_REGEN=1)\n", path);
+      CHECK(0, "golden file present");
+    }
+    free(want_out);
+    free(want_err);
+    sdr_scene_free(&s);
+  }
+  closedir(d);
+  CHECK(count >= 8, "golden scenes found");
+}
+
+/* ---- one test per error message --------------------------------------------------------- */
+
+typedef struct err_case {
+  const char *src;
+  const char *want; /* the whole message */
+} err_case_t;
+
+static const err_case_t err_cases[] = {
+    /* lexer */
+    {"# 5", "t.sds:1:1: error: '#' must be followed by a directive name near '#'"},
+    {"#declare Abcdefghijabcdefghijabcdefghijabcdefghijabcdefghijabcdefghijabcd = 1;",
+     "t.sds:1:10: error: identifier too long (max 63 characters) near "
+     "'Abcdefghijabcdefghijabcdefghijabcdef...'"},
+    {"box $", "t.sds:1:5: error: invalid character near '$'"},
+    {"box { 0, 1 }\n\x01", "t.sds:2:1: error: invalid character near '\\x01'"},
+    {"#declare A = 1e+;", "t.sds:1:14: error: malformed number near '1e+'"},
+    {"#declare A = 2x;", "t.sds:1:14: error: malformed number near '2x'"},
+    {"box {\n /* a /* b */ c", "t.sds:2:2: error: missing '*/' to close the comment opened at "
+                              "line 2 near '/*'"},
+    {"#include \"abc", "t.sds:1:10: error: missing '\"' to close the string near '\"'"},
+    {"#declare A = 1e999;", "t.sds:1:14: error: number out of range near '1e999'"},
+    {"#declare A = "
+     "1.00000000000000000000000000000000000000000000000000000000000000000000000;",
+     "t.sds:1:14: error: number too long near '1.00000000000000000000000000000000000000'"},
+    {"#foo", "t.sds:1:1: error: unknown directive near '#foo'"},
+    /* structure */
+    {"box { <0,0,0>, <1,1,1> ",
+     "t.sds:1:24: error: missing '}' to close 'box' opened at line 1"},
+    {"camera {\n location <0, 0,\n", "t.sds:3:1: error: missing '>' to close '<' opened at "
+                                    "line 2"},
+    {"union { box { 0, 1 } translate x box { 0, 1 } }",
+     "t.sds:1:34: error: objects must come before the modifiers in 'union' near 'box'"},
+    {"union { }", "t.sds:1:9: error: 'union' needs at least one object near '}'"},
+    {"camera { box }", "t.sds:1:10: error: keyword not allowed in 'camera' near 'box'"},
+    {"box { 0, 1 interior { media { samples 40 } } }",
+     "t.sds:1:31: error: unknown keyword in 'media' near 'samples'"},
+    {"camera { 5 }", "t.sds:1:10: error: unexpected token in 'camera' near '5'"},
+    {"light_source <0, 0, 0>", "t.sds:1:14: error: expected '{' near '<'"},
+    {"render { mode fast }",
+     "t.sds:1:15: error: expected 'march', 'compatible', 'on_demand' or 'none' near 'fast'"},
+    /* directives */
+    {"#end", "t.sds:1:1: error: '#end' without '#if' or '#while' near '#end'"},
+    {"#else", "t.sds:1:1: error: '#else' without '#if' near '#else'"},
+    {"#if (1) box { 0, 1 }", "t.sds:1:21: error: missing '#end' to close '#if' opened at line 1"},
+    {"#if 1 #end", "t.sds:1:5: error: expected '(' after '#if' near '1'"},
+    {"#declare 5 = 1;", "t.sds:1:10: error: expected an identifier near '5'"},
+    {"#declare A = 1 box { 0, 1 }",
+     "t.sds:1:16: error: expected ';' after the value of 'A' near 'box'"},
+    {"#version 3.7 box { 0, 1 }", "t.sds:1:14: error: expected ';' after '#version' near 'box'"},
+    {"#include foo", "t.sds:1:10: error: expected a file name string after '#include' near 'foo'"},
+    {"#include \"no/such/file.inc\"",
+     "t.sds:1:10: error: cannot open 'no/such/file.inc': No such file or directory near "
+     "'\"no/such/file.inc\"'"},
+    {"#declare I = 0; #while (I < 1e6) #declare I = I + 1; #end",
+     "t.sds:1:54: error: '#while' loop ran more than 100000 times near '#end'"},
+    /* expressions and types */
+    {"camera { location Foo }", "t.sds:1:19: error: undeclared identifier near 'Foo'"},
+    {"camera { location }", "t.sds:1:19: error: expected an expression near '}'"},
+    {"camera { angle <1, 2, 3> }", "t.sds:1:16: error: expected a float, found a vector near '<'"},
+    {"box { 0, 1 translate rgb 1 }",
+     "t.sds:1:22: error: expected a vector, found a colour near 'rgb'"},
+    {"#declare B = box { 0, 1 } box { 0, 1 pigment { B } }",
+     "t.sds:1:48: error: expected a colour, found an object near 'B'"},
+    {"#declare B = box { 0, 1 } #declare C = B + 1;",
+     "t.sds:1:42: error: an object cannot be used in an expression near '+'"},
+    {"#declare A = <1, 2, 3> + rgb 1;",
+     "t.sds:1:24: error: cannot combine a vector and a colour near '+'"},
+    {"#declare A = <1, 2, 3> + <1, 2, 3, 4>;",
+     "t.sds:1:24: error: cannot combine a vector and a 4-component vector near '+'"},
+    {"#declare A = <1, 2>;", "t.sds:1:14: error: a vector needs 3 to 5 components near '<'"},
+    {"#declare A = <1, 2, 3, 4, 5, 6>;",
+     "t.sds:1:30: error: a vector has at most 5 components near '6'"},
+    {"#declare A = <1, 2 3>;", "t.sds:1:20: error: expected ',' or '>' near '3'"},
+    {"#declare A = (1 2);", "t.sds:1:17: error: expected ')' near '2'"},
+    {"#declare A = sin(1 2);", "t.sds:1:20: error: expected ',' or ')' near '2'"},
+    {"#declare A = sin(1, 2);",
+     "t.sds:1:14: error: wrong number of arguments to 'sin' (expects 1) near 'sin'"},
+    {"#declare A = max(1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,16,17);",
+     "t.sds:1:57: error: too many arguments to 'max' (max 16) near '17'"},
+    {"#declare A = rgb <1, 2, 3, 4>;",
+     "t.sds:1:18: error: 'rgb' needs a float or a 3-component vector, found a 4-component "
+     "vector near '<'"},
+    {"#declare A = <1, 2, 3>.red;", "t.sds:1:24: error: not a component of a vector near 'red'"},
+    {"#declare A = 1 & 2;",
+     "t.sds:1:16: error: comparisons, '&', '|' and '?:' must be inside parentheses near '&'"},
+    {"#declare A = 1 / (2 - 2);", "t.sds:1:16: error: division by zero near '/'"},
+    {"#declare A = mod(1, 0);", "t.sds:1:14: error: division by zero near 'mod'"},
+    {"#declare A = 1e300 * 1e300;", "t.sds:1:20: error: result is not a finite number near '*'"},
+    {"#declare A = sqrt(-1);",
+     "t.sds:1:14: error: result of 'sqrt' is not a finite number near 'sqrt'"},
+    {"#declare A = vnormalize(0);",
+     "t.sds:1:14: error: cannot normalize a zero vector near 'vnormalize'"},
+    /* objects */
+    {"#declare A = 1; object { A }",
+     "t.sds:1:26: error: expected an object, found a float near 'A'"},
+    {"object { 5 }", "t.sds:1:10: error: expected an object or an object identifier near '5'"},
+    {"sphere { 0, 0 }", "t.sds:1:13: error: the sphere radius must be > 0 near '0'"},
+    {"plane { 0, 1 }", "t.sds:1:1: error: the plane normal must not be zero near 'plane'"},
+    {"box { 0, 1 scale <1, 0, 1> }", "t.sds:1:18: error: scale by zero near '<'"},
+    {"box { 0, 1 matrix <0,0,0, 0,0,0, 0,0,0, 0,0,0> }",
+     "t.sds:1:19: error: singular matrix near '<'"},
+    {"box { 0, 1 matrix <1,0,0, 0,1,0, 0,0,1, 0,0 0> }",
+     "t.sds:1:45: error: expected ',' near '0'"},
+    {"box { 0, 1 matrix <1,0,0, 0,1,0, 0,0,1, 0,0,0 0> }",
+     "t.sds:1:47: error: expected '>' near '0'"},
+    {"box { 0, 1 pigment { } }", "t.sds:1:22: error: expected a colour near '}'"},
+    {"box { 0, 1 pigment { rgbf 0.5 } }",
+     "t.sds:1:22: error: filter (rgbf) is not supported; use transmit (rgbt) near 'rgbf'"},
+    {"#declare F = 1; box { 0, 1 finish { F } }",
+     "t.sds:1:37: error: expected a finish, found a float near 'F'"},
+    {"box { 0, 1 finish { ambient -1 } }", "t.sds:1:29: error: 'ambient' must be >= 0 near '-'"},
+    /* media */
+    {"sphere { 0, 1 interior { media { } } }",
+     "t.sds:1:15: error: media needs a box container near 'interior'"},
+    {"union { box { 0, 1 interior { media { } } } }",
+     "t.sds:1:20: error: the media box must be a top-level object (not in a CSG or #declare) "
+     "near 'interior'"},
+    {"box { 0, 1 interior { media { } } rotate y * 10 }",
+     "t.sds:1:35: error: the media box must stay axis-aligned: no 'rotate' or 'matrix' near "
+     "'rotate'"},
+    {"box { 0, 1 pigment { rgb 1 } interior { media { } } }",
+     "t.sds:1:1: error: the media box must be fully transparent (pigment { rgbt 1 } or none) "
+     "near 'box'"},
+    {"box { 0, 1 interior { media { } } }\nbox { 0, 1 interior { media { } } }",
+     "t.sds:2:23: error: only one media volume is supported (the first is at line 1) near "
+     "'media'"},
+    {"box { 0, 1 interior { media { stepsize 0 } } }",
+     "t.sds:1:40: error: 'stepsize' must be > 0 near '0'"},
+    {"box { 0, 1 interior { media { scatter <1, -1, 1> } } }",
+     "t.sds:1:39: error: 'scatter' components must be >= 0 near '<'"},
+    {"box { 0, 1 interior { media { albedo 2 } } }",
+     "t.sds:1:38: error: 'albedo' components must be in 0..1 near '2'"},
+    {"box { 0, 1 interior { media { phase hg 1 } } }",
+     "t.sds:1:40: error: 'hg' must be between -1 and 1 (exclusive) near '1'"},
+    {"box { 0, 1 interior { media { integstart 5 integend 2 } } }",
+     "t.sds:1:23: error: 'integend' must be greater than 'integstart' near 'media'"},
+    {"box { 0, 1 interior { media { scattering { 2, 1 } } } }",
+     "t.sds:1:44: error: scattering type must be 1 (isotropic) or 5 (Henyey-Greenstein) near "
+     "'2'"},
+    {"box { 0, 1 interior { media { scattering { 1, 1 extinction 0.5 } } } }",
+     "t.sds:1:60: error: only 'extinction 1' is supported (the AppNote extinction is "
+     "'density') near '0.5'"},
+    {"box { 0, 1 interior { media { octaves 2.5 } } }",
+     "t.sds:1:39: error: 'octaves' must be an integer in 1..16 near '2.5'"},
+    /* camera, lights, settings */
+    {"camera { angle 180 }",
+     "t.sds:1:16: error: 'angle' must be between 0 and 180 (exclusive) near '180'"},
+    {"camera { look_at 0 }",
+     "t.sds:1:1: error: the camera 'look_at' equals its 'location' near 'camera'"},
+    {"camera { }\ncamera { }",
+     "t.sds:2:1: error: only one camera is allowed (the first is at line 1) near 'camera'"},
+    {"light_source { 0, rgbt 1 }",
+     "t.sds:1:19: error: expected a colour without filter or transmit near 'rgbt'"},
+    {"light_source { 0, 1 point_at x }",
+     "t.sds:1:21: error: 'point_at' needs 'parallel' (spotlights are not supported) near "
+     "'point_at'"},
+    {"light_source { x, 1 parallel point_at x }",
+     "t.sds:1:1: error: a parallel light's 'point_at' equals its location near 'light_source'"},
+    {"render { width 0 }", "t.sds:1:16: error: 'width' must be an integer in 1..16384 near '0'"},
+    {"render { rays 8 }",
+     "t.sds:1:15: error: 'rays' must be a perfect square in 1..1024 (1, 4, 9, 16, ...) near "
+     "'8'"},
+    {"render { threshold 0 }", "t.sds:1:20: error: 'threshold' must be > 0 near '0'"},
+    {"render { depth 52 }", "t.sds:1:16: error: 'depth' must be an integer in 1..51 near '52'"},
+};
+
+#define N_ERR_CASES (sizeof err_cases / sizeof err_cases[0])
+
+/* Cases whose source is generated: nesting limits and sizes. */
+static void test_limits(char generated[][1024], int *ng)
+{
+  char *src = malloc(70000), err[1024];
+  sdr_scene_t s;
+  int i;
+  size_t n;
+  /* blocks: 65 nested unions */
+  src[0] = '\0';
+  for (i = 0; i < 65; i++) strcat(src, "union {");
+  CHECK(parse(src, &s, err, sizeof err) != 0, "block nesting refused");
+  CHECK(strcmp(err, "t.sds:1:449: error: blocks nested too deeply (max 64) near 'union'") == 0,
+        err);
+  snprintf(generated[(*ng)++], 1024, "%s", err);
+  /* expressions: 65 nested parentheses */
+  strcpy(src, "#declare A = ");
+  for (i = 0; i < 65; i++) strcat(src, "-");
+  strcat(src, "1;");
+  CHECK(parse(src, &s, err, sizeof err) != 0, "expression nesting refused");
+  CHECK(strcmp(err, "t.sds:1:78: error: expression nested too deeply (max 64) near '-'") == 0,
+        err);
+  snprintf(generated[(*ng)++], 1024, "%s", err);
+  /* and 64 still work */
+  strcpy(src, "#declare A = ");
+  for (i = 0; i < 63; i++) strcat(src, "-");
+  strcat(src, "1; camera { location A look_at 0 }");
+  CHECK(parse(src, &s, err, sizeof err) == 0 && s.camera.location.x == -1.0, "63 minus signs");
+  sdr_scene_free(&s);
+  /* #if frames */
+  src[0] = '\0';
+  for (i = 0; i < 65; i++) strcat(src, "#if (1) ");
+  CHECK(parse(src, &s, err, sizeof err) != 0, "#if nesting refused");
+  CHECK(strcmp(err, "t.sds:1:513: error: '#if' and '#while' nested too deeply (max 64) near "
+                    "'#if'") == 0,
+        err);
+  snprintf(generated[(*ng)++], 1024, "%s", err);
+  /* directives inside directives */
+  src[0] = '\0';
+  for (i = 0; i < 65; i++) strcat(src, "#declare A = ");
+  CHECK(parse(src, &s, err, sizeof err) != 0, "directive nesting refused");
+  CHECK(strcmp(err, "t.sds:1:833: error: directives nested too deeply (max 64) near "
+                    "'#declare'") == 0,
+        err);
+  snprintf(generated[(*ng)++], 1024, "%s", err);
+  /* object trees made tall by copies */
+  strcpy(src, "#declare A = box { 0, 1 }\n");
+  for (i = 0; i < 64; i++) strcat(src, "#declare A = union { object { A } }\n");
+  CHECK(parse(src, &s, err, sizeof err) != 0, "object height refused");
+  CHECK(strcmp(err, "t.sds:65:14: error: objects nested too deeply (max 64) near 'union'") == 0,
+        err);
+  snprintf(generated[(*ng)++], 1024, "%s", err);
+  /* object count: doubling a declared union */
+  strcpy(src, "#declare A = box { 0, 1 }\n#declare I = 0;\n"
+              "#while (I < 20) #declare A = union { object { A } object { A } } #declare I = I + 1; "
+              "#end\n");
+  CHECK(parse(src, &s, err, sizeof err) != 0, "object count refused");
+  CHECK(strstr(err, "error: too many objects (max 100000)") != NULL, err);
+  snprintf(generated[(*ng)++], 1024, "%s", err);
+  /* string length */
+  strcpy(src, "#include \"");
+  n = strlen(src);
+  memset(src + n, 'a', 1100);
+  strcpy(src + n + 1100, "\"");
+  CHECK(parse(src, &s, err, sizeof err) != 0, "long string refused");
+  CHECK(strcmp(err, "t.sds:1:10: error: string too long (max 1023 characters) near '\"'") == 0,
+        err);
+  snprintf(generated[(*ng)++], 1024, "%s", err);
+  free(src);
+  /* file size: the limit applies before anything is read */
+  {
+    size_t big = (16u << 20) + 1;
+    char *text = malloc(big);
+    memset(text, ' ', big);
+    CHECK(sdr_scene_parse("big.sds", text, big, &s, err, sizeof err) != 0, "size refused");
+    CHECK(strcmp(err, "big.sds:1:1: error: 'big.sds' is too large (max 16 MiB)") == 0, err);
+    snprintf(generated[(*ng)++], 1024, "%s", err);
+    /* exactly 16 MiB of blanks is fine */
+    CHECK(sdr_scene_parse("big.sds", text, big - 1, &s, err, sizeof err) == 0, "16 MiB accepted");
+    sdr_scene_free(&s);
+    free(text);
+  }
+}
+
+/* #include depth: a chain of 18 files in a fresh temporary directory. */
+static void test_include_depth(char generated[][1024], int *ng)
+{
+  const char *tmp = getenv("TMPDIR");
+  char dir[512], path[600], body[128], err[1024], want[1024];
+  sdr_scene_t s;
+  int i;
+  snprintf(dir, sizeof dir, "%s/sdr_parser_XXXXXX", tmp && *tmp ? tmp : "/tmp");
+  if (mkdtemp(dir) == NULL) {
+    CHECK(0, "mkdtemp");
+    return;
+  }
+  for (i = 0; i <= 17; i++) {
+    snprintf(path, sizeof path, "%s/d%d.inc", dir, i);
+    snprintf(body, sizeof body, "// level %d\n#include \"d%d.inc\"\n", i, i + 1);
+    write_all(path, i == 17 ? "box { 0, 1 }\n" : body);
+  }
+  /* main including d2 nests d2..d17: 16 includes, the limit; from d1 on it is one too many */
+  snprintf(path, sizeof path, "%s/main.sds", dir);
+  write_all(path, "#include \"d2.inc\"\n");
+  CHECK(sdr_scene_load(path, &s, err, sizeof err) == 0, err);
+  CHECK(s.n_objects == 1, "the box at the bottom of the chain");
+  sdr_scene_free(&s);
+  write_all(path, "#include \"d1.inc\"\n");
+  CHECK(sdr_scene_load(path, &s, err, sizeof err) != 0, "include depth refused");
+  snprintf(want, sizeof want, "%s/d16.inc:2:10: error: #include nested too deeply (max 16) near "
+                              "'\"d17.inc\"'", dir);
+  CHECK(strcmp(err, want) == 0, err);
+  snprintf(generated[(*ng)++], 1024, "%s", err);
+  for (i = 0; i <= 17; i++) {
+    snprintf(path, sizeof path, "%s/d%d.inc", dir, i);
+    remove(path);
+  }
+  snprintf(path, sizeof path, "%s/main.sds", dir);
+  remove(path);
+  rmdir(dir);
+}
+
+/* Does text match the printf format fmt, each conversion standing for any run of
+ * characters? (Enough for the formats used in parser.c and lexer.c.) */
+static int format_matches(const char *fmt, const char *text)
+{
+  if (*fmt == '\0') return 1; /* a prefix match: " near '...'" may follow */
+  if (fmt[0] == '%' && fmt[1] != '%') {
+    const char *f = fmt + 1;
+    while (*f && strchr("0123456789.*l", *f)) f++;
+    if (*f) f++;
+    for (;; text++) {
+      if (format_matches(f, text)) return 1;
+      if (*text == '\0') return 0;
+    }
+  }
+  if (fmt[0] == '%') fmt++;
+  return *text == *fmt && format_matches(fmt + 1, text + 1);
+}
+
+/* Every message format in the sources, found as the first string literal of each perr(),
+ * perr_here() and lexer fail()/msg call and of read_file's reasons. */
+static int collect_formats(const char *path, char formats[][256], int max, int n)
+{
+  static const char *const calls[] = {"perr(p, ", "perr_here(p, \"", "fail(lx, \"",
+                                      "snprintf(lx->msg, sizeof lx->msg, \"",
+                                      "snprintf(why, whylen, \""};
+  char *src = read_all(path, NULL), *at;
+  size_t c;
+  CHECK(src != NULL, path);
+  if (src == NULL) return n;
+  for (c = 0; c < sizeof calls / sizeof calls[0]; c++)
+    for (at = strstr(src, calls[c]); at != NULL; at = strstr(at + 1, calls[c])) {
+      char *q = strchr(at, '"'), *e;
+      size_t len;
+      if (strncmp(at, "perr(p, ", 8) == 0 && (strchr(at, ';') < q)) continue;
+      e = q + 1;
+      while (*e && *e != '"') e += *e == '\\' ? 2 : 1;
+      len = (size_t)(e - q - 1);
+      if (n < max && len < 255) {
+        /* unescape \" and \\ */
+        char *o = formats[n];
+        const char *r;
+        for (r = q + 1; r < e; r++) {
+          if (*r == '\\') r++;
+          *o++ = *r;
+        }
+        *o = '\0';
+        n++;
+      }
+    }
+  free(src);
+  return n;
+}
+
+static void test_errors(void)
+{
+  static char formats[256][256];
+  static char generated[32][1024];
+  int ng = 0, nf = 0, i;
+  size_t k;
+  for (k = 0; k < N_ERR_CASES; k++) {
+    sdr_scene_t s;
+    char err[1024];
+    int rc = parse(err_cases[k].src, &s, err, sizeof err);
+    if (rc == 0 || strcmp(err, err_cases[k].want) != 0) {
+      fprintf(stderr, "error case %lu: %s\n  got  %s\n  want %s\n", (unsigned long)k,
+              err_cases[k].src, rc == 0 ? "(parsed)" : err, err_cases[k].want);
+      failures++;
+    }
+    CHECK(s.n_objects == 0 && s.lights == NULL && s.path == NULL, "failed parse leaves it empty");
+    sdr_scene_free(&s);
+  }
+  test_limits(generated, &ng);
+  test_include_depth(generated, &ng);
+  nf = collect_formats("sdray/src/parser.c", formats, 256, nf);
+  nf = collect_formats("sdray/src/lexer.c", formats, 256, nf);
+  CHECK(nf > 80, "message formats found in the sources");
+  for (i = 0; i < nf; i++) {
+    const char *f = formats[i];
+    int hit = 0, j;
+    /* not provoked here: a plain pass-through, and allocation failures */
+    if (strcmp(f, "%s") == 0 || strstr(f, "out of memory") != NULL) continue;
+    for (k = 0; k < N_ERR_CASES && !hit; k++) hit = format_matches(f, message_of(err_cases[k].want));
+    for (j = 0; j < ng && !hit; j++) hit = format_matches(f, message_of(generated[j]));
+    for (j = 0; j < n_golden_errors && !hit; j++) hit = format_matches(f, message_of(golden_errors[j]));
+    if (!hit) {
+      fprintf(stderr, "no test provokes the message \"%s\"\n", f);
+      failures++;
+    }
+  }
+}
+
+/* ---- expressions ------------------------------------------------------------------------ */
+
+/* The value of a float expression, via the camera location (in parentheses, as POV wants for
+ * comparisons). */
+static double eval(const char *expr)
+{
+  char src[1024], err[1024];
+  sdr_scene_t s;
+  double v;
+  snprintf(src, sizeof src, "camera { location <(%s), 0, 0> look_at <0, 0, 1> }", expr);
+  if (parse(src, &s, err, sizeof err) != 0) {
+    fprintf(stderr, "eval(%s): %s\n", expr, err);
+    failures++;
+    return NAN;
+  }
+  v = s.camera.location.x;
+  sdr_scene_free(&s);
+  return v;
+}
+
+static sdr_vec3_t eval_vec(const char *expr)
+{
+  char src[1024], err[1024];
+  sdr_scene_t s;
+  sdr_vec3_t v = {NAN, NAN, NAN};
+  snprintf(src, sizeof src, "camera { location %s look_at <1e9, 0, 0> }", expr);
+  if (parse(src, &s, err, sizeof err) != 0) {
+    fprintf(stderr, "eval_vec(%s): %s\n", expr, err);
+    failures++;
+    return v;
+  }
+  v = s.camera.location;
+  sdr_scene_free(&s);
+  return v;
+}
+
+static int near(double a, double b)
+{
+  return fabs(a - b) <= 1e-12 * (1.0 + fabs(b));
+}
+
+static int vnear(sdr_vec3_t v, double x, double y, double z)
+{
+  return near(v.x, x) && near(v.y, y) && near(v.z, z);
+}
+
+static void test_expressions(void)
+{
+  sdr_vec3_t v;
+  /* precedence and associativity; the values marked POV were printed by povray 3.7.0.10 */
+  CHECK(near(eval("1 + 2 * 3 - 4 / 2"), 5), "* / before + - (POV: 5)");
+  CHECK(near(eval("10 - 4 - 3"), 3), "- is left-associative");
+  CHECK(near(eval("8 / 4 / 2"), 1), "/ is left-associative");
+  CHECK(near(eval("-2 * -3"), 6), "unary minus");
+  CHECK(near(eval("-(2) * 3"), -6), "unary minus binds tighter than * (POV: -6)");
+  CHECK(near(eval("!0 + 1"), 2), "! binds tighter than + (POV: 2)");
+  CHECK(near(eval("(1 < 2) + (2 < 1)"), 1), "comparisons give 1 and 0 (POV: 1)");
+  CHECK(near(eval("1 | 0 & 0"), 0), "& and | share one level, left to right (POV: 0)");
+  CHECK(near(eval("0 & 0 | 1"), 1), "& and | left to right (POV: 1)");
+  CHECK(near(eval("1 < 2 & 0"), 0), "comparison before & (POV: 0)");
+  CHECK(near(eval("0 ? 1 : 2 + 3"), 5), "?: lowest (POV: 5)");
+  CHECK(near(eval("1 ? 0 : 1 ? 5 : 6"), 0), "?: nests to the right (POV: 0)");
+  CHECK(near(eval("!1 = 0"), 1), "! before = (POV: 1)");
+  CHECK(near(eval("2 = 2.00000000001"), 1), "= within 1e-10 as POV");
+  CHECK(near(eval("1 != 1"), 0) && near(eval("1 <= 1"), 1) && near(eval("2 >= 3"), 0),
+        "!= <= >=");
+  CHECK(near(eval("0 ? 1/0 : 7"), 7), "the branch not taken raises no division by zero");
+  /* functions */
+  CHECK(near(eval("log(100)"), 2), "log is base 10 (POV: 2)");
+  CHECK(near(eval("ln(100)"), log(100.0)), "ln is natural (POV: 4.605170)");
+  CHECK(near(eval("int(-2.5)"), -2) && near(eval("floor(-2.5)"), -3), "int truncates (POV)");
+  CHECK(near(eval("mod(-7, 3)"), -1), "mod keeps the sign of the dividend (POV: -1)");
+  CHECK(near(eval("ceil(1.2)"), 2) && near(eval("abs(-3)"), 3), "ceil abs");
+  CHECK(near(eval("sin(pi / 2)"), 1) && near(eval("cos(0)"), 1) && near(eval("tan(0)"), 0),
+        "sin cos tan");
+  CHECK(near(eval("asin(1)"), SDR_TEST_PI / 2) && near(eval("acos(1)"), 0) &&
+            near(eval("atan(1)"), SDR_TEST_PI / 4) && near(eval("atan2(1, -1)"), 3 * SDR_TEST_PI / 4),
+        "inverse trigonometry");
+  CHECK(near(eval("sqrt(16) + pow(2, 10) + exp(0)"), 1029), "sqrt pow exp");
+  CHECK(near(eval("min(3, 1, 2) + max(3, 7, 2)"), 8), "variadic min max");
+  CHECK(near(eval("degrees(pi) + radians(180)"), 180 + SDR_TEST_PI), "degrees radians");
+  CHECK(near(eval("vlength(<3, 4, 0>) + vdot(x, <5, 6, 7>)"), 10), "vlength vdot");
+  CHECK(near(eval("true + yes + on + false + no + off"), 3), "boolean constants");
+  v = eval_vec("vcross(x, y)");
+  CHECK(vnear(v, 0, 0, 1), "vcross(x, y) = z");
+  v = eval_vec("vnormalize(<0, 3, 4>)");
+  CHECK(vnear(v, 0, 0.6, 0.8), "vnormalize");
+  v = eval_vec("vrotate(y, x * 90)");
+  CHECK(vnear(v, 0, 0, 1), "vrotate (POV: <0,0,1>)");
+  /* vectors: promotion, component-wise arithmetic, unit vectors, components */
+  v = eval_vec("2");
+  CHECK(vnear(v, 2, 2, 2), "float promoted to a vector");
+  v = eval_vec("x * 4 / 3 + 2 * y - z");
+  CHECK(vnear(v, 4.0 / 3.0, 2, -1), "unit vectors");
+  v = eval_vec("<1, 2, 3> * <2, 2, 2> + 1");
+  CHECK(vnear(v, 3, 5, 7), "component-wise and promotion");
+  v = eval_vec("<(1 < 2), -<1, 2, 3>.y, <4, 5, 6>.z>");
+  CHECK(vnear(v, 1, -2, 6), "comparisons inside a vector need parentheses; .y .z");
+  CHECK(near(eval("(rgbt <0.1, 0.2, 0.3, 0.4>).transmit"), 0.4), ".transmit of rgbt");
+  CHECK(near(eval("(rgbft <0.1, 0.2, 0.3, 0.4, 0.5>).filter"), 0.4), ".filter of rgbft");
+  CHECK(near(eval("(color <0.1, 0.2, 0.3> * 2).green"), 0.4), "colour arithmetic");
+  CHECK(near(eval("(rgbt 1).red + (rgbt 1).transmit"), 2), "rgbt float fills all four");
+  /* declarations: #declare, #local inside an include, #undef */
+  {
+    sdr_scene_t s;
+    char err[1024];
+    const char *src = "#declare A = 2; #declare B = A * <1, 2, 3>; #declare A = A + 1;\n"
+                      "#undef B #ifdef (B) #declare A = 100; #end\n"
+                      "#ifndef (B) #declare B = <A, A, A>; #end\n"
+                      "camera { location B look_at 0 }";
+    CHECK(parse(src, &s, err, sizeof err) == 0, err);
+    CHECK(vnear(s.camera.location, 3, 3, 3), "declare, redeclare, undef, ifdef, ifndef");
+    sdr_scene_free(&s);
+  }
+}
+
+/* #if / #elseif / #else and #while. */
+static void test_directives(void)
+{
+  sdr_scene_t s;
+  char err[1024];
+  const char *src =
+      "#declare N = 0; #declare I = 0;\n"
+      "#while (I < 5) #declare J = 0; #while (J < I) #declare N = N + 1; #declare J = J + 1; "
+      "#end #declare I = I + 1; #end\n"                                   /* N = 0+1+2+3+4 = 10 */
+      "#if (N = 10) #declare A = 1; #elseif (1/0) #declare A = 2; #else #declare A = 3; #end\n"
+      "#if (0) #declare B = 1; #elseif (N > 5) #declare B = 2; #else #declare B = 3; #end\n"
+      "#if (0) #if (1) #declare C = 9; #end #else #declare C = 4; #end\n"
+      "#while (0) this is never lexed into tokens of the scene #end\n"
+      "camera { location <N, A * 10 + B, C> look_at 0 }";
+  CHECK(parse(src, &s, err, sizeof err) == 0, err);
+  CHECK(vnear(s.camera.location, 10, 12, 4), "#while nested, #if/#elseif/#else, skipped #if");
+  sdr_scene_free(&s);
+  /* directives between any two tokens, #while building objects */
+  src = "union { #declare K = 0; #while (K < 3) sphere { <K, 0, 0>, 0.5 } #declare K = K + 1; "
+        "#end translate <0, #declare Q = 7; Q, 0> }";
+  CHECK(parse(src, &s, err, sizeof err) == 0, err);
+  CHECK(s.n_objects == 4 && s.objects[0].n_children == 3, "#while makes three spheres");
+  CHECK(s.n_objects == 4 && near(s.objects[3].a.x, 2) && near(s.objects[3].xform.c[1], 7),
+        "loop variable and a #declare in the middle of a vector");
+  sdr_scene_free(&s);
+  /* comments nest; // comments end at the newline */
+  src = "/* a /* b */ still a comment */ // camera { }\n camera { location 1 look_at 0 }";
+  CHECK(parse(src, &s, err, sizeof err) == 0, err);
+  CHECK(s.has_camera && near(s.camera.location.x, 1), "nested comments");
+  sdr_scene_free(&s);
+}
+
+/* What the parser builds: CSG lists, inheritance, transforms, copies. */
+static void test_structure(void)
+{
+  sdr_scene_t s;
+  char err[1024];
+  size_t i;
+  const char *src =
+      "#declare Pane = box { <0, 0, 0>, <1, 1, 1> pigment { rgb <0, 1, 0> } }\n"
+      "difference {\n"
+      "  box { -1, 1 }\n"
+      "  union { object { Pane translate x } sphere { 0, 0.5 } scale 2 }\n"
+      "  pigment { rgb <1, 0, 0> } finish { ambient 0 diffuse 0.9 }\n"
+      "  translate <0, 10, 0>\n"
+      "}\n"
+      "object { Pane rotate y * 90 no_shadow }\n";
+  CHECK(parse(src, &s, err, sizeof err) == 0, err);
+  if (failures) return;
+  CHECK(s.n_roots == 2 && s.n_objects == 6, "two roots, six objects (declared one not kept)");
+  /* children lists: contiguous, in parse order, indices valid */
+  for (i = 0; i < s.n_objects; i++)
+    CHECK(s.objects[i].first_child + s.objects[i].n_children <= s.n_children, "child range");
+  {
+    const sdr_object_t *d = &s.objects[s.roots[0]];
+    const sdr_object_t *b = &s.objects[s.children[d->first_child]];
+    const sdr_object_t *u = &s.objects[s.children[d->first_child + 1]];
+    const sdr_object_t *pane = &s.objects[s.children[u->first_child]];
+    const sdr_object_t *sph = &s.objects[s.children[u->first_child + 1]];
+    sdr_vec3_t p = {0, 0, 0}, q;
+    CHECK(d->kind == SDR_SHAPE_DIFFERENCE && d->n_children == 2, "difference of two");
+    CHECK(b->kind == SDR_SHAPE_BOX && u->kind == SDR_SHAPE_UNION, "box then union");
+    /* materials: the pane keeps its own pigment, takes the finish of the difference; the
+     * sphere and box inherit both */
+    CHECK(pane->mat.color.g == 1 && pane->mat.color.r == 0, "own pigment kept");
+    CHECK(pane->mat.diffuse == 0.9 && pane->mat.ambient == 0, "finish inherited");
+    CHECK(sph->mat.color.r == 1 && b->mat.color.r == 1 && sph->mat.diffuse == 0.9,
+          "pigment inherited");
+    /* transforms fold down: pane = translate x, scale 2, translate 10y */
+    q = sdr_xform_point(&pane->xform, p);
+    CHECK(vnear(q, 2, 10, 0), "pane origin -> (2, 10, 0)");
+    q = sdr_xform_point(&sph->xform, p);
+    CHECK(vnear(q, 0, 10, 0) && near(sph->xform.m[0][0], 2), "sphere scaled 2, lifted 10");
+    CHECK(b->has_xform && near(b->xform.c[1], 10), "box lifted by the difference's translate");
+  }
+  {
+    const sdr_object_t *o = &s.objects[s.roots[1]];
+    sdr_vec3_t p = {1, 0, 0}, q = sdr_xform_point(&o->xform, p);
+    CHECK(o->kind == SDR_SHAPE_BOX && o->no_shadow && o->mat.color.g == 1, "instance copy");
+    CHECK(vnear(q, 0, 0, -1), "instance rotated, the declared object untouched");
+  }
+  sdr_scene_free(&s);
+  /* box corners are sorted per axis; plane normals normalised with the offset */
+  src = "box { <1, 0, 5>, <0, 1, 2> } plane { <0, 2, 0>, 3 }";
+  CHECK(parse(src, &s, err, sizeof err) == 0, err);
+  CHECK(vnear(s.objects[0].a, 0, 0, 2) && vnear(s.objects[0].b, 1, 1, 5), "box corners");
+  CHECK(vnear(s.objects[1].a, 0, 1, 0) && near(s.objects[1].r, 1.5), "plane normalised");
+  sdr_scene_free(&s);
+  /* the media box: transforms move it, and it is not a scene object */
+  src = "box { 0, 1 hollow interior { media { density 2 } } scale <2, 3, -4> translate 1 }";
+  CHECK(parse(src, &s, err, sizeof err) == 0, err);
+  CHECK(s.media.present && s.n_objects == 0, "media box is not an object");
+  CHECK(vnear(s.media.box_min, 1, 1, -3) && vnear(s.media.box_max, 3, 4, 1), "media box moved");
+  sdr_scene_free(&s);
+  /* noise space: `scale 2 translate x` in density{} makes features twice as large and moves
+   * them by x, so the world -> noise map takes (2+1, 2, 2) to (1, 1, 1) */
+  src = "box { 0, 1 interior { media { density { scale 2 translate x } } } }";
+  CHECK(parse(src, &s, err, sizeof err) == 0, err);
+  {
+    sdr_vec3_t w = {3, 2, 2};
+    CHECK(s.media.has_noise_xform && vnear(sdr_xform_point(&s.media.noise_xform, w), 1, 1, 1),
+          "density transforms are POV pattern transforms");
+  }
+  sdr_scene_free(&s);
+}
+
+static void test_keywords(void)
+{
+  int k;
+  for (k = SDR_KW_FIRST_ + 1; k < SDR_TOK_LIMIT_; k++) {
+    const char *name = sdr_token_kind_name(k);
+    CHECK(sdr_keyword_lookup(name, strlen(name)) == k, name);
+  }
+  for (k = SDR_DIR_FIRST_ + 1; k < SDR_KW_FIRST_; k++) {
+    const char *name = sdr_token_kind_name(k) + 1; /* after the '#' */
+    CHECK(sdr_directive_lookup(name, strlen(name)) == k, name);
+  }
+  CHECK(sdr_keyword_lookup("boxes", 5) == SDR_TOK_IDENT, "not a keyword");
+  CHECK(sdr_keyword_lookup("box", 2) == SDR_TOK_IDENT, "counted spelling");
+}
+
+int main(void)
+{
+  test_keywords();
+  test_expressions();
+  test_directives();
+  test_structure();
+  test_golden();
+  test_errors();
+  if (failures) {
+    fprintf(stderr, "test_parser: %d failure(s)\n", failures);
+    return 1;
+  }
+  printf("test_parser: all checks passed (%lu error cases)\n", (unsigned long)N_ERR_CASES);
+  return 0;
+}
