@@ -64,12 +64,13 @@ int sdr_shader_new(const sdr_scene_t *s, const sdr_geom_t *g, sdr_shader_t **out
   for (i = 0; i < s->n_lights; i++)
     if (s->lights[i].media_interaction)
       sh->lights[sh->n_lights++] = i;
-  /* POV-Ray pattern semantics: the noise transform maps noise space to world, so a lookup
-   * uses its inverse; freq then scales the lookup point (the AppNote's p * freq). */
+  /* noise_xform maps world to noise space (the parser stores the inverse of the density
+   * block's transforms, POV-Ray pattern semantics); freq then scales the lookup point (the
+   * AppNote's p * freq). One affine map, applied once per ray (see march_appnote). */
   for (j = 0; j < 3; j++) {
     for (k = 0; k < 3; k++)
-      sh->nm[j][k] = m->freq * (m->has_noise_xform ? m->noise_xform.inv_m[j][k] : (j == k));
-    sh->nc[j] = m->freq * (m->has_noise_xform ? m->noise_xform.inv_c[j] : 0.0);
+      sh->nm[j][k] = m->freq * (m->has_noise_xform ? m->noise_xform.m[j][k] : (j == k));
+    sh->nc[j] = m->freq * (m->has_noise_xform ? m->noise_xform.c[j] : 0.0);
   }
   sh->sc[0] = m->scatter.r;
   sh->sc[1] = m->scatter.g;
@@ -232,8 +233,8 @@ static long march_appnote(const sdr_shader_t *sh, sdr_vec3_t a, const double D[3
   return steps;
 }
 
-/* Transmittance of the smoke from p toward light l (self-shadowing), midpoint rule with the
- * media step, up to the media box boundary or the light. */
+/* Transmittance of the smoke from p toward light l (self-shadowing), midpoint rule with twice
+ * the media step, up to the media box boundary or the light. */
 static void light_transmittance(const sdr_shader_t *sh, sdr_vec3_t p, sdr_vec3_t w, double dist,
                                 double Tl[3])
 {
@@ -254,9 +255,12 @@ static void light_transmittance(const sdr_shader_t *sh, sdr_vec3_t p, sdr_vec3_t
       tmax = t;
   }
   if (tmax > 0.0) {
-    n = (long)ceil(tmax / m->stepsize);
+    /* twice the view step: the light's transmittance varies slowly along the shadow ray, and
+     * this march runs at every view sample (cost O(steps^2) per ray) */
+    double h = 2.0 * m->stepsize;
+    n = (long)ceil(tmax / h);
     for (i = 0; i < n; i++) {
-      double t0 = i * m->stepsize, hh = (i + 1 == n) ? tmax - t0 : m->stepsize;
+      double t0 = i * h, hh = (i + 1 == n) ? tmax - t0 : h;
       double q[3], x[3] = {pp[0] + (t0 + 0.5 * hh) * ww[0], pp[1] + (t0 + 0.5 * hh) * ww[1],
                            pp[2] + (t0 + 0.5 * hh) * ww[2]};
       double f = 1.0;

@@ -12,8 +12,9 @@
  * field * scatter (per channel), scattering sigma_s = albedo * sigma_t; per step (midpoint
  * sample) the exact integral of a homogeneous slab: transmittance exp(-sigma_t h) and
  * in-scattered light albedo * (1 - exp(-sigma_t h)) * sum over lights of phase * light *
- * self-shadow transmittance. Exact for homogeneous smoke at any step size; heterogeneous smoke
- * converges as the step shrinks. Phase: isotropic 1/(4 pi) or Henyey-Greenstein.
+ * self-shadow transmittance (marched toward the light with twice the step). Exact for
+ * homogeneous smoke at any step size; heterogeneous smoke converges as the step shrinks.
+ * Phase: isotropic 1/(4 pi) or Henyey-Greenstein.
  */
 #ifndef SDR_SHADE_H
 #define SDR_SHADE_H
