@@ -98,7 +98,7 @@ static const char *message_of(const char *err)
 
 /* ---- golden files ----------------------------------------------------------------------- */
 
-static char golden_errors[64][1024]; /* the .err texts, for the message coverage check */
+static char golden_errors[64][1100]; /* the .err texts, for the message coverage check */
 static int n_golden_errors;
 
 static void test_golden(void)
@@ -132,7 +132,7 @@ static void test_golden(void)
         snprintf(line, sizeof line, "%s\n", err);
         write_all(err_path, line);
         remove(out_path);
-        if (n_golden_errors < 64) snprintf(golden_errors[n_golden_errors++], 1024, "%s", line);
+        if (n_golden_errors < 64) snprintf(golden_errors[n_golden_errors++], 1100, "%s", line);
       }
       printf("regenerated %s\n", rc == 0 ? out_path : err_path);
       free(got);
@@ -154,7 +154,7 @@ static void test_golden(void)
         fprintf(stderr, "%s: error differs:\n got  %s want %s", path, line, want_err);
         CHECK(0, "golden error");
       }
-      if (n_golden_errors < 64) snprintf(golden_errors[n_golden_errors++], 1024, "%s", want_err);
+      if (n_golden_errors < 64) snprintf(golden_errors[n_golden_errors++], 1100, "%s", want_err);
     } else {
       fprintf(stderr, "%s: no .out or .err beside it (run with SDR_REGEN=1)\n", path);
       CHECK(0, "golden file present");
