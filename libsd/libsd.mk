@@ -64,7 +64,7 @@ ORACLE_SRC   := $(wildcard tests/oracle/*.cpp)
 ORACLE_BINS  := $(patsubst tests/oracle/%.cpp,$(BUILD)/tests/oracle/%,$(ORACLE_SRC))
 ORACLE_FLAGS := $(CXXSTD) -O1 -frounding-math -DCGAL_EIGEN3_ENABLED -isystem /usr/include/eigen3 \
                 -DSD_DIM=4 -Ilibsd/include -Wno-unused-parameter
-$(BUILD)/tests/oracle/%: tests/oracle/%.cpp $(BUILD)/libsd/t4/libsd.a $(LIBSD_HDR) | $(BUILD)/.deps-oracle
+$(BUILD)/tests/oracle/%: tests/oracle/%.cpp $(wildcard tests/libsd/*.h) $(BUILD)/libsd/t4/libsd.a $(LIBSD_HDR) | $(BUILD)/.deps-oracle
 	@mkdir -p $(@D)
 	$(CXX) $(ORACLE_FLAGS) $< $(BUILD)/libsd/t4/libsd.a -lmpfr -lgmp -lpthread -o $@
 check-oracle: $(ORACLE_BINS)
