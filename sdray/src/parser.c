@@ -1985,12 +1985,24 @@ static int parse_noise_item(sdr_parser_t *p, sdr_media_t *m)
   }
 }
 
+/* The inverse of a transform: swap the two halves. O(1). */
+static void xform_invert(sdr_xform_t *t)
+{
+  sdr_xform_t r;
+  memcpy(r.m, t->inv_m, sizeof r.m);
+  memcpy(r.c, t->inv_c, sizeof r.c);
+  memcpy(r.inv_m, t->m, sizeof r.inv_m);
+  memcpy(r.inv_c, t->c, sizeof r.inv_c);
+  *t = r;
+}
+
 /* density_block -> '{' {noise_item | transform} '}'
  * The transforms move the density pattern as in POV-Ray (`scale 2` makes the noise features
- * twice as large): noise_xform is the noise space -> world map, composed in the order written
- * (a second density block continues the first); the renderer looks up with its inverse. */
+ * twice as large), i.e. they compose a noise -> world map in the order written; the scene
+ * keeps its inverse, world -> noise (scene.h). A second density block continues the first. */
 static void parse_density_block(sdr_parser_t *p, sdr_media_t *m, const loc_t *kw)
 {
+  xform_invert(&m->noise_xform); /* back to noise -> world while composing */
   if (!begin_block(p, "density", kw)) return;
   while (!p->failed && !end_block(p)) {
     sdr_xform_t t;
@@ -2003,6 +2015,7 @@ static void parse_density_block(sdr_parser_t *p, sdr_media_t *m, const loc_t *kw
       bad_item(p, "density");
     }
   }
+  xform_invert(&m->noise_xform);
 }
 
 /* scattering -> 'scattering' '{' int [','] colour {'eccentricity' float | 'extinction' float}

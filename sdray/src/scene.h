@@ -106,11 +106,10 @@ typedef struct sdr_media {
   double lacunarity;  /* default 2 */
   double gain;        /* default 0.5 */
   double smokevary;   /* default 1 */
-  int has_noise_xform; /* extra transform of the noise (the `density { }` block's translate,
-                       * scale, rotate, in the order written): like a POV-Ray pattern transform
-                       * it maps noise space -> world, so the lookup at world point p is
-                       * freq * sdr_xform_inv_point(&noise_xform, p) and `scale 2` makes the
-                       * features twice as large */
+  int has_noise_xform; /* world -> noise space extra transform (scale/translate of noise): the
+                       * noise is looked up at freq * sdr_xform_point(&noise_xform, p); the
+                       * parser stores the inverse of the `density { }` block's transforms, so
+                       * `scale 2` there makes the features twice as large, as in POV-Ray */
   sdr_xform_t noise_xform;
   int lit_octaves;    /* 1 (faithful): extra octaves only where lit; 0: everywhere */
   int step_invariant; /* 0 (faithful): dC = lighttau*dO; 1: book rule dC = lighttau */

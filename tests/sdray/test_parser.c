@@ -758,13 +758,12 @@ static void test_structure(void)
   CHECK(vnear(s.media.box_min, 1, 1, -3) && vnear(s.media.box_max, 3, 4, 1), "media box moved");
   sdr_scene_free(&s);
   /* noise space: `scale 2 translate x` in density{} makes features twice as large and moves
-   * them by x: noise point (1, 1, 1) sits at world (3, 2, 2) */
+   * them by x, so the world -> noise map takes (2+1, 2, 2) to (1, 1, 1) */
   src = "box { 0, 1 interior { media { density { scale 2 translate x } } } }";
   CHECK(parse(src, &s, err, sizeof err) == 0, err);
   {
     sdr_vec3_t w = {3, 2, 2};
-    CHECK(s.media.has_noise_xform &&
-              vnear(sdr_xform_inv_point(&s.media.noise_xform, w), 1, 1, 1),
+    CHECK(s.media.has_noise_xform && vnear(sdr_xform_point(&s.media.noise_xform, w), 1, 1, 1),
           "density transforms are POV pattern transforms");
   }
   sdr_scene_free(&s);
