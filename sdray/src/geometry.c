@@ -304,11 +304,12 @@ static void eval(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin, do
     return;
   for (c = 0; c < ob->n_children; c++) {
     size_t ci = s->children[ob->first_child + c];
+    /* no bounding-box test per child: a primitive's own test costs the same, and a CSG child
+     * tests its box first thing in eval */
     if (ob->kind == SDR_SHAPE_UNION) {
-      if (!bbox_hit(&g->box[ci], r, tmin, tmax))
-        continue;
       eval(g, ci, r, tmin, tmax, &tmp, depth + 1);
-      list_union(out, &tmp);
+      if (tmp.n > 0)
+        list_union(out, &tmp);
     } else if (c == 0) {
       eval(g, ci, r, tmin, tmax, out, depth + 1);
     } else {
@@ -318,13 +319,16 @@ static void eval(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin, do
       /* later children only matter where the first ones left something */
       lo = out->s[0].t0;
       hi = out->s[out->n - 1].t1;
-      if (ob->kind == SDR_SHAPE_DIFFERENCE && !bbox_hit(&g->box[ci], r, lo, hi))
-        continue;
       eval(g, ci, r, lo, hi, &tmp, depth + 1);
-      if (ob->kind == SDR_SHAPE_DIFFERENCE)
-        list_subtract(out, &tmp);
-      else
+      if (ob->kind == SDR_SHAPE_DIFFERENCE) {
+        if (tmp.n > 0) /* most cutters (windows) miss most rays: nothing to do then */
+          list_subtract(out, &tmp);
+      } else if (tmp.n == 0) {
+        out->n = 0;
+        return;
+      } else {
         list_intersect(out, &tmp);
+      }
     }
   }
 }
@@ -580,11 +584,8 @@ int sdr_geom_intersect(const sdr_geom_t *g, sdr_vec3_t o, sdr_vec3_t d, double t
   long best_f = FACE_NONE;
   ray_init(&r, o, d);
   for (i = 0; i < g->n_vis; i++) {
-    size_t oi = g->vis[i];
     int k;
-    if (!bbox_hit(&g->box[oi], &r, tmin, best))
-      continue;
-    eval(g, oi, &r, tmin, best, &l, 0);
+    eval(g, g->vis[i], &r, tmin, best, &l, 0);
     /* the first real surface: a span start, or the far end of a span we start inside */
     for (k = 0; k < l.n; k++) {
       if (l.s[k].f0 != FACE_NONE && l.s[k].t0 > tmin && l.s[k].t0 < best) {
@@ -612,10 +613,7 @@ static int occluded_ray(const sdr_geom_t *g, const ray_t *r, double tmin, double
   span_list_t l;
   size_t i;
   for (i = 0; i < g->n_cast; i++) {
-    size_t oi = g->cast[i];
-    if (!bbox_hit(&g->box[oi], r, tmin, tmax))
-      continue;
-    eval(g, oi, r, tmin, tmax, &l, 0);
+    eval(g, g->cast[i], r, tmin, tmax, &l, 0);
     if (l.n > 0)
       return 1;
   }

@@ -104,7 +104,13 @@ static double field_q(const sdr_shader_t *sh, const double q[3], int all)
   double s = sdr_noise3(q[0], q[1], q[2]);
   if (all && m->octaves > 1)
     s += sdr_fbm(q[0], q[1], q[2], 1, m->octaves - 1, m->lacunarity, m->gain);
-  return sdr_smoothstep(-1.0, 1.0, m->smokevary * s);
+  /* smoothstep(-1, 1, x), written out: this runs at every march step */
+  s = 0.5 * (m->smokevary * s + 1.0);
+  if (s <= 0.0)
+    return 0.0;
+  if (s >= 1.0)
+    return 1.0;
+  return s * s * (3.0 - 2.0 * s);
 }
 
 double sdr_shader_field(const sdr_shader_t *sh, sdr_vec3_t p, int lit)
