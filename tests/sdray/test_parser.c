@@ -745,6 +745,11 @@ static void test_structure(void)
     CHECK(vnear(q, 0, 0, -1), "instance rotated, the declared object untouched");
   }
   sdr_scene_free(&s);
+  /* an optional ';' after a declared object, even right before another directive */
+  src = "#declare A = box { 0, 1 }; #declare B = object { A translate x }; object { B }";
+  CHECK(parse(src, &s, err, sizeof err) == 0, err);
+  CHECK(s.n_objects == 1 && near(s.objects[0].xform.c[0], 1), "';' after declared objects");
+  sdr_scene_free(&s);
   /* box corners are sorted per axis; plane normals normalised with the offset */
   src = "box { <1, 0, 5>, <0, 1, 2> } plane { <0, 2, 0>, 3 }";
   CHECK(parse(src, &s, err, sizeof err) == 0, err);
@@ -767,6 +772,49 @@ static void test_structure(void)
           "density transforms are POV pattern transforms");
   }
   sdr_scene_free(&s);
+}
+
+/* Bad input never crashes or hangs: every prefix of every golden scene, and copies with
+ * bytes replaced by a fixed pseudo-random sequence, must parse or fail cleanly (ASan and UBSan
+ * check the rest in the sanitizer build). */
+static void test_robustness(void)
+{
+  static const char noise[] = "{}<>()\",;#/*-+.0123456789eyx\n\x01";
+  const char *names[] = {"warehouse", "csg", "media_physical", "include_main", "settings"};
+  size_t i, cut;
+  unsigned state = 2463534242u;
+  for (i = 0; i < sizeof names / sizeof names[0]; i++) {
+    char path[256], err[1024], *text;
+    size_t len;
+    int round;
+    snprintf(path, sizeof path, "%s/%s.sds", GOLDEN_DIR, names[i]);
+    text = read_all(path, &len);
+    CHECK(text != NULL, path);
+    if (text == NULL) continue;
+    for (cut = 0; cut <= len; cut++) {
+      sdr_scene_t s;
+      int rc = sdr_scene_parse(path, text, cut, &s, err, sizeof err);
+      CHECK(rc == 0 || strstr(err, ": error: ") != NULL, "a failure has a message");
+      sdr_scene_free(&s);
+    }
+    for (round = 0; round < 300 && len > 0; round++) {
+      char *copy = malloc(len);
+      sdr_scene_t s;
+      int k;
+      memcpy(copy, text, len);
+      for (k = 0; k < 3; k++) {
+        state ^= state << 13;
+        state ^= state >> 17;
+        state ^= state << 5;
+        copy[state % len] = noise[(state >> 16) % (sizeof noise - 1)];
+      }
+      if (sdr_scene_parse(path, copy, len, &s, err, sizeof err) != 0)
+        CHECK(strstr(err, ": error: ") != NULL, "a mutated failure has a message");
+      sdr_scene_free(&s);
+      free(copy);
+    }
+    free(text);
+  }
 }
 
 static void test_keywords(void)
@@ -792,6 +840,7 @@ int main(void)
   test_structure();
   test_golden();
   test_errors();
+  test_robustness();
   if (failures) {
     fprintf(stderr, "test_parser: %d failure(s)\n", failures);
     return 1;
