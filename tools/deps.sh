@@ -23,7 +23,7 @@ pkgs_for() {
     vtk)      echo "libvtk9-dev xvfb xauth libgl1-mesa-dri" ;;
     memcheck) echo "valgrind" ;;
     fuzz)     echo "clang llvm libclang-rt-14-dev" ;;
-    peer)     echo "povray" ;;
+    peer)     echo "povray povray-includes" ;;
     *) echo "tools/deps.sh: error: unknown group '$1'" >&2; exit 2 ;;
   esac
 }
