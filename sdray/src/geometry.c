@@ -2,6 +2,7 @@
 #include "geometry.h"
 
 #include <math.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -34,6 +35,8 @@ typedef struct ray {
   double o[3];
   dir3_t w;            /* world-space direction */
   const dir3_t *dirs;  /* per object: object-space direction, or NULL (compute) */
+  uint64_t live;       /* with a light grid: bit i = object i may meet this ray; else ~0 */
+  int masked;          /* live is meaningful (the scene has at most 64 objects) */
 } ray_t;
 
 typedef struct bbox {
@@ -44,6 +47,16 @@ typedef struct light_data {
   double toward[3];    /* parallel: unit direction toward the light */
   dir3_t w;            /* parallel: the same, prepared */
   dir3_t *dirs;        /* parallel: per object, object-space direction */
+  /* Parallel lights: a light buffer (Haines & Greenberg). Every shadow ray of the light is a
+   * line along `toward`; projected on the plane spanned by u and v it is a single point q. A
+   * grid over that plane keeps, per cell, the objects whose projected bounding box meets the
+   * cell: an object outside it cannot meet any shadow ray starting in the cell, so it is
+   * skipped exactly (a window far from the ray's line costs nothing). */
+  double u[3], v[3];
+  double lo_u, lo_v, cell_inv;
+  int nu, nv;
+  uint64_t *grid;      /* nu * nv masks, NULL when the scene has more than 64 objects */
+  uint64_t outside;    /* mask for q outside the grid: the unbounded objects */
 } light_data_t;
 
 struct sdr_geom {
@@ -52,6 +65,7 @@ struct sdr_geom {
   double (*corner)[2][3]; /* per object: box corners sorted (min, max), object space */
   size_t *vis, n_vis;   /* visible roots */
   size_t *cast, n_cast; /* shadow-casting roots */
+  unsigned char *prim_diff; /* per object: a difference whose children are all primitives */
   light_data_t *light;  /* per light */
 };
 
@@ -296,6 +310,8 @@ static void eval(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin, do
   span_list_t tmp;
   size_t c;
   out->n = 0;
+  if (r->masked && !((r->live >> oi) & 1u))
+    return;
   if (ob->kind <= SDR_SHAPE_PLANE) {
     eval_prim(g, oi, r, tmin, tmax, out);
     return;
@@ -412,6 +428,7 @@ static int prepare_bounds(sdr_geom_t *g, size_t oi, int depth, char *err, size_t
     return -1;
   }
   bbox_empty(b);
+  g->prim_diff[oi] = ob->kind == SDR_SHAPE_DIFFERENCE && ob->n_children > 0;
   for (c = 0; c < ob->n_children; c++) {
     size_t ci = s->children[ob->first_child + c];
     const bbox_t *cb;
@@ -421,6 +438,8 @@ static int prepare_bounds(sdr_geom_t *g, size_t oi, int depth, char *err, size_t
     }
     if (prepare_bounds(g, ci, depth + 1, err, errlen) != 0)
       return -1;
+    if (s->objects[ci].kind > SDR_SHAPE_PLANE)
+      g->prim_diff[oi] = 0;
     cb = &g->box[ci];
     for (k = 0; k < 3; k++) {
       if (ob->kind == SDR_SHAPE_UNION || c == 0) {
@@ -449,6 +468,117 @@ static void normalize3(double v[3])
   }
 }
 
+#define GRID_N 128
+
+/* The light buffer of a parallel light (see light_data_t); 0, or -1 when out of memory. A scene
+ * with more than 64 objects gets none (every query then tests every object). */
+static int light_grid_build(sdr_geom_t *g, light_data_t *ld)
+{
+  const sdr_scene_t *s = g->s;
+  const double *w = ld->toward;
+  double (*rect)[4], lo_u = HUGE_VAL, lo_v = HUGE_VAL, hi_u = -HUGE_VAL, hi_v = -HUGE_VAL, cell;
+  size_t i;
+  int k, a, b;
+  if (s->n_objects > 64 || s->n_objects == 0)
+    return 0;
+  /* u, v: an orthonormal basis of the plane perpendicular to w */
+  k = fabs(w[0]) < fabs(w[1]) ? (fabs(w[0]) < fabs(w[2]) ? 0 : 2) : (fabs(w[1]) < fabs(w[2]) ? 1 : 2);
+  {
+    double e[3] = {0, 0, 0};
+    e[k] = 1.0;
+    ld->u[0] = w[1] * e[2] - w[2] * e[1];
+    ld->u[1] = w[2] * e[0] - w[0] * e[2];
+    ld->u[2] = w[0] * e[1] - w[1] * e[0];
+    normalize3(ld->u);
+    ld->v[0] = w[1] * ld->u[2] - w[2] * ld->u[1];
+    ld->v[1] = w[2] * ld->u[0] - w[0] * ld->u[2];
+    ld->v[2] = w[0] * ld->u[1] - w[1] * ld->u[0];
+  }
+  rect = malloc(s->n_objects * sizeof *rect);
+  if (!rect)
+    return -1;
+  ld->outside = 0;
+  for (i = 0; i < s->n_objects; i++) {
+    const bbox_t *bb = &g->box[i];
+    double r4[4] = {HUGE_VAL, -HUGE_VAL, HUGE_VAL, -HUGE_VAL};
+    int c, finite = 1;
+    for (k = 0; k < 3; k++)
+      if (!(bb->lo[k] > -HUGE_VAL && bb->hi[k] < HUGE_VAL && bb->lo[k] <= bb->hi[k]))
+        finite = 0;
+    if (!finite) { /* unbounded (planes) or never prepared: always live */
+      ld->outside |= (uint64_t)1 << i;
+      r4[0] = r4[2] = -HUGE_VAL;
+      r4[1] = r4[3] = HUGE_VAL;
+    } else {
+      for (c = 0; c < 8; c++) {
+        double p[3] = {(c & 1) ? bb->hi[0] : bb->lo[0], (c & 2) ? bb->hi[1] : bb->lo[1],
+                       (c & 4) ? bb->hi[2] : bb->lo[2]};
+        double pu = p[0] * ld->u[0] + p[1] * ld->u[1] + p[2] * ld->u[2];
+        double pv = p[0] * ld->v[0] + p[1] * ld->v[1] + p[2] * ld->v[2];
+        if (pu < r4[0]) r4[0] = pu;
+        if (pu > r4[1]) r4[1] = pu;
+        if (pv < r4[2]) r4[2] = pv;
+        if (pv > r4[3]) r4[3] = pv;
+      }
+      if (r4[0] < lo_u) lo_u = r4[0];
+      if (r4[1] > hi_u) hi_u = r4[1];
+      if (r4[2] < lo_v) lo_v = r4[2];
+      if (r4[3] > hi_v) hi_v = r4[3];
+    }
+    memcpy(rect[i], r4, sizeof r4);
+  }
+  if (!(lo_u < hi_u) || !(lo_v < hi_v)) { /* nothing bounded: no grid */
+    free(rect);
+    return 0;
+  }
+  cell = (hi_u - lo_u > hi_v - lo_v ? hi_u - lo_u : hi_v - lo_v) / GRID_N;
+  ld->lo_u = lo_u;
+  ld->lo_v = lo_v;
+  ld->cell_inv = 1.0 / cell;
+  ld->nu = (int)ceil((hi_u - lo_u) / cell) + 1;
+  ld->nv = (int)ceil((hi_v - lo_v) / cell) + 1;
+  ld->grid = calloc((size_t)ld->nu * ld->nv, sizeof *ld->grid);
+  if (!ld->grid) {
+    free(rect);
+    return -1;
+  }
+  /* cell (a, b) covers [lo + a cell, lo + (a+1) cell]; rounding outward keeps it conservative */
+  for (i = 0; i < s->n_objects; i++) {
+    int a0 = (int)floor((rect[i][0] - lo_u) / cell) - 1, a1 = (int)floor((rect[i][1] - lo_u) / cell) + 1;
+    int b0 = (int)floor((rect[i][2] - lo_v) / cell) - 1, b1 = (int)floor((rect[i][3] - lo_v) / cell) + 1;
+    if ((ld->outside >> i) & 1u) {
+      a0 = b0 = 0;
+      a1 = ld->nu - 1;
+      b1 = ld->nv - 1;
+    }
+    if (a0 < 0) a0 = 0;
+    if (b0 < 0) b0 = 0;
+    if (a1 > ld->nu - 1) a1 = ld->nu - 1;
+    if (b1 > ld->nv - 1) b1 = ld->nv - 1;
+    for (b = b0; b <= b1; b++)
+      for (a = a0; a <= a1; a++)
+        ld->grid[(size_t)b * ld->nu + a] |= (uint64_t)1 << i;
+  }
+  free(rect);
+  return 0;
+}
+
+/* The objects a shadow ray of a parallel light from p may meet (all, without a grid). */
+static uint64_t light_live(const light_data_t *ld, const double p[3])
+{
+  double pu, pv;
+  int a, b;
+  if (!ld->grid)
+    return ~(uint64_t)0;
+  pu = (p[0] * ld->u[0] + p[1] * ld->u[1] + p[2] * ld->u[2] - ld->lo_u) * ld->cell_inv;
+  pv = (p[0] * ld->v[0] + p[1] * ld->v[1] + p[2] * ld->v[2] - ld->lo_v) * ld->cell_inv;
+  if (!(pu >= 0.0 && pv >= 0.0 && pu < ld->nu && pv < ld->nv))
+    return ld->outside;
+  a = (int)pu;
+  b = (int)pv;
+  return ld->grid[(size_t)b * ld->nu + a];
+}
+
 int sdr_geom_new(const sdr_scene_t *s, sdr_geom_t **out, char *err, size_t errlen)
 {
   sdr_geom_t *g;
@@ -462,10 +592,11 @@ int sdr_geom_new(const sdr_scene_t *s, sdr_geom_t **out, char *err, size_t errle
   g->s = s;
   g->box = calloc(n, sizeof *g->box);
   g->corner = calloc(n, sizeof *g->corner);
+  g->prim_diff = calloc(n, 1);
   g->vis = calloc(s->n_roots + 1, sizeof *g->vis);
   g->cast = calloc(s->n_roots + 1, sizeof *g->cast);
   g->light = calloc(s->n_lights + 1, sizeof *g->light);
-  if (!g->box || !g->corner || !g->vis || !g->cast || !g->light) {
+  if (!g->box || !g->corner || !g->prim_diff || !g->vis || !g->cast || !g->light) {
     snprintf(err, errlen, "out of memory");
     sdr_geom_destroy(g);
     return -1;
@@ -513,6 +644,11 @@ int sdr_geom_new(const sdr_scene_t *s, sdr_geom_t **out, char *err, size_t errle
         od[0] = ld->toward[0], od[1] = ld->toward[1], od[2] = ld->toward[2];
       dir_prepare(&ld->dirs[j], od);
     }
+    if (light_grid_build(g, ld) != 0) {
+      snprintf(err, errlen, "out of memory");
+      sdr_geom_destroy(g);
+      return -1;
+    }
   }
   *out = g;
   return 0;
@@ -525,10 +661,11 @@ void sdr_geom_destroy(sdr_geom_t *g)
     return;
   if (g->light)
     for (i = 0; i < g->s->n_lights; i++)
-      free(g->light[i].dirs);
+      free(g->light[i].dirs), free(g->light[i].grid);
   free(g->light);
   free(g->box);
   free(g->corner);
+  free(g->prim_diff);
   free(g->vis);
   free(g->cast);
   free(g);
@@ -542,6 +679,8 @@ static void ray_init(ray_t *r, sdr_vec3_t o, sdr_vec3_t d)
   r->o[0] = o.x, r->o[1] = o.y, r->o[2] = o.z;
   dir_prepare(&r->w, dd);
   r->dirs = NULL;
+  r->live = ~(uint64_t)0;
+  r->masked = 0;
 }
 
 static sdr_vec3_t face_normal(const sdr_geom_t *g, long f, const ray_t *r, double t)
@@ -608,15 +747,71 @@ int sdr_geom_intersect(const sdr_geom_t *g, sdr_vec3_t o, sdr_vec3_t d, double t
   return 1;
 }
 
+/* Does object oi meet the ray in (tmin, tmax)? The same answer as eval's list being non-empty,
+ * without building lists where that is not needed: a union meets the ray if a child does, and a
+ * difference of primitives (a wall minus its windows) meets it unless the cutters' intervals
+ * cover the first primitive's interval. */
+static int occludes(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin, double tmax,
+                    int depth)
+{
+  const sdr_scene_t *s = g->s;
+  const sdr_object_t *ob = &s->objects[oi];
+  span_list_t l;
+  size_t c;
+  if (r->masked && !((r->live >> oi) & 1u))
+    return 0;
+  if (ob->kind <= SDR_SHAPE_PLANE) {
+    eval_prim(g, oi, r, tmin, tmax, &l);
+    return l.n > 0;
+  }
+  if (depth >= MAX_DEPTH || !bbox_hit(&g->box[oi], r, tmin, tmax))
+    return 0;
+  if (ob->kind == SDR_SHAPE_UNION) {
+    for (c = 0; c < ob->n_children; c++)
+      if (occludes(g, s->children[ob->first_child + c], r, tmin, tmax, depth + 1))
+        return 1;
+    return 0;
+  }
+  if (ob->kind == SDR_SHAPE_DIFFERENCE && g->prim_diff[oi]) {
+    double c0[SDR_GEOM_MAX_SPANS], c1[SDR_GEOM_MAX_SPANS], lo, hi, cur;
+    int n = 0, k, moved;
+    eval_prim(g, s->children[ob->first_child], r, tmin, tmax, &l);
+    if (l.n == 0)
+      return 0;
+    lo = l.s[0].t0;
+    hi = l.s[0].t1;
+    for (c = 1; c < ob->n_children && n < SDR_GEOM_MAX_SPANS; c++) {
+      size_t ci = s->children[ob->first_child + c];
+      if (r->masked && !((r->live >> ci) & 1u))
+        continue;
+      eval_prim(g, ci, r, lo, hi, &l);
+      if (l.n > 0) {
+        c0[n] = l.s[0].t0;
+        c1[n++] = l.s[0].t1;
+      }
+    }
+    /* sweep: advance cur over every cutter interval that contains it */
+    cur = lo;
+    do {
+      moved = 0;
+      for (k = 0; k < n; k++)
+        if (c0[k] <= cur && c1[k] > cur) {
+          cur = c1[k];
+          moved = 1;
+        }
+    } while (moved && cur < hi);
+    return cur < hi;
+  }
+  eval(g, oi, r, tmin, tmax, &l, depth);
+  return l.n > 0;
+}
+
 static int occluded_ray(const sdr_geom_t *g, const ray_t *r, double tmin, double tmax)
 {
-  span_list_t l;
   size_t i;
-  for (i = 0; i < g->n_cast; i++) {
-    eval(g, g->cast[i], r, tmin, tmax, &l, 0);
-    if (l.n > 0)
+  for (i = 0; i < g->n_cast; i++)
+    if (occludes(g, g->cast[i], r, tmin, tmax, 0))
       return 1;
-  }
   return 0;
 }
 
@@ -656,6 +851,8 @@ int sdr_geom_light_blocked(const sdr_geom_t *g, size_t li, sdr_vec3_t p)
       return 0;
     r.w = ld->w;
     r.dirs = ld->dirs;
+    r.live = light_live(ld, r.o);
+    r.masked = ld->grid != NULL;
     return occluded_ray(g, &r, eps, tmax);
   } else {
     double d[3] = {L->location.x - p.x, L->location.y - p.y, L->location.z - p.z};
@@ -664,6 +861,8 @@ int sdr_geom_light_blocked(const sdr_geom_t *g, size_t li, sdr_vec3_t p)
       return 0;
     dir_prepare(&r.w, d);
     r.dirs = NULL;
+    r.live = ~(uint64_t)0;
+    r.masked = 0;
     /* t in units of the full vector to the light: the light sits at t = 1 */
     return occluded_ray(g, &r, eps / len, 1.0 - eps / len);
   }
