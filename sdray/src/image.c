@@ -794,13 +794,12 @@ sdr_file_check_writable(const char *path, char *err, size_t errlen)
       return -1;
     }
     if (!S_ISREG(st.st_mode)) {
-      fd = open(path, O_WRONLY | O_NONBLOCK);
-      if (fd < 0 && errno != ENXIO) { /* ENXIO: a FIFO nobody reads yet; fine later */
-        set_err(err, errlen, "%s: cannot open: %s", path, strerror(errno));
+      /* a FIFO or device: not opened here, since closing a FIFO's only writer would hand its
+       * reader an end of file before the image came */
+      if (access(path, W_OK) != 0) {
+        set_err(err, errlen, "%s: cannot write: %s", path, strerror(errno));
         return -1;
       }
-      if (fd >= 0)
-        close(fd);
       return 0;
     }
   }

@@ -231,6 +231,19 @@ if command -v exrheader >/dev/null 2>&1; then
   done
 fi
 
+# a FIFO as the target is written in place (it cannot be renamed over)
+mkfifo "$T/f.exr"
+cat "$T/f.exr" >"$T/fromfifo" &
+reader=$!
+# (bounded, and the reader released, so that a regression fails instead of hanging)
+timeout 60 "$SDRAY" -o "$T/f.exr" $SMALL >"$L/out" 2>"$L/err" </dev/null
+rc=$?
+expect_rc 0 "-o FIFO"
+[ "$rc" -eq 0 ] || kill "$reader" 2>/dev/null
+wait "$reader"
+if cmp -s "$T/fromfifo" "$T/a.exr"; then ok; else fail "EXR through -o FIFO differs"; fi
+rm -f "$T/f.exr" "$T/fromfifo"
+
 # the image does not depend on the thread count
 run -t 1 -o "$T/t1.exr" $SMALL
 run -t 2 -o "$T/t2.exr" $SMALL
@@ -333,9 +346,20 @@ run --dump-scene $SMALL
 expect_rc 0 "--dump-scene"
 if [ -s "$L/out" ]; then ok; else fail "--dump-scene printed nothing"; fi
 cp "$L/out" "$L/dump1"
-run --dump-scene --size 17x5 $SMALL
-if grep -q "17" "$L/out" && ! cmp -s "$L/out" "$L/dump1"; then ok; else
-  fail "--dump-scene does not show the --size override"
+# every render setting given on the command line reaches the scene (and only those)
+run --dump-scene --size 17x5 --rays 4 --threads 1 --mode march --threshold 0.5 --depth 3 \
+  --cache-mb 8 --passes 2 $SMALL
+expect_rc 0 "--dump-scene with overrides"
+for want in "width 17 " "height 5 " "rays 4 " "mode march " "passes 2 " "threshold 0.5 " \
+  "depth 3 " "cache_mb 8 " "threads 1"; do
+  if grep -q "^render .*$want" "$L/out"; then ok; else
+    fail "--dump-scene: the render line lacks '$want': $(grep '^render' "$L/out")"
+  fi
+done
+if cmp -s "$L/out" "$L/dump1"; then fail "--dump-scene ignores the overrides"; else ok; fi
+run --dump-scene -W 9 $SMALL
+if grep -q "^render width 9 height 24 rays 1 " "$L/out"; then ok; else
+  fail "-W alone changed more than the width: $(grep '^render' "$L/out")"
 fi
 no_files "$T/o" "--dump-scene writes no image"
 

@@ -212,6 +212,19 @@ test_exr_round_trip(ctx_t *c)
     CHECK(memcmp(first.rgba, back.rgba, n * sizeof(float)) == 0, "sdr_image_read");
     sdr_image_free(&back);
   }
+  /* "-" reads stdin (which cannot be assumed seekable: the reader buffers it) */
+  {
+    int saved = dup(STDIN_FILENO), fd = open(path, O_RDONLY), rc;
+    CHECK(saved >= 0 && fd >= 0, "redirect stdin");
+    dup2(fd, STDIN_FILENO);
+    close(fd);
+    rc = sdr_image_read_exr("-", &back, c->err, sizeof c->err);
+    dup2(saved, STDIN_FILENO);
+    close(saved);
+    CHECK(rc == 0, "%s", c->err);
+    CHECK(memcmp(first.rgba, back.rgba, n * sizeof(float)) == 0, "EXR from stdin");
+    sdr_image_free(&back);
+  }
   sdr_image_free(&first);
 
   /* values that are exact halves come back exactly */
