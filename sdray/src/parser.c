@@ -1116,7 +1116,8 @@ static void parse_expr(sdr_parser_t *p, value_t *out)
     perr_here(p, "comparisons, '&', '|' and '?:' must be inside parentheses");
 }
 
-/* Typed items. Each reports a wrong type at the start of the expression. */
+/* Typed items. Each reports a wrong type at the start of the expression.
+ * float -> expr   (a float) */
 static double parse_float(sdr_parser_t *p)
 {
   loc_t at = here(p);
@@ -1126,6 +1127,7 @@ static double parse_float(sdr_parser_t *p)
   return v.v[0];
 }
 
+/* vector -> expr   (a 3-vector, or a float promoted to one) */
 static sdr_vec3_t parse_vector(sdr_parser_t *p)
 {
   loc_t at = here(p);
@@ -1135,6 +1137,7 @@ static sdr_vec3_t parse_vector(sdr_parser_t *p)
   return vec_of(&v);
 }
 
+/* colour -> expr   (a colour, or a float or vector promoted to one) */
 static void parse_color5(sdr_parser_t *p, double c[5])
 {
   loc_t at = here(p);
@@ -1169,6 +1172,7 @@ static double parse_int(sdr_parser_t *p, const char *what, double lo, double hi)
   return v;
 }
 
+/* positive -> float   (> 0) */
 static double parse_positive(sdr_parser_t *p, const char *what)
 {
   loc_t at = here(p);
@@ -1177,6 +1181,7 @@ static double parse_positive(sdr_parser_t *p, const char *what)
   return v;
 }
 
+/* nonneg -> float   (>= 0) */
 static double parse_nonneg(sdr_parser_t *p, const char *what)
 {
   loc_t at = here(p);
@@ -1637,6 +1642,7 @@ static void parse_finish_block(sdr_parser_t *p, double fin[2])
   }
 }
 
+/* object modifier: pigment (see parse_pigment_block) */
 static void parse_pigment_into(sdr_parser_t *p, size_t idx)
 {
   double c[5];
@@ -1646,6 +1652,7 @@ static void parse_pigment_into(sdr_parser_t *p, size_t idx)
   p->objs[idx].has_pigment = 1;
 }
 
+/* object modifier: finish (see parse_finish_block) */
 static void parse_finish_into(sdr_parser_t *p, size_t idx)
 {
   double f[2];
@@ -2396,10 +2403,10 @@ static size_t emit(sdr_parser_t *p, size_t idx, const sdr_material_t *inherited,
   s->n_children += n;
   o->first_child = first;
   for (i = 0; i < n; i++) {
-    sdr_material_t m = s->objects[me].mat;
+    const sdr_object_t *self = &s->objects[me];
+    sdr_material_t m = self->mat;
     s->children[first + i] =
-        emit(p, p->kids[po->o.first_child + i], &m, s->objects[me].no_shadow, s->objects[me].hollow);
-    po = &p->objs[idx];
+        emit(p, p->kids[po->o.first_child + i], &m, self->no_shadow, self->hollow);
   }
   return me;
 }
@@ -2590,7 +2597,8 @@ static void print_object(const sdr_scene_t *s, size_t idx, int depth, FILE *f)
   put_f(f, "diffuse", o->mat.diffuse);
   fprintf(f, " no_shadow %d hollow %d\n", o->no_shadow, o->hollow);
   if (o->has_xform) put_xform(f, indent, " xform", &o->xform);
-  for (i = 0; i < o->n_children; i++) print_object(s, s->children[o->first_child + i], depth + 1, f);
+  for (i = 0; i < o->n_children; i++)
+    print_object(s, s->children[o->first_child + i], depth + 1, f);
 }
 
 void sdr_scene_print(const sdr_scene_t *s, FILE *f)

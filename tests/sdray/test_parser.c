@@ -388,8 +388,8 @@ static void test_limits(char generated[][1024], int *ng)
   snprintf(generated[(*ng)++], 1024, "%s", err);
   /* object count: doubling a declared union */
   strcpy(src, "#declare A = box { 0, 1 }\n#declare I = 0;\n"
-              "#while (I < 20) #declare A = union { object { A } object { A } } #declare I = I + 1; "
-              "#end\n");
+              "#while (I < 20) #declare A = union { object { A } object { A } }\n"
+              "#declare I = I + 1; #end\n");
   CHECK(parse(src, &s, err, sizeof err) != 0, "object count refused");
   CHECK(strstr(err, "error: too many objects (max 100000)") != NULL, err);
   snprintf(generated[(*ng)++], 1024, "%s", err);
@@ -537,9 +537,11 @@ static void test_errors(void)
     int hit = 0, j;
     /* not provoked here: a plain pass-through, and allocation failures */
     if (strcmp(f, "%s") == 0 || strstr(f, "out of memory") != NULL) continue;
-    for (k = 0; k < N_ERR_CASES && !hit; k++) hit = format_matches(f, message_of(err_cases[k].want));
+    for (k = 0; k < N_ERR_CASES && !hit; k++)
+      hit = format_matches(f, message_of(err_cases[k].want));
     for (j = 0; j < ng && !hit; j++) hit = format_matches(f, message_of(generated[j]));
-    for (j = 0; j < n_golden_errors && !hit; j++) hit = format_matches(f, message_of(golden_errors[j]));
+    for (j = 0; j < n_golden_errors && !hit; j++)
+      hit = format_matches(f, message_of(golden_errors[j]));
     if (!hit) {
       fprintf(stderr, "no test provokes the message \"%s\"\n", f);
       failures++;
@@ -623,7 +625,8 @@ static void test_expressions(void)
   CHECK(near(eval("sin(pi / 2)"), 1) && near(eval("cos(0)"), 1) && near(eval("tan(0)"), 0),
         "sin cos tan");
   CHECK(near(eval("asin(1)"), SDR_TEST_PI / 2) && near(eval("acos(1)"), 0) &&
-            near(eval("atan(1)"), SDR_TEST_PI / 4) && near(eval("atan2(1, -1)"), 3 * SDR_TEST_PI / 4),
+            near(eval("atan(1)"), SDR_TEST_PI / 4) &&
+            near(eval("atan2(1, -1)"), 3 * SDR_TEST_PI / 4),
         "inverse trigonometry");
   CHECK(near(eval("sqrt(16) + pow(2, 10) + exp(0)"), 1029), "sqrt pow exp");
   CHECK(near(eval("min(3, 1, 2) + max(3, 7, 2)"), 8), "variadic min max");
