@@ -289,6 +289,17 @@ if [ "$(id -u)" -ne 0 ]; then
 else
   echo "note: running as root: the permission-denied case is not exercised"
 fi
+# a render that fails (out of memory under a small address-space limit; not for ASan builds,
+# which cannot start under one) leaves no file
+if sh -c 'ulimit -v 400000 && "$1" --version; exit $?' sh "$SDRAY" >/dev/null 2>&1; then
+  (ulimit -v 400000 && exec "$SDRAY" -s 10000x10000 -o "$T/o/big.exr" $SMALL) >"$L/out" 2>"$L/err"
+  rc=$?
+  expect_rc 1 "render out of memory"
+  expect_err_has "sdray: error: render failed: " "render out of memory"
+  no_files "$T/o" "failed render"
+else
+  echo "note: this binary cannot run under ulimit -v (ASan?): the failed-render case is skipped"
+fi
 # an existing file survives a failed run
 echo old >"$T/o/keep.exr"
 run -o "$T/o/keep.exr" $S/broken.sds
