@@ -146,7 +146,9 @@ usage "--mode compatible is not available yet (only 'march' is)" --mode compatib
 usage "--mode on_demand is not available yet (only 'march' is)" -m on-demand -o "$T/x.exr" $SMALL
 usage "--stats=- and the image both on stdout: give -o FILE or --stats" --stats=- $SMALL
 no_files "$T/o" "usage errors"
-if [ "$(ls -A "$T")" = "$(printf 'log\no')" ]; then ok; else fail "usage errors created files: $(ls -A "$T")"; fi
+if [ "$(ls -A "$T")" = "$(printf 'log\no')" ]; then ok; else
+  fail "usage errors created files: $(ls -A "$T")"
+fi
 
 # ---- a terminal on stdout is refused; the progress bar follows stderr's terminal -----------
 if command -v script >/dev/null 2>&1 && script -qec true /dev/null >/dev/null 2>&1; then
@@ -206,12 +208,18 @@ if cmp -s "$T/pipe.png" "$T/b.PNG"; then ok; else fail "PNG through a pipe diffe
 ihdr() {
   od -An -tu1 -j24 -N2 "$1" | tr -s ' ' | sed 's/^ //; s/ $//'
 }
-if [ "$(ihdr "$T/b.PNG")" = "8 6" ]; then ok; else fail "default PNG: depth/type $(ihdr "$T/b.PNG")"; fi
+if [ "$(ihdr "$T/b.PNG")" = "8 6" ]; then ok; else
+  fail "default PNG: depth/type $(ihdr "$T/b.PNG")"
+fi
 run --png16 -o "$T/c.png" $SMALL
 expect_rc 0 "--png16"
-if [ "$(ihdr "$T/c.png")" = "16 6" ]; then ok; else fail "--png16: depth/type $(ihdr "$T/c.png")"; fi
+if [ "$(ihdr "$T/c.png")" = "16 6" ]; then ok; else
+  fail "--png16: depth/type $(ihdr "$T/c.png")"
+fi
 run --bit-depth 16 --format png $SMALL
-if cmp -s "$L/out" "$T/c.png"; then ok; else fail "--bit-depth 16 on stdout differs from --png16"; fi
+if cmp -s "$L/out" "$T/c.png"; then ok; else
+  fail "--bit-depth 16 on stdout differs from --png16"
+fi
 run --format png -o "$T/c.bin" $SMALL
 expect_rc 0 "--format png with another extension"
 if [ "$(magic "$T/c.bin")" = "89504e47" ]; then ok; else fail "c.bin is not a PNG"; fi
@@ -336,7 +344,8 @@ no_files "$T/o" "write errors"
 # ---- --stats and --dump-scene -------------------------------------------------------------
 run --stats -q -t 2 -o "$T/o/s.exr" $SMALL
 expect_rc 0 "--stats"
-for want in '"sdray": "' '"scene": "tests/sdray/cli/small.sds"' '"format": "exr"' '"mode": "march"' \
+for want in '"sdray": "' '"scene": "tests/sdray/cli/small.sds"' '"format": "exr"' \
+  '"mode": "march"' \
   '"width": 32,' '"height": 24,' '"samples_per_pixel": 1,' '"threads": 2,' '"rays": 768,' \
   '"steps": ' '"seconds": ' '"color": {"min": ' '"opacity": {"min": '; do
   expect_err_has "$want" "--stats"
