@@ -16,6 +16,7 @@
 #include <fcntl.h>
 #include <limits.h>
 #include <math.h>
+#include <signal.h>
 #include <stdarg.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -729,24 +730,14 @@ write_special(const char *path, const void *data, size_t n, char *err, size_t er
   return 0;
 }
 
-int
-sdr_file_write_atomic(const char *path, const void *data, size_t n, char *err, size_t errlen)
+/* Temporary file, write, sync, rename; the temporary is removed on failure. */
+static int
+write_via_temp(const char *path, const void *data, size_t n, char *err, size_t errlen)
 {
-  struct stat st;
   char *tmp = NULL;
   int fd, e;
   const char *step;
 
-  if (strcmp(path, "-") == 0)
-    return sdr_stream_write(stdout, "<stdout>", data, n, err, errlen);
-  if (stat(path, &st) == 0) {
-    if (S_ISDIR(st.st_mode)) {
-      set_err(err, errlen, "%s: is a directory", path);
-      return -1;
-    }
-    if (!S_ISREG(st.st_mode))
-      return write_special(path, data, n, err, errlen);
-  }
   fd = open_temp_beside(path, &tmp, err, errlen);
   if (fd < 0)
     return -1;
@@ -778,6 +769,39 @@ fail:
   set_err(err, errlen, "%s: %s: %s", path, step, io_reason(e));
   free(tmp);
   return -1;
+}
+
+int
+sdr_file_write_atomic(const char *path, const void *data, size_t n, char *err, size_t errlen)
+{
+  struct stat st;
+  sigset_t block, old;
+  int rc, masked;
+
+  if (strcmp(path, "-") == 0)
+    return sdr_stream_write(stdout, "<stdout>", data, n, err, errlen);
+  if (stat(path, &st) == 0) {
+    if (S_ISDIR(st.st_mode)) {
+      set_err(err, errlen, "%s: is a directory", path);
+      return -1;
+    }
+    if (!S_ISREG(st.st_mode))
+      return write_special(path, data, n, err, errlen);
+  }
+  /* Ctrl-C (or a kill) between creating the temporary and renaming it would leave the
+   * temporary behind: hold those signals off for that short window (a local write; pipes and
+   * FIFOs, which may block, are not covered) and let them act right after. The calling
+   * thread's mask is restored as it was. */
+  sigemptyset(&block);
+  sigaddset(&block, SIGINT);
+  sigaddset(&block, SIGTERM);
+  sigaddset(&block, SIGHUP);
+  sigaddset(&block, SIGQUIT);
+  masked = pthread_sigmask(SIG_BLOCK, &block, &old) == 0;
+  rc = write_via_temp(path, data, n, err, errlen);
+  if (masked)
+    pthread_sigmask(SIG_SETMASK, &old, NULL);
+  return rc;
 }
 
 int

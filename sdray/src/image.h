@@ -113,7 +113,10 @@ int sdr_image_write_stream(const sdr_image_t *img, const sdr_write_opts_t *opts,
                            const char *name, char *err, size_t errlen);
 
 /* Write n bytes to path atomically (temporary file in the same directory, fsync, rename), or
- * to stdout for "-". Used for images and for sdray's --stats=FILE. O(n). */
+ * to stdout for "-". SIGINT, SIGTERM, SIGHUP and SIGQUIT are blocked in the calling thread from
+ * creating the temporary to renaming it (then restored), so an interrupt cannot leave the
+ * temporary behind. An existing FIFO or device is written in place. Used for images and for
+ * sdray's --stats=FILE. O(n). */
 int sdr_file_write_atomic(const char *path, const void *data, size_t n, char *err,
                           size_t errlen);
 

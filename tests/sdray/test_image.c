@@ -504,6 +504,16 @@ test_write_errors(ctx_t *c)
   CHECK(count_entries(c) == before, "temporary left behind");
   CHECK(sdr_file_check_writable(path, c->err, sizeof c->err) == 0, "%s", c->err);
   CHECK(count_entries(c) == before, "probe left a file");
+  /* the writer blocks interrupts only while it writes: the caller's mask is unchanged after */
+  {
+    sigset_t before_mask, after_mask;
+    CHECK(pthread_sigmask(SIG_SETMASK, NULL, &before_mask) == 0, "sigmask");
+    CHECK(sdr_file_write_atomic(path, "x", 1, c->err, sizeof c->err) == 0, "%s", c->err);
+    CHECK(pthread_sigmask(SIG_SETMASK, NULL, &after_mask) == 0, "sigmask");
+    CHECK(sigismember(&after_mask, SIGINT) == sigismember(&before_mask, SIGINT) &&
+            sigismember(&after_mask, SIGTERM) == sigismember(&before_mask, SIGTERM),
+          "signal mask not restored");
+  }
   unlink(path);
 
   /* no image */
