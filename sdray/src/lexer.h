@@ -57,7 +57,8 @@ extern "C" {
 
 /* The directives, `#name` (ALPHABETICALLY SORTED as well). */
 #define SDR_DIRECTIVES(X)                                                                 \
-  X(DECLARE, "declare") X(ELSE, "else") X(ELSEIF, "elseif") X(END, "end") X(IF, "if")     \
+  X(DECLARE, "declare") X(ELSE, "else") X(ELSEIF, "elseif") X(END, "end") X(FOR, "for")  \
+  X(IF, "if")                                                                             \
   X(IFDEF, "ifdef") X(IFNDEF, "ifndef") X(INCLUDE, "include") X(LOCAL, "local")           \
   X(UNDEF, "undef") X(VERSION, "version") X(WHILE, "while")
 

@@ -77,10 +77,11 @@ typedef struct opener {
   int line;
 } opener_t;
 
-typedef enum frame_kind { FRAME_IF, FRAME_WHILE } frame_kind_t;
+typedef enum frame_kind { FRAME_IF, FRAME_WHILE, FRAME_FOR } frame_kind_t;
 
-/* An open #if or #while. A #while keeps the lexer state just after its `#while`, to go back to
- * the condition at its #end. */
+/* An open #if, #while or #for. A #while keeps the lexer state just after its `#while`, to go
+ * back to the condition at its #end; a #for the state after its ')', its variable, end and
+ * step. */
 typedef struct frame {
   frame_kind_t kind;
   int file; /* include depth it belongs to */
@@ -88,7 +89,14 @@ typedef struct frame {
   size_t pos;
   int lline, lcol;
   long iterations;
+  char var[SDR_LEX_MAX_IDENT + 1]; /* #for */
+  double end, step;
 } frame_t;
+
+static const char *frame_name(frame_kind_t k)
+{
+  return k == FRAME_WHILE ? "#while" : k == FRAME_FOR ? "#for" : "#if";
+}
 
 typedef struct pobj {
   sdr_object_t o;
@@ -370,8 +378,8 @@ static const sdr_token_t *peek(sdr_parser_t *p)
         loc_t l;
         const frame_t *fr = &p->frames[p->nframes - 1];
         loc_of(&p->tok, p->tok_file, &l);
-        perr(p, &l, "missing '#end' to close '%s' opened at line %d",
-             fr->kind == FRAME_WHILE ? "#while" : "#if", fr->line);
+        perr(p, &l, "missing '#end' to close '%s' opened at line %d", frame_name(fr->kind),
+             fr->line);
         continue;
       }
       if (depth > 0) {
@@ -1262,7 +1270,8 @@ static int skip_block(sdr_parser_t *p, int to_else, const char *what, int line)
       perr(p, &l, "missing '#end' to close '%s' opened at line %d", what, line);
       return SDR_TOK_EOF;
     }
-    if (k == SDR_DIR_IF || k == SDR_DIR_IFDEF || k == SDR_DIR_IFNDEF || k == SDR_DIR_WHILE) {
+    if (k == SDR_DIR_IF || k == SDR_DIR_IFDEF || k == SDR_DIR_IFNDEF || k == SDR_DIR_WHILE ||
+        k == SDR_DIR_FOR) {
       depth++;
     } else if (k == SDR_DIR_END) {
       if (depth == 0) return k;
@@ -1279,7 +1288,7 @@ static int push_frame(sdr_parser_t *p, frame_kind_t kind, const sdr_token_t *d)
   if (p->nframes >= MAX_NESTING) {
     loc_t l;
     loc_of(d, p->tok_file, &l);
-    perr(p, &l, "'#if' and '#while' nested too deeply (max %d)", MAX_NESTING);
+    perr(p, &l, "'#if', '#while' and '#for' nested too deeply (max %d)", MAX_NESTING);
     return 0;
   }
   f = &p->frames[p->nframes++];
@@ -1343,6 +1352,62 @@ static void directive_while(sdr_parser_t *p, const sdr_token_t *d)
   }
 }
 
+/* Whether a #for variable at v has not passed the end (a little slack for steps like 0.1 that
+ * accumulate rounding). */
+static int for_continues(double v, double end, double step)
+{
+  double slack = 1e-9 * fabs(step);
+  return step > 0 ? v <= end + slack : v >= end - slack;
+}
+
+/* for -> '#for' '(' IDENT ',' expr ',' expr [',' expr] ')' ... '#end'   (POV-Ray 3.7: the
+ * variable runs from the start to the end inclusive, by the step, default 1) */
+static void directive_for(sdr_parser_t *p, const sdr_token_t *d)
+{
+  char name[SDR_LEX_MAX_IDENT + 1];
+  double start, end = 0.0, step = 1.0;
+  int saved = p->rel_ok;
+  value_t v;
+  if (peek(p)->kind != '(') {
+    perr_here(p, "expected '(' after '%s'", "#for");
+    return;
+  }
+  consume(p);
+  if (peek(p)->kind != SDR_TOK_IDENT) {
+    perr_here(p, "expected an identifier");
+    return;
+  }
+  strcpy(name, peek(p)->text);
+  consume(p);
+  if (!expect(p, ',')) return;
+  p->rel_ok = 1;
+  start = parse_float(p);
+  if (!p->failed && expect(p, ',')) end = parse_float(p);
+  if (!p->failed && accept(p, ',')) {
+    loc_t at = here(p);
+    step = parse_float(p);
+    if (!p->failed && step == 0.0) perr(p, &at, "the '#for' step must not be 0");
+  }
+  p->rel_ok = saved;
+  if (p->failed || !expect(p, ')')) return;
+  set_float(&v, start);
+  sym_set(p, name, p->nfiles - 1, &v);
+  if (!for_continues(start, end, step)) {
+    skip_block(p, 0, "#for", d->line);
+    return;
+  }
+  if (push_frame(p, FRAME_FOR, d)) {
+    frame_t *f = &p->frames[p->nframes - 1];
+    const sdr_lexer_t *lx = &p->files[p->nfiles - 1].lx;
+    f->pos = lx->pos;
+    f->lline = lx->line;
+    f->lcol = lx->col;
+    strcpy(f->var, name);
+    f->end = end;
+    f->step = step;
+  }
+}
+
 static void directive_end(sdr_parser_t *p, const sdr_token_t *d, int kind)
 {
   frame_t *f = p->nframes > 0 ? &p->frames[p->nframes - 1] : NULL;
@@ -1350,7 +1415,7 @@ static void directive_end(sdr_parser_t *p, const sdr_token_t *d, int kind)
   loc_of(d, p->tok_file, &l);
   if (f == NULL || f->file != p->nfiles - 1 || (kind != SDR_DIR_END && f->kind != FRAME_IF)) {
     if (kind == SDR_DIR_END)
-      perr(p, &l, "'#end' without '#if' or '#while'");
+      perr(p, &l, "'#end' without '#if', '#while' or '#for'");
     else
       perr(p, &l, "'%s' without '#if'", sdr_token_kind_name(kind));
     return;
@@ -1369,7 +1434,23 @@ static void directive_end(sdr_parser_t *p, const sdr_token_t *d, int kind)
     size_t end_pos = lx->pos;
     int end_line = lx->line, end_col = lx->col;
     if (++f->iterations > MAX_WHILE_ITERATIONS) {
-      perr(p, &l, "'#while' loop ran more than %ld times", MAX_WHILE_ITERATIONS);
+      perr(p, &l, "'%s' loop ran more than %ld times", frame_name(f->kind), MAX_WHILE_ITERATIONS);
+      return;
+    }
+    if (f->kind == FRAME_FOR) {
+      symbol_t *var = sym_find(p, f->var);
+      if (var == NULL || var->val.type != VT_FLOAT) {
+        perr(p, &l, "the '#for' variable '%s' is no longer a float", f->var);
+        return;
+      }
+      var->val.v[0] += f->step;
+      if (for_continues(var->val.v[0], f->end, f->step)) {
+        lx->pos = f->pos;
+        lx->line = f->lline;
+        lx->col = f->lcol;
+      } else {
+        p->nframes--;
+      }
       return;
     }
     lx->pos = f->pos;
@@ -1505,6 +1586,7 @@ static void handle_directive(sdr_parser_t *p, const sdr_token_t *d, const char *
     break;
   case SDR_DIR_IF: case SDR_DIR_IFDEF: case SDR_DIR_IFNDEF: directive_if(p, d); break;
   case SDR_DIR_WHILE: directive_while(p, d); break;
+  case SDR_DIR_FOR: directive_for(p, d); break;
   default: directive_end(p, d, d->kind); break; /* #else, #elseif, #end */
   }
   p->dir_depth--;

@@ -208,7 +208,12 @@ static const err_case_t err_cases[] = {
     {"render { mode fast }",
      "t.sds:1:15: error: expected 'march', 'compatible', 'on_demand' or 'none' near 'fast'"},
     /* directives */
-    {"#end", "t.sds:1:1: error: '#end' without '#if' or '#while' near '#end'"},
+    {"#end", "t.sds:1:1: error: '#end' without '#if', '#while' or '#for' near '#end'"},
+    {"#for (I, 1, 2, 0) #end", "t.sds:1:16: error: the '#for' step must not be 0 near '0'"},
+    {"#for (I, 1, 2) #undef I #end",
+     "t.sds:1:25: error: the '#for' variable 'I' is no longer a float near '#end'"},
+    {"#for (I, 0, 1e9) #end", "t.sds:1:18: error: '#for' loop ran more than 100000 times near "
+                              "'#end'"},
     {"#else", "t.sds:1:1: error: '#else' without '#if' near '#else'"},
     {"#if (1) box { 0, 1 }", "t.sds:1:21: error: missing '#end' to close '#if' opened at line 1"},
     {"#if 1 #end", "t.sds:1:5: error: expected '(' after '#if' near '1'"},
@@ -367,8 +372,8 @@ static void test_limits(char generated[][1024], int *ng)
   src[0] = '\0';
   for (i = 0; i < 65; i++) strcat(src, "#if (1) ");
   CHECK(parse(src, &s, err, sizeof err) != 0, "#if nesting refused");
-  CHECK(strcmp(err, "t.sds:1:513: error: '#if' and '#while' nested too deeply (max 64) near "
-                    "'#if'") == 0,
+  CHECK(strcmp(err, "t.sds:1:513: error: '#if', '#while' and '#for' nested too deeply (max 64) "
+                    "near '#if'") == 0,
         err);
   snprintf(generated[(*ng)++], 1024, "%s", err);
   /* directives inside directives */
@@ -679,9 +684,14 @@ static void test_directives(void)
       "#if (0) #declare B = 1; #elseif (N > 5) #declare B = 2; #else #declare B = 3; #end\n"
       "#if (0) #if (1) #declare C = 9; #end #else #declare C = 4; #end\n"
       "#while (0) this is never lexed into tokens of the scene #end\n"
-      "camera { location <N, A * 10 + B, C> look_at 0 }";
+      "#declare S = 0; #for (I, 1, 5) #declare S = S + I; #end\n"              /* S = 15 */
+      "#for (I, 5, 1, -2) #declare S = S + 100 * I; #end\n"                     /* + 900 */
+      "#for (I, 0, 1, 0.1) #declare S = S + 10000; #end\n"                 /* 11 rounds */
+      "#for (I, 3, 1) #declare S = -1; #end\n"                                 /* none */
+      "camera { location <N, A * 10 + B, C> look_at 0 right <S, 0, 0> }";
   CHECK(parse(src, &s, err, sizeof err) == 0, err);
   CHECK(vnear(s.camera.location, 10, 12, 4), "#while nested, #if/#elseif/#else, skipped #if");
+  CHECK(near(s.camera.right.x, 15 + 900 + 110000), "#for up, down, fractional steps, empty");
   sdr_scene_free(&s);
   /* directives between any two tokens, #while building objects */
   src = "union { #declare K = 0; #while (K < 3) sphere { <K, 0, 0>, 0.5 } #declare K = K + 1; "
