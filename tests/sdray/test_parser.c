@@ -532,6 +532,19 @@ static void test_errors(void)
     CHECK(s.n_objects == 0 && s.lights == NULL && s.path == NULL, "failed parse leaves it empty");
     sdr_scene_free(&s);
   }
+  {
+    sdr_scene_t s;
+    char err[1024];
+    CHECK(sdr_scene_load("no/such.sds", &s, err, sizeof err) != 0, "missing file");
+    CHECK(strcmp(err, "no/such.sds:1:1: error: cannot open 'no/such.sds': No such file or "
+                      "directory") == 0,
+          err);
+    CHECK(s.n_objects == 0 && s.path == NULL, "missing file: empty scene");
+    sdr_scene_free(&s);
+    /* errlen 0 and err NULL are allowed */
+    CHECK(sdr_scene_parse("t.sds", "box {", 5, &s, NULL, 0) != 0, "no message buffer");
+    sdr_scene_free(&s);
+  }
   test_limits(generated, &ng);
   test_include_depth(generated, &ng);
   nf = collect_formats("sdray/src/parser.c", formats, 256, nf);
