@@ -1170,13 +1170,17 @@ static sdr_rgb_t parse_rgb(sdr_parser_t *p)
   return r;
 }
 
-/* A float that must be an integer in [lo, hi]. */
+/* A float that must be an integer in [lo, hi]. Returns lo after an error, so that callers may
+ * convert the result to int without overflow. */
 static double parse_int(sdr_parser_t *p, const char *what, double lo, double hi)
 {
   loc_t at = here(p);
   double v = parse_float(p);
-  if (!p->failed && (v != floor(v) || v < lo || v > hi))
+  if (p->failed) return lo;
+  if (v != floor(v) || v < lo || v > hi) {
     perr(p, &at, "'%s' must be an integer in %.0f..%.0f", what, lo, hi);
+    return lo;
+  }
   return v;
 }
 
@@ -2403,9 +2407,12 @@ static void parse_render(sdr_parser_t *p)
     case SDR_KW_HEIGHT: st->height = (int)parse_int(p, "height", 1, 16384); break;
     case SDR_KW_RAYS: {
       double r = parse_float(p);
-      int q = (int)floor(sqrt(r) + 0.5);
-      if (!p->failed && (r != floor(r) || r < 1 || r > 1024 || q * q != (int)r))
+      int q = r >= 1 && r <= 1024 ? (int)floor(sqrt(r) + 0.5) : 0; /* no overflow in casts */
+      if (p->failed) break;
+      if (r != floor(r) || r < 1 || r > 1024 || (double)(q * q) != r) {
         perr(p, &at, "'rays' must be a perfect square in 1..1024 (1, 4, 9, 16, ...)");
+        break;
+      }
       st->rays_per_pixel = (int)r;
       break;
     }

@@ -336,6 +336,12 @@ static const err_case_t err_cases[] = {
      "'8'"},
     {"render { threshold 0 }", "t.sds:1:20: error: 'threshold' must be > 0 near '0'"},
     {"render { depth 52 }", "t.sds:1:16: error: 'depth' must be an integer in 1..51 near '52'"},
+    /* huge values are refused without overflowing an int on the way (found by fuzzing) */
+    {"render { width 4e137 }",
+     "t.sds:1:16: error: 'width' must be an integer in 1..16384 near '4e137'"},
+    {"render { rays 4e137 }",
+     "t.sds:1:15: error: 'rays' must be a perfect square in 1..1024 (1, 4, 9, 16, ...) near "
+     "'4e137'"},
 };
 
 #define N_ERR_CASES (sizeof err_cases / sizeof err_cases[0])
