@@ -32,6 +32,10 @@
 #define MAX_FILE_SIZE (16L << 20)
 #define MAX_OBJECTS 100000       /* in the store, declared objects and copies included */
 #define MAX_WHILE_ITERATIONS 100000L
+/* Work limits for the whole parse, so that nested loops or a file including another one many
+ * times over cannot make the parser run for hours. */
+#define MAX_TOTAL_ITERATIONS 1000000L
+#define MAX_INCLUDES 10000L
 #define MAX_ARGS 16
 #define FALSE_EPSILON 1e-10 /* POV-Ray: |v| below this is false, and a = b means |a-b| below it */
 #define NO_INDEX ((size_t)-1)
@@ -138,6 +142,8 @@ typedef struct sdr_parser {
   int drop_semicolon; /* the next token may be an optional ';' after a declared object */
   int rel_ok; /* inside parentheses: comparisons, & | and ?: are allowed (POV's rule) */
   int noeval; /* > 0 in the branch ?: does not take: no arithmetic errors there */
+  long total_iterations; /* #while and #for rounds so far */
+  long includes;         /* #include directives read so far */
   int camera_line;
   int media_line;
   size_t lights_cap;
@@ -1441,6 +1447,10 @@ static void directive_end(sdr_parser_t *p, const sdr_token_t *d, int kind)
       perr(p, &l, "'%s' loop ran more than %ld times", frame_name(f->kind), MAX_WHILE_ITERATIONS);
       return;
     }
+    if (++p->total_iterations > MAX_TOTAL_ITERATIONS) {
+      perr(p, &l, "loops ran more than %ld times in all", MAX_TOTAL_ITERATIONS);
+      return;
+    }
     if (f->kind == FRAME_FOR) {
       symbol_t *var = sym_find(p, f->var);
       if (var == NULL || var->val.type != VT_FLOAT) {
@@ -1537,6 +1547,10 @@ static void directive_include(sdr_parser_t *p)
     snprintf(path, sizeof path, "%s", p->tok.text);
   if (p->nfiles > MAX_INCLUDE_DEPTH) {
     perr(p, &at, "#include nested too deeply (max %d)", MAX_INCLUDE_DEPTH);
+    return;
+  }
+  if (++p->includes > MAX_INCLUDES) {
+    perr(p, &at, "more than %ld #include directives in all", MAX_INCLUDES);
     return;
   }
   real = realpath(path, NULL);

@@ -404,6 +404,13 @@ static void test_limits(char generated[][1024], int *ng)
   CHECK(parse(src, &s, err, sizeof err) != 0, "object count refused");
   CHECK(strstr(err, "error: too many objects (max 100000)") != NULL, err);
   snprintf(generated[(*ng)++], 1024, "%s", err);
+  /* nested loops: each within its own limit, too many rounds together */
+  strcpy(src, "#for (I, 1, 2000) #for (J, 1, 1000) #end #end");
+  CHECK(parse(src, &s, err, sizeof err) != 0, "total loop rounds refused");
+  CHECK(strcmp(err, "t.sds:1:37: error: loops ran more than 1000000 times in all near '#end'") ==
+            0,
+        err);
+  snprintf(generated[(*ng)++], 1024, "%s", err);
   /* string length */
   strcpy(src, "#include \"");
   n = strlen(src);
@@ -459,6 +466,26 @@ static void test_include_depth(char generated[][1024], int *ng)
   CHECK(strcmp(err, want) == 0, err);
   snprintf(generated[(*ng)++], 1024, "%s", err);
   for (i = 0; i <= 17; i++) {
+    snprintf(path, sizeof path, "%s/d%d.inc", dir, i);
+    remove(path);
+  }
+  /* includes in all: d0 reads d1 100 times and each d1 reads d2 100 times (nested only 3
+   * deep, no cycle): after 99 rounds of d0 (1 + 99 * 101 = 10000 includes) the next is one
+   * too many */
+  snprintf(path, sizeof path, "%s/d0.inc", dir);
+  write_all(path, "#for (K, 1, 100) #include \"d1.inc\" #end\n");
+  snprintf(path, sizeof path, "%s/d1.inc", dir);
+  write_all(path, "#for (L, 1, 100) #include \"d2.inc\" #end\n");
+  snprintf(path, sizeof path, "%s/d2.inc", dir);
+  write_all(path, "// nothing\n");
+  snprintf(path, sizeof path, "%s/main.sds", dir);
+  write_all(path, "#include \"d0.inc\"\n");
+  CHECK(sdr_scene_load(path, &s, err, sizeof err) != 0, "include count refused");
+  snprintf(want, sizeof want, "%s/d0.inc:1:27: error: more than 10000 #include directives in "
+                              "all near '\"d1.inc\"'", dir);
+  CHECK(strcmp(err, want) == 0, err);
+  snprintf(generated[(*ng)++], 1024, "%s", err);
+  for (i = 0; i <= 2; i++) {
     snprintf(path, sizeof path, "%s/d%d.inc", dir, i);
     remove(path);
   }
