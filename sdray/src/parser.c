@@ -56,7 +56,11 @@ typedef struct symbol {
   char name[SDR_LEX_MAX_IDENT + 1];
   int depth; /* 0: #declare (global); k: #local of the file at include depth k */
   value_t val;
+  long next;  /* next symbol in the same hash bucket, or in the free list; -1 ends */
+  long dnext; /* next symbol of the same depth (to drop a file's locals), -1 ends */
 } symbol_t;
+
+#define SYM_BUCKETS_MIN 64 /* hash buckets to start with; doubled as names are added */
 
 /* Where something is, for messages: a copy, so that it outlives the token it came from. */
 typedef struct loc {
@@ -123,8 +127,12 @@ typedef struct sdr_parser {
   int has_tok;
   const char *tok_file;
 
-  symbol_t *syms;
+  symbol_t *syms; /* slots; free ones are chained from sym_free */
   size_t nsyms, capsyms;
+  long *sym_head; /* hash chains by name, sym_nb of them (a power of two) */
+  size_t sym_nb, sym_used;
+  long sym_free;
+  long depth_head[MAX_INCLUDE_DEPTH + 1]; /* symbols of each include depth */
 
   pobj_t *objs;
   size_t nobjs, capobjs;
@@ -322,12 +330,18 @@ static int push_file(sdr_parser_t *p, const char *name, char *text, size_t len)
   return 0;
 }
 
+static void sym_remove(sdr_parser_t *p, long idx);
+
+/* Forget the #local names of the file at include depth `depth` (it has ended). */
 static void drop_locals(sdr_parser_t *p, int depth)
 {
-  size_t i, k = 0;
-  for (i = 0; i < p->nsyms; i++)
-    if (p->syms[i].depth != depth) p->syms[k++] = p->syms[i];
-  p->nsyms = k;
+  long i = p->depth_head[depth];
+  while (i >= 0) {
+    long next = p->syms[i].dnext;
+    sym_remove(p, i);
+    i = next;
+  }
+  p->depth_head[depth] = -1;
 }
 
 static void pop_file(sdr_parser_t *p)
@@ -474,11 +488,47 @@ static int end_block(sdr_parser_t *p)
 
 /* ---- symbols ---------------------------------------------------------------------------- */
 
+/* Symbols live in a hash table (FNV-1a of the name), so that a scene with very many names
+ * stays linear. A name may exist once per depth; the deepest visible one wins. */
+static unsigned long sym_hash(const sdr_parser_t *p, const char *name)
+{
+  unsigned long h = 2166136261ul;
+  for (; *name; name++) h = ((h ^ (unsigned char)*name) * 16777619ul) & 0xfffffffful;
+  return h & (p->sym_nb - 1);
+}
+
+/* (Re)build the hash heads with nb buckets, relinking every symbol in use. Returns 0 or -1. */
+static int sym_rehash(sdr_parser_t *p, size_t nb)
+{
+  long *heads = malloc(nb * sizeof *heads);
+  size_t i;
+  if (heads == NULL) return -1;
+  for (i = 0; i < nb; i++) heads[i] = -1;
+  free(p->sym_head);
+  p->sym_head = heads;
+  p->sym_nb = nb;
+  for (i = 0; i < p->nsyms; i++)
+    if (p->syms[i].name[0] != '\0') {
+      unsigned long h = sym_hash(p, p->syms[i].name);
+      p->syms[i].next = heads[h];
+      heads[h] = (long)i;
+    }
+  return 0;
+}
+
+static int sym_init(sdr_parser_t *p)
+{
+  int i;
+  for (i = 0; i <= MAX_INCLUDE_DEPTH; i++) p->depth_head[i] = -1;
+  p->sym_free = -1;
+  return sym_rehash(p, SYM_BUCKETS_MIN);
+}
+
 static symbol_t *sym_find(sdr_parser_t *p, const char *name)
 {
   symbol_t *best = NULL;
-  size_t i;
-  for (i = 0; i < p->nsyms; i++)
+  long i;
+  for (i = p->sym_head[sym_hash(p, name)]; i >= 0; i = p->syms[i].next)
     if (strcmp(p->syms[i].name, name) == 0 && (best == NULL || p->syms[i].depth > best->depth))
       best = &p->syms[i];
   return best;
@@ -486,17 +536,49 @@ static symbol_t *sym_find(sdr_parser_t *p, const char *name)
 
 static void sym_set(sdr_parser_t *p, const char *name, int depth, const value_t *v)
 {
-  size_t i;
-  for (i = 0; i < p->nsyms; i++)
+  unsigned long h = sym_hash(p, name);
+  long i;
+  symbol_t *sy;
+  for (i = p->sym_head[h]; i >= 0; i = p->syms[i].next)
     if (p->syms[i].depth == depth && strcmp(p->syms[i].name, name) == 0) {
       p->syms[i].val = *v;
       return;
     }
-  if (grow(p, (void **)&p->syms, &p->capsyms, p->nsyms + 1, sizeof *p->syms) != 0) return;
-  strcpy(p->syms[p->nsyms].name, name);
-  p->syms[p->nsyms].depth = depth;
-  p->syms[p->nsyms].val = *v;
-  p->nsyms++;
+  if (p->sym_used + 1 > 2 * p->sym_nb) { /* keep the chains short */
+    if (sym_rehash(p, 2 * p->sym_nb) != 0) {
+      perr_here(p, "out of memory");
+      return;
+    }
+    h = sym_hash(p, name);
+  }
+  p->sym_used++;
+  if (p->sym_free >= 0) {
+    i = p->sym_free;
+    p->sym_free = p->syms[i].next;
+  } else {
+    if (grow(p, (void **)&p->syms, &p->capsyms, p->nsyms + 1, sizeof *p->syms) != 0) return;
+    i = (long)p->nsyms++;
+  }
+  sy = &p->syms[i];
+  strcpy(sy->name, name);
+  sy->depth = depth;
+  sy->val = *v;
+  sy->next = p->sym_head[h];
+  p->sym_head[h] = i;
+  sy->dnext = p->depth_head[depth];
+  p->depth_head[depth] = i;
+}
+
+/* Unlink a symbol from its hash chain and free its slot (the caller fixes the depth list). */
+static void sym_remove(sdr_parser_t *p, long idx)
+{
+  long *link = &p->sym_head[sym_hash(p, p->syms[idx].name)];
+  while (*link >= 0 && *link != idx) link = &p->syms[*link].next;
+  if (*link == idx) *link = p->syms[idx].next;
+  p->syms[idx].name[0] = '\0';
+  p->syms[idx].next = p->sym_free;
+  p->sym_free = idx;
+  p->sym_used--;
 }
 
 /* ---- values ----------------------------------------------------------------------------- */
@@ -1597,7 +1679,10 @@ static void handle_directive(sdr_parser_t *p, const sdr_token_t *d, const char *
       if (s == NULL) {
         perr_here(p, "undeclared identifier");
       } else {
-        *s = p->syms[--p->nsyms];
+        long idx = (long)(s - p->syms), *link = &p->depth_head[s->depth];
+        while (*link >= 0 && *link != idx) link = &p->syms[*link].dnext;
+        if (*link == idx) *link = s->dnext;
+        sym_remove(p, idx);
         consume(p);
       }
     }
@@ -1648,14 +1733,14 @@ static size_t append_kids(sdr_parser_t *p, const size_t *k, size_t n)
   return first;
 }
 
-/* Apply t after the subtree's transforms (t in world terms, like POV's object modifiers). */
+/* Apply t after the object's transforms (t in world terms, like POV's object modifiers). In
+ * the store an object's xform is relative to its parent; emit() folds the parents' in, so a
+ * transform costs O(1) whatever the size of the CSG below. */
 static void apply_xform(sdr_parser_t *p, size_t idx, const sdr_xform_t *t)
 {
   sdr_object_t *o = &p->objs[idx].o;
-  size_t i;
   sdr_xform_then(&o->xform, t);
   o->has_xform = 1;
-  for (i = 0; i < o->n_children; i++) apply_xform(p, p->kids[o->first_child + i], t);
 }
 
 /* Deep copy of a stored object (for `object { Name }`); indices only, the store may move. */
@@ -2484,7 +2569,7 @@ static size_t count_tree(const sdr_parser_t *p, size_t idx, size_t *nkids)
 /* Copy a tree into the scene in depth-first order, resolving materials: a shape or CSG without
  * its own pigment (finish) takes the enclosing CSG's, as POV-Ray's textures do. */
 static size_t emit(sdr_parser_t *p, size_t idx, const sdr_material_t *inherited, int no_shadow,
-                   int hollow)
+                   int hollow, const sdr_xform_t *parent)
 {
   sdr_scene_t *s = p->scene;
   const pobj_t *po = &p->objs[idx];
@@ -2494,6 +2579,10 @@ static size_t emit(sdr_parser_t *p, size_t idx, const sdr_material_t *inherited,
   /* no_shadow and hollow of a CSG hold for all of it, so they are passed down to its parts */
   o->no_shadow |= no_shadow;
   o->hollow |= hollow;
+  if (parent != NULL) { /* own transforms first, then the enclosing CSGs' */
+    sdr_xform_then(&o->xform, parent);
+    o->has_xform = 1;
+  }
   if (!po->has_pigment) {
     o->mat.color = inherited->color;
     o->mat.transmit = inherited->transmit;
@@ -2508,8 +2597,8 @@ static size_t emit(sdr_parser_t *p, size_t idx, const sdr_material_t *inherited,
   for (i = 0; i < n; i++) {
     const sdr_object_t *self = &s->objects[me];
     sdr_material_t m = self->mat;
-    s->children[first + i] =
-        emit(p, p->kids[po->o.first_child + i], &m, self->no_shadow, self->hollow);
+    s->children[first + i] = emit(p, p->kids[po->o.first_child + i], &m, self->no_shadow,
+                                  self->hollow, self->has_xform ? &self->xform : NULL);
   }
   return me;
 }
@@ -2526,7 +2615,7 @@ static int emit_scene(sdr_parser_t *p)
   s->children = calloc(nkids ? nkids : 1, sizeof *s->children);
   if (s->objects == NULL || s->roots == NULL || s->children == NULL) return -1;
   material_default(&def);
-  for (i = 0; i < p->nroots; i++) s->roots[i] = emit(p, p->roots[i], &def, 0, 0);
+  for (i = 0; i < p->nroots; i++) s->roots[i] = emit(p, p->roots[i], &def, 0, 0, NULL);
   s->n_roots = p->nroots;
   return 0;
 }
@@ -2538,46 +2627,55 @@ static void parser_free(sdr_parser_t *p)
   for (i = 0; i < p->nnames; i++) free(p->names[i]);
   free(p->names);
   free(p->syms);
+  free(p->sym_head);
   free(p->objs);
   free(p->kids);
   free(p->roots);
 }
 
-/* Parse text (owned from now on) as the top-level file name. */
+/* Parse text (owned from now on) as the top-level file name. The parser state (tens of KiB)
+ * is on the heap, not on the caller's stack. */
 static int parse_top(const char *name, char *text, size_t len, sdr_scene_t *out, char *err,
                      size_t errlen)
 {
-  sdr_parser_t p;
+  sdr_parser_t *p = calloc(1, sizeof *p);
   int rc = 0;
-  memset(&p, 0, sizeof p);
   sdr_scene_init(out);
-  p.scene = out;
-  p.err = err;
-  p.errlen = err ? errlen : 0;
-  if (p.errlen) err[0] = '\0';
-  if (push_file(&p, name, text, len) != 0) {
-    if (p.errlen) snprintf(err, errlen, "%s:1:1: error: out of memory", name);
-    parser_free(&p);
+  if (p == NULL || sym_init(p) != 0) {
+    free(p);
+    free(text);
+    if (err && errlen) snprintf(err, errlen, "%s:1:1: error: out of memory", name);
     return -1;
   }
-  p.tok_file = p.files[0].name;
-  parse_scene(&p);
-  if (!p.failed && emit_scene(&p) != 0) {
-    if (p.errlen) snprintf(err, errlen, "%s:1:1: error: out of memory", name);
-    p.failed = 1;
+  p->scene = out;
+  p->err = err;
+  p->errlen = err ? errlen : 0;
+  if (p->errlen) err[0] = '\0';
+  if (push_file(p, name, text, len) != 0) {
+    if (p->errlen) snprintf(err, errlen, "%s:1:1: error: out of memory", name);
+    parser_free(p);
+    free(p);
+    return -1;
   }
-  if (!p.failed) {
+  p->tok_file = p->files[0].name;
+  parse_scene(p);
+  if (!p->failed && emit_scene(p) != 0) {
+    if (p->errlen) snprintf(err, errlen, "%s:1:1: error: out of memory", name);
+    p->failed = 1;
+  }
+  if (!p->failed) {
     out->path = dup_str(name);
     if (out->path == NULL) {
-      if (p.errlen) snprintf(err, errlen, "%s:1:1: error: out of memory", name);
-      p.failed = 1;
+      if (p->errlen) snprintf(err, errlen, "%s:1:1: error: out of memory", name);
+      p->failed = 1;
     }
   }
-  if (p.failed) {
+  if (p->failed) {
     sdr_scene_free(out);
     rc = -1;
   }
-  parser_free(&p);
+  parser_free(p);
+  free(p);
   return rc;
 }
 
