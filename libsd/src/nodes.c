@@ -4,7 +4,7 @@
 #include <string.h>
 
 #include "internal.h"
-#include "table.h"
+#include "stores.h"
 
 struct sd_nodes {
   sd__table_t tab;
@@ -238,4 +238,16 @@ sd_nodes_leaf_neighbor(const sd_nodes_t *t, const sd_simplex_t *s, int i, sd_sim
     return -1;
   *out = par;
   return 1;
+}
+
+sd__table_t *
+sd__nodes_table(sd_nodes_t *t)
+{
+  return &t->tab;
+}
+
+const sd__table_t *
+sd__nodes_ctable(const sd_nodes_t *t)
+{
+  return &t->tab;
 }

@@ -108,19 +108,51 @@ rehash(sd__table_t *t, size_t cap)
   return SD_OK;
 }
 
+/* The capacity after growing (by half, repeatedly) until count + extra fit; 0 if absurd. */
+static size_t
+grown_cap(const sd__table_t *t, size_t extra)
+{
+  size_t need = t->count + extra, cap = t->cap;
+  while (need * MAX_LOAD_DEN > cap * MAX_LOAD_NUM) {
+    if (cap > ((size_t)1 << 40))
+      return 0;
+    cap += cap / 2;
+  }
+  return cap;
+}
+
 sd_status_t
 sd__table_reserve(sd__table_t *t, size_t extra)
 {
-  size_t need = t->count + extra;
-  if (need * MAX_LOAD_DEN <= t->cap * MAX_LOAD_NUM)
-    return SD_OK;
-  size_t cap = t->cap;
+  size_t cap = grown_cap(t, extra);
+  if (!cap)
+    return SD_ERR_LIMIT;
+  return cap == t->cap ? SD_OK : rehash(t, cap);
+}
+
+size_t
+sd__table_bytes_after(const sd__table_t *t, size_t extra)
+{
+  size_t cap = grown_cap(t, extra);
+  return (cap ? cap : t->cap) * t->stride;
+}
+
+sd_status_t
+sd__table_fit(sd__table_t *t, size_t extra)
+{
+  size_t need = t->count + extra, cap = 16;
   while (need * MAX_LOAD_DEN > cap * MAX_LOAD_NUM) {
     if (cap > ((size_t)1 << 40))
       return SD_ERR_LIMIT;
     cap += cap / 2;
   }
-  return rehash(t, cap);
+  return cap == t->cap ? SD_OK : rehash(t, cap);
+}
+
+size_t
+sd__table_index(const sd__table_t *t, const void *slot)
+{
+  return (size_t)((const unsigned char *)slot - t->slots) / t->stride;
 }
 
 sd_status_t

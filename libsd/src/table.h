@@ -22,3 +22,11 @@ sd_status_t sd__table_reserve(sd__table_t *t, size_t extra);
 void *sd__table_next(const sd__table_t *t, size_t *cursor);
 
 #endif
+
+/* Bytes the slots would take after the growth that inserting `extra` more keys triggers (the
+ * current size if none is needed). */
+size_t sd__table_bytes_after(const sd__table_t *t, size_t extra);
+/* Shrink (or grow) to the smallest capacity holding count + extra at the load limit. */
+sd_status_t sd__table_fit(sd__table_t *t, size_t extra);
+/* Slot index of a slot pointer returned by find/insert/next. */
+size_t sd__table_index(const sd__table_t *t, const void *slot);

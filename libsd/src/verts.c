@@ -4,7 +4,7 @@
 #include <string.h>
 
 #include "internal.h"
-#include "table.h"
+#include "stores.h"
 
 struct sd_verts {
   sd__table_t tab;
@@ -133,4 +133,16 @@ sd_verts_interpolate(const sd_verts_t *t, const sd_simplex_t *s, const double la
       out[c] += lambda[i] * (double)f[c];
   }
   return SD_OK;
+}
+
+sd__table_t *
+sd__verts_table(sd_verts_t *t)
+{
+  return &t->tab;
+}
+
+const sd__table_t *
+sd__verts_ctable(const sd_verts_t *t)
+{
+  return &t->tab;
 }

@@ -24,7 +24,8 @@ enum {
   SD_NODE_FINAL = 1u << 1,     /**< a leaf that met the termination rule */
   SD_NODE_DEPTH_STOP = 1u << 2,/**< final only because of the depth constraint: not used to interpolate */
   SD_NODE_CRACKED = 1u << 3,   /**< a final leaf with a mesh vertex on its closure that is not a vertex */
-  SD_NODE_PENDING = 1u << 4    /**< being bisected by compatible refinement (transient) */
+  SD_NODE_PENDING = 1u << 4,   /**< being bisected by compatible refinement (transient) */
+  SD_NODE_RES_STOP = 1u << 5   /**< final because the resolution limit was reached (used) */
 };
 
 /** One slot: the key and the node's payload. 24 bytes. */

@@ -1,0 +1,206 @@
+/* sd_tree.h: an adaptive sd-tree over a caller's function of SD_DIM variables (paper §2.3-§3.2).
+ *
+ * The caller gives a sampling callback (a point of the domain box in, K float channels out) and
+ * the termination parameters. The tree starts as the SD_ROOTS roots over the 2^SD_DIM sampled
+ * corners, and grows only where queries go: a query descends to the leaf containing its point,
+ * bisects it while its error e(S) exceeds the threshold (sampling each new midpoint once), and
+ * answers by barycentric interpolation of the final leaf's SD_CORNERS vertex values.
+ *
+ * Ownership: sd_tree_new allocates the tree through the params' allocator; the caller frees it
+ * with sd_tree_destroy. The callbacks' user pointers are borrowed, never freed, and must outlive
+ * the tree.
+ *
+ * Threads: every sd_tree_query* call may run concurrently from any number of threads on one
+ * tree. The tree holds a reader-writer lock: queries whose leaf is already final take only the
+ * read lock (in parallel); structural changes take the write lock; the sampling callback is always
+ * called with no lock held, so expensive samples run in parallel. A vertex is sampled exactly once
+ * even under concurrency: the thread that creates it owns its sample, others wait for it. The
+ * sampling callback must therefore be thread-safe when queries run on several threads. Stats,
+ * dump, load, check and destroy must not overlap queries.
+ */
+#ifndef SD_TREE_H
+#define SD_TREE_H
+
+#include "sd_nodes.h"
+#include "sd_verts.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/** How bisection keeps (or does not keep) the mesh conforming. */
+typedef enum sd_refine_mode {
+  SD_REFINE_COMPATIBLE = 0, /**< bisect the whole star of the refinement edge first (§2.4) */
+  SD_REFINE_ON_DEMAND = 1,  /**< split a leaf when a query reaches it and a neighbour split an edge (§3.2) */
+  SD_REFINE_NONE = 2        /**< plain bisection, cracks allowed (the kd-tree-like baseline) */
+} sd_refine_mode_t;
+
+/** The on-demand test that decides a leaf must split before it answers. */
+typedef enum sd_ondemand_test {
+  SD_ONDEMAND_VERTEX_HASH = 0, /**< exact: an edge midpoint of S is a mesh vertex (algorithms.md §7.3) */
+  SD_ONDEMAND_FACET = 1        /**< the paper's test: a facet neighbour split an edge S shares */
+} sd_ondemand_test_t;
+
+/** The error of a leaf that the threshold is compared with. */
+typedef enum sd_error_measure {
+  SD_ERROR_VERTEX_SPREAD = 0, /**< e(S): largest distance between values at two vertices (paper) */
+  SD_ERROR_BARYCENTER = 1     /**< distance of sample and interpolant at the barycentre (costs a sample) */
+} sd_error_measure_t;
+
+/** The distance d between two values: weighted over channels with the params' weights. */
+typedef enum sd_distance {
+  SD_DISTANCE_MAX = 0,       /**< max_c w_c |a_c - b_c| */
+  SD_DISTANCE_EUCLIDEAN = 1, /**< sqrt(sum_c w_c (a_c - b_c)^2) */
+  SD_DISTANCE_SUM = 2        /**< sum_c w_c |a_c - b_c| */
+} sd_distance_t;
+
+/** Sample the function at point x (domain coordinates) into out[0..channels-1].
+ *  Return 0 on success, non-zero to fail the query (the tree then reports SD_ERR_CALLBACK). */
+typedef int (*sd_sample_fn)(void *user, const double x[SD_DIM], float *out);
+
+/** Optional "pixel resolution reached" predicate for a leaf about to be bisected, given its
+ *  vertices in domain coordinates: return non-zero to stop refining (the leaf is used). */
+typedef int (*sd_resolution_fn)(void *user, const sd_simplex_t *s,
+                                const double vertices[SD_CORNERS][SD_DIM]);
+
+typedef struct sd_tree_params {
+  int channels;                     /**< K floats per sample, 1..SD_MAX_CHANNELS (required) */
+  sd_sample_fn sample;              /**< the function (required) */
+  void *sample_user;                /**< passed to sample; not owned */
+  double domain_lo[SD_DIM];         /**< the domain box, default [-1, 1]^SD_DIM */
+  double domain_hi[SD_DIM];
+  float weights[SD_MAX_CHANNELS];   /**< per-channel weights of d, default 1 */
+  sd_distance_t distance;           /**< default SD_DISTANCE_MAX */
+  double threshold;                 /**< distance threshold, default 0.015 */
+  int max_depth;                    /**< depth constraint, default 40 (or SD_MAX_LEVEL if less) */
+  double min_cell;                  /**< stop when the refinement edge is shorter (domain units); 0 = off */
+  sd_resolution_fn resolution;      /**< optional pixel-resolution predicate; NULL = off */
+  void *resolution_user;
+  sd_refine_mode_t mode;            /**< default SD_REFINE_ON_DEMAND */
+  sd_ondemand_test_t ondemand_test; /**< default SD_ONDEMAND_VERTEX_HASH */
+  sd_error_measure_t error_measure; /**< default SD_ERROR_VERTEX_SPREAD */
+  size_t cache_bytes;               /**< memory budget of nodes + vertices; 0 = unbounded */
+  double prune_fraction;            /**< prune to this fraction of the budget, default 0.5 */
+  const sd_allocator_t *alloc;      /**< NULL = libc; copied, must stay valid */
+} sd_tree_params_t;
+
+/** Fill p with the defaults above (channels 0 and sample NULL: the caller must set them). */
+void sd_tree_params_init(sd_tree_params_t *p);
+
+typedef struct sd_tree sd_tree_t;
+
+/** Create a tree: validate p, sample the 2^SD_DIM corners and make the roots. On failure *out
+ *  is NULL and err (may be NULL) holds a message. Cost: 2^SD_DIM samples. */
+sd_status_t sd_tree_new(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t errlen);
+
+/** Free the tree and everything it holds. NULL is a no-op. */
+void sd_tree_destroy(sd_tree_t *t);
+
+/** What a query does. */
+enum {
+  SD_QUERY_REFINE = 1u << 0,      /**< refine the leaf until it is final (a build pass) */
+  SD_QUERY_INTERPOLATE = 1u << 1  /**< interpolate and count the answer */
+};
+
+/** How a query was answered. */
+typedef enum sd_answer {
+  SD_ANSWER_INTERPOLATED = 0, /**< values hold the interpolant of a final leaf */
+  SD_ANSWER_DEPTH_STOP = 1,   /**< the leaf stopped at the depth constraint: evaluate directly */
+  SD_ANSWER_NOT_FINAL = 2,    /**< interpolate-only reached a leaf that is not final: values hold
+                                   its interpolant anyway (a coarser answer) */
+  SD_ANSWER_NONE = 3          /**< refine-only: no values */
+} sd_answer_t;
+
+typedef struct sd_query_result {
+  sd_answer_t answer;
+  double values[SD_MAX_CHANNELS];  /**< the interpolated channels (see answer) */
+  sd_simplex_t leaf;               /**< the leaf that answered */
+  double lambda[SD_CORNERS];       /**< the point's barycentrics in it */
+  int hanging;                     /**< the leaf had a hanging vertex when it answered */
+} sd_query_result_t;
+
+/** Query the point x (domain coordinates, clamped into the domain box). flags is a combination
+ *  of SD_QUERY_*. Returns SD_OK, SD_ERR_CALLBACK when sampling failed, SD_ERR_OUT_OF_MEMORY, or
+ *  SD_ERR_INVALID_ARGUMENT for a NaN coordinate. res may be NULL for refine-only queries. Cost:
+ *  O(depth) lookups plus the samples of new vertices. */
+sd_status_t sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags,
+                          sd_query_result_t *res);
+
+/** Counters of a tree. */
+typedef struct sd_tree_stats {
+  uint64_t samples;          /**< callback calls (vertices, plus barycentres if measured) */
+  uint64_t vertex_samples;   /**< samples taken at mesh vertices */
+  uint64_t resamples;        /**< vertex samples of vertices that an LRU prune had dropped */
+  uint64_t nodes, leaves, final_leaves, depth_stopped;
+  uint64_t vertices;
+  uint64_t queries, interpolated, depth_answers;
+  uint64_t hanging_answers;  /**< answers given by a leaf with a hanging vertex at that moment */
+  uint64_t prunes, pruned_nodes, pruned_vertices;
+  uint64_t bisections;
+  size_t bytes;              /**< bytes held now (tables and the tree header) */
+  size_t peak_bytes;         /**< the largest bytes seen */
+  int max_level;             /**< the deepest leaf */
+  uint64_t depth_histogram[SD_MAX_LEVEL + 1]; /**< leaves per level */
+} sd_tree_stats_t;
+
+/** Fill *st. O(nodes) for the leaf counts and the histogram. */
+void sd_tree_stats(const sd_tree_t *t, sd_tree_stats_t *st);
+
+/** Crack statistics as in the paper's Table 1, on the tree as it is now. A final leaf is cracked
+ *  when a mesh vertex lies on its closure that is not one of its vertices (the exact vertex-hash
+ *  test). A query counts as answered by a cracked leaf when its leaf is cracked now or has been
+ *  bisected since it answered (then its answer disagrees with the finer mesh). O(nodes). */
+typedef struct sd_crack_stats {
+  uint64_t final_leaves, cracked_leaves;
+  uint64_t answered, cracked_answers;
+} sd_crack_stats_t;
+void sd_tree_cracks(const sd_tree_t *t, sd_crack_stats_t *cs);
+
+/** Check the tree's invariants: closure under parent, both children of every refined node, every
+ *  leaf's vertices stored, final leaves meeting the termination rule, and in compatible mode a
+ *  conforming mesh (no hanging vertex on any leaf). Returns SD_OK or SD_ERR_FORMAT with a message.
+ *  O(nodes). For tests and the dump loader. */
+sd_status_t sd_tree_check(const sd_tree_t *t, char *err, size_t errlen);
+
+/** Iterate over the nodes (read-only): start with *cursor = 0; NULL at the end. */
+const sd_node_t *sd_tree_next_node(const sd_tree_t *t, size_t *cursor);
+
+/** The values of the vertex at lattice point x, or NULL. */
+const float *sd_tree_vertex(const sd_tree_t *t, const sd_coord_t x[SD_DIM]);
+
+/** The node and vertex tables, read-only, for inspection tools. */
+const sd_nodes_t *sd_tree_nodes(const sd_tree_t *t);
+const sd_verts_t *sd_tree_verts(const sd_tree_t *t);
+
+/** The parameters the tree was made with (callbacks included). */
+const sd_tree_params_t *sd_tree_params(const sd_tree_t *t);
+
+/** Domain point of lattice point p, and back (the tree's affine map). */
+void sd_tree_to_domain(const sd_tree_t *t, const double p[SD_DIM], double x[SD_DIM]);
+void sd_tree_from_domain(const sd_tree_t *t, const double x[SD_DIM], double p[SD_DIM]);
+
+/** 1 if final leaf s has a hanging vertex (an edge midpoint is a mesh vertex). O(d^2) lookups. */
+int sd_tree_has_hanging_vertex(const sd_tree_t *t, const sd_simplex_t *s);
+
+/** Write the tree to a dump file (format in docs/dump-format.md). aux, if not NULL, gives one
+ *  float per node stored with it (e.g. a per-leaf error the caller measured; NaN = unknown).
+ *  Writes a temporary file and renames it, so a failure leaves no partial file. */
+typedef float (*sd_node_aux_fn)(void *user, const sd_node_t *node);
+sd_status_t sd_tree_dump(const sd_tree_t *t, const char *path, sd_node_aux_fn aux, void *user,
+                         char *err, size_t errlen);
+
+/** Load a dump. p supplies what a file cannot hold (callback, allocator, budget); its other
+ *  fields are replaced by the file's. The file is validated completely (a damaged or hostile file
+ *  gets SD_ERR_FORMAT and a message, never a crash or an allocation larger than the file
+ *  justifies). aux_out, if not NULL, receives a caller-freed (free()) array of per-node aux floats
+ *  in the node order of sd_tree_next_node... see sd_tree_node_aux instead. */
+sd_status_t sd_tree_load(const char *path, const sd_tree_params_t *p, sd_tree_t **out, char *err,
+                         size_t errlen);
+
+/** The aux float a loaded dump stored for the node with this key (NaN if none). O(1). */
+float sd_tree_node_aux(const sd_tree_t *t, sd_key_t key);
+
+#ifdef __cplusplus
+}
+#endif
+#endif

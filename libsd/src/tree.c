@@ -1,0 +1,1153 @@
+/* tree.c: the adaptive sd-tree: sampling, termination, the three refinement modes, queries,
+ * the LRU cache, statistics and invariant checks (paper §2.3-§3.2, algorithms.md §7).
+ *
+ * Concurrency (see sd_tree.h): one rwlock per tree. A query first locates its leaf under the
+ * read lock; if the leaf is final (and, on demand, needs no split) it answers there. Otherwise it
+ * takes the write lock and refines. New vertices are inserted *pending* (channel 0 is NaN) by the
+ * thread that bisects; that thread samples them with no lock held and stores the values under the
+ * write lock again. Any other thread that needs a pending vertex's value waits for it. Final
+ * leaves never have pending vertices, so the read-only path never waits.
+ */
+#include "sd/sd_tree.h"
+
+#include <math.h>
+#include <pthread.h>
+#include <sched.h>
+#include <string.h>
+
+#include "internal.h"
+#include "stores.h"
+
+#define ATOMIC_ADD(p, v) __atomic_fetch_add((p), (v), __ATOMIC_RELAXED)
+#define ATOMIC_LOAD(p) __atomic_load_n((p), __ATOMIC_RELAXED)
+#define ATOMIC_STORE(p, v) __atomic_store_n((p), (v), __ATOMIC_RELAXED)
+
+/* Structural headroom reserved before each refinement step, so the tables do not grow in the
+ * middle of one: 2048 nodes (a compatible closure rarely adds more), or 1/64 of a cache budget's
+ * worth when that is smaller. A closure larger than the headroom grows a table past the budget
+ * until the next step prunes: that is the budget's stated constant. */
+#define ROOM_NODES_MAX 2048
+#define ROOM_NODES(t) ((t)->room_nodes)
+#define ROOM_VERTS(t) ((t)->room_nodes / 4)
+
+/* A vertex whose sample is being taken: its first channel holds NaN (real samples are finite). */
+static int
+is_pending(const float *v)
+{
+  return v[0] != v[0];
+}
+
+struct sd_tree {
+  sd_tree_params_t p;
+  sd_allocator_t alloc;
+  sd_nodes_t *nodes;
+  sd_verts_t *verts;
+  sd_verts_t *aux; /* per-node aux floats from a loaded dump, or NULL */
+  pthread_rwlock_t lock;
+  double scale[SD_DIM]; /* lattice units per domain unit */
+  uint32_t clock;       /* LRU clock, one tick per query (atomic) */
+  sd_status_t failed;   /* sticky: set when a callback failed (under the write lock) */
+  /* counters changed under the write lock */
+  uint64_t samples, vertex_samples, bisections, prunes, pruned_nodes, pruned_vertices;
+  size_t peak_bytes;
+  size_t prune_floor; /* no prune below this size (set by the last prune) */
+  size_t room_nodes;  /* headroom reserved before each refinement step */
+  /* counters changed under the read lock (atomic) */
+  uint64_t queries, interpolated, depth_answers, hanging_answers;
+};
+
+/* Keys of the pending vertices one query owns: it samples them with no lock held. */
+typedef struct {
+  sd_key_t *keys;
+  size_t n, cap;
+  sd_key_t inline_keys[64];
+} owned_t;
+
+void
+sd_tree_params_init(sd_tree_params_t *p)
+{
+  memset(p, 0, sizeof *p);
+  for (int j = 0; j < SD_DIM; j++) {
+    p->domain_lo[j] = -1.0;
+    p->domain_hi[j] = 1.0;
+  }
+  for (int c = 0; c < SD_MAX_CHANNELS; c++)
+    p->weights[c] = 1.0f;
+  p->distance = SD_DISTANCE_MAX;
+  p->threshold = 0.015;
+  p->max_depth = SD_MAX_LEVEL < 40 ? SD_MAX_LEVEL : 40;
+  p->mode = SD_REFINE_ON_DEMAND;
+  p->ondemand_test = SD_ONDEMAND_VERTEX_HASH;
+  p->error_measure = SD_ERROR_VERTEX_SPREAD;
+  p->prune_fraction = 0.5;
+}
+
+/* ---- small helpers --------------------------------------------------------------------- */
+
+static size_t
+tree_bytes(const sd_tree_t *t)
+{
+  return sizeof *t + sd_nodes_bytes(t->nodes) + sd_verts_bytes(t->verts) +
+         (t->aux ? sd_verts_bytes(t->aux) : 0);
+}
+
+static void
+note_peak(sd_tree_t *t)
+{
+  size_t b = tree_bytes(t);
+  if (b > t->peak_bytes)
+    t->peak_bytes = b;
+}
+
+void
+sd_tree_to_domain(const sd_tree_t *t, const double p[SD_DIM], double x[SD_DIM])
+{
+  for (int j = 0; j < SD_DIM; j++)
+    x[j] = t->p.domain_lo[j] + p[j] / t->scale[j];
+}
+
+void
+sd_tree_from_domain(const sd_tree_t *t, const double x[SD_DIM], double p[SD_DIM])
+{
+  for (int j = 0; j < SD_DIM; j++) {
+    double v = (x[j] - t->p.domain_lo[j]) * t->scale[j];
+    p[j] = v < 0.0 ? 0.0 : v > (double)SD_N ? (double)SD_N : v;
+  }
+}
+
+static double
+distance(const sd_tree_t *t, const float *a, const float *b)
+{
+  double acc = 0.0;
+  for (int c = 0; c < t->p.channels; c++) {
+    double d = fabs((double)a[c] - (double)b[c]) * (double)t->p.weights[c];
+    switch (t->p.distance) {
+    case SD_DISTANCE_MAX:
+      if (d > acc)
+        acc = d;
+      break;
+    case SD_DISTANCE_EUCLIDEAN:
+      acc += d * fabs((double)a[c] - (double)b[c]);
+      break;
+    case SD_DISTANCE_SUM:
+      acc += d;
+      break;
+    }
+  }
+  return t->p.distance == SD_DISTANCE_EUCLIDEAN ? sqrt(acc) : acc;
+}
+
+/* The values of s's vertices. Returns 1 if all are stored and sampled, 0 if one is pending, -1
+ * if one is missing (a broken tree). */
+static int
+vertex_values(const sd_tree_t *t, const sd_simplex_t *s, const float *vals[SD_CORNERS])
+{
+  sd_coord_t v[SD_CORNERS][SD_DIM];
+  sd_simplex_vertices(s, v);
+  int ok = 1;
+  for (int i = 0; i < SD_CORNERS; i++) {
+    vals[i] = sd_verts_find(t->verts, sd_vertex_key(v[i]));
+    if (!vals[i])
+      return -1;
+    if (is_pending(vals[i]))
+      ok = 0;
+  }
+  return ok;
+}
+
+/* Room for one more key; 0 when out of memory. */
+static int
+owned_reserve(sd_tree_t *t, owned_t *o)
+{
+  if (o->n == o->cap) {
+    size_t cap = o->cap * 2;
+    sd_key_t *k = sd__alloc(&t->alloc, cap * sizeof *k);
+    if (!k)
+      return 0;
+    memcpy(k, o->keys, o->n * sizeof *k);
+    if (o->keys != o->inline_keys)
+      sd__free(&t->alloc, o->keys, o->cap * sizeof *k);
+    o->keys = k;
+    o->cap = cap;
+  }
+  return 1;
+}
+
+static void
+owned_free(sd_tree_t *t, owned_t *o)
+{
+  if (o->keys != o->inline_keys)
+    sd__free(&t->alloc, o->keys, o->cap * sizeof *o->keys);
+}
+
+/* Sample one lattice point into out; 0 on success. Non-finite samples are a callback failure. */
+static int
+sample_at(const sd_tree_t *t, const double p[SD_DIM], float *out)
+{
+  double x[SD_DIM];
+  sd_tree_to_domain(t, p, x);
+  if (t->p.sample(t->p.sample_user, x, out) != 0)
+    return 1;
+  for (int c = 0; c < t->p.channels; c++)
+    if (!isfinite(out[c]))
+      return 1;
+  return 0;
+}
+
+/* ---- hanging vertices and the on-demand tests ------------------------------------------ */
+
+int
+sd_tree_has_hanging_vertex(const sd_tree_t *t, const sd_simplex_t *s)
+{
+  sd_coord_t v[SD_CORNERS][SD_DIM];
+  sd_simplex_vertices(s, v);
+  for (int a = 0; a < SD_CORNERS; a++) {
+    for (int b = a + 1; b < SD_CORNERS; b++) {
+      sd_coord_t m[SD_DIM];
+      int odd = 0;
+      for (int j = 0; j < SD_DIM; j++) {
+        sd_coord_t sum = v[a][j] + v[b][j];
+        odd |= sum & 1;
+        m[j] = sum >> 1;
+      }
+      if (!odd && sd_verts_find(t->verts, sd_vertex_key(m)))
+        return 1;
+    }
+  }
+  return 0;
+}
+
+/* The paper's test from codes (algorithms.md §7.3 must_split_codes): a facet neighbour was
+ * bisected along an edge of the shared facet. */
+static int
+must_split_facet(const sd_tree_t *t, const sd_simplex_t *s)
+{
+  const int k = sd_simplex_tag(s);
+  for (int i = 0; i <= SD_DIM; i++) {
+    sd_simplex_t nb;
+    int j;
+    if (!sd_simplex_neighbor(s, i, &nb, &j))
+      continue;
+    const sd_node_t *n = sd_nodes_find(t->nodes, sd_simplex_key(&nb));
+    if (!n || !(n->flags & SD_NODE_REFINED))
+      continue;
+    if (j != 0 && j != k)
+      return 1;
+    sd_simplex_t c;
+    sd_simplex_child(&nb, j == 0 ? 1 : 0, &c);
+    const sd_node_t *cn = sd_nodes_find(t->nodes, sd_simplex_key(&c));
+    if (cn && (cn->flags & SD_NODE_REFINED))
+      return 1;
+  }
+  return 0;
+}
+
+static int
+must_split(const sd_tree_t *t, const sd_simplex_t *s)
+{
+  if (t->p.mode != SD_REFINE_ON_DEMAND || s->level >= SD_MAX_LEVEL)
+    return 0;
+  return t->p.ondemand_test == SD_ONDEMAND_FACET ? must_split_facet(t, s)
+                                                 : sd_tree_has_hanging_vertex(t, s);
+}
+
+/* ---- bisection ------------------------------------------------------------------------- */
+
+/* Bisect stored leaf s; its new midpoint (if new) is inserted pending and owned by the caller. */
+static sd_status_t
+bisect_one(sd_tree_t *t, const sd_simplex_t *s, owned_t *own)
+{
+  sd_coord_t z[SD_DIM];
+  sd_simplex_split_vertex(s, z);
+  const sd_key_t zk = sd_vertex_key(z);
+  /* reserve everything first, so nothing fails once the first change is made */
+  sd_status_t st = sd_verts_reserve(t->verts, 1);
+  if (st == SD_OK)
+    st = sd_nodes_reserve(t->nodes, 2);
+  if (st == SD_OK && !owned_reserve(t, own))
+    st = SD_ERR_OUT_OF_MEMORY;
+  if (st != SD_OK)
+    return st;
+  float *vals;
+  int created;
+  st = sd_verts_insert(t->verts, zk, &vals, &created);
+  if (st != SD_OK)
+    return st;
+  if (created) {
+    vals[0] = NAN;
+    own->keys[own->n++] = zk;
+  }
+  st = sd_nodes_bisect(t->nodes, s);
+  if (st != SD_OK)
+    return st;
+  t->bisections++;
+  return SD_OK;
+}
+
+static int
+in_list(const sd_simplex_t *list, size_t n, const sd_simplex_t *s)
+{
+  for (size_t i = 0; i < n; i++)
+    if (sd_simplex_equal(&list[i], s))
+      return 1;
+  return 0;
+}
+
+/* The largest star of a refinement edge: 48 in 4D (algorithms.md §7.1); d! * 2 bounds it. */
+#define STAR_MAX (2 * SD_ROOTS)
+
+/* Compatible bisection of leaf s (algorithms.md §7.2): walk the star of its refinement edge from
+ * existing members; a missing member's parent is a coarser leaf, bisected first (recursively);
+ * then bisect every member. */
+static sd_status_t
+compat_bisect(sd_tree_t *t, const sd_simplex_t *s, owned_t *own, int depth)
+{
+  sd_simplex_t star[STAR_MAX];
+  size_t n = 0;
+  star[n++] = *s;
+  const int k = sd_simplex_tag(s);
+  if (depth > SD_MAX_LEVEL + 1)
+    return SD_ERR_LIMIT; /* cannot happen in a conforming mesh */
+  for (size_t m = 0; m < n; m++) {
+    for (int i = 1; i <= SD_DIM; i++) {
+      if (i == k)
+        continue;
+      sd_simplex_t y;
+      if (!sd_simplex_neighbor(&star[m], i, &y, NULL) || in_list(star, n, &y))
+        continue;
+      const sd_node_t *yn = sd_nodes_find(t->nodes, sd_simplex_key(&y));
+      if (!yn) {
+        sd_simplex_t par;
+        sd_simplex_parent(&y, &par);
+        const sd_node_t *pn = sd_nodes_find(t->nodes, sd_simplex_key(&par));
+        if (!pn || (pn->flags & SD_NODE_REFINED))
+          return SD_ERR_FORMAT; /* Maubach: the missing member's parent is a leaf */
+        sd_status_t st = compat_bisect(t, &par, own, depth + 1);
+        if (st != SD_OK)
+          return st;
+      }
+      if (n == STAR_MAX)
+        return SD_ERR_FORMAT;
+      star[n++] = y;
+    }
+  }
+  for (size_t m = 0; m < n; m++) {
+    const sd_node_t *xn = sd_nodes_find(t->nodes, sd_simplex_key(&star[m]));
+    if (xn && (xn->flags & SD_NODE_REFINED))
+      continue; /* already split (only in a mesh that lost conformity, e.g. a failed step) */
+    sd_status_t st = bisect_one(t, &star[m], own);
+    if (st != SD_OK)
+      return st;
+  }
+  return SD_OK;
+}
+
+/* ---- the LRU cache ---------------------------------------------------------------------- */
+
+static int
+key_level(sd_key_t key)
+{
+  return (int)(key >> (SD_SIG_BITS + SD_DIM * SD_KEY_QBITS_RAW));
+}
+
+/* Collapse refined node n (at code pc) whose children are both leaves older than T. */
+static int
+children_prunable(const sd_tree_t *t, const sd_simplex_t *pc, uint32_t T, uint32_t *newest)
+{
+  const sd_node_t *pn = sd_nodes_find(t->nodes, sd_simplex_key(pc));
+  if (!pn || !(pn->flags & SD_NODE_REFINED))
+    return 0;
+  for (int c = 0; c < 2; c++) {
+    sd_simplex_t ch;
+    sd_simplex_child(pc, c, &ch);
+    const sd_node_t *cn = sd_nodes_find(t->nodes, sd_simplex_key(&ch));
+    if (!cn || (cn->flags & SD_NODE_REFINED) || cn->stamp >= T)
+      return 0;
+    if (cn->stamp > *newest)
+      *newest = cn->stamp;
+  }
+  return 1;
+}
+
+static void
+collapse(sd_tree_t *t, const sd_simplex_t *pc, uint32_t stamp)
+{
+  for (int c = 0; c < 2; c++) {
+    sd_simplex_t ch;
+    sd_simplex_child(pc, c, &ch);
+    sd_nodes_remove(t->nodes, sd_simplex_key(&ch));
+  }
+  sd_node_t *pn = sd_nodes_find(t->nodes, sd_simplex_key(pc));
+  pn->flags &= ~(uint32_t)(SD_NODE_REFINED | SD_NODE_FINAL | SD_NODE_DEPTH_STOP |
+                           SD_NODE_CRACKED | SD_NODE_RES_STOP);
+  pn->stamp = stamp;
+  t->pruned_nodes += 2;
+}
+
+/* Try to collapse the refined node pc (see collapse_older_than). */
+static void
+try_collapse(sd_tree_t *t, const sd_simplex_t *pc, uint32_t T)
+{
+  uint32_t newest = 0;
+  if (!children_prunable(t, pc, T, &newest))
+    return;
+  if (t->p.mode != SD_REFINE_COMPATIBLE) {
+    collapse(t, pc, newest);
+    return;
+  }
+  sd_simplex_t star[STAR_MAX];
+  size_t ns = 0;
+  star[ns++] = *pc;
+  const int k = sd_simplex_tag(pc);
+  for (size_t m = 0; m < ns; m++) {
+    for (int i = 1; i <= SD_DIM; i++) {
+      sd_simplex_t y;
+      if (i == k || !sd_simplex_neighbor(&star[m], i, &y, NULL) || in_list(star, ns, &y))
+        continue;
+      if (ns == STAR_MAX || !children_prunable(t, &y, T, &newest))
+        return;
+      star[ns++] = y;
+    }
+  }
+  for (size_t m = 0; m < ns; m++)
+    collapse(t, &star[m], newest);
+}
+
+/* Collapse sibling leaf pairs older than T, bottom-up (deepest refined nodes first, so a parent
+ * whose children just became leaves is tried after them). In compatible mode a pair goes only
+ * with its whole star, which keeps the mesh conforming: the star's facets that do not contain
+ * the refinement edge lie whole in one child, so nothing else changes. The refined nodes are
+ * listed first (sorted by level), because collapsing shifts table slots. */
+static void
+collapse_older_than(sd_tree_t *t, uint32_t T, int max_level)
+{
+  size_t count[SD_MAX_LEVEL + 2] = {0}, total = 0, cur = 0;
+  const sd_node_t *n;
+  while ((n = sd_nodes_next(t->nodes, &cur)) != NULL)
+    if (n->flags & SD_NODE_REFINED) {
+      count[key_level(n->key)]++;
+      total++;
+    }
+  sd_key_t *keys = sd__alloc(&t->alloc, total * sizeof *keys);
+  if (!keys)
+    return; /* nothing pruned: the tree stays valid, only larger */
+  size_t start[SD_MAX_LEVEL + 2], pos = 0;
+  for (int l = max_level; l >= 0; l--) {
+    start[l] = pos;
+    pos += count[l];
+  }
+  cur = 0;
+  while ((n = sd_nodes_next(t->nodes, &cur)) != NULL)
+    if (n->flags & SD_NODE_REFINED)
+      keys[start[key_level(n->key)]++] = n->key;
+  for (size_t i = 0; i < total; i++) {
+    sd_simplex_t pc;
+    const sd_node_t *pn = sd_nodes_find(t->nodes, keys[i]);
+    if (pn && (pn->flags & SD_NODE_REFINED) && sd_simplex_from_key(keys[i], &pc))
+      try_collapse(t, &pc, T);
+  }
+  sd__free(&t->alloc, keys, total * sizeof *keys);
+}
+
+/* Free the vertices no leaf uses (every vertex of an internal node is a vertex of a leaf below
+ * it, so marking the leaves' vertices suffices). Pending vertices stay: their owner returns. */
+static void
+sweep_vertices(sd_tree_t *t)
+{
+  const sd__table_t *vt = sd__verts_ctable(t->verts);
+  size_t words = vt->cap / 64 + 1;
+  uint64_t *mark = sd__alloc(&t->alloc, words * sizeof *mark);
+  if (!mark)
+    return; /* keep them: correct, just larger */
+  memset(mark, 0, words * sizeof *mark);
+  size_t cur = 0;
+  const sd_node_t *n;
+  while ((n = sd_nodes_next(t->nodes, &cur)) != NULL) {
+    sd_simplex_t s;
+    if ((n->flags & SD_NODE_REFINED) || !sd_simplex_from_key(n->key, &s))
+      continue;
+    sd_coord_t v[SD_CORNERS][SD_DIM];
+    sd_simplex_vertices(&s, v);
+    for (int i = 0; i < SD_CORNERS; i++) {
+      const float *f = sd_verts_find(t->verts, sd_vertex_key(v[i]));
+      if (f) {
+        size_t idx = sd__table_index(vt, (const unsigned char *)f - sizeof(sd_key_t));
+        mark[idx / 64] |= (uint64_t)1 << (idx % 64);
+      }
+    }
+  }
+  /* collect, then remove: removal shifts slots, so it cannot run inside the walk */
+  size_t nkill = 0, cap = 0;
+  sd_key_t *kill = NULL;
+  for (size_t i = 0; i < vt->cap; i++) {
+    sd_key_t key;
+    memcpy(&key, vt->slots + i * vt->stride, sizeof key);
+    const float *f = (const float *)(vt->slots + i * vt->stride + sizeof key);
+    if (key == SD_KEY_NONE || (mark[i / 64] >> (i % 64) & 1) || is_pending(f))
+      continue;
+    if (nkill == cap) {
+      size_t nc = cap ? cap * 2 : 1024;
+      sd_key_t *nk = sd__alloc(&t->alloc, nc * sizeof *nk);
+      if (!nk)
+        break;
+      if (kill) {
+        memcpy(nk, kill, nkill * sizeof *nk);
+        sd__free(&t->alloc, kill, cap * sizeof *kill);
+      }
+      kill = nk;
+      cap = nc;
+    }
+    kill[nkill++] = key;
+  }
+  sd__free(&t->alloc, mark, words * sizeof *mark);
+  for (size_t i = 0; i < nkill; i++)
+    sd_verts_remove(t->verts, kill[i]);
+  t->pruned_vertices += nkill;
+  sd__free(&t->alloc, kill, cap * sizeof *kill);
+}
+
+/* Prune to prune_fraction of the budget: keep the most recently used leaves (by their LRU
+ * stamps), raising the stamp cut until the tree fits. */
+static void
+prune(sd_tree_t *t, uint32_t now)
+{
+  const size_t target = (size_t)((double)t->p.cache_bytes * t->p.prune_fraction);
+  uint64_t hist[256] = {0};
+  uint32_t lo = UINT32_MAX, hi = 0;
+  int max_level = 0;
+  size_t cur = 0;
+  const sd_node_t *n;
+  while ((n = sd_nodes_next(t->nodes, &cur)) != NULL) {
+    int level = key_level(n->key);
+    if (level > max_level)
+      max_level = level;
+    if (n->flags & SD_NODE_REFINED)
+      continue;
+    if (n->stamp < lo)
+      lo = n->stamp;
+    if (n->stamp > hi)
+      hi = n->stamp;
+  }
+  if (lo > hi)
+    return;
+  const double span = (double)(hi - lo) + 1.0;
+  cur = 0;
+  uint64_t leaves = 0;
+  while ((n = sd_nodes_next(t->nodes, &cur)) != NULL) {
+    if (n->flags & SD_NODE_REFINED)
+      continue;
+    hist[(int)((double)(n->stamp - lo) / span * 256.0)]++;
+    leaves++;
+  }
+  t->prunes++;
+  double keep = (double)target / (double)tree_bytes(t);
+  uint32_t prev_T = 0;
+  for (int attempt = 0; attempt < 12 && keep < 1.0; attempt++, keep *= 0.5) {
+    /* the stamp above which about `keep` of the leaves lie */
+    uint64_t want = (uint64_t)((double)leaves * keep), acc = 0;
+    int b = 256;
+    while (b > 0 && acc + hist[b - 1] <= want)
+      acc += hist[--b];
+    uint32_t T = lo + (uint32_t)((double)b / 256.0 * span);
+    if (T > now)
+      T = now; /* never the leaf the current query is refining */
+    if (attempt > 0 && T == prev_T)
+      continue; /* same cut as before: frees nothing more */
+    prev_T = T;
+    const size_t before = sd_nodes_count(t->nodes);
+    collapse_older_than(t, T, max_level);
+    if (sd_nodes_count(t->nodes) == before) {
+      if (T == now)
+        break; /* nothing older is left that can go (a conforming closure may hold it) */
+      continue;
+    }
+    sweep_vertices(t);
+    /* shrink, leaving room to grow back without an immediate rehash */
+    sd__table_fit(sd__nodes_table(t->nodes), 4 * ROOM_NODES(t));
+    sd__table_fit(sd__verts_table(t->verts), 4 * ROOM_VERTS(t));
+    if (tree_bytes(t) <= target || b == 256)
+      break;
+  }
+  /* Hysteresis: if the budget cannot be met (too small for what the queries need), do not prune
+   * again until the tree has grown by a quarter: pruning every step would thrash. */
+  t->prune_floor = tree_bytes(t) + tree_bytes(t) / 4;
+}
+
+/* Make room for one refinement step: prune first if the growth it may cause breaks the budget.
+ * The budget counts the slot arrays as they stand; while a table grows, its old array is held
+ * until the rehash is done (a transient the budget does not count; see docs/libsd.md). */
+static sd_status_t
+ensure_room(sd_tree_t *t, uint32_t now)
+{
+  if (t->p.cache_bytes) {
+    size_t after = sizeof *t + sd__table_bytes_after(sd__nodes_ctable(t->nodes), ROOM_NODES(t)) +
+                   sd__table_bytes_after(sd__verts_ctable(t->verts), ROOM_VERTS(t)) +
+                   (t->aux ? sd_verts_bytes(t->aux) : 0);
+    if (after > t->p.cache_bytes && tree_bytes(t) >= t->prune_floor)
+      prune(t, now);
+  }
+  sd_status_t st = sd_nodes_reserve(t->nodes, ROOM_NODES(t));
+  if (st == SD_OK)
+    st = sd_verts_reserve(t->verts, ROOM_VERTS(t));
+  note_peak(t);
+  return st;
+}
+
+/* ---- creation ---------------------------------------------------------------------------- */
+
+sd_status_t
+sd_tree_new(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t errlen)
+{
+  *out = NULL;
+  if (!p || !p->sample)
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "no sampling callback");
+  if (p->channels < 1 || p->channels > SD_MAX_CHANNELS)
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "channels must be 1..%d, not %d",
+                    SD_MAX_CHANNELS, p->channels);
+  if (!(p->threshold >= 0.0) || !isfinite(p->threshold))
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "threshold must be >= 0");
+  if (p->max_depth < 0 || p->max_depth > SD_MAX_LEVEL)
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "depth constraint must be 0..%d, not %d",
+                    SD_MAX_LEVEL, p->max_depth);
+  if (p->mode < SD_REFINE_COMPATIBLE || p->mode > SD_REFINE_NONE ||
+      p->ondemand_test < SD_ONDEMAND_VERTEX_HASH || p->ondemand_test > SD_ONDEMAND_FACET ||
+      p->error_measure < SD_ERROR_VERTEX_SPREAD || p->error_measure > SD_ERROR_BARYCENTER ||
+      p->distance < SD_DISTANCE_MAX || p->distance > SD_DISTANCE_SUM)
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "unknown mode, test, measure or distance");
+  if (!(p->prune_fraction > 0.0 && p->prune_fraction < 1.0))
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "prune fraction must be in (0, 1)");
+  if (!(p->min_cell >= 0.0))
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "minimum cell size must be >= 0");
+  for (int j = 0; j < SD_DIM; j++)
+    if (!(p->domain_hi[j] > p->domain_lo[j]) || !isfinite(p->domain_hi[j] - p->domain_lo[j]))
+      return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "empty or infinite domain on axis %d",
+                      j);
+  for (int c = 0; c < p->channels; c++)
+    if (!(p->weights[c] >= 0.0f) || !isfinite(p->weights[c]))
+      return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "weight %d must be finite and >= 0", c);
+  const sd_allocator_t *a = p->alloc ? p->alloc : sd_allocator_default();
+  sd_tree_t *t = sd__alloc(a, sizeof *t);
+  if (!t)
+    return sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "out of memory");
+  memset(t, 0, sizeof *t);
+  t->p = *p;
+  t->alloc = *a;
+  t->p.alloc = NULL; /* the copy in t->alloc is what is used */
+  for (int j = 0; j < SD_DIM; j++)
+    t->scale[j] = (double)SD_N / (p->domain_hi[j] - p->domain_lo[j]);
+  t->room_nodes = ROOM_NODES_MAX;
+  if (p->cache_bytes && p->cache_bytes / (64 * sizeof(sd_node_t)) < t->room_nodes)
+    t->room_nodes = p->cache_bytes / (64 * sizeof(sd_node_t));
+  if (t->room_nodes < 64)
+    t->room_nodes = 64;
+  if (pthread_rwlock_init(&t->lock, NULL) != 0) {
+    sd__free(a, t, sizeof *t);
+    return sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "cannot create the tree's lock");
+  }
+  sd_status_t st = sd_nodes_new(256, &t->alloc, &t->nodes);
+  if (st == SD_OK)
+    st = sd_verts_new(p->channels, 256, &t->alloc, &t->verts);
+  if (st == SD_OK)
+    st = sd_nodes_add_roots(t->nodes);
+  for (int c = 0; st == SD_OK && c < (1 << SD_DIM); c++) {
+    sd_coord_t x[SD_DIM];
+    double pt[SD_DIM];
+    for (int j = 0; j < SD_DIM; j++) {
+      x[j] = (c >> j & 1) ? SD_N : 0;
+      pt[j] = (double)x[j];
+    }
+    float *vals;
+    st = sd_verts_insert(t->verts, sd_vertex_key(x), &vals, NULL);
+    if (st == SD_OK && sample_at(t, pt, vals) != 0)
+      st = SD_ERR_CALLBACK;
+    t->samples++;
+    t->vertex_samples++;
+  }
+  if (st != SD_OK) {
+    sd_tree_destroy(t);
+    return sd__fail(err, errlen, st, "%s while creating the tree",
+                    st == SD_ERR_CALLBACK ? "the sampling callback failed" : sd_status_string(st));
+  }
+  note_peak(t);
+  *out = t;
+  return SD_OK;
+}
+
+void
+sd_tree_destroy(sd_tree_t *t)
+{
+  if (!t)
+    return;
+  sd_allocator_t a = t->alloc;
+  sd_nodes_destroy(t->nodes);
+  sd_verts_destroy(t->verts);
+  sd_verts_destroy(t->aux);
+  pthread_rwlock_destroy(&t->lock);
+  sd__free(&a, t, sizeof *t);
+}
+
+/* ---- queries ------------------------------------------------------------------------------ */
+
+/* Answer from leaf s (its vertices sampled): interpolate, count, stamp. */
+static void
+answer(sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const double lambda[SD_CORNERS],
+       const float *vals[SD_CORNERS], unsigned flags, uint32_t now, int hanging,
+       sd_query_result_t *res)
+{
+  ATOMIC_STORE(&n->stamp, now);
+  if (!res)
+    return;
+  res->leaf = *s;
+  memcpy(res->lambda, lambda, sizeof res->lambda);
+  res->hanging = 0;
+  if (!(flags & SD_QUERY_INTERPOLATE)) {
+    res->answer = SD_ANSWER_NONE;
+    return;
+  }
+  for (int c = 0; c < t->p.channels; c++) {
+    double acc = 0.0;
+    for (int i = 0; i < SD_CORNERS; i++)
+      acc += lambda[i] * (double)vals[i][c];
+    res->values[c] = acc;
+  }
+  uint32_t f = ATOMIC_LOAD(&n->flags);
+  if (f & SD_NODE_DEPTH_STOP) {
+    res->answer = SD_ANSWER_DEPTH_STOP;
+    ATOMIC_ADD(&t->depth_answers, 1);
+  } else {
+    res->answer = (f & SD_NODE_FINAL) ? SD_ANSWER_INTERPOLATED : SD_ANSWER_NOT_FINAL;
+    ATOMIC_ADD(&t->interpolated, 1);
+  }
+  if (n->queries != UINT32_MAX)
+    ATOMIC_ADD(&n->queries, 1);
+  /* hanging < 0: not known yet (the exact test costs 10 lookups; compatible meshes have none) */
+  if (hanging < 0)
+    hanging = t->p.mode != SD_REFINE_COMPATIBLE && sd_tree_has_hanging_vertex(t, s);
+  if (hanging) {
+    res->hanging = 1;
+    ATOMIC_ADD(&t->hanging_answers, 1);
+  }
+}
+
+/* What the refinement loop does next at a leaf. */
+enum { STEP_ANSWER, STEP_SPLIT, STEP_SAMPLE_BARY };
+
+/* Evaluate leaf s (write lock held, vertices sampled) and decide. Sets the final flags. */
+static int
+decide(sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const float *vals[SD_CORNERS])
+{
+  if (must_split(t, s)) {
+    n->flags &= ~(uint32_t)(SD_NODE_FINAL | SD_NODE_DEPTH_STOP | SD_NODE_RES_STOP);
+    return STEP_SPLIT;
+  }
+  if (n->flags & SD_NODE_FINAL)
+    return STEP_ANSWER;
+  if (n->error < 0.0f) {
+    if (t->p.error_measure == SD_ERROR_BARYCENTER)
+      return STEP_SAMPLE_BARY;
+    double e = 0.0;
+    for (int i = 0; i < SD_CORNERS; i++)
+      for (int j = i + 1; j < SD_CORNERS; j++) {
+        double d = distance(t, vals[i], vals[j]);
+        if (d > e)
+          e = d;
+      }
+    n->error = (float)e;
+  }
+  const int at_depth = s->level >= t->p.max_depth || s->level >= SD_MAX_LEVEL;
+  if ((double)n->error <= t->p.threshold) {
+    n->flags |= SD_NODE_FINAL;
+    return STEP_ANSWER;
+  }
+  if (at_depth) {
+    n->flags |= SD_NODE_FINAL | SD_NODE_DEPTH_STOP;
+    return STEP_ANSWER;
+  }
+  int res_stop = 0;
+  if (t->p.min_cell > 0.0 || t->p.resolution) {
+    sd_coord_t v[SD_CORNERS][SD_DIM];
+    double dv[SD_CORNERS][SD_DIM];
+    sd_simplex_vertices(s, v);
+    for (int i = 0; i < SD_CORNERS; i++) {
+      double pv[SD_DIM];
+      for (int j = 0; j < SD_DIM; j++)
+        pv[j] = (double)v[i][j];
+      sd_tree_to_domain(t, pv, dv[i]);
+    }
+    if (t->p.min_cell > 0.0) {
+      const int k = sd_simplex_tag(s);
+      double len2 = 0.0;
+      for (int j = 0; j < SD_DIM; j++)
+        len2 += (dv[k][j] - dv[0][j]) * (dv[k][j] - dv[0][j]);
+      res_stop = sqrt(len2) < t->p.min_cell;
+    }
+    if (!res_stop && t->p.resolution)
+      res_stop = t->p.resolution(t->p.resolution_user, s, (const double(*)[SD_DIM])dv) != 0;
+  }
+  if (res_stop) {
+    n->flags |= SD_NODE_FINAL | SD_NODE_RES_STOP;
+    return STEP_ANSWER;
+  }
+  return STEP_SPLIT;
+}
+
+/* Sample the owned pending vertices with no lock held, then store them under the write lock
+ * (which the caller holds again on return). */
+static sd_status_t
+sample_owned(sd_tree_t *t, owned_t *own)
+{
+  const int K = t->p.channels;
+  float *buf = sd__alloc(&t->alloc, own->n * (size_t)K * sizeof *buf);
+  if (!buf)
+    return SD_ERR_OUT_OF_MEMORY; /* caller still holds the write lock */
+  pthread_rwlock_unlock(&t->lock);
+  int failed = 0;
+  for (size_t i = 0; i < own->n && !failed; i++) {
+    sd_coord_t x[SD_DIM];
+    double p[SD_DIM];
+    sd_vertex_from_key(own->keys[i], x);
+    for (int j = 0; j < SD_DIM; j++)
+      p[j] = (double)x[j];
+    failed = sample_at(t, p, buf + i * (size_t)K);
+  }
+  pthread_rwlock_wrlock(&t->lock);
+  if (failed) {
+    t->failed = SD_ERR_CALLBACK;
+  } else {
+    for (size_t i = 0; i < own->n; i++) {
+      float *v = sd_verts_find(t->verts, own->keys[i]);
+      if (v)
+        memcpy(v, buf + i * (size_t)K, (size_t)K * sizeof *v);
+    }
+    t->samples += own->n;
+    t->vertex_samples += own->n;
+  }
+  sd__free(&t->alloc, buf, own->n * (size_t)K * sizeof *buf);
+  own->n = 0;
+  return failed ? SD_ERR_CALLBACK : SD_OK;
+}
+
+/* The barycentre sample of leaf s for the SD_ERROR_BARYCENTER measure (no lock held). */
+static sd_status_t
+measure_barycenter(sd_tree_t *t, const sd_simplex_t *s)
+{
+  sd_coord_t v[SD_CORNERS][SD_DIM];
+  double b[SD_DIM] = {0};
+  float fb[SD_MAX_CHANNELS];
+  sd_simplex_vertices(s, v);
+  for (int i = 0; i < SD_CORNERS; i++)
+    for (int j = 0; j < SD_DIM; j++)
+      b[j] += (double)v[i][j] / SD_CORNERS;
+  pthread_rwlock_unlock(&t->lock);
+  int failed = sample_at(t, b, fb);
+  pthread_rwlock_wrlock(&t->lock);
+  if (failed) {
+    t->failed = SD_ERR_CALLBACK;
+    return SD_ERR_CALLBACK;
+  }
+  t->samples++;
+  sd_node_t *n = sd_nodes_find(t->nodes, sd_simplex_key(s));
+  const float *vals[SD_CORNERS];
+  if (!n || (n->flags & SD_NODE_REFINED) || n->error >= 0.0f || vertex_values(t, s, vals) != 1)
+    return SD_OK; /* changed meanwhile: the loop looks again */
+  float fi[SD_MAX_CHANNELS];
+  for (int c = 0; c < t->p.channels; c++) {
+    double acc = 0.0;
+    for (int i = 0; i < SD_CORNERS; i++)
+      acc += (double)vals[i][c] / SD_CORNERS;
+    fi[c] = (float)acc;
+  }
+  n->error = (float)distance(t, fb, fi);
+  return SD_OK;
+}
+
+/* Wait for another thread's sample: give up the lock for a moment. */
+static void
+wait_for_others(sd_tree_t *t, int write)
+{
+  pthread_rwlock_unlock(&t->lock);
+  sched_yield();
+  if (write)
+    pthread_rwlock_wrlock(&t->lock);
+  else
+    pthread_rwlock_rdlock(&t->lock);
+}
+
+sd_status_t
+sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_result_t *res)
+{
+  for (int j = 0; j < SD_DIM; j++)
+    if (x[j] != x[j])
+      return SD_ERR_INVALID_ARGUMENT;
+  double p[SD_DIM], lambda[SD_CORNERS];
+  sd_tree_from_domain(t, x, p);
+  const uint32_t now = ATOMIC_ADD(&t->clock, 1) + 1;
+  ATOMIC_ADD(&t->queries, 1);
+  sd_simplex_t s;
+  sd_node_t *n;
+  const float *vals[SD_CORNERS];
+  sd_status_t st = SD_OK;
+
+  /* fast path: the leaf is already final (or we only interpolate) */
+  pthread_rwlock_rdlock(&t->lock);
+  for (;;) {
+    if (t->failed) {
+      st = t->failed;
+      break;
+    }
+    n = sd_nodes_locate_fast(t->nodes, p, &s, lambda);
+    if (!n) {
+      st = SD_ERR_FORMAT;
+      break;
+    }
+    int hanging = -1;
+    if (flags & SD_QUERY_REFINE) {
+      if (!(ATOMIC_LOAD(&n->flags) & SD_NODE_FINAL))
+        break;
+      if (t->p.mode == SD_REFINE_ON_DEMAND) {
+        if (must_split(t, &s))
+          break;
+        if (t->p.ondemand_test == SD_ONDEMAND_VERTEX_HASH)
+          hanging = 0; /* the same test just said so */
+      }
+    }
+    int have = vertex_values(t, &s, vals);
+    if (have < 0) {
+      st = SD_ERR_FORMAT;
+      break;
+    }
+    if (have == 0) {
+      wait_for_others(t, 0);
+      continue;
+    }
+    answer(t, n, &s, lambda, vals, flags, now, hanging, res);
+    pthread_rwlock_unlock(&t->lock);
+    return SD_OK;
+  }
+  pthread_rwlock_unlock(&t->lock);
+  if (st != SD_OK)
+    return st;
+
+  /* refinement, under the write lock */
+  owned_t own;
+  own.keys = own.inline_keys;
+  own.n = 0;
+  own.cap = sizeof own.inline_keys / sizeof own.inline_keys[0];
+  pthread_rwlock_wrlock(&t->lock);
+  for (;;) {
+    if (t->failed) {
+      st = t->failed;
+      break;
+    }
+    n = sd_nodes_locate_fast(t->nodes, p, &s, lambda);
+    if (!n) {
+      st = SD_ERR_FORMAT;
+      break;
+    }
+    n->stamp = now; /* the leaf in use is the newest: a prune keeps it */
+    int have = vertex_values(t, &s, vals);
+    if (have < 0) {
+      st = SD_ERR_FORMAT;
+      break;
+    }
+    if (have == 0) {
+      wait_for_others(t, 1);
+      continue;
+    }
+    int step = decide(t, n, &s, vals);
+    if (step == STEP_ANSWER) {
+      answer(t, n, &s, lambda, vals, flags, now, -1, res);
+      break;
+    }
+    if (step == STEP_SAMPLE_BARY) {
+      st = measure_barycenter(t, &s);
+      if (st != SD_OK)
+        break;
+      continue;
+    }
+    st = ensure_room(t, now);
+    if (st != SD_OK)
+      break;
+    /* the prune may have moved slots; find the leaf again before splitting it */
+    if (!sd_nodes_find(t->nodes, sd_simplex_key(&s)))
+      continue;
+    st = t->p.mode == SD_REFINE_COMPATIBLE ? compat_bisect(t, &s, &own, 0)
+                                           : bisect_one(t, &s, &own);
+    if (st == SD_OK && own.n)
+      st = sample_owned(t, &own);
+    note_peak(t);
+    if (st != SD_OK)
+      break;
+  }
+  if (own.n && st != SD_OK)
+    t->failed = t->failed ? t->failed : st; /* pending vertices nobody will sample */
+  pthread_rwlock_unlock(&t->lock);
+  owned_free(t, &own);
+  return st;
+}
+
+/* ---- statistics, cracks, checks --------------------------------------------------------- */
+
+void
+sd_tree_stats(const sd_tree_t *t, sd_tree_stats_t *st)
+{
+  memset(st, 0, sizeof *st);
+  st->samples = t->samples;
+  st->vertex_samples = t->vertex_samples;
+  st->bisections = t->bisections;
+  st->prunes = t->prunes;
+  st->pruned_nodes = t->pruned_nodes;
+  st->pruned_vertices = t->pruned_vertices;
+  st->queries = t->queries;
+  st->interpolated = t->interpolated;
+  st->depth_answers = t->depth_answers;
+  st->hanging_answers = t->hanging_answers;
+  st->nodes = sd_nodes_count(t->nodes);
+  st->vertices = sd_verts_count(t->verts);
+  st->bytes = tree_bytes(t);
+  st->peak_bytes = t->peak_bytes > st->bytes ? t->peak_bytes : st->bytes;
+  size_t cur = 0;
+  const sd_node_t *n;
+  while ((n = sd_nodes_next(t->nodes, &cur)) != NULL) {
+    if (n->flags & SD_NODE_REFINED)
+      continue;
+    int level = key_level(n->key);
+    st->leaves++;
+    st->depth_histogram[level]++;
+    if (level > st->max_level)
+      st->max_level = level;
+    if (n->flags & SD_NODE_FINAL)
+      st->final_leaves++;
+    if (n->flags & SD_NODE_DEPTH_STOP)
+      st->depth_stopped++;
+  }
+}
+
+void
+sd_tree_cracks(const sd_tree_t *t, sd_crack_stats_t *cs)
+{
+  memset(cs, 0, sizeof *cs);
+  size_t cur = 0;
+  const sd_node_t *n;
+  while ((n = sd_nodes_next(t->nodes, &cur)) != NULL) {
+    sd_simplex_t s;
+    if (!sd_simplex_from_key(n->key, &s))
+      continue;
+    int cracked = 0;
+    if (!(n->flags & SD_NODE_REFINED)) {
+      cracked = sd_tree_has_hanging_vertex(t, &s);
+      if (n->flags & SD_NODE_FINAL) {
+        cs->final_leaves++;
+        cs->cracked_leaves += (uint64_t)cracked;
+      }
+    } else {
+      cracked = 1; /* it answered, then split: its answers disagree with the finer mesh */
+    }
+    cs->answered += n->queries;
+    if (cracked)
+      cs->cracked_answers += n->queries;
+  }
+}
+
+sd_status_t
+sd_tree_check(const sd_tree_t *t, char *err, size_t errlen)
+{
+  size_t cur = 0;
+  const sd_node_t *n;
+  uint64_t roots = 0;
+  while ((n = sd_nodes_next(t->nodes, &cur)) != NULL) {
+    sd_simplex_t s;
+    if (!sd_simplex_from_key(n->key, &s))
+      return sd__fail(err, errlen, SD_ERR_FORMAT, "node key %016llx is not a valid code",
+                      (unsigned long long)n->key);
+    if (s.level == 0) {
+      roots++;
+    } else {
+      sd_simplex_t par;
+      sd_simplex_parent(&s, &par);
+      const sd_node_t *pn = sd_nodes_find(t->nodes, sd_simplex_key(&par));
+      if (!pn || !(pn->flags & SD_NODE_REFINED))
+        return sd__fail(err, errlen, SD_ERR_FORMAT,
+                        "node %016llx at level %d has no refined parent",
+                        (unsigned long long)n->key, s.level);
+    }
+    if (n->flags & SD_NODE_REFINED) {
+      if (s.level >= SD_MAX_LEVEL)
+        return sd__fail(err, errlen, SD_ERR_FORMAT, "refined node at the deepest level");
+      for (int c = 0; c < 2; c++) {
+        sd_simplex_t ch;
+        sd_simplex_child(&s, c, &ch);
+        if (!sd_nodes_find(t->nodes, sd_simplex_key(&ch)))
+          return sd__fail(err, errlen, SD_ERR_FORMAT, "refined node %016llx lacks child %d",
+                          (unsigned long long)n->key, c);
+      }
+      if (n->flags & (SD_NODE_FINAL | SD_NODE_DEPTH_STOP))
+        return sd__fail(err, errlen, SD_ERR_FORMAT, "refined node flagged final");
+      continue;
+    }
+    const float *vals[SD_CORNERS];
+    int have = vertex_values(t, &s, vals);
+    if (have < 0)
+      return sd__fail(err, errlen, SD_ERR_FORMAT, "leaf %016llx lacks a vertex",
+                      (unsigned long long)n->key);
+    if (n->flags & SD_NODE_FINAL) {
+      if (have == 0)
+        return sd__fail(err, errlen, SD_ERR_FORMAT, "final leaf with an unsampled vertex");
+      int depth_stop = (n->flags & SD_NODE_DEPTH_STOP) != 0;
+      int res_stop = (n->flags & SD_NODE_RES_STOP) != 0;
+      int ok_error = n->error >= 0.0f && (double)n->error <= t->p.threshold;
+      int ok_depth = s.level >= t->p.max_depth || s.level >= SD_MAX_LEVEL;
+      if (!(ok_error || (depth_stop && ok_depth) || res_stop))
+        return sd__fail(err, errlen, SD_ERR_FORMAT,
+                        "final leaf at level %d has e(S) = %g above the threshold %g",
+                        s.level, (double)n->error, t->p.threshold);
+      if (depth_stop && !ok_depth)
+        return sd__fail(err, errlen, SD_ERR_FORMAT, "depth-stopped leaf above the constraint");
+    }
+    if (t->p.mode == SD_REFINE_COMPATIBLE && sd_tree_has_hanging_vertex(t, &s))
+      return sd__fail(err, errlen, SD_ERR_FORMAT,
+                      "compatible tree has a hanging vertex on leaf %016llx (level %d)",
+                      (unsigned long long)n->key, s.level);
+  }
+  if (roots != SD_ROOTS)
+    return sd__fail(err, errlen, SD_ERR_FORMAT, "%llu roots instead of %d",
+                    (unsigned long long)roots, SD_ROOTS);
+  return SD_OK;
+}
+
+const sd_node_t *
+sd_tree_next_node(const sd_tree_t *t, size_t *cursor)
+{
+  return sd_nodes_next(t->nodes, cursor);
+}
+
+const float *
+sd_tree_vertex(const sd_tree_t *t, const sd_coord_t x[SD_DIM])
+{
+  return sd_verts_find(t->verts, sd_vertex_key(x));
+}
+
+const sd_nodes_t *
+sd_tree_nodes(const sd_tree_t *t)
+{
+  return t->nodes;
+}
+
+const sd_verts_t *
+sd_tree_verts(const sd_tree_t *t)
+{
+  return t->verts;
+}
+
+const sd_tree_params_t *
+sd_tree_params(const sd_tree_t *t)
+{
+  return &t->p;
+}
+
+float
+sd_tree_node_aux(const sd_tree_t *t, sd_key_t key)
+{
+  const float *v = t->aux ? sd_verts_find(t->aux, key) : NULL;
+  return v ? v[0] : NAN;
+}
