@@ -17,6 +17,7 @@
 
 #include "internal.h"
 #include "stores.h"
+#include "tree_internal.h"
 
 #define ATOMIC_ADD(p, v) __atomic_fetch_add((p), (v), __ATOMIC_RELAXED)
 #define ATOMIC_LOAD(p) __atomic_load_n((p), __ATOMIC_RELAXED)
@@ -37,24 +38,6 @@ is_pending(const float *v)
   return v[0] != v[0];
 }
 
-struct sd_tree {
-  sd_tree_params_t p;
-  sd_allocator_t alloc;
-  sd_nodes_t *nodes;
-  sd_verts_t *verts;
-  sd_verts_t *aux; /* per-node aux floats from a loaded dump, or NULL */
-  pthread_rwlock_t lock;
-  double scale[SD_DIM]; /* lattice units per domain unit */
-  uint32_t clock;       /* LRU clock, one tick per query (atomic) */
-  sd_status_t failed;   /* sticky: set when a callback failed (under the write lock) */
-  /* counters changed under the write lock */
-  uint64_t samples, vertex_samples, bisections, prunes, pruned_nodes, pruned_vertices;
-  size_t peak_bytes;
-  size_t prune_floor; /* no prune below this size (set by the last prune) */
-  size_t room_nodes;  /* headroom reserved before each refinement step */
-  /* counters changed under the read lock (atomic) */
-  uint64_t queries, interpolated, depth_answers, hanging_answers;
-};
 
 /* Keys of the pending vertices one query owns: it samples them with no lock held. */
 typedef struct {
@@ -186,6 +169,8 @@ sample_at(const sd_tree_t *t, const double p[SD_DIM], float *out)
 {
   double x[SD_DIM];
   sd_tree_to_domain(t, p, x);
+  if (!t->p.sample) /* a loaded tree opened for inspection only */
+    return 1;
   if (t->p.sample(t->p.sample_user, x, out) != 0)
     return 1;
   for (int c = 0; c < t->p.channels; c++)
@@ -596,11 +581,9 @@ ensure_room(sd_tree_t *t, uint32_t now)
 /* ---- creation ---------------------------------------------------------------------------- */
 
 sd_status_t
-sd_tree_new(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t errlen)
+sd__tree_alloc(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t errlen)
 {
   *out = NULL;
-  if (!p || !p->sample)
-    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "no sampling callback");
   if (p->channels < 1 || p->channels > SD_MAX_CHANNELS)
     return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "channels must be 1..%d, not %d",
                     SD_MAX_CHANNELS, p->channels);
@@ -647,8 +630,25 @@ sd_tree_new(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t errlen
   sd_status_t st = sd_nodes_new(256, &t->alloc, &t->nodes);
   if (st == SD_OK)
     st = sd_verts_new(p->channels, 256, &t->alloc, &t->verts);
-  if (st == SD_OK)
-    st = sd_nodes_add_roots(t->nodes);
+  if (st != SD_OK) {
+    sd_tree_destroy(t);
+    return sd__fail(err, errlen, st, "out of memory while creating the tree");
+  }
+  *out = t;
+  return SD_OK;
+}
+
+sd_status_t
+sd_tree_new(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t errlen)
+{
+  *out = NULL;
+  if (!p || !p->sample)
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "no sampling callback");
+  sd_tree_t *t;
+  sd_status_t st = sd__tree_alloc(p, &t, err, errlen);
+  if (st != SD_OK)
+    return st;
+  st = sd_nodes_add_roots(t->nodes);
   for (int c = 0; st == SD_OK && c < (1 << SD_DIM); c++) {
     sd_coord_t x[SD_DIM];
     double pt[SD_DIM];

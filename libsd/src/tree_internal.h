@@ -1,0 +1,38 @@
+/* tree_internal.h: the sd-tree's state, shared by tree.c and dump.c (not installed). */
+#ifndef SD_TREE_INTERNAL_H
+#define SD_TREE_INTERNAL_H
+
+#include <pthread.h>
+
+#include "sd/sd_tree.h"
+
+struct sd_tree {
+  sd_tree_params_t p;
+  sd_allocator_t alloc;
+  sd_nodes_t *nodes;
+  sd_verts_t *verts;
+  sd_verts_t *aux; /* per-node aux floats from a loaded dump, or NULL */
+  pthread_rwlock_t lock;
+  double scale[SD_DIM]; /* lattice units per domain unit */
+  uint32_t clock;       /* LRU clock, one tick per query (atomic) */
+  sd_status_t failed;   /* sticky: set when a callback failed (under the write lock) */
+  /* counters changed under the write lock */
+  uint64_t samples, vertex_samples, bisections, prunes, pruned_nodes, pruned_vertices;
+  size_t peak_bytes;
+  size_t prune_floor; /* no prune below this size (set by the last prune) */
+  size_t room_nodes;  /* headroom reserved before each refinement step */
+  /* counters changed under the read lock (atomic) */
+  uint64_t queries, interpolated, depth_answers, hanging_answers;
+};
+
+/* Allocate a tree for p without sampling anything and without roots (the loader fills it).
+ * On failure returns a status and leaves *out NULL. */
+sd_status_t sd__tree_alloc(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t errlen);
+
+/* Parse and validate the bytes of a dump (path is only used in messages). For sd_tree_load and for
+ * tests that damage dumps in memory. */
+sd_status_t sd__tree_load_bytes(const unsigned char *data, size_t size, const char *path,
+                                const sd_tree_params_t *p, sd_tree_t **out, char *err,
+                                size_t errlen);
+
+#endif
