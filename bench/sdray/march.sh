@@ -38,8 +38,8 @@ json() { sed -n "s/^ *\"$1\": \([0-9.e+-]*\),*$/\1/p" "$2"; }
 echo "machine: $(uname -m), $(nproc) cores, $(sed -n 's/^model name[^:]*: //p' /proc/cpuinfo | head -n 1)"
 echo "sdray: $($SDRAY --version 2>&1 | head -n 1); scene $SCENE; threads $THREADS"
 echo
-echo "| renderer | size | rays/px | wall s | CPU s | eye rays | ns/ray (wall) | march steps | ns/step/thread | load before |"
-echo "|---|---|---|---|---|---|---|---|---|---|"
+echo "| renderer | size | rays/px | wall s | CPU s | eye rays | ns/ray (wall) | march steps | ns/step (wall x threads) | ns/step (CPU) | load before |"
+echo "|---|---|---|---|---|---|---|---|---|---|---|"
 for size in $SIZES; do
   w=${size%x*}; h=${size#*x}
   l=$(load)
@@ -49,8 +49,8 @@ for size in $SIZES; do
   rays=$(json rays "$OUT/sdray-$size.json"); steps=$(json steps "$OUT/sdray-$size.json")
   secs=$(json seconds "$OUT/sdray-$size.json")
   awk -v s="$size" -v wall="$wall" -v cpu="$cpu" -v r="$rays" -v st="$steps" -v sec="$secs" \
-    -v t="$THREADS" -v l="$l" 'BEGIN { printf "| sdray march | %s | 9 | %s | %s | %d | %.0f | %d | %.1f | %s |\n",
-      s, wall, cpu, r, 1e9 * sec / r, st, 1e9 * sec * t / st, l }'
+    -v t="$THREADS" -v l="$l" 'BEGIN { printf "| sdray march | %s | 9 | %s | %s | %d | %.0f | %d | %.1f | %.1f | %s |\n",
+      s, wall, cpu, r, 1e9 * sec / r, st, 1e9 * sec * t / st, 1e9 * cpu / st, l }'
   echo "$wall $cpu" >"$OUT/.sdray-$size"
   if [ "${SKIP_POV:-0}" = 1 ] || { [ "$size" = 800x600 ] && [ "${SKIP_POV_800:-0}" = 1 ]; }; then
     continue
@@ -67,8 +67,8 @@ for size in $SIZES; do
   read -r sdwall sdcpu <"$OUT/.sdray-$size"
   awk -v s="$size" -v wall="$1" -v cpu="$2" -v r="$((w * h * 9))" -v l="$l" \
     -v sw="$sdwall" -v sc="$sdcpu" 'BEGIN {
-      printf "| POV-Ray 3.7 | %s | 9 (+1) | %s | %s | %d | %.0f | - | - | %s |\n", s, wall, cpu, r, 1e9 * wall / r, l
-      printf "| speed-up sdray vs POV | %s | | %.1fx | %.1fx | | | | | |\n", s, wall / sw, cpu / sc }'
+      printf "| POV-Ray 3.7 | %s | 9 (+1) | %s | %s | %d | %.0f | - | - | - | %s |\n", s, wall, cpu, r, 1e9 * wall / r, l
+      printf "| speed-up sdray vs POV | %s | | %.1fx | %.1fx | | | | | | |\n", s, wall / sw, cpu / sc }'
 done
 echo
 echo "images: $OUT/sdray-*.png, $OUT/pov-*.png"
