@@ -482,7 +482,9 @@ static int light_grid_build(sdr_geom_t *g, light_data_t *ld)
   if (s->n_objects > 64 || s->n_objects == 0)
     return 0;
   /* u, v: an orthonormal basis of the plane perpendicular to w */
-  k = fabs(w[0]) < fabs(w[1]) ? (fabs(w[0]) < fabs(w[2]) ? 0 : 2) : (fabs(w[1]) < fabs(w[2]) ? 1 : 2);
+  /* the axis least aligned with w, crossed with w, gives a well-conditioned u */
+  k = fabs(w[0]) < fabs(w[1]) ? (fabs(w[0]) < fabs(w[2]) ? 0 : 2)
+                              : (fabs(w[1]) < fabs(w[2]) ? 1 : 2);
   {
     double e[3] = {0, 0, 0};
     e[k] = 1.0;
@@ -544,8 +546,10 @@ static int light_grid_build(sdr_geom_t *g, light_data_t *ld)
   }
   /* cell (a, b) covers [lo + a cell, lo + (a+1) cell]; rounding outward keeps it conservative */
   for (i = 0; i < s->n_objects; i++) {
-    int a0 = (int)floor((rect[i][0] - lo_u) / cell) - 1, a1 = (int)floor((rect[i][1] - lo_u) / cell) + 1;
-    int b0 = (int)floor((rect[i][2] - lo_v) / cell) - 1, b1 = (int)floor((rect[i][3] - lo_v) / cell) + 1;
+    int a0 = (int)floor((rect[i][0] - lo_u) / cell) - 1;
+    int a1 = (int)floor((rect[i][1] - lo_u) / cell) + 1;
+    int b0 = (int)floor((rect[i][2] - lo_v) / cell) - 1;
+    int b1 = (int)floor((rect[i][3] - lo_v) / cell) + 1;
     if ((ld->outside >> i) & 1u) {
       a0 = b0 = 0;
       a1 = ld->nu - 1;

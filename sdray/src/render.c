@@ -124,7 +124,8 @@ void sdr_renderer_eye_ray(const sdr_renderer_t *r, double px, double py, sdr_vec
                           sdr_vec3_t *dir)
 {
   double u = px / r->width - 0.5, v = 0.5 - py / r->height;
-  sdr_vec3_t d = v3(r->dir.x + u * r->right.x + v * r->up.x, r->dir.y + u * r->right.y + v * r->up.y,
+  sdr_vec3_t d = v3(r->dir.x + u * r->right.x + v * r->up.x,
+                    r->dir.y + u * r->right.y + v * r->up.y,
                     r->dir.z + u * r->right.z + v * r->up.z);
   *origin = r->eye;
   *dir = vscale(d, 1.0 / vlen(d));

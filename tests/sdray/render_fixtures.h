@@ -59,7 +59,8 @@ static inline void fx_scene(sdr_scene_t *s)
 }
 
 /* Add an object (not yet a root); returns its index. Material: grey 0.5, POV defaults. */
-static inline size_t fx_obj(sdr_scene_t *s, sdr_shape_kind_t kind, sdr_vec3_t a, sdr_vec3_t b, double r)
+static inline size_t fx_obj(sdr_scene_t *s, sdr_shape_kind_t kind, sdr_vec3_t a, sdr_vec3_t b,
+                            double r)
 {
   sdr_object_t *o = &s->objects[s->n_objects];
   if (s->n_objects >= FX_CAP) {

@@ -230,6 +230,70 @@ static void test_warehouse_windows(void)
   sdr_scene_free(&s);
 }
 
+
+/* The fast shadow paths (the light buffer of a parallel light, the list-free occlusion test)
+ * against the general interval-list intersection, on transformed CSG: for points above the
+ * floor plane, the sun is blocked exactly when the ray toward it meets a surface. */
+static void test_shadow_paths_agree(void)
+{
+  sdr_scene_t s;
+  sdr_geom_t *g;
+  sdr_light_t *l;
+  sdr_xform_t t;
+  unsigned long long seed = 77;
+  size_t k[4], o;
+  int i, j, blocked = 0, n = 0;
+  fx_scene(&s);
+  fx_root(&s, fx_obj(&s, SDR_SHAPE_PLANE, fx_v(0, 1, 0), fx_v(0, 0, 0), 0.0)); /* floor y < 0 */
+  for (j = 0; j < 3; j++) { /* a union of three rotated, scaled slabs */
+    k[j] = fx_box(&s, fx_v(-4, 0, -0.5), fx_v(4, 1, 0.5));
+    s.objects[k[j]].has_xform = 1;
+    sdr_xform_rotate(&s.objects[k[j]].xform, fx_v(10.0 * j, 35.0 * j, 5));
+    sdr_xform_translate(&t, fx_v(-6 + 6.0 * j, 8 + j, 3 * j - 3));
+    sdr_xform_then(&s.objects[k[j]].xform, &t);
+  }
+  fx_root(&s, fx_csg(&s, SDR_SHAPE_UNION, k, 3));
+  /* a ball with two square holes through it (a difference of primitives) */
+  k[0] = fx_obj(&s, SDR_SHAPE_SPHERE, fx_v(5, 12, 6), fx_v(0, 0, 0), 3.0);
+  k[1] = fx_box(&s, fx_v(4, 11, 0), fx_v(6, 13, 12));
+  k[2] = fx_box(&s, fx_v(0, 11.5, 5.5), fx_v(10, 12.5, 6.5));
+  fx_root(&s, fx_csg(&s, SDR_SHAPE_DIFFERENCE, k, 3));
+  /* an intersection under a non-uniform scale: a lens-shaped cap */
+  k[0] = fx_obj(&s, SDR_SHAPE_SPHERE, fx_v(0, 0, 0), fx_v(0, 0, 0), 2.0);
+  k[1] = fx_box(&s, fx_v(-3, 0.5, -3), fx_v(3, 3, 3));
+  o = fx_csg(&s, SDR_SHAPE_INTERSECTION, k, 2);
+  s.objects[o].has_xform = 1;
+  sdr_xform_scale(&s.objects[o].xform, fx_v(2, 1, 3));
+  sdr_xform_translate(&t, fx_v(-5, 14, 8));
+  sdr_xform_then(&s.objects[o].xform, &t);
+  fx_root(&s, o);
+  l = fx_light(&s, fx_v(-300, 1000, -200), fx_c(1, 1, 1));
+  l->parallel = 1;
+  l->point_at = fx_v(0, 0, 0);
+  g = make(&s);
+  for (i = 0; i < 30000; i++) {
+    sdr_vec3_t p = fx_v(-15 + 30 * next_u(&seed), 0.01 + 14 * next_u(&seed),
+                        -10 + 25 * next_u(&seed));
+    double dist;
+    sdr_vec3_t w = sdr_geom_light_dir(g, 0, p, &dist);
+    sdr_hit_t h;
+    int fast, general;
+    if (sdr_geom_inside(g, p))
+      continue;
+    fast = sdr_geom_light_blocked(g, 0, p);
+    general = sdr_geom_intersect(g, p, w, 1e-6, HUGE_VAL, &h);
+    CHECK(fast == general, "point (%.6f, %.6f, %.6f): light buffer %d, intersection %d", p.x, p.y,
+          p.z, fast, general);
+    CHECK(sdr_geom_occluded(g, p, w, 1e-6, 1e9) == general, "occluded() agrees");
+    blocked += fast;
+    n++;
+  }
+  printf("shadow paths: %d of %d points blocked\n", blocked, n);
+  CHECK(blocked > n / 50 && blocked < n / 2, "a non-trivial case: %d of %d", blocked, n);
+  sdr_geom_destroy(g);
+  sdr_scene_free(&s);
+}
+
 int main(void)
 {
   test_primitives();
@@ -237,6 +301,7 @@ int main(void)
   test_csg();
   test_flags();
   test_warehouse_windows();
+  test_shadow_paths_agree();
   printf("test_geometry: ok\n");
   return 0;
 }
