@@ -331,6 +331,7 @@ int sdr_render_with(const sdr_renderer_t *r, const sdr_render_opts_t *o, sdr_ima
   int n = s->settings.rays_per_pixel, k = (int)floor(sqrt((double)n) + 0.5);
   int threads, started = 0, i, rc = 0;
   double t_start = now_seconds();
+  memset(img, 0, sizeof *img); /* safe to free whatever happens below */
   if (!o) {
     sdr_render_opts_init(&defaults);
     o = &defaults;
@@ -409,6 +410,7 @@ int sdr_render(const sdr_scene_t *s, const sdr_render_opts_t *o, sdr_image_t *im
 {
   sdr_renderer_t *r;
   int rc;
+  memset(img, 0, sizeof *img);
   if (sdr_renderer_new(s, &r, err, errlen) != 0)
     return -1;
   rc = sdr_render_with(r, o, img, st, err, errlen);

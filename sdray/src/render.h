@@ -101,8 +101,9 @@ typedef struct sdr_render_stats {
   double opacity_min, opacity_max, opacity_mean;
 } sdr_render_stats_t;
 
-/* Render scene s into img (initialised by the call to the scene's width x height; the caller
- * frees it with sdr_image_free, also after a failure, which is safe). Rays per pixel n = k*k are
+/* Render scene s into img (initialised by the call to the scene's width x height, whatever it
+ * held before, which is not freed; the caller frees it with sdr_image_free, also after a
+ * failure, which is safe). Rays per pixel n = k*k are
  * placed on a stratified k x k sub-pixel grid (cell centres) and box-filtered. RGB is linear;
  * alpha is 1 where the pixel's rays hit a surface, else the smoke opacity.
  * Rows are handed to threads one at a time, and each pixel depends only on its own rays, so the
