@@ -204,6 +204,24 @@ sd_nodes_locate_fast(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *
   return found;
 }
 
+sd_node_t *
+sd_nodes_locate_hint(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *leaf,
+                     double lambda[SD_CORNERS])
+{
+  if (leaf->level >= 0) {
+    sd_simplex_barycentric(leaf, p, lambda);
+    int inside = 1;
+    for (int i = 0; i < SD_CORNERS; i++)
+      inside &= lambda[i] >= 0.0;
+    if (inside) {
+      sd_node_t *n = sd_nodes_find(t, sd_simplex_key(leaf));
+      if (n && !(n->flags & SD_NODE_REFINED))
+        return n;
+    }
+  }
+  return sd_nodes_locate_fast(t, p, leaf, lambda);
+}
+
 int
 sd_nodes_leaf_neighbor(const sd_nodes_t *t, const sd_simplex_t *s, int i, sd_simplex_t *out)
 {

@@ -44,12 +44,12 @@ sd__table_init(sd__table_t *t, size_t stride, size_t capacity, const sd_allocato
   memset(t, 0, sizeof *t);
   t->alloc = alloc ? *alloc : *sd_allocator_default();
   t->stride = stride;
-  size_t cap = 16;
-  while (cap * MAX_LOAD_NUM / MAX_LOAD_DEN < capacity) {
-    if (cap > ((size_t)1 << 40))
-      return SD_ERR_LIMIT;
-    cap += cap / 2;
-  }
+  if (capacity > ((size_t)1 << 40))
+    return SD_ERR_LIMIT;
+  /* exactly enough for `capacity` keys at the load limit: any capacity works (multiply-shift) */
+  size_t cap = capacity + capacity / 4 + 1;
+  if (cap < 16)
+    cap = 16;
   t->slots = sd__alloc(&t->alloc, cap * stride);
   if (!t->slots)
     return SD_ERR_OUT_OF_MEMORY;
@@ -140,12 +140,12 @@ sd__table_bytes_after(const sd__table_t *t, size_t extra)
 sd_status_t
 sd__table_fit(sd__table_t *t, size_t extra)
 {
-  size_t need = t->count + extra, cap = 16;
-  while (need * MAX_LOAD_DEN > cap * MAX_LOAD_NUM) {
-    if (cap > ((size_t)1 << 40))
-      return SD_ERR_LIMIT;
-    cap += cap / 2;
-  }
+  size_t need = t->count + extra;
+  if (need > ((size_t)1 << 40))
+    return SD_ERR_LIMIT;
+  size_t cap = need + need / 4 + 1;
+  if (cap < 16)
+    cap = 16;
   return cap == t->cap ? SD_OK : rehash(t, cap);
 }
 

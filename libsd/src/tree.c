@@ -163,6 +163,14 @@ owned_free(sd_tree_t *t, owned_t *o)
     sd__free(&t->alloc, o->keys, o->cap * sizeof *o->keys);
 }
 
+/* The write lock; every holder may move slots, so cursors' cached pointers die here. */
+static void
+wrlock(sd_tree_t *t)
+{
+  pthread_rwlock_wrlock(&t->lock);
+  t->epoch++;
+}
+
 /* Sample one lattice point into out; 0 on success. Non-finite samples are a callback failure. */
 static int
 sample_at(const sd_tree_t *t, const double p[SD_DIM], float *out)
@@ -810,7 +818,7 @@ sample_owned(sd_tree_t *t, owned_t *own)
       p[j] = (double)x[j];
     failed = sample_at(t, p, buf + i * (size_t)K);
   }
-  pthread_rwlock_wrlock(&t->lock);
+  wrlock(t);
   if (failed) {
     t->failed = SD_ERR_CALLBACK;
   } else {
@@ -840,7 +848,7 @@ measure_barycenter(sd_tree_t *t, const sd_simplex_t *s)
       b[j] += (double)v[i][j] / SD_CORNERS;
   pthread_rwlock_unlock(&t->lock);
   int failed = sample_at(t, b, fb);
-  pthread_rwlock_wrlock(&t->lock);
+  wrlock(t);
   if (failed) {
     t->failed = SD_ERR_CALLBACK;
     return SD_ERR_CALLBACK;
@@ -868,7 +876,7 @@ wait_for_others(sd_tree_t *t, int write)
   pthread_rwlock_unlock(&t->lock);
   sched_yield();
   if (write)
-    pthread_rwlock_wrlock(&t->lock);
+    wrlock(t);
   else
     pthread_rwlock_rdlock(&t->lock);
 }
@@ -933,7 +941,7 @@ sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_res
   own.keys = own.inline_keys;
   own.n = 0;
   own.cap = sizeof own.inline_keys / sizeof own.inline_keys[0];
-  pthread_rwlock_wrlock(&t->lock);
+  wrlock(t);
   for (;;) {
     if (t->failed) {
       st = t->failed;
@@ -1002,6 +1010,7 @@ sd_tree_stats(const sd_tree_t *t, sd_tree_stats_t *st)
   st->interpolated = t->interpolated;
   st->depth_answers = t->depth_answers;
   st->hanging_answers = t->hanging_answers;
+  st->cursor_hits = t->cursor_hits;
   st->nodes = sd_nodes_count(t->nodes);
   st->vertices = sd_verts_count(t->verts);
   st->bytes = tree_bytes(t);
@@ -1150,4 +1159,61 @@ sd_tree_node_aux(const sd_tree_t *t, sd_key_t key)
 {
   const float *v = t->aux ? sd_verts_find(t->aux, key) : NULL;
   return v ? v[0] : NAN;
+}
+
+/* ---- coherent queries ---------------------------------------------------------------------- */
+
+void
+sd_tree_cursor_init(sd_tree_cursor_t *c)
+{
+  memset(c, 0, sizeof *c);
+  c->leaf.level = -1;
+}
+
+sd_status_t
+sd_tree_query_cursor(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_tree_cursor_t *c,
+                     sd_query_result_t *res)
+{
+  for (int j = 0; j < SD_DIM; j++)
+    if (x[j] != x[j])
+      return SD_ERR_INVALID_ARGUMENT;
+  double p[SD_DIM], lambda[SD_CORNERS];
+  sd_tree_from_domain(t, x, p);
+  pthread_rwlock_rdlock(&t->lock);
+  /* the same leaf, and nothing changed since it answered: answer from the cached values */
+  if (!t->failed && c->leaf.level >= 0 && c->epoch == t->epoch &&
+      (!(flags & SD_QUERY_REFINE) || c->answer != SD_ANSWER_NOT_FINAL)) {
+    sd_simplex_barycentric(&c->leaf, p, lambda);
+    int inside = 1;
+    for (int i = 0; i < SD_CORNERS; i++)
+      inside &= lambda[i] >= 0.0;
+    if (inside) {
+      const uint32_t now = ATOMIC_ADD(&t->clock, 1) + 1;
+      ATOMIC_ADD(&t->queries, 1);
+      ATOMIC_ADD(&t->cursor_hits, 1);
+      answer(t, c->node, &c->leaf, lambda, c->vals, flags, now, c->hanging, res);
+      pthread_rwlock_unlock(&t->lock);
+      return SD_OK;
+    }
+  }
+  pthread_rwlock_unlock(&t->lock);
+  sd_query_result_t local;
+  if (!res)
+    res = &local;
+  sd_status_t st = sd_tree_query(t, x, flags, res);
+  c->leaf.level = -1;
+  if (st != SD_OK || res->answer == SD_ANSWER_NONE)
+    return st;
+  /* remember the leaf for the next query */
+  pthread_rwlock_rdlock(&t->lock);
+  sd_node_t *n = sd_nodes_find(t->nodes, sd_simplex_key(&res->leaf));
+  if (n && !(n->flags & SD_NODE_REFINED) && vertex_values(t, &res->leaf, c->vals) == 1) {
+    c->epoch = t->epoch;
+    c->leaf = res->leaf;
+    c->node = n;
+    c->answer = (int)res->answer;
+    c->hanging = res->hanging;
+  }
+  pthread_rwlock_unlock(&t->lock);
+  return st;
 }

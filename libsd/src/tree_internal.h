@@ -21,8 +21,9 @@ struct sd_tree {
   size_t peak_bytes;
   size_t prune_floor; /* no prune below this size (set by the last prune) */
   size_t room_nodes;  /* headroom reserved before each refinement step */
+  uint64_t epoch;     /* bumped whenever the write lock is taken: invalidates cursors */
   /* counters changed under the read lock (atomic) */
-  uint64_t queries, interpolated, depth_answers, hanging_answers;
+  uint64_t queries, interpolated, depth_answers, hanging_answers, cursor_hits;
 };
 
 /* Allocate a tree for p without sampling anything and without roots (the loader fills it).

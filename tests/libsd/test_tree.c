@@ -502,6 +502,52 @@ test_cache(void)
   }
 }
 
+/* ---- coherent queries with a cursor ------------------------------------------------------- */
+
+static void
+test_cursor(void)
+{
+  for (int mode = 0; mode < 3; mode++) {
+    sampler_t s1, s2;
+    sampler_init(&s1, F_SMOOTH, 1 << 20);
+    sampler_init(&s2, F_SMOOTH, 1 << 20);
+    sd_tree_t *a = make_tree(&s1, (sd_refine_mode_t)mode, 0.03, 3 * SD_DIM + 2);
+    sd_tree_t *b = make_tree(&s2, (sd_refine_mode_t)mode, 0.03, 3 * SD_DIM + 2);
+    sd_tree_cursor_t cur;
+    sd_tree_cursor_init(&cur);
+    uint64_t rng = 31;
+    double x[SD_DIM];
+    random_point(&rng, x);
+    for (int q = 0; q < 4000; q++) {
+      /* a random walk: consecutive points are close, as adjacent pixels' rays */
+      for (int j = 0; j < SD_DIM; j++) {
+        x[j] += 0.01 * (test_uniform(&rng) - 0.5);
+        x[j] = x[j] < -1 ? -1 : x[j] > 1 ? 1 : x[j];
+      }
+      unsigned flags = (q / 1000) % 2 ? SD_QUERY_INTERPOLATE : SD_QUERY_REFINE | SD_QUERY_INTERPOLATE;
+      sd_query_result_t ra, rb;
+      CHECK(sd_tree_query(a, x, flags, &ra) == SD_OK, "query");
+      CHECK(sd_tree_query_cursor(b, x, flags, &cur, &rb) == SD_OK, "cursor query");
+      CHECK(ra.answer == rb.answer && fabs(ra.values[0] - rb.values[0]) <= 1e-12 &&
+                ra.hanging == rb.hanging && sd_simplex_equal(&ra.leaf, &rb.leaf),
+            "mode %d query %d: cursor answered %g (%d), plain %g (%d)", mode, q, rb.values[0],
+            (int)rb.answer, ra.values[0], (int)ra.answer);
+    }
+    sd_tree_stats_t sa, sb;
+    sd_tree_stats(a, &sa);
+    sd_tree_stats(b, &sb);
+    CHECK(sa.nodes == sb.nodes && sa.interpolated == sb.interpolated, "trees differ");
+    CHECK(sb.cursor_hits > 1000, "the cursor answered only %llu queries itself",
+          (unsigned long long)sb.cursor_hits);
+    printf("cursor, mode %d: identical answers over 4000 coherent queries, %llu from the cursor\n",
+           mode, (unsigned long long)sb.cursor_hits);
+    sd_tree_destroy(a);
+    sd_tree_destroy(b);
+    sampler_free(&s1);
+    sampler_free(&s2);
+  }
+}
+
 /* ---- callback failure -------------------------------------------------------------------- */
 
 static void
@@ -667,6 +713,7 @@ main(void)
   RUN(test_step());
   RUN(test_modes());
   RUN(test_cache());
+  RUN(test_cursor());
   RUN(test_callback_failure());
   RUN(test_threads());
   printf("test_tree (d=%d): %ld checks: ok\n", SD_DIM, sd_test_checks);

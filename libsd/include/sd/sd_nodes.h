@@ -92,6 +92,12 @@ sd_node_t *sd_nodes_locate(const sd_nodes_t *t, const double p[SD_DIM], sd_simpl
 sd_node_t *sd_nodes_locate_fast(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *leaf,
                                 double lambda[SD_CORNERS]);
 
+/** Coherent point location: if *leaf (the previous answer) is still a stored leaf and contains
+ *  p, return its node after one lookup and O(d) arithmetic; otherwise locate p from the root
+ *  (sd_nodes_locate_fast) and update *leaf. A leaf with level < 0 counts as no hint. */
+sd_node_t *sd_nodes_locate_hint(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *leaf,
+                                double lambda[SD_CORNERS]);
+
 /** Leaf neighbour across facet i in a conforming hierarchy (§6.2): the stored leaf sharing
  *  s's facet i (same level, one finer or one coarser), written to *out. Returns 1, 0 at the cube
  *  boundary, or -1 if the mesh is not conforming there (the neighbour split the shared facet). */

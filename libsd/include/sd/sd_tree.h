@@ -126,6 +126,25 @@ typedef struct sd_query_result {
 sd_status_t sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags,
                           sd_query_result_t *res);
 
+/** A cursor for coherent queries (consecutive points close together, as adjacent pixels' rays):
+ *  it remembers the last leaf and its vertex values, so a query that lands in the same leaf
+ *  while the tree has not changed costs O(d) arithmetic and no lookups. One cursor per thread;
+ *  initialise with sd_tree_cursor_init. Holds no resources. */
+typedef struct sd_tree_cursor {
+  uint64_t epoch;                /**< the tree's change count when the cache was filled */
+  sd_simplex_t leaf;             /**< the last leaf (level -1: none) */
+  const float *vals[SD_CORNERS]; /**< its vertex values (valid while epoch matches) */
+  void *node;                    /**< its node */
+  int answer;                    /**< how that leaf answers (sd_answer_t) */
+  int hanging;                   /**< whether it has a hanging vertex */
+} sd_tree_cursor_t;
+
+void sd_tree_cursor_init(sd_tree_cursor_t *c);
+
+/** sd_tree_query with a cursor: the same answers, faster for coherent points. */
+sd_status_t sd_tree_query_cursor(sd_tree_t *t, const double x[SD_DIM], unsigned flags,
+                                 sd_tree_cursor_t *c, sd_query_result_t *res);
+
 /** Counters of a tree. */
 typedef struct sd_tree_stats {
   uint64_t samples;          /**< callback calls (vertices, plus barycentres if measured) */
@@ -135,6 +154,7 @@ typedef struct sd_tree_stats {
   uint64_t vertices;
   uint64_t queries, interpolated, depth_answers;
   uint64_t hanging_answers;  /**< answers given by a leaf with a hanging vertex at that moment */
+  uint64_t cursor_hits;      /**< queries a cursor answered from its cached leaf */
   uint64_t prunes, pruned_nodes, pruned_vertices;
   uint64_t bisections;
   size_t bytes;              /**< bytes held now (tables and the tree header) */
