@@ -218,6 +218,81 @@ opt_mode(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errle
   return 0;
 }
 
+/* a file name option: not empty */
+static int
+opt_path(const char *opt, const char *val, const char **to, char *err, size_t errlen)
+{
+  if (*val == '\0') {
+    set_err(err, errlen, "%s: empty file name", opt);
+    return -1;
+  }
+  *to = val;
+  return 0;
+}
+
+static int
+opt_reference(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  return opt_path(opt, val, &c->reference, err, errlen);
+}
+
+static int
+opt_save_tree(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  return opt_path(opt, val, &c->save_tree, err, errlen);
+}
+
+static int
+opt_load_tree(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  return opt_path(opt, val, &c->load_tree, err, errlen);
+}
+
+static int
+opt_dump_tree(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  return opt_path(opt, val, &c->dump_tree, err, errlen);
+}
+
+/* DX,DY,DZ */
+static int
+opt_camera_step(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  const char *p = val;
+  int k;
+  for (k = 0; k < 3; k++) {
+    char part[64];
+    const char *e = k < 2 ? strchr(p, ',') : p + strlen(p);
+    size_t n;
+    if (e == NULL || (n = (size_t)(e - p)) == 0 || n >= sizeof part) {
+      set_err(err, errlen, "%s: expected DX,DY,DZ (e.g. 0.5,0,0), got '%s'", opt, val);
+      return -1;
+    }
+    memcpy(part, p, n);
+    part[n] = '\0';
+    if (parse_double(opt, part, -1e6, 0, 1e6, &c->camera_step[k], err, errlen) != 0)
+      return -1;
+    p = e + 1;
+  }
+  c->has_camera_step = 1;
+  return 0;
+}
+
+static int
+opt_distance(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  static const char *const names[] = {"max", "euclidean", "sum"}; /* ORDER sd_distance_t */
+  int i;
+  for (i = 0; i < 3; i++)
+    if (strcmp(val, names[i]) == 0) {
+      c->distance = i;
+      c->has_distance = 1;
+      return 0;
+    }
+  set_err(err, errlen, "%s: unknown distance '%s' (max, euclidean, sum)", opt, val);
+  return -1;
+}
+
 static int
 opt_stats(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
 {
@@ -285,8 +360,8 @@ static const opt_def_t options[] = {
   {"threads", 't', ARG_REQUIRED, "N", INT(threads, 0, SDR_CLI_MAX_THREADS),
    "render threads; 0 = all cores (default). The image does not depend on it"},
   {"mode", 'm', ARG_REQUIRED, "MODE", CUSTOM(opt_mode),
-   "march (every ray marched; the only mode available yet), compatible,"
-   " on_demand, none (the sd-tree modes)"},
+   "march (every ray marched), compatible, on_demand (also on-demand), none"
+   " (the sd-tree modes: rendering by interpolation)"},
   {"threshold", 0, ARG_REQUIRED, "X", REAL(threshold, 0.0, 1, 1e9),
    "sd-tree distance threshold (> 0)"},
   {"depth", 0, ARG_REQUIRED, "N", INT(depth, 1, SDR_CLI_MAX_DEPTH),
@@ -295,6 +370,26 @@ static const opt_def_t options[] = {
    "sd-tree cache budget in MiB (0 = unbounded)"},
   {"passes", 0, ARG_REQUIRED, "N", INT(passes, 1, SDR_CLI_MAX_PASSES),
    "on-demand passes (1-3)"},
+  {"weight-color", 0, ARG_REQUIRED, "X", REAL(weight_color, 0.0, 0, 1e6),
+   "weight of colour in the sd-tree distance (default 1)"},
+  {"weight-opacity", 0, ARG_REQUIRED, "X", REAL(weight_opacity, 0.0, 0, 1e6),
+   "weight of opacity in the sd-tree distance (default 1)"},
+  {"distance", 0, ARG_REQUIRED, "max|euclidean|sum", CUSTOM(opt_distance),
+   "how the sd-tree distance combines the weighted channels (default max)"},
+  {"compare", 0, ARG_NONE, NULL, FLAG(compare),
+   "sd-tree modes: march every interpolated ray too and report per-ray errors in --stats"},
+  {"reference", 0, ARG_REQUIRED, "FILE", CUSTOM(opt_reference),
+   "print the pixel error of the render against a marched image FILE (EXR or PNG)"},
+  {"save-tree", 0, ARG_REQUIRED, "PREFIX", CUSTOM(opt_save_tree),
+   "sd-tree modes: save the trees to PREFIX.px .. PREFIX.nz after the render"},
+  {"load-tree", 0, ARG_REQUIRED, "PREFIX", CUSTOM(opt_load_tree),
+   "sd-tree modes: start from the trees saved with --save-tree PREFIX (same smoke)"},
+  {"dump", 0, ARG_REQUIRED, "FILE", CUSTOM(opt_dump_tree),
+   "sd-tree modes: write the busiest tree with per-leaf errors (--compare) for sdinspect"},
+  {"frames", 0, ARG_REQUIRED, "N", INT(frames, 1, SDR_CLI_MAX_FRAMES),
+   "a camera path of N frames (OUT-0000.ext, ...), the sd-tree kept across frames"},
+  {"camera-step", 0, ARG_REQUIRED, "DX,DY,DZ", CUSTOM(opt_camera_step),
+   "with --frames: move the camera location and look_at by this much per frame"},
   {"quiet", 'q', ARG_NONE, NULL, FLAG(quiet), "no progress bar"},
   {"progress", 0, ARG_NONE, NULL, FLAG(progress),
    "a progress bar even when stderr is not a terminal"},

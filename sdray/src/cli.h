@@ -31,6 +31,7 @@ typedef enum sdr_exit {
 #define SDR_CLI_MAX_THREADS 1024  /* --threads (0 = all cores) */
 #define SDR_CLI_MAX_DEPTH 51      /* --depth (as the scene file) */
 #define SDR_CLI_MAX_PASSES 3      /* --passes */
+#define SDR_CLI_MAX_FRAMES 10000  /* --frames */
 
 /* The parsed command line. Strings point into argv (borrowed: argv must outlive it). For every
  * scene setting there is a has_* flag: only given options override the scene. */
@@ -48,6 +49,20 @@ typedef struct sdr_cli {
   int width, height, rays, threads, depth, passes;
   double threshold, cache_mb;
   sdr_mode_t mode;
+
+  /* rendering by interpolation (interp.h); strings borrowed from argv, NULL = not given */
+  int compare;                 /* --compare: march every interpolated ray too (per-ray errors) */
+  const char *reference;       /* --reference FILE: pixel errors against a marched EXR/PNG */
+  const char *save_tree;       /* --save-tree PREFIX: files PREFIX.<class> */
+  const char *load_tree;       /* --load-tree PREFIX */
+  const char *dump_tree;       /* --dump FILE: the busiest tree, for sdinspect */
+  int has_frames, frames;      /* --frames N: a camera path of N images reusing the trees */
+  int has_camera_step;         /* --camera-step DX,DY,DZ: camera (and look_at) move per frame */
+  double camera_step[3];
+  int has_weight_color, has_weight_opacity;
+  double weight_color, weight_opacity; /* --weight-color, --weight-opacity: distance weights */
+  int has_distance;
+  int distance;                /* --distance max|euclidean|sum (sd_distance_t) */
 
   int quiet;                   /* --quiet: no progress bar */
   int progress;                /* --progress: a progress bar even when stderr is no terminal */

@@ -15,6 +15,7 @@
 #include <unistd.h>
 
 #include "cli.h"
+#include "interp_cli.h"
 #include "image.h"
 #include "parser.h"
 #include "render.h"
@@ -134,10 +135,11 @@ json_range(FILE *f, const char *name, double lo, double hi, double mean, int las
   fputs(last ? "}\n" : "},\n", f);
 }
 
-/* The --stats summary as one JSON object. Returns a malloc'd string, or NULL (out of memory). */
+/* The --stats summary as one JSON object, with member "interp": extra when extra is not NULL.
+ * Returns a malloc'd string, or NULL (out of memory). */
 static char *
 stats_json(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_opts_t *wo,
-           const sdr_render_stats_t *st)
+           const sdr_render_stats_t *st, const char *extra)
 {
   char *text = NULL;
   size_t len = 0;
@@ -167,7 +169,9 @@ stats_json(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_opts_t *w
   json_number(f, st->rays > 0 ? st->seconds / (double)st->rays : 0.0);
   fputs(",\n", f);
   json_range(f, "color", st->color_min, st->color_max, st->color_mean, 0);
-  json_range(f, "opacity", st->opacity_min, st->opacity_max, st->opacity_mean, 1);
+  json_range(f, "opacity", st->opacity_min, st->opacity_max, st->opacity_mean, extra == NULL);
+  if (extra != NULL)
+    fprintf(f, "  \"interp\": %s\n", extra);
   fputs("}\n", f);
   if (ferror(f)) {
     fclose(f);
@@ -212,6 +216,7 @@ run(const sdr_cli_t *cli)
   progress_t prog;
   render_fn render;
   char comment[512];
+  char *interp_json = NULL; /* the sd-tree modes' "interp" value for --stats */
   const char *out = cli->output != NULL ? cli->output : "-";
   int rc, to_stdout = strcmp(out, "-") == 0;
 
@@ -223,11 +228,8 @@ run(const sdr_cli_t *cli)
                          "(sdray scene.sds > out.exr) or use -o FILE");
     if (to_stdout && cli->stats_path != NULL && strcmp(cli->stats_path, "-") == 0)
       return usage_error("--stats=- and the image both on stdout: give -o FILE or --stats");
-    if (cli->has_mode && mode_renderer(cli->mode) == NULL) {
-      snprintf(err, sizeof err, "--mode %s is not available yet (only 'march' is)",
-               sdr_mode_name(cli->mode));
-      return usage_error(err);
-    }
+    if (cli->frames > 1 && to_stdout)
+      return usage_error("--frames needs -o FILE (the frames are FILE-0000.ext, ...)");
     /* fail before the render, not after it, when the output cannot be created */
     if (sdr_file_check_writable(out, err, sizeof err) != 0 ||
         (cli->stats_path != NULL && sdr_file_check_writable(cli->stats_path, err, sizeof err))) {
@@ -249,11 +251,13 @@ run(const sdr_cli_t *cli)
     return finish_stdout();
   }
   render = mode_renderer(scene.settings.mode);
-  if (render == NULL) {
-    fprintf(stderr, "%s: error: mode %s is not available yet (only 'march' is; use --mode march)\n",
+  if (render == NULL && !scene.media.present) {
+    /* nothing to interpolate: the march of every ray is exact and costs nothing */
+    fprintf(stderr, "%s: warning: mode %s: the scene has no media, so there is nothing to "
+                    "interpolate; rendering as march\n",
             cli->scene_path, sdr_mode_name(scene.settings.mode));
-    sdr_scene_free(&scene);
-    return SDR_EXIT_SCENE;
+    scene.settings.mode = SDR_MODE_MARCH;
+    render = mode_renderer(scene.settings.mode);
   }
 
   sdr_render_opts_init(&ro);
@@ -270,6 +274,14 @@ run(const sdr_cli_t *cli)
     ro.user = &prog;
   }
   memset(&st, 0, sizeof st);
+  if (render == NULL) { /* the sd-tree modes write their own image(s) */
+    rc = sdr_run_interp(cli, &scene, &wo, &ro, &st, &interp_json);
+    if (rc != SDR_EXIT_OK) {
+      sdr_scene_free(&scene);
+      return rc;
+    }
+    goto stats;
+  }
   rc = render(&scene, &ro, &img, &st, err, sizeof err);
   if (rc == 0 && ro.progress != NULL)
     progress_update(&prog, 1.0); /* the bar ends at 100% whatever the renderer reported */
@@ -290,8 +302,14 @@ run(const sdr_cli_t *cli)
     fprintf(stderr, "sdray: error: %s\n", err);
     rc = SDR_EXIT_FAILURE;
   }
+  if (rc == SDR_EXIT_OK && cli->reference != NULL &&
+      sdr_print_reference(cli, &img, NULL, err, sizeof err) != 0) {
+    fprintf(stderr, "sdray: error: %s\n", err);
+    rc = SDR_EXIT_FAILURE;
+  }
+stats:
   if (rc == SDR_EXIT_OK && cli->stats) {
-    char *json = stats_json(cli, &scene, &wo, &st);
+    char *json = stats_json(cli, &scene, &wo, &st, interp_json);
     if (json == NULL) {
       fprintf(stderr, "sdray: error: out of memory for the statistics\n");
       rc = SDR_EXIT_FAILURE;
@@ -305,6 +323,7 @@ run(const sdr_cli_t *cli)
     }
     free(json);
   }
+  free(interp_json);
   sdr_image_free(&img);
   sdr_scene_free(&scene);
   return rc;

@@ -10,6 +10,7 @@
 #include <unistd.h>
 
 #include "geometry.h"
+#include "raymap.h"
 #include "shade.h"
 
 #define MAX_THREADS 256
@@ -176,29 +177,7 @@ int sdr_renderer_media_segment(const sdr_renderer_t *r, sdr_vec3_t o, sdr_vec3_t
   const double lo[3] = {m->box_min.x, m->box_min.y, m->box_min.z};
   const double hi[3] = {m->box_max.x, m->box_max.y, m->box_max.z};
   double t0 = 0.0, t1 = t_max;
-  int k;
-  if (!m->present)
-    return 0;
-  for (k = 0; k < 3; k++) {
-    double ta, tb;
-    if (dd[k] == 0.0) {
-      if (oo[k] < lo[k] || oo[k] > hi[k])
-        return 0;
-      continue;
-    }
-    ta = (lo[k] - oo[k]) / dd[k];
-    tb = (hi[k] - oo[k]) / dd[k];
-    if (ta > tb) {
-      double t = ta;
-      ta = tb;
-      tb = t;
-    }
-    if (ta > t0)
-      t0 = ta;
-    if (tb < t1)
-      t1 = tb;
-  }
-  if (!(t0 < t1))
+  if (!m->present || !sdr_box_clip(lo, hi, oo, dd, &t0, &t1))
     return 0;
   *a = v3(o.x + t0 * dir.x, o.y + t0 * dir.y, o.z + t0 * dir.z);
   *b = v3(o.x + t1 * dir.x, o.y + t1 * dir.y, o.z + t1 * dir.z);

@@ -142,8 +142,7 @@ usage "--format exr contradicts the output name '$T/x.png'" --format exr -o "$T/
 usage "--bit-depth/--png16 apply to PNG output only (the output is EXR)" --png16 -o "$T/x.exr" $SMALL
 usage "--exr-compression applies to EXR output only (the output is PNG)" \
   --exr-compression none -o "$T/x.png" $SMALL
-usage "--mode compatible is not available yet (only 'march' is)" --mode compatible -o "$T/x.exr" $SMALL
-usage "--mode on_demand is not available yet (only 'march' is)" -m on-demand -o "$T/x.exr" $SMALL
+usage "--frames needs -o FILE (the frames are FILE-0000.ext, ...)" --frames 2 --mode compatible $SMALL
 usage "--stats=- and the image both on stdout: give -o FILE or --stats" --stats=- $SMALL
 no_files "$T/o" "usage errors"
 if [ "$(ls -A "$T")" = "$(printf 'log\no')" ]; then ok; else
@@ -270,10 +269,10 @@ expect_rc 3 "missing scene"
 expect_err_has "no-such-scene.sds" "missing scene names the file"
 no_files "$T/o" "missing scene"
 run -o "$T/o/x.exr" $S/compatible.sds
-expect_rc 3 "mode from the scene not available"
-expect_err "$S/compatible.sds: error: mode compatible is not available yet (only 'march' is; use --mode march)" \
-  "mode from the scene"
-no_files "$T/o" "mode from the scene"
+expect_rc 0 "mode from the scene, no media"
+expect_err "$S/compatible.sds: warning: mode compatible: the scene has no media, so there is nothing to interpolate; rendering as march" \
+  "mode from the scene, no media"
+rm -f "$T/o/x.exr"
 run --mode march -o "$T/o/x.exr" $S/compatible.sds
 expect_rc 0 "--mode march overrides the scene"
 rm -f "$T/o/x.exr"

@@ -1,0 +1,710 @@
+/* interp.c: rendering by interpolation in 6 sd-trees over line space (see interp.h). */
+#include "interp.h"
+
+#include <math.h>
+#include <pthread.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+/* Per-thread counters, so that the per-ray bookkeeping takes no lock. Linked into the interp's
+ * list on first use, summed by sdr_interp_stats. */
+typedef struct tls {
+  struct tls *next;
+  sd_tree_t *trees[SDR_RAYMAP_CLASSES]; /* this thread's copy of the tree pointers */
+  long long rays, interpolated, marched_depth, marched_not_final, marched_eye_inside;
+  long long marched_clipped, hanging, compared;
+  double sample_seconds, query_seconds, march_seconds, compare_seconds;
+  double ec_sum, ec_max, eo_sum, eo_max;
+} tls_t;
+
+/* Largest colour error seen per leaf key (for the dump's aux), open addressing. */
+typedef struct leaf_err {
+  sd_key_t *keys;
+  float *err;
+  size_t cap, n;
+} leaf_err_t;
+
+typedef struct class_ctx {
+  struct sdr_interp *ip;
+  int cls;
+} class_ctx_t;
+
+enum { PHASE_REFINE = 0, PHASE_FINAL = 1 };
+
+struct sdr_interp {
+  const sdr_renderer_t *r;             /* samples come from this renderer (media, lights) */
+  sdr_interp_opts_t o;
+  sdr_raymap_t map;
+  int channels;
+  double tol;                          /* distance below which two points coincide */
+  sd_tree_t *trees[SDR_RAYMAP_CLASSES];
+  class_ctx_t ctx[SDR_RAYMAP_CLASSES];
+  leaf_err_t leaf_err[SDR_RAYMAP_CLASSES];
+  uint64_t samples_at_start;           /* vertex samples held when this render began */
+  int phase, passes;
+  double seconds, refine_seconds;
+  pthread_mutex_t lock;                /* trees[] creation, the tls list, leaf_err */
+  pthread_key_t key;
+  tls_t *tls_list;
+};
+
+static double now_seconds(void)
+{
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+
+void sdr_interp_opts_init(sdr_interp_opts_t *o)
+{
+  memset(o, 0, sizeof *o);
+  o->mode = SDR_MODE_ON_DEMAND;
+  o->passes = 1;
+  o->threshold = 0.015;
+  o->depth = 40;
+  o->distance = SD_DISTANCE_MAX;
+  o->weight_color = 1.0;
+  o->weight_opacity = 1.0;
+  o->max_refine_passes = 16;
+}
+
+void sdr_interp_opts_from_settings(sdr_interp_opts_t *o, const sdr_settings_t *s)
+{
+  o->mode = s->mode;
+  o->passes = s->passes;
+  o->threshold = s->threshold;
+  o->depth = s->depth;
+  o->cache_bytes = s->cache_mb > 0.0 ? (size_t)(s->cache_mb * 1048576.0) : 0;
+}
+
+/* Grey smoke (equal channels everywhere) needs 2 channels; anything coloured 6. */
+static int smoke_is_grey(const sdr_scene_t *s)
+{
+  const sdr_media_t *m = &s->media;
+  size_t i;
+  if (m->scatter.r != m->scatter.g || m->scatter.r != m->scatter.b)
+    return 0;
+  if (m->integrator == SDR_INTEGRATOR_PHYSICAL &&
+      (m->albedo.r != m->albedo.g || m->albedo.r != m->albedo.b))
+    return 0;
+  for (i = 0; i < s->n_lights; i++) {
+    const sdr_rgb_t *c = &s->lights[i].color;
+    if (s->lights[i].media_interaction && (c->r != c->g || c->r != c->b))
+      return 0;
+  }
+  return 1;
+}
+
+static tls_t *get_tls(sdr_interp_t *ip)
+{
+  tls_t *t = pthread_getspecific(ip->key);
+  if (t)
+    return t;
+  t = calloc(1, sizeof *t);
+  if (!t)
+    return NULL;
+  if (pthread_setspecific(ip->key, t) != 0) {
+    free(t);
+    return NULL;
+  }
+  pthread_mutex_lock(&ip->lock);
+  t->next = ip->tls_list;
+  ip->tls_list = t;
+  pthread_mutex_unlock(&ip->lock);
+  return t;
+}
+
+/* The sampled function: the smoke over the whole segment of line x inside the box. */
+static int sample_line(void *user, const double x[SD_DIM], float *out)
+{
+  class_ctx_t *c = user;
+  sdr_interp_t *ip = c->ip;
+  sdr_vec3_t a, b;
+  sdr_smoke_t sm;
+  double t0 = now_seconds();
+  tls_t *t = get_tls(ip);
+  if (!t)
+    return -1;
+  memset(&sm, 0, sizeof sm);
+  if (sdr_raymap_segment(&ip->map, c->cls, x, &a, &b))
+    sdr_renderer_smoke(ip->r, a, b, &sm);
+  if (ip->channels == 2) {
+    out[0] = (float)((sm.color.r + sm.color.g + sm.color.b) / 3.0);
+    out[1] = (float)((sm.opacity.r + sm.opacity.g + sm.opacity.b) / 3.0);
+  } else {
+    out[0] = (float)sm.color.r, out[1] = (float)sm.color.g, out[2] = (float)sm.color.b;
+    out[3] = (float)sm.opacity.r, out[4] = (float)sm.opacity.g, out[5] = (float)sm.opacity.b;
+  }
+  t->sample_seconds += now_seconds() - t0;
+  return 0;
+}
+
+static void tree_params(sdr_interp_t *ip, int cls, sd_tree_params_t *p)
+{
+  int i, k;
+  sd_tree_params_init(p);
+  p->channels = ip->channels;
+  p->sample = sample_line;
+  p->sample_user = &ip->ctx[cls];
+  for (i = 0; i < 4; i++) {
+    p->domain_lo[i] = ip->map.dom_lo[cls][i];
+    p->domain_hi[i] = ip->map.dom_hi[cls][i];
+  }
+  for (k = 0; k < ip->channels; k++)
+    p->weights[k] = (float)(k < ip->channels / 2 ? ip->o.weight_color : ip->o.weight_opacity);
+  p->distance = ip->o.distance;
+  p->threshold = ip->o.threshold;
+  p->max_depth = ip->o.depth;
+  p->cache_bytes = ip->o.cache_bytes;
+  p->mode = ip->o.mode == SDR_MODE_COMPATIBLE ? SD_REFINE_COMPATIBLE
+            : ip->o.mode == SDR_MODE_NONE     ? SD_REFINE_NONE
+                                              : SD_REFINE_ON_DEMAND;
+}
+
+/* The tree of class cls, made on first use (under the lock: made once). NULL on failure. */
+static sd_tree_t *get_tree(sdr_interp_t *ip, tls_t *t, int cls)
+{
+  sd_tree_t *tr = t->trees[cls];
+  if (tr)
+    return tr;
+  pthread_mutex_lock(&ip->lock);
+  if (!ip->trees[cls]) {
+    sd_tree_params_t p;
+    char err[256];
+    tree_params(ip, cls, &p);
+    if (sd_tree_new(&p, &ip->trees[cls], err, sizeof err) != SD_OK)
+      ip->trees[cls] = NULL;
+  }
+  tr = t->trees[cls] = ip->trees[cls];
+  pthread_mutex_unlock(&ip->lock);
+  return tr;
+}
+
+static void leaf_err_note(leaf_err_t *m, sd_key_t key, float e)
+{
+  size_t i;
+  if (m->n * 2 >= m->cap) {
+    size_t nc = m->cap ? 2 * m->cap : 1024, j;
+    sd_key_t *nk = malloc(nc * sizeof *nk);
+    float *ne = malloc(nc * sizeof *ne);
+    if (!nk || !ne) {
+      free(nk);
+      free(ne);
+      return; /* the aux is a diagnostic: losing an entry only leaves it unknown */
+    }
+    for (j = 0; j < nc; j++)
+      nk[j] = SD_KEY_NONE;
+    for (j = 0; j < m->cap; j++)
+      if (m->keys[j] != SD_KEY_NONE) {
+        size_t h = (size_t)((m->keys[j] * 0x9E3779B97F4A7C15ull) >> 20) & (nc - 1);
+        while (nk[h] != SD_KEY_NONE)
+          h = (h + 1) & (nc - 1);
+        nk[h] = m->keys[j];
+        ne[h] = m->err[j];
+      }
+    free(m->keys);
+    free(m->err);
+    m->keys = nk, m->err = ne, m->cap = nc;
+  }
+  i = (size_t)((key * 0x9E3779B97F4A7C15ull) >> 20) & (m->cap - 1);
+  while (m->keys[i] != SD_KEY_NONE && m->keys[i] != key)
+    i = (i + 1) & (m->cap - 1);
+  if (m->keys[i] == SD_KEY_NONE) {
+    m->keys[i] = key;
+    m->err[i] = e;
+    m->n++;
+  } else if (e > m->err[i]) {
+    m->err[i] = e;
+  }
+}
+
+static float leaf_err_get(const leaf_err_t *m, sd_key_t key)
+{
+  size_t i;
+  if (m->cap == 0)
+    return NAN;
+  i = (size_t)((key * 0x9E3779B97F4A7C15ull) >> 20) & (m->cap - 1);
+  while (m->keys[i] != SD_KEY_NONE) {
+    if (m->keys[i] == key)
+      return m->err[i];
+    i = (i + 1) & (m->cap - 1);
+  }
+  return NAN;
+}
+
+static double dist3(sdr_vec3_t p, sdr_vec3_t q)
+{
+  double dx = p.x - q.x, dy = p.y - q.y, dz = p.z - q.z;
+  return sqrt(dx * dx + dy * dy + dz * dz);
+}
+
+/* How one eye-ray segment a -> b relates to its line's segment in the box. */
+enum { RAY_WHOLE, RAY_EYE_INSIDE, RAY_CLIPPED, RAY_EMPTY };
+
+static int classify(const sdr_interp_t *ip, sdr_vec3_t a, sdr_vec3_t b, int *cls, double x[4])
+{
+  sdr_vec3_t d, la, lb;
+  d.x = b.x - a.x, d.y = b.y - a.y, d.z = b.z - a.z;
+  if (sdr_raymap_point(&ip->map, a, d, cls, x) != 0)
+    return RAY_EMPTY;
+  if (!sdr_raymap_segment(&ip->map, *cls, x, &la, &lb))
+    return RAY_EYE_INSIDE; /* a segment of length > 0 whose line misses: only rounding */
+  if (dist3(a, la) > ip->tol)
+    return RAY_EYE_INSIDE;
+  if (dist3(b, lb) > ip->tol)
+    return RAY_CLIPPED;
+  return RAY_WHOLE;
+}
+
+static double mean3(sdr_rgb_t c)
+{
+  return (c.r + c.g + c.b) / 3.0;
+}
+
+static void values_to_smoke(const sdr_interp_t *ip, const double *v, sdr_smoke_t *out)
+{
+  double c[6];
+  int k;
+  if (ip->channels == 2) {
+    c[0] = c[1] = c[2] = v[0];
+    c[3] = c[4] = c[5] = v[1];
+  } else {
+    for (k = 0; k < 6; k++)
+      c[k] = v[k];
+  }
+  for (k = 0; k < 6; k++) {
+    if (!(c[k] >= 0.0))
+      c[k] = 0.0;
+    if (k >= 3 && c[k] > 1.0)
+      c[k] = 1.0;
+  }
+  out->color.r = c[0], out->color.g = c[1], out->color.b = c[2];
+  out->opacity.r = c[3], out->opacity.g = c[4], out->opacity.b = c[5];
+}
+
+static long march(tls_t *t, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b, sdr_smoke_t *out)
+{
+  double t0 = now_seconds();
+  long n = sdr_renderer_smoke(r, a, b, out);
+  t->march_seconds += now_seconds() - t0;
+  return n;
+}
+
+/* The smoke function plugged into the renderer (render.h). */
+static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b,
+                         sdr_smoke_t *out)
+{
+  sdr_interp_t *ip = user;
+  tls_t *t = get_tls(ip);
+  sd_tree_t *tr;
+  sd_query_result_t res;
+  double x[4], q0, s0;
+  int cls, kind, interpolated = 0;
+  long n = 0;
+  if (!t)
+    return -1;
+  memset(out, 0, sizeof *out);
+  kind = classify(ip, a, b, &cls, x);
+  if (ip->phase == PHASE_REFINE) {
+    if (kind != RAY_WHOLE)
+      return 0;
+    if (!(tr = get_tree(ip, t, cls)))
+      return -1;
+    return sd_tree_query(tr, x, SD_QUERY_REFINE, NULL) == SD_OK ? 0 : -1;
+  }
+  t->rays++;
+  if (kind == RAY_EMPTY)
+    return 0;
+  if (kind == RAY_EYE_INSIDE) {
+    t->marched_eye_inside++;
+    return march(t, r, a, b, out);
+  }
+  if (kind == RAY_CLIPPED) {
+    t->marched_clipped++;
+    return march(t, r, a, b, out);
+  }
+  if (!(tr = get_tree(ip, t, cls)))
+    return -1;
+  q0 = now_seconds();
+  s0 = t->sample_seconds;
+  if (sd_tree_query(tr, x,
+                    ip->o.mode == SDR_MODE_COMPATIBLE ? SD_QUERY_INTERPOLATE
+                                                      : SD_QUERY_REFINE | SD_QUERY_INTERPOLATE,
+                    &res) != SD_OK)
+    return -1;
+  t->query_seconds += (now_seconds() - q0) - (t->sample_seconds - s0);
+  if (res.answer == SD_ANSWER_INTERPOLATED) {
+    values_to_smoke(ip, res.values, out);
+    t->interpolated++;
+    t->hanging += res.hanging != 0;
+    interpolated = 1;
+  } else if (res.answer == SD_ANSWER_DEPTH_STOP) {
+    t->marched_depth++;
+    n = march(t, r, a, b, out);
+  } else {
+    t->marched_not_final++;
+    n = march(t, r, a, b, out);
+  }
+  if (ip->o.compare) {
+    t->compared++;
+    if (interpolated) {
+      sdr_smoke_t truth;
+      double c0 = now_seconds(), ec, eo;
+      sdr_renderer_smoke(r, a, b, &truth);
+      ec = fabs(mean3(out->color) - mean3(truth.color));
+      eo = fabs(mean3(out->opacity) - mean3(truth.opacity));
+      t->ec_sum += ec;
+      t->eo_sum += eo;
+      if (ec > t->ec_max) t->ec_max = ec;
+      if (eo > t->eo_max) t->eo_max = eo;
+      pthread_mutex_lock(&ip->lock);
+      leaf_err_note(&ip->leaf_err[cls], sd_simplex_key(&res.leaf), (float)ec);
+      pthread_mutex_unlock(&ip->lock);
+      t->compare_seconds += now_seconds() - c0;
+    }
+  }
+  return n;
+}
+
+int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_interp_t **out,
+                   char *err, size_t errlen)
+{
+  const sdr_scene_t *s = sdr_renderer_scene(r);
+  sdr_interp_t *ip;
+  int c;
+  *out = NULL;
+  if (!s->media.present) {
+    snprintf(err, errlen, "the scene has no media: nothing to interpolate (use mode march)");
+    return -1;
+  }
+  if (o->mode != SDR_MODE_COMPATIBLE && o->mode != SDR_MODE_ON_DEMAND && o->mode != SDR_MODE_NONE) {
+    snprintf(err, errlen, "interpolation needs mode compatible, on_demand or none");
+    return -1;
+  }
+  if (!(o->threshold > 0.0) || o->depth < 1 || o->depth > SD_MAX_LEVEL || o->passes < 1 ||
+      o->passes > 3 || !(o->weight_color >= 0.0) || !(o->weight_opacity >= 0.0) ||
+      o->max_refine_passes < 1) {
+    snprintf(err, errlen, "bad interpolation options (threshold > 0, depth 1..%d, passes 1..3)",
+             SD_MAX_LEVEL);
+    return -1;
+  }
+  ip = calloc(1, sizeof *ip);
+  if (!ip) {
+    snprintf(err, errlen, "out of memory");
+    return -1;
+  }
+  ip->r = r;
+  ip->o = *o;
+  if (sdr_raymap_init(&ip->map, s->media.box_min, s->media.box_max) != 0) {
+    free(ip);
+    snprintf(err, errlen, "the media box is empty or not finite");
+    return -1;
+  }
+  ip->channels = smoke_is_grey(s) ? 2 : 6;
+  ip->tol = 1e-7 * dist3(s->media.box_min, s->media.box_max);
+  for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
+    ip->ctx[c].ip = ip;
+    ip->ctx[c].cls = c;
+  }
+  if (pthread_mutex_init(&ip->lock, NULL) != 0) {
+    free(ip);
+    snprintf(err, errlen, "cannot create a mutex");
+    return -1;
+  }
+  if (pthread_key_create(&ip->key, NULL) != 0) {
+    pthread_mutex_destroy(&ip->lock);
+    free(ip);
+    snprintf(err, errlen, "cannot create a thread key");
+    return -1;
+  }
+  *out = ip;
+  return 0;
+}
+
+void sdr_interp_destroy(sdr_interp_t *ip)
+{
+  int c;
+  tls_t *t;
+  if (!ip)
+    return;
+  for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
+    sd_tree_destroy(ip->trees[c]);
+    free(ip->leaf_err[c].keys);
+    free(ip->leaf_err[c].err);
+  }
+  while ((t = ip->tls_list)) {
+    ip->tls_list = t->next;
+    free(t);
+  }
+  pthread_key_delete(ip->key);
+  pthread_mutex_destroy(&ip->lock);
+  free(ip);
+}
+
+int sdr_interp_eye_inside(const sdr_interp_t *ip, const sdr_renderer_t *r)
+{
+  sdr_vec3_t o, d;
+  sdr_renderer_eye_ray(r, 0.5, 0.5, &o, &d);
+  return o.x >= ip->map.lo[0] && o.x <= ip->map.hi[0] && o.y >= ip->map.lo[1] &&
+         o.y <= ip->map.hi[1] && o.z >= ip->map.lo[2] && o.z <= ip->map.hi[2];
+}
+
+static uint64_t total_bisections(const sdr_interp_t *ip, int *trees)
+{
+  uint64_t b = 0;
+  int c;
+  *trees = 0;
+  for (c = 0; c < SDR_RAYMAP_CLASSES; c++)
+    if (ip->trees[c]) {
+      sd_tree_stats_t st;
+      sd_tree_stats(ip->trees[c], &st);
+      b += st.bisections;
+      ++*trees;
+    }
+  return b;
+}
+
+static uint64_t total_samples(const sdr_interp_t *ip)
+{
+  uint64_t n = 0;
+  int c;
+  for (c = 0; c < SDR_RAYMAP_CLASSES; c++)
+    if (ip->trees[c]) {
+      sd_tree_stats_t st;
+      sd_tree_stats(ip->trees[c], &st);
+      n += st.vertex_samples;
+    }
+  return n;
+}
+
+/* The thread-local copies of tree pointers go stale when trees are replaced (load). */
+static void reset_counters(sdr_interp_t *ip, int keep_trees)
+{
+  tls_t *t;
+  for (t = ip->tls_list; t; t = t->next) {
+    tls_t *next = t->next;
+    sd_tree_t *trees[SDR_RAYMAP_CLASSES];
+    memcpy(trees, t->trees, sizeof trees);
+    memset(t, 0, sizeof *t);
+    t->next = next;
+    if (keep_trees)
+      memcpy(t->trees, trees, sizeof trees);
+  }
+}
+
+int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_render_opts_t *o,
+                      sdr_image_t *img, sdr_render_stats_t *st, char *err, size_t errlen)
+{
+  sdr_render_opts_t ro;
+  sdr_render_stats_t tmp_st;
+  double t0 = now_seconds();
+  int refine_passes = 0, pass;
+  if (o)
+    ro = *o;
+  else
+    sdr_render_opts_init(&ro);
+  ro.smoke = interp_smoke;
+  ro.smoke_user = ip;
+  reset_counters(ip, 1);
+  ip->samples_at_start = total_samples(ip);
+  ip->passes = 0;
+  ip->refine_seconds = 0.0;
+  if (ip->o.mode == SDR_MODE_ON_DEMAND)
+    refine_passes = ip->o.passes - 1;
+  else if (ip->o.mode == SDR_MODE_COMPATIBLE)
+    refine_passes = ip->o.max_refine_passes;
+  ip->phase = PHASE_REFINE;
+  for (pass = 0; pass < refine_passes; pass++) {
+    sdr_image_t scratch = {0, 0, NULL};
+    sdr_render_opts_t rp = ro;
+    int trees0, trees1, rc;
+    uint64_t b0 = total_bisections(ip, &trees0), b1;
+    rp.progress = NULL; /* the bar shows the final pass */
+    rc = sdr_render_with(r, &rp, &scratch, &tmp_st, err, errlen);
+    sdr_image_free(&scratch);
+    ip->passes++;
+    if (rc != 0)
+      return -1;
+    b1 = total_bisections(ip, &trees1);
+    /* compatible: stable when a pass neither bisected nor made a tree */
+    if (ip->o.mode == SDR_MODE_COMPATIBLE && b1 == b0 && trees1 == trees0)
+      break;
+  }
+  ip->refine_seconds = now_seconds() - t0;
+  ip->phase = PHASE_FINAL;
+  reset_counters(ip, 1);
+  if (sdr_render_with(r, &ro, img, st, err, errlen) != 0)
+    return -1;
+  ip->passes++;
+  ip->seconds = now_seconds() - t0;
+  if (st)
+    st->seconds = ip->seconds;
+  return 0;
+}
+
+void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st)
+{
+  const tls_t *t;
+  int c;
+  memset(st, 0, sizeof *st);
+  st->channels = ip->channels;
+  st->passes = ip->passes;
+  st->seconds = ip->seconds;
+  st->refine_seconds = ip->refine_seconds;
+  for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
+    sd_tree_stats_t ts;
+    sd_crack_stats_t cs;
+    if (!ip->trees[c])
+      continue;
+    st->trees++;
+    sd_tree_stats(ip->trees[c], &ts);
+    sd_tree_cracks(ip->trees[c], &cs);
+    st->samples += ts.vertex_samples;
+    st->resamples += ts.resamples;
+    st->nodes += ts.nodes;
+    st->leaves += ts.leaves;
+    st->final_leaves += ts.final_leaves;
+    st->vertices += ts.vertices;
+    st->bisections += ts.bisections;
+    st->prunes += ts.prunes;
+    st->bytes += ts.bytes;
+    st->peak_bytes += ts.peak_bytes;
+    if (ts.max_level > st->max_level)
+      st->max_level = ts.max_level;
+    st->cracks.final_leaves += cs.final_leaves;
+    st->cracks.cracked_leaves += cs.cracked_leaves;
+    st->cracks.answered += cs.answered;
+    st->cracks.cracked_answers += cs.cracked_answers;
+  }
+  st->new_samples = st->samples - ip->samples_at_start;
+  for (t = ip->tls_list; t; t = t->next) {
+    st->rays += t->rays;
+    st->interpolated += t->interpolated;
+    st->marched_depth += t->marched_depth;
+    st->marched_not_final += t->marched_not_final;
+    st->marched_eye_inside += t->marched_eye_inside;
+    st->marched_clipped += t->marched_clipped;
+    st->hanging_answers += t->hanging;
+    st->sample_seconds += t->sample_seconds;
+    st->query_seconds += t->query_seconds;
+    st->march_seconds += t->march_seconds;
+    st->compared += t->compared;
+    st->err_color_sum += t->ec_sum;
+    st->err_opacity_sum += t->eo_sum;
+    if (t->ec_max > st->err_color_max) st->err_color_max = t->ec_max;
+    if (t->eo_max > st->err_opacity_max) st->err_opacity_max = t->eo_max;
+    st->compare_seconds += t->compare_seconds;
+  }
+}
+
+const sd_tree_t *sdr_interp_tree(const sdr_interp_t *ip, int cls)
+{
+  return cls >= 0 && cls < SDR_RAYMAP_CLASSES ? ip->trees[cls] : NULL;
+}
+
+/* ---- files -------------------------------------------------------------------------------- */
+
+static const char *const class_suffix[SDR_RAYMAP_CLASSES] = {"px", "nx", "py", "ny", "pz", "nz"};
+
+typedef struct aux_ctx {
+  const leaf_err_t *m;
+} aux_ctx_t;
+
+static float node_aux(void *user, const sd_node_t *node)
+{
+  const aux_ctx_t *a = user;
+  return leaf_err_get(a->m, node->key);
+}
+
+static int dump_one(const sdr_interp_t *ip, int c, const char *path, char *err, size_t errlen)
+{
+  aux_ctx_t a;
+  char msg[512];
+  a.m = &ip->leaf_err[c];
+  if (sd_tree_dump(ip->trees[c], path, node_aux, &a, msg, sizeof msg) != SD_OK) {
+    snprintf(err, errlen, "%s: %s", path, msg);
+    return -1;
+  }
+  return 0;
+}
+
+static int class_path(char *buf, size_t n, const char *prefix, int c)
+{
+  int k = snprintf(buf, n, "%s.%s", prefix, class_suffix[c]);
+  return k > 0 && (size_t)k < n ? 0 : -1;
+}
+
+int sdr_interp_save(const sdr_interp_t *ip, const char *prefix, char *err, size_t errlen)
+{
+  char path[4096];
+  int c, n = 0;
+  for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
+    if (!ip->trees[c])
+      continue;
+    if (class_path(path, sizeof path, prefix, c) != 0) {
+      snprintf(err, errlen, "%s: file name too long", prefix);
+      return -1;
+    }
+    if (dump_one(ip, c, path, err, errlen) != 0)
+      return -1;
+    n++;
+  }
+  return n;
+}
+
+int sdr_interp_load(sdr_interp_t *ip, const char *prefix, char *err, size_t errlen)
+{
+  char path[4096];
+  int c, n = 0;
+  for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
+    sd_tree_params_t p;
+    sd_tree_t *t;
+    char msg[512];
+    FILE *f;
+    if (class_path(path, sizeof path, prefix, c) != 0) {
+      snprintf(err, errlen, "%s: file name too long", prefix);
+      return -1;
+    }
+    if (!(f = fopen(path, "rb")))
+      continue;
+    fclose(f);
+    tree_params(ip, c, &p);
+    if (sd_tree_load(path, &p, &t, msg, sizeof msg) != SD_OK) {
+      snprintf(err, errlen, "%s: %s", path, msg);
+      return -1;
+    }
+    if (sd_tree_params(t)->channels != ip->channels) {
+      snprintf(err, errlen, "%s: the tree has %d channels, this scene's smoke needs %d", path,
+               sd_tree_params(t)->channels, ip->channels);
+      sd_tree_destroy(t);
+      return -1;
+    }
+    sd_tree_destroy(ip->trees[c]);
+    ip->trees[c] = t;
+    n++;
+  }
+  reset_counters(ip, 0);
+  return n;
+}
+
+int sdr_interp_dump(const sdr_interp_t *ip, const char *path, int *cls, char *err, size_t errlen)
+{
+  int c, best = -1;
+  uint64_t most = 0;
+  for (c = 0; c < SDR_RAYMAP_CLASSES; c++)
+    if (ip->trees[c]) {
+      sd_tree_stats_t st;
+      sd_tree_stats(ip->trees[c], &st);
+      if (best < 0 || st.queries > most)
+        best = c, most = st.queries;
+    }
+  if (best < 0) {
+    snprintf(err, errlen, "%s: no tree to dump (no ray met the media box)", path);
+    return -1;
+  }
+  if (cls)
+    *cls = best;
+  return dump_one(ip, best, path, err, errlen);
+}

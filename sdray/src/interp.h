@@ -1,0 +1,133 @@
+/* interp.h: rendering by interpolation (the paper's §3): the smoke of each eye ray answered by
+ * barycentric interpolation in an sd-tree over the space of lines through the media box.
+ *
+ * One sd_tree_t per plane-pair class (raymap.h), created when a ray of that class first comes,
+ * all shared by the render threads. The tree's function at a 4D point is the smoke integral
+ * (sdr_renderer_smoke) over the whole segment of that line inside the media box, as 2 channels
+ * (colour, opacity) for grey smoke or 6 (r, g, b colour; r, g, b opacity) otherwise. That equals
+ * the eye ray's smoke only when the ray's segment is the whole line segment in the box, so each
+ * ray is classified: interpolated; marched because its leaf stopped at the depth constraint (or
+ * was not final: a cache prune); marched because the eye is inside the media box; marched
+ * because a surface inside the box cuts the segment. Surfaces are shaded per ray and composited
+ * by the renderer (render.h) as in march mode.
+ *
+ * Modes: compatible (refine-only passes until one makes no bisection, then an interpolate-only
+ * pass: the image does not depend on thread count or order), on-demand with 1..3 passes (passes
+ * 1..n-1 refine only, the last refines and interpolates: the paper's Table 2), none (one pass,
+ * plain bisection: shows the cracks).
+ *
+ * Threads: sdr_interp_render runs the renderer's threads; every other call must not overlap it.
+ */
+#ifndef SDR_INTERP_H
+#define SDR_INTERP_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include <sd/sd_tree.h>
+
+#include "raymap.h"
+#include "render.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+typedef struct sdr_interp_opts {
+  sdr_mode_t mode;          /* SDR_MODE_COMPATIBLE, SDR_MODE_ON_DEMAND or SDR_MODE_NONE */
+  int passes;               /* on-demand passes 1..3 (others ignore it) */
+  double threshold;         /* distance threshold of e(S) (> 0) */
+  int depth;                /* depth constraint (tree levels, 1..SD_MAX_LEVEL) */
+  size_t cache_bytes;       /* LRU budget of EACH tree; 0 = unbounded */
+  sd_distance_t distance;   /* the weighted distance over colour and opacity */
+  double weight_color;      /* channel weights of the distance (default 1, 1) */
+  double weight_opacity;
+  int compare;              /* also march every interpolated ray: per-ray errors (slow) */
+  int max_refine_passes;    /* compatible: stop refining after this many passes (default 16) */
+} sdr_interp_opts_t;
+
+/* Defaults: on-demand, 1 pass, threshold 0.015, depth 40, unbounded, SD_DISTANCE_MAX, weights
+ * 1 and 1, no compare, 16 refine passes at most. */
+void sdr_interp_opts_init(sdr_interp_opts_t *o);
+
+/* The options of a scene's render settings (mode, passes, threshold, depth, cache_mb) over the
+ * defaults. */
+void sdr_interp_opts_from_settings(sdr_interp_opts_t *o, const sdr_settings_t *s);
+
+typedef struct sdr_interp sdr_interp_t;
+
+/* Prepare rendering by interpolation of the scene of r (borrowed: it must outlive the result).
+ * No tree is made yet. Returns 0, or -1 with a message (no media, bad options, out of memory). */
+int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_interp_t **out,
+                   char *err, size_t errlen);
+
+/* Free everything (trees included). NULL is a no-op. */
+void sdr_interp_destroy(sdr_interp_t *ip);
+
+/* 1 if the camera location of renderer r is inside (or on) the media box of ip: every ray is
+ * then marched (the trees hold whole-segment integrals, not the eye ray's). */
+int sdr_interp_eye_inside(const sdr_interp_t *ip, const sdr_renderer_t *r);
+
+/* Render the image of renderer r (its camera; its scene must have the same media and lights as
+ * the one ip was made for, e.g. a shallow copy with another camera) as sdr_render_with does
+ * (img initialised by the call; the caller frees it), with the mode's passes; o->smoke is
+ * ignored (replaced). The trees persist across calls (a camera path reuses them); the
+ * per-render counters restart. st->seconds covers all passes. Returns 0 or -1 with a message.
+ * Cost: the samples of new vertices plus per pass one tree descent per ray. */
+int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_render_opts_t *o,
+                      sdr_image_t *img, sdr_render_stats_t *st, char *err, size_t errlen);
+
+/* What the last sdr_interp_render did, and the trees as they are. */
+typedef struct sdr_interp_stats {
+  int channels, trees, passes;         /* passes run in the last render (refine + final) */
+  long long rays;                      /* smoke queries of the final pass (rays meeting the box) */
+  long long interpolated;              /* answered by a final leaf */
+  long long marched_depth;             /* leaf at the depth constraint: marched directly */
+  long long marched_not_final;         /* leaf not final (pruned by the cache): marched */
+  long long marched_eye_inside;        /* the ray starts inside the box: marched */
+  long long marched_clipped;           /* a surface inside the box cuts the segment: marched */
+  long long hanging_answers;           /* interpolated by a leaf with a hanging vertex */
+  uint64_t samples, new_samples;       /* vertex samples: held by the trees, taken this render */
+  uint64_t resamples, nodes, leaves, final_leaves, vertices, bisections, prunes;
+  size_t bytes, peak_bytes;            /* tree memory now and at its peak (sum over trees) */
+  int max_level;
+  sd_crack_stats_t cracks;             /* summed over the trees */
+  double seconds;                      /* all passes, wall clock */
+  double refine_seconds;               /* wall clock of the refine-only passes */
+  double sample_seconds;               /* time in the sampling callback (summed over threads) */
+  double query_seconds;                /* time in tree queries minus sampling: locate+interpolate */
+  double march_seconds;                /* time marching rays directly (not the compare) */
+  /* with opts.compare: per-ray absolute errors of the mean colour and opacity, over the rays
+   * meeting the box (rays marched directly count as exact) */
+  long long compared;
+  double err_color_sum, err_color_max, err_opacity_sum, err_opacity_max;
+  double compare_seconds;              /* time of the compare marches (summed over threads) */
+} sdr_interp_stats_t;
+
+/* Fill *st. O(nodes) (crack statistics). */
+void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st);
+
+/* Write the trees to files "<prefix>.<class>" (class px nx py ny pz nz, only trees that exist)
+ * with sd_tree_dump; the per-node aux float is the largest per-ray error of colour measured at
+ * that leaf by --compare (NaN where unknown). Returns the number of files written, or -1 with a
+ * message (nothing half-written: each file is written atomically). */
+int sdr_interp_save(const sdr_interp_t *ip, const char *prefix, char *err, size_t errlen);
+
+/* Load the trees "<prefix>.<class>" that exist (made by sdr_interp_save for the same smoke and
+ * media box: this is not checkable and is the caller's promise), replacing trees held. Returns
+ * the number of trees loaded (0 if no file exists), or -1 with a message. */
+int sdr_interp_load(sdr_interp_t *ip, const char *prefix, char *err, size_t errlen);
+
+/* Write the tree that answered the most rays to path (for sdinspect), aux as in sdr_interp_save.
+ * *cls (may be NULL) receives its class. Returns 0, or -1 with a message (also when no tree
+ * exists). */
+int sdr_interp_dump(const sdr_interp_t *ip, const char *path, int *cls, char *err, size_t errlen);
+
+/* The tree of class cls, or NULL if none was made. Borrowed. */
+const sd_tree_t *sdr_interp_tree(const sdr_interp_t *ip, int cls);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif

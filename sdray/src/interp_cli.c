@@ -1,0 +1,334 @@
+/* interp_cli.c: the command-line driver of the sd-tree modes (see interp_cli.h). */
+#include "interp_cli.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/resource.h>
+
+#include "interp.h"
+
+#define ERRLEN 1024
+
+int sdr_print_reference(const sdr_cli_t *cli, const sdr_image_t *img, double out[4], char *err,
+                        size_t errlen)
+{
+  sdr_image_t ref = {0, 0, NULL};
+  double csum = 0.0, cmax = 0.0, asum = 0.0, amax = 0.0;
+  size_t i, n;
+  if (sdr_image_read(cli->reference, &ref, err, errlen) != 0) {
+    sdr_image_free(&ref);
+    return -1;
+  }
+  if (ref.width != img->width || ref.height != img->height) {
+    snprintf(err, errlen, "%s: the reference is %dx%d, the render %dx%d", cli->reference,
+             ref.width, ref.height, img->width, img->height);
+    sdr_image_free(&ref);
+    return -1;
+  }
+  n = (size_t)img->width * img->height;
+  for (i = 0; i < n; i++) {
+    const float *p = img->rgba + 4 * i, *q = ref.rgba + 4 * i;
+    double c = fabs((p[0] + p[1] + p[2]) / 3.0 - (q[0] + q[1] + q[2]) / 3.0);
+    double a = fabs((double)p[3] - q[3]);
+    csum += c;
+    asum += a;
+    if (c > cmax) cmax = c;
+    if (a > amax) amax = a;
+  }
+  sdr_image_free(&ref);
+  fprintf(stderr,
+          "sdray: against %s (per pixel): colour error avg %.6f max %.6f, alpha error avg %.6f "
+          "max %.6f\n",
+          cli->reference, csum / n, cmax, asum / n, amax);
+  if (out) {
+    out[0] = csum / n, out[1] = cmax, out[2] = asum / n, out[3] = amax;
+  }
+  return 0;
+}
+
+/* FILE.ext -> FILE-0007.ext for frame 7 of several. */
+static int frame_path(char *buf, size_t n, const char *out, int f, int frames)
+{
+  const char *dot = strrchr(out, '.'), *slash = strrchr(out, '/');
+  int k;
+  if (frames <= 1)
+    k = snprintf(buf, n, "%s", out);
+  else if (dot && (!slash || dot > slash))
+    k = snprintf(buf, n, "%.*s-%04d%s", (int)(dot - out), out, f, dot);
+  else
+    k = snprintf(buf, n, "%s-%04d", out, f);
+  return k > 0 && (size_t)k < n ? 0 : -1;
+}
+
+static void json_num(FILE *f, const char *name, double v, int comma)
+{
+  if (isfinite(v))
+    fprintf(f, "    \"%s\": %.9g%s\n", name, v, comma ? "," : "");
+  else
+    fprintf(f, "    \"%s\": null%s\n", name, comma ? "," : "");
+}
+
+/* The "interp" object (without a trailing newline) of one frame. */
+static void interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_stats_t *st,
+                        const sdr_render_stats_t *rs, int frame, long peak_rss_kb,
+                        const double *ref)
+{
+  double rays = (double)rs->rays, through = (double)st->rays;
+  const char *dist[] = {"max", "euclidean", "sum"};
+  fprintf(f, "{\n    \"frame\": %d,\n    \"mode\": \"%s\",\n    \"passes_option\": %d,\n", frame,
+          o->mode == SDR_MODE_COMPATIBLE ? "compatible"
+          : o->mode == SDR_MODE_NONE     ? "none"
+                                         : "on_demand",
+          o->passes);
+  json_num(f, "threshold", o->threshold, 1);
+  fprintf(f, "    \"depth\": %d,\n    \"distance\": \"%s\",\n", o->depth,
+          dist[o->distance >= 0 && o->distance <= 2 ? o->distance : 0]);
+  json_num(f, "weight_color", o->weight_color, 1);
+  json_num(f, "weight_opacity", o->weight_opacity, 1);
+  fprintf(f, "    \"cache_bytes\": %lu,\n", (unsigned long)o->cache_bytes);
+  fprintf(f, "    \"channels\": %d,\n    \"trees\": %d,\n    \"passes_run\": %d,\n", st->channels,
+          st->trees, st->passes);
+  fprintf(f, "    \"eye_rays\": %lld,\n    \"rays_meeting_box\": %lld,\n", rs->rays, st->rays);
+  fprintf(f, "    \"interpolated\": %lld,\n    \"marched_depth\": %lld,\n", st->interpolated,
+          st->marched_depth);
+  fprintf(f, "    \"marched_not_final\": %lld,\n    \"marched_eye_inside\": %lld,\n",
+          st->marched_not_final, st->marched_eye_inside);
+  fprintf(f, "    \"marched_clipped\": %lld,\n    \"hanging_answers\": %lld,\n",
+          st->marched_clipped, st->hanging_answers);
+  fprintf(f, "    \"samples\": %llu,\n    \"new_samples\": %llu,\n    \"resamples\": %llu,\n",
+          (unsigned long long)st->samples, (unsigned long long)st->new_samples,
+          (unsigned long long)st->resamples);
+  fprintf(f, "    \"nodes\": %llu,\n    \"leaves\": %llu,\n    \"final_leaves\": %llu,\n",
+          (unsigned long long)st->nodes, (unsigned long long)st->leaves,
+          (unsigned long long)st->final_leaves);
+  fprintf(f, "    \"vertices\": %llu,\n    \"bisections\": %llu,\n    \"prunes\": %llu,\n",
+          (unsigned long long)st->vertices, (unsigned long long)st->bisections,
+          (unsigned long long)st->prunes);
+  fprintf(f, "    \"max_level\": %d,\n", st->max_level);
+  fprintf(f, "    \"cracked_leaves\": %llu,\n    \"cracked_answers\": %llu,\n",
+          (unsigned long long)st->cracks.cracked_leaves,
+          (unsigned long long)st->cracks.cracked_answers);
+  json_num(f, "pct_cracked_leaves",
+           st->cracks.final_leaves ? 100.0 * st->cracks.cracked_leaves / st->cracks.final_leaves
+                                   : 0.0,
+           1);
+  json_num(f, "pct_cracked_rays",
+           st->cracks.answered ? 100.0 * st->cracks.cracked_answers / st->cracks.answered : 0.0,
+           1);
+  json_num(f, "rays_per_sample", st->new_samples ? rays / st->new_samples : 0.0, 1);
+  json_num(f, "seconds", st->seconds, 1);
+  json_num(f, "refine_seconds", st->refine_seconds, 1);
+  json_num(f, "sample_seconds", st->sample_seconds, 1);
+  json_num(f, "locate_interpolate_seconds", st->query_seconds, 1);
+  json_num(f, "locate_interpolate_us_per_ray",
+           st->interpolated ? 1e6 * st->query_seconds / st->interpolated : 0.0, 1);
+  json_num(f, "march_seconds", st->march_seconds, 1);
+  json_num(f, "sample_us", st->new_samples ? 1e6 * st->sample_seconds / st->new_samples : 0.0,
+           1);
+  fprintf(f, "    \"tree_bytes\": %lu,\n    \"tree_peak_bytes\": %lu,\n",
+          (unsigned long)st->bytes, (unsigned long)st->peak_bytes);
+  fprintf(f, "    \"peak_rss_kb\": %ld,\n", peak_rss_kb);
+  if (ref) {
+    fputs("    \"reference\": {", f);
+    fprintf(f, "\"color_avg\": %.9g, \"color_max\": %.9g, \"alpha_avg\": %.9g, "
+               "\"alpha_max\": %.9g},\n", ref[0], ref[1], ref[2], ref[3]);
+  }
+  fprintf(f, "    \"compared\": %lld", st->compared);
+  if (st->compared > 0) {
+    /* the paper's figures: averages over all rays shot (rays missing the box are exact) */
+    fputs(",\n", f);
+    json_num(f, "compare_seconds", st->compare_seconds, 1);
+    json_num(f, "err_color_avg", st->err_color_sum / rays, 1);
+    json_num(f, "err_color_max", st->err_color_max, 1);
+    json_num(f, "err_opacity_avg", st->err_opacity_sum / rays, 1);
+    json_num(f, "err_opacity_max", st->err_opacity_max, 1);
+    json_num(f, "err_color_avg_box", through > 0 ? st->err_color_sum / through : 0.0, 1);
+    json_num(f, "err_opacity_avg_box", through > 0 ? st->err_opacity_sum / through : 0.0, 0);
+  } else {
+    fputc('\n', f);
+  }
+  fputs("  }", f);
+}
+
+static long peak_rss(void)
+{
+  struct rusage ru;
+  return getrusage(RUSAGE_SELF, &ru) == 0 ? ru.ru_maxrss : -1;
+}
+
+int sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_opts_t *wo,
+                   const sdr_render_opts_t *ro, sdr_render_stats_t *st_out, char **json)
+{
+  char err[ERRLEN], path[4096];
+  sdr_renderer_t *r0 = NULL;
+  sdr_interp_t *ip = NULL;
+  sdr_interp_opts_t io;
+  char *frames_json = NULL;
+  size_t frames_len = 0;
+  FILE *fj = NULL;
+  sdr_render_stats_t last_st;
+  const char *out = cli->output != NULL ? cli->output : "-";
+  int frames = cli->has_frames ? cli->frames : 1, f, rc = SDR_EXIT_FAILURE;
+
+  memset(&last_st, 0, sizeof last_st);
+  *json = NULL;
+  sdr_interp_opts_init(&io);
+  sdr_interp_opts_from_settings(&io, &s->settings);
+  if (cli->has_weight_color)
+    io.weight_color = cli->weight_color;
+  if (cli->has_weight_opacity)
+    io.weight_opacity = cli->weight_opacity;
+  if (cli->has_distance)
+    io.distance = (sd_distance_t)cli->distance;
+  io.compare = cli->compare;
+  if (sdr_renderer_new(s, &r0, err, sizeof err) != 0 ||
+      sdr_interp_new(r0, &io, &ip, err, sizeof err) != 0) {
+    fprintf(stderr, "%s: error: %s\n", cli->scene_path, err);
+    sdr_renderer_destroy(r0);
+    return SDR_EXIT_SCENE;
+  }
+  if (cli->load_tree) {
+    int n = sdr_interp_load(ip, cli->load_tree, err, sizeof err);
+    if (n < 0) {
+      fprintf(stderr, "sdray: error: --load-tree: %s\n", err);
+      goto done;
+    }
+    if (n == 0) {
+      fprintf(stderr, "sdray: error: --load-tree: no file %s.px .. %s.nz exists\n",
+              cli->load_tree, cli->load_tree);
+      goto done;
+    }
+    if (!cli->quiet)
+      fprintf(stderr, "sdray: loaded %d tree%s from %s.*\n", n, n == 1 ? "" : "s",
+              cli->load_tree);
+  }
+  fj = open_memstream(&frames_json, &frames_len);
+  if (!fj) {
+    fprintf(stderr, "sdray: error: out of memory\n");
+    goto done;
+  }
+  for (f = 0; f < frames; f++) {
+    sdr_scene_t fs = *s; /* shallow: only the camera differs; nothing here is freed */
+    sdr_renderer_t *rf = r0;
+    sdr_image_t img = {0, 0, NULL};
+    sdr_render_stats_t st;
+    sdr_interp_stats_t ist;
+    double refv[4], *ref = NULL;
+    char comment[512];
+    int bad;
+    if (cli->has_camera_step && f > 0) {
+      fs.camera.location.x += f * cli->camera_step[0];
+      fs.camera.location.y += f * cli->camera_step[1];
+      fs.camera.location.z += f * cli->camera_step[2];
+      fs.camera.look_at.x += f * cli->camera_step[0];
+      fs.camera.look_at.y += f * cli->camera_step[1];
+      fs.camera.look_at.z += f * cli->camera_step[2];
+      if (sdr_renderer_new(&fs, &rf, err, sizeof err) != 0) {
+        fprintf(stderr, "sdray: error: frame %d: %s\n", f, err);
+        goto done;
+      }
+    }
+    if (sdr_interp_eye_inside(ip, rf))
+      fprintf(stderr,
+              "sdray: warning: %sthe eye <%g, %g, %g> is inside the media box: the sd-tree "
+              "holds whole-segment integrals, so every ray is marched\n",
+              frames > 1 ? "this frame: " : "", fs.camera.location.x, fs.camera.location.y,
+              fs.camera.location.z);
+    memset(&st, 0, sizeof st);
+    bad = sdr_interp_render(ip, rf, ro, &img, &st, err, sizeof err);
+    if (rf != r0)
+      sdr_renderer_destroy(rf);
+    if (ro->progress)
+      fputc('\n', stderr);
+    if (bad != 0) {
+      fprintf(stderr, "sdray: error: render failed: %s\n", err);
+      sdr_image_free(&img);
+      goto done;
+    }
+    last_st = st;
+    if (frame_path(path, sizeof path, out, f, frames) != 0) {
+      fprintf(stderr, "sdray: error: %s: file name too long\n", out);
+      sdr_image_free(&img);
+      goto done;
+    }
+    snprintf(comment, sizeof comment, "sdray %s, %s, mode %s, %d rays per pixel, frame %d",
+             SD_VERSION_STRING, cli->scene_path, sdr_mode_name(s->settings.mode),
+             s->settings.rays_per_pixel, f);
+    {
+      sdr_write_opts_t w = *wo;
+      w.comment = comment;
+      if (sdr_image_write(&img, &w, path, err, sizeof err) != 0) {
+        fprintf(stderr, "sdray: error: %s\n", err);
+        sdr_image_free(&img);
+        goto done;
+      }
+    }
+    if (cli->reference && f == 0) {
+      if (sdr_print_reference(cli, &img, refv, err, sizeof err) != 0) {
+        fprintf(stderr, "sdray: error: %s\n", err);
+        sdr_image_free(&img);
+        goto done;
+      }
+      ref = refv;
+    }
+    sdr_image_free(&img);
+    sdr_interp_stats(ip, &ist);
+    if (!cli->quiet && frames > 1)
+      fprintf(stderr, "sdray: frame %d: %.3f s, %llu new samples, %lld of %lld rays interpolated\n",
+              f, st.seconds, (unsigned long long)ist.new_samples, ist.interpolated, ist.rays);
+    fputs(f == 0 ? "" : ", ", fj);
+    interp_json(fj, &io, &ist, &st, f, peak_rss(), ref);
+  }
+  if (fclose(fj) != 0) {
+    fj = NULL;
+    fprintf(stderr, "sdray: error: out of memory\n");
+    goto done;
+  }
+  fj = NULL;
+  if (cli->save_tree) {
+    int n = sdr_interp_save(ip, cli->save_tree, err, sizeof err);
+    if (n < 0) {
+      fprintf(stderr, "sdray: error: --save-tree: %s\n", err);
+      goto done;
+    }
+  }
+  if (cli->dump_tree) {
+    int cls;
+    if (sdr_interp_dump(ip, cli->dump_tree, &cls, err, sizeof err) != 0) {
+      fprintf(stderr, "sdray: error: --dump: %s\n", err);
+      goto done;
+    }
+    if (!cli->quiet)
+      fprintf(stderr, "sdray: wrote the %s tree to %s\n", sdr_raymap_class_name(cls),
+              cli->dump_tree);
+  }
+  rc = SDR_EXIT_OK;
+  *st_out = last_st;
+  if (frames > 1) {
+    /* one array of the frames' objects */
+    size_t n = strlen(frames_json);
+    char *arr = malloc(n + 3);
+    if (!arr) {
+      fprintf(stderr, "sdray: error: out of memory for the statistics\n");
+      rc = SDR_EXIT_FAILURE;
+      goto done;
+    }
+    arr[0] = '[';
+    memcpy(arr + 1, frames_json, n);
+    arr[n + 1] = ']';
+    arr[n + 2] = '\0';
+    *json = arr;
+  } else {
+    *json = frames_json;
+    frames_json = NULL;
+  }
+done:
+  if (fj)
+    fclose(fj);
+  free(frames_json);
+  sdr_interp_destroy(ip);
+  sdr_renderer_destroy(r0);
+  return rc;
+}
