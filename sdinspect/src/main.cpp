@@ -1,0 +1,330 @@
+/* main.cpp: sdinspect's command line: load the dumps (libsd), make sure an X display exists
+ * before anything renders (VTK aborts without one), then slice, write, render or plot. */
+#include "slice.h"
+#include "view.h"
+
+#include <X11/Xlib.h>
+
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <string>
+#include <unistd.h>
+#include <vector>
+
+namespace {
+
+const char *const usage_text =
+    "usage: sdinspect [options] TREE.dump [TREE.dump...]\n"
+    "\n"
+    "Look at an sd-tree (the 4D mesh over line space that sdray interpolates in): slices of line\n"
+    "space coloured by any leaf field, the cracks of the mesh, and plots of depth and error.\n"
+    "Several dumps (e.g. the six plane-pair trees of sdray --save-tree PREFIX, PREFIX.px ..\n"
+    "PREFIX.nz) can be given; --pair chooses the one shown and the 'p' key cycles them.\n"
+    "\n"
+    "options:\n"
+    "  --slice A=V[,B=W]  fix coordinate A (0..3) at V, and B at W for a 2D slice (default:\n"
+    "                     3=mid). V is in domain coordinates, or 'mid', or P% of the range\n"
+    "  --color FIELD      depth, error (e(S)), final, cracked, queries, color, opacity, aux\n"
+    "                     (the dump's per-leaf error against the marched truth); default depth\n"
+    "  --cracks           crack view: cracked leaves red, hanging vertices as yellow dots\n"
+    "  -o FILE.png        render offscreen to FILE.png (needs an X server; see below)\n"
+    "  --size WxH         picture size (default 800x600)\n"
+    "  --vtu FILE.vtu     write a 3D slice for ParaView (ASCII; needs no X server)\n"
+    "  --vtp FILE.vtp     write a 2D slice for ParaView (ASCII; needs no X server)\n"
+    "  --plots PREFIX     PREFIX-depth.png, PREFIX-error.png, PREFIX-error-depth.png\n"
+    "  --info             print the tree's counts and the slice's measure on stdout\n"
+    "  --pair N           show the N-th dump given (0-based; default 0)\n"
+    "  -i, --interactive  open the window even when files are written\n"
+    "  -h, --help         this text     --version   the version\n"
+    "\n"
+    "With no -o, --vtu, --vtp, --plots or --info, a window opens (slider: slice position; keys\n"
+    "a: next axis, c: next colouring, k: crack view, p: next plane pair, d: 3D/2D slice).\n"
+    "Without a display it renders offscreen to sdinspect.png instead. Rendering needs an X\n"
+    "server: when DISPLAY is unset or unusable, sdinspect re-runs itself under `xvfb-run -a`\n"
+    "and says so. The view from the camera is not available: sdray's dump holds one tree and\n"
+    "no camera.\n"
+    "\n"
+    "examples:\n"
+    "  sdray --dump tree.dump scenes/warehouse.sds -o w.png\n"
+    "  sdinspect -o slice.png --slice 3=mid --color error tree.dump\n"
+    "  sdinspect -o cracks.png --cracks --slice 3=0.1 tree.dump\n"
+    "  sdinspect -o fig1b.png --slice 2=mid,3=mid --color color tree.dump\n"
+    "  sdinspect --vtu slice.vtu --slice 0=25% tree.dump      (then open it in ParaView)\n"
+    "  sdinspect --plots stats tree.dump\n";
+
+[[noreturn]] void die(const std::string &msg, int code = 1)
+{
+  std::fprintf(stderr, "sdinspect: error: %s\n", msg.c_str());
+  std::exit(code);
+}
+
+/* "A=V[,B=W]" with V a number, "mid" or "P%": axis and value (resolved per tree later). */
+struct fix {
+  int axis;
+  std::string value;
+};
+
+bool parse_slice(const std::string &s, std::vector<fix> &out)
+{
+  out.clear();
+  size_t pos = 0;
+  while (pos <= s.size()) {
+    size_t comma = s.find(',', pos);
+    std::string item = s.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
+    size_t eq = item.find('=');
+    if (eq == std::string::npos || eq == 0 || eq + 1 >= item.size())
+      return false;
+    std::string a = item.substr(0, eq);
+    if (a.size() == 2 && a[0] == 'x')
+      a = a.substr(1);
+    if (a.size() != 1 || a[0] < '0' || a[0] > '3')
+      return false;
+    out.push_back({a[0] - '0', item.substr(eq + 1)});
+    if (comma == std::string::npos)
+      break;
+    pos = comma + 1;
+  }
+  return out.size() == 1 || out.size() == 2;
+}
+
+bool resolve(const fix &f, const sd_tree_params_t *p, double &v)
+{
+  double lo = p->domain_lo[f.axis], hi = p->domain_hi[f.axis];
+  const std::string &s = f.value;
+  char *end = nullptr;
+  if (s == "mid") {
+    v = 0.5 * (lo + hi);
+    return true;
+  }
+  errno = 0;
+  double x = std::strtod(s.c_str(), &end);
+  if (end == s.c_str() || errno != 0 || !std::isfinite(x))
+    return false;
+  if (*end == '%' && end[1] == '\0') {
+    v = lo + x / 100.0 * (hi - lo);
+    return true;
+  }
+  if (*end != '\0')
+    return false;
+  v = x;
+  return true;
+}
+
+/* Can we talk to the X server in DISPLAY? Tried before any VTK window exists, because VTK
+ * aborts the process when it cannot. */
+bool display_usable()
+{
+  const char *d = std::getenv("DISPLAY");
+  if (!d || !*d)
+    return false;
+  Display *dpy = XOpenDisplay(nullptr);
+  if (!dpy)
+    return false;
+  XCloseDisplay(dpy);
+  return true;
+}
+
+/* Re-run this program under xvfb-run -a (a private X server on a free display). Returns only if
+ * that is impossible. */
+void reexec_under_xvfb(char **argv)
+{
+  if (std::getenv("SDINSPECT_UNDER_XVFB"))
+    die("no usable X display even under xvfb-run (is Xvfb working? see docs/sdinspect.md)");
+  std::vector<char *> args;
+  std::string xr = "xvfb-run", a = "-a";
+  args.push_back(&xr[0]);
+  args.push_back(&a[0]);
+  char buf[4096];
+  ssize_t n = readlink("/proc/self/exe", buf, sizeof buf - 1);
+  std::string me = n > 0 ? std::string(buf, (size_t)n) : std::string(argv[0]);
+  args.push_back(&me[0]);
+  for (int i = 1; argv[i]; i++)
+    args.push_back(argv[i]);
+  args.push_back(nullptr);
+  std::fprintf(stderr, "sdinspect: no X display (DISPLAY %s): re-running under xvfb-run -a\n",
+               std::getenv("DISPLAY") ? "unusable" : "unset");
+  std::fflush(stderr);
+  setenv("SDINSPECT_UNDER_XVFB", "1", 1);
+  execvp("xvfb-run", args.data());
+  die("rendering needs an X server: DISPLAY is not usable and xvfb-run cannot be run (" +
+      std::string(std::strerror(errno)) +
+      "); install xvfb, or write --vtu/--vtp files, which need none");
+}
+
+}  // namespace
+
+int main(int argc, char **argv)
+{
+  std::vector<std::string> dumps;
+  std::vector<fix> fixes = {{3, "mid"}};
+  sdi::view_opts vo;
+  std::string png, vtu, vtp, plots;
+  bool info = false, force_window = false;
+  long pair = 0;
+  for (int i = 1; i < argc; i++) {
+    std::string a = argv[i];
+    auto value = [&](void) -> std::string {
+      if (i + 1 >= argc)
+        die(a + " needs a value (see --help)", 2);
+      return argv[++i];
+    };
+    if (a == "-h" || a == "--help") {
+      std::fputs(usage_text, stdout);
+      return std::fflush(stdout) == 0 ? 0 : 1;
+    } else if (a == "--version") {
+      std::printf("sdinspect %s (libsd %s)\n", SD_VERSION_STRING, sd_version());
+      return 0;
+    } else if (a == "-o") {
+      png = value();
+    } else if (a == "--vtu") {
+      vtu = value();
+    } else if (a == "--vtp") {
+      vtp = value();
+    } else if (a == "--plots") {
+      plots = value();
+    } else if (a == "--info") {
+      info = true;
+    } else if (a == "-i" || a == "--interactive") {
+      force_window = true;
+    } else if (a == "--cracks") {
+      vo.cracks = true;
+    } else if (a == "--color" || a == "--colour") {
+      vo.field = value();
+      if (!sdi::field_known(vo.field))
+        die("unknown field '" + vo.field +
+                "' for --color (depth, error, final, cracked, queries, color, opacity, aux)",
+            2);
+    } else if (a == "--slice") {
+      std::string s = value();
+      if (!parse_slice(s, fixes))
+        die("bad --slice '" + s + "': want A=V or A=V,B=W with A, B in 0..3", 2);
+    } else if (a == "--size") {
+      std::string s = value();
+      int w = 0, h = 0;
+      char tail = 0;
+      if (std::sscanf(s.c_str(), "%dx%d%c", &w, &h, &tail) != 2 || w < 16 || h < 16 ||
+          w > 8192 || h > 8192)
+        die("bad --size '" + s + "': want WxH, each 16..8192", 2);
+      vo.width = w, vo.height = h;
+    } else if (a == "--pair") {
+      std::string s = value();
+      char *end = nullptr;
+      pair = std::strtol(s.c_str(), &end, 10);
+      if (s.empty() || *end != '\0' || pair < 0)
+        die("bad --pair '" + s + "': want a dump's index, 0 for the first", 2);
+    } else if (a.size() > 1 && a[0] == '-') {
+      die("unknown option '" + a + "' (see --help)", 2);
+    } else {
+      dumps.push_back(a);
+    }
+  }
+  if (dumps.empty())
+    die("no dump given (see --help)", 2);
+  if (pair >= (long)dumps.size())
+    die("--pair " + std::to_string(pair) + ": only " + std::to_string(dumps.size()) +
+            " dump(s) given",
+        2);
+
+  /* Load everything first: a bad dump is reported before any X server is started. */
+  std::vector<sd_tree_t *> trees;
+  for (const std::string &d : dumps) {
+    std::string err;
+    sd_tree_t *t = sdi::load_dump(d, err);
+    if (!t)
+      die(err);
+    trees.push_back(t);
+  }
+  const sd_tree_t *tree = trees[(size_t)pair];
+
+  sdi::slice_spec spec;
+  spec.naxes = (int)fixes.size();
+  for (int i = 0; i < spec.naxes; i++) {
+    spec.axis[i] = fixes[(size_t)i].axis;
+    if (!resolve(fixes[(size_t)i], sd_tree_params(tree), spec.at[i]))
+      die("bad --slice value '" + fixes[(size_t)i].value + "': want a number, 'mid' or P%", 2);
+  }
+  if (!vtu.empty() && spec.naxes != 1)
+    die("--vtu writes 3D slices: fix one coordinate (--slice A=V), or use --vtp", 2);
+  if (!vtp.empty() && spec.naxes != 2)
+    die("--vtp writes 2D slices: fix two coordinates (--slice A=V,B=W), or use --vtu", 2);
+
+  bool outputs = !png.empty() || !vtu.empty() || !vtp.empty() || !plots.empty() || info;
+  bool window = force_window || !outputs;
+  bool needs_x = window || !png.empty() || !plots.empty();
+  if (needs_x && !display_usable()) {
+    /* No window without a display (the private server has no screen anyone sees): a picture
+     * instead, as --help says; the re-run gets the same arguments (plus -o) and no window. */
+    std::vector<char *> args(argv, argv + argc);
+    std::string o = "-o";
+    if (window && png.empty()) {
+      png = "sdinspect.png";
+      std::fprintf(stderr, "sdinspect: no display: rendering offscreen to %s\n", png.c_str());
+      args.push_back(&o[0]);
+      args.push_back(&png[0]);
+    }
+    args.push_back(nullptr);
+    for (sd_tree_t *t : trees)
+      sd_tree_destroy(t);
+    setenv("SDINSPECT_NO_WINDOW", "1", 1);
+    reexec_under_xvfb(args.data());
+  }
+  if (std::getenv("SDINSPECT_NO_WINDOW"))
+    window = false;
+
+  sdi::slice sl;
+  std::string err;
+  if (!sdi::slice_tree(tree, spec, sl, err))
+    die("--slice: " + err, 2);
+  {
+    char cap[600];
+    std::string fixed;
+    for (int i = 0; i < spec.naxes; i++) {
+      char b[80];
+      std::snprintf(b, sizeof b, "%sx%d = %.6g", i ? ", " : "", spec.axis[i], spec.at[i]);
+      fixed += b;
+    }
+    std::snprintf(cap, sizeof cap, "%s   %s   %s   %zu leaves cut", dumps[(size_t)pair].c_str(),
+                  fixed.c_str(), vo.cracks ? "crack view" : ("colour: " + vo.field).c_str(),
+                  sl.cells.size());
+    vo.caption = cap;
+  }
+  int status = 0;
+  if (info) {
+    sd_tree_stats_t st;
+    sd_tree_stats(tree, &st);
+    sd_crack_stats_t cs;
+    sd_tree_cracks(tree, &cs);
+    double sum = 0.0;
+    size_t cracked = 0;
+    for (const sdi::leaf_section &c : sl.cells)
+      sum += c.measure, cracked += c.cracked ? 1 : 0;
+    std::printf("tree %s: %d channels, %llu nodes, %llu leaves (%llu final, %llu cracked), "
+                "max depth %d, %llu vertices\n",
+                dumps[(size_t)pair].c_str(), sd_tree_params(tree)->channels,
+                (unsigned long long)st.nodes, (unsigned long long)st.leaves,
+                (unsigned long long)st.final_leaves, (unsigned long long)cs.cracked_leaves,
+                st.max_level, (unsigned long long)st.vertices);
+    std::printf("slice %dD: %zu leaves cut (%zu cracked), %zu hanging vertices, measure %.17g "
+                "of %.17g (relative difference %.3g)\n",
+                sl.dim, sl.cells.size(), cracked, sl.hanging.size(), sum, sl.box_measure,
+                std::fabs(sum - sl.box_measure) / sl.box_measure);
+  }
+  if (!vtu.empty() && !sdi::slice_write(sl, vtu, err))
+    die(err);
+  if (!vtp.empty() && !sdi::slice_write(sl, vtp, err))
+    die(err);
+  if (!png.empty() && !sdi::slice_render_png(sl, vo, png, err))
+    die(err);
+  if (!plots.empty() && !sdi::tree_plots_png(tree, plots, vo.width, vo.height, err))
+    die(err);
+  if (window) {
+    std::vector<const sd_tree_t *> ct(trees.begin(), trees.end());
+    status = sdi::interact(ct, dumps, (int)pair, spec, vo);
+  }
+  for (sd_tree_t *t : trees)
+    sd_tree_destroy(t);
+  return status;
+}

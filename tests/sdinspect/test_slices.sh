@@ -1,0 +1,43 @@
+#!/bin/sh
+# test_slices.sh: the .vtu / .vtp files are exact and carry their leaves' fields (read back with
+# VTK by check_output, against the dump loaded by libsd), for uniform and adaptive trees in
+# every refinement mode, at generic and at dyadic (lattice-plane) positions; they are ASCII.
+# Given SDINSPECT, SDI_TOOLS (check_output), SDI_DUMPS (the test trees), TMPDIR.
+set -u
+d=$(mktemp -d "${TMPDIR:-/tmp}/sdi-slices.XXXXXX") || exit 1
+trap 'rm -rf "$d"' EXIT
+fail=0
+check() { # what, then the command
+  what=$1; shift
+  if out=$("$@" 2>&1); then echo "ok   $what: $out"; else echo "FAIL $what: $out"; fail=1; fi
+}
+for t in uniform flat compatible none ondemand; do
+  dump=$SDI_DUMPS/$t.dump
+  # 3D: x3 generic, x0 on a lattice plane (the middle), x2 at its lower end
+  for s in "3 0.123456789" "0 0" "2 0" "1 -0.7"; do
+    set -- $s
+    check "$t x$1=$2 run" "$SDINSPECT" --vtu "$d/s.vtu" --slice "$1=$2" "$dump"
+    check "$t x$1=$2 vtu" "$SDI_TOOLS/check_output" vtu "$d/s.vtu" "$dump" "$1" "$2"
+  done
+  # 2D, like the paper's Figure 1(b): two coordinates fixed
+  for s in "2 1 3 0" "0 0.3 1 -0.41" "3 0.5 0 1"; do
+    set -- $s
+    check "$t x$1=$2,x$3=$4 run" "$SDINSPECT" --vtp "$d/s.vtp" --slice "$1=$2,$3=$4" "$dump"
+    check "$t x$1=$2,x$3=$4 vtp" "$SDI_TOOLS/check_output" vtp "$d/s.vtp" "$dump" "$1" "$2" "$3" "$4"
+  done
+done
+# ASCII, so that files can be compared as text; and the same file twice over
+grep -q 'format="ascii"' "$d/s.vtu" || { echo "FAIL: the .vtu is not ASCII"; fail=1; }
+grep -q 'format="ascii"' "$d/s.vtp" || { echo "FAIL: the .vtp is not ASCII"; fail=1; }
+"$SDINSPECT" --vtu "$d/a.vtu" --slice 3=25% "$SDI_DUMPS/none.dump" &&
+  "$SDINSPECT" --vtu "$d/b.vtu" --slice 3=-0.25 "$SDI_DUMPS/none.dump" &&
+  cmp -s "$d/a.vtu" "$d/b.vtu" || { echo "FAIL: 3=25% and 3=-0.25 differ"; fail=1; }
+# --info reports the same tiling
+info=$("$SDINSPECT" --info --slice 1=0.2 "$SDI_DUMPS/ondemand.dump")
+echo "$info"
+echo "$info" | grep -q "measure .* of 4 " || { echo "FAIL: --info measure"; fail=1; }
+# the slice kind must match the file kind
+"$SDINSPECT" --vtu "$d/x.vtu" --slice 1=0,2=1 "$SDI_DUMPS/none.dump" 2>"$d/err"
+[ $? -eq 2 ] && grep -q "error: --vtu writes 3D slices" "$d/err" && [ ! -e "$d/x.vtu" ] ||
+  { echo "FAIL: --vtu of a 2D slice"; fail=1; }
+exit $fail
