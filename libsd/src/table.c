@@ -12,6 +12,8 @@
 
 #include "internal.h"
 
+/* The largest slot: a vertex key and SD_MAX_CHANNELS floats (8 + 4 * 16 = 72 bytes). */
+#define SLOT_MAX 80
 #define MAX_LOAD_NUM 4
 #define MAX_LOAD_DEN 5
 
@@ -44,6 +46,8 @@ sd__table_init(sd__table_t *t, size_t stride, size_t capacity, const sd_allocato
   memset(t, 0, sizeof *t);
   t->alloc = alloc ? *alloc : *sd_allocator_default();
   t->stride = stride;
+  if (stride < sizeof(sd_key_t) || stride > SLOT_MAX)
+    return SD_ERR_INVALID_ARGUMENT;
   if (capacity > ((size_t)1 << 40))
     return SD_ERR_LIMIT;
   /* exactly enough for `capacity` keys at the load limit: any capacity works (multiply-shift) */
@@ -66,18 +70,64 @@ sd__table_free(sd__table_t *t)
   t->cap = t->count = 0;
 }
 
+/* How far slot i lies past the home slot of the key stored there. */
+static size_t
+displacement(const sd__table_t *t, size_t i, sd_key_t k)
+{
+  size_t h = home(t, k);
+  return i >= h ? i - h : i + t->cap - h;
+}
+
 void *
 sd__table_find(const sd__table_t *t, sd_key_t key)
 {
+  /* Robin Hood order: along a run, displacements never drop by more than one per slot, so a
+   * key is absent as soon as a resident sits nearer its home than the key would (a miss stops
+   * after about as many probes as a hit, even at load 0.8) */
   size_t i = home(t, key);
-  for (;;) {
+  for (size_t dist = 0;; dist++) {
     sd_key_t k = slot_key(t, i);
     if (k == key)
       return t->slots + i * t->stride;
-    if (k == SD_KEY_NONE)
+    if (k == SD_KEY_NONE || displacement(t, i, k) < dist)
       return NULL;
     if (++i == t->cap)
       i = 0;
+  }
+}
+
+/* Place the slot at src (its key first) in Robin Hood order; returns where that key landed. The
+ * table must have a free slot. */
+static unsigned char *
+place(sd__table_t *t, const unsigned char *src)
+{
+  unsigned char carry[SLOT_MAX], tmp[SLOT_MAX];
+  unsigned char *mine = NULL;
+  memcpy(carry, src, t->stride);
+  sd_key_t ck;
+  memcpy(&ck, carry, sizeof ck);
+  size_t i = home(t, ck), dist = 0;
+  for (;;) {
+    unsigned char *slot = t->slots + i * t->stride;
+    sd_key_t k;
+    memcpy(&k, slot, sizeof k);
+    if (k == SD_KEY_NONE) {
+      memcpy(slot, carry, t->stride);
+      return mine ? mine : slot;
+    }
+    size_t kd = displacement(t, i, k);
+    if (kd < dist) {
+      /* the resident is richer (nearer its home): it moves on, the carried key stays */
+      memcpy(tmp, slot, t->stride);
+      memcpy(slot, carry, t->stride);
+      memcpy(carry, tmp, t->stride);
+      if (!mine)
+        mine = slot;
+      dist = kd;
+    }
+    if (++i == t->cap)
+      i = 0;
+    dist++;
   }
 }
 
@@ -98,11 +148,7 @@ rehash(sd__table_t *t, size_t cap)
     memcpy(&k, old + i * t->stride, sizeof k);
     if (k == SD_KEY_NONE)
       continue;
-    size_t j = home(t, k);
-    while (slot_key(t, j) != SD_KEY_NONE)
-      if (++j == cap)
-        j = 0;
-    memcpy(slots + j * t->stride, old + i * t->stride, t->stride);
+    place(t, old + i * t->stride);
   }
   sd__free(&t->alloc, old, old_cap * t->stride);
   return SD_OK;
@@ -168,15 +214,11 @@ sd__table_insert(sd__table_t *t, sd_key_t key, void **slot, int *created)
   sd_status_t st = sd__table_reserve(t, 1);
   if (st != SD_OK)
     return st;
-  size_t i = home(t, key);
-  while (slot_key(t, i) != SD_KEY_NONE)
-    if (++i == t->cap)
-      i = 0;
-  unsigned char *p = t->slots + i * t->stride;
-  memset(p, 0, t->stride);
-  memcpy(p, &key, sizeof key);
+  unsigned char fresh[SLOT_MAX];
+  memset(fresh, 0, t->stride);
+  memcpy(fresh, &key, sizeof key);
+  *slot = place(t, fresh);
   t->count++;
-  *slot = p;
   if (created)
     *created = 1;
   return SD_OK;
@@ -189,21 +231,15 @@ sd__table_remove(sd__table_t *t, sd_key_t key)
   if (!p)
     return 0;
   size_t hole = (size_t)(p - t->slots) / t->stride;
-  /* Backward shift: move later members of the run into the hole when their home slot does not
-   * lie (cyclically) strictly between the hole and their position. */
-  size_t j = hole;
+  /* Backward shift: pull the rest of the run back by one until a key at its home (or a gap),
+   * which keeps the Robin Hood order and needs no tombstones. */
   for (;;) {
-    if (++j == t->cap)
-      j = 0;
+    size_t j = hole + 1 == t->cap ? 0 : hole + 1;
     sd_key_t k = slot_key(t, j);
-    if (k == SD_KEY_NONE)
+    if (k == SD_KEY_NONE || displacement(t, j, k) == 0)
       break;
-    size_t h = home(t, k);
-    int movable = hole <= j ? (h <= hole || h > j) : (h <= hole && h > j);
-    if (movable) {
-      memcpy(t->slots + hole * t->stride, t->slots + j * t->stride, t->stride);
-      hole = j;
-    }
+    memcpy(t->slots + hole * t->stride, t->slots + j * t->stride, t->stride);
+    hole = j;
   }
   const sd_key_t none = SD_KEY_NONE;
   memcpy(t->slots + hole * t->stride, &none, sizeof none);

@@ -8,11 +8,12 @@
  * write lock again. Any other thread that needs a pending vertex's value waits for it. Final
  * leaves never have pending vertices, so the read-only path never waits.
  */
+#define _GNU_SOURCE 1 /* pthread_rwlockattr_setkind_np, where glibc has it */
 #include "sd/sd_tree.h"
 
 #include <math.h>
 #include <pthread.h>
-#include <sched.h>
+#include <time.h>
 #include <string.h>
 
 #include "internal.h"
@@ -631,7 +632,27 @@ sd__tree_alloc(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t err
     t->room_nodes = p->cache_bytes / (64 * sizeof(sd_node_t));
   if (t->room_nodes < 64)
     t->room_nodes = 64;
-  if (pthread_rwlock_init(&t->lock, NULL) != 0) {
+  pthread_rwlockattr_t la;
+  pthread_rwlockattr_init(&la);
+#ifdef PTHREAD_RWLOCK_PREFER_WRITER_NONRECURSIVE_NP
+  /* glibc prefers readers by default: a stream of read-locked queries from other threads would
+   * starve the thread that must refine */
+  pthread_rwlockattr_setkind_np(&la, PTHREAD_RWLOCK_PREFER_WRITER_NONRECURSIVE_NP);
+#endif
+  int lock_failed = pthread_rwlock_init(&t->lock, &la) != 0;
+  pthread_rwlockattr_destroy(&la);
+  if (lock_failed) {
+    sd__free(a, t, sizeof *t);
+    return sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "cannot create the tree's lock");
+  }
+  if (pthread_mutex_init(&t->wait_mu, NULL) != 0) {
+    pthread_rwlock_destroy(&t->lock);
+    sd__free(a, t, sizeof *t);
+    return sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "cannot create the tree's lock");
+  }
+  if (pthread_cond_init(&t->wait_cv, NULL) != 0) {
+    pthread_mutex_destroy(&t->wait_mu);
+    pthread_rwlock_destroy(&t->lock);
     sd__free(a, t, sizeof *t);
     return sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "cannot create the tree's lock");
   }
@@ -690,6 +711,8 @@ sd_tree_destroy(sd_tree_t *t)
   sd_nodes_destroy(t->nodes);
   sd_verts_destroy(t->verts);
   sd_verts_destroy(t->aux);
+  pthread_cond_destroy(&t->wait_cv);
+  pthread_mutex_destroy(&t->wait_mu);
   pthread_rwlock_destroy(&t->lock);
   sd__free(&a, t, sizeof *t);
 }
@@ -801,11 +824,23 @@ decide(sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const float *vals[SD_C
 
 /* Sample the owned pending vertices with no lock held, then store them under the write lock
  * (which the caller holds again on return). */
+static void
+wake_waiters(sd_tree_t *t)
+{
+  pthread_mutex_lock(&t->wait_mu);
+  t->stored_gen++;
+  pthread_cond_broadcast(&t->wait_cv);
+  pthread_mutex_unlock(&t->wait_mu);
+}
+
 static sd_status_t
 sample_owned(sd_tree_t *t, owned_t *own)
 {
   const int K = t->p.channels;
-  float *buf = sd__alloc(&t->alloc, own->n * (size_t)K * sizeof *buf);
+  float local[64 * 4];
+  const size_t need = own->n * (size_t)K;
+  float *buf = need <= sizeof local / sizeof local[0] ? local
+                                                       : sd__alloc(&t->alloc, need * sizeof *buf);
   if (!buf)
     return SD_ERR_OUT_OF_MEMORY; /* caller still holds the write lock */
   pthread_rwlock_unlock(&t->lock);
@@ -830,7 +865,9 @@ sample_owned(sd_tree_t *t, owned_t *own)
     t->samples += own->n;
     t->vertex_samples += own->n;
   }
-  sd__free(&t->alloc, buf, own->n * (size_t)K * sizeof *buf);
+  wake_waiters(t);
+  if (buf != local)
+    sd__free(&t->alloc, buf, need * sizeof *buf);
   own->n = 0;
   return failed ? SD_ERR_CALLBACK : SD_OK;
 }
@@ -869,12 +906,28 @@ measure_barycenter(sd_tree_t *t, const sd_simplex_t *s)
   return SD_OK;
 }
 
-/* Wait for another thread's sample: give up the lock for a moment. */
+/* Wait for another thread's samples (a vertex we need is pending): sleep until some pending
+ * vertices get their values, then take the lock again and look again. The timeout only guards
+ * against a lost wake-up; correctness does not depend on it. */
 static void
 wait_for_others(sd_tree_t *t, int write)
 {
+  pthread_mutex_lock(&t->wait_mu);
+  const uint64_t gen = t->stored_gen;
+  pthread_mutex_unlock(&t->wait_mu);
   pthread_rwlock_unlock(&t->lock);
-  sched_yield();
+  pthread_mutex_lock(&t->wait_mu);
+  if (t->stored_gen == gen) {
+    struct timespec ts;
+    clock_gettime(CLOCK_REALTIME, &ts);
+    ts.tv_nsec += 2000000;
+    if (ts.tv_nsec >= 1000000000L) {
+      ts.tv_sec++;
+      ts.tv_nsec -= 1000000000L;
+    }
+    pthread_cond_timedwait(&t->wait_cv, &t->wait_mu, &ts);
+  }
+  pthread_mutex_unlock(&t->wait_mu);
   if (write)
     wrlock(t);
   else
@@ -942,12 +995,16 @@ sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_res
   own.n = 0;
   own.cap = sizeof own.inline_keys / sizeof own.inline_keys[0];
   wrlock(t);
+  int relocate = 1; /* 0: s and lambda are already p's leaf (we just bisected and descended) */
   for (;;) {
     if (t->failed) {
       st = t->failed;
       break;
     }
-    n = sd_nodes_locate_fast(t->nodes, p, &s, lambda);
+    n = relocate ? NULL : sd_nodes_find(t->nodes, sd_simplex_key(&s));
+    if (!n || (n->flags & SD_NODE_REFINED))
+      n = sd_nodes_locate_fast(t->nodes, p, &s, lambda);
+    relocate = 1;
     if (!n) {
       st = SD_ERR_FORMAT;
       break;
@@ -981,11 +1038,18 @@ sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_res
       continue;
     st = t->p.mode == SD_REFINE_COMPATIBLE ? compat_bisect(t, &s, &own, 0)
                                            : bisect_one(t, &s, &own);
+    const uint64_t epoch = t->epoch;
     if (st == SD_OK && own.n)
       st = sample_owned(t, &own);
     note_peak(t);
     if (st != SD_OK)
       break;
+    /* nobody else held the write lock meanwhile: the tree is as we left it, so the next leaf
+     * is a child of s, one step down instead of a walk from the root */
+    if (t->epoch <= epoch + 1 && s.level < SD_MAX_LEVEL) {
+      sd_simplex_descend(&s, lambda);
+      relocate = 0;
+    }
   }
   if (own.n && st != SD_OK)
     t->failed = t->failed ? t->failed : st; /* pending vertices nobody will sample */

@@ -22,6 +22,11 @@ struct sd_tree {
   size_t prune_floor; /* no prune below this size (set by the last prune) */
   size_t room_nodes;  /* headroom reserved before each refinement step */
   uint64_t epoch;     /* bumped whenever the write lock is taken: invalidates cursors */
+  /* waiting for another thread's samples: a generation count bumped (and broadcast) whenever
+   * pending vertices get their values, so waiters sleep instead of spinning on the rwlock */
+  pthread_mutex_t wait_mu;
+  pthread_cond_t wait_cv;
+  uint64_t stored_gen;
   /* counters changed under the read lock (atomic) */
   uint64_t queries, interpolated, depth_answers, hanging_answers, cursor_hits;
 };
