@@ -35,7 +35,7 @@ $(foreach v,rel asan,$(eval $(call sdray_variant,$(v))))
 
 SDRAY := $(BUILD)/bin/sdray
 $(SDRAY): $(BUILD)/sdray/rel/sdray
-	@mkdir -p $(@D); cp $< $@
+	@mkdir -p $(@D); cp $< $@.tmp && mv -f $@.tmp $@
 ifneq ($(wildcard sdray/src/main.c),)
 ALL_TARGETS += $(SDRAY)
 endif

@@ -139,6 +139,7 @@ typedef struct sd_tree_cursor {
   int hanging;                   /**< whether it has a hanging vertex */
 } sd_tree_cursor_t;
 
+/** Reset a cursor to "no leaf remembered" (also makes it safe to use with another tree). */
 void sd_tree_cursor_init(sd_tree_cursor_t *c);
 
 /** sd_tree_query with a cursor: the same answers, faster for coherent points. */
@@ -209,11 +210,12 @@ typedef float (*sd_node_aux_fn)(void *user, const sd_node_t *node);
 sd_status_t sd_tree_dump(const sd_tree_t *t, const char *path, sd_node_aux_fn aux, void *user,
                          char *err, size_t errlen);
 
-/** Load a dump. p supplies what a file cannot hold (callback, allocator, budget); its other
- *  fields are replaced by the file's. The file is validated completely (a damaged or hostile file
- *  gets SD_ERR_FORMAT and a message, never a crash or an allocation larger than the file
- *  justifies). aux_out, if not NULL, receives a caller-freed (free()) array of per-node aux floats
- *  in the node order of sd_tree_next_node... see sd_tree_node_aux instead. */
+/** Load a dump into a new tree (*out, freed by the caller with sd_tree_destroy). p supplies what
+ *  a file cannot hold (sampling and resolution callbacks, allocator, cache budget); p may be NULL
+ *  for a tree opened only to inspect or interpolate (refinement that needs a sample then fails
+ *  with SD_ERR_CALLBACK). The file is validated completely: a damaged or hostile file gets
+ *  SD_ERR_FORMAT and a message naming it, never a crash or an allocation larger than the file's
+ *  size. Per-node aux floats stored in the dump are read with sd_tree_node_aux. O(file size). */
 sd_status_t sd_tree_load(const char *path, const sd_tree_params_t *p, sd_tree_t **out, char *err,
                          size_t errlen);
 
