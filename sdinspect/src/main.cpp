@@ -26,10 +26,14 @@ const char *const usage_text =
     "\n"
     "options:\n"
     "  --slice A=V[,B=W]  fix coordinate A (0..3) at V, and B at W for a 2D slice (default:\n"
-    "                     3=mid). V is in domain coordinates, or 'mid', or P% of the range\n"
+    "                     3=mid). V is in domain coordinates, 'mid', P% of the range, or\n"
+    "                     'busy': the query-weighted mean of the leaves (where rays went)\n"
     "  --color FIELD      depth, error (e(S)), final, cracked, queries, color, opacity, aux\n"
     "                     (the dump's per-leaf error against the marched truth); default depth\n"
     "  --cracks           crack view: cracked leaves red, hanging vertices as yellow dots\n"
+    "  --queried          draw only the leaves that answered queries (the rays' leaves)\n"
+"  --stretch          scale the axes to equal lengths (automatic past 10:1 extents)\n"
+    "  --zoom F           zoom the camera by F about the centre of what is drawn\n"
     "  -o FILE.png        render offscreen to FILE.png (needs an X server; see below)\n"
     "  --size WxH         picture size (default 800x600)\n"
     "  --vtu FILE.vtu     write a 3D slice for ParaView (ASCII; needs no X server)\n"
@@ -90,13 +94,40 @@ bool parse_slice(const std::string &s, std::vector<fix> &out)
   return out.size() == 1 || out.size() == 2;
 }
 
-bool resolve(const fix &f, const sd_tree_params_t *p, double &v)
+/* The query-weighted mean of the leaves' barycentres along axis (domain coordinates): where
+ * the renderer's rays went. The middle of the domain if no leaf answered a query. */
+double busy_centre(const sd_tree_t *t, int axis)
 {
+  double sum = 0.0, w = 0.0;
+  sdi::for_each_leaf(t, [&](const sd_node_t *nd, const sd_simplex_t &s) {
+    if (nd->queries == 0)
+      return;
+    sd_coord_t v[SD_CORNERS][SD_DIM];
+    sd_simplex_vertices(&s, v);
+    double p[SD_DIM] = {0, 0, 0, 0}, x[SD_DIM];
+    for (int i = 0; i < SD_CORNERS; i++)
+      for (int j = 0; j < SD_DIM; j++)
+        p[j] += v[i][j] / (double)SD_CORNERS;
+    sd_tree_to_domain(t, p, x);
+    sum += nd->queries * x[axis];
+    w += nd->queries;
+  });
+  const sd_tree_params_t *pr = sd_tree_params(t);
+  return w > 0.0 ? sum / w : 0.5 * (pr->domain_lo[axis] + pr->domain_hi[axis]);
+}
+
+bool resolve(const fix &f, const sd_tree_t *t, double &v)
+{
+  const sd_tree_params_t *p = sd_tree_params(t);
   double lo = p->domain_lo[f.axis], hi = p->domain_hi[f.axis];
   const std::string &s = f.value;
   char *end = nullptr;
   if (s == "mid") {
     v = 0.5 * (lo + hi);
+    return true;
+  }
+  if (s == "busy") {
+    v = busy_centre(t, f.axis);
     return true;
   }
   errno = 0;
@@ -189,6 +220,16 @@ int main(int argc, char **argv)
       info = true;
     } else if (a == "-i" || a == "--interactive") {
       force_window = true;
+    } else if (a == "--stretch") {
+      vo.stretch = true;
+    } else if (a == "--queried") {
+      vo.queried_only = true;
+    } else if (a == "--zoom") {
+      std::string s = value();
+      char *end = nullptr;
+      vo.zoom = std::strtod(s.c_str(), &end);
+      if (s.empty() || *end != '\0' || !(vo.zoom >= 0.01 && vo.zoom <= 1e6))
+        die("bad --zoom '" + s + "': want a factor in [0.01, 1e6]", 2);
     } else if (a == "--cracks") {
       vo.cracks = true;
     } else if (a == "--color" || a == "--colour") {
@@ -243,8 +284,10 @@ int main(int argc, char **argv)
   spec.naxes = (int)fixes.size();
   for (int i = 0; i < spec.naxes; i++) {
     spec.axis[i] = fixes[(size_t)i].axis;
-    if (!resolve(fixes[(size_t)i], sd_tree_params(tree), spec.at[i]))
-      die("bad --slice value '" + fixes[(size_t)i].value + "': want a number, 'mid' or P%", 2);
+    if (!resolve(fixes[(size_t)i], tree, spec.at[i]))
+      die("bad --slice value '" + fixes[(size_t)i].value +
+              "': want a number, 'mid', 'busy' or P%",
+          2);
   }
   if (!vtu.empty() && spec.naxes != 1)
     die("--vtu writes 3D slices: fix one coordinate (--slice A=V), or use --vtp", 2);
@@ -307,6 +350,14 @@ int main(int argc, char **argv)
                 (unsigned long long)st.nodes, (unsigned long long)st.leaves,
                 (unsigned long long)st.final_leaves, (unsigned long long)cs.cracked_leaves,
                 st.max_level, (unsigned long long)st.vertices);
+    const sd_tree_params_t *pr = sd_tree_params(tree);
+    std::printf("domain");
+    for (int j = 0; j < SD_DIM; j++)
+      std::printf(" x%d [%.6g, %.6g]", j, pr->domain_lo[j], pr->domain_hi[j]);
+    std::printf("; busy centre");
+    for (int j = 0; j < SD_DIM; j++)
+      std::printf(" %.6g", busy_centre(tree, j));
+    std::printf("\n");
     std::printf("slice %dD: %zu leaves cut (%zu cracked), %zu hanging vertices, measure %.17g "
                 "of %.17g (relative difference %.3g)\n",
                 sl.dim, sl.cells.size(), cracked, sl.hanging.size(), sum, sl.box_measure,

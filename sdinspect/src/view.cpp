@@ -222,10 +222,21 @@ bool slice_write(const slice &s, const std::string &path, std::string &err)
   return true;
 }
 
-void scene_fill(vtkRenderer *r, const slice &s, const view_opts &o)
+void scene_fill(vtkRenderer *r, const slice &all, const view_opts &o)
 {
   r->RemoveAllViewProps();
   r->SetBackground(0.11, 0.12, 0.16);
+  slice filtered;
+  if (o.queried_only) {
+    filtered.dim = all.dim;
+    std::copy(all.free_axis, all.free_axis + 3, filtered.free_axis);
+    filtered.box_measure = all.box_measure;
+    for (const leaf_section &c : all.cells)
+      if (c.queries > 0)
+        filtered.cells.push_back(c);
+    filtered.hanging = all.hanging;
+  }
+  const slice &s = o.queried_only ? filtered : all;
   double bounds[6] = {HUGE_VAL, -HUGE_VAL, HUGE_VAL, -HUGE_VAL, 0, 0};
   for (const leaf_section &c : s.cells)
     for (const point3 &p : c.pts)
@@ -235,6 +246,26 @@ void scene_fill(vtkRenderer *r, const slice &s, const view_opts &o)
   if (s.cells.empty())
     for (int k = 0; k < 6; k++)
       bounds[k] = (k & 1) ? 1.0 : 0.0;
+  /* Leaves deep in the tree are slivers thousands of times longer than wide: when the drawn
+   * extents differ by more than 10x, each axis is scaled to the same length (the axes' labels
+   * keep the true coordinates) and the caption says so. */
+  double scale[3] = {1.0, 1.0, 1.0}, longest = 0.0, shortest = HUGE_VAL;
+  for (int k = 0; k < s.dim; k++) {
+    double e = bounds[2 * k + 1] - bounds[2 * k];
+    longest = std::max(longest, e), shortest = std::min(shortest, e);
+  }
+  const bool stretch = o.stretch || (shortest > 0.0 && longest > 10.0 * shortest);
+  if (stretch)
+    for (int k = 0; k < s.dim; k++)
+      scale[k] = bounds[2 * k + 1] > bounds[2 * k] ? longest / (bounds[2 * k + 1] - bounds[2 * k])
+                                                   : 1.0;
+  double shown[6];
+  for (int k = 0; k < 6; k++)
+    shown[k] = bounds[k] * scale[k / 2];
+  auto add = [&](vtkActor *a) {
+    a->SetScale(scale);
+    r->AddActor(a);
+  };
 
   if (!o.cracks) {
     int f = field_index(o.field);
@@ -258,7 +289,7 @@ void scene_fill(vtkRenderer *r, const slice &s, const view_opts &o)
     actor->SetMapper(mapper);
     actor->GetProperty()->SetEdgeVisibility(s.dim == 2 || s.cells.size() < 3000);
     actor->GetProperty()->SetEdgeColor(0.1, 0.1, 0.1);
-    r->AddActor(actor);
+    add(actor);
     auto bar = make<vtkScalarBarActor>();
     bar->SetLookupTable(lut);
     bar->SetTitle(field_names[f]);
@@ -280,7 +311,7 @@ void scene_fill(vtkRenderer *r, const slice &s, const view_opts &o)
     ra->GetProperty()->SetOpacity(s.dim == 3 ? 0.12 : 1.0);
     ra->GetProperty()->SetEdgeVisibility(s.dim == 2);
     ra->GetProperty()->SetEdgeColor(0.3, 0.3, 0.32);
-    r->AddActor(ra);
+    add(ra);
     auto bad = make<vtkDataSetMapper>();
     bad->SetInputData(make_dataset(s, [](const leaf_section &c) { return c.cracked != 0; }));
     bad->ScalarVisibilityOff();
@@ -290,7 +321,7 @@ void scene_fill(vtkRenderer *r, const slice &s, const view_opts &o)
     ba->GetProperty()->SetAmbient(1.0);
     ba->GetProperty()->SetDiffuse(0.0);
     ba->GetProperty()->SetSpecular(0.0);
-    r->AddActor(ba);
+    add(ba);
     auto gp = make<vtkPoints>();
     auto gv = make<vtkCellArray>();
     for (const point3 &p : s.hanging) {
@@ -309,11 +340,14 @@ void scene_fill(vtkRenderer *r, const slice &s, const view_opts &o)
     ga->GetProperty()->SetRenderPointsAsSpheres(true);
     ga->GetProperty()->SetAmbient(1.0);
     ga->GetProperty()->SetDiffuse(0.0);
-    r->AddActor(ga);
+    add(ga);
   }
 
   auto axes = make<vtkCubeAxesActor>();
-  axes->SetBounds(bounds);
+  axes->SetBounds(shown);
+  axes->SetXAxisRange(bounds[0], bounds[1]);
+  axes->SetYAxisRange(bounds[2], bounds[3]);
+  axes->SetZAxisRange(bounds[4], bounds[5]);
   axes->SetCamera(r->GetActiveCamera());
   const char *titles[3] = {"", "", ""};
   std::string t[3];
@@ -334,7 +368,7 @@ void scene_fill(vtkRenderer *r, const slice &s, const view_opts &o)
   r->AddActor(axes);
 
   auto text = make<vtkTextActor>();
-  text->SetInput(o.caption.c_str());
+  text->SetInput((o.caption + (stretch ? "   (axes stretched)" : "")).c_str());
   text->GetTextProperty()->SetFontSize(15);
   text->GetTextProperty()->SetColor(0.95, 0.95, 0.95);
   text->GetTextProperty()->SetVerticalJustificationToTop();
@@ -343,8 +377,21 @@ void scene_fill(vtkRenderer *r, const slice &s, const view_opts &o)
   r->AddActor2D(text);
 
   vtkCamera *cam = r->GetActiveCamera();
-  double c[3] = {(bounds[0] + bounds[1]) / 2, (bounds[2] + bounds[3]) / 2,
-                 (bounds[4] + bounds[5]) / 2};
+  double c[3] = {(shown[0] + shown[1]) / 2, (shown[2] + shown[3]) / 2,
+                 (shown[4] + shown[5]) / 2};
+  if (o.zoom != 1.0) {
+    /* zoom towards where the queries went: the query-weighted mean of the cells' corners */
+    double w = 0.0, m[3] = {0, 0, 0};
+    for (const leaf_section &cell : s.cells)
+      for (const point3 &p : cell.pts)
+        for (int k = 0; k < 3; k++)
+          m[k] += cell.queries * p[k] * scale[k] / (double)cell.pts.size();
+    for (const leaf_section &cell : s.cells)
+      w += cell.queries;
+    if (w > 0.0)
+      for (int k = 0; k < 3; k++)
+        c[k] = m[k] / w;
+  }
   cam->SetFocalPoint(c);
   cam->SetViewUp(0, 1, 0);
   cam->SetPosition(c[0], c[1], c[2] + 10.0);
@@ -353,8 +400,15 @@ void scene_fill(vtkRenderer *r, const slice &s, const view_opts &o)
     cam->Elevation(25.0);
     cam->OrthogonalizeViewUp();
   }
-  r->ResetCamera(bounds);
-  cam->Zoom(s.dim == 3 ? 0.9 : 0.95);
+  r->ResetCamera(shown);
+  if (o.zoom != 1.0) {
+    double pos[3], fp[3];
+    cam->GetPosition(pos);
+    cam->GetFocalPoint(fp);
+    cam->SetFocalPoint(c);
+    cam->SetPosition(c[0] + pos[0] - fp[0], c[1] + pos[1] - fp[1], c[2] + pos[2] - fp[2]);
+  }
+  cam->Zoom((s.dim == 3 ? 0.9 : 0.95) * o.zoom);
   r->ResetCameraClippingRange();
 }
 

@@ -22,6 +22,9 @@ extern const int field_count;
 struct view_opts {
   std::string field = "depth"; /**< the colouring field (one of field_names) */
   bool cracks = false;         /**< the crack view: cracked leaves red, hanging vertices yellow */
+  bool queried_only = false;   /**< draw only the leaves that answered queries (rays) */
+  bool stretch = false;        /**< scale the axes to equal lengths (automatic past 10:1) */
+  double zoom = 1.0;           /**< camera zoom about the centre of what is drawn */
   int width = 800, height = 600;
   std::string caption;         /**< the text in the top left corner */
 };

@@ -38,6 +38,10 @@ done
 "$SDINSPECT" -o "$d/plain.png" --size 640x480 --color final --slice 1=0.3,3=0.1 \
   "$SDI_DUMPS/none.dump" || no "plain view"
 
+"$SDINSPECT" -o "$d/zoom.png" --size 400x300 --queried --zoom 4 --slice 2=busy,3=busy \
+  "$SDI_DUMPS/ondemand.dump" || no "zoomed view"
+"$C" png "$d/zoom.png" 400 300 5 || no "zoomed picture"
+
 "$SDINSPECT" --plots "$d/p" --size 600x400 "$SDI_DUMPS/none.dump" || no "plots"
 for p in depth error error-depth; do
   "$C" png "$d/p-$p.png" 600 400 8 || no "plot $p"
