@@ -6,7 +6,7 @@
  * For each mode it prints samples, nodes, time, queries per second, the time spent outside the
  * callback (the library's own overhead), and the speed-up over evaluating every query; then the
  * scaling from 1 to 2 threads. Timings are wall-clock on this machine: see the load line.
- *   build/bench/libsd/bench_tree [width height]
+ *   build/bench/libsd/bench_tree [width height [mode]]
  */
 #include <math.h>
 #include <pthread.h>
@@ -252,8 +252,11 @@ main(int argc, char **argv)
               {SD_REFINE_ON_DEMAND, 2, "on-demand"},
               {SD_REFINE_NONE, 1, "none"}};
   double t1[4] = {0};
+  const char *only = argc > 3 ? argv[3] : NULL; /* e.g. "on-demand": profile one mode */
   for (int threads = 1; threads <= 2; threads++) {
     for (int k = 0; k < 4; k++) {
+      if (only && strcmp(only, rows[k].name) != 0)
+        continue;
       result_t r = run(rows[k].mode, rows[k].passes, threads, w, h, iters);
       double outside = r.seconds - r.cb_seconds / threads;
       if (threads == 1)
