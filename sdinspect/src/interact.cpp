@@ -60,6 +60,7 @@ void refresh(state &st)
   st.rep->SetValue(st.spec.at[0]);
   st.rep->SetTitleText(("x" + std::to_string(a)).c_str());
   scene_fill(st.ren, s, st.opts);
+  st.ren->AddViewProp(st.rep); /* scene_fill cleared the renderer, the slider's props too */
   st.win->Render();
 }
 
@@ -137,9 +138,9 @@ int interact(const std::vector<const sd_tree_t *> &trees, const std::vector<std:
 
   st.rep = make<vtkSliderRepresentation2D>();
   st.rep->GetPoint1Coordinate()->SetCoordinateSystemToNormalizedDisplay();
-  st.rep->GetPoint1Coordinate()->SetValue(0.1, 0.93);
+  st.rep->GetPoint1Coordinate()->SetValue(0.12, 0.07);
   st.rep->GetPoint2Coordinate()->SetCoordinateSystemToNormalizedDisplay();
-  st.rep->GetPoint2Coordinate()->SetValue(0.7, 0.93);
+  st.rep->GetPoint2Coordinate()->SetValue(0.62, 0.07);
   st.rep->SetSliderLength(0.02);
   st.rep->SetTubeWidth(0.005);
   st.rep->GetTitleProperty()->SetColor(0.9, 0.9, 0.9);

@@ -161,8 +161,8 @@ void field_range(const slice &s, int f, double r[2])
   }
   if (r[0] > r[1])
     r[0] = 0.0, r[1] = 1.0;
-  if (r[1] - r[0] < 1e-12)
-    r[0] -= 0.5, r[1] += 0.5;
+  if (r[1] - r[0] < 1e-12) /* one value: a range above it (never below 0 for an error) */
+    r[1] = r[0] + (r[0] != 0.0 ? std::fabs(r[0]) : 1.0);
 }
 
 int field_index(const std::string &name)
@@ -234,7 +234,6 @@ void scene_fill(vtkRenderer *r, const slice &all, const view_opts &o)
     for (const leaf_section &c : all.cells)
       if (c.queries > 0)
         filtered.cells.push_back(c);
-    filtered.hanging = all.hanging;
   }
   const slice &s = o.queried_only ? filtered : all;
   double bounds[6] = {HUGE_VAL, -HUGE_VAL, HUGE_VAL, -HUGE_VAL, 0, 0};
@@ -243,6 +242,14 @@ void scene_fill(vtkRenderer *r, const slice &all, const view_opts &o)
       for (int k = 0; k < 3; k++)
         bounds[2 * k] = std::min(bounds[2 * k], p[k]),
                   bounds[2 * k + 1] = std::max(bounds[2 * k + 1], p[k]);
+  if (o.queried_only) /* the hanging vertices within what is drawn */
+    for (const point3 &p : all.hanging) {
+      bool in = true;
+      for (int k = 0; k < s.dim; k++)
+        in = in && p[k] >= bounds[2 * k] && p[k] <= bounds[2 * k + 1];
+      if (in)
+        filtered.hanging.push_back(p);
+    }
   if (s.cells.empty())
     for (int k = 0; k < 6; k++)
       bounds[k] = (k & 1) ? 1.0 : 0.0;
@@ -321,6 +328,8 @@ void scene_fill(vtkRenderer *r, const slice &all, const view_opts &o)
     ba->GetProperty()->SetAmbient(1.0);
     ba->GetProperty()->SetDiffuse(0.0);
     ba->GetProperty()->SetSpecular(0.0);
+    ba->GetProperty()->SetEdgeVisibility(s.dim == 2);
+    ba->GetProperty()->SetEdgeColor(0.45, 0.0, 0.0);
     add(ba);
     auto gp = make<vtkPoints>();
     auto gv = make<vtkCellArray>();
@@ -361,6 +370,9 @@ void scene_fill(vtkRenderer *r, const slice &all, const view_opts &o)
   if (s.dim == 2)
     axes->ZAxisVisibilityOff();
   axes->SetFlyModeToOuterEdges();
+  axes->SetXLabelFormat("%.4g");
+  axes->SetYLabelFormat("%.4g");
+  axes->SetZLabelFormat("%.4g");
   for (int k = 0; k < 3; k++) {
     axes->GetTitleTextProperty(k)->SetColor(0.9, 0.9, 0.9);
     axes->GetLabelTextProperty(k)->SetColor(0.9, 0.9, 0.9);
