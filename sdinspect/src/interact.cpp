@@ -44,14 +44,14 @@ void refresh(state &st)
     std::fprintf(stderr, "sdinspect: %s\n", err.c_str());
     return;
   }
-  char cap[512];
+  char cap[512], second[80];
   int a = st.spec.axis[0];
+  std::snprintf(second, sizeof second, ", x%d = %.5g", st.spec.axis[1], st.spec.at[1]);
   std::snprintf(cap, sizeof cap,
                 "%s   x%d = %.5g%s   %s   (%zu leaves cut)\n"
                 "slider: position   a: axis   c: colour   k: cracks   p: plane pair   d: 3D/2D",
                 st.names[st.pair].c_str(), a, st.spec.at[0],
-                st.spec.naxes == 2 ? (", x" + std::to_string(st.spec.axis[1]) + " fixed").c_str()
-                                   : "",
+                st.spec.naxes == 2 ? second : "",
                 st.opts.cracks ? "crack view" : ("colour: " + st.opts.field).c_str(),
                 s.cells.size());
   st.opts.caption = cap;

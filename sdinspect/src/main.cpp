@@ -21,8 +21,8 @@ const char *const usage_text =
     "\n"
     "Look at an sd-tree (the 4D mesh over line space that sdray interpolates in): slices of line\n"
     "space coloured by any leaf field, the cracks of the mesh, and plots of depth and error.\n"
-    "Several dumps (e.g. the six plane-pair trees of sdray --save-tree PREFIX, PREFIX.px ..\n"
-    "PREFIX.nz) can be given; --pair chooses the one shown and the 'p' key cycles them.\n"
+    "Several dumps can be given; --pair chooses the one shown and the 'p' key cycles them.\n"
+    "A PREFIX of sdray --save-tree PREFIX stands for its plane-pair dumps PREFIX.px .. .nz.\n"
     "\n"
     "options:\n"
     "  --slice A=V[,B=W]  fix coordinate A (0..3) at V, and B at W for a 2D slice (default:\n"
@@ -264,12 +264,30 @@ int main(int argc, char **argv)
   }
   if (dumps.empty())
     die("no dump given (see --help)", 2);
-  if (pair >= (long)dumps.size())
-    die("--pair " + std::to_string(pair) + ": only " + std::to_string(dumps.size()) +
-            " dump(s) given",
-        2);
 
   /* Load everything first: a bad dump is reported before any X server is started. */
+  /* A name that is no file but the PREFIX of sdray --save-tree stands for the plane pairs'
+   * dumps PREFIX.px .. PREFIX.nz that exist. */
+  {
+    std::vector<std::string> expanded;
+    for (const std::string &d : dumps) {
+      if (access(d.c_str(), F_OK) == 0) {
+        expanded.push_back(d);
+        continue;
+      }
+      size_t before = expanded.size();
+      for (const char *c : {"px", "nx", "py", "ny", "pz", "nz"})
+        if (access((d + "." + c).c_str(), F_OK) == 0)
+          expanded.push_back(d + "." + c);
+      if (expanded.size() == before)
+        expanded.push_back(d); /* libsd says it cannot be opened */
+    }
+    dumps = expanded;
+    if (pair >= (long)dumps.size())
+      die("--pair " + std::to_string(pair) + ": only " + std::to_string(dumps.size()) +
+              " dump(s) given",
+          2);
+  }
   std::vector<sd_tree_t *> trees;
   for (const std::string &d : dumps) {
     std::string err;

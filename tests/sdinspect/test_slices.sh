@@ -36,6 +36,12 @@ grep -q 'format="ascii"' "$d/s.vtp" || { echo "FAIL: the .vtp is not ASCII"; fai
 info=$("$SDINSPECT" --info --slice 1=0.2 "$SDI_DUMPS/ondemand.dump")
 echo "$info"
 echo "$info" | grep -q "measure .* of 4 " || { echo "FAIL: --info measure"; fail=1; }
+# a --save-tree PREFIX stands for its plane-pair dumps, in the order px nx py ny pz nz
+cp "$SDI_DUMPS/none.dump" "$d/trees.nz"
+cp "$SDI_DUMPS/uniform.dump" "$d/trees.px"
+"$SDINSPECT" --info --pair 1 "$d/trees" | grep -q "^tree $d/trees.nz: .* 4250 leaves" &&
+  "$SDINSPECT" --info "$d/trees" | grep -q "^tree $d/trees.px: .* 768 leaves" ||
+  { echo "FAIL: a --save-tree prefix"; fail=1; }
 # the slice kind must match the file kind
 "$SDINSPECT" --vtu "$d/x.vtu" --slice 1=0,2=1 "$SDI_DUMPS/none.dump" 2>"$d/err"
 [ $? -eq 2 ] && grep -q "error: --vtu writes 3D slices" "$d/err" && [ ! -e "$d/x.vtu" ] ||
