@@ -46,6 +46,8 @@ include version.mk
 -include sdray/sdray.mk
 -include sdinspect/sdinspect.mk
 -include tests/tests.mk
+-include bench/bench.mk
+-include tests/fuzz/fuzz.mk
 
 .PHONY: all check bench clean install uninstall render
 all: $(ALL_TARGETS)

@@ -254,9 +254,9 @@ opt_dump_tree(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t 
   return opt_path(opt, val, &c->dump_tree, err, errlen);
 }
 
-/* DX,DY,DZ */
+/* DX,DY,DZ into v[3] */
 static int
-opt_camera_step(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+parse_vec3(const char *opt, const char *val, double v[3], char *err, size_t errlen)
 {
   const char *p = val;
   int k;
@@ -270,12 +270,25 @@ opt_camera_step(sdr_cli_t *c, const char *opt, const char *val, char *err, size_
     }
     memcpy(part, p, n);
     part[n] = '\0';
-    if (parse_double(opt, part, -1e6, 0, 1e6, &c->camera_step[k], err, errlen) != 0)
+    if (parse_double(opt, part, -1e6, 0, 1e6, &v[k], err, errlen) != 0)
       return -1;
     p = e + 1;
   }
-  c->has_camera_step = 1;
   return 0;
+}
+
+static int
+opt_camera_step(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  c->has_camera_step = 1;
+  return parse_vec3(opt, val, c->camera_step, err, errlen);
+}
+
+static int
+opt_look_step(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  c->has_look_step = 1;
+  return parse_vec3(opt, val, c->look_step, err, errlen);
 }
 
 static int
@@ -390,6 +403,8 @@ static const opt_def_t options[] = {
    "a camera path of N frames (OUT-0000.ext, ...), the sd-tree kept across frames"},
   {"camera-step", 0, ARG_REQUIRED, "DX,DY,DZ", CUSTOM(opt_camera_step),
    "with --frames: move the camera location and look_at by this much per frame"},
+  {"look-step", 0, ARG_REQUIRED, "DX,DY,DZ", CUSTOM(opt_look_step),
+   "with --frames: move look_at alone by this much per frame (a pan: the same eye point)"},
   {"quiet", 'q', ARG_NONE, NULL, FLAG(quiet), "no progress bar"},
   {"progress", 0, ARG_NONE, NULL, FLAG(progress),
    "a progress bar even when stderr is not a terminal"},

@@ -59,6 +59,8 @@ typedef struct sdr_cli {
   int has_frames, frames;      /* --frames N: a camera path of N images reusing the trees */
   int has_camera_step;         /* --camera-step DX,DY,DZ: camera (and look_at) move per frame */
   double camera_step[3];
+  int has_look_step;           /* --look-step DX,DY,DZ: look_at alone moves per frame (a pan) */
+  double look_step[3];
   int has_weight_color, has_weight_opacity;
   double weight_color, weight_opacity; /* --weight-color, --weight-opacity: distance weights */
   int has_distance;

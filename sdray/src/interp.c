@@ -13,6 +13,7 @@
 typedef struct tls {
   struct tls *next;
   sd_tree_t *trees[SDR_RAYMAP_CLASSES]; /* this thread's copy of the tree pointers */
+  sd_tree_cursor_t cur[SDR_RAYMAP_CLASSES]; /* coherent queries: adjacent rays, same leaf */
   long long rays, interpolated, marched_depth, marched_not_final, marched_eye_inside;
   long long marched_clipped, hanging, compared;
   double sample_seconds, query_seconds, march_seconds, compare_seconds;
@@ -37,7 +38,8 @@ struct sdr_interp {
   const sdr_renderer_t *r;             /* samples come from this renderer (media, lights) */
   sdr_interp_opts_t o;
   sdr_raymap_t map;
-  int channels;
+  int channels;                        /* smoke channels: 2 (grey) or 6 */
+  int guard;                           /* guard channels after them: 0 or 4 (see tree_params) */
   double tol;                          /* distance below which two points coincide */
   sd_tree_t *trees[SDR_RAYMAP_CLASSES];
   class_ctx_t ctx[SDR_RAYMAP_CLASSES];
@@ -68,6 +70,7 @@ void sdr_interp_opts_init(sdr_interp_opts_t *o)
   o->weight_color = 1.0;
   o->weight_opacity = 1.0;
   o->max_refine_passes = 16;
+  o->min_extent = 1.0 / 16.0;
 }
 
 void sdr_interp_opts_from_settings(sdr_interp_opts_t *o, const sdr_settings_t *s)
@@ -100,11 +103,14 @@ static int smoke_is_grey(const sdr_scene_t *s)
 static tls_t *get_tls(sdr_interp_t *ip)
 {
   tls_t *t = pthread_getspecific(ip->key);
+  int c;
   if (t)
     return t;
   t = calloc(1, sizeof *t);
   if (!t)
     return NULL;
+  for (c = 0; c < SDR_RAYMAP_CLASSES; c++)
+    sd_tree_cursor_init(&t->cur[c]);
   if (pthread_setspecific(ip->key, t) != 0) {
     free(t);
     return NULL;
@@ -137,6 +143,12 @@ static int sample_line(void *user, const double x[SD_DIM], float *out)
     out[0] = (float)sm.color.r, out[1] = (float)sm.color.g, out[2] = (float)sm.color.b;
     out[3] = (float)sm.opacity.r, out[4] = (float)sm.opacity.g, out[5] = (float)sm.opacity.b;
   }
+  if (ip->guard) {
+    int k;
+    for (k = 0; k < 4; k++)
+      out[ip->channels + k] = (float)((x[k] - ip->map.dom_lo[c->cls][k]) /
+                                      (ip->map.dom_hi[c->cls][k] - ip->map.dom_lo[c->cls][k]));
+  }
   t->sample_seconds += now_seconds() - t0;
   return 0;
 }
@@ -145,7 +157,15 @@ static void tree_params(sdr_interp_t *ip, int cls, sd_tree_params_t *p)
 {
   int i, k;
   sd_tree_params_init(p);
-  p->channels = ip->channels;
+  /* The guard channels are the normalised line coordinates: linear, so interpolated exactly
+   * (they add no error), but their spread over a leaf is its extent, so with the max distance
+   * and weight threshold / min_extent no leaf is final while larger than min_extent of the
+   * domain. Without them a coarse leaf whose 5 corner lines all miss the box (zero smoke at every
+   * vertex: e(S) = 0) would answer 0 for lines through its middle that cross the box. libsd has
+   * no minimum depth (yet); this is one. */
+  p->channels = ip->channels + ip->guard;
+  for (k = 0; k < ip->guard; k++)
+    p->weights[ip->channels + k] = (float)(ip->o.threshold / ip->o.min_extent);
   p->sample = sample_line;
   p->sample_user = &ip->ctx[cls];
   for (i = 0; i < 4; i++) {
@@ -312,7 +332,7 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
       return 0;
     if (!(tr = get_tree(ip, t, cls)))
       return -1;
-    return sd_tree_query(tr, x, SD_QUERY_REFINE, NULL) == SD_OK ? 0 : -1;
+    return sd_tree_query_cursor(tr, x, SD_QUERY_REFINE, &t->cur[cls], NULL) == SD_OK ? 0 : -1;
   }
   t->rays++;
   if (kind == RAY_EMPTY)
@@ -329,10 +349,11 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
     return -1;
   q0 = now_seconds();
   s0 = t->sample_seconds;
-  if (sd_tree_query(tr, x,
-                    ip->o.mode == SDR_MODE_COMPATIBLE ? SD_QUERY_INTERPOLATE
-                                                      : SD_QUERY_REFINE | SD_QUERY_INTERPOLATE,
-                    &res) != SD_OK)
+  if (sd_tree_query_cursor(tr, x,
+                           ip->o.mode == SDR_MODE_COMPATIBLE
+                               ? SD_QUERY_INTERPOLATE
+                               : SD_QUERY_REFINE | SD_QUERY_INTERPOLATE,
+                           &t->cur[cls], &res) != SD_OK)
     return -1;
   t->query_seconds += (now_seconds() - q0) - (t->sample_seconds - s0);
   if (res.answer == SD_ANSWER_INTERPOLATED) {
@@ -385,7 +406,7 @@ int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_inte
   }
   if (!(o->threshold > 0.0) || o->depth < 1 || o->depth > SD_MAX_LEVEL || o->passes < 1 ||
       o->passes > 3 || !(o->weight_color >= 0.0) || !(o->weight_opacity >= 0.0) ||
-      o->max_refine_passes < 1) {
+      o->max_refine_passes < 1 || !(o->min_extent >= 0.0 && o->min_extent <= 1.0)) {
     snprintf(err, errlen, "bad interpolation options (threshold > 0, depth 1..%d, passes 1..3)",
              SD_MAX_LEVEL);
     return -1;
@@ -403,6 +424,8 @@ int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_inte
     return -1;
   }
   ip->channels = smoke_is_grey(s) ? 2 : 6;
+  /* the guard is a minimum leaf size only under the max distance (see tree_params) */
+  ip->guard = o->min_extent > 0.0 && o->distance == SD_DISTANCE_MAX ? 4 : 0;
   ip->tol = 1e-7 * dist3(s->media.box_min, s->media.box_max);
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
     ip->ctx[c].ip = ip;
@@ -479,18 +502,22 @@ static uint64_t total_samples(const sdr_interp_t *ip)
   return n;
 }
 
-/* The thread-local copies of tree pointers go stale when trees are replaced (load). */
+/* Zero the per-thread counters. The thread-local tree pointers go stale when trees are replaced
+ * (load: keep_trees 0); the cursors are reset in any case (a cheap miss at the next query). */
 static void reset_counters(sdr_interp_t *ip, int keep_trees)
 {
   tls_t *t;
   for (t = ip->tls_list; t; t = t->next) {
     tls_t *next = t->next;
     sd_tree_t *trees[SDR_RAYMAP_CLASSES];
+    int c;
     memcpy(trees, t->trees, sizeof trees);
     memset(t, 0, sizeof *t);
     t->next = next;
     if (keep_trees)
       memcpy(t->trees, trees, sizeof trees);
+    for (c = 0; c < SDR_RAYMAP_CLASSES; c++)
+      sd_tree_cursor_init(&t->cur[c]);
   }
 }
 
@@ -533,8 +560,7 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
       break;
   }
   ip->refine_seconds = now_seconds() - t0;
-  ip->phase = PHASE_FINAL;
-  reset_counters(ip, 1);
+  ip->phase = PHASE_FINAL; /* the counters go on: sampling time covers every pass */
   if (sdr_render_with(r, &ro, img, st, err, errlen) != 0)
     return -1;
   ip->passes++;
@@ -675,9 +701,9 @@ int sdr_interp_load(sdr_interp_t *ip, const char *prefix, char *err, size_t errl
       snprintf(err, errlen, "%s: %s", path, msg);
       return -1;
     }
-    if (sd_tree_params(t)->channels != ip->channels) {
-      snprintf(err, errlen, "%s: the tree has %d channels, this scene's smoke needs %d", path,
-               sd_tree_params(t)->channels, ip->channels);
+    if (sd_tree_params(t)->channels != ip->channels + ip->guard) {
+      snprintf(err, errlen, "%s: the tree has %d channels, this scene and options need %d", path,
+               sd_tree_params(t)->channels, ip->channels + ip->guard);
       sd_tree_destroy(t);
       return -1;
     }

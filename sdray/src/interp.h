@@ -44,10 +44,14 @@ typedef struct sdr_interp_opts {
   double weight_opacity;
   int compare;              /* also march every interpolated ray: per-ray errors (slow) */
   int max_refine_passes;    /* compatible: stop refining after this many passes (default 16) */
+  double min_extent;        /* no leaf is final while wider than this fraction of the domain in
+                             * a line coordinate (default 1/16; 0 = off; only with the max
+                             * distance): a minimum depth, so that a coarse leaf whose corner
+                             * lines all miss the box cannot answer zero for lines that meet it */
 } sdr_interp_opts_t;
 
 /* Defaults: on-demand, 1 pass, threshold 0.015, depth 40, unbounded, SD_DISTANCE_MAX, weights
- * 1 and 1, no compare, 16 refine passes at most. */
+ * 1 and 1, no compare, 16 refine passes at most, min_extent 1/16. */
 void sdr_interp_opts_init(sdr_interp_opts_t *o);
 
 /* The options of a scene's render settings (mode, passes, threshold, depth, cache_mb) over the

@@ -218,13 +218,14 @@ int sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_o
     double refv[4], *ref = NULL;
     char comment[512];
     int bad;
-    if (cli->has_camera_step && f > 0) {
-      fs.camera.location.x += f * cli->camera_step[0];
-      fs.camera.location.y += f * cli->camera_step[1];
-      fs.camera.location.z += f * cli->camera_step[2];
-      fs.camera.look_at.x += f * cli->camera_step[0];
-      fs.camera.look_at.y += f * cli->camera_step[1];
-      fs.camera.look_at.z += f * cli->camera_step[2];
+    if ((cli->has_camera_step || cli->has_look_step) && f > 0) {
+      const double *cs = cli->camera_step, *ls = cli->look_step; /* zero when not given */
+      fs.camera.location.x += f * cs[0];
+      fs.camera.location.y += f * cs[1];
+      fs.camera.location.z += f * cs[2];
+      fs.camera.look_at.x += f * (cs[0] + ls[0]);
+      fs.camera.look_at.y += f * (cs[1] + ls[1]);
+      fs.camera.look_at.z += f * (cs[2] + ls[2]);
       if (sdr_renderer_new(&fs, &rf, err, sizeof err) != 0) {
         fprintf(stderr, "sdray: error: frame %d: %s\n", f, err);
         goto done;
