@@ -40,6 +40,19 @@ ifneq ($(SDI_SRC),)
 ALL_TARGETS += $(SDINSPECT)
 endif
 
+# The ASan+UBSan build, for the tests (VTK itself is not instrumented; UBSan's vptr check needs
+# the typeinfo of vtkViewsCore too).
+SDI_ASAN_OBJ := $(patsubst sdinspect/src/%.cpp,$(BUILD)/sdinspect/asan/%.o,$(SDI_SRC))
+$(BUILD)/sdinspect/asan/plots.o: | $(BUILD)/sdinspect/asan/view.o
+$(BUILD)/sdinspect/asan/interact.o: | $(BUILD)/sdinspect/asan/plots.o
+$(BUILD)/sdinspect/asan/view.o: | $(BUILD)/sdinspect/interact.o
+$(BUILD)/sdinspect/asan/%.o: sdinspect/src/%.cpp $(SDI_HDR) $(LIBSD_HDR) | $(BUILD)/.deps-vtk
+	@mkdir -p $(@D)
+	$(CXX) $(SDI_CXXFLAGS) $(SAN) $(SDI_VTK_CXXFLAGS) -c $< -o $@
+$(BUILD)/sdinspect/asan/sdinspect: $(SDI_ASAN_OBJ) $(BUILD)/libsd/asan/libsd.a | $(BUILD)/.deps-vtk
+	$(CXX) $(SAN) $(SDI_ASAN_OBJ) $(BUILD)/libsd/asan/libsd.a $(SDI_VTK_LIBS) -lvtkViewsCore-9.1 \
+	  -lm -lpthread -o $@
+
 # ---- tests ----------------------------------------------------------------------------
 SDI_TDIR    := $(BUILD)/tests/sdinspect
 SDI_SHTESTS := $(notdir $(wildcard tests/sdinspect/test_*.sh))
@@ -71,17 +84,22 @@ $(SDI_DUMPDIR)/%.dump: $(SDI_TDIR)/gen_tree
 	$(SDI_TDIR)/gen_tree $(SDI_DUMP_$*) $@
 
 SDI_TEST_BINS := $(SDI_TDIR)/gen_tree $(SDI_TDIR)/test_slice $(SDI_TDIR)/asan/test_slice \
-                 $(SDI_TDIR)/check_output
-# The shell tests render, so they run under a private X server (xvfb-run -a: a free display).
+                 $(SDI_TDIR)/check_output $(BUILD)/sdinspect/asan/sdinspect
+# The shell tests render, so they run under a private X server (xvfb-run -a: a free display),
+# with the release and the ASan binary; leak checks are off for the rendering test because Mesa
+# and VTK's render pipeline leak a few bytes at exit that are not ours.
 .PHONY: check-sdinspect
 check-sdinspect: $(SDINSPECT) $(SDI_TEST_BINS) $(SDI_DUMPS)
 	@mkdir -p $(BUILD)/tmp; fail=0; \
 	$(RUNTEST) sdinspect/test_slice $(SDI_TDIR)/test_slice $(SDI_DUMPS) || fail=1; \
 	$(RUNTEST) sdinspect/asan/test_slice $(SDI_TDIR)/asan/test_slice $(SDI_DUMPDIR)/uniform.dump \
 	  $(SDI_DUMPDIR)/flat.dump $(SDI_DUMPDIR)/none.dump || fail=1; \
-	for t in $(SDI_SHTESTS); do SDINSPECT=$(SDINSPECT) SDI_TOOLS=$(SDI_TDIR) SDI_DUMPS=$(SDI_DUMPDIR) \
-	  TMPDIR=$(BUILD)/tmp $(RUNTEST) sdinspect/$$t xvfb-run -a sh tests/sdinspect/$$t || fail=1; \
-	done; exit $$fail
+	for v in rel asan; do bin=$(SDINSPECT); [ $$v = asan ] && bin=$(BUILD)/sdinspect/asan/sdinspect; \
+	for t in $(SDI_SHTESTS); do lk=1; case $$t in *render*) lk=0;; esac; \
+	  SDINSPECT=$$bin SDI_TOOLS=$(SDI_TDIR) SDI_DUMPS=$(SDI_DUMPDIR) \
+	  ASAN_OPTIONS=detect_leaks=$$lk TMPDIR=$(BUILD)/tmp \
+	  $(RUNTEST) sdinspect/$$v/$$t xvfb-run -a sh tests/sdinspect/$$t || fail=1; \
+	done; done; exit $$fail
 ifneq ($(SDI_SRC),)
 CHECK_TARGETS += check-sdinspect
 endif
