@@ -255,10 +255,12 @@ bisect_one(sd_tree_t *t, const sd_simplex_t *s, owned_t *own)
   sd_simplex_split_vertex(s, z);
   const sd_key_t zk = sd_vertex_key(z);
   /* reserve everything first, so nothing fails once the first change is made */
-  sd_status_t st = sd_verts_reserve(t->verts, 1);
+  /* an existing midpoint (the star's other members) needs no vertex slot and no owned key */
+  const int have = sd_verts_find(t->verts, zk) != NULL;
+  sd_status_t st = have ? SD_OK : sd_verts_reserve(t->verts, 1);
   if (st == SD_OK)
     st = sd_nodes_reserve(t->nodes, 2);
-  if (st == SD_OK && !owned_reserve(t, own))
+  if (st == SD_OK && !have && !owned_reserve(t, own))
     st = SD_ERR_OUT_OF_MEMORY;
   if (st != SD_OK)
     return st;
@@ -325,6 +327,16 @@ compat_bisect(sd_tree_t *t, const sd_simplex_t *s, owned_t *own, int depth)
       star[n++] = y;
     }
   }
+  /* Reserve for the whole star before its first bisection: the members share one new vertex,
+   * so a star is then split completely or not at all, and running out of memory in a closure
+   * leaves only whole stars split, a conforming mesh (a half-split star has hanging vertices). */
+  sd_status_t rs = sd_nodes_reserve(t->nodes, 2 * n);
+  if (rs == SD_OK)
+    rs = sd_verts_reserve(t->verts, 1);
+  if (rs == SD_OK && !owned_reserve(t, own))
+    rs = SD_ERR_OUT_OF_MEMORY;
+  if (rs != SD_OK)
+    return rs;
   for (size_t m = 0; m < n; m++) {
     const sd_node_t *xn = sd_nodes_find(t->nodes, sd_simplex_key(&star[m]));
     if (xn && (xn->flags & SD_NODE_REFINED))
@@ -444,60 +456,78 @@ collapse_older_than(sd_tree_t *t, uint32_t T, int max_level)
 }
 
 /* Free the vertices no leaf uses (every vertex of an internal node is a vertex of a leaf below
- * it, so marking the leaves' vertices suffices). Pending vertices stay: their owner returns. */
+ * it, so marking the leaves' vertices suffices). Pending vertices stay: their owner returns.
+ * This must not give up when memory is short: a collapsed star's midpoint left behind would look
+ * like a hanging vertex of the coarser leaves. So without memory for the marks it marks the table
+ * in windows of MARK_WINDOW slots with a stack bitmap, and without memory for the list of keys to
+ * remove it removes them in batches, a new pass after each (slow, but only when out of memory). */
+#define MARK_WINDOW 4096
 static void
 sweep_vertices(sd_tree_t *t)
 {
   const sd__table_t *vt = sd__verts_ctable(t->verts);
-  size_t words = vt->cap / 64 + 1;
-  uint64_t *mark = sd__alloc(&t->alloc, words * sizeof *mark);
-  if (!mark)
-    return; /* keep them: correct, just larger */
-  memset(mark, 0, words * sizeof *mark);
-  size_t cur = 0;
-  const sd_node_t *n;
-  while ((n = sd_nodes_next(t->nodes, &cur)) != NULL) {
-    sd_simplex_t s;
-    if ((n->flags & SD_NODE_REFINED) || !sd_simplex_from_key(n->key, &s))
-      continue;
-    sd_coord_t v[SD_CORNERS][SD_DIM];
-    sd_simplex_vertices(&s, v);
-    for (int i = 0; i < SD_CORNERS; i++) {
-      const float *f = sd_verts_find(t->verts, sd_vertex_key(v[i]));
-      if (f) {
-        size_t idx = sd__table_index(vt, (const unsigned char *)f - sizeof(sd_key_t));
-        mark[idx / 64] |= (uint64_t)1 << (idx % 64);
+  uint64_t mark_local[MARK_WINDOW / 64];
+  sd_key_t kill_local[256];
+  int full;
+  do {
+    const size_t words = vt->cap / 64 + 1;
+    uint64_t *mark = sd__alloc(&t->alloc, words * sizeof *mark);
+    const size_t window = mark ? vt->cap + 1 : MARK_WINDOW;
+    uint64_t *bits = mark ? mark : mark_local;
+    size_t nkill = 0, cap = sizeof kill_local / sizeof kill_local[0];
+    sd_key_t *kill = kill_local;
+    full = 0;
+    for (size_t w0 = 0; w0 < vt->cap && !full; w0 += window) {
+      const size_t w1 = vt->cap - w0 < window ? vt->cap : w0 + window;
+      memset(bits, 0, ((w1 - w0) / 64 + 1) * sizeof *bits);
+      size_t cur = 0;
+      const sd_node_t *n;
+      while ((n = sd_nodes_next(t->nodes, &cur)) != NULL) {
+        sd_simplex_t s;
+        if ((n->flags & SD_NODE_REFINED) || !sd_simplex_from_key(n->key, &s))
+          continue;
+        sd_coord_t v[SD_CORNERS][SD_DIM];
+        sd_simplex_vertices(&s, v);
+        for (int i = 0; i < SD_CORNERS; i++) {
+          const float *f = sd_verts_find(t->verts, sd_vertex_key(v[i]));
+          if (f) {
+            size_t idx = sd__table_index(vt, (const unsigned char *)f - sizeof(sd_key_t));
+            if (idx >= w0 && idx < w1)
+              bits[(idx - w0) / 64] |= (uint64_t)1 << ((idx - w0) % 64);
+          }
+        }
+      }
+      /* collect, then remove: removal shifts slots, so it cannot run inside the walk */
+      for (size_t i = w0; i < w1; i++) {
+        sd_key_t key;
+        memcpy(&key, vt->slots + i * vt->stride, sizeof key);
+        const float *f = (const float *)(vt->slots + i * vt->stride + sizeof key);
+        if (key == SD_KEY_NONE || (bits[(i - w0) / 64] >> ((i - w0) % 64) & 1) || is_pending(f))
+          continue;
+        if (nkill == cap) {
+          size_t nc = cap * 4;
+          sd_key_t *nk = sd__alloc(&t->alloc, nc * sizeof *nk);
+          if (!nk) {
+            full = 1; /* remove this batch, then another pass */
+            break;
+          }
+          memcpy(nk, kill, nkill * sizeof *nk);
+          if (kill != kill_local)
+            sd__free(&t->alloc, kill, cap * sizeof *kill);
+          kill = nk;
+          cap = nc;
+        }
+        kill[nkill++] = key;
       }
     }
-  }
-  /* collect, then remove: removal shifts slots, so it cannot run inside the walk */
-  size_t nkill = 0, cap = 0;
-  sd_key_t *kill = NULL;
-  for (size_t i = 0; i < vt->cap; i++) {
-    sd_key_t key;
-    memcpy(&key, vt->slots + i * vt->stride, sizeof key);
-    const float *f = (const float *)(vt->slots + i * vt->stride + sizeof key);
-    if (key == SD_KEY_NONE || (mark[i / 64] >> (i % 64) & 1) || is_pending(f))
-      continue;
-    if (nkill == cap) {
-      size_t nc = cap ? cap * 2 : 1024;
-      sd_key_t *nk = sd__alloc(&t->alloc, nc * sizeof *nk);
-      if (!nk)
-        break;
-      if (kill) {
-        memcpy(nk, kill, nkill * sizeof *nk);
-        sd__free(&t->alloc, kill, cap * sizeof *kill);
-      }
-      kill = nk;
-      cap = nc;
-    }
-    kill[nkill++] = key;
-  }
-  sd__free(&t->alloc, mark, words * sizeof *mark);
-  for (size_t i = 0; i < nkill; i++)
-    sd_verts_remove(t->verts, kill[i]);
-  t->pruned_vertices += nkill;
-  sd__free(&t->alloc, kill, cap * sizeof *kill);
+    if (mark)
+      sd__free(&t->alloc, mark, words * sizeof *mark);
+    for (size_t i = 0; i < nkill; i++)
+      sd_verts_remove(t->verts, kill[i]);
+    t->pruned_vertices += nkill;
+    if (kill != kill_local)
+      sd__free(&t->alloc, kill, cap * sizeof *kill);
+  } while (full);
 }
 
 /* Prune to prune_fraction of the budget: keep the most recently used leaves (by their LRU
@@ -839,34 +869,38 @@ sample_owned(sd_tree_t *t, owned_t *own)
   const int K = t->p.channels;
   float local[64 * 4];
   const size_t need = own->n * (size_t)K;
-  float *buf = need <= sizeof local / sizeof local[0] ? local
-                                                       : sd__alloc(&t->alloc, need * sizeof *buf);
-  if (!buf)
-    return SD_ERR_OUT_OF_MEMORY; /* caller still holds the write lock */
-  pthread_rwlock_unlock(&t->lock);
+  float *buf = need <= sizeof local / sizeof local[0] ? NULL : sd__alloc(&t->alloc, need * sizeof *buf);
+  /* without memory for one buffer, sample in chunks through the local one: failing here would
+   * leave the vertices pending for ever, and the tree unusable */
+  float *b = buf ? buf : local;
+  const size_t chunk = buf ? own->n : sizeof local / sizeof local[0] / (size_t)K;
   int failed = 0;
-  for (size_t i = 0; i < own->n && !failed; i++) {
-    sd_coord_t x[SD_DIM];
-    double p[SD_DIM];
-    sd_vertex_from_key(own->keys[i], x);
-    for (int j = 0; j < SD_DIM; j++)
-      p[j] = (double)x[j];
-    failed = sample_at(t, p, buf + i * (size_t)K);
-  }
-  wrlock(t);
-  if (failed) {
-    t->failed = SD_ERR_CALLBACK;
-  } else {
-    for (size_t i = 0; i < own->n; i++) {
+  for (size_t i0 = 0; i0 < own->n && !failed; i0 += chunk) {
+    const size_t i1 = own->n - i0 < chunk ? own->n : i0 + chunk;
+    pthread_rwlock_unlock(&t->lock);
+    for (size_t i = i0; i < i1 && !failed; i++) {
+      sd_coord_t x[SD_DIM];
+      double p[SD_DIM];
+      sd_vertex_from_key(own->keys[i], x);
+      for (int j = 0; j < SD_DIM; j++)
+        p[j] = (double)x[j];
+      failed = sample_at(t, p, b + (i - i0) * (size_t)K);
+    }
+    wrlock(t);
+    if (failed)
+      break;
+    for (size_t i = i0; i < i1; i++) {
       float *v = sd_verts_find(t->verts, own->keys[i]);
       if (v)
-        memcpy(v, buf + i * (size_t)K, (size_t)K * sizeof *v);
+        memcpy(v, b + (i - i0) * (size_t)K, (size_t)K * sizeof *v);
     }
-    t->samples += own->n;
-    t->vertex_samples += own->n;
+    t->samples += i1 - i0;
+    t->vertex_samples += i1 - i0;
   }
+  if (failed)
+    t->failed = SD_ERR_CALLBACK;
   wake_waiters(t);
-  if (buf != local)
+  if (buf)
     sd__free(&t->alloc, buf, need * sizeof *buf);
   own->n = 0;
   return failed ? SD_ERR_CALLBACK : SD_OK;
@@ -1051,6 +1085,10 @@ sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_res
       relocate = 0;
     }
   }
+  /* a step that ran out of memory may have split whole stars first: sample their new vertices,
+   * so that none is left pending and the tree stays usable */
+  if (own.n && st == SD_ERR_OUT_OF_MEMORY)
+    (void)sample_owned(t, &own);
   if (own.n && st != SD_OK)
     t->failed = t->failed ? t->failed : st; /* pending vertices nobody will sample */
   pthread_rwlock_unlock(&t->lock);
