@@ -49,7 +49,7 @@ void refresh(state &st)
   std::snprintf(second, sizeof second, ", x%d = %.5g", st.spec.axis[1], st.spec.at[1]);
   std::snprintf(cap, sizeof cap,
                 "%s   x%d = %.5g%s   %s   (%zu leaves cut)\n"
-                "slider: position   a: axis   c: colour   k: cracks   p: plane pair   d: 3D/2D",
+                "slider: position  a: axis  c: colour  k: cracks  x: cutaway  p: plane pair  d: 3D/2D",
                 st.names[st.pair].c_str(), a, st.spec.at[0],
                 st.spec.naxes == 2 ? second : "",
                 st.opts.cracks ? "crack view" : ("colour: " + st.opts.field).c_str(),
@@ -93,6 +93,8 @@ void on_key(vtkObject *caller, unsigned long, void *data, void *)
     st->opts.cracks = false;
   } else if (key == "k") {
     st->opts.cracks = !st->opts.cracks;
+  } else if (key == "x") {
+    st->opts.cutaway = !st->opts.cutaway;
   } else if (key == "p") {
     st->pair = (st->pair + 1) % (int)st->trees.size();
   } else if (key == "d") {

@@ -32,8 +32,9 @@ const char *const usage_text =
     "                     (the dump's per-leaf error against the marched truth); default depth\n"
     "  --cracks           crack view: cracked leaves red, hanging vertices as yellow dots\n"
     "  --queried          draw only the leaves that answered queries (the rays' leaves)\n"
-"  --stretch          scale the axes to equal lengths (automatic past 10:1 extents)\n"
-    "  --zoom F           zoom the camera by F about the centre of what is drawn\n"
+"  --cutaway          3D: leave out the cells of the octant nearest the camera (see inside)\n"
+    "  --stretch          scale the axes to equal lengths (automatic past 10:1 extents)\n"
+    "  --zoom F           zoom the camera by F towards where the queries went\n"
     "  -o FILE.png        render offscreen to FILE.png (needs an X server; see below)\n"
     "  --size WxH         picture size (default 800x600)\n"
     "  --vtu FILE.vtu     write a 3D slice for ParaView (ASCII; needs no X server)\n"
@@ -45,17 +46,20 @@ const char *const usage_text =
     "  -h, --help         this text     --version   the version\n"
     "\n"
     "With no -o, --vtu, --vtp, --plots or --info, a window opens (slider: slice position; keys\n"
-    "a: next axis, c: next colouring, k: crack view, p: next plane pair, d: 3D/2D slice).\n"
+    "a: next axis, c: next colouring, k: crack view, x: cutaway, p: next plane pair, d: 3D/2D\n"
+    "slice).\n"
     "Without a display it renders offscreen to sdinspect.png instead. Rendering needs an X\n"
     "server: when DISPLAY is unset or unusable, sdinspect re-runs itself under `xvfb-run -a`\n"
     "and says so. The view from the camera is not available: sdray's dump holds one tree and\n"
     "no camera.\n"
     "\n"
     "examples:\n"
-    "  sdray --dump tree.dump scenes/warehouse.sds -o w.png\n"
+    "  sdray -m on_demand --compare --dump tree.dump -o w.png scenes/warehouse.sds\n"
     "  sdinspect -o slice.png --slice 3=mid --color error tree.dump\n"
     "  sdinspect -o cracks.png --cracks --slice 3=0.1 tree.dump\n"
-    "  sdinspect -o fig1b.png --slice 2=mid,3=mid --color color tree.dump\n"
+    "  sdinspect -o fig1b.png --slice 2=busy,3=busy --zoom 30 tree.dump\n"
+    "  sdinspect -o rays.png --queried --slice 3=busy --color aux tree.dump\n"
+    "  sdinspect -o inside.png --cutaway --slice 1=mid tree.dump\n"
     "  sdinspect --vtu slice.vtu --slice 0=25% tree.dump      (then open it in ParaView)\n"
     "  sdinspect --plots stats tree.dump\n";
 
@@ -220,6 +224,8 @@ int main(int argc, char **argv)
       info = true;
     } else if (a == "-i" || a == "--interactive") {
       force_window = true;
+    } else if (a == "--cutaway") {
+      vo.cutaway = true;
     } else if (a == "--stretch") {
       vo.stretch = true;
     } else if (a == "--queried") {

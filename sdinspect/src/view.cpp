@@ -227,22 +227,44 @@ void scene_fill(vtkRenderer *r, const slice &all, const view_opts &o)
   r->RemoveAllViewProps();
   r->SetBackground(0.11, 0.12, 0.16);
   slice filtered;
-  if (o.queried_only) {
+  const bool cut = o.cutaway && all.dim == 3, filter = o.queried_only || cut;
+  if (filter) {
     filtered.dim = all.dim;
     std::copy(all.free_axis, all.free_axis + 3, filtered.free_axis);
     filtered.box_measure = all.box_measure;
+    auto wanted = [&](const leaf_section &c) { return !o.queried_only || c.queries > 0; };
+    /* the cutaway removes the cells whose centroid lies in the octant nearest the camera
+     * (above the middle in all three axes), so that the inside shows */
+    double lo[3] = {HUGE_VAL, HUGE_VAL, HUGE_VAL}, hi[3] = {-HUGE_VAL, -HUGE_VAL, -HUGE_VAL};
     for (const leaf_section &c : all.cells)
-      if (c.queries > 0)
+      if (wanted(c))
+        for (const point3 &p : c.pts)
+          for (int k = 0; k < 3; k++)
+            lo[k] = std::min(lo[k], p[k]), hi[k] = std::max(hi[k], p[k]);
+    for (const leaf_section &c : all.cells) {
+      if (!wanted(c) || c.pts.empty())
+        continue;
+      int above = 0;
+      for (int k = 0; k < 3; k++) {
+        double m = 0.0;
+        for (const point3 &p : c.pts)
+          m += p[k] / (double)c.pts.size();
+        above += m > 0.5 * (lo[k] + hi[k]);
+      }
+      if (!cut || above < 3)
         filtered.cells.push_back(c);
+    }
   }
-  const slice &s = o.queried_only ? filtered : all;
+  const slice &s = filter ? filtered : all;
   double bounds[6] = {HUGE_VAL, -HUGE_VAL, HUGE_VAL, -HUGE_VAL, 0, 0};
   for (const leaf_section &c : s.cells)
     for (const point3 &p : c.pts)
       for (int k = 0; k < 3; k++)
         bounds[2 * k] = std::min(bounds[2 * k], p[k]),
                   bounds[2 * k + 1] = std::max(bounds[2 * k + 1], p[k]);
-  if (o.queried_only) /* the hanging vertices within what is drawn */
+  if (filter && !o.queried_only)
+    filtered.hanging = all.hanging;
+  else if (o.queried_only) /* the hanging vertices within what is drawn */
     for (const point3 &p : all.hanging) {
       bool in = true;
       for (int k = 0; k < s.dim; k++)

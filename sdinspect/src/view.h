@@ -23,6 +23,7 @@ struct view_opts {
   std::string field = "depth"; /**< the colouring field (one of field_names) */
   bool cracks = false;         /**< the crack view: cracked leaves red, hanging vertices yellow */
   bool queried_only = false;   /**< draw only the leaves that answered queries (rays) */
+  bool cutaway = false;        /**< 3D: leave out the octant nearest the camera */
   bool stretch = false;        /**< scale the axes to equal lengths (automatic past 10:1) */
   double zoom = 1.0;           /**< camera zoom about the centre of what is drawn */
   int width = 800, height = 600;

@@ -19,6 +19,12 @@ C=$SDI_TOOLS/check_output
 "$SDINSPECT" -o "$d/aux.png" --size 320x240 --color aux "$SDI_DUMPS/uniform.dump" || no "aux"
 "$C" png "$d/aux.png" 320 240 10 || no "aux picture"
 
+# the cutaway shows other cells than the solid: more colours inside, and a different picture
+"$SDINSPECT" -o "$d/cut.png" --size 640x480 --cutaway --slice 3=0.1 "$SDI_DUMPS/none.dump" ||
+  no "cutaway"
+"$C" png "$d/cut.png" 640 480 50 || no "cutaway picture"
+cmp -s "$d/cut.png" "$d/depth.png" && no "the cutaway changed nothing"
+
 # cracks: a none-mode tree has cracked leaves in this slice, a compatible tree has none
 for m in none compatible; do
   for s in 3=0.1 1=0.3,3=0.1; do
