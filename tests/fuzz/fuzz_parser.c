@@ -1,12 +1,12 @@
-/* fuzz_parser.c: libFuzzer harness for the scene parser (not part of `make check`).
+/* fuzz_parser.c: libFuzzer target for the scene parser (lexer, parser, #include, expressions).
  *
- * Build and run from the repository root (clang with libFuzzer, tools/deps.sh group "fuzz"):
- *   clang -std=c99 -D_POSIX_C_SOURCE=200809L -g -O1 -fsanitize=fuzzer,address,undefined \
- *     -Isdray/src tests/sdray/fuzz_parser.c sdray/src/lexer.c sdray/src/parser.c \
- *     sdray/src/scene.c -lm -o build/fuzz_parser
- *   build/fuzz_parser -max_total_time=300 -max_len=4096 build/fuzz-corpus tests/sdray/parser
- * Every input must either parse (and then print) or fail with a "file:line:col: error:"
- * message; anything else (a crash, a sanitizer report, a missing message) is a bug.
+ * Built and run by tests/fuzz/fuzz.mk (`make fuzz`, and a short replay in `make check`). By hand:
+ *   make build/fuzz/fuzz_parser && nice -n 19 build/fuzz/fuzz_parser -max_len=4096 \
+ *     -max_total_time=300 build/fuzz/work/parser tests/fuzz/corpus/parser
+ * The input is named tests/sdray/parser/fuzz.sds so that #include "inc/..." finds real files and
+ * includes are fuzzed too. Every input must either parse (and then print) or fail with a
+ * "file:line:col: error:" message; anything else (a crash, a sanitizer report, a leak, a
+ * missing message) is a bug.
  */
 #include "parser.h"
 
@@ -21,7 +21,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
   sdr_scene_t s;
   char err[512];
-  /* the name gives #include a base: tests/sdray/parser/inc/... exists, so includes are fuzzed too */
+  err[0] = '\0';
   if (sdr_scene_parse("tests/sdray/parser/fuzz.sds", (const char *)data, size, &s, err,
                       sizeof err) == 0) {
     FILE *f = fopen("/dev/null", "w");
@@ -30,6 +30,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
       fclose(f);
     }
   } else if (strstr(err, ": error: ") == NULL) {
+    fprintf(stderr, "parse failed without a located message: \"%s\"\n", err);
     abort();
   }
   sdr_scene_free(&s);
