@@ -59,13 +59,15 @@ SDI_SHTESTS := $(notdir $(wildcard tests/sdinspect/test_*.sh))
 $(SDI_TDIR)/gen_tree: tests/sdinspect/gen_tree.c $(SDI_LIBSD) $(LIBSD_HDR)
 	@mkdir -p $(@D)
 	$(CC) $(CSTD) $(CPPFLAGS_COMMON) -O2 -DSD_DIM=4 -Ilibsd/include $< $(SDI_LIBSD) -lm -lpthread -o $@
-$(SDI_TDIR)/test_slice: tests/sdinspect/test_slice.cpp sdinspect/src/slice.cpp $(SDI_HDR) $(SDI_LIBSD)
+SDI_SLICE_TEST := tests/sdinspect/test_slice.cpp sdinspect/src/slice.cpp
+$(SDI_TDIR)/test_slice: $(SDI_SLICE_TEST) $(SDI_HDR) $(SDI_LIBSD)
 	@mkdir -p $(@D)
-	$(CXX) $(SDI_CXXFLAGS) $< sdinspect/src/slice.cpp $(SDI_LIBSD) -lm -lpthread -o $@
-$(SDI_TDIR)/asan/test_slice: tests/sdinspect/test_slice.cpp sdinspect/src/slice.cpp $(SDI_HDR) $(BUILD)/libsd/asan/libsd.a
+	$(CXX) $(SDI_CXXFLAGS) $(SDI_SLICE_TEST) $(SDI_LIBSD) -lm -lpthread -o $@
+$(SDI_TDIR)/asan/test_slice: $(SDI_SLICE_TEST) $(SDI_HDR) $(BUILD)/libsd/asan/libsd.a
 	@mkdir -p $(@D)
-	$(CXX) $(SDI_CXXFLAGS) $(SAN) $< sdinspect/src/slice.cpp $(BUILD)/libsd/asan/libsd.a -lm -lpthread -o $@
-$(SDI_TDIR)/check_output: tests/sdinspect/check_output.cpp $(SDI_LIBSD) $(LIBSD_HDR) | $(BUILD)/.deps-vtk
+	$(CXX) $(SDI_CXXFLAGS) $(SAN) $(SDI_SLICE_TEST) $(BUILD)/libsd/asan/libsd.a -lm -lpthread -o $@
+$(SDI_TDIR)/check_output: tests/sdinspect/check_output.cpp $(SDI_LIBSD) $(LIBSD_HDR) \
+                          | $(BUILD)/.deps-vtk
 	@mkdir -p $(@D)
 	$(CXX) $(SDI_CXXFLAGS) $(SDI_VTK_CXXFLAGS) $< $(SDI_LIBSD) -lvtkIOXML-9.1 -lvtkIOImage-9.1 \
 	  -lvtkCommonDataModel-9.1 -lvtkCommonExecutionModel-9.1 -lvtkCommonCore-9.1 -lm -lpthread -o $@

@@ -49,7 +49,8 @@ void refresh(state &st)
   std::snprintf(second, sizeof second, ", x%d = %.5g", st.spec.axis[1], st.spec.at[1]);
   std::snprintf(cap, sizeof cap,
                 "%s   x%d = %.5g%s   %s   (%zu leaves cut)\n"
-                "slider: position  a: axis  c: colour  k: cracks  x: cutaway  p: plane pair  d: 3D/2D",
+                "slider: position  a: axis  c: colour  k: cracks  x: cutaway  p: plane pair  "
+                "d: 3D/2D",
                 st.names[st.pair].c_str(), a, st.spec.at[0],
                 st.spec.naxes == 2 ? second : "",
                 st.opts.cracks ? "crack view" : ("colour: " + st.opts.field).c_str(),

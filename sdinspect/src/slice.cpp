@@ -52,7 +52,8 @@ bool takes(double fmin, double fmax, bool top)
 /* Corners of the section by coordinate k == c of the segments (a[i], b[i]) of dim-n points,
  * written as n-vectors (the caller drops coordinate k). */
 template <int N>
-void cut_edges(const std::vector<std::array<double, N>> &v, const std::vector<std::pair<int, int>> &edges,
+void cut_edges(const std::vector<std::array<double, N>> &v,
+               const std::vector<std::pair<int, int>> &edges,
                int k, double c, std::vector<std::array<double, N>> &out)
 {
   for (const std::array<double, N> &q : v)

@@ -15,7 +15,9 @@ expect() { # exit code, text in stderr, then the arguments
   else
     echo "ok   ($rc): $(head -n 1 "$d/err")"
   fi
-  [ ! -e "$d/o.vtu" ] || { echo "FAIL: an output file was left by: sdinspect $*"; fail=1; rm -f "$d/o.vtu"; }
+  if [ -e "$d/o.vtu" ]; then
+    echo "FAIL: an output file was left by: sdinspect $*"; fail=1; rm -f "$d/o.vtu"
+  fi
 }
 src=$SDI_DUMPS/ondemand.dump
 size=$(wc -c <"$src")

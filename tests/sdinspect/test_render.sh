@@ -31,7 +31,8 @@ for m in none compatible; do
     "$SDINSPECT" -o "$d/cr-$m.png" --size 640x480 --cracks --slice $s "$SDI_DUMPS/$m.dump" ||
       no "crack view $m"
     n=$("$C" red "$d/cr-$m.png")
-    cells=$("$SDINSPECT" --info --slice $s "$SDI_DUMPS/$m.dump" | sed -n 's/.*leaves cut (\([0-9]*\) cracked).*/\1/p')
+    cells=$("$SDINSPECT" --info --slice $s "$SDI_DUMPS/$m.dump" |
+      sed -n 's/.*leaves cut (\([0-9]*\) cracked).*/\1/p')
     echo "crack view of $m at $s: $n red pixels, $cells cracked leaves cut"
     if [ "$m" = none ]; then
       [ "$n" -gt 200 ] && [ "$cells" -gt 0 ] || no "no cracks shown for the none-mode tree at $s"

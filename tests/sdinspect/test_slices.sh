@@ -23,7 +23,8 @@ for t in uniform flat compatible none ondemand; do
   for s in "2 1 3 0" "0 0.3 1 -0.41" "3 0.5 0 1"; do
     set -- $s
     check "$t x$1=$2,x$3=$4 run" "$SDINSPECT" --vtp "$d/s.vtp" --slice "$1=$2,$3=$4" "$dump"
-    check "$t x$1=$2,x$3=$4 vtp" "$SDI_TOOLS/check_output" vtp "$d/s.vtp" "$dump" "$1" "$2" "$3" "$4"
+    check "$t x$1=$2,x$3=$4 vtp" \
+      "$SDI_TOOLS/check_output" vtp "$d/s.vtp" "$dump" "$1" "$2" "$3" "$4"
   done
 done
 # ASCII, so that files can be compared as text; and the same file twice over
