@@ -18,8 +18,10 @@ FUZZ_CFLAGS  := $(CSTD) $(CPPFLAGS_COMMON) -O1 -g $(FUZZ_SAN) -fsanitize=fuzzer-
                 -DSD_VERSION_STRING='"$(SD_VERSION)"' -DSD_ENABLE_ASSERT
 FUZZ_NAMES   := $(patsubst tests/fuzz/fuzz_%.c,%,$(wildcard tests/fuzz/fuzz_*.c))
 FUZZ_BINS    := $(addprefix $(BUILD)/fuzz/fuzz_,$(FUZZ_NAMES))
-# libFuzzer options shared by every run: a hang is an input over 10 s, memory is bounded
-FUZZ_OPTS    := -timeout=10 -rss_limit_mb=1536 -malloc_limit_mb=1024 -print_final_stats=1
+# libFuzzer options shared by every run: a hang is an input over 30 s (the parser's work limits,
+# e.g. 100000 objects made by a #while, take up to ~10 s under ASan on a loaded machine and
+# 0.5 s in the release build), memory is bounded
+FUZZ_OPTS    := -timeout=30 -rss_limit_mb=1536 -malloc_limit_mb=1024 -print_final_stats=1
 
 # what each target links (object stems under sdray/src and libsd/src)
 FUZZ_OBJS_parser := $(addprefix sdray/,lexer parser scene)

@@ -109,6 +109,17 @@ for s in include_cycle include_self; do
   refused 3 "$s" "error:"
 done
 
+# includes nested 20 deep (no cycle): past the include depth limit
+i=0
+while [ $i -lt 20 ]; do
+  printf '#include "chain%d.inc"\n' $((i + 1)) >"$T/s/chain$i.inc"
+  i=$((i + 1))
+done
+: >"$T/s/chain20.inc"
+cp "$T/s/chain0.inc" "$T/s/chain.sds"
+run -o "$T/o/out.png" "$T/s/chain.sds"
+refused 3 "includes 20 deep" "#include nested too deeply"
+
 # not scenes at all: binary data, /dev/zero (endless), a directory, an oversized file, nothing
 printf '\177ELF\002\001\001\000\000\377\376\000' >"$T/s/binary.sds"
 run -o "$T/o/out.png" "$T/s/binary.sds"
