@@ -108,7 +108,7 @@ typedef struct {
 } outcome_t;
 
 #define QUERIES 40
-#define LOADED_QUERIES 16
+#define LOADED_QUERIES 8
 
 static const char *scratch_dir;
 
