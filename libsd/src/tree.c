@@ -190,13 +190,17 @@ sample_at(const sd_tree_t *t, const double p[SD_DIM], float *out)
 
 /* ---- hanging vertices and the on-demand tests ------------------------------------------ */
 
-int
-sd_tree_has_hanging_vertex(const sd_tree_t *t, const sd_simplex_t *s)
+/* The exact test of algorithms.md §7.3: an edge midpoint of s is a mesh vertex. With only >= 0,
+ * just the edges at vertex `only` (the others are known clean). */
+static int
+hanging_at(const sd_tree_t *t, const sd_simplex_t *s, int only)
 {
   sd_coord_t v[SD_CORNERS][SD_DIM];
   sd_simplex_vertices(s, v);
   for (int a = 0; a < SD_CORNERS; a++) {
     for (int b = a + 1; b < SD_CORNERS; b++) {
+      if (only >= 0 && a != only && b != only)
+        continue;
       sd_coord_t m[SD_DIM];
       int odd = 0;
       for (int j = 0; j < SD_DIM; j++) {
@@ -209,6 +213,12 @@ sd_tree_has_hanging_vertex(const sd_tree_t *t, const sd_simplex_t *s)
     }
   }
   return 0;
+}
+
+int
+sd_tree_has_hanging_vertex(const sd_tree_t *t, const sd_simplex_t *s)
+{
+  return hanging_at(t, s, -1);
 }
 
 /* The paper's test from codes (algorithms.md §7.3 must_split_codes): a facet neighbour was
@@ -236,13 +246,15 @@ must_split_facet(const sd_tree_t *t, const sd_simplex_t *s)
   return 0;
 }
 
+/* Does on-demand refinement have to split leaf s before it answers? clean >= 0 says that every
+ * edge of s not at vertex `clean` is known to have no mesh vertex at its midpoint (s is a child
+ * just made from a parent that passed this test, and only the new vertex was added since). */
 static int
-must_split(const sd_tree_t *t, const sd_simplex_t *s)
+must_split(const sd_tree_t *t, const sd_simplex_t *s, int clean)
 {
   if (t->p.mode != SD_REFINE_ON_DEMAND || s->level >= SD_MAX_LEVEL)
     return 0;
-  return t->p.ondemand_test == SD_ONDEMAND_FACET ? must_split_facet(t, s)
-                                                 : sd_tree_has_hanging_vertex(t, s);
+  return t->p.ondemand_test == SD_ONDEMAND_FACET ? must_split_facet(t, s) : hanging_at(t, s, clean);
 }
 
 /* ---- bisection ------------------------------------------------------------------------- */
@@ -795,9 +807,11 @@ enum { STEP_ANSWER, STEP_SPLIT, STEP_SAMPLE_BARY };
 
 /* Evaluate leaf s (write lock held, vertices sampled) and decide. Sets the final flags. */
 static int
-decide(sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const float *vals[SD_CORNERS])
+decide(sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const float *vals[SD_CORNERS], int clean,
+       int *forced)
 {
-  if (must_split(t, s)) {
+  *forced = must_split(t, s, clean);
+  if (*forced) {
     n->flags &= ~(uint32_t)(SD_NODE_FINAL | SD_NODE_DEPTH_STOP | SD_NODE_RES_STOP);
     return STEP_SPLIT;
   }
@@ -1000,7 +1014,7 @@ sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_res
       if (!(ATOMIC_LOAD(&n->flags) & SD_NODE_FINAL))
         break;
       if (t->p.mode == SD_REFINE_ON_DEMAND) {
-        if (must_split(t, &s))
+        if (must_split(t, &s, -1))
           break;
         if (t->p.ondemand_test == SD_ONDEMAND_VERTEX_HASH)
           hanging = 0; /* the same test just said so */
@@ -1030,14 +1044,17 @@ sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_res
   own.cap = sizeof own.inline_keys / sizeof own.inline_keys[0];
   wrlock(t);
   int relocate = 1; /* 0: s and lambda are already p's leaf (we just bisected and descended) */
+  int clean = -1;   /* >= 0: only s's edges at this vertex need the on-demand test */
   for (;;) {
     if (t->failed) {
       st = t->failed;
       break;
     }
     n = relocate ? NULL : sd_nodes_find(t->nodes, sd_simplex_key(&s));
-    if (!n || (n->flags & SD_NODE_REFINED))
+    if (!n || (n->flags & SD_NODE_REFINED)) {
       n = sd_nodes_locate_fast(t->nodes, p, &s, lambda);
+      clean = -1;
+    }
     relocate = 1;
     if (!n) {
       st = SD_ERR_FORMAT;
@@ -1053,7 +1070,9 @@ sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_res
       wait_for_others(t, 1);
       continue;
     }
-    int step = decide(t, n, &s, vals);
+    int forced;
+    int step = decide(t, n, &s, vals, clean, &forced);
+    clean = -1;
     if (step == STEP_ANSWER) {
       answer(t, n, &s, lambda, vals, flags, now, -1, res);
       break;
@@ -1081,8 +1100,11 @@ sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_res
     /* nobody else held the write lock meanwhile: the tree is as we left it, so the next leaf
      * is a child of s, one step down instead of a walk from the root */
     if (t->epoch <= epoch + 1 && s.level < SD_MAX_LEVEL) {
+      const int k = sd_simplex_tag(&s); /* the new vertex's position in both children */
       sd_simplex_descend(&s, lambda);
       relocate = 0;
+      if (!forced && t->p.mode == SD_REFINE_ON_DEMAND)
+        clean = k;
     }
   }
   /* a step that ran out of memory may have split whole stars first: sample their new vertices,
