@@ -90,17 +90,20 @@ SDI_TEST_BINS := $(SDI_TDIR)/gen_tree $(SDI_TDIR)/test_slice $(SDI_TDIR)/asan/te
 # The shell tests render, so they run under a private X server (xvfb-run -a: a free display),
 # with the release and the ASan binary; leak checks are off for the rendering test because Mesa
 # and VTK's render pipeline leak a few bytes at exit that are not ours.
+# -noreset: a server that resets when its last client leaves refuses (or drops) the next one
+# for a moment, which made back-to-back renders fail now and then.
+SDI_XVFB := -screen 0 1280x1024x24 -noreset
 .PHONY: check-sdinspect
-check-sdinspect: $(SDINSPECT) $(SDI_TEST_BINS) $(SDI_DUMPS)
+check-sdinspect: $(SDINSPECT) $(SDI_TEST_BINS) $(SDI_DUMPS) $(SDRAY)
 	@mkdir -p $(BUILD)/tmp; fail=0; \
 	$(RUNTEST) sdinspect/test_slice $(SDI_TDIR)/test_slice $(SDI_DUMPS) || fail=1; \
 	$(RUNTEST) sdinspect/asan/test_slice $(SDI_TDIR)/asan/test_slice $(SDI_DUMPDIR)/uniform.dump \
 	  $(SDI_DUMPDIR)/flat.dump $(SDI_DUMPDIR)/none.dump || fail=1; \
 	for v in rel asan; do bin=$(SDINSPECT); [ $$v = asan ] && bin=$(BUILD)/sdinspect/asan/sdinspect; \
-	for t in $(SDI_SHTESTS); do lk=1; case $$t in *render*) lk=0;; esac; \
-	  SDINSPECT=$$bin SDI_TOOLS=$(SDI_TDIR) SDI_DUMPS=$(SDI_DUMPDIR) \
+	for t in $(SDI_SHTESTS); do lk=1; case $$t in *render*|*sdray*) lk=0;; esac; \
+	  SDINSPECT=$$bin SDRAY=$(SDRAY) SDI_TOOLS=$(SDI_TDIR) SDI_DUMPS=$(SDI_DUMPDIR) \
 	  ASAN_OPTIONS=detect_leaks=$$lk TMPDIR=$(BUILD)/tmp \
-	  $(RUNTEST) sdinspect/$$v/$$t xvfb-run -a sh tests/sdinspect/$$t || fail=1; \
+	  $(RUNTEST) sdinspect/$$v/$$t xvfb-run -a -s "$(SDI_XVFB)" sh tests/sdinspect/$$t || fail=1; \
 	done; done; exit $$fail
 ifneq ($(SDI_SRC),)
 CHECK_TARGETS += check-sdinspect

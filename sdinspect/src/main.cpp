@@ -149,17 +149,21 @@ bool resolve(const fix &f, const sd_tree_t *t, double &v)
 }
 
 /* Can we talk to the X server in DISPLAY? Tried before any VTK window exists, because VTK
- * aborts the process when it cannot. */
-bool display_usable()
+ * aborts the process when it cannot. The connection is returned and kept open until exit: an X
+ * server without -noreset (xvfb-run's) resets when its last client leaves, and VTK connecting
+ * during that reset fails or crashes. A few tries ride over a reset caused by a client before
+ * us. */
+Display *display_open()
 {
   const char *d = std::getenv("DISPLAY");
   if (!d || !*d)
-    return false;
-  Display *dpy = XOpenDisplay(nullptr);
-  if (!dpy)
-    return false;
-  XCloseDisplay(dpy);
-  return true;
+    return nullptr;
+  for (int i = 0; i < 5; i++) {
+    if (Display *dpy = XOpenDisplay(nullptr))
+      return dpy;
+    usleep(100000);
+  }
+  return nullptr;
 }
 
 /* Re-run this program under xvfb-run -a (a private X server on a free display). Returns only if
@@ -169,9 +173,11 @@ void reexec_under_xvfb(char **argv)
   if (std::getenv("SDINSPECT_UNDER_XVFB"))
     die("no usable X display even under xvfb-run (is Xvfb working? see docs/sdinspect.md)");
   std::vector<char *> args;
-  std::string xr = "xvfb-run", a = "-a";
+  std::string xr = "xvfb-run", a = "-a", s = "-s", sa = "-screen 0 1280x1024x24 -noreset";
   args.push_back(&xr[0]);
   args.push_back(&a[0]);
+  args.push_back(&s[0]);
+  args.push_back(&sa[0]);
   char buf[4096];
   ssize_t n = readlink("/proc/self/exe", buf, sizeof buf - 1);
   std::string me = n > 0 ? std::string(buf, (size_t)n) : std::string(argv[0]);
@@ -321,7 +327,8 @@ int main(int argc, char **argv)
   bool outputs = !png.empty() || !vtu.empty() || !vtp.empty() || !plots.empty() || info;
   bool window = force_window || !outputs;
   bool needs_x = window || !png.empty() || !plots.empty();
-  if (needs_x && !display_usable()) {
+  Display *dpy = needs_x ? display_open() : nullptr;
+  if (needs_x && !dpy) {
     /* No window without a display (the private server has no screen anyone sees): a picture
      * instead, as --help says; the re-run gets the same arguments (plus -o) and no window. */
     std::vector<char *> args(argv, argv + argc);
@@ -401,5 +408,7 @@ int main(int argc, char **argv)
   }
   for (sd_tree_t *t : trees)
     sd_tree_destroy(t);
+  if (dpy)
+    XCloseDisplay(dpy);
   return status;
 }

@@ -5,7 +5,7 @@
 #include <vtkChartLegend.h>
 #include <vtkChartXY.h>
 #include <vtkContextScene.h>
-#include <vtkContextView.h>
+#include <vtkContextActor.h>
 #include <vtkDoubleArray.h>
 #include <vtkPen.h>
 #include <vtkPlot.h>
@@ -35,18 +35,24 @@ ptr<vtkDoubleArray> column(const char *name, const std::vector<double> &v)
   return a;
 }
 
-/* One chart in an offscreen view, written to path. */
+/* One chart in an offscreen window, written to path. Not a vtkContextView: its interactor
+ * initialises on the first Render() and that crashed now and then (XSync) offscreen. */
 struct chart_png {
-  ptr<vtkContextView> view = make<vtkContextView>();
+  ptr<vtkRenderWindow> win = make<vtkRenderWindow>();
+  ptr<vtkRenderer> ren = make<vtkRenderer>();
+  ptr<vtkContextActor> actor = make<vtkContextActor>();
   ptr<vtkChartXY> chart = make<vtkChartXY>();
 
   chart_png(int w, int h, const char *title, const char *xt, const char *yt)
   {
-    view->GetRenderWindow()->SetOffScreenRendering(1);
-    view->GetRenderWindow()->SetMultiSamples(0);
-    view->GetRenderWindow()->SetSize(w, h);
-    view->GetRenderer()->SetBackground(1.0, 1.0, 1.0);
-    view->GetScene()->AddItem(chart);
+    win->SetOffScreenRendering(1);
+    win->SetMultiSamples(0);
+    win->SetSize(w, h);
+    win->AddRenderer(ren);
+    ren->SetBackground(1.0, 1.0, 1.0);
+    ren->AddActor(actor);
+    actor->GetScene()->SetRenderer(ren);
+    actor->GetScene()->AddItem(chart);
     chart->SetTitle(title);
     chart->GetTitleProperties()->SetFontSize(16);
     chart->GetAxis(vtkAxis::BOTTOM)->SetTitle(xt);
@@ -54,8 +60,8 @@ struct chart_png {
   }
   bool write(const std::string &path, std::string &err)
   {
-    view->GetRenderWindow()->Render();
-    return window_png(view->GetRenderWindow(), path, err);
+    win->Render();
+    return window_png(win.Get(), path, err);
   }
 };
 

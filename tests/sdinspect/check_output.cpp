@@ -4,7 +4,8 @@
  *   check_output vtp FILE.vtp TREE.dump A V B W      2D slice x_A = V, x_B = W
  *     the cells' measures (recomputed from the file's points) sum to the section of the domain
  *     box to 1e-9 relative; every cell's fields equal its leaf's in the dump (loaded by libsd);
- *     every point, lifted back to 4D, lies in its leaf. Prints "cells N measure M of B".
+ *     every point, lifted back to 4D, lies in its leaf. Prints "cells N measure M of B ...,
+ *     aux known in K" (K: cells whose aux is finite).
  *   check_output png FILE.png W H MINCOLOURS
  *     the picture is W x H, has at least MINCOLOURS distinct colours and is not one colour over
  *     95% of it. Prints the figures.
@@ -47,7 +48,7 @@ static int sample_none(void *, const double *, float *) { return -1; }
 /* The fields of a cell of the file against its leaf. */
 static void check_cell(const sd_tree_t *t, vtkCellData *cd, vtkIdType c, const double *const *pts,
                        int npts, const int *fixed_axis, const double *fixed, int nfixed,
-                       const int *free_axis)
+                       const int *free_axis, long long *finite_aux)
 {
   auto get = [&](const char *name) -> double {
     vtkDataArray *a = cd->GetArray(name);
@@ -85,6 +86,8 @@ static void check_cell(const sd_tree_t *t, vtkCellData *cd, vtkIdType c, const d
   double fa = get("aux");
   if (!((std::isnan(aux) && std::isnan(fa)) || std::fabs(fa - aux) <= 1e-6))
     fail("aux differs", c);
+  if (std::isfinite(fa))
+    (*finite_aux)++;
   for (int k = 0; k < npts; k++) {
     double x[SD_DIM], p[SD_DIM], l[SD_CORNERS];
     for (int i = 0; i < nfixed; i++)
@@ -132,6 +135,7 @@ static int check_slice(int argc, char **argv, bool three)
     box *= p->domain_hi[free_axis[j]] - p->domain_lo[free_axis[j]];
   double sum = 0.0;
   vtkIdType ncells = 0;
+  long long naux = 0;
   if (three) {
     auto r = vtkSmartPointer<vtkXMLUnstructuredGridReader>::New();
     r->SetFileName(argv[2]);
@@ -157,7 +161,7 @@ static int check_slice(int argc, char **argv, bool three)
       if (v <= 0.0)
         fail("a tetrahedron has no positive volume", c);
       sum += std::fabs(v);
-      check_cell(t, g->GetCellData(), c, pp, 4, fixed_axis, fixed, nfixed, free_axis);
+      check_cell(t, g->GetCellData(), c, pp, 4, fixed_axis, fixed, nfixed, free_axis, &naux);
     }
   } else {
     auto r = vtkSmartPointer<vtkXMLPolyDataReader>::New();
@@ -183,12 +187,13 @@ static int check_slice(int argc, char **argv, bool three)
       if (a <= 0.0)
         fail("a polygon has no positive area", c);
       sum += std::fabs(a);
-      check_cell(t, g->GetCellData(), c, pp.data(), (int)n, fixed_axis, fixed, nfixed, free_axis);
+      check_cell(t, g->GetCellData(), c, pp.data(), (int)n, fixed_axis, fixed, nfixed, free_axis,
+                 &naux);
     }
   }
   double rel = std::fabs(sum - box) / box;
-  std::printf("cells %lld measure %.17g of %.17g (relative difference %.3g)\n",
-              (long long)ncells, sum, box, rel);
+  std::printf("cells %lld measure %.17g of %.17g (relative difference %.3g), aux known in %lld\n",
+              (long long)ncells, sum, box, rel, naux);
   if (ncells == 0)
     fail("no cells");
   if (!(rel <= 1e-9))
