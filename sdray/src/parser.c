@@ -30,12 +30,22 @@
 #define MAX_INCLUDE_DEPTH 16
 #define MAX_NESTING 64           /* blocks, expressions, CSG trees, directives */
 #define MAX_FILE_SIZE (16L << 20)
+/* The work limits below may be lowered at build time (tests/fuzz/fuzz.mk does, so that an input
+ * reaching one costs the instrumented fuzzer milliseconds, not seconds). */
+#ifndef MAX_OBJECTS
 #define MAX_OBJECTS 100000       /* in the store, declared objects and copies included */
+#endif
+#ifndef MAX_WHILE_ITERATIONS
 #define MAX_WHILE_ITERATIONS 100000L
+#endif
 /* Work limits for the whole parse, so that nested loops or a file including another one many
  * times over cannot make the parser run for hours. */
+#ifndef MAX_TOTAL_ITERATIONS
 #define MAX_TOTAL_ITERATIONS 1000000L
+#endif
+#ifndef MAX_INCLUDES
 #define MAX_INCLUDES 10000L
+#endif
 #define MAX_ARGS 16
 #define FALSE_EPSILON 1e-10 /* POV-Ray: |v| below this is false, and a = b means |a-b| below it */
 #define NO_INDEX ((size_t)-1)

@@ -18,10 +18,8 @@ FUZZ_CFLAGS  := $(CSTD) $(CPPFLAGS_COMMON) -O1 -g $(FUZZ_SAN) -fsanitize=fuzzer-
                 -DSD_VERSION_STRING='"$(SD_VERSION)"' -DSD_ENABLE_ASSERT
 FUZZ_NAMES   := $(patsubst tests/fuzz/fuzz_%.c,%,$(wildcard tests/fuzz/fuzz_*.c))
 FUZZ_BINS    := $(addprefix $(BUILD)/fuzz/fuzz_,$(FUZZ_NAMES))
-# libFuzzer options shared by every run: a hang is an input over 30 s (the parser's work limits,
-# e.g. 100000 objects made by a #while, take up to ~10 s under ASan on a loaded machine and
-# 0.5 s in the release build), memory is bounded
-FUZZ_OPTS    := -timeout=30 -rss_limit_mb=1536 -malloc_limit_mb=1024 -print_final_stats=1
+# libFuzzer options shared by every run: a hang is an input over 10 s, memory is bounded
+FUZZ_OPTS    := -timeout=10 -rss_limit_mb=1536 -malloc_limit_mb=1024 -print_final_stats=1
 
 # what each target links (object stems under sdray/src and libsd/src)
 FUZZ_OBJS_parser := $(addprefix sdray/,lexer parser scene)
@@ -32,9 +30,14 @@ FUZZ_MAXLEN_parser := 4096
 FUZZ_MAXLEN_cli    := 512
 FUZZ_MAXLEN_dump   := 65536
 
-$(BUILD)/fuzz/obj/sdray/%.o: sdray/src/%.c $(SDRAY_HDR) $(LIBSD_HDR) | $(BUILD)/.deps-fuzz $(BUILD)/.deps-image
+# the parser's work limits, 100x lower: an input that reaches one (a #while making a sphere per
+# turn) then costs the instrumented fuzzer milliseconds instead of 10-30 s; the limit checks run
+# the same code either way
+FUZZ_PARSER_LIMITS := -DMAX_OBJECTS=1000 -DMAX_WHILE_ITERATIONS=1000L -DMAX_TOTAL_ITERATIONS=10000L \
+                      -DMAX_INCLUDES=100L
+$(BUILD)/fuzz/obj/sdray/%.o: sdray/src/%.c $(SDRAY_HDR) $(LIBSD_HDR) tests/fuzz/fuzz.mk | $(BUILD)/.deps-fuzz $(BUILD)/.deps-image
 	@mkdir -p $(@D)
-	$(FUZZ_CC) $(FUZZ_CFLAGS) -c $< -o $@
+	$(FUZZ_CC) $(FUZZ_CFLAGS) $(if $(filter parser,$*),$(FUZZ_PARSER_LIMITS)) -c $< -o $@
 $(BUILD)/fuzz/obj/libsd/%.o: libsd/src/%.c $(LIBSD_HDR) | $(BUILD)/.deps-fuzz
 	@mkdir -p $(@D)
 	$(FUZZ_CC) $(FUZZ_CFLAGS) -c $< -o $@
