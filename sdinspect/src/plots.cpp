@@ -58,6 +58,19 @@ struct chart_png {
     chart->GetAxis(vtkAxis::BOTTOM)->SetTitle(xt);
     chart->GetAxis(vtkAxis::LEFT)->SetTitle(yt);
   }
+  /* A series (x, y) of the given kind (vtkChart::BAR, POINTS, LINE), named yname. */
+  vtkPlot *add(int kind, const std::vector<double> &x, const std::vector<double> &y,
+               const char *xname, const char *yname, unsigned char r, unsigned char g,
+               unsigned char b)
+  {
+    auto tab = make<vtkTable>();
+    tab->AddColumn(column(xname, x));
+    tab->AddColumn(column(yname, y));
+    vtkPlot *p = chart->AddPlot(kind);
+    p->SetInputData(tab, 0, 1);
+    p->SetColor(r, g, b, 255);
+    return p;
+  }
   bool write(const std::string &path, std::string &err)
   {
     win->Render();
@@ -96,16 +109,8 @@ bool tree_plots_png(const sd_tree_t *t, const std::string &prefix, int width, in
     std::vector<double> x, l, k;
     for (int i = 0; i <= maxl; i++)
       x.push_back(i), l.push_back(leaves[i]), k.push_back(cracked[i]);
-    auto tab = make<vtkTable>();
-    tab->AddColumn(column("depth", x));
-    tab->AddColumn(column("leaves", l));
-    tab->AddColumn(column("cracked leaves", k));
-    vtkPlot *p = c.chart->AddPlot(vtkChart::BAR);
-    p->SetInputData(tab, 0, 1);
-    p->SetColor(60, 110, 200, 255);
-    vtkPlot *q = c.chart->AddPlot(vtkChart::BAR);
-    q->SetInputData(tab, 0, 2);
-    q->SetColor(220, 40, 40, 255);
+    c.add(vtkChart::BAR, x, l, "depth", "leaves", 60, 110, 200);
+    c.add(vtkChart::BAR, x, k, "depth", "cracked leaves", 220, 40, 40);
     c.chart->SetShowLegend(true);
     if (!c.write(prefix + "-depth.png", err))
       return false;
@@ -124,12 +129,7 @@ bool tree_plots_png(const sd_tree_t *t, const std::string &prefix, int width, in
       x[i] = (i + 0.5) * w;
     for (double e : errs)
       y[std::min(nb - 1, (int)(e / w))] += 1.0;
-    auto tab = make<vtkTable>();
-    tab->AddColumn(column("e(S)", x));
-    tab->AddColumn(column("leaves", y));
-    vtkPlot *p = c.chart->AddPlot(vtkChart::BAR);
-    p->SetInputData(tab, 0, 1);
-    p->SetColor(60, 110, 200, 255);
+    c.add(vtkChart::BAR, x, y, "e(S)", "leaves", 60, 110, 200);
     if (!c.write(prefix + "-error.png", err))
       return false;
   }
@@ -137,22 +137,12 @@ bool tree_plots_png(const sd_tree_t *t, const std::string &prefix, int width, in
   /* Error against depth: every leaf's e(S), the aux error beside it, and the mean per depth. */
   {
     chart_png c(width, height, "Leaf error against depth", "depth (bisection level)", "error");
-    auto tab = make<vtkTable>();
-    tab->AddColumn(column("depth", ex));
-    tab->AddColumn(column("e(S)", ey));
-    auto *p = vtkPlotPoints::SafeDownCast(c.chart->AddPlot(vtkChart::POINTS));
-    p->SetInputData(tab, 0, 1);
-    p->SetColor(60, 110, 200, 255);
-    p->SetMarkerStyle(vtkPlotPoints::CROSS);
-    if (!ax.empty()) {
-      auto tab2 = make<vtkTable>();
-      tab2->AddColumn(column("depth", ax));
-      tab2->AddColumn(column("error vs marched truth (aux)", ay));
-      auto *q = vtkPlotPoints::SafeDownCast(c.chart->AddPlot(vtkChart::POINTS));
-      q->SetInputData(tab2, 0, 1);
-      q->SetColor(230, 120, 20, 255);
-      q->SetMarkerStyle(vtkPlotPoints::CIRCLE);
-    }
+    vtkPlotPoints::SafeDownCast(c.add(vtkChart::POINTS, ex, ey, "depth", "e(S)", 60, 110, 200))
+        ->SetMarkerStyle(vtkPlotPoints::CROSS);
+    if (!ax.empty())
+      vtkPlotPoints::SafeDownCast(c.add(vtkChart::POINTS, ax, ay, "depth",
+                                        "error vs marched truth (aux)", 230, 120, 20))
+          ->SetMarkerStyle(vtkPlotPoints::CIRCLE);
     std::vector<double> mx, my;
     for (int l = 0; l <= maxl; l++) {
       double sum = 0.0;
@@ -163,13 +153,7 @@ bool tree_plots_png(const sd_tree_t *t, const std::string &prefix, int width, in
       if (n > 0)
         mx.push_back(l), my.push_back(sum / n);
     }
-    auto tab3 = make<vtkTable>();
-    tab3->AddColumn(column("depth", mx));
-    tab3->AddColumn(column("mean e(S)", my));
-    vtkPlot *m = c.chart->AddPlot(vtkChart::LINE);
-    m->SetInputData(tab3, 0, 1);
-    m->SetColor(20, 20, 20, 255);
-    m->SetWidth(2.0f);
+    c.add(vtkChart::LINE, mx, my, "depth", "mean e(S)", 20, 20, 20)->SetWidth(2.0f);
     c.chart->SetShowLegend(true);
     if (!c.write(prefix + "-error-depth.png", err))
       return false;
