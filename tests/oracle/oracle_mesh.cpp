@@ -368,13 +368,10 @@ check_complex(const sd_nodes_t *t, const tm_list_t &leaves, bool conforming, sta
 }
 
 static void
-run_mesh(const char *name, uint64_t seed, const double focus[4], long steps, int max_level,
-         bool conforming, int npoints)
+analyse(const char *name, uint64_t seed, sd_nodes_t *t, const double focus[4], bool conforming,
+        int npoints)
 {
-  uint64_t rng = seed;
-  sd_nodes_t *t;
-  CHECK(sd_nodes_new(0, NULL, &t) == SD_OK && sd_nodes_add_roots(t) == SD_OK, "new table");
-  tm_refine(t, &rng, focus, steps, max_level, conforming ? 1 : 0);
+  uint64_t rng = seed * 7919;
   tm_list_t leaves = {NULL, 0, 0};
   tm_leaves(t, &leaves);
   stats_t st;
@@ -414,7 +411,71 @@ run_mesh(const char *name, uint64_t seed, const double focus[4], long steps, int
               st.facets_unshared, st.vertex_incidences, st.hanging);
   std::fflush(stdout);
   tm_list_free(&leaves);
+}
+
+static void
+run_mesh(const char *name, uint64_t seed, const double focus[4], long steps, int max_level,
+         bool conforming, int npoints)
+{
+  uint64_t rng = seed;
+  sd_nodes_t *t;
+  CHECK(sd_nodes_new(0, NULL, &t) == SD_OK && sd_nodes_add_roots(t) == SD_OK, "new table");
+  tm_refine(t, &rng, focus, steps, max_level, conforming ? 1 : 0);
+  analyse(name, seed, t, focus, conforming, npoints);
   sd_nodes_destroy(t);
+}
+
+// ---- the adaptive sd-tree itself (libsd's compatible mode, issue 3) ------------------------
+
+// A function with a step across a tilted hyperplane through the focus region: refinement
+// concentrates along it.
+static int
+step_fn(void *user, const double x[SD_DIM], float *out)
+{
+  (void)user;
+  out[0] = x[0] + 0.4 * x[1] - 0.3 * x[3] > 0.05 ? 1.0f : 0.0f;
+  out[1] = (float)(0.5 + 0.25 * x[2]);
+  return 0;
+}
+
+// Build an sd_tree in the given mode from random queries, then run the oracle on its nodes
+// (copied into a plain node table, the structure the checks walk).
+static void
+run_tree(const char *name, uint64_t seed, sd_refine_mode_t mode, int queries, bool conforming)
+{
+  sd_tree_params_t p;
+  sd_tree_params_init(&p);
+  p.channels = 2;
+  p.sample = step_fn;
+  p.mode = mode;
+  p.threshold = 0.1;
+  p.max_depth = 11;
+  sd_tree_t *tree;
+  CHECK(sd_tree_new(&p, &tree, NULL, 0) == SD_OK, "sd_tree_new");
+  uint64_t rng = seed;
+  for (int q = 0; q < queries; q++) {
+    double x[SD_DIM];
+    for (int j = 0; j < SD_DIM; j++)
+      x[j] = 2.0 * test_uniform(&rng) - 1.0;
+    CHECK(sd_tree_query(tree, x, SD_QUERY_REFINE | SD_QUERY_INTERPOLATE, NULL) == SD_OK, "query");
+    if (conforming && q == queries / 2) {
+      char err[256];
+      CHECK(sd_tree_check(tree, err, sizeof err) == SD_OK, "half-way: %s", err);
+    }
+  }
+  sd_nodes_t *t;
+  CHECK(sd_nodes_new(0, NULL, &t) == SD_OK, "new table");
+  size_t cur = 0;
+  const sd_node_t *n;
+  while ((n = sd_tree_next_node(tree, &cur)) != NULL) {
+    sd_node_t *m;
+    CHECK(sd_nodes_insert(t, n->key, &m, NULL) == SD_OK, "copy");
+    m->flags = n->flags;
+  }
+  const double focus[4] = {SD_N / 2 + 800.0, SD_N / 2, SD_N / 2, SD_N / 2 + 300.0};
+  analyse(name, seed, t, focus, conforming, 3000);
+  sd_nodes_destroy(t);
+  sd_tree_destroy(tree);
 }
 
 int
@@ -431,6 +492,8 @@ main()
   run_mesh("conforming, cube centre", 23, centre, 200, 20, true, 6000);
   run_mesh("plain bisection, random focus", 24, random_focus, 6000, SD_MAX_LEVEL, false, 6000);
   run_mesh("plain bisection, origin corner", 25, corner, 6000, SD_MAX_LEVEL, false, 6000);
+  run_tree("sd_tree compatible mode, step function", 31, SD_REFINE_COMPATIBLE, 300, true);
+  run_tree("sd_tree mode none, step function", 32, SD_REFINE_NONE, 300, false);
   std::printf("oracle_mesh: %ld checks: ok\n", sd_test_checks);
   return 0;
 }
