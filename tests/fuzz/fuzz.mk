@@ -11,7 +11,7 @@
 
 FUZZ_CC      ?= clang
 FUZZ_SECONDS ?= 60
-FUZZ_CHECK_RUNS ?= 8000
+FUZZ_CHECK_RUNS ?= 30000
 FUZZ_SAN     := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
 FUZZ_CFLAGS  := $(CSTD) $(CPPFLAGS_COMMON) -O1 -g $(FUZZ_SAN) -fsanitize=fuzzer-no-link \
                 -Ilibsd/include -Ilibsd/src -Isdray/src -DSD_DIM=4 \
