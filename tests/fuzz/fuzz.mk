@@ -59,8 +59,9 @@ fuzz: $(FUZZ_BINS)
 	  mkdir -p $(BUILD)/fuzz/work/$$t; echo "== fuzz_$$t for $(FUZZ_SECONDS) s"; \
 	  nice -n 19 $(BUILD)/fuzz/fuzz_$$t $(FUZZ_OPTS) -max_len=$$ml -max_total_time=$(FUZZ_SECONDS) \
 	    -artifact_prefix=$(BUILD)/fuzz/artifacts/$$t- $(BUILD)/fuzz/work/$$t tests/fuzz/corpus/$$t \
-	    2>&1 | grep -E '^(Done|stat::|==|SUMMARY|artifact_prefix)|ERROR|#[0-9]+ *DONE' || true; \
-	  test -z "$$(ls $(BUILD)/fuzz/artifacts/$$t-* 2>/dev/null)" || { echo "fuzz_$$t: artifacts in $(BUILD)/fuzz/artifacts"; exit 1; }; \
+	    >$(BUILD)/fuzz/$$t.log 2>&1; rc=$$?; \
+	  grep -E '^(Done|stat::|SUMMARY)|ERROR|Test unit written' $(BUILD)/fuzz/$$t.log; \
+	  if [ $$rc -ne 0 ]; then echo "fuzz_$$t: exit $$rc, input in $(BUILD)/fuzz/artifacts, log $(BUILD)/fuzz/$$t.log"; exit 1; fi; \
 	done
 
 # In make check: every regression input and seed once, then FUZZ_CHECK_RUNS mutations with a
