@@ -53,10 +53,13 @@ check-libsd: $(LIBSD_TEST_BINS)
 	  $(RUNTEST) libsd/$$v/$$t $(BUILD)/tests/libsd/$$v/$$t || fail=1; done; done; exit $$fail
 CHECK_TARGETS += check-libsd
 
-LIBSD_VALGRIND_TEST ?= test_table
-check-libsd-valgrind: $(BUILD)/tests/libsd/t4/$(LIBSD_VALGRIND_TEST) | $(BUILD)/.deps-memcheck
-	@$(RUNTEST) valgrind/$(LIBSD_VALGRIND_TEST) valgrind -q --leak-check=full --errors-for-leak-kinds=all \
-	  --error-exitcode=9 $(BUILD)/tests/libsd/t4/$(LIBSD_VALGRIND_TEST)
+# valgrind memcheck over every libsd test: the 2D builds (the code is dimension-generic and 2D runs
+# in seconds under valgrind), and the 4D table test.
+LIBSD_VALGRIND_BINS := $(addprefix $(BUILD)/tests/libsd/d2/,$(LIBSD_TESTS)) $(BUILD)/tests/libsd/t4/test_table
+check-libsd-valgrind: $(LIBSD_VALGRIND_BINS) | $(BUILD)/.deps-memcheck
+	@fail=0; for b in $(LIBSD_VALGRIND_BINS); do \
+	  $(RUNTEST) valgrind/$$(basename $$(dirname $$b))/$$(basename $$b) valgrind -q --leak-check=full \
+	    --errors-for-leak-kinds=all --error-exitcode=9 $$b || fail=1; done; exit $$fail
 CHECK_TARGETS += check-libsd-valgrind
 
 # ---- the CGAL oracle (C++17; needs CGAL, Eigen, GMP, MPFR) ----------------------------
