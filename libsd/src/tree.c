@@ -1326,17 +1326,20 @@ sd_tree_query_cursor(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_tr
     res = &local;
   sd_status_t st = sd_tree_query(t, x, flags, res);
   c->leaf.level = -1;
-  if (st != SD_OK || res->answer == SD_ANSWER_NONE)
+  if (st != SD_OK)
     return st;
-  /* remember the leaf for the next query */
+  /* remember the leaf for the next query (refine-only queries too: a build pass is as coherent) */
   pthread_rwlock_rdlock(&t->lock);
   sd_node_t *n = sd_nodes_find(t->nodes, sd_simplex_key(&res->leaf));
   if (n && !(n->flags & SD_NODE_REFINED) && vertex_values(t, &res->leaf, c->vals) == 1) {
     c->epoch = t->epoch;
     c->leaf = res->leaf;
     c->node = n;
-    c->answer = (int)res->answer;
-    c->hanging = res->hanging;
+    c->answer = (n->flags & SD_NODE_DEPTH_STOP) ? SD_ANSWER_DEPTH_STOP
+                : (n->flags & SD_NODE_FINAL)    ? SD_ANSWER_INTERPOLATED
+                                                : SD_ANSWER_NOT_FINAL;
+    c->hanging = res->answer != SD_ANSWER_NONE ? res->hanging
+                 : t->p.mode != SD_REFINE_COMPATIBLE && sd_tree_has_hanging_vertex(t, &res->leaf);
   }
   pthread_rwlock_unlock(&t->lock);
   return st;

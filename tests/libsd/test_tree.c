@@ -524,11 +524,15 @@ test_cursor(void)
         x[j] += 0.01 * (test_uniform(&rng) - 0.5);
         x[j] = x[j] < -1 ? -1 : x[j] > 1 ? 1 : x[j];
       }
-      unsigned flags = (q / 1000) % 2 ? SD_QUERY_INTERPOLATE : SD_QUERY_REFINE | SD_QUERY_INTERPOLATE;
+      /* blocks of refine + interpolate, interpolate-only and refine-only queries */
+      static const unsigned kinds[3] = {SD_QUERY_REFINE | SD_QUERY_INTERPOLATE,
+                                        SD_QUERY_INTERPOLATE, SD_QUERY_REFINE};
+      unsigned flags = kinds[(q / 700) % 3];
       sd_query_result_t ra, rb;
       CHECK(sd_tree_query(a, x, flags, &ra) == SD_OK, "query");
       CHECK(sd_tree_query_cursor(b, x, flags, &cur, &rb) == SD_OK, "cursor query");
-      CHECK(ra.answer == rb.answer && fabs(ra.values[0] - rb.values[0]) <= 1e-12 &&
+      CHECK(ra.answer == rb.answer &&
+                (ra.answer == SD_ANSWER_NONE || fabs(ra.values[0] - rb.values[0]) <= 1e-12) &&
                 ra.hanging == rb.hanging && sd_simplex_equal(&ra.leaf, &rb.leaf),
             "mode %d query %d: cursor answered %g (%d), plain %g (%d)", mode, q, rb.values[0],
             (int)rb.answer, ra.values[0], (int)ra.answer);
