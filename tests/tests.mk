@@ -8,3 +8,11 @@ CHECK_TARGETS += check-install
 check-docs:
 	@$(RUNTEST) docs/undocumented-symbols sh tools/check-docs.sh libsd/include/sd/*.h
 CHECK_TARGETS += check-docs
+
+# The man pages document every long option the tools' --help lists.
+.PHONY: check-man
+check-man: $(if $(wildcard sdray/src/main.c),$(SDRAY)) $(if $(SDINSPECT),$(SDINSPECT))
+	@$(RUNTEST) docs/man-sdray sh tools/check-man.sh $(SDRAY) docs/man/sdray.1
+	@if [ -n "$(SDINSPECT)" ] && [ -x "$(SDINSPECT)" ]; then \
+	  $(RUNTEST) docs/man-sdinspect sh tools/check-man.sh $(SDINSPECT) docs/man/sdinspect.1; fi
+CHECK_TARGETS += check-man
