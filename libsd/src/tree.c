@@ -640,6 +640,9 @@ sd__tree_alloc(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t err
                     SD_MAX_CHANNELS, p->channels);
   if (!(p->threshold >= 0.0) || !isfinite(p->threshold))
     return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "threshold must be >= 0");
+  if (p->min_depth < 0 || p->min_depth > SD_MAX_LEVEL)
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "minimum depth must be 0..%d, not %d",
+                    SD_MAX_LEVEL, p->min_depth);
   if (p->max_depth < 0 || p->max_depth > SD_MAX_LEVEL)
     return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "depth constraint must be 0..%d, not %d",
                     SD_MAX_LEVEL, p->max_depth);
@@ -830,6 +833,8 @@ decide(sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const float *vals[SD_C
     n->error = (float)e;
   }
   const int at_depth = s->level >= t->p.max_depth || s->level >= SD_MAX_LEVEL;
+  if (s->level < t->p.min_depth && !at_depth)
+    return STEP_SPLIT;
   if ((double)n->error <= t->p.threshold) {
     n->flags |= SD_NODE_FINAL;
     return STEP_ANSWER;

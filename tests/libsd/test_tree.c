@@ -193,7 +193,28 @@ test_constant_and_linear(void)
   CHECK(maxerr < 1e-6, "linear interpolated with error %g", maxerr);
   sd_tree_destroy(t);
   sampler_free(&smp);
-  printf("constant and linear functions: the %d roots suffice\n", SD_ROOTS);
+  /* a minimum depth refines even a constant function down to it, and no further */
+  sampler_init(&smp, F_CONST, 1 << 14);
+  sd_tree_params_init(&p);
+  p.channels = 2;
+  p.sample = sample_fn;
+  p.sample_user = &smp;
+  p.min_depth = SD_DIM + 1;
+  CHECK(sd_tree_new(&p, &t, NULL, 0) == SD_OK, "new");
+  for (int q = 0; q < 2000; q++) {
+    double x[SD_DIM];
+    sd_query_result_t r;
+    random_point(&rng, x);
+    CHECK(sd_tree_query(t, x, SD_QUERY_REFINE | SD_QUERY_INTERPOLATE, &r) == SD_OK, "query");
+    CHECK(r.leaf.level == SD_DIM + 1, "min depth: answered at level %d", r.leaf.level);
+  }
+  check_tree(t, "min depth");
+  sd_tree_destroy(t);
+  sampler_free(&smp);
+  p.min_depth = SD_MAX_LEVEL + 1;
+  CHECK(sd_tree_new(&p, &t, NULL, 0) == SD_ERR_INVALID_ARGUMENT, "min depth out of range");
+  printf("constant and linear functions: the %d roots suffice; min_depth %d refines to it\n",
+         SD_ROOTS, SD_DIM + 1);
 }
 
 /* Smooth: the error falls with the threshold; every final leaf meets the rule; samples once. */

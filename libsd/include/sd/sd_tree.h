@@ -73,6 +73,9 @@ typedef struct sd_tree_params {
   sd_distance_t distance;           /**< default SD_DISTANCE_MAX */
   double threshold;                 /**< distance threshold, default 0.015 */
   int max_depth;                    /**< depth constraint, default 40 (or SD_MAX_LEVEL if less) */
+  int min_depth;                    /**< no leaf above this level is final, whatever e(S) (default
+                                         0): guards against coarse leaves whose vertices happen to
+                                         agree. Not stored in dumps: give it again to sd_tree_load */
   double min_cell;                  /**< stop when the refinement edge is shorter (domain units); 0 = off */
   sd_resolution_fn resolution;      /**< optional pixel-resolution predicate; NULL = off */
   void *resolution_user;
