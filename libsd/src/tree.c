@@ -1038,6 +1038,7 @@ sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_res
     pthread_rwlock_unlock(&t->lock);
     return SD_OK;
   }
+  const uint64_t seen = t->epoch; /* the tree as the read pass located s in it */
   pthread_rwlock_unlock(&t->lock);
   if (st != SD_OK)
     return st;
@@ -1048,7 +1049,9 @@ sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_res
   own.n = 0;
   own.cap = sizeof own.inline_keys / sizeof own.inline_keys[0];
   wrlock(t);
-  int relocate = 1; /* 0: s and lambda are already p's leaf (we just bisected and descended) */
+  /* 0: s and lambda are already p's leaf: nobody wrote since the read pass found it (our own
+   * wrlock is the one epoch step), or we just bisected and descended */
+  int relocate = t->epoch != seen + 1;
   int clean = -1;   /* >= 0: only s's edges at this vertex need the on-demand test */
   for (;;) {
     if (t->failed) {
