@@ -164,12 +164,42 @@ owned_free(sd_tree_t *t, owned_t *o)
     sd__free(&t->alloc, o->keys, o->cap * sizeof *o->keys);
 }
 
+/* Lock holds are a few microseconds; sleeping in the kernel and being woken costs more than
+ * that, so try for a while before blocking. */
+#define SPIN_TRIES 2000
+
+static void
+cpu_relax(void)
+{
+#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+  __builtin_ia32_pause();
+#endif
+}
+
 /* The write lock; every holder may move slots, so cursors' cached pointers die here. */
 static void
 wrlock(sd_tree_t *t)
 {
-  pthread_rwlock_wrlock(&t->lock);
+  int got = 0;
+  for (int i = 0; i < SPIN_TRIES && !got; i++) {
+    got = pthread_rwlock_trywrlock(&t->lock) == 0;
+    if (!got)
+      cpu_relax();
+  }
+  if (!got)
+    pthread_rwlock_wrlock(&t->lock);
   t->epoch++;
+}
+
+static void
+rdlock(sd_tree_t *t)
+{
+  for (int i = 0; i < SPIN_TRIES; i++) {
+    if (pthread_rwlock_tryrdlock(&t->lock) == 0)
+      return;
+    cpu_relax();
+  }
+  pthread_rwlock_rdlock(&t->lock);
 }
 
 /* Sample one lattice point into out; 0 on success. Non-finite samples are a callback failure. */
@@ -984,7 +1014,7 @@ wait_for_others(sd_tree_t *t, int write)
   if (write)
     wrlock(t);
   else
-    pthread_rwlock_rdlock(&t->lock);
+    rdlock(t);
 }
 
 sd_status_t
@@ -1003,7 +1033,7 @@ sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_res
   sd_status_t st = SD_OK;
 
   /* fast path: the leaf is already final (or we only interpolate) */
-  pthread_rwlock_rdlock(&t->lock);
+  rdlock(t);
   for (;;) {
     if (t->failed) {
       st = t->failed;
@@ -1311,7 +1341,7 @@ sd_tree_query_cursor(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_tr
       return SD_ERR_INVALID_ARGUMENT;
   double p[SD_DIM], lambda[SD_CORNERS];
   sd_tree_from_domain(t, x, p);
-  pthread_rwlock_rdlock(&t->lock);
+  rdlock(t);
   /* the same leaf, and nothing changed since it answered: answer from the cached values */
   if (!t->failed && c->leaf.level >= 0 && c->epoch == t->epoch &&
       (!(flags & SD_QUERY_REFINE) || c->answer != SD_ANSWER_NOT_FINAL)) {
@@ -1337,7 +1367,7 @@ sd_tree_query_cursor(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_tr
   if (st != SD_OK)
     return st;
   /* remember the leaf for the next query (refine-only queries too: a build pass is as coherent) */
-  pthread_rwlock_rdlock(&t->lock);
+  rdlock(t);
   sd_node_t *n = sd_nodes_find(t->nodes, sd_simplex_key(&res->leaf));
   if (n && !(n->flags & SD_NODE_REFINED) && vertex_values(t, &res->leaf, c->vals) == 1) {
     c->epoch = t->epoch;
