@@ -17,17 +17,7 @@ L=$T/log
 mkdir "$T/log" "$T/o"
 S=tests/sdray/cli
 SMALL=$S/small.sds
-fails=0
-checks=0
-
-fail() {
-  echo "FAIL: $*"
-  fails=$((fails + 1))
-}
-
-ok() {
-  checks=$((checks + 1))
-}
+. tests/sdray/lib.sh
 
 # run ARGS...: runs sdray with stdout to $L/out, stderr to $L/err, exit code in $rc
 run() {

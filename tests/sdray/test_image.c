@@ -19,15 +19,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
-#define CHECK(cond, ...)                                                                    \
-  do {                                                                                      \
-    if (!(cond)) {                                                                          \
-      fprintf(stderr, "%s:%d: check failed: %s: ", __FILE__, __LINE__, #cond);              \
-      fprintf(stderr, __VA_ARGS__);                                                         \
-      fprintf(stderr, "\n");                                                                \
-      exit(1);                                                                              \
-    }                                                                                       \
-  } while (0)
+#include "check.h"
 
 typedef struct ctx {
   char dir[4096];   /* private scratch directory */

@@ -18,17 +18,7 @@ trap 'rm -rf "$T"' EXIT
 L=$T/log
 mkdir "$T/log" "$T/o" "$T/s"
 SMALL=tests/sdray/cli/small.sds
-fails=0
-checks=0
-
-fail() {
-  echo "FAIL: $*"
-  fails=$((fails + 1))
-}
-
-ok() {
-  checks=$((checks + 1))
-}
+. tests/sdray/lib.sh
 
 # run ARGS...: sdray with a time limit (a hang is exit 124), stdout/stderr to $L, exit in $rc
 run() {

@@ -25,15 +25,8 @@
 #define GOLDEN_DIR "tests/sdray/parser"
 #define SDR_TEST_PI 3.14159265358979323846
 
-static int failures;
-
-#define CHECK(cond, label)                                                        \
-  do {                                                                            \
-    if (!(cond)) {                                                                \
-      fprintf(stderr, "%s:%d: FAIL %s (%s)\n", __FILE__, __LINE__, label, #cond); \
-      failures++;                                                                 \
-    }                                                                             \
-  } while (0)
+#define SDR_TEST_COUNT_FAILURES
+#include "check.h"
 
 /* ---- helpers ---------------------------------------------------------------------------- */
 

@@ -9,15 +9,8 @@
 #include <stdio.h>
 #include <stdlib.h>
 
-static int failures;
-
-#define CHECK(cond, label)                                                   \
-  do {                                                                       \
-    if (!(cond)) {                                                           \
-      fprintf(stderr, "%s:%d: FAIL %s (%s)\n", __FILE__, __LINE__, label, #cond); \
-      failures++;                                                            \
-    }                                                                        \
-  } while (0)
+#define SDR_TEST_COUNT_FAILURES
+#include "check.h"
 
 static sdr_vec3_t v3(double x, double y, double z)
 {
