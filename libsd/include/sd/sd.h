@@ -5,7 +5,8 @@
  * Modules: sd_base.h (configuration, status, allocator), sd_simplex.h (codes and their
  * algebra), sd_nodes.h (the node table, point location, neighbours), sd_verts.h (the vertex
  * table and interpolation), sd_tree.h (the adaptive tree over a function: refinement
- * modes, queries, the LRU cache, cracks, dumps). See docs/libsd.md for the concepts and a walk-through.
+ * modes, queries, the LRU cache, cracks, dumps), sd_kdtree.h (the adaptive kd-tree baseline over
+ * the same domain and parameters). See docs/libsd.md for the concepts and a walk-through.
  */
 #ifndef SD_H
 #define SD_H
@@ -15,5 +16,6 @@
 #include "sd_nodes.h"
 #include "sd_verts.h"
 #include "sd_tree.h"
+#include "sd_kdtree.h"
 
 #endif
