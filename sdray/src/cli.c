@@ -5,25 +5,14 @@
  * strict POSIX), and we want exact messages and full number checks.
  */
 #include "cli.h"
+#include "fileio.h"
 
 #include <ctype.h>
 #include <errno.h>
 #include <math.h>
 #include <stddef.h>
-#include <stdarg.h>
 #include <stdlib.h>
 #include <string.h>
-
-static void
-set_err(char *err, size_t errlen, const char *fmt, ...)
-{
-  va_list ap;
-  if (err == NULL || errlen == 0)
-    return;
-  va_start(ap, fmt);
-  vsnprintf(err, errlen, fmt, ap);
-  va_end(ap);
-}
 
 /* ---- modes -------------------------------------------------------------------------------- */
 
@@ -64,17 +53,17 @@ parse_int(const char *opt, const char *s, long lo, long hi, int *out, char *err,
   char *end;
   long v;
   if (*s == '\0' || isspace((unsigned char)*s)) {
-    set_err(err, errlen, "%s: expected an integer, got '%s'", opt, s);
+    sdr_set_err(err, errlen, "%s: expected an integer, got '%s'", opt, s);
     return -1;
   }
   errno = 0;
   v = strtol(s, &end, 10);
   if (*end != '\0') {
-    set_err(err, errlen, "%s: expected an integer, got '%s'", opt, s);
+    sdr_set_err(err, errlen, "%s: expected an integer, got '%s'", opt, s);
     return -1;
   }
   if (errno == ERANGE || v < lo || v > hi) {
-    set_err(err, errlen, "%s: %s is out of range (%ld to %ld)", opt, s, lo, hi);
+    sdr_set_err(err, errlen, "%s: %s is out of range (%ld to %ld)", opt, s, lo, hi);
     return -1;
   }
   *out = (int)v;
@@ -89,17 +78,17 @@ parse_double(const char *opt, const char *s, double lo, int lo_open, double hi, 
   char *end;
   double v;
   if (*s == '\0' || isspace((unsigned char)*s)) {
-    set_err(err, errlen, "%s: expected a number, got '%s'", opt, s);
+    sdr_set_err(err, errlen, "%s: expected a number, got '%s'", opt, s);
     return -1;
   }
   errno = 0;
   v = strtod(s, &end);
   if (*end != '\0' || !isfinite(v)) {
-    set_err(err, errlen, "%s: expected a finite number, got '%s'", opt, s);
+    sdr_set_err(err, errlen, "%s: expected a finite number, got '%s'", opt, s);
     return -1;
   }
   if (errno == ERANGE || v > hi || (lo_open ? !(v > lo) : !(v >= lo))) {
-    set_err(err, errlen, "%s: %s is out of range (%s %g, at most %g)", opt, s,
+    sdr_set_err(err, errlen, "%s: %s is out of range (%s %g, at most %g)", opt, s,
             lo_open ? "more than" : "at least", lo, hi);
     return -1;
   }
@@ -117,7 +106,7 @@ static int
 opt_output(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
 {
   if (*val == '\0') {
-    set_err(err, errlen, "%s: empty file name", opt);
+    sdr_set_err(err, errlen, "%s: empty file name", opt);
     return -1;
   }
   c->output = val;
@@ -132,7 +121,7 @@ opt_format(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t err
   } else if (strcmp(val, "png") == 0) {
     c->format = SDR_FORMAT_PNG;
   } else {
-    set_err(err, errlen, "%s: unknown format '%s' (exr or png)", opt, val);
+    sdr_set_err(err, errlen, "%s: unknown format '%s' (exr or png)", opt, val);
     return -1;
   }
   c->has_format = 1;
@@ -143,7 +132,7 @@ static int
 opt_bit_depth(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
 {
   if (strcmp(val, "8") != 0 && strcmp(val, "16") != 0) {
-    set_err(err, errlen, "%s: PNG bit depth must be 8 or 16, not '%s'", opt, val);
+    sdr_set_err(err, errlen, "%s: PNG bit depth must be 8 or 16, not '%s'", opt, val);
     return -1;
   }
   c->png_bit_depth = val[0] == '8' ? 8 : 16;
@@ -162,7 +151,7 @@ static int
 opt_exr_compression(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
 {
   if (sdr_exr_compression_parse(val, &c->exr_compression) != 0) {
-    set_err(err, errlen, "%s: unknown EXR compression '%s' (none, rle, zips, zip, piz)", opt,
+    sdr_set_err(err, errlen, "%s: unknown EXR compression '%s' (none, rle, zips, zip, piz)", opt,
             val);
     return -1;
   }
@@ -178,7 +167,7 @@ opt_size(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errle
   char w[32];
   size_t n;
   if (x == NULL || (n = (size_t)(x - val)) == 0 || n >= sizeof w || x[1] == '\0') {
-    set_err(err, errlen, "%s: expected WIDTHxHEIGHT (e.g. 320x240), got '%s'", opt, val);
+    sdr_set_err(err, errlen, "%s: expected WIDTHxHEIGHT (e.g. 320x240), got '%s'", opt, val);
     return -1;
   }
   memcpy(w, val, n);
@@ -199,7 +188,7 @@ opt_rays(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errle
   for (k = 1; k * k < c->rays; k++)
     ;
   if (k * k != c->rays) {
-    set_err(err, errlen, "%s: %d is not a perfect square (1, 4, 9, 16, ...)", opt, c->rays);
+    sdr_set_err(err, errlen, "%s: %d is not a perfect square (1, 4, 9, 16, ...)", opt, c->rays);
     return -1;
   }
   c->has_rays = 1;
@@ -210,7 +199,7 @@ static int
 opt_mode(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
 {
   if (sdr_mode_parse(val, &c->mode) != 0) {
-    set_err(err, errlen, "%s: unknown mode '%s' (march, compatible, on_demand, none)", opt,
+    sdr_set_err(err, errlen, "%s: unknown mode '%s' (march, compatible, on_demand, none)", opt,
             val);
     return -1;
   }
@@ -223,7 +212,7 @@ static int
 opt_path(const char *opt, const char *val, const char **to, char *err, size_t errlen)
 {
   if (*val == '\0') {
-    set_err(err, errlen, "%s: empty file name", opt);
+    sdr_set_err(err, errlen, "%s: empty file name", opt);
     return -1;
   }
   *to = val;
@@ -265,7 +254,7 @@ parse_vec3(const char *opt, const char *val, double v[3], char *err, size_t errl
     const char *e = k < 2 ? strchr(p, ',') : p + strlen(p);
     size_t n;
     if (e == NULL || (n = (size_t)(e - p)) == 0 || n >= sizeof part) {
-      set_err(err, errlen, "%s: expected DX,DY,DZ (e.g. 0.5,0,0), got '%s'", opt, val);
+      sdr_set_err(err, errlen, "%s: expected DX,DY,DZ (e.g. 0.5,0,0), got '%s'", opt, val);
       return -1;
     }
     memcpy(part, p, n);
@@ -302,7 +291,7 @@ opt_distance(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t e
       c->has_distance = 1;
       return 0;
     }
-  set_err(err, errlen, "%s: unknown distance '%s' (max, euclidean, sum)", opt, val);
+  sdr_set_err(err, errlen, "%s: unknown distance '%s' (max, euclidean, sum)", opt, val);
   return -1;
 }
 
@@ -310,7 +299,7 @@ static int
 opt_stats(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
 {
   if (val != NULL && *val == '\0') {
-    set_err(err, errlen, "%s: empty file name", opt);
+    sdr_set_err(err, errlen, "%s: empty file name", opt);
     return -1;
   }
   c->stats = 1;
@@ -398,7 +387,8 @@ static const opt_def_t options[] = {
   {"load-tree", 0, ARG_REQUIRED, "PREFIX", CUSTOM(opt_load_tree),
    "sd-tree modes: start from the trees saved with --save-tree PREFIX (same smoke)"},
   {"dump", 0, ARG_REQUIRED, "FILE", CUSTOM(opt_dump_tree),
-   "sd-tree modes: write the busiest tree with per-leaf errors (--compare) for sdinspect"},
+   "sd-tree modes: write the busiest tree with per-leaf errors (--compare), and FILE.pixels "
+   "(which leaf answered each pixel), for sdinspect"},
   {"frames", 0, ARG_REQUIRED, "N", INT(frames, 1, SDR_CLI_MAX_FRAMES),
    "a camera path of N frames (OUT-0000.ext, ...), the sd-tree kept across frames"},
   {"camera-step", 0, ARG_REQUIRED, "DX,DY,DZ", CUSTOM(opt_camera_step),
@@ -462,18 +452,18 @@ parse_option(int argc, char *const argv[], int *i, sdr_cli_t *c, char *err, size
     d = find_long(name, len);
     snprintf(shown, sizeof shown, "--%.*s", (int)(len < 40 ? len : 40), name);
     if (d == NULL) {
-      set_err(err, errlen, "unknown option '%s' (see --help)", shown);
+      sdr_set_err(err, errlen, "unknown option '%s' (see --help)", shown);
       return -1;
     }
     if (eq != NULL) {
       if (d->arg == ARG_NONE) {
-        set_err(err, errlen, "%s takes no value", shown);
+        sdr_set_err(err, errlen, "%s takes no value", shown);
         return -1;
       }
       val = eq + 1;
     } else if (d->arg == ARG_REQUIRED) {
       if (*i + 1 >= argc) {
-        set_err(err, errlen, "%s needs a value (%s)", shown, d->metavar);
+        sdr_set_err(err, errlen, "%s needs a value (%s)", shown, d->metavar);
         return -1;
       }
       val = argv[++*i];
@@ -482,12 +472,12 @@ parse_option(int argc, char *const argv[], int *i, sdr_cli_t *c, char *err, size
     d = find_short(arg[1]);
     snprintf(shown, sizeof shown, "-%c", arg[1]);
     if (d == NULL) {
-      set_err(err, errlen, "unknown option '%s' (see --help)", shown);
+      sdr_set_err(err, errlen, "unknown option '%s' (see --help)", shown);
       return -1;
     }
     if (d->arg == ARG_NONE) {
       if (arg[2] != '\0') {
-        set_err(err, errlen, "%s takes no value (short options cannot be combined): '%s'", shown,
+        sdr_set_err(err, errlen, "%s takes no value (short options cannot be combined): '%s'", shown,
                 arg);
         return -1;
       }
@@ -495,7 +485,7 @@ parse_option(int argc, char *const argv[], int *i, sdr_cli_t *c, char *err, size
       val = arg + 2;
     } else {
       if (*i + 1 >= argc) {
-        set_err(err, errlen, "%s needs a value (%s)", shown, d->metavar);
+        sdr_set_err(err, errlen, "%s needs a value (%s)", shown, d->metavar);
         return -1;
       }
       val = argv[++*i];
@@ -537,17 +527,17 @@ sdr_cli_parse(int argc, char *const argv[], sdr_cli_t *c, char *err, size_t errl
       continue;
     }
     if (c->scene_path != NULL) {
-      set_err(err, errlen, "one scene file only, got '%s' and '%s'", c->scene_path, arg);
+      sdr_set_err(err, errlen, "one scene file only, got '%s' and '%s'", c->scene_path, arg);
       return SDR_EXIT_USAGE;
     }
     c->scene_path = arg;
   }
   if (c->scene_path == NULL) {
-    set_err(err, errlen, "no scene file given (usage: sdray [options] scene.sds; see --help)");
+    sdr_set_err(err, errlen, "no scene file given (usage: sdray [options] scene.sds; see --help)");
     return SDR_EXIT_USAGE;
   }
   if (c->quiet && c->progress) {
-    set_err(err, errlen, "--quiet and --progress contradict each other");
+    sdr_set_err(err, errlen, "--quiet and --progress contradict each other");
     return SDR_EXIT_USAGE;
   }
   return SDR_EXIT_OK;
@@ -585,7 +575,7 @@ sdr_cli_write_opts(const sdr_cli_t *c, sdr_write_opts_t *o, char *err, size_t er
   sdr_write_opts_init(o);
   if (!to_stdout && sdr_image_format_from_path(c->output, &by_name) == 0) {
     if (c->has_format && c->format != by_name) {
-      set_err(err, errlen, "--format %s contradicts the output name '%s'",
+      sdr_set_err(err, errlen, "--format %s contradicts the output name '%s'",
               sdr_image_format_name(c->format), c->output);
       return SDR_EXIT_USAGE;
     }
@@ -593,17 +583,17 @@ sdr_cli_write_opts(const sdr_cli_t *c, sdr_write_opts_t *o, char *err, size_t er
   } else if (c->has_format) {
     o->format = c->format;
   } else if (!to_stdout) {
-    set_err(err, errlen,
+    sdr_set_err(err, errlen,
             "cannot tell the image format of '%s' from its extension (use .exr or .png, "
             "or --format)", c->output);
     return SDR_EXIT_USAGE;
   }
   if (c->png_bit_depth != 0 && o->format != SDR_FORMAT_PNG) {
-    set_err(err, errlen, "--bit-depth/--png16 apply to PNG output only (the output is EXR)");
+    sdr_set_err(err, errlen, "--bit-depth/--png16 apply to PNG output only (the output is EXR)");
     return SDR_EXIT_USAGE;
   }
   if (c->has_exr_compression && o->format != SDR_FORMAT_EXR) {
-    set_err(err, errlen, "--exr-compression applies to EXR output only (the output is PNG)");
+    sdr_set_err(err, errlen, "--exr-compression applies to EXR output only (the output is PNG)");
     return SDR_EXIT_USAGE;
   }
   if (c->png_bit_depth != 0)

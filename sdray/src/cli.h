@@ -55,7 +55,7 @@ typedef struct sdr_cli {
   const char *reference;       /* --reference FILE: pixel errors against a marched EXR/PNG */
   const char *save_tree;       /* --save-tree PREFIX: files PREFIX.<class> */
   const char *load_tree;       /* --load-tree PREFIX */
-  const char *dump_tree;       /* --dump FILE: the busiest tree, for sdinspect */
+  const char *dump_tree;       /* --dump FILE: the busiest tree and FILE.pixels, for sdinspect */
   int has_frames, frames;      /* --frames N: a camera path of N images reusing the trees */
   int has_camera_step;         /* --camera-step DX,DY,DZ: camera (and look_at) move per frame */
   double camera_step[3];

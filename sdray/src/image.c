@@ -1,5 +1,5 @@
-/* image.c: the float RGBA image, EXR output through OpenEXRCore, PNG through libpng, and the
- * atomic file writer shared by both (and by sdray's --stats=FILE).
+/* image.c: the float RGBA image, EXR output through OpenEXRCore and PNG through libpng, written
+ * with fileio.c's atomic writer.
  *
  * Both encoders produce the whole file in memory first. OpenEXRCore has to: it writes the
  * chunk-offset table last, backwards, at a position just after the header, so a pipe cannot be
@@ -12,48 +12,15 @@
 #include <OpenEXR/openexr.h> /* as a system header: its anonymous unions are not C99 */
 #include <png.h>
 
-#include <errno.h>
-#include <fcntl.h>
 #include <limits.h>
 #include <math.h>
-#include <signal.h>
-#include <stdarg.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/stat.h>
-#include <sys/types.h>
-#include <unistd.h>
 
 /* The largest side we accept; keeps every byte count below 2^31 (EXR line strides are int32). */
 #define MAX_SIDE 65536
 #define MAX_PIXELS ((size_t)1 << 28)
-
-static void
-set_err(char *err, size_t errlen, const char *fmt, ...)
-{
-  va_list ap;
-  if (err == NULL || errlen == 0)
-    return;
-  va_start(ap, fmt);
-  vsnprintf(err, errlen, fmt, ap);
-  va_end(ap);
-}
-
-/* strerror, with the one case users meet at a pipe spelt out. */
-static const char *
-io_reason(int e)
-{
-  if (e == EPIPE)
-    return "broken pipe (the reading end was closed)";
-  return strerror(e);
-}
-
-static const char *
-display_name(const char *name)
-{
-  return name != NULL ? name : "<stdout>";
-}
 
 /* ---- image -------------------------------------------------------------------------------- */
 
@@ -65,13 +32,13 @@ sdr_image_init(sdr_image_t *img, int width, int height, char *err, size_t errlen
   img->rgba = NULL;
   if (width < 1 || height < 1 || width > MAX_SIDE || height > MAX_SIDE ||
       (size_t)width * (size_t)height > MAX_PIXELS) {
-    set_err(err, errlen, "bad image size %dx%d (each side 1..%d, at most %zu pixels)", width,
+    sdr_set_err(err, errlen, "bad image size %dx%d (each side 1..%d, at most %zu pixels)", width,
             height, MAX_SIDE, MAX_PIXELS);
     return -1;
   }
   img->rgba = calloc((size_t)width * (size_t)height * 4, sizeof(float));
   if (img->rgba == NULL) {
-    set_err(err, errlen, "out of memory for a %dx%d image", width, height);
+    sdr_set_err(err, errlen, "out of memory for a %dx%d image", width, height);
     return -1;
   }
   img->width = width;
@@ -95,7 +62,7 @@ image_is_valid(const sdr_image_t *img, char *err, size_t errlen)
 {
   if (img == NULL || img->rgba == NULL || img->width < 1 || img->height < 1 ||
       img->width > MAX_SIDE || img->height > MAX_SIDE) {
-    set_err(err, errlen, "no image to write");
+    sdr_set_err(err, errlen, "no image to write");
     return 0;
   }
   return 1;
@@ -334,9 +301,9 @@ static int
 exr_fail(exr_result_t rc, const exr_io_t *io, const char *what, char *err, size_t errlen)
 {
   if (io->out_of_memory)
-    set_err(err, errlen, "%s: out of memory", what);
+    sdr_set_err(err, errlen, "%s: out of memory", what);
   else
-    set_err(err, errlen, "%s: %s", what,
+    sdr_set_err(err, errlen, "%s: %s", what,
             io->msg[0] ? io->msg : exr_get_default_error_message(rc));
   return -1;
 }
@@ -370,7 +337,7 @@ encode_exr(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffer_t *o
   const int w = img->width, h = img->height;
 
   if ((unsigned)opts->exr_compression >= N_EXR_COMPRESSIONS) {
-    set_err(err, errlen, "unknown EXR compression %d", (int)opts->exr_compression);
+    sdr_set_err(err, errlen, "unknown EXR compression %d", (int)opts->exr_compression);
     return -1;
   }
   memset(&io, 0, sizeof io);
@@ -562,7 +529,7 @@ encode_png(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffer_t *o
   png_job_t j;
   int rc;
   if (opts->png_bit_depth != 8 && opts->png_bit_depth != 16) {
-    set_err(err, errlen, "PNG bit depth must be 8 or 16, not %d", opts->png_bit_depth);
+    sdr_set_err(err, errlen, "PNG bit depth must be 8 or 16, not %d", opts->png_bit_depth);
     return -1;
   }
   memset(&j, 0, sizeof j);
@@ -577,7 +544,7 @@ encode_png(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffer_t *o
   if (j.info == NULL) {
     png_destroy_write_struct(&j.png, NULL);
     free(j.row);
-    set_err(err, errlen, "PNG encoder: out of memory");
+    sdr_set_err(err, errlen, "PNG encoder: out of memory");
     return -1;
   }
   rc = png_write_guarded(&j);
@@ -585,7 +552,7 @@ encode_png(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffer_t *o
   free(j.row);
   if (rc != 0) {
     sdr_buffer_free(out);
-    set_err(err, errlen, "PNG encoding failed: %s", j.msg[0] ? j.msg : "unknown error");
+    sdr_set_err(err, errlen, "PNG encoding failed: %s", j.msg[0] ? j.msg : "unknown error");
   }
   return rc;
 }
@@ -607,234 +574,10 @@ sdr_image_encode(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffe
   case SDR_FORMAT_EXR: return encode_exr(img, opts, out, err, errlen);
   case SDR_FORMAT_PNG: return encode_png(img, opts, out, err, errlen);
   }
-  set_err(err, errlen, "unknown image format %d", (int)opts->format);
+  sdr_set_err(err, errlen, "unknown image format %d", (int)opts->format);
   return -1;
 }
 
-/* ---- writing files and streams ------------------------------------------------------------ */
-
-int
-sdr_stream_write(FILE *fp, const char *name, const void *data, size_t n, char *err,
-                 size_t errlen)
-{
-  size_t done;
-  errno = 0;
-  done = fwrite(data, 1, n, fp);
-  if (done != n || fflush(fp) != 0 || ferror(fp)) {
-    int e = errno ? errno : EIO;
-    set_err(err, errlen, "%s: write failed: %s", display_name(name), io_reason(e));
-    return -1;
-  }
-  return 0;
-}
-
-/* Split path into its directory ("." when there is none) for messages and the temporary. */
-static char *
-dir_of(const char *path)
-{
-  const char *slash = strrchr(path, '/');
-  size_t n;
-  char *d;
-  if (slash == NULL)
-    return strdup(".");
-  n = slash == path ? 1 : (size_t)(slash - path);
-  d = malloc(n + 1);
-  if (d != NULL) {
-    memcpy(d, path, n);
-    d[n] = '\0';
-  }
-  return d;
-}
-
-/* Create a new file beside path, named ".<base>.tmp-<pid>-<k>", exclusively, mode 0666 less the
- * umask (so the result has the permissions a plain fopen would give). */
-static int
-open_temp_beside(const char *path, char **tmp_out, char *err, size_t errlen)
-{
-  const char *slash = strrchr(path, '/');
-  const char *base = slash != NULL ? slash + 1 : path;
-  size_t dirlen = (size_t)(base - path), len;
-  char *tmp;
-  int k;
-
-  *tmp_out = NULL;
-  if (*base == '\0') {
-    set_err(err, errlen, "%s: is a directory, not a file name", path);
-    return -1;
-  }
-  len = dirlen + strlen(base) + 64;
-  tmp = malloc(len);
-  if (tmp == NULL) {
-    set_err(err, errlen, "%s: out of memory", path);
-    return -1;
-  }
-  for (k = 0; k < 100; k++) {
-    int fd;
-    snprintf(tmp, len, "%.*s.%s.tmp-%ld-%d", (int)dirlen, path, base, (long)getpid(), k);
-    fd = open(tmp, O_WRONLY | O_CREAT | O_EXCL, 0666);
-    if (fd >= 0) {
-      *tmp_out = tmp;
-      return fd;
-    }
-    if (errno != EEXIST) {
-      int e = errno;
-      char *dir = dir_of(path);
-      set_err(err, errlen, "%s: cannot create a file in directory '%s': %s", path,
-              dir != NULL ? dir : "?", strerror(e));
-      free(dir);
-      free(tmp);
-      return -1;
-    }
-  }
-  set_err(err, errlen, "%s: cannot find an unused temporary file name", path);
-  free(tmp);
-  return -1;
-}
-
-static int
-write_all_fd(int fd, const unsigned char *p, size_t n)
-{
-  while (n > 0) {
-    ssize_t k = write(fd, p, n);
-    if (k < 0) {
-      if (errno == EINTR)
-        continue;
-      return -1;
-    }
-    p += k;
-    n -= (size_t)k;
-  }
-  return 0;
-}
-
-/* The target exists and is a device or a FIFO: it cannot be replaced by a rename (and as root
- * that would replace e.g. a device node), and such targets hold no partial file afterwards. */
-static int
-write_special(const char *path, const void *data, size_t n, char *err, size_t errlen)
-{
-  int fd = open(path, O_WRONLY), e;
-  if (fd < 0) {
-    set_err(err, errlen, "%s: cannot open: %s", path, strerror(errno));
-    return -1;
-  }
-  if (write_all_fd(fd, data, n) != 0) {
-    e = errno;
-    close(fd);
-    set_err(err, errlen, "%s: write failed: %s", path, io_reason(e));
-    return -1;
-  }
-  if (close(fd) != 0) {
-    set_err(err, errlen, "%s: write failed: %s", path, io_reason(errno));
-    return -1;
-  }
-  return 0;
-}
-
-/* Temporary file, write, sync, rename; the temporary is removed on failure. */
-static int
-write_via_temp(const char *path, const void *data, size_t n, char *err, size_t errlen)
-{
-  char *tmp = NULL;
-  int fd, e;
-  const char *step;
-
-  fd = open_temp_beside(path, &tmp, err, errlen);
-  if (fd < 0)
-    return -1;
-  step = "write failed";
-  if (write_all_fd(fd, data, n) != 0)
-    goto fail;
-  /* fsync before rename: after a crash the name then holds the old or the new file, never an
-   * empty one. EINVAL: the file system cannot sync (nothing to wait for). */
-  step = "sync failed";
-  if (fsync(fd) != 0 && errno != EINVAL)
-    goto fail;
-  step = "close failed";
-  if (close(fd) != 0) {
-    fd = -1;
-    goto fail;
-  }
-  fd = -1;
-  step = "cannot rename the temporary file into place";
-  if (rename(tmp, path) != 0)
-    goto fail;
-  free(tmp);
-  return 0;
-
-fail:
-  e = errno;
-  if (fd >= 0)
-    close(fd);
-  unlink(tmp);
-  set_err(err, errlen, "%s: %s: %s", path, step, io_reason(e));
-  free(tmp);
-  return -1;
-}
-
-int
-sdr_file_write_atomic(const char *path, const void *data, size_t n, char *err, size_t errlen)
-{
-  struct stat st;
-  sigset_t block, old;
-  int rc, masked;
-
-  if (strcmp(path, "-") == 0)
-    return sdr_stream_write(stdout, "<stdout>", data, n, err, errlen);
-  if (stat(path, &st) == 0) {
-    if (S_ISDIR(st.st_mode)) {
-      set_err(err, errlen, "%s: is a directory", path);
-      return -1;
-    }
-    if (!S_ISREG(st.st_mode))
-      return write_special(path, data, n, err, errlen);
-  }
-  /* Ctrl-C (or a kill) between creating the temporary and renaming it would leave the
-   * temporary behind: hold those signals off for that short window (a local write; pipes and
-   * FIFOs, which may block, are not covered) and let them act right after. The calling
-   * thread's mask is restored as it was. */
-  sigemptyset(&block);
-  sigaddset(&block, SIGINT);
-  sigaddset(&block, SIGTERM);
-  sigaddset(&block, SIGHUP);
-  sigaddset(&block, SIGQUIT);
-  masked = pthread_sigmask(SIG_BLOCK, &block, &old) == 0;
-  rc = write_via_temp(path, data, n, err, errlen);
-  if (masked)
-    pthread_sigmask(SIG_SETMASK, &old, NULL);
-  return rc;
-}
-
-int
-sdr_file_check_writable(const char *path, char *err, size_t errlen)
-{
-  struct stat st;
-  char *tmp = NULL;
-  int fd;
-  if (strcmp(path, "-") == 0)
-    return 0;
-  if (stat(path, &st) == 0) {
-    if (S_ISDIR(st.st_mode)) {
-      set_err(err, errlen, "%s: is a directory", path);
-      return -1;
-    }
-    if (!S_ISREG(st.st_mode)) {
-      /* a FIFO or device: not opened here, since closing a FIFO's only writer would hand its
-       * reader an end of file before the image came */
-      if (access(path, W_OK) != 0) {
-        set_err(err, errlen, "%s: cannot write: %s", path, strerror(errno));
-        return -1;
-      }
-      return 0;
-    }
-  }
-  fd = open_temp_beside(path, &tmp, err, errlen);
-  if (fd < 0)
-    return -1;
-  close(fd);
-  unlink(tmp);
-  free(tmp);
-  return 0;
-}
 
 int
 sdr_image_write_stream(const sdr_image_t *img, const sdr_write_opts_t *opts, FILE *fp,
@@ -868,39 +611,13 @@ sdr_image_write(const sdr_image_t *img, const sdr_write_opts_t *opts, const char
 static int
 slurp(const char *path, sdr_buffer_t *b, char *err, size_t errlen)
 {
-  FILE *fp;
-  int is_stdin = strcmp(path, "-") == 0;
-  b->data = NULL;
-  b->size = b->cap = 0;
-  fp = is_stdin ? stdin : fopen(path, "rb");
-  if (fp == NULL) {
-    set_err(err, errlen, "%s: cannot open: %s", path, strerror(errno));
+  unsigned char *data;
+  size_t n;
+  if (sdr_file_read_all(path, (size_t)-1 / 2, &data, &n, err, errlen) != 0)
     return -1;
-  }
-  for (;;) {
-    size_t k;
-    if (buffer_reserve(b, b->size + 65536) != 0) {
-      set_err(err, errlen, "%s: out of memory", path);
-      goto fail;
-    }
-    k = fread(b->data + b->size, 1, b->cap - b->size, fp);
-    b->size += k;
-    if (k == 0) {
-      if (ferror(fp)) {
-        set_err(err, errlen, "%s: read failed: %s", path, strerror(errno ? errno : EIO));
-        goto fail;
-      }
-      break;
-    }
-  }
-  if (!is_stdin)
-    fclose(fp);
+  b->data = data;
+  b->size = b->cap = n;
   return 0;
-fail:
-  if (!is_stdin)
-    fclose(fp);
-  sdr_buffer_free(b);
-  return -1;
 }
 
 static int
@@ -929,7 +646,7 @@ decode_exr(const char *path, const sdr_buffer_t *file, sdr_image_t *img, char *e
   init.error_handler_fn = exr_on_error;
   rc = exr_start_read(&ctx, path, &init);
   if (rc != EXR_ERR_SUCCESS) {
-    set_err(err, errlen, "%s: not a readable EXR file: %s", path,
+    sdr_set_err(err, errlen, "%s: not a readable EXR file: %s", path,
             io.msg[0] ? io.msg : exr_get_default_error_message(rc));
     return -1;
   }
@@ -972,7 +689,7 @@ decode_exr(const char *path, const sdr_buffer_t *file, sdr_image_t *img, char *e
   if (rc == EXR_ERR_SUCCESS && !what[0] && lpc < 1)
     snprintf(what, sizeof what, "bad scanlines per chunk");
   if (rc != EXR_ERR_SUCCESS || what[0]) {
-    set_err(err, errlen, "%s: %s", path,
+    sdr_set_err(err, errlen, "%s: %s", path,
             what[0] ? what : (io.msg[0] ? io.msg : exr_get_default_error_message(rc)));
     exr_finish(&ctx);
     sdr_image_free(img);
@@ -1043,7 +760,7 @@ decode_exr(const char *path, const sdr_buffer_t *file, sdr_image_t *img, char *e
     exr_decoding_destroy(ctx, &dec);
   exr_finish(&ctx);
   if (rc != EXR_ERR_SUCCESS) {
-    set_err(err, errlen, "%s: EXR decoding failed: %s", path,
+    sdr_set_err(err, errlen, "%s: EXR decoding failed: %s", path,
             io.msg[0] ? io.msg : exr_get_default_error_message(rc));
     sdr_image_free(img);
     return -1;
@@ -1104,7 +821,7 @@ decode_png(const char *path, const sdr_buffer_t *file, sdr_image_t *img, int *bi
   img->width = img->height = 0;
   img->rgba = NULL;
   if (file->size < 8 || png_sig_cmp(file->data, 0, 8) != 0) {
-    set_err(err, errlen, "%s: not a PNG file", path);
+    sdr_set_err(err, errlen, "%s: not a PNG file", path);
     return -1;
   }
   memset(&j, 0, sizeof j);
@@ -1116,7 +833,7 @@ decode_png(const char *path, const sdr_buffer_t *file, sdr_image_t *img, int *bi
     j.info = png_create_info_struct(j.png);
   if (j.info == NULL) {
     png_destroy_read_struct(&j.png, NULL, NULL);
-    set_err(err, errlen, "%s: out of memory", path);
+    sdr_set_err(err, errlen, "%s: out of memory", path);
     return -1;
   }
   rc = png_read_guarded(&j);
@@ -1132,7 +849,7 @@ decode_png(const char *path, const sdr_buffer_t *file, sdr_image_t *img, int *bi
       *bit_depth = j.depth;
   } else {
     sdr_image_free(img);
-    set_err(err, errlen, "%s: PNG decoding failed: %s", path, j.msg[0] ? j.msg : "unknown error");
+    sdr_set_err(err, errlen, "%s: PNG decoding failed: %s", path, j.msg[0] ? j.msg : "unknown error");
   }
   free(j.raw);
   free(j.rows);
@@ -1158,7 +875,7 @@ read_image(const char *path, int want, sdr_image_t *img, int *bit_depth, char *e
   } else if (want == SDR_FORMAT_PNG || (want < 0 && is_png)) {
     rc = decode_png(path, &file, img, bit_depth, err, errlen);
   } else {
-    set_err(err, errlen, "%s: neither an EXR nor a PNG file", path);
+    sdr_set_err(err, errlen, "%s: neither an EXR nor a PNG file", path);
     rc = -1;
   }
   sdr_buffer_free(&file);

@@ -20,6 +20,8 @@
 #include <stdio.h>
 #include <stddef.h>
 
+#include "fileio.h"
+
 #ifdef __cplusplus
 extern "C" {
 #endif
@@ -111,24 +113,6 @@ int sdr_image_write(const sdr_image_t *img, const sdr_write_opts_t *opts, const 
  * file. */
 int sdr_image_write_stream(const sdr_image_t *img, const sdr_write_opts_t *opts, FILE *fp,
                            const char *name, char *err, size_t errlen);
-
-/* Write n bytes to path atomically (temporary file in the same directory, fsync, rename), or
- * to stdout for "-". SIGINT, SIGTERM, SIGHUP and SIGQUIT are blocked in the calling thread from
- * creating the temporary to renaming it (then restored), so an interrupt cannot leave the
- * temporary behind. An existing FIFO or device is written in place. Used for images and for
- * sdray's --stats=FILE. O(n). */
-int sdr_file_write_atomic(const char *path, const void *data, size_t n, char *err,
-                          size_t errlen);
-
-/* Write n bytes to fp and flush it, reporting short writes and flush errors (ENOSPC, EPIPE).
- * name as in sdr_image_write_stream. O(n). */
-int sdr_stream_write(FILE *fp, const char *name, const void *data, size_t n, char *err,
-                     size_t errlen);
-
-/* Check, before a long render, that path could be written: creates and removes a temporary
- * file in its directory and refuses a directory as the target. "-" is always accepted.
- * This is a probe, not a reservation: the real write can still fail (disk full). */
-int sdr_file_check_writable(const char *path, char *err, size_t errlen);
 
 /* ---- reading ---------------------------------------------------------------------------- */
 

@@ -1,5 +1,6 @@
 /* interp.c: rendering by interpolation in 6 sd-trees over line space (see interp.h). */
 #include "interp.h"
+#include "pixmap.h"
 
 #include <math.h>
 #include <pthread.h>
@@ -18,6 +19,7 @@ typedef struct tls {
   long long marched_clipped, hanging, compared;
   double sample_seconds, query_seconds, march_seconds, compare_seconds;
   double ec_sum, ec_max, eo_sum, eo_max;
+  int px, py, pray;                     /* the pixel and ray being rendered (ray_begin) */
 } tls_t;
 
 /* Largest colour error seen per leaf key (for the dump's aux), open addressing. */
@@ -47,6 +49,7 @@ struct sdr_interp {
   uint64_t samples_at_start;           /* vertex samples held when this render began */
   int phase, passes;
   double seconds, refine_seconds;
+  sdr_pixmap_t pixmap;                 /* the last render's pixels (o.record_pixels) */
   pthread_mutex_t lock;                /* trees[] creation, the tls list, leaf_err */
   pthread_key_t key;
   tls_t *tls_list;
@@ -312,6 +315,27 @@ static long march(tls_t *t, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b,
   return n;
 }
 
+/* Record the final pass's ray in the pixel map (if kept). Each pixel is rendered by one thread,
+ * so no lock is needed. */
+static void note_ray(sdr_interp_t *ip, const tls_t *t, sdr_ray_kind_t kind, int cls,
+                     const sd_simplex_t *leaf, int hanging, double ec, double eo)
+{
+  if (!ip->pixmap.px)
+    return;
+  sdr_pixmap_note(&ip->pixmap, t->px, t->py, t->pray, kind,
+                  leaf ? sd_simplex_key(leaf) : UINT64_MAX, cls, leaf ? leaf->level : 0, hanging,
+                  (float)ec, (float)eo);
+}
+
+/* The renderer tells which pixel's ray comes next (render.h's ray_begin). */
+static void interp_ray_begin(void *user, int x, int y, int ray)
+{
+  sdr_interp_t *ip = user;
+  tls_t *t = get_tls(ip);
+  if (t)
+    t->px = x, t->py = y, t->pray = ray;
+}
+
 /* The smoke function plugged into the renderer (render.h). */
 static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b,
                          sdr_smoke_t *out)
@@ -320,7 +344,7 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
   tls_t *t = get_tls(ip);
   sd_tree_t *tr;
   sd_query_result_t res;
-  double x[4], q0, s0;
+  double x[4], q0, s0, ec = NAN, eo = NAN;
   int cls, kind, interpolated = 0;
   long n = 0;
   if (!t)
@@ -335,14 +359,17 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
     return sd_tree_query_cursor(tr, x, SD_QUERY_REFINE, &t->cur[cls], NULL) == SD_OK ? 0 : -1;
   }
   t->rays++;
-  if (kind == RAY_EMPTY)
+  if (kind == RAY_EMPTY) {
+    note_ray(ip, t, SDR_RAY_NO_MEDIA, -1, NULL, 0, NAN, NAN);
     return 0;
-  if (kind == RAY_EYE_INSIDE) {
-    t->marched_eye_inside++;
-    return march(t, r, a, b, out);
   }
-  if (kind == RAY_CLIPPED) {
-    t->marched_clipped++;
+  if (kind == RAY_EYE_INSIDE || kind == RAY_CLIPPED) {
+    if (kind == RAY_EYE_INSIDE)
+      t->marched_eye_inside++;
+    else
+      t->marched_clipped++;
+    note_ray(ip, t, kind == RAY_EYE_INSIDE ? SDR_RAY_EYE_INSIDE : SDR_RAY_CLIPPED, cls, NULL, 0,
+             NAN, NAN);
     return march(t, r, a, b, out);
   }
   if (!(tr = get_tree(ip, t, cls)))
@@ -372,7 +399,7 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
     t->compared++;
     if (interpolated) {
       sdr_smoke_t truth;
-      double c0 = now_seconds(), ec, eo;
+      double c0 = now_seconds();
       sdr_renderer_smoke(r, a, b, &truth);
       ec = fabs(mean3(out->color) - mean3(truth.color));
       eo = fabs(mean3(out->opacity) - mean3(truth.opacity));
@@ -386,6 +413,11 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
       t->compare_seconds += now_seconds() - c0;
     }
   }
+  note_ray(ip, t,
+           interpolated                              ? SDR_RAY_INTERPOLATED
+           : res.answer == SD_ANSWER_DEPTH_STOP ? SDR_RAY_DEPTH_STOP
+                                                     : SDR_RAY_NOT_FINAL,
+           cls, &res.leaf, res.hanging, ec, eo);
   return n;
 }
 
@@ -457,6 +489,7 @@ void sdr_interp_destroy(sdr_interp_t *ip)
     free(ip->leaf_err[c].keys);
     free(ip->leaf_err[c].err);
   }
+  sdr_pixmap_free(&ip->pixmap);
   while ((t = ip->tls_list)) {
     ip->tls_list = t->next;
     free(t);
@@ -534,6 +567,16 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
     sdr_render_opts_init(&ro);
   ro.smoke = interp_smoke;
   ro.smoke_user = ip;
+  ro.ray_begin = ip->o.record_pixels ? interp_ray_begin : NULL;
+  if (ip->o.record_pixels) {
+    const sdr_settings_t *set = &sdr_renderer_scene(r)->settings;
+    sdr_pixmap_free(&ip->pixmap);
+    if (sdr_pixmap_init(&ip->pixmap, (uint32_t)set->width, (uint32_t)set->height,
+                        (uint32_t)set->rays_per_pixel, err, errlen) != 0)
+      return -1;
+    if (ip->o.compare)
+      ip->pixmap.flags |= SDR_PIXMAP_ERRORS;
+  }
   reset_counters(ip, 1);
   ip->samples_at_start = total_samples(ip);
   ip->passes = 0;
@@ -732,5 +775,26 @@ int sdr_interp_dump(const sdr_interp_t *ip, const char *path, int *cls, char *er
   }
   if (cls)
     *cls = best;
-  return dump_one(ip, best, path, err, errlen);
+  if (dump_one(ip, best, path, err, errlen) != 0)
+    return -1;
+  if (ip->pixmap.px) {
+    char mp[4096];
+    sd_tree_stats_t st;
+    int k = snprintf(mp, sizeof mp, "%s.pixels", path);
+    if (k < 0 || (size_t)k >= sizeof mp) {
+      snprintf(err, errlen, "%s: file name too long", path);
+      return -1;
+    }
+    sd_tree_stats(ip->trees[best], &st);
+    /* a const interp: the map's header is filled on a copy of the struct, records shared */
+    {
+      sdr_pixmap_t m = ip->pixmap;
+      m.dump_class = best;
+      m.dump_nodes = st.nodes;
+      m.dump_vertices = st.vertices;
+      if (sdr_pixmap_write(&m, mp, err, errlen) != 0)
+        return -1;
+    }
+  }
+  return 0;
 }

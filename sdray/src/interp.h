@@ -48,6 +48,8 @@ typedef struct sdr_interp_opts {
                              * a line coordinate (default 1/16; 0 = off; only with the max
                              * distance): a minimum depth, so that a coarse leaf whose corner
                              * lines all miss the box cannot answer zero for lines that meet it */
+  int record_pixels;        /* keep a pixel map of each render (pixmap.h): which leaf answered
+                             * each pixel; sdr_interp_dump then writes it beside the dump */
 } sdr_interp_opts_t;
 
 /* Defaults: on-demand, 1 pass, threshold 0.015, depth 40, unbounded, SD_DISTANCE_MAX, weights
@@ -122,9 +124,10 @@ int sdr_interp_save(const sdr_interp_t *ip, const char *prefix, char *err, size_
  * the number of trees loaded (0 if no file exists), or -1 with a message. */
 int sdr_interp_load(sdr_interp_t *ip, const char *prefix, char *err, size_t errlen);
 
-/* Write the tree that answered the most rays to path (for sdinspect), aux as in sdr_interp_save.
- * *cls (may be NULL) receives its class. Returns 0, or -1 with a message (also when no tree
- * exists). */
+/* Write the tree that answered the most rays to path (for sdinspect), aux as in sdr_interp_save,
+ * and with opts.record_pixels the last render's pixel map to "<path>.pixels" (pixmap.h; its
+ * header names the dumped class and the tree's node and vertex counts). *cls (may be NULL)
+ * receives the class. Returns 0, or -1 with a message (also when no tree exists). */
 int sdr_interp_dump(const sdr_interp_t *ip, const char *path, int *cls, char *err, size_t errlen);
 
 /* The tree of class cls, or NULL if none was made. Borrowed. */

@@ -183,6 +183,7 @@ int sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_o
   if (cli->has_distance)
     io.distance = (sd_distance_t)cli->distance;
   io.compare = cli->compare;
+  io.record_pixels = cli->dump_tree != NULL; /* the camera view of sdinspect */
   if (sdr_renderer_new(s, &r0, err, sizeof err) != 0 ||
       sdr_interp_new(r0, &io, &ip, err, sizeof err) != 0) {
     fprintf(stderr, "%s: error: %s\n", cli->scene_path, err);
@@ -302,8 +303,8 @@ int sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_o
       goto done;
     }
     if (!cli->quiet)
-      fprintf(stderr, "sdray: wrote the %s tree to %s\n", sdr_raymap_class_name(cls),
-              cli->dump_tree);
+      fprintf(stderr, "sdray: wrote the %s tree to %s and its pixel map to %s.pixels\n",
+              sdr_raymap_class_name(cls), cli->dump_tree, cli->dump_tree);
   }
   rc = SDR_EXIT_OK;
   *st_out = last_st;

@@ -242,6 +242,8 @@ static int render_row(job_t *j, int y)
         sdr_smoke_t sm;
         double t_hit, cm, om;
         int hit;
+        if (j->o->ray_begin)
+          j->o->ray_begin(j->o->smoke_user, x, y, sy * k + sx);
         sdr_renderer_eye_ray(r, x + (sx + 0.5) / k, y + (sy + 0.5) / k, &o, &d);
         hit = sdr_renderer_surface(r, o, d, &t_hit, &surf);
         memset(&sm, 0, sizeof sm);

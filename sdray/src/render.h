@@ -84,7 +84,11 @@ typedef struct sdr_render_opts {
   void (*progress)(void *user, double fraction); /* optional; see sdr_render */
   void *user;                                   /* passed to progress, not touched */
   sdr_smoke_fn smoke;                           /* NULL = ray-march every segment */
-  void *smoke_user;                             /* passed to smoke, not touched */
+  void *smoke_user;                             /* passed to smoke and ray_begin, not touched */
+  /* Optional: called on the worker thread before each eye ray with its pixel (x, y) and its
+   * index 0..n-1 among the pixel's n rays (row-major on the sub-pixel grid), so that the smoke
+   * function can tell which pixel it serves (sdray's pixel map). */
+  void (*ray_begin)(void *user, int x, int y, int ray);
 } sdr_render_opts_t;
 
 /* Set every option to its default (0 / NULL). Call first, then set fields (forward-compatible). */

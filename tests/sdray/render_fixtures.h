@@ -147,4 +147,28 @@ static inline void fx_warehouse(sdr_scene_t *s)
   s->media.lightscale = 15.0;
 }
 
+/* A smoke box seen from just outside its front face (so every ray enters through that face, as
+ * in the warehouse), a back wall behind it, one point light; width x height pixels, rays per
+ * pixel. For the interpolation tests. */
+static inline void fx_smoke_box(sdr_scene_t *s, int width, int height, int rays)
+{
+  fx_scene(s);
+  fx_root(s, fx_box(s, fx_v(-6, -6, 4.5), fx_v(6, 6, 5)));
+  fx_light(s, fx_v(3, 4, -3), fx_c(1, 1, 1));
+  s->has_camera = 1;
+  s->camera.location = fx_v(0.1, 0.05, -0.3);
+  s->camera.look_at = fx_v(0, 0, 4);
+  s->camera.angle = 50;
+  s->media.present = 1;
+  s->media.box_min = fx_v(-1.5, -1.5, 0);
+  s->media.box_max = fx_v(1.5, 1.5, 4);
+  s->media.stepsize = 0.1;
+  s->media.density = 1.5;
+  s->media.lightscale = 1;
+  s->media.freq = 0.6;
+  s->settings.width = width;
+  s->settings.height = height;
+  s->settings.rays_per_pixel = rays;
+}
+
 #endif
