@@ -96,9 +96,11 @@ typedef struct sd_kdtree_result {
 /** Query the point x (domain coordinates, clamped into the domain box) with flags a combination
  *  of SD_QUERY_*, as sd_tree_query: refine the cell containing x until it is final, then
  *  interpolate. Points on a face between cells belong to the upper cell (the cube's upper
- *  boundary to the cells at it). Returns SD_OK, SD_ERR_CALLBACK when a sample failed (the tree is
- *  unchanged and stays usable), SD_ERR_OUT_OF_MEMORY (likewise), SD_ERR_LIMIT past 2^32 - 1
- *  nodes, or SD_ERR_INVALID_ARGUMENT for a NaN coordinate. res may be NULL. Cost: O(depth) for
+ *  boundary to the cells at it). Returns SD_OK, SD_ERR_CALLBACK when a sample failed,
+ *  SD_ERR_OUT_OF_MEMORY, SD_ERR_LIMIT past 2^32 - 1 nodes (in these three cases the split that
+ *  failed left nothing behind, the splits before it in this query stay, and the tree remains
+ *  valid and usable: unlike the sd-tree, a failed sample is not sticky), or
+ *  SD_ERR_INVALID_ARGUMENT for a NaN coordinate. res may be NULL. Cost: O(depth) for
  *  the descent, 2^SD_DIM vertex lookups to interpolate, up to 2 SD_DIM short descents for the
  *  crack test, plus the samples of new corners. */
 sd_status_t sd_kdtree_query(sd_kdtree_t *t, const double x[SD_DIM], unsigned flags,
