@@ -11,7 +11,6 @@
  * is ever pending. A split samples its new corners with the lock dropped, then takes the write
  * lock again and checks what changed meanwhile (the epoch) before linking the children.
  */
-#define _GNU_SOURCE 1 /* pthread_rwlockattr_setkind_np, where glibc has it */
 #include "sd/sd_kdtree.h"
 
 #include <math.h>
@@ -19,6 +18,7 @@
 #include <string.h>
 
 #include "internal.h"
+#include "params.h"
 
 #define ATOMIC_ADD(p, v) __atomic_fetch_add((p), (v), __ATOMIC_RELAXED)
 #define ATOMIC_LOAD(p) __atomic_load_n((p), __ATOMIC_RELAXED)
@@ -157,17 +157,13 @@ corner(const sd_kdcell_t *cell, int c, sd_coord_t x[SD_DIM])
 void
 sd_kdtree_to_domain(const sd_kdtree_t *t, const double p[SD_DIM], double x[SD_DIM])
 {
-  for (int j = 0; j < SD_DIM; j++)
-    x[j] = t->p.domain_lo[j] + p[j] / t->scale[j];
+  sd__lattice_to_domain(&t->p, t->scale, p, x);
 }
 
 void
 sd_kdtree_from_domain(const sd_kdtree_t *t, const double x[SD_DIM], double p[SD_DIM])
 {
-  for (int j = 0; j < SD_DIM; j++) {
-    double v = (x[j] - t->p.domain_lo[j]) * t->scale[j];
-    p[j] = v < 0.0 ? 0.0 : v > (double)SD_N ? (double)SD_N : v;
-  }
+  sd__domain_to_lattice(&t->p, t->scale, x, p);
 }
 
 static size_t
@@ -184,31 +180,7 @@ note_peak(sd_kdtree_t *t)
     t->peak_bytes = b;
 }
 
-/* The sd-tree's distance between two values (params' kind and weights). */
-static double
-distance(const sd_kdtree_t *t, const float *a, const float *b)
-{
-  double acc = 0.0;
-  for (int c = 0; c < t->p.channels; c++) {
-    double d = fabs((double)a[c] - (double)b[c]);
-    double w = (double)t->p.weights[c];
-    switch (t->p.distance) {
-    case SD_DISTANCE_MAX:
-      if (w * d > acc)
-        acc = w * d;
-      break;
-    case SD_DISTANCE_EUCLIDEAN:
-      acc += w * d * d;
-      break;
-    case SD_DISTANCE_SUM:
-      acc += w * d;
-      break;
-    }
-  }
-  return t->p.distance == SD_DISTANCE_EUCLIDEAN ? sqrt(acc) : acc;
-}
-
-/* Sample lattice point x into out; 0 on success. Non-finite samples are a callback failure. */
+/* Sample lattice point x into out; 0 on success (params.h: non-finite samples fail). */
 static int
 sample_at(const sd_kdtree_t *t, const sd_coord_t x[SD_DIM], float *out)
 {
@@ -216,12 +188,7 @@ sample_at(const sd_kdtree_t *t, const sd_coord_t x[SD_DIM], float *out)
   for (int j = 0; j < SD_DIM; j++)
     p[j] = (double)x[j];
   sd_kdtree_to_domain(t, p, d);
-  if (t->p.sample(t->p.sample_user, d, out) != 0)
-    return 1;
-  for (int c = 0; c < t->p.channels; c++)
-    if (!isfinite(out[c]))
-      return 1;
-  return 0;
+  return sd__params_sample(&t->p, d, out);
 }
 
 /* The values of cell's corners; 0 if one is missing (a broken tree). */
@@ -324,24 +291,13 @@ sd_kdtree_is_cracked(const sd_kdtree_t *t, const sd_kdcell_t *c)
 
 /* ---- creation ---------------------------------------------------------------------------- */
 
+/* The common checks (params.h), then what the kd-tree does not support. */
 static sd_status_t
 validate(const sd_tree_params_t *p, char *err, size_t errlen)
 {
-  if (!p || !p->sample)
-    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "no sampling callback");
-  if (p->channels < 1 || p->channels > SD_MAX_CHANNELS)
-    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "channels must be 1..%d, not %d",
-                    SD_MAX_CHANNELS, p->channels);
-  if (!(p->threshold >= 0.0) || !isfinite(p->threshold))
-    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "threshold must be >= 0");
-  if (p->min_depth < 0 || p->min_depth > SD_KDTREE_MAX_DEPTH)
-    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "minimum depth must be 0..%d, not %d",
-                    SD_KDTREE_MAX_DEPTH, p->min_depth);
-  if (p->max_depth < 0 || p->max_depth > SD_KDTREE_MAX_DEPTH)
-    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "depth constraint must be 0..%d, not %d",
-                    SD_KDTREE_MAX_DEPTH, p->max_depth);
-  if (p->distance < SD_DISTANCE_MAX || p->distance > SD_DISTANCE_SUM)
-    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "unknown distance %d", (int)p->distance);
+  sd_status_t st = sd__params_check(p, SD_KDTREE_MAX_DEPTH, err, errlen);
+  if (st != SD_OK)
+    return st;
   if (p->error_measure != SD_ERROR_VERTEX_SPREAD)
     return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT,
                     "the kd-tree supports only the vertex-spread error measure");
@@ -351,15 +307,6 @@ validate(const sd_tree_params_t *p, char *err, size_t errlen)
   if (p->resolution)
     return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT,
                     "the kd-tree has no resolution predicate (it takes simplices); use min_cell");
-  if (!(p->min_cell >= 0.0))
-    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "minimum cell size must be >= 0");
-  for (int j = 0; j < SD_DIM; j++)
-    if (!(p->domain_hi[j] > p->domain_lo[j]) || !isfinite(p->domain_hi[j] - p->domain_lo[j]))
-      return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "empty or infinite domain on axis %d",
-                      j);
-  for (int c = 0; c < p->channels; c++)
-    if (!(p->weights[c] >= 0.0f) || !isfinite(p->weights[c]))
-      return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "weight %d must be finite and >= 0", c);
   return SD_OK;
 }
 
@@ -412,17 +359,8 @@ sd_kdtree_new(const sd_tree_params_t *p, sd_kdtree_t **out, char *err, size_t er
   t->p = *p;
   t->alloc = *a;
   t->p.alloc = NULL; /* the copy in t->alloc is what is used */
-  for (int j = 0; j < SD_DIM; j++)
-    t->scale[j] = (double)SD_N / (p->domain_hi[j] - p->domain_lo[j]);
-  pthread_rwlockattr_t la;
-  pthread_rwlockattr_init(&la);
-#ifdef PTHREAD_RWLOCK_PREFER_WRITER_NONRECURSIVE_NP
-  /* glibc prefers readers by default: other threads' read-locked queries would starve a refiner */
-  pthread_rwlockattr_setkind_np(&la, PTHREAD_RWLOCK_PREFER_WRITER_NONRECURSIVE_NP);
-#endif
-  const int lock_failed = pthread_rwlock_init(&t->lock, &la) != 0;
-  pthread_rwlockattr_destroy(&la);
-  if (lock_failed) {
+  sd__params_scale(p, t->scale);
+  if (sd__rwlock_init(&t->lock) != 0) {
     sd__free(a, t, sizeof *t);
     return sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "cannot create the tree's lock");
   }
@@ -536,7 +474,7 @@ decide(sd_kdtree_t *t, kdnode_t *n, const sd_kdcell_t *c, const float *vals[SD_K
     double e = 0.0;
     for (int a = 0; a < SD_KDTREE_CORNERS; a++)
       for (int b = a + 1; b < SD_KDTREE_CORNERS; b++) {
-        double d = distance(t, vals[a], vals[b]);
+        double d = sd__params_distance(&t->p, vals[a], vals[b]);
         if (d > e)
           e = d;
       }

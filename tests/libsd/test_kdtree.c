@@ -7,10 +7,10 @@
 #include <math.h>
 #include <pthread.h>
 #include <string.h>
-#include <time.h>
 
 #include "sd/sd.h"
 #include "test_util.h"
+#include "test_alloc.h"
 
 /* ---- the sampled functions ---------------------------------------------------------------- */
 
@@ -1008,52 +1008,12 @@ test_threads(void)
 
 /* ---- failing allocations ------------------------------------------------------------------ */
 
-typedef struct {
-  long count, fail_at, failures;
-  size_t live_bytes;
-  long live_blocks;
-} oom_t;
-
-#define HDR 16
-
-static void *
-oom_alloc(void *user, size_t size)
-{
-  oom_t *o = user;
-  if (++o->count == o->fail_at) {
-    o->failures++;
-    return NULL;
-  }
-  unsigned char *p = malloc(size + HDR);
-  if (!p)
-    return NULL;
-  memcpy(p, &size, sizeof size);
-  o->live_bytes += size;
-  o->live_blocks++;
-  return p + HDR;
-}
-
-static void
-oom_free(void *user, void *ptr, size_t size)
-{
-  oom_t *o = user;
-  if (!ptr)
-    return;
-  unsigned char *p = (unsigned char *)ptr - HDR;
-  size_t had;
-  memcpy(&had, p, sizeof had);
-  CHECK(had == size || (had == 0 && size == 1), "free of a %zu-byte block says %zu", had, size);
-  o->live_bytes -= had;
-  o->live_blocks--;
-  free(p);
-}
-
 /* One run that fails allocation number fail_at (0 = none). Returns the allocations it made. */
 static long
 oom_run(long fail_at, long *failed_calls)
 {
-  oom_t o = {0, fail_at, 0, 0, 0};
-  sd_allocator_t a = {oom_alloc, oom_free, &o};
+  test_alloc_t o;
+  sd_allocator_t a = test_alloc_init(&o, fail_at);
   fn_t f;
   fn_init(&f, K_BUMP, 0);
   sd_tree_params_t p;
@@ -1077,11 +1037,10 @@ oom_run(long fail_at, long *failed_calls)
       CHECK(st == SD_OK || st == SD_ERR_OUT_OF_MEMORY, "query: %s", sd_status_string(st));
       if (st != SD_OK) {
         (*failed_calls)++;
-        const long saved = o.fail_at;
-        o.fail_at = 0;
+        o.armed = 0;
         st = sd_kdtree_check(t, err, sizeof err);
         CHECK(st == SD_OK, "after a failed allocation: %s", err);
-        o.fail_at = saved;
+        o.armed = 1;
         st = sd_kdtree_query(t, x, flags, &r); /* nothing fails twice */
         CHECK(st == SD_OK && r.answer != SD_ANSWER_NONE, "the tree does not recover");
       }
@@ -1120,35 +1079,20 @@ test_oom(void)
          total);
 }
 
-static double
-now_s(void)
-{
-  struct timespec ts;
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
-}
-
-#define RUN(call)                                     \
-  do {                                                \
-    double t0_ = now_s();                             \
-    call;                                             \
-    printf("  (%s: %.2f s)\n", #call, now_s() - t0_); \
-  } while (0)
-
 int
 main(void)
 {
   setvbuf(stdout, NULL, _IOLBF, 0);
-  RUN(test_cells());
-  RUN(test_multilinear());
-  RUN(test_tiling());
-  RUN(test_cracks());
-  RUN(test_depth());
-  RUN(test_bad_params());
-  RUN(test_callback_failure());
-  RUN(test_cursor());
-  RUN(test_threads());
-  RUN(test_oom());
+  test_cells();
+  test_multilinear();
+  test_tiling();
+  test_cracks();
+  test_depth();
+  test_bad_params();
+  test_callback_failure();
+  test_cursor();
+  test_threads();
+  test_oom();
   printf("test_kdtree (d=%d): %ld checks: ok\n", SD_DIM, sd_test_checks);
   return 0;
 }

@@ -1,0 +1,101 @@
+/* params.c: the parts of sd_tree_params_t handling the sd-tree and the kd-tree share (params.h). */
+#define _GNU_SOURCE 1 /* pthread_rwlockattr_setkind_np, where glibc has it */
+#include "params.h"
+
+#include <math.h>
+
+#include "internal.h"
+
+sd_status_t
+sd__params_check(const sd_tree_params_t *p, int depth_limit, char *err, size_t errlen)
+{
+  if (!p || !p->sample)
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "no sampling callback");
+  if (p->channels < 1 || p->channels > SD_MAX_CHANNELS)
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "channels must be 1..%d, not %d",
+                    SD_MAX_CHANNELS, p->channels);
+  if (!(p->threshold >= 0.0) || !isfinite(p->threshold))
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "threshold must be >= 0");
+  if (p->min_depth < 0 || p->min_depth > depth_limit)
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "minimum depth must be 0..%d, not %d",
+                    depth_limit, p->min_depth);
+  if (p->max_depth < 0 || p->max_depth > depth_limit)
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "depth constraint must be 0..%d, not %d",
+                    depth_limit, p->max_depth);
+  if (p->distance < SD_DISTANCE_MAX || p->distance > SD_DISTANCE_SUM)
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "unknown distance %d", (int)p->distance);
+  if (!(p->min_cell >= 0.0))
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "minimum cell size must be >= 0");
+  for (int j = 0; j < SD_DIM; j++)
+    if (!(p->domain_hi[j] > p->domain_lo[j]) || !isfinite(p->domain_hi[j] - p->domain_lo[j]))
+      return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "empty or infinite domain on axis %d",
+                      j);
+  for (int c = 0; c < p->channels; c++)
+    if (!(p->weights[c] >= 0.0f) || !isfinite(p->weights[c]))
+      return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "weight %d must be finite and >= 0", c);
+  return SD_OK;
+}
+
+double
+sd__params_distance(const sd_tree_params_t *p, const float *a, const float *b)
+{
+  double acc = 0.0;
+  for (int c = 0; c < p->channels; c++) {
+    const double d = fabs((double)a[c] - (double)b[c]), w = (double)p->weights[c];
+    if (p->distance == SD_DISTANCE_MAX)
+      acc = w * d > acc ? w * d : acc;
+    else
+      acc += p->distance == SD_DISTANCE_EUCLIDEAN ? w * d * d : w * d;
+  }
+  return p->distance == SD_DISTANCE_EUCLIDEAN ? sqrt(acc) : acc;
+}
+
+void
+sd__params_scale(const sd_tree_params_t *p, double scale[SD_DIM])
+{
+  for (int j = 0; j < SD_DIM; j++)
+    scale[j] = (double)SD_N / (p->domain_hi[j] - p->domain_lo[j]);
+}
+
+void
+sd__lattice_to_domain(const sd_tree_params_t *p, const double scale[SD_DIM],
+                      const double q[SD_DIM], double x[SD_DIM])
+{
+  for (int j = 0; j < SD_DIM; j++)
+    x[j] = p->domain_lo[j] + q[j] / scale[j];
+}
+
+void
+sd__domain_to_lattice(const sd_tree_params_t *p, const double scale[SD_DIM],
+                      const double x[SD_DIM], double q[SD_DIM])
+{
+  for (int j = 0; j < SD_DIM; j++) {
+    const double v = (x[j] - p->domain_lo[j]) * scale[j];
+    q[j] = v < 0.0 ? 0.0 : v > (double)SD_N ? (double)SD_N : v;
+  }
+}
+
+int
+sd__params_sample(const sd_tree_params_t *p, const double x[SD_DIM], float *out)
+{
+  if (!p->sample || p->sample(p->sample_user, x, out) != 0)
+    return 1;
+  for (int c = 0; c < p->channels; c++)
+    if (!isfinite(out[c]))
+      return 1;
+  return 0;
+}
+
+int
+sd__rwlock_init(pthread_rwlock_t *lock)
+{
+  pthread_rwlockattr_t la;
+  if (pthread_rwlockattr_init(&la) != 0)
+    return 1;
+#ifdef PTHREAD_RWLOCK_PREFER_WRITER_NONRECURSIVE_NP
+  pthread_rwlockattr_setkind_np(&la, PTHREAD_RWLOCK_PREFER_WRITER_NONRECURSIVE_NP);
+#endif
+  const int r = pthread_rwlock_init(lock, &la);
+  pthread_rwlockattr_destroy(&la);
+  return r != 0;
+}

@@ -1,0 +1,38 @@
+/* params.h: what the sd-tree and the kd-tree share about sd_tree_params_t (not installed):
+ * validation of the common fields, the distance between two values, the affine map between the
+ * lattice and the domain box, sampling with the finite check, and the writer-preferring lock.
+ * tree.c keeps its own copies for now; these are the ones kdtree.c uses. */
+#ifndef SD_PARAMS_H
+#define SD_PARAMS_H
+
+#include <pthread.h>
+
+#include "sd/sd_tree.h"
+
+/* Check the fields both trees read: the callback, channels, threshold, min_depth and max_depth
+ * against depth_limit, distance, min_cell, domain, weights. SD_OK, or SD_ERR_INVALID_ARGUMENT with
+ * a message. */
+sd_status_t sd__params_check(const sd_tree_params_t *p, int depth_limit, char *err, size_t errlen);
+
+/* The distance d between two values: p's kind and weights over p->channels. */
+double sd__params_distance(const sd_tree_params_t *p, const float *a, const float *b);
+
+/* Lattice units per domain unit on each axis (p's domain must be valid). */
+void sd__params_scale(const sd_tree_params_t *p, double scale[SD_DIM]);
+
+/* Domain point of lattice point q, and back (clamped into [0, SD_N]). */
+void sd__lattice_to_domain(const sd_tree_params_t *p, const double scale[SD_DIM],
+                           const double q[SD_DIM], double x[SD_DIM]);
+void sd__domain_to_lattice(const sd_tree_params_t *p, const double scale[SD_DIM],
+                           const double x[SD_DIM], double q[SD_DIM]);
+
+/* Call p's sampling callback at domain point x; 0 on success, 1 when it failed, returned a
+ * non-finite value or there is no callback. */
+int sd__params_sample(const sd_tree_params_t *p, const double x[SD_DIM], float *out);
+
+/* Initialise a reader-writer lock that prefers writers where glibc allows it (its default
+ * prefers readers: a stream of read-locked queries would starve a refining thread). 0 on
+ * success. */
+int sd__rwlock_init(pthread_rwlock_t *lock);
+
+#endif
