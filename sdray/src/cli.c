@@ -296,6 +296,16 @@ opt_distance(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t e
 }
 
 static int
+opt_index(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  if (sdr_index_parse(val, &c->index) != 0) {
+    sdr_set_err(err, errlen, "%s: unknown index '%s' (sdtree, kdtree)", opt, val);
+    return -1;
+  }
+  return 0;
+}
+
+static int
 opt_stats(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
 {
   if (val != NULL && *val == '\0') {
@@ -378,6 +388,10 @@ static const opt_def_t options[] = {
    "weight of opacity in the sd-tree distance (default 1)"},
   {"distance", 0, ARG_REQUIRED, "max|euclidean|sum", CUSTOM(opt_distance),
    "how the sd-tree distance combines the weighted channels (default max)"},
+  {"index", 0, ARG_REQUIRED, "sdtree|kdtree", CUSTOM(opt_index),
+   "the index over line space of the interpolation modes: sdtree (default) or kdtree (the "
+   "paper's Figure 2 baseline: cracks between cells; modes on_demand and none only, no "
+   "--cache-mb, --dump, --save-tree, --load-tree)"},
   {"compare", 0, ARG_NONE, NULL, FLAG(compare),
    "sd-tree modes: march every interpolated ray too and report per-ray errors in --stats"},
   {"reference", 0, ARG_REQUIRED, "FILE", CUSTOM(opt_reference),
@@ -436,6 +450,7 @@ cli_init(sdr_cli_t *c)
   c->format = SDR_FORMAT_EXR;
   c->exr_compression = SDR_EXR_ZIP;
   c->mode = SDR_MODE_MARCH;
+  c->index = SDR_INDEX_SDTREE;
 }
 
 /* One option at argv[*i]; advances *i past a separate value. */

@@ -11,6 +11,7 @@
 #include <stddef.h>
 
 #include "image.h"
+#include "interp.h"
 #include "scene.h"
 
 #ifdef __cplusplus
@@ -65,6 +66,7 @@ typedef struct sdr_cli {
   double weight_color, weight_opacity; /* --weight-color, --weight-opacity: distance weights */
   int has_distance;
   int distance;                /* --distance max|euclidean|sum (sd_distance_t) */
+  sdr_index_t index;           /* --index sdtree|kdtree (default the sd-tree) */
 
   int quiet;                   /* --quiet: no progress bar */
   int progress;                /* --progress: a progress bar even when stderr is no terminal */

@@ -1,4 +1,6 @@
-/* interp.c: rendering by interpolation in 6 sd-trees over line space (see interp.h). */
+/* interp.c: rendering by interpolation in 6 sd-trees (or 6 kd-trees) over line space (see
+ * interp.h). The render path is one; the index_* functions below are the only code that knows
+ * which index answers. */
 #include "interp.h"
 #include "pixmap.h"
 
@@ -9,12 +11,20 @@
 #include <string.h>
 #include <time.h>
 
+/* One class's index: the sd-tree or the kd-tree (which one is the interp's o.index); NULL
+ * until made. */
+typedef struct index {
+  sd_tree_t *sd;
+  sd_kdtree_t *kd;
+} index_t;
+
 /* Per-thread counters, so that the per-ray bookkeeping takes no lock. Linked into the interp's
  * list on first use, summed by sdr_interp_stats. */
 typedef struct tls {
   struct tls *next;
-  sd_tree_t *trees[SDR_RAYMAP_CLASSES]; /* this thread's copy of the tree pointers */
+  index_t idx[SDR_RAYMAP_CLASSES];      /* this thread's copy of the index pointers */
   sd_tree_cursor_t cur[SDR_RAYMAP_CLASSES]; /* coherent queries: adjacent rays, same leaf */
+  sd_kdtree_cursor_t kcur[SDR_RAYMAP_CLASSES];
   long long rays, interpolated, marched_depth, marched_not_final, marched_eye_inside;
   long long marched_clipped, hanging, compared;
   double sample_seconds, query_seconds, march_seconds, compare_seconds;
@@ -43,14 +53,14 @@ struct sdr_interp {
   int channels;                        /* smoke channels: 2 (grey) or 6 */
   int guard;                           /* guard channels after them: 0 or 4 (see tree_params) */
   double tol;                          /* distance below which two points coincide */
-  sd_tree_t *trees[SDR_RAYMAP_CLASSES];
+  index_t idx[SDR_RAYMAP_CLASSES];
   class_ctx_t ctx[SDR_RAYMAP_CLASSES];
   leaf_err_t leaf_err[SDR_RAYMAP_CLASSES];
   uint64_t samples_at_start;           /* vertex samples held when this render began */
   int phase, passes;
   double seconds, refine_seconds;
   sdr_pixmap_t pixmap;                 /* the last render's pixels (o.record_pixels) */
-  pthread_mutex_t lock;                /* trees[] creation, the tls list, leaf_err */
+  pthread_mutex_t lock;                /* idx[] creation, the tls list, leaf_err */
   pthread_key_t key;
   tls_t *tls_list;
 };
@@ -62,9 +72,28 @@ static double now_seconds(void)
   return ts.tv_sec + 1e-9 * ts.tv_nsec;
 }
 
+static const char *const index_names[] = {"sdtree", "kdtree"}; /* ORDER sdr_index_t */
+
+const char *sdr_index_name(sdr_index_t index)
+{
+  return (unsigned)index < 2 ? index_names[index] : "?";
+}
+
+int sdr_index_parse(const char *name, sdr_index_t *out)
+{
+  int i;
+  for (i = 0; i < 2; i++)
+    if (strcmp(name, index_names[i]) == 0) {
+      *out = (sdr_index_t)i;
+      return 0;
+    }
+  return -1;
+}
+
 void sdr_interp_opts_init(sdr_interp_opts_t *o)
 {
   memset(o, 0, sizeof *o);
+  o->index = SDR_INDEX_SDTREE;
   o->mode = SDR_MODE_ON_DEMAND;
   o->passes = 1;
   o->threshold = 0.015;
@@ -112,8 +141,10 @@ static tls_t *get_tls(sdr_interp_t *ip)
   t = calloc(1, sizeof *t);
   if (!t)
     return NULL;
-  for (c = 0; c < SDR_RAYMAP_CLASSES; c++)
+  for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
     sd_tree_cursor_init(&t->cur[c]);
+    sd_kdtree_cursor_init(&t->kcur[c]);
+  }
   if (pthread_setspecific(ip->key, t) != 0) {
     free(t);
     return NULL;
@@ -186,23 +217,152 @@ static void tree_params(sdr_interp_t *ip, int cls, sd_tree_params_t *p)
                                               : SD_REFINE_ON_DEMAND;
 }
 
-/* The tree of class cls, made on first use (under the lock: made once). NULL on failure. */
-static sd_tree_t *get_tree(sdr_interp_t *ip, tls_t *t, int cls)
+/* ---- the index ---------------------------------------------------------------------------- */
+
+/* What a query of either index answered, in the renderer's terms. */
+typedef struct idx_answer {
+  sd_answer_t answer;
+  double values[SD_MAX_CHANNELS];
+  sd_key_t key;   /* the answering leaf's key (sd_simplex_key or sd_kdcell_key) */
+  int level;      /* its level (sd-tree) or depth (kd-tree): the same volume scale */
+  int cracked;    /* sd-tree: a hanging vertex; kd-tree: a finer neighbour across a face */
+} idx_answer_t;
+
+/* Counters of one class's index, in the sd-tree's terms. */
+typedef struct idx_stats {
+  uint64_t samples, discarded, resamples, nodes, leaves, final_leaves, vertices, bisections;
+  uint64_t prunes, queries;
+  size_t bytes, peak_bytes;
+  int max_level;
+} idx_stats_t;
+
+static int index_made(const sdr_interp_t *ip, int cls)
 {
-  sd_tree_t *tr = t->trees[cls];
-  if (tr)
-    return tr;
-  pthread_mutex_lock(&ip->lock);
-  if (!ip->trees[cls]) {
-    sd_tree_params_t p;
-    char err[256];
-    tree_params(ip, cls, &p);
-    if (sd_tree_new(&p, &ip->trees[cls], err, sizeof err) != SD_OK)
-      ip->trees[cls] = NULL;
+  return ip->idx[cls].sd != NULL || ip->idx[cls].kd != NULL;
+}
+
+/* Make the index of class cls (the lock held). 0, or -1 (the sampling callback or memory). */
+static int index_new(sdr_interp_t *ip, int cls)
+{
+  sd_tree_params_t p;
+  char err[256];
+  tree_params(ip, cls, &p);
+  if (ip->o.index == SDR_INDEX_KDTREE) {
+    /* the kd-tree has no refinement mode and no LRU: sdr_interp_new refused a budget */
+    p.mode = SD_REFINE_ON_DEMAND;
+    p.cache_bytes = 0;
+    return sd_kdtree_new(&p, &ip->idx[cls].kd, err, sizeof err) == SD_OK ? 0 : -1;
   }
-  tr = t->trees[cls] = ip->trees[cls];
+  return sd_tree_new(&p, &ip->idx[cls].sd, err, sizeof err) == SD_OK ? 0 : -1;
+}
+
+static void index_destroy(index_t *x)
+{
+  sd_tree_destroy(x->sd);
+  sd_kdtree_destroy(x->kd);
+  x->sd = NULL;
+  x->kd = NULL;
+}
+
+/* The index of class cls, made on first use (under the lock: made once). NULL on failure. */
+static const index_t *get_index(sdr_interp_t *ip, tls_t *t, int cls)
+{
+  const index_t *x = &t->idx[cls];
+  if (x->sd || x->kd)
+    return x;
+  pthread_mutex_lock(&ip->lock);
+  if (!index_made(ip, cls) && index_new(ip, cls) != 0)
+    index_destroy(&ip->idx[cls]);
+  t->idx[cls] = ip->idx[cls];
   pthread_mutex_unlock(&ip->lock);
-  return tr;
+  return index_made(ip, cls) ? x : NULL;
+}
+
+/* Query x in index x (flags SD_QUERY_*) with this thread's cursor of the class; a may be NULL
+ * for refine-only queries. Returns the libsd status. */
+static sd_status_t index_query(tls_t *t, const index_t *x, int cls, const double q[4],
+                               unsigned flags, idx_answer_t *a)
+{
+  sd_status_t st;
+  if (x->kd) {
+    sd_kdtree_result_t res;
+    st = sd_kdtree_query_cursor(x->kd, q, flags, &t->kcur[cls], a ? &res : NULL);
+    if (st == SD_OK && a) {
+      a->answer = res.answer;
+      memcpy(a->values, res.values, sizeof a->values);
+      a->key = res.key;
+      a->level = res.cell.depth;
+      a->cracked = res.cracked;
+    }
+  } else {
+    sd_query_result_t res;
+    st = sd_tree_query_cursor(x->sd, q, flags, &t->cur[cls], a ? &res : NULL);
+    if (st == SD_OK && a) {
+      a->answer = res.answer;
+      memcpy(a->values, res.values, sizeof a->values);
+      a->key = sd_simplex_key(&res.leaf);
+      a->level = res.leaf.level;
+      a->cracked = res.hanging != 0;
+    }
+  }
+  return st;
+}
+
+/* The counters of class cls's index and, when cs is not NULL, its crack statistics (O(nodes)).
+ * Returns 0 when the class has no index (*st zeroed). */
+static int index_stats(const sdr_interp_t *ip, int cls, idx_stats_t *st, sd_crack_stats_t *cs)
+{
+  const index_t *x = &ip->idx[cls];
+  memset(st, 0, sizeof *st);
+  if (cs)
+    memset(cs, 0, sizeof *cs);
+  if (x->kd) {
+    sd_kdtree_stats_t ks;
+    sd_kdtree_stats(x->kd, &ks);
+    st->samples = ks.samples;
+    st->discarded = ks.discarded_samples;
+    st->nodes = ks.nodes;
+    st->leaves = ks.leaves;
+    st->final_leaves = ks.final_leaves;
+    st->vertices = ks.vertices;
+    st->bisections = ks.splits;
+    st->queries = ks.queries;
+    st->bytes = ks.bytes;
+    st->peak_bytes = ks.peak_bytes;
+    st->max_level = ks.max_depth;
+    if (cs)
+      sd_kdtree_cracks(x->kd, cs);
+    return 1;
+  }
+  if (x->sd) {
+    sd_tree_stats_t ts;
+    sd_tree_stats(x->sd, &ts);
+    st->samples = ts.vertex_samples;
+    st->resamples = ts.resamples;
+    st->nodes = ts.nodes;
+    st->leaves = ts.leaves;
+    st->final_leaves = ts.final_leaves;
+    st->vertices = ts.vertices;
+    st->bisections = ts.bisections;
+    st->prunes = ts.prunes;
+    st->queries = ts.queries;
+    st->bytes = ts.bytes;
+    st->peak_bytes = ts.peak_bytes;
+    st->max_level = ts.max_level;
+    if (cs)
+      sd_tree_cracks(x->sd, cs);
+    return 1;
+  }
+  return 0;
+}
+
+/* The message of the calls that need sd-tree files. */
+static int no_kd_files(const sdr_interp_t *ip, const char *what, char *err, size_t errlen)
+{
+  if (ip->o.index != SDR_INDEX_KDTREE)
+    return 0;
+  snprintf(err, errlen, "%s: the kd-tree has no file format (the sd-tree only)", what);
+  return -1;
 }
 
 static void leaf_err_note(leaf_err_t *m, sd_key_t key, float e)
@@ -318,13 +478,12 @@ static long march(tls_t *t, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b,
 /* Record the final pass's ray in the pixel map (if kept). Each pixel is rendered by one thread,
  * so no lock is needed. */
 static void note_ray(sdr_interp_t *ip, const tls_t *t, sdr_ray_kind_t kind, int cls,
-                     const sd_simplex_t *leaf, int hanging, double ec, double eo)
+                     const idx_answer_t *a, double ec, double eo)
 {
   if (!ip->pixmap.px)
     return;
-  sdr_pixmap_note(&ip->pixmap, t->px, t->py, t->pray, kind,
-                  leaf ? sd_simplex_key(leaf) : UINT64_MAX, cls, leaf ? leaf->level : 0, hanging,
-                  (float)ec, (float)eo);
+  sdr_pixmap_note(&ip->pixmap, t->px, t->py, t->pray, kind, a ? a->key : UINT64_MAX, cls,
+                  a ? a->level : 0, a ? a->cracked : 0, (float)ec, (float)eo);
 }
 
 /* The renderer tells which pixel's ray comes next (render.h's ray_begin). */
@@ -342,8 +501,8 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
 {
   sdr_interp_t *ip = user;
   tls_t *t = get_tls(ip);
-  sd_tree_t *tr;
-  sd_query_result_t res;
+  const index_t *tr;
+  idx_answer_t res;
   double x[4], q0, s0, ec = NAN, eo = NAN;
   int cls, kind, interpolated = 0;
   long n = 0;
@@ -354,13 +513,13 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
   if (ip->phase == PHASE_REFINE) {
     if (kind != RAY_WHOLE)
       return 0;
-    if (!(tr = get_tree(ip, t, cls)))
+    if (!(tr = get_index(ip, t, cls)))
       return -1;
-    return sd_tree_query_cursor(tr, x, SD_QUERY_REFINE, &t->cur[cls], NULL) == SD_OK ? 0 : -1;
+    return index_query(t, tr, cls, x, SD_QUERY_REFINE, NULL) == SD_OK ? 0 : -1;
   }
   t->rays++;
   if (kind == RAY_EMPTY) {
-    note_ray(ip, t, SDR_RAY_NO_MEDIA, -1, NULL, 0, NAN, NAN);
+    note_ray(ip, t, SDR_RAY_NO_MEDIA, -1, NULL, NAN, NAN);
     return 0;
   }
   if (kind == RAY_EYE_INSIDE || kind == RAY_CLIPPED) {
@@ -368,25 +527,24 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
       t->marched_eye_inside++;
     else
       t->marched_clipped++;
-    note_ray(ip, t, kind == RAY_EYE_INSIDE ? SDR_RAY_EYE_INSIDE : SDR_RAY_CLIPPED, cls, NULL, 0,
-             NAN, NAN);
+    note_ray(ip, t, kind == RAY_EYE_INSIDE ? SDR_RAY_EYE_INSIDE : SDR_RAY_CLIPPED, cls, NULL, NAN,
+             NAN);
     return march(t, r, a, b, out);
   }
-  if (!(tr = get_tree(ip, t, cls)))
+  if (!(tr = get_index(ip, t, cls)))
     return -1;
   q0 = now_seconds();
   s0 = t->sample_seconds;
-  if (sd_tree_query_cursor(tr, x,
-                           ip->o.mode == SDR_MODE_COMPATIBLE
-                               ? SD_QUERY_INTERPOLATE
-                               : SD_QUERY_REFINE | SD_QUERY_INTERPOLATE,
-                           &t->cur[cls], &res) != SD_OK)
+  if (index_query(t, tr, cls, x,
+                  ip->o.mode == SDR_MODE_COMPATIBLE ? SD_QUERY_INTERPOLATE
+                                                    : SD_QUERY_REFINE | SD_QUERY_INTERPOLATE,
+                  &res) != SD_OK)
     return -1;
   t->query_seconds += (now_seconds() - q0) - (t->sample_seconds - s0);
   if (res.answer == SD_ANSWER_INTERPOLATED) {
     values_to_smoke(ip, res.values, out);
     t->interpolated++;
-    t->hanging += res.hanging != 0;
+    t->hanging += res.cracked != 0;
     interpolated = 1;
   } else if (res.answer == SD_ANSWER_DEPTH_STOP) {
     t->marched_depth++;
@@ -408,7 +566,7 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
       if (ec > t->ec_max) t->ec_max = ec;
       if (eo > t->eo_max) t->eo_max = eo;
       pthread_mutex_lock(&ip->lock);
-      leaf_err_note(&ip->leaf_err[cls], sd_simplex_key(&res.leaf), (float)ec);
+      leaf_err_note(&ip->leaf_err[cls], res.key, (float)ec);
       pthread_mutex_unlock(&ip->lock);
       t->compare_seconds += now_seconds() - c0;
     }
@@ -417,7 +575,7 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
            interpolated                              ? SDR_RAY_INTERPOLATED
            : res.answer == SD_ANSWER_DEPTH_STOP ? SDR_RAY_DEPTH_STOP
                                                      : SDR_RAY_NOT_FINAL,
-           cls, &res.leaf, res.hanging, ec, eo);
+           cls, &res, ec, eo);
   return n;
 }
 
@@ -434,6 +592,19 @@ int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_inte
   }
   if (o->mode != SDR_MODE_COMPATIBLE && o->mode != SDR_MODE_ON_DEMAND && o->mode != SDR_MODE_NONE) {
     snprintf(err, errlen, "interpolation needs mode compatible, on_demand or none");
+    return -1;
+  }
+  if (o->index != SDR_INDEX_SDTREE && o->index != SDR_INDEX_KDTREE) {
+    snprintf(err, errlen, "unknown index %d", (int)o->index);
+    return -1;
+  }
+  if (o->index == SDR_INDEX_KDTREE && o->mode == SDR_MODE_COMPATIBLE) {
+    snprintf(err, errlen, "the kd-tree has no compatible mode (a kd-tree cannot be made "
+                          "conforming): use mode on_demand or none");
+    return -1;
+  }
+  if (o->index == SDR_INDEX_KDTREE && o->cache_bytes > 0) {
+    snprintf(err, errlen, "the kd-tree has no cache budget (no LRU): the sd-tree only");
     return -1;
   }
   if (!(o->threshold > 0.0) || o->depth < 1 || o->depth > SD_MAX_LEVEL || o->passes < 1 ||
@@ -485,7 +656,7 @@ void sdr_interp_destroy(sdr_interp_t *ip)
   if (!ip)
     return;
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
-    sd_tree_destroy(ip->trees[c]);
+    index_destroy(&ip->idx[c]);
     free(ip->leaf_err[c].keys);
     free(ip->leaf_err[c].err);
   }
@@ -512,13 +683,13 @@ static uint64_t total_bisections(const sdr_interp_t *ip, int *trees)
   uint64_t b = 0;
   int c;
   *trees = 0;
-  for (c = 0; c < SDR_RAYMAP_CLASSES; c++)
-    if (ip->trees[c]) {
-      sd_tree_stats_t st;
-      sd_tree_stats(ip->trees[c], &st);
+  for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
+    idx_stats_t st;
+    if (index_stats(ip, c, &st, NULL)) {
       b += st.bisections;
       ++*trees;
     }
+  }
   return b;
 }
 
@@ -526,12 +697,11 @@ static uint64_t total_samples(const sdr_interp_t *ip)
 {
   uint64_t n = 0;
   int c;
-  for (c = 0; c < SDR_RAYMAP_CLASSES; c++)
-    if (ip->trees[c]) {
-      sd_tree_stats_t st;
-      sd_tree_stats(ip->trees[c], &st);
-      n += st.vertex_samples;
-    }
+  for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
+    idx_stats_t st;
+    if (index_stats(ip, c, &st, NULL))
+      n += st.samples;
+  }
   return n;
 }
 
@@ -542,15 +712,17 @@ static void reset_counters(sdr_interp_t *ip, int keep_trees)
   tls_t *t;
   for (t = ip->tls_list; t; t = t->next) {
     tls_t *next = t->next;
-    sd_tree_t *trees[SDR_RAYMAP_CLASSES];
+    index_t idx[SDR_RAYMAP_CLASSES];
     int c;
-    memcpy(trees, t->trees, sizeof trees);
+    memcpy(idx, t->idx, sizeof idx);
     memset(t, 0, sizeof *t);
     t->next = next;
     if (keep_trees)
-      memcpy(t->trees, trees, sizeof trees);
-    for (c = 0; c < SDR_RAYMAP_CLASSES; c++)
+      memcpy(t->idx, idx, sizeof idx);
+    for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
       sd_tree_cursor_init(&t->cur[c]);
+      sd_kdtree_cursor_init(&t->kcur[c]);
+    }
   }
 }
 
@@ -581,8 +753,8 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
   ip->samples_at_start = total_samples(ip);
   ip->passes = 0;
   ip->refine_seconds = 0.0;
-  if (ip->o.mode == SDR_MODE_ON_DEMAND)
-    refine_passes = ip->o.passes - 1;
+  if (ip->o.mode == SDR_MODE_ON_DEMAND || ip->o.index == SDR_INDEX_KDTREE)
+    refine_passes = ip->o.passes - 1; /* the kd-tree's none is its on-demand (interp.h) */
   else if (ip->o.mode == SDR_MODE_COMPATIBLE)
     refine_passes = ip->o.max_refine_passes;
   ip->phase = PHASE_REFINE;
@@ -618,19 +790,19 @@ void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st)
   const tls_t *t;
   int c;
   memset(st, 0, sizeof *st);
+  st->index = ip->o.index;
   st->channels = ip->channels;
   st->passes = ip->passes;
   st->seconds = ip->seconds;
   st->refine_seconds = ip->refine_seconds;
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
-    sd_tree_stats_t ts;
+    idx_stats_t ts;
     sd_crack_stats_t cs;
-    if (!ip->trees[c])
+    if (!index_stats(ip, c, &ts, &cs))
       continue;
     st->trees++;
-    sd_tree_stats(ip->trees[c], &ts);
-    sd_tree_cracks(ip->trees[c], &cs);
-    st->samples += ts.vertex_samples;
+    st->samples += ts.samples;
+    st->discarded_samples += ts.discarded;
     st->resamples += ts.resamples;
     st->nodes += ts.nodes;
     st->leaves += ts.leaves;
@@ -670,7 +842,17 @@ void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st)
 
 const sd_tree_t *sdr_interp_tree(const sdr_interp_t *ip, int cls)
 {
-  return cls >= 0 && cls < SDR_RAYMAP_CLASSES ? ip->trees[cls] : NULL;
+  return cls >= 0 && cls < SDR_RAYMAP_CLASSES ? ip->idx[cls].sd : NULL;
+}
+
+const struct sdr_pixmap *sdr_interp_pixmap(const sdr_interp_t *ip)
+{
+  return ip->pixmap.px ? &ip->pixmap : NULL;
+}
+
+const sd_kdtree_t *sdr_interp_kdtree(const sdr_interp_t *ip, int cls)
+{
+  return cls >= 0 && cls < SDR_RAYMAP_CLASSES ? ip->idx[cls].kd : NULL;
 }
 
 /* ---- files -------------------------------------------------------------------------------- */
@@ -692,7 +874,7 @@ static int dump_one(const sdr_interp_t *ip, int c, const char *path, char *err, 
   aux_ctx_t a;
   char msg[512];
   a.m = &ip->leaf_err[c];
-  if (sd_tree_dump(ip->trees[c], path, node_aux, &a, msg, sizeof msg) != SD_OK) {
+  if (sd_tree_dump(ip->idx[c].sd, path, node_aux, &a, msg, sizeof msg) != SD_OK) {
     snprintf(err, errlen, "%s: %s", path, msg);
     return -1;
   }
@@ -709,8 +891,10 @@ int sdr_interp_save(const sdr_interp_t *ip, const char *prefix, char *err, size_
 {
   char path[4096];
   int c, n = 0;
+  if (no_kd_files(ip, "--save-tree", err, errlen) != 0)
+    return -1;
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
-    if (!ip->trees[c])
+    if (!ip->idx[c].sd)
       continue;
     if (class_path(path, sizeof path, prefix, c) != 0) {
       snprintf(err, errlen, "%s: file name too long", prefix);
@@ -727,6 +911,8 @@ int sdr_interp_load(sdr_interp_t *ip, const char *prefix, char *err, size_t errl
 {
   char path[4096];
   int c, n = 0;
+  if (no_kd_files(ip, "--load-tree", err, errlen) != 0)
+    return -1;
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
     sd_tree_params_t p;
     sd_tree_t *t;
@@ -750,8 +936,8 @@ int sdr_interp_load(sdr_interp_t *ip, const char *prefix, char *err, size_t errl
       sd_tree_destroy(t);
       return -1;
     }
-    sd_tree_destroy(ip->trees[c]);
-    ip->trees[c] = t;
+    sd_tree_destroy(ip->idx[c].sd);
+    ip->idx[c].sd = t;
     n++;
   }
   reset_counters(ip, 0);
@@ -762,10 +948,12 @@ int sdr_interp_dump(const sdr_interp_t *ip, const char *path, int *cls, char *er
 {
   int c, best = -1;
   uint64_t most = 0;
+  if (no_kd_files(ip, "--dump", err, errlen) != 0)
+    return -1;
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++)
-    if (ip->trees[c]) {
+    if (ip->idx[c].sd) {
       sd_tree_stats_t st;
-      sd_tree_stats(ip->trees[c], &st);
+      sd_tree_stats(ip->idx[c].sd, &st);
       if (best < 0 || st.queries > most)
         best = c, most = st.queries;
     }
@@ -785,7 +973,7 @@ int sdr_interp_dump(const sdr_interp_t *ip, const char *path, int *cls, char *er
       snprintf(err, errlen, "%s: file name too long", path);
       return -1;
     }
-    sd_tree_stats(ip->trees[best], &st);
+    sd_tree_stats(ip->idx[best].sd, &st);
     /* a const interp: the map's header is filled on a copy of the struct, records shared */
     {
       sdr_pixmap_t m = ip->pixmap;

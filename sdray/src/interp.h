@@ -1,8 +1,12 @@
 /* interp.h: rendering by interpolation (the paper's §3): the smoke of each eye ray answered by
- * barycentric interpolation in an sd-tree over the space of lines through the media box.
+ * barycentric interpolation in an sd-tree over the space of lines through the media box, or
+ * (opts.index, the baseline of the paper's Figure 2) by multilinear interpolation in an adaptive
+ * kd-tree over the same space (sd_kdtree.h).
  *
- * One sd_tree_t per plane-pair class (raymap.h), created when a ray of that class first comes,
- * all shared by the render threads. The tree's function at a 4D point is the smoke integral
+ * One index per plane-pair class (raymap.h), created when a ray of that class first comes,
+ * all shared by the render threads. Both indexes get the same sampled function, domains and
+ * termination parameters; only the cells differ (simplices that form a conforming mesh in
+ * compatible mode; boxes whose faces may meet finer boxes: cracks). The tree's function at a 4D point is the smoke integral
  * (sdr_renderer_smoke) over the whole segment of that line inside the media box, as 2 channels
  * (colour, opacity) for grey smoke or 6 (r, g, b colour; r, g, b opacity) otherwise. That equals
  * the eye ray's smoke only when the ray's segment is the whole line segment in the box, so each
@@ -14,7 +18,9 @@
  * Modes: compatible (refine-only passes until one makes no bisection, then an interpolate-only
  * pass: the image does not depend on thread count or order), on-demand with 1..3 passes (passes
  * 1..n-1 refine only, the last refines and interpolates: the paper's Table 2), none (one pass,
- * plain bisection: shows the cracks).
+ * plain bisection: shows the cracks). The kd-tree has no refinement mode (a kd-tree cannot be
+ * made conforming): on-demand and none both mean refine-and-interpolate in one pass, with
+ * passes - 1 refine-only passes first; compatible and a cache budget are refused.
  *
  * Threads: sdr_interp_render runs the renderer's threads; every other call must not overlap it.
  */
@@ -24,6 +30,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include <sd/sd_kdtree.h>
 #include <sd/sd_tree.h>
 
 #include "raymap.h"
@@ -33,12 +40,24 @@
 extern "C" {
 #endif
 
+/* The spatial index over line space. */
+typedef enum sdr_index {
+  SDR_INDEX_SDTREE = 0, /* the sd-tree (sd_tree.h): the paper's method, the default */
+  SDR_INDEX_KDTREE = 1  /* the adaptive kd-tree (sd_kdtree.h): Figure 2's baseline */
+} sdr_index_t;
+
+/* "sdtree" or "kdtree" ("?" out of range); parse returns 0, or -1 for another name. */
+const char *sdr_index_name(sdr_index_t index);
+int sdr_index_parse(const char *name, sdr_index_t *out);
+
 typedef struct sdr_interp_opts {
+  sdr_index_t index;        /* SDR_INDEX_SDTREE (default) or SDR_INDEX_KDTREE */
   sdr_mode_t mode;          /* SDR_MODE_COMPATIBLE, SDR_MODE_ON_DEMAND or SDR_MODE_NONE */
-  int passes;               /* on-demand passes 1..3 (others ignore it) */
+  int passes;               /* on-demand passes 1..3 (the sd-tree's other modes ignore it; the
+                             * kd-tree uses it in both of its modes) */
   double threshold;         /* distance threshold of e(S) (> 0) */
   int depth;                /* depth constraint (tree levels, 1..SD_MAX_LEVEL) */
-  size_t cache_bytes;       /* LRU budget of EACH tree; 0 = unbounded */
+  size_t cache_bytes;       /* LRU budget of EACH tree; 0 = unbounded (the kd-tree: must be 0) */
   sd_distance_t distance;   /* the weighted distance over colour and opacity */
   double weight_color;      /* channel weights of the distance (default 1, 1) */
   double weight_opacity;
@@ -52,7 +71,7 @@ typedef struct sdr_interp_opts {
                              * each pixel; sdr_interp_dump then writes it beside the dump */
 } sdr_interp_opts_t;
 
-/* Defaults: on-demand, 1 pass, threshold 0.015, depth 40, unbounded, SD_DISTANCE_MAX, weights
+/* Defaults: the sd-tree, on-demand, 1 pass, threshold 0.015, depth 40, unbounded, SD_DISTANCE_MAX, weights
  * 1 and 1, no compare, 16 refine passes at most, min_extent 1/16. */
 void sdr_interp_opts_init(sdr_interp_opts_t *o);
 
@@ -63,7 +82,8 @@ void sdr_interp_opts_from_settings(sdr_interp_opts_t *o, const sdr_settings_t *s
 typedef struct sdr_interp sdr_interp_t;
 
 /* Prepare rendering by interpolation of the scene of r (borrowed: it must outlive the result).
- * No tree is made yet. Returns 0, or -1 with a message (no media, bad options, out of memory). */
+ * No tree is made yet. Returns 0, or -1 with a message (no media, bad options - the kd-tree with
+ * mode compatible or a cache budget among them -, out of memory). */
 int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_interp_t **out,
                    char *err, size_t errlen);
 
@@ -85,6 +105,7 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
 
 /* What the last sdr_interp_render did, and the trees as they are. */
 typedef struct sdr_interp_stats {
+  sdr_index_t index;
   int channels, trees, passes;         /* passes run in the last render (refine + final) */
   long long rays;                      /* smoke queries of the final pass (rays meeting the box) */
   long long interpolated;              /* answered by a final leaf */
@@ -92,12 +113,17 @@ typedef struct sdr_interp_stats {
   long long marched_not_final;         /* leaf not final (pruned by the cache): marched */
   long long marched_eye_inside;        /* the ray starts inside the box: marched */
   long long marched_clipped;           /* a surface inside the box cuts the segment: marched */
-  long long hanging_answers;           /* interpolated by a leaf with a hanging vertex */
-  uint64_t samples, new_samples;       /* vertex samples: held by the trees, taken this render */
+  long long hanging_answers;           /* interpolated by a leaf with a hanging vertex (the
+                                        * kd-tree: by a cell with a finer face neighbour) */
+  uint64_t samples, new_samples;       /* vertex samples: held by the trees, taken this render
+                                        * (the kd-tree: callback calls, discarded included) */
+  uint64_t discarded_samples;          /* kd-tree: samples another thread stored first */
   uint64_t resamples, nodes, leaves, final_leaves, vertices, bisections, prunes;
+                                       /* bisections: the kd-tree's splits */
   size_t bytes, peak_bytes;            /* tree memory now and at its peak (sum over trees) */
-  int max_level;
-  sd_crack_stats_t cracks;             /* summed over the trees */
+  int max_level;                       /* the deepest leaf (kd-tree: depth, the same scale) */
+  sd_crack_stats_t cracks;             /* summed over the trees (sd_tree_cracks or
+                                        * sd_kdtree_cracks: the same meaning) */
   double seconds;                      /* all passes, wall clock */
   double refine_seconds;               /* wall clock of the refine-only passes */
   double sample_seconds;               /* time in the sampling callback (summed over threads) */
@@ -114,24 +140,34 @@ typedef struct sdr_interp_stats {
 void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st);
 
 /* Write the trees to files "<prefix>.<class>" (class px nx py ny pz nz, only trees that exist)
- * with sd_tree_dump; the per-node aux float is the largest per-ray error of colour measured at
+ * with sd_tree_dump (the sd-tree only: with the kd-tree, -1 and a message: it has no file
+ * format); the per-node aux float is the largest per-ray error of colour measured at
  * that leaf by --compare (NaN where unknown). Returns the number of files written, or -1 with a
  * message (nothing half-written: each file is written atomically). */
 int sdr_interp_save(const sdr_interp_t *ip, const char *prefix, char *err, size_t errlen);
 
 /* Load the trees "<prefix>.<class>" that exist (made by sdr_interp_save for the same smoke and
  * media box: this is not checkable and is the caller's promise), replacing trees held. Returns
- * the number of trees loaded (0 if no file exists), or -1 with a message. */
+ * the number of trees loaded (0 if no file exists), or -1 with a message (also for the kd-tree). */
 int sdr_interp_load(sdr_interp_t *ip, const char *prefix, char *err, size_t errlen);
 
 /* Write the tree that answered the most rays to path (for sdinspect), aux as in sdr_interp_save,
  * and with opts.record_pixels the last render's pixel map to "<path>.pixels" (pixmap.h; its
  * header names the dumped class and the tree's node and vertex counts). *cls (may be NULL)
- * receives the class. Returns 0, or -1 with a message (also when no tree exists). */
+ * receives the class. Returns 0, or -1 with a message (also when no tree exists, and for the
+ * kd-tree). */
 int sdr_interp_dump(const sdr_interp_t *ip, const char *path, int *cls, char *err, size_t errlen);
 
-/* The tree of class cls, or NULL if none was made. Borrowed. */
+/* The last render's pixel map (opts.record_pixels), or NULL when none is kept. Borrowed: valid
+ * until the next render or sdr_interp_destroy. */
+struct sdr_pixmap;
+const struct sdr_pixmap *sdr_interp_pixmap(const sdr_interp_t *ip);
+
+/* The sd-tree of class cls, or NULL if none was made (or the index is the kd-tree). Borrowed. */
 const sd_tree_t *sdr_interp_tree(const sdr_interp_t *ip, int cls);
+
+/* The kd-tree of class cls, or NULL if none was made (or the index is the sd-tree). Borrowed. */
+const sd_kdtree_t *sdr_interp_kdtree(const sdr_interp_t *ip, int cls);
 
 #ifdef __cplusplus
 }

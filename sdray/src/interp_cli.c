@@ -77,7 +77,8 @@ static void interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_st
 {
   double rays = (double)rs->rays, through = (double)st->rays;
   const char *dist[] = {"max", "euclidean", "sum"};
-  fprintf(f, "{\n    \"frame\": %d,\n    \"mode\": \"%s\",\n    \"passes_option\": %d,\n", frame,
+  fprintf(f, "{\n    \"frame\": %d,\n    \"index\": \"%s\",\n    \"mode\": \"%s\",\n"
+             "    \"passes_option\": %d,\n", frame, sdr_index_name(o->index),
           o->mode == SDR_MODE_COMPATIBLE ? "compatible"
           : o->mode == SDR_MODE_NONE     ? "none"
                                          : "on_demand",
@@ -100,6 +101,7 @@ static void interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_st
   fprintf(f, "    \"samples\": %llu,\n    \"new_samples\": %llu,\n    \"resamples\": %llu,\n",
           (unsigned long long)st->samples, (unsigned long long)st->new_samples,
           (unsigned long long)st->resamples);
+  fprintf(f, "    \"discarded_samples\": %llu,\n", (unsigned long long)st->discarded_samples);
   fprintf(f, "    \"nodes\": %llu,\n    \"leaves\": %llu,\n    \"final_leaves\": %llu,\n",
           (unsigned long long)st->nodes, (unsigned long long)st->leaves,
           (unsigned long long)st->final_leaves);
@@ -183,6 +185,27 @@ int sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_o
   if (cli->has_distance)
     io.distance = (sd_distance_t)cli->distance;
   io.compare = cli->compare;
+  io.index = cli->index;
+  if (io.index == SDR_INDEX_KDTREE) {
+    /* usage errors (exit 2) before anything is rendered or written; the mode may come from the
+     * scene file, hence here and not in the option parser */
+    const char *bad = io.mode == SDR_MODE_COMPATIBLE
+                          ? "mode compatible does not apply: a kd-tree cannot be made "
+                            "conforming (use --mode on_demand or none)"
+                      : io.cache_bytes > 0 ? "--cache-mb does not apply: the kd-tree has no LRU "
+                                             "cache (the sd-tree only)"
+                      : cli->dump_tree     ? "--dump does not apply: there is no kd-tree dump "
+                                             "format (the sd-tree only)"
+                      : cli->save_tree     ? "--save-tree does not apply: there is no kd-tree "
+                                             "file format (the sd-tree only)"
+                      : cli->load_tree     ? "--load-tree does not apply: there is no kd-tree "
+                                             "file format (the sd-tree only)"
+                                           : NULL;
+    if (bad) {
+      fprintf(stderr, "sdray: error: --index kdtree: %s\n", bad);
+      return SDR_EXIT_USAGE;
+    }
+  }
   io.record_pixels = cli->dump_tree != NULL; /* the camera view of sdinspect */
   if (sdr_renderer_new(s, &r0, err, sizeof err) != 0 ||
       sdr_interp_new(r0, &io, &ip, err, sizeof err) != 0) {
@@ -255,8 +278,9 @@ int sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_o
       sdr_image_free(&img);
       goto done;
     }
-    snprintf(comment, sizeof comment, "sdray %s, %s, mode %s, %d rays per pixel, frame %d",
-             SD_VERSION_STRING, cli->scene_path, sdr_mode_name(s->settings.mode),
+    snprintf(comment, sizeof comment,
+             "sdray %s, %s, mode %s, index %s, %d rays per pixel, frame %d", SD_VERSION_STRING,
+             cli->scene_path, sdr_mode_name(s->settings.mode), sdr_index_name(io.index),
              s->settings.rays_per_pixel, f);
     {
       sdr_write_opts_t w = *wo;

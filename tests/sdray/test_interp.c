@@ -9,6 +9,7 @@
 #include "raymap.h"
 #include "render.h"
 #include "render_fixtures.h"
+#include "interp_check.h"
 
 #define W 16
 #define H 12
@@ -78,24 +79,6 @@ static void test_raymap(void)
   }
 }
 
-typedef struct run {
-  sdr_image_t img;
-  sdr_render_stats_t rs;
-  sdr_interp_stats_t is;
-} run_t;
-
-static void render_interp(sdr_interp_t *ip, const sdr_renderer_t *r, int threads, run_t *out)
-{
-  sdr_render_opts_t o;
-  char err[512];
-  sdr_render_opts_init(&o);
-  o.threads = threads;
-  out->img.rgba = NULL;
-  CHECK(sdr_interp_render(ip, r, &o, &out->img, &out->rs, err, sizeof err) == 0, "render: %s",
-        err);
-  sdr_interp_stats(ip, &out->is);
-}
-
 static void one_mode(const sdr_renderer_t *r, sdr_mode_t mode, int passes, int threads,
                      run_t *out, sdr_interp_t **keep)
 {
@@ -113,30 +96,6 @@ static void one_mode(const sdr_renderer_t *r, sdr_mode_t mode, int passes, int t
     *keep = ip;
   else
     sdr_interp_destroy(ip);
-}
-
-static void image_error(const sdr_image_t *a, const sdr_image_t *b, double *avg, double *max)
-{
-  size_t i, n = (size_t)a->width * a->height * 4;
-  *avg = *max = 0.0;
-  for (i = 0; i < n; i++) {
-    double e = fabs((double)a->rgba[i] - b->rgba[i]);
-    *avg += e / n;
-    if (e > *max)
-      *max = e;
-  }
-}
-
-static void accounted(const run_t *x, const char *what)
-{
-  const sdr_interp_stats_t *s = &x->is;
-  CHECK(s->rays > x->rs.rays / 2 && s->rays <= x->rs.rays,
-        "%s: most eye rays meet the box: %lld of %lld", what, s->rays, x->rs.rays);
-  CHECK(s->interpolated + s->marched_depth + s->marched_not_final + s->marched_eye_inside +
-                s->marched_clipped == s->rays,
-        "%s: every ray accounted for: %lld + %lld + %lld + %lld + %lld != %lld", what,
-        s->interpolated, s->marched_depth, s->marched_not_final, s->marched_eye_inside,
-        s->marched_clipped, s->rays);
 }
 
 static void test_modes(void)
