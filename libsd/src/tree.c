@@ -1017,12 +1017,98 @@ wait_for_others(sd_tree_t *t, int write)
     rdlock(t);
 }
 
-sd_status_t
-sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_result_t *res)
+/* p's leaf from a simplex s that contains p (lambda: p's barycentrics in s), stored or not: if
+ * s is not stored, its nearest stored ancestor is p's leaf (a refined node has both children);
+ * if it is refined, descend. NULL when that takes more than a few lookups (the caller then
+ * searches from the roots). */
+static sd_node_t *
+locate_from(const sd_tree_t *t, const double p[SD_DIM], sd_simplex_t *s,
+            double lambda[SD_CORNERS])
 {
-  for (int j = 0; j < SD_DIM; j++)
-    if (x[j] != x[j])
-      return SD_ERR_INVALID_ARGUMENT;
+  sd_node_t *n = sd_nodes_find(t->nodes, sd_simplex_key(s));
+  for (int up = 0; !n && up < 4 && s->level > 0; up++) {
+    sd_simplex_parent(s, s);
+    if ((n = sd_nodes_find(t->nodes, sd_simplex_key(s))) != NULL)
+      sd_simplex_barycentric(s, p, lambda);
+  }
+  while (n && (ATOMIC_LOAD(&n->flags) & SD_NODE_REFINED) && s->level < SD_MAX_LEVEL) {
+    sd_simplex_descend(s, lambda);
+    n = sd_nodes_find(t->nodes, sd_simplex_key(s));
+  }
+  return n && !(ATOMIC_LOAD(&n->flags) & SD_NODE_REFINED) ? n : NULL;
+}
+
+static int
+all_nonnegative(const double lambda[SD_CORNERS])
+{
+  int inside = 1;
+  for (int i = 0; i < SD_CORNERS; i++)
+    inside &= lambda[i] >= 0.0;
+  return inside;
+}
+
+/* Locate p's leaf near the cursor's last leaf: coherent points land in that leaf (refined since,
+ * or not) or, when they have crossed one of its facets, in the neighbour across it (same level,
+ * finer or coarser). That costs a lookup or two instead of a search from the roots, which is
+ * the fallback. */
+static sd_node_t *
+locate_near(const sd_tree_t *t, const sd_tree_cursor_t *c, const double p[SD_DIM], sd_simplex_t *s,
+            double lambda[SD_CORNERS])
+{
+  if (c && c->leaf.level >= 0) {
+    sd_simplex_barycentric(&c->leaf, p, lambda);
+    int start = all_nonnegative(lambda);
+    if (start) {
+      *s = c->leaf;
+    } else {
+      int i = 0, nonshared;
+      for (int k = 1; k < SD_CORNERS; k++)
+        if (lambda[k] < lambda[i])
+          i = k;
+      if (sd_simplex_neighbor(&c->leaf, i, s, &nonshared)) {
+        sd_simplex_barycentric(s, p, lambda);
+        start = all_nonnegative(lambda);
+      }
+      /* across an edge or a vertex instead: a near ancestor of the leaf holds p */
+      if (!start)
+        *s = c->leaf;
+      for (int up = 0; !start && up < 6 && s->level > 0; up++) {
+        sd_simplex_parent(s, s);
+        sd_simplex_barycentric(s, p, lambda);
+        start = all_nonnegative(lambda);
+      }
+    }
+    sd_node_t *n = start ? locate_from(t, p, s, lambda) : NULL;
+    if (n)
+      return n;
+  }
+  return sd_nodes_locate_fast(t->nodes, p, s, lambda);
+}
+
+/* Fill cursor c with leaf s (node n, vertex values vals) that just answered, lock held: valid
+ * until the next write. hanging: the answer's hanging flag, -1 when it was not computed. */
+static void
+remember(const sd_tree_t *t, sd_tree_cursor_t *c, sd_node_t *n, const sd_simplex_t *s,
+         const float *vals[SD_CORNERS], int hanging)
+{
+  const uint32_t f = ATOMIC_LOAD(&n->flags);
+  c->epoch = t->epoch;
+  c->leaf = *s;
+  c->node = n;
+  memcpy(c->vals, vals, sizeof c->vals);
+  c->answer = (f & SD_NODE_DEPTH_STOP) ? SD_ANSWER_DEPTH_STOP
+              : (f & SD_NODE_FINAL)    ? SD_ANSWER_INTERPOLATED
+                                       : SD_ANSWER_NOT_FINAL;
+  c->hanging = hanging >= 0 ? hanging
+               : t->p.mode != SD_REFINE_COMPATIBLE && sd_tree_has_hanging_vertex(t, s);
+}
+
+/* sd_tree_query, with cursor c (may be NULL) as the locate hint and filled with the answering
+ * leaf (or reset, level -1, when the query fails). */
+static sd_status_t
+query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_result_t *res,
+      sd_tree_cursor_t *c)
+{
   double p[SD_DIM], lambda[SD_CORNERS];
   sd_tree_from_domain(t, x, p);
   const uint32_t now = ATOMIC_ADD(&t->clock, 1) + 1;
@@ -1039,7 +1125,7 @@ sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_res
       st = t->failed;
       break;
     }
-    n = sd_nodes_locate_fast(t->nodes, p, &s, lambda);
+    n = locate_near(t, c, p, &s, lambda);
     if (!n) {
       st = SD_ERR_FORMAT;
       break;
@@ -1051,8 +1137,8 @@ sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_res
       if (t->p.mode == SD_REFINE_ON_DEMAND) {
         if (must_split(t, &s, -1))
           break;
-        if (t->p.ondemand_test == SD_ONDEMAND_VERTEX_HASH)
-          hanging = 0; /* the same test just said so */
+        if (t->p.ondemand_test == SD_ONDEMAND_VERTEX_HASH && s.level < SD_MAX_LEVEL)
+          hanging = 0; /* the same test just said so (it is skipped at the deepest level) */
       }
     }
     int have = vertex_values(t, &s, vals);
@@ -1065,6 +1151,8 @@ sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_res
       continue;
     }
     answer(t, n, &s, lambda, vals, flags, now, hanging, res);
+    if (c)
+      remember(t, c, n, &s, vals, res && res->answer != SD_ANSWER_NONE ? res->hanging : hanging);
     pthread_rwlock_unlock(&t->lock);
     return SD_OK;
   }
@@ -1112,7 +1200,15 @@ sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_res
     int step = decide(t, n, &s, vals, clean, &forced);
     clean = -1;
     if (step == STEP_ANSWER) {
-      answer(t, n, &s, lambda, vals, flags, now, -1, res);
+      /* on-demand with the exact test: decide just found no hanging vertex (else it splits) */
+      const int hanging = t->p.mode == SD_REFINE_ON_DEMAND &&
+                                  t->p.ondemand_test == SD_ONDEMAND_VERTEX_HASH &&
+                                  s.level < SD_MAX_LEVEL
+                              ? 0
+                              : -1;
+      answer(t, n, &s, lambda, vals, flags, now, hanging, res);
+      if (c)
+        remember(t, c, n, &s, vals, res && res->answer != SD_ANSWER_NONE ? res->hanging : hanging);
       break;
     }
     if (step == STEP_SAMPLE_BARY) {
@@ -1154,6 +1250,15 @@ sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_res
   pthread_rwlock_unlock(&t->lock);
   owned_free(t, &own);
   return st;
+}
+
+sd_status_t
+sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_result_t *res)
+{
+  for (int j = 0; j < SD_DIM; j++)
+    if (x[j] != x[j])
+      return SD_ERR_INVALID_ARGUMENT;
+  return query(t, x, flags, res, NULL);
 }
 
 /* ---- statistics, cracks, checks --------------------------------------------------------- */
@@ -1359,26 +1464,13 @@ sd_tree_query_cursor(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_tr
     }
   }
   pthread_rwlock_unlock(&t->lock);
+  /* the full query, from the cursor's leaf, which it then remembers (refine-only queries too:
+   * a build pass is as coherent) */
   sd_query_result_t local;
   if (!res)
     res = &local;
-  sd_status_t st = sd_tree_query(t, x, flags, res);
-  c->leaf.level = -1;
+  sd_status_t st = query(t, x, flags, res, c);
   if (st != SD_OK)
-    return st;
-  /* remember the leaf for the next query (refine-only queries too: a build pass is as coherent) */
-  rdlock(t);
-  sd_node_t *n = sd_nodes_find(t->nodes, sd_simplex_key(&res->leaf));
-  if (n && !(n->flags & SD_NODE_REFINED) && vertex_values(t, &res->leaf, c->vals) == 1) {
-    c->epoch = t->epoch;
-    c->leaf = res->leaf;
-    c->node = n;
-    c->answer = (n->flags & SD_NODE_DEPTH_STOP) ? SD_ANSWER_DEPTH_STOP
-                : (n->flags & SD_NODE_FINAL)    ? SD_ANSWER_INTERPOLATED
-                                                : SD_ANSWER_NOT_FINAL;
-    c->hanging = res->answer != SD_ANSWER_NONE ? res->hanging
-                 : t->p.mode != SD_REFINE_COMPATIBLE && sd_tree_has_hanging_vertex(t, &res->leaf);
-  }
-  pthread_rwlock_unlock(&t->lock);
+    c->leaf.level = -1;
   return st;
 }

@@ -145,7 +145,9 @@ typedef struct sd_tree_cursor {
 /** Reset a cursor to "no leaf remembered" (also makes it safe to use with another tree). */
 void sd_tree_cursor_init(sd_tree_cursor_t *c);
 
-/** sd_tree_query with a cursor: the same answers, faster for coherent points. */
+/** sd_tree_query with a cursor: the same answers, faster for coherent points. A cursor hit
+ *  costs O(d) arithmetic; otherwise the leaf is searched for near the cursor's leaf (a lookup or
+ *  two when the point crossed one of its facets), then from the roots. */
 sd_status_t sd_tree_query_cursor(sd_tree_t *t, const double x[SD_DIM], unsigned flags,
                                  sd_tree_cursor_t *c, sd_query_result_t *res);
 
