@@ -13,3 +13,19 @@ $(BENCH_PAPER_TOOL): bench/paper/sidebyside.c $(BUILD)/sdray/rel/libsdr.a $(SDRA
 .PHONY: bench-paper
 bench-paper: $(SDRAY) $(BENCH_PAPER_TOOL)
 	SDRAY=$(SDRAY) SIDEBYSIDE=$(BENCH_PAPER_TOOL) BENCH_SIZE=$(BENCH_SIZE) sh bench/paper/run.sh
+
+# make bench-fig2: the paper's Figure 2 argument (bench/fig2/run.sh): the warehouse and the
+# cathedral with the kd-tree (--index kdtree) against the sd-tree at equal samples and at equal
+# CPU time, errors against the march, crack-affected rays, enlarged details (docs/img/fig2-*.png);
+# see docs/results.md, "Figure 2". A few minutes at the default 400x300x4.
+#   make bench-fig2                                  400x300, 4 rays per pixel
+#   make bench-fig2 BENCH_SIZE=800x600 BENCH_RAYS=9  the paper's size
+BENCH_FIG2_TOOL := $(BUILD)/bench/fig2/detail
+$(BENCH_FIG2_TOOL): bench/fig2/detail.c $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel) $(SDRAY_HDR)
+	@mkdir -p $(@D)
+	$(CC) $(SDRAY_CFLAGS) $(SDRAY_VFLAGS_rel) $< $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel) \
+	  $(SDRAY_LIBS) -o $@
+
+.PHONY: bench-fig2
+bench-fig2: $(SDRAY) $(BENCH_FIG2_TOOL)
+	SDRAY=$(SDRAY) DETAIL=$(BENCH_FIG2_TOOL) BENCH_SIZE=$(BENCH_SIZE) sh bench/fig2/run.sh
