@@ -2,14 +2,16 @@
 #
 # sdinspect/src/*.cpp form the binary; slice.cpp (the exact sections) needs no VTK and is also
 # linked into the unit test tests/sdinspect/test_slice.cpp, built normally and under ASan.
-# tests/sdinspect/gen_tree.c writes the test dumps; check_output.cpp reads sdinspect's files
+# tests/sdinspect/gen_tree.c writes the test dumps, gen_camera.c dumps with pixel maps; check_output.cpp reads sdinspect's files
 # back with VTK; tests/sdinspect/test_*.sh drive the binary (rendering ones under xvfb-run -a).
 # Only these targets wait for the VTK install group ($(BUILD)/.deps-vtk).
+# The camera view reads sdray's pixel map through sdray's own reader: sdray/src/pixmap.c (and
+# fileio.c, which it reads and writes files with) are compiled here as C, -Isdray/src.
 
 SDI_SRC     := $(wildcard sdinspect/src/*.cpp)
 SDI_HDR     := $(wildcard sdinspect/src/*.h)
 SDI_OBJ     := $(patsubst sdinspect/src/%.cpp,$(BUILD)/sdinspect/%.o,$(SDI_SRC))
-SDI_CXXFLAGS := $(CXXSTD) -O1 -g -DSD_DIM=4 -Ilibsd/include -Isdinspect/src \
+SDI_CXXFLAGS := $(CXXSTD) -O1 -g -DSD_DIM=4 -Ilibsd/include -Isdinspect/src -Isdray/src \
                 -DSD_VERSION_STRING='"$(SD_VERSION)"'
 SDI_VTK_CXXFLAGS := -isystem /usr/include/vtk-9.1
 # The nine of dependencies.md §5, plus charts, text, annotation and the interaction widgets.
@@ -22,20 +24,33 @@ SDI_VTK_LIBS := -lvtkRenderingOpenGL2-9.1 -lvtkRenderingCore-9.1 -lvtkIOImage-9.
                 -lvtkInteractionStyle-9.1 -lvtkCommonColor-9.1 -lX11
 SDI_LIBSD   := $(BUILD)/libsd/d4/libsd.a
 SDINSPECT   := $(BUILD)/bin/sdinspect
+SDI_SDR_SRC := sdray/src/pixmap.c sdray/src/fileio.c
+SDI_SDR_HDR := sdray/src/pixmap.h sdray/src/fileio.h
+SDI_SDR_CFLAGS := $(CSTD) $(CPPFLAGS_COMMON) -O2 -g -Isdray/src
+SDI_SDR_OBJ := $(patsubst sdray/src/%.c,$(BUILD)/sdinspect/sdr/%.o,$(SDI_SDR_SRC))
+SDI_SDR_ASAN_OBJ := $(patsubst sdray/src/%.c,$(BUILD)/sdinspect/asan/sdr/%.o,$(SDI_SDR_SRC))
+$(BUILD)/sdinspect/sdr/%.o: sdray/src/%.c $(SDI_SDR_HDR)
+	@mkdir -p $(@D)
+	$(CC) $(SDI_SDR_CFLAGS) -c $< -o $@
+$(BUILD)/sdinspect/asan/sdr/%.o: sdray/src/%.c $(SDI_SDR_HDR)
+	@mkdir -p $(@D)
+	$(CC) $(SDI_SDR_CFLAGS) $(SAN) -c $< -o $@
 
 # One VTK translation unit at a time even under make -j (each takes ~250 MB and a core): the
 # VTK objects are chained by order-only prerequisites (.NOTPARALLEL with targets needs make 4.4).
 $(BUILD)/sdinspect/plots.o: | $(BUILD)/sdinspect/view.o
 $(BUILD)/sdinspect/interact.o: | $(BUILD)/sdinspect/plots.o
+$(BUILD)/sdinspect/camera_view.o: | $(BUILD)/sdinspect/interact.o
+$(BUILD)/sdinspect/camera.o: | $(BUILD)/sdinspect/camera_view.o
 $(BUILD)/sdinspect/slice.o: sdinspect/src/slice.cpp $(SDI_HDR) $(LIBSD_HDR) | $(BUILD)/.deps-build
 	@mkdir -p $(@D)
 	$(CXX) $(SDI_CXXFLAGS) -c $< -o $@
-$(BUILD)/sdinspect/%.o: sdinspect/src/%.cpp $(SDI_HDR) $(LIBSD_HDR) | $(BUILD)/.deps-vtk
+$(BUILD)/sdinspect/%.o: sdinspect/src/%.cpp $(SDI_HDR) $(LIBSD_HDR) $(SDI_SDR_HDR) | $(BUILD)/.deps-vtk
 	@mkdir -p $(@D)
 	$(CXX) $(SDI_CXXFLAGS) $(SDI_VTK_CXXFLAGS) -c $< -o $@
-$(SDINSPECT): $(SDI_OBJ) $(SDI_LIBSD) | $(BUILD)/.deps-vtk
+$(SDINSPECT): $(SDI_OBJ) $(SDI_SDR_OBJ) $(SDI_LIBSD) | $(BUILD)/.deps-vtk
 	@mkdir -p $(@D)
-	$(CXX) $(SDI_OBJ) $(SDI_LIBSD) $(SDI_VTK_LIBS) -lm -lpthread -o $@
+	$(CXX) $(SDI_OBJ) $(SDI_SDR_OBJ) $(SDI_LIBSD) $(SDI_VTK_LIBS) -lm -lpthread -o $@
 ifneq ($(SDI_SRC),)
 ALL_TARGETS += $(SDINSPECT)
 endif
@@ -45,20 +60,32 @@ endif
 SDI_ASAN_OBJ := $(patsubst sdinspect/src/%.cpp,$(BUILD)/sdinspect/asan/%.o,$(SDI_SRC))
 $(BUILD)/sdinspect/asan/plots.o: | $(BUILD)/sdinspect/asan/view.o
 $(BUILD)/sdinspect/asan/interact.o: | $(BUILD)/sdinspect/asan/plots.o
-$(BUILD)/sdinspect/asan/view.o: | $(BUILD)/sdinspect/interact.o
-$(BUILD)/sdinspect/asan/%.o: sdinspect/src/%.cpp $(SDI_HDR) $(LIBSD_HDR) | $(BUILD)/.deps-vtk
+$(BUILD)/sdinspect/asan/camera_view.o: | $(BUILD)/sdinspect/asan/interact.o
+$(BUILD)/sdinspect/asan/camera.o: | $(BUILD)/sdinspect/asan/camera_view.o
+$(BUILD)/sdinspect/asan/view.o: | $(BUILD)/sdinspect/camera.o
+$(BUILD)/sdinspect/asan/%.o: sdinspect/src/%.cpp $(SDI_HDR) $(LIBSD_HDR) $(SDI_SDR_HDR) \
+                             | $(BUILD)/.deps-vtk
 	@mkdir -p $(@D)
 	$(CXX) $(SDI_CXXFLAGS) $(SAN) $(SDI_VTK_CXXFLAGS) -c $< -o $@
-$(BUILD)/sdinspect/asan/sdinspect: $(SDI_ASAN_OBJ) $(BUILD)/libsd/asan/libsd.a | $(BUILD)/.deps-vtk
-	$(CXX) $(SAN) $(SDI_ASAN_OBJ) $(BUILD)/libsd/asan/libsd.a $(SDI_VTK_LIBS) -lvtkViewsCore-9.1 \
+$(BUILD)/sdinspect/asan/sdinspect: $(SDI_ASAN_OBJ) $(SDI_SDR_ASAN_OBJ) $(BUILD)/libsd/asan/libsd.a \
+                                   | $(BUILD)/.deps-vtk
+	$(CXX) $(SAN) $(SDI_ASAN_OBJ) $(SDI_SDR_ASAN_OBJ) $(BUILD)/libsd/asan/libsd.a \
+	  $(SDI_VTK_LIBS) -lvtkViewsCore-9.1 \
 	  -lm -lpthread -o $@
 
 # ---- tests ----------------------------------------------------------------------------
 SDI_TDIR    := $(BUILD)/tests/sdinspect
 SDI_SHTESTS := $(notdir $(wildcard tests/sdinspect/test_*.sh))
-$(SDI_TDIR)/gen_tree: tests/sdinspect/gen_tree.c $(SDI_LIBSD) $(LIBSD_HDR)
+$(SDI_TDIR)/gen_tree: tests/sdinspect/gen_tree.c tests/sdinspect/gen_common.h $(SDI_LIBSD) \
+                      $(LIBSD_HDR)
 	@mkdir -p $(@D)
 	$(CC) $(CSTD) $(CPPFLAGS_COMMON) -O2 -DSD_DIM=4 -Ilibsd/include $< $(SDI_LIBSD) -lm -lpthread -o $@
+# gen_camera writes a dump and its pixel map with pixmap.c, as sdray --dump does.
+$(SDI_TDIR)/gen_camera: tests/sdinspect/gen_camera.c tests/sdinspect/gen_common.h \
+                        $(SDI_SDR_OBJ) $(SDI_LIBSD) $(LIBSD_HDR) $(SDI_SDR_HDR)
+	@mkdir -p $(@D)
+	$(CC) $(CSTD) $(CPPFLAGS_COMMON) -O2 -DSD_DIM=4 -Ilibsd/include -Isdray/src $< \
+	  $(SDI_SDR_OBJ) $(SDI_LIBSD) -lm -lpthread -o $@
 SDI_SLICE_TEST := tests/sdinspect/test_slice.cpp sdinspect/src/slice.cpp
 $(SDI_TDIR)/test_slice: $(SDI_SLICE_TEST) $(SDI_HDR) $(SDI_LIBSD)
 	@mkdir -p $(@D)
@@ -85,7 +112,7 @@ $(SDI_DUMPDIR)/%.dump: $(SDI_TDIR)/gen_tree
 	@mkdir -p $(@D)
 	$(SDI_TDIR)/gen_tree $(SDI_DUMP_$*) $@
 
-SDI_TEST_BINS := $(SDI_TDIR)/gen_tree $(SDI_TDIR)/test_slice $(SDI_TDIR)/asan/test_slice \
+SDI_TEST_BINS := $(SDI_TDIR)/gen_tree $(SDI_TDIR)/gen_camera $(SDI_TDIR)/test_slice $(SDI_TDIR)/asan/test_slice \
                  $(SDI_TDIR)/check_output $(BUILD)/sdinspect/asan/sdinspect
 # The shell tests render, so they run under a private X server (xvfb-run -a: a free display),
 # with the release and the ASan binary; leak checks are off for the rendering test because Mesa
@@ -100,7 +127,7 @@ check-sdinspect: $(SDINSPECT) $(SDI_TEST_BINS) $(SDI_DUMPS) $(SDRAY)
 	$(RUNTEST) sdinspect/asan/test_slice $(SDI_TDIR)/asan/test_slice $(SDI_DUMPDIR)/uniform.dump \
 	  $(SDI_DUMPDIR)/flat.dump $(SDI_DUMPDIR)/none.dump || fail=1; \
 	for v in rel asan; do bin=$(SDINSPECT); [ $$v = asan ] && bin=$(BUILD)/sdinspect/asan/sdinspect; \
-	for t in $(SDI_SHTESTS); do lk=1; case $$t in *render*|*sdray*) lk=0;; esac; \
+	for t in $(SDI_SHTESTS); do lk=1; case $$t in *render*|*sdray*|*camera*) lk=0;; esac; \
 	  SDINSPECT=$$bin SDRAY=$(SDRAY) SDI_TOOLS=$(SDI_TDIR) SDI_DUMPS=$(SDI_DUMPDIR) \
 	  ASAN_OPTIONS=detect_leaks=$$lk TMPDIR=$(BUILD)/tmp \
 	  $(RUNTEST) sdinspect/$$v/$$t xvfb-run -a -s "$(SDI_XVFB)" sh tests/sdinspect/$$t || fail=1; \

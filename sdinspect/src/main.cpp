@@ -1,5 +1,7 @@
-/* main.cpp: sdinspect's command line: load the dumps (libsd), make sure an X display exists
- * before anything renders (VTK aborts without one), then slice, write, render or plot. */
+/* main.cpp: sdinspect's command line: load the dumps (libsd) and a render's pixel map, make sure
+ * an X display exists before anything renders (VTK aborts without one), then slice, write,
+ * render, plot or draw the view from the camera. */
+#include "camera.h"
 #include "slice.h"
 #include "view.h"
 
@@ -29,7 +31,8 @@ const char *const usage_text =
     "                     3=mid). V is in domain coordinates, 'mid', P% of the range, or\n"
     "                     'busy': the query-weighted mean of the leaves (where rays went)\n"
     "  --color FIELD      depth, error (e(S)), final, cracked, queries, color, opacity, aux\n"
-    "                     (the dump's per-leaf error against the marched truth); default depth\n"
+    "                     (the dump's per-leaf error against the marched truth); default depth;\n"
+    "                     with --camera: leaf, depth, error or kind (default leaf)\n"
     "  --cracks           crack view: cracked leaves red, hanging vertices as yellow dots\n"
     "  --queried          draw only the leaves that answered queries (the rays' leaves)\n"
 "  --cutaway          3D: leave out the cells of the octant nearest the camera (see inside)\n"
@@ -40,18 +43,24 @@ const char *const usage_text =
     "  --vtu FILE.vtu     write a 3D slice for ParaView (ASCII; needs no X server)\n"
     "  --vtp FILE.vtp     write a 2D slice for ParaView (ASCII; needs no X server)\n"
     "  --plots PREFIX     PREFIX-depth.png, PREFIX-error.png, PREFIX-error-depth.png\n"
-    "  --info             print the tree's counts and the slice's measure on stdout\n"
+    "  --info             print the tree's counts and the slice's measure on stdout (with\n"
+    "                     --camera and no -o: the summary only, no X server needed)\n"
+    "  --camera           the view from the camera of a dump written by sdray --dump: per pixel\n"
+    "                     the leaf that answered its centre ray (--color leaf), its depth, its\n"
+    "                     error against the marched truth, or how the ray was answered (kind);\n"
+    "                     pixels answered at a crack in magenta; a summary on stdout\n"
+    "  --pixels FILE      the pixel map for --camera (default: TREE.dump.pixels)\n"
+    "  --no-overlay       --camera: do not mark the cracked pixels\n"
     "  --pair N           show the N-th dump given (0-based; default 0)\n"
     "  -i, --interactive  open the window even when files are written\n"
     "  -h, --help         this text     --version   the version\n"
     "\n"
     "With no -o, --vtu, --vtp, --plots or --info, a window opens (slider: slice position; keys\n"
     "a: next axis, c: next colouring, k: crack view, x: cutaway, p: next plane pair, d: 3D/2D\n"
-    "slice).\n"
+    "slice; with --camera: c: next colouring, k: crack overlay).\n"
     "Without a display it renders offscreen to sdinspect.png instead. Rendering needs an X\n"
     "server: when DISPLAY is unset or unusable, sdinspect re-runs itself under `xvfb-run -a`\n"
-    "and says so. The view from the camera is not available: sdray's dump holds one tree and\n"
-    "no camera.\n"
+    "and says so.\n"
     "\n"
     "examples:\n"
     "  sdray -m on_demand --compare --dump tree.dump -o w.png scenes/warehouse.sds\n"
@@ -61,7 +70,9 @@ const char *const usage_text =
     "  sdinspect -o rays.png --queried --slice 3=busy --color aux tree.dump\n"
     "  sdinspect -o inside.png --cutaway --slice 1=mid tree.dump\n"
     "  sdinspect --vtu slice.vtu --slice 0=25% tree.dump      (then open it in ParaView)\n"
-    "  sdinspect --plots stats tree.dump\n";
+    "  sdinspect --plots stats tree.dump\n"
+    "  sdinspect --camera -o leaves.png tree.dump        (reads tree.dump.pixels)\n"
+    "  sdinspect --camera --color error -o error.png tree.dump\n";
 
 [[noreturn]] void die(const std::string &msg, int code = 1)
 {
@@ -195,6 +206,73 @@ void reexec_under_xvfb(char **argv)
       "); install xvfb, or write --vtu/--vtp files, which need none");
 }
 
+/* The X display for a run that renders (window: it would open one): the display, or, when
+ * there is none, a re-run under xvfb-run that does not return. No window without a display (the
+ * private server has no screen anyone sees): a picture instead, as --help says; the re-run gets
+ * the same arguments (plus -o) and no window. */
+Display *x_display(char **argv, int argc, bool window, std::string &png,
+                   std::vector<sd_tree_t *> &trees)
+{
+  if (Display *dpy = display_open())
+    return dpy;
+  std::vector<char *> args(argv, argv + argc);
+  std::string o = "-o";
+  if (window && png.empty()) {
+    png = "sdinspect.png";
+    std::fprintf(stderr, "sdinspect: no display: rendering offscreen to %s\n", png.c_str());
+    args.push_back(&o[0]);
+    args.push_back(&png[0]);
+  }
+  args.push_back(nullptr);
+  for (sd_tree_t *t : trees)
+    sd_tree_destroy(t);
+  trees.clear();
+  setenv("SDINSPECT_NO_WINDOW", "1", 1);
+  reexec_under_xvfb(args.data());
+  return nullptr; /* not reached: reexec_under_xvfb exits when it cannot run */
+}
+
+/* sdinspect --camera: the pixel map of trees[pair] (dump_name.pixels, or pixels), checked
+ * against it, summarised on stdout and drawn to png or in a window. Returns the exit status. */
+int camera_main(int argc, char **argv, std::vector<sd_tree_t *> &trees, size_t pair,
+                const std::string &dump_name, std::string pixels, sdi::camera_opts co,
+                bool info, std::string png, bool force_window, int width, int height)
+{
+  const bool given = !pixels.empty();
+  if (!given)
+    pixels = dump_name + ".pixels";
+  if (access(pixels.c_str(), F_OK) != 0)
+    die("cannot open the pixel map " + pixels + ": " + std::strerror(errno) +
+        (given ? "" : " (sdray --dump FILE writes FILE.pixels beside the dump; --pixels names "
+                      "another)"));
+  sdi::camera_map map;
+  std::string err;
+  /* the map is checked before any X server is started, as the dumps are */
+  if (!sdi::camera_load(trees[pair], pixels, map, err))
+    die(err);
+  /* --info alone: the summary only, no picture and no X server */
+  const bool window = force_window || (png.empty() && !info);
+  Display *dpy = window || !png.empty() ? x_display(argv, argc, window, png, trees) : nullptr;
+  std::string summary = sdi::camera_summary(map, dump_name);
+  std::printf("%s\n", summary.c_str());
+  std::fflush(stdout);
+  co.width = width, co.height = height;
+  co.caption = dump_name + "   colour: " + co.coloring +
+               (co.overlay ? "   magenta: cracked" : "   (no crack overlay)");
+  int status = 0;
+  if (!png.empty() && !sdi::camera_render_png(map, co, png, err)) {
+    std::fprintf(stderr, "sdinspect: error: %s\n", err.c_str());
+    status = 1;
+  }
+  if (status == 0 && window && !std::getenv("SDINSPECT_NO_WINDOW"))
+    status = sdi::camera_interact(map, co);
+  for (sd_tree_t *t : trees)
+    sd_tree_destroy(t);
+  if (dpy)
+    XCloseDisplay(dpy);
+  return status;
+}
+
 }  // namespace
 
 int main(int argc, char **argv)
@@ -202,8 +280,11 @@ int main(int argc, char **argv)
   std::vector<std::string> dumps;
   std::vector<fix> fixes = {{3, "mid"}};
   sdi::view_opts vo;
-  std::string png, vtu, vtp, plots;
-  bool info = false, force_window = false;
+  std::string png, vtu, vtp, plots, pixels;
+  bool info = false, force_window = false, camera = false, size_given = false;
+  std::string slice_only; /* the last option given that only the slice views use */
+  sdi::camera_opts co;
+  std::string color;
   long pair = 0;
   for (int i = 1; i < argc; i++) {
     std::string a = argv[i];
@@ -228,29 +309,34 @@ int main(int argc, char **argv)
       plots = value();
     } else if (a == "--info") {
       info = true;
+    } else if (a == "--camera") {
+      camera = true;
+    } else if (a == "--pixels") {
+      pixels = value();
+      camera = true;
+    } else if (a == "--no-overlay") {
+      co.overlay = false;
     } else if (a == "-i" || a == "--interactive") {
       force_window = true;
     } else if (a == "--cutaway") {
-      vo.cutaway = true;
+      vo.cutaway = true, slice_only = a;
     } else if (a == "--stretch") {
-      vo.stretch = true;
+      vo.stretch = true, slice_only = a;
     } else if (a == "--queried") {
-      vo.queried_only = true;
+      vo.queried_only = true, slice_only = a;
     } else if (a == "--zoom") {
+      slice_only = a;
       std::string s = value();
       char *end = nullptr;
       vo.zoom = std::strtod(s.c_str(), &end);
       if (s.empty() || *end != '\0' || !(vo.zoom >= 0.01 && vo.zoom <= 1e6))
         die("bad --zoom '" + s + "': want a factor in [0.01, 1e6]", 2);
     } else if (a == "--cracks") {
-      vo.cracks = true;
+      vo.cracks = true, slice_only = a;
     } else if (a == "--color" || a == "--colour") {
-      vo.field = value();
-      if (!sdi::field_known(vo.field))
-        die("unknown field '" + vo.field +
-                "' for --color (depth, error, final, cracked, queries, color, opacity, aux)",
-            2);
+      color = value(); /* checked below: the camera view has colourings of its own */
     } else if (a == "--slice") {
+      slice_only = a;
       std::string s = value();
       if (!parse_slice(s, fixes))
         die("bad --slice '" + s + "': want A=V or A=V,B=W with A, B in 0..3", 2);
@@ -261,7 +347,7 @@ int main(int argc, char **argv)
       if (std::sscanf(s.c_str(), "%dx%d%c", &w, &h, &tail) != 2 || w < 16 || h < 16 ||
           w > 8192 || h > 8192)
         die("bad --size '" + s + "': want WxH, each 16..8192", 2);
-      vo.width = w, vo.height = h;
+      vo.width = w, vo.height = h, size_given = true;
     } else if (a == "--pair") {
       std::string s = value();
       char *end = nullptr;
@@ -276,6 +362,26 @@ int main(int argc, char **argv)
   }
   if (dumps.empty())
     die("no dump given (see --help)", 2);
+  if (camera) {
+    if (!color.empty() && !sdi::camera_coloring_known(color))
+      die("unknown colouring '" + color + "' for --camera --color (leaf, depth, error, kind)", 2);
+    if (!color.empty())
+      co.coloring = color;
+    if (!vtu.empty() || !vtp.empty() || !plots.empty() || !slice_only.empty())
+      die(std::string(!vtu.empty() ? "--vtu" : !vtp.empty() ? "--vtp" : !plots.empty() ? "--plots"
+                                                                            : slice_only.c_str()) +
+              " belongs to the slice views, not to --camera",
+          2);
+  } else if (!color.empty()) {
+    if (!sdi::field_known(color))
+      die("unknown field '" + color +
+              "' for --color (depth, error, final, cracked, queries, color, opacity, aux; "
+              "leaf and kind are --camera colourings)",
+          2);
+    vo.field = color;
+  } else if (!co.overlay) {
+    die("--no-overlay belongs to --camera", 2);
+  }
 
   /* Load everything first: a bad dump is reported before any X server is started. */
   /* A name that is no file but the PREFIX of sdray --save-tree stands for the plane pairs'
@@ -309,6 +415,9 @@ int main(int argc, char **argv)
     trees.push_back(t);
   }
   const sd_tree_t *tree = trees[(size_t)pair];
+  if (camera)
+    return camera_main(argc, argv, trees, (size_t)pair, dumps[(size_t)pair], pixels, co, info, png,
+                       force_window, size_given ? vo.width : 0, size_given ? vo.height : 0);
 
   sdi::slice_spec spec;
   spec.naxes = (int)fixes.size();
@@ -327,24 +436,7 @@ int main(int argc, char **argv)
   bool outputs = !png.empty() || !vtu.empty() || !vtp.empty() || !plots.empty() || info;
   bool window = force_window || !outputs;
   bool needs_x = window || !png.empty() || !plots.empty();
-  Display *dpy = needs_x ? display_open() : nullptr;
-  if (needs_x && !dpy) {
-    /* No window without a display (the private server has no screen anyone sees): a picture
-     * instead, as --help says; the re-run gets the same arguments (plus -o) and no window. */
-    std::vector<char *> args(argv, argv + argc);
-    std::string o = "-o";
-    if (window && png.empty()) {
-      png = "sdinspect.png";
-      std::fprintf(stderr, "sdinspect: no display: rendering offscreen to %s\n", png.c_str());
-      args.push_back(&o[0]);
-      args.push_back(&png[0]);
-    }
-    args.push_back(nullptr);
-    for (sd_tree_t *t : trees)
-      sd_tree_destroy(t);
-    setenv("SDINSPECT_NO_WINDOW", "1", 1);
-    reexec_under_xvfb(args.data());
-  }
+  Display *dpy = needs_x ? x_display(argv, argc, window, png, trees) : nullptr;
   if (std::getenv("SDINSPECT_NO_WINDOW"))
     window = false;
 

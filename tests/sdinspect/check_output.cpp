@@ -11,6 +11,8 @@
  *     95% of it. Prints the figures.
  *   check_output red FILE.png
  *     prints the number of crack-red pixels (R >= 200, G and B <= 70).
+ *   check_output count FILE.png R,G,B [R,G,B...]
+ *     prints, on one line, the number of pixels of exactly each colour given.
  * Exit 0 when every check holds.
  */
 #include <sd/sd.h>
@@ -238,6 +240,25 @@ int main(int argc, char **argv)
         red++;
     }
     std::printf("%lld\n", red);
+    return 0;
+  }
+  if (cmd == "count" && argc >= 4) {
+    for (int a = 3; a < argc; a++) {
+      unsigned r, g, b;
+      char tail;
+      if (std::sscanf(argv[a], "%u,%u,%u%c", &r, &g, &b, &tail) != 3 || r > 255 || g > 255 ||
+          b > 255) {
+        std::fprintf(stderr, "check_output: bad colour '%s' (want R,G,B)\n", argv[a]);
+        return 2;
+      }
+      long long k = 0;
+      for (long long i = 0; i < n; i++) {
+        const unsigned char *q = px + i * nc;
+        k += q[0] == r && q[1] == g && q[2] == b;
+      }
+      std::printf("%s%lld", a > 3 ? " " : "", k);
+    }
+    std::printf("\n");
     return 0;
   }
   if (cmd == "png" && argc == 6) {

@@ -18,6 +18,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "gen_common.h"
 #include "sd/sd.h"
 
 typedef struct gen {
@@ -42,10 +43,7 @@ sample(void *user, const double x[SD_DIM], float *out)
     out[0] = (float)(0.5 + 0.2 * x[0] + 0.1 * x[3]);
     out[1] = (float)(0.5 - 0.1 * x[1]);
   } else {
-    double d = x[0] + 0.7 * x[1] - 0.3 * x[2] - 0.1;
-    double f = 1.0 / (1.0 + exp(-12.0 * d));
-    out[0] = (float)(0.2 + 0.7 * f);
-    out[1] = (float)(0.9 * f);
+    gen_front(x, out);
   }
   return 0;
 }
@@ -131,16 +129,8 @@ main(int argc, char **argv)
   }
   sd_tree_params_t p;
   sd_tree_params_init(&p);
-  if (!strcmp(argv[1], "compatible"))
-    p.mode = SD_REFINE_COMPATIBLE;
-  else if (!strcmp(argv[1], "none"))
-    p.mode = SD_REFINE_NONE;
-  else if (!strcmp(argv[1], "on-demand"))
-    p.mode = SD_REFINE_ON_DEMAND;
-  else {
-    fprintf(stderr, "gen_tree: error: unknown mode '%s'\n", argv[1]);
+  if (gen_setup(&p, argv[1], "gen_tree") != 0)
     return 2;
-  }
   gen_t g = {0, NULL};
   if (!strcmp(argv[2], "flat"))
     g.fn = 0;
@@ -155,10 +145,6 @@ main(int argc, char **argv)
     return 2;
   }
   long queries = strtol(argv[3], NULL, 10);
-  static const double lo[4] = {-1, -1, 0, -0.5}, hi[4] = {1, 1, 2, 0.5};
-  for (int j = 0; j < SD_DIM; j++)
-    p.domain_lo[j] = lo[j], p.domain_hi[j] = hi[j];
-  p.channels = 2;
   p.sample = sample;
   p.sample_user = &g;
   p.threshold = g.fn == 3 ? 1e-9 : 0.06;
@@ -177,7 +163,7 @@ main(int argc, char **argv)
     double x[SD_DIM];
     for (int j = 0; j < SD_DIM; j++) {
       rng = rng * 6364136223846793005ULL + 1442695040888963407ULL;
-      x[j] = lo[j] + (hi[j] - lo[j]) * (double)(rng >> 11) / 9007199254740992.0;
+      x[j] = gen_lo[j] + (gen_hi[j] - gen_lo[j]) * (double)(rng >> 11) / 9007199254740992.0;
     }
     sd_query_result_t r;
     sd_status_t st = sd_tree_query(t, x, SD_QUERY_REFINE | SD_QUERY_INTERPOLATE, &r);

@@ -1,24 +1,10 @@
 #!/bin/sh
 # test_errors.sh: bad input: damaged, truncated, missing or foreign dumps give libsd's message
 # as "sdinspect: error: ...", exit 1 and no output file; bad options exit 2 with a message.
-# Given SDINSPECT, SDI_DUMPS, TMPDIR.
+# Given SDINSPECT, SDI_DUMPS, TMPDIR; run from the repository root.
 set -u
-d=$(mktemp -d "${TMPDIR:-/tmp}/sdi-errors.XXXXXX") || exit 1
-trap 'rm -rf "$d"' EXIT
-fail=0
-expect() { # exit code, text in stderr, then the arguments
-  code=$1 text=$2; shift 2
-  "$SDINSPECT" "$@" >"$d/out" 2>"$d/err"
-  rc=$?
-  if [ $rc -ne "$code" ] || ! grep -q -- "$text" "$d/err"; then
-    echo "FAIL ($rc, want $code and '$text'): sdinspect $*"; cat "$d/err"; fail=1
-  else
-    echo "ok   ($rc): $(head -n 1 "$d/err")"
-  fi
-  if [ -e "$d/o.vtu" ]; then
-    echo "FAIL: an output file was left by: sdinspect $*"; fail=1; rm -f "$d/o.vtu"
-  fi
-}
+. tests/sdinspect/lib.sh
+sdi_begin errors
 src=$SDI_DUMPS/ondemand.dump
 size=$(wc -c <"$src")
 head -c $((size / 2)) "$src" >"$d/trunc.dump"
@@ -28,23 +14,22 @@ printf '\377' | dd of="$d/flip.dump" bs=1 seek=$((size / 3)) conv=notrunc 2>/dev
 printf 'not a dump at all\n' >"$d/text.dump"
 : >"$d/empty.dump"
 for f in trunc flip text empty; do
-  expect 1 "sdinspect: error: .*$f.dump" --vtu "$d/o.vtu" "$d/$f.dump"
+  expect_fail 1 "sdinspect: error: .*$f.dump" --vtu "$d/o.vtu" "$d/$f.dump"
 done
-expect 1 "sdinspect: error: cannot open $d/missing.dump" --vtu "$d/o.vtu" "$d/missing.dump"
-expect 1 "sdinspect: error: .* is not a regular file" --vtu "$d/o.vtu" "$d"
+expect_fail 1 "sdinspect: error: cannot open $d/missing.dump" --vtu "$d/o.vtu" "$d/missing.dump"
+expect_fail 1 "sdinspect: error: .* is not a regular file" --vtu "$d/o.vtu" "$d"
 # a damaged second dump is reported too, and nothing is rendered (no X server needed)
-expect 1 "flip.dump" -o "$d/o.png" "$src" "$d/flip.dump"
-[ ! -e "$d/o.png" ] || { echo "FAIL: a picture was made"; fail=1; }
-expect 2 "unknown option" --frobnicate "$src"
-expect 2 "no dump given" --vtu "$d/o.vtu"
-expect 2 "bad --slice" --slice 7=0 --vtu "$d/o.vtu" "$src"
-expect 2 "bad --slice value" --slice 1=abc --vtu "$d/o.vtu" "$src"
-expect 2 "outside the domain" --slice 1=5 --vtu "$d/o.vtu" "$src"
-expect 2 "unknown field" --color nope --vtu "$d/o.vtu" "$src"
-expect 2 "bad --size" --size 3x3 -o "$d/o.png" "$src"
-expect 2 "only 1 dump" --pair 1 --vtu "$d/o.vtu" "$src"
-expect 2 "needs a value" "$src" --vtu
+expect_fail 1 "flip.dump" -o "$d/o.png" "$src" "$d/flip.dump"
+expect_fail 2 "unknown option" --frobnicate "$src"
+expect_fail 2 "no dump given" --vtu "$d/o.vtu"
+expect_fail 2 "bad --slice" --slice 7=0 --vtu "$d/o.vtu" "$src"
+expect_fail 2 "bad --slice value" --slice 1=abc --vtu "$d/o.vtu" "$src"
+expect_fail 2 "outside the domain" --slice 1=5 --vtu "$d/o.vtu" "$src"
+expect_fail 2 "unknown field" --color nope --vtu "$d/o.vtu" "$src"
+expect_fail 2 "bad --size" --size 3x3 -o "$d/o.png" "$src"
+expect_fail 2 "only 1 dump" --pair 1 --vtu "$d/o.vtu" "$src"
+expect_fail 2 "needs a value" "$src" --vtu
 # an unwritable target: an error, no partial file
-expect 1 "cannot write" --vtu "$d/nodir/o.vtu" "$src"
+expect_fail 1 "cannot write" --vtu "$d/nodir/o.vtu" "$src"
 "$SDINSPECT" --help | grep -q "^examples:" || { echo "FAIL: --help has no examples"; fail=1; }
 exit $fail

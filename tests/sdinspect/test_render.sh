@@ -5,10 +5,8 @@
 # xvfb-run and says so, and where that is impossible it fails with a message, not an abort.
 # Given SDINSPECT, SDI_TOOLS (check_output), SDI_DUMPS, TMPDIR.
 set -u
-d=$(mktemp -d "${TMPDIR:-/tmp}/sdi-render.XXXXXX") || exit 1
-trap 'rm -rf "$d"' EXIT
-fail=0
-no() { echo "FAIL: $*"; fail=1; }
+. tests/sdinspect/lib.sh
+sdi_begin render
 C=$SDI_TOOLS/check_output
 
 "$SDINSPECT" -o "$d/depth.png" --size 640x480 --slice 3=0.1 "$SDI_DUMPS/none.dump" || no "render"
