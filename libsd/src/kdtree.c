@@ -7,9 +7,12 @@
  * Corner values live in the shared vertex table (sd_verts.h), keyed by lattice point.
  *
  * Invariant: every node's 2^SD_DIM corners are in the vertex table with their values before the
- * node is linked into the tree, so a reader never meets a cell it cannot interpolate and nothing
- * is ever pending. A split samples its new corners with the lock dropped, then takes the write
- * lock again and checks what changed meanwhile (the epoch) before linking the children.
+ * node is linked into the tree, so a reader never meets a cell it cannot interpolate. A split
+ * inserts the new corners it is the first to need as *pending* (channel 0 NaN), samples them with
+ * the lock dropped, stores them under the write lock again, and links the children once every
+ * corner of the mid-plane has its value; a thread that needs a corner another thread is sampling
+ * sleeps until it is stored (or dropped, when that sample failed: then it samples it itself). So
+ * each point is sampled once, and samples of different threads run in parallel.
  */
 #include "sd/sd_kdtree.h"
 
@@ -46,11 +49,12 @@ struct sd_kdtree {
   size_t count, cap;
   sd_verts_t *verts;
   pthread_rwlock_t lock;
+  sd__waiters_t waiters; /* threads waiting for pending corners */
   double scale[SD_DIM]; /* lattice units per domain unit */
   uint64_t epoch;       /* bumped whenever the write lock is taken: invalidates cursors */
   size_t peak_bytes;
   /* changed under the write lock */
-  uint64_t samples, discarded, splits;
+  uint64_t samples, splits;
   /* changed under the read lock (atomic) */
   uint64_t queries, interpolated, depth_answers, cracked_answers, cursor_hits;
 };
@@ -214,6 +218,24 @@ wrlock(sd_kdtree_t *t)
   t->epoch++;
 }
 
+/* A corner being sampled by the thread that inserted it: channel 0 holds NaN (samples are
+ * finite). */
+static int
+is_pending(const float *v)
+{
+  return v[0] != v[0];
+}
+
+/* Drop the write lock until some pending corners are stored or dropped, then take it again. */
+static void
+wait_for_others(sd_kdtree_t *t)
+{
+  const uint64_t gen = sd__waiters_gen(&t->waiters);
+  pthread_rwlock_unlock(&t->lock);
+  sd__waiters_sleep(&t->waiters, gen);
+  wrlock(t);
+}
+
 /* ---- descent and cracks ------------------------------------------------------------------ */
 
 /* From node i down to the leaf containing p; records the nodes below i in path[depth] when path
@@ -364,6 +386,11 @@ sd_kdtree_new(const sd_tree_params_t *p, sd_kdtree_t **out, char *err, size_t er
     sd__free(a, t, sizeof *t);
     return sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "cannot create the tree's lock");
   }
+  if (sd__waiters_init(&t->waiters) != 0) {
+    pthread_rwlock_destroy(&t->lock);
+    sd__free(a, t, sizeof *t);
+    return sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "cannot create the tree's lock");
+  }
   st = reserve_nodes(t, 1);
   if (st == SD_OK)
     st = sd_verts_new(p->channels, 4 * SD_KDTREE_CORNERS, &t->alloc, &t->verts);
@@ -404,6 +431,7 @@ sd_kdtree_destroy(sd_kdtree_t *t)
   if (t->nodes)
     sd__free(&a, t->nodes, t->cap * sizeof *t->nodes);
   sd_verts_destroy(t->verts);
+  sd__waiters_destroy(&t->waiters);
   pthread_rwlock_destroy(&t->lock);
   sd__free(&a, t, sizeof *t);
 }
@@ -464,7 +492,8 @@ answer(sd_kdtree_t *t, uint32_t li, const sd_kdcell_t *c, const double p[SD_DIM]
   }
 }
 
-/* Evaluate leaf li (write lock held): 1 if it answers (sets its final flags), 0 if it splits. */
+/* Evaluate leaf n (cell c, write lock held): 1 if it answers (sets its final flags), 0 if it
+ * splits. */
 static int
 decide(sd_kdtree_t *t, kdnode_t *n, const sd_kdcell_t *c, const float *vals[SD_KDTREE_CORNERS])
 {
@@ -499,57 +528,75 @@ decide(sd_kdtree_t *t, kdnode_t *n, const sd_kdcell_t *c, const float *vals[SD_K
   return 0;
 }
 
-/* Split leaf li (cell c; write lock held, possibly dropped and retaken to sample). *raced is set
- * when another thread split li meanwhile (nothing done: descend from li again). On any failure
- * the tree is unchanged. */
+/* Split leaf li (cell c; write lock held, dropped and retaken to sample or wait). *raced is set
+ * when another thread split li meanwhile (then descend from li again). On failure nothing is
+ * linked: a failed sample drops this thread's pending corners; out of memory for the children
+ * keeps the corners it sampled (a retry uses them). */
 static sd_status_t
 split(sd_kdtree_t *t, uint32_t li, const sd_kdcell_t *c, int *raced)
 {
   *raced = 0;
   const int a = c->depth % SD_DIM;
   const sd_coord_t mid = c->lo[a] + c->size[a] / 2;
-  sd_coord_t pts[MID_CORNERS][SD_DIM];
-  float vals[MID_CORNERS][SD_MAX_CHANNELS];
-  int n = 0;
-  for (int k = 0; k < SD_KDTREE_CORNERS; k++) {
-    if (k >> a & 1)
+  for (;;) {
+    if (t->nodes[li].child) {
+      *raced = 1;
+      return SD_OK;
+    }
+    /* the mid-plane's corners: stored, pending (another thread samples them) or missing */
+    sd_coord_t pts[MID_CORNERS][SD_DIM];
+    float vals[MID_CORNERS][SD_MAX_CHANNELS];
+    int n = 0, others = 0;
+    for (int k = 0; k < SD_KDTREE_CORNERS; k++) {
+      if (k >> a & 1)
+        continue;
+      corner(c, k, pts[n]);
+      pts[n][a] = mid;
+      const float *v = sd_verts_find(t->verts, sd_vertex_key(pts[n]));
+      if (!v)
+        n++;
+      else
+        others += is_pending(v);
+    }
+    if (n == 0 && others == 0)
+      break;
+    if (n == 0) {
+      wait_for_others(t);
       continue;
-    corner(c, k, pts[n]);
-    pts[n][a] = mid;
-    if (!sd_verts_find(t->verts, sd_vertex_key(pts[n])))
-      n++;
-  }
-  if (n > 0) {
-    const uint64_t seen = t->epoch;
+    }
+    /* claim the missing ones, sample them unlocked, store them */
+    sd_status_t st = sd_verts_reserve(t->verts, (size_t)n);
+    if (st != SD_OK)
+      return st;
+    for (int i = 0; i < n; i++) {
+      float *v;
+      st = sd_verts_insert(t->verts, sd_vertex_key(pts[i]), &v, NULL);
+      SD_ASSERT(st == SD_OK); /* reserved */
+      v[0] = NAN;
+    }
     pthread_rwlock_unlock(&t->lock);
     int taken = 0, failed = 0;
     for (; taken < n && !failed; taken++)
       failed = sample_at(t, pts[taken], vals[taken]);
     wrlock(t);
     t->samples += (uint64_t)taken;
+    for (int i = 0; i < n; i++) {
+      const sd_key_t key = sd_vertex_key(pts[i]);
+      if (failed) {
+        sd_verts_remove(t->verts, key);
+      } else {
+        float *v = sd_verts_find(t->verts, key);
+        SD_ASSERT(v && is_pending(v)); /* ours: nobody else touches a pending corner */
+        memcpy(v, vals[i], (size_t)t->p.channels * sizeof *v);
+      }
+    }
+    sd__waiters_wake(&t->waiters);
     if (failed)
       return SD_ERR_CALLBACK;
-    if (t->epoch != seen + 1 && t->nodes[li].child) {
-      t->discarded += (uint64_t)n;
-      *raced = 1;
-      return SD_OK;
-    }
   }
-  sd_status_t st = sd_verts_reserve(t->verts, (size_t)n);
-  if (st == SD_OK)
-    st = reserve_nodes(t, 2);
+  sd_status_t st = reserve_nodes(t, 2);
   if (st != SD_OK)
     return st;
-  for (int i = 0; i < n; i++) {
-    float *v;
-    int created;
-    st = sd_verts_insert(t->verts, sd_vertex_key(pts[i]), &v, &created);
-    SD_ASSERT(st == SD_OK); /* reserved */
-    if (created)
-      memcpy(v, vals[i], (size_t)t->p.channels * sizeof *v);
-    else
-      t->discarded++; /* another thread's split stored it first: its value stays */
-  }
   const uint32_t ci = (uint32_t)t->count;
   sd_coord_t lo[SD_DIM];
   memcpy(lo, c->lo, sizeof lo);
@@ -703,7 +750,6 @@ sd_kdtree_stats(const sd_kdtree_t *t, sd_kdtree_stats_t *st)
 {
   memset(st, 0, sizeof *st);
   st->samples = t->samples;
-  st->discarded_samples = t->discarded;
   st->splits = t->splits;
   st->queries = t->queries;
   st->interpolated = t->interpolated;
@@ -825,6 +871,14 @@ sd_kdtree_check(const sd_kdtree_t *t, char *err, size_t errlen)
   for (size_t i = 1; i < t->count && st == SD_OK; i++)
     if (!(seen[i / 64] >> (i % 64) & 1))
       st = sd__fail(err, errlen, SD_ERR_FORMAT, "node %zu has no parent", i);
+  /* with no query running, no corner is left pending */
+  size_t cur = 0;
+  sd_key_t key;
+  const float *v;
+  while (st == SD_OK && (v = sd_verts_next(t->verts, &cur, &key)) != NULL)
+    if (is_pending(v))
+      st = sd__fail(err, errlen, SD_ERR_FORMAT, "vertex %016llx is pending, with no query running",
+                    (unsigned long long)key);
   sd__free(&t->alloc, seen, words * sizeof *seen);
   if (st == SD_OK && volume != (uint64_t)1 << (SD_DIM * SD_COORD_BITS))
     st = sd__fail(err, errlen, SD_ERR_FORMAT, "leaf volumes sum to %llu, not SD_N^%d",

@@ -3,6 +3,7 @@
 #include "params.h"
 
 #include <math.h>
+#include <time.h>
 
 #include "internal.h"
 
@@ -98,4 +99,59 @@ sd__rwlock_init(pthread_rwlock_t *lock)
   const int r = pthread_rwlock_init(lock, &la);
   pthread_rwlockattr_destroy(&la);
   return r != 0;
+}
+
+int
+sd__waiters_init(sd__waiters_t *w)
+{
+  w->gen = 0;
+  if (pthread_mutex_init(&w->mu, NULL) != 0)
+    return 1;
+  if (pthread_cond_init(&w->cv, NULL) != 0) {
+    pthread_mutex_destroy(&w->mu);
+    return 1;
+  }
+  return 0;
+}
+
+void
+sd__waiters_destroy(sd__waiters_t *w)
+{
+  pthread_cond_destroy(&w->cv);
+  pthread_mutex_destroy(&w->mu);
+}
+
+uint64_t
+sd__waiters_gen(sd__waiters_t *w)
+{
+  pthread_mutex_lock(&w->mu);
+  const uint64_t g = w->gen;
+  pthread_mutex_unlock(&w->mu);
+  return g;
+}
+
+void
+sd__waiters_wake(sd__waiters_t *w)
+{
+  pthread_mutex_lock(&w->mu);
+  w->gen++;
+  pthread_cond_broadcast(&w->cv);
+  pthread_mutex_unlock(&w->mu);
+}
+
+void
+sd__waiters_sleep(sd__waiters_t *w, uint64_t gen)
+{
+  pthread_mutex_lock(&w->mu);
+  if (w->gen == gen) {
+    struct timespec ts;
+    clock_gettime(CLOCK_REALTIME, &ts);
+    ts.tv_nsec += 2000000;
+    if (ts.tv_nsec >= 1000000000L) {
+      ts.tv_sec++;
+      ts.tv_nsec -= 1000000000L;
+    }
+    pthread_cond_timedwait(&w->cv, &w->mu, &ts);
+  }
+  pthread_mutex_unlock(&w->mu);
 }

@@ -1,7 +1,8 @@
 /* params.h: what the sd-tree and the kd-tree share about sd_tree_params_t (not installed):
  * validation of the common fields, the distance between two values, the affine map between the
- * lattice and the domain box, sampling with the finite check, and the writer-preferring lock.
- * tree.c keeps its own copies for now; these are the ones kdtree.c uses. */
+ * lattice and the domain box, sampling with the finite check, the writer-preferring lock and
+ * the wait for another thread's samples. tree.c keeps its own copies for now; these are the ones
+ * kdtree.c uses. */
 #ifndef SD_PARAMS_H
 #define SD_PARAMS_H
 
@@ -34,5 +35,25 @@ int sd__params_sample(const sd_tree_params_t *p, const double x[SD_DIM], float *
  * prefers readers: a stream of read-locked queries would starve a refining thread). 0 on
  * success. */
 int sd__rwlock_init(pthread_rwlock_t *lock);
+
+/* Threads waiting for other threads' samples: a generation count bumped (and broadcast) whenever
+ * samples are stored or dropped. A waiter reads the generation while it still holds the tree's
+ * lock, drops the lock, then sleeps until the generation moves: a store in between is not
+ * missed. */
+typedef struct {
+  pthread_mutex_t mu;
+  pthread_cond_t cv;
+  uint64_t gen;
+} sd__waiters_t;
+
+/* 0 on success. */
+int sd__waiters_init(sd__waiters_t *w);
+void sd__waiters_destroy(sd__waiters_t *w);
+/* The generation now. */
+uint64_t sd__waiters_gen(sd__waiters_t *w);
+/* Bump the generation and wake every sleeper. */
+void sd__waiters_wake(sd__waiters_t *w);
+/* Sleep until the generation differs from gen; the 2 ms timeout only guards a lost wake-up. */
+void sd__waiters_sleep(sd__waiters_t *w, uint64_t gen);
 
 #endif

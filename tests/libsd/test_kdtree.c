@@ -30,8 +30,10 @@ typedef struct {
   long calls;      /* atomic */
   long fail_after; /* fail calls after this many (-1 = never) */
   int nan_at;      /* return NaN on this call (0 = never) */
+  int fail_every;  /* fail every call whose number is a multiple of this (0 = never) */
   int inexact;     /* atomic: a multilinear value was not a float (the test's premise broke) */
   int slow;        /* busy-work per sample, so concurrent splits overlap (the threads test) */
+  int inflight, max_inflight; /* atomic: callbacks running now, and the most at once */
 } fn_t;
 
 static void
@@ -90,9 +92,16 @@ fn_sample(void *user, const double x[SD_DIM], float *out)
 {
   fn_t *f = user;
   const long call = __atomic_add_fetch(&f->calls, 1, __ATOMIC_RELAXED);
+  const int now = __atomic_add_fetch(&f->inflight, 1, __ATOMIC_RELAXED);
+  int seen = __atomic_load_n(&f->max_inflight, __ATOMIC_RELAXED);
+  while (now > seen &&
+         !__atomic_compare_exchange_n(&f->max_inflight, &seen, now, 0, __ATOMIC_RELAXED,
+                                      __ATOMIC_RELAXED))
+    ;
   volatile double busy = 0.0;
   for (int i = 0; i < f->slow; i++)
     busy += sqrt((double)i);
+  __atomic_sub_fetch(&f->inflight, 1, __ATOMIC_RELAXED);
   for (int ch = 0; ch < f->channels; ch++) {
     double v = fn_eval(f, ch, x);
     out[ch] = (float)v;
@@ -101,7 +110,7 @@ fn_sample(void *user, const double x[SD_DIM], float *out)
   }
   if (f->nan_at && call == f->nan_at)
     out[0] = NAN;
-  return f->fail_after >= 0 && call > f->fail_after;
+  return (f->fail_after >= 0 && call > f->fail_after) || (f->fail_every && call % f->fail_every == 0);
 }
 
 static void
@@ -363,6 +372,16 @@ test_tiling(void)
     CHECK(sd_kdtree_query(t, x, SD_QUERY_INTERPOLATE, &r) == SD_OK, "query");
     CHECK(same_cell(&r.cell, &l.v[which].cell) && r.key == l.v[which].key, "query found another leaf");
   }
+  /* the check can fail: with a lower threshold (a white-box edit through the params the tree
+   * reports) its final leaves break the termination rule */
+  sd_tree_params_t *tp = (sd_tree_params_t *)sd_kdtree_params(t);
+  const double thr = tp->threshold;
+  tp->threshold = 0.0;
+  char err[256] = "";
+  CHECK(sd_kdtree_check(t, err, sizeof err) == SD_ERR_FORMAT && strstr(err, "termination"),
+        "check accepts final leaves above the threshold (%s)", err);
+  tp->threshold = thr;
+  check_kd(t, "threshold restored");
   printf("tiling: %zu leaves (depth %d..%d) tile the cube exactly; %llu vertices, each sampled "
          "once; %zu bytes, %zu per node record\n",
          l.n, min_d, max_d, (unsigned long long)st.vertices, st.bytes, st.node_bytes);
@@ -862,6 +881,12 @@ test_cursor(void)
     for (int j = 0; j < SD_DIM; j++)
       CHECK(ra.u[j] == rb.u[j], "local coordinates differ");
   }
+  /* refine-only through a cursor with no result, as a build pass does */
+  for (int q = 0; q < 200; q++) {
+    random_point(&rng, x);
+    CHECK(sd_kdtree_query_cursor(b, x, SD_QUERY_REFINE, &c, NULL) == SD_OK, "cursor, no result");
+    CHECK(sd_kdtree_query(a, x, SD_QUERY_REFINE, NULL) == SD_OK, "no result");
+  }
   sd_kdtree_stats_t sa, sb;
   sd_kdtree_stats(a, &sa);
   sd_kdtree_stats(b, &sb);
@@ -882,6 +907,9 @@ typedef struct {
   unsigned flags;
   double *out;
   int use_cursor;
+  int rotate; /* start at point `rotate` and wrap around (the racing run) */
+  long callback_failures; /* queries that returned SD_ERR_CALLBACK (allowed when tolerant) */
+  int tolerant;
 } job_t;
 
 static void *
@@ -890,10 +918,15 @@ run_job(void *arg)
   job_t *j = arg;
   sd_kdtree_cursor_t c;
   sd_kdtree_cursor_init(&c);
-  for (int q = j->from; q < j->to; q++) {
+  for (int i = j->from; i < j->to; i++) {
+    const int q = (i + j->rotate) % j->to;
     sd_kdtree_result_t r;
     sd_status_t st = j->use_cursor ? sd_kdtree_query_cursor(j->t, j->pts[q], j->flags, &c, &r)
                                    : sd_kdtree_query(j->t, j->pts[q], j->flags, &r);
+    if (st == SD_ERR_CALLBACK && j->tolerant) {
+      j->callback_failures++;
+      continue;
+    }
     if (st != SD_OK)
       return (void *)1;
     if (j->out)
@@ -903,8 +936,8 @@ run_job(void *arg)
   return NULL;
 }
 
-/* Blocks of the points per thread, or (same) all of them in every thread, in the same order: then
- * the threads race to split the same cells. */
+/* Blocks of the points per thread, or (same) all of them in every thread, each starting at its
+ * own block and wrapping around: then the threads race to split the same cells. */
 static void
 run_threads(sd_kdtree_t *t, const double (*pts)[SD_DIM], int n, int threads, unsigned flags,
             double *out, int use_cursor, int same)
@@ -912,8 +945,9 @@ run_threads(sd_kdtree_t *t, const double (*pts)[SD_DIM], int n, int threads, uns
   pthread_t th[4];
   job_t jobs[4];
   for (int i = 0; i < threads; i++) {
-    jobs[i] = same ? (job_t){t, pts, 0, n, flags, NULL, use_cursor}
-                   : (job_t){t, pts, n * i / threads, n * (i + 1) / threads, flags, out, use_cursor};
+    jobs[i] = same ? (job_t){t, pts, 0, n, flags, NULL, use_cursor, n * i / threads, 0, 0}
+                   : (job_t){t, pts, n * i / threads, n * (i + 1) / threads, flags, out, use_cursor,
+                             0, 0, 0};
     CHECK(pthread_create(&th[i], NULL, run_job, &jobs[i]) == 0, "pthread_create");
   }
   for (int i = 0; i < threads; i++) {
@@ -943,6 +977,7 @@ test_threads(void)
   sd_kdtree_stats_t st[RUNS];
   sd_key_t *keys[RUNS];
   const int threads[RUNS] = {1, 4, 2, 4};
+  int parallel[RUNS];
   for (int k = 0; k < RUNS; k++) {
     fn_t f;
     fn_init(&f, K_BUMP, 0);
@@ -968,13 +1003,12 @@ test_threads(void)
     }
     check_kd(t, "threads");
     sd_kdtree_stats(t, &st[k]);
-    CHECK((uint64_t)f.calls == st[k].samples &&
-              st[k].samples == st[k].vertices + st[k].discarded_samples,
-          "%ld calls, %llu samples, %llu vertices, %llu discarded", f.calls,
-          (unsigned long long)st[k].samples, (unsigned long long)st[k].vertices,
-          (unsigned long long)st[k].discarded_samples);
-    if (threads[k] == 1)
-      CHECK(st[k].discarded_samples == 0, "a serial run discarded samples");
+    /* each lattice point sampled exactly once, whatever the threads do */
+    CHECK((uint64_t)f.calls == st[k].samples && st[k].samples == st[k].vertices &&
+              st[k].discarded_samples == 0,
+          "%d threads: %ld calls, %llu samples, %llu vertices", threads[k], f.calls,
+          (unsigned long long)st[k].samples, (unsigned long long)st[k].vertices);
+    parallel[k] = f.max_inflight;
     leaves_t l = all_leaves(t);
     keys[k] = malloc(l.n * sizeof(sd_key_t));
     CHECK(keys[k] != NULL, "out of memory");
@@ -995,14 +1029,69 @@ test_threads(void)
             vals[k][q], vals[0][q]);
   }
   printf("threads: 4 threads (cursors), 2 threads one-pass, 4 threads racing on the same points: "
-         "trees and values identical to serial (%llu leaves; %llu, %llu, %llu samples "
-         "discarded)\n",
-         (unsigned long long)st[0].leaves, (unsigned long long)st[1].discarded_samples,
-         (unsigned long long)st[2].discarded_samples, (unsigned long long)st[3].discarded_samples);
+         "trees and values identical to serial, each point sampled once (%llu leaves; at most "
+         "%d samples ran at once in the racing run)\n",
+         (unsigned long long)st[0].leaves, parallel[3]);
   for (int k = 0; k < RUNS; k++) {
     free(vals[k]);
     free(keys[k]);
   }
+  free(pts);
+}
+
+/* Samples failing now and then while 4 threads race: a failed sample drops its pending corners
+ * and a thread waiting for one samples it itself, so afterwards (no more failures) the tree is the
+ * one a serial run builds, with nothing left pending. */
+static void
+test_threads_failing(void)
+{
+  const int n = 1500, threads = 4;
+  double (*pts)[SD_DIM] = malloc(sizeof(double[SD_DIM]) * n);
+  CHECK(pts != NULL, "out of memory");
+  uint64_t rng = 61;
+  for (int q = 0; q < n; q++)
+    random_point(&rng, pts[q]);
+  sd_kdtree_stats_t st[2];
+  long failures = 0;
+  for (int k = 0; k < 2; k++) {
+    fn_t f;
+    fn_init(&f, K_BUMP, 0);
+    sd_tree_params_t p;
+    params_for(&p, &f, 0.05, SD_DIM, 2 * SD_DIM + 3);
+    sd_kdtree_t *t = make_kd(&p);
+    if (k == 1) {
+      f.fail_every = 23;
+      f.slow = 5000;
+      pthread_t th[4];
+      job_t jobs[4];
+      for (int i = 0; i < threads; i++) {
+        jobs[i] = (job_t){t, (const double(*)[SD_DIM])pts, 0, n, SD_QUERY_REFINE, NULL, i & 1,
+                          n * i / threads, 0, 1};
+        CHECK(pthread_create(&th[i], NULL, run_job, &jobs[i]) == 0, "pthread_create");
+      }
+      for (int i = 0; i < threads; i++) {
+        void *rv;
+        pthread_join(th[i], &rv);
+        CHECK(rv == NULL, "a query failed otherwise in thread %d", i);
+        failures += jobs[i].callback_failures;
+      }
+      check_kd(t, "after failing samples in threads");
+      f.fail_every = 0;
+    }
+    for (int q = 0; q < n; q++)
+      CHECK(sd_kdtree_query(t, pts[q], SD_QUERY_REFINE, NULL) == SD_OK, "refine");
+    check_kd(t, "failing threads, completed");
+    sd_kdtree_stats(t, &st[k]);
+    sd_kdtree_destroy(t);
+  }
+  CHECK(failures > 0, "no sample failed");
+  CHECK(st[1].nodes == st[0].nodes && st[1].vertices == st[0].vertices,
+        "after failures: %llu nodes, %llu vertices; serially %llu, %llu",
+        (unsigned long long)st[1].nodes, (unsigned long long)st[1].vertices,
+        (unsigned long long)st[0].nodes, (unsigned long long)st[0].vertices);
+  printf("threads with failing samples: %ld failed queries in 4 threads, then the serial tree "
+         "(%llu nodes), nothing pending\n",
+         failures, (unsigned long long)st[0].nodes);
   free(pts);
 }
 
@@ -1092,6 +1181,7 @@ main(void)
   test_callback_failure();
   test_cursor();
   test_threads();
+  test_threads_failing();
   test_oom();
   printf("test_kdtree (d=%d): %ld checks: ok\n", SD_DIM, sd_test_checks);
   return 0;

@@ -20,11 +20,11 @@
  * Threads: sd_kdtree_query and sd_kdtree_query_cursor may run concurrently from any number of
  * threads on one tree. One reader-writer lock (writers preferred): a query whose cell is already
  * final takes the read lock only; refinement takes the write lock. The sampling callback runs
- * with no lock held (it must be thread-safe when several threads query): the refining thread
- * drops the write lock to sample a split's new corners and takes it again to store them. If
- * another thread stored the same point meanwhile, the first value stays and the second sample is
- * counted as discarded, so under concurrency a point may be sampled more than once (never in a
- * single-threaded run). Stats, cracks, check, the leaf walk and destroy must not overlap queries.
+ * with no lock held (it must be thread-safe when several threads query): a split inserts the new
+ * corners it needs first as pending, drops the write lock to sample them and takes it again to
+ * store them; a thread that needs a corner another one is sampling waits for it. So each lattice
+ * point is sampled exactly once, with or without concurrency, and samples run in parallel. Stats,
+ * cracks, check, the leaf walk and destroy must not overlap queries.
  */
 #ifndef SD_KDTREE_H
 #define SD_KDTREE_H
@@ -98,8 +98,9 @@ typedef struct sd_kdtree_result {
  *  interpolate. Points on a face between cells belong to the upper cell (the cube's upper
  *  boundary to the cells at it). Returns SD_OK, SD_ERR_CALLBACK when a sample failed,
  *  SD_ERR_OUT_OF_MEMORY, SD_ERR_LIMIT past 2^32 - 1 nodes (in these three cases the split that
- *  failed left nothing behind, the splits before it in this query stay, and the tree remains
- *  valid and usable: unlike the sd-tree, a failed sample is not sticky), or
+ *  failed is not made, though out of memory may leave the corners it sampled stored for a
+ *  retry; the splits before it in this query stay, and the tree remains valid and usable:
+ *  unlike the sd-tree, a failed sample is not sticky), or
  *  SD_ERR_INVALID_ARGUMENT for a NaN coordinate. res may be NULL. Cost: O(depth) for
  *  the descent, 2^SD_DIM vertex lookups to interpolate, up to 2 SD_DIM short descents for the
  *  crack test, plus the samples of new corners. */
@@ -129,7 +130,8 @@ sd_status_t sd_kdtree_query_cursor(sd_kdtree_t *t, const double x[SD_DIM], unsig
 /** Counters of a kd-tree. */
 typedef struct sd_kdtree_stats {
   uint64_t samples;           /**< callback calls, discarded ones included */
-  uint64_t discarded_samples; /**< samples of a point another thread stored first */
+  uint64_t discarded_samples; /**< samples thrown away: always 0 (each point is sampled once;
+                                   kept for callers that report it) */
   uint64_t nodes, leaves, final_leaves, depth_stopped;
   uint64_t vertices;          /**< lattice points in the vertex table */
   uint64_t splits;
