@@ -10,6 +10,16 @@
 
 namespace sdi {
 
+/* camera_kind extends pixmap.h's ray kinds, which are part of the file format */
+static_assert((int)CAM_NO_MEDIA == (int)SDR_RAY_NO_MEDIA &&
+                  (int)CAM_INTERPOLATED == (int)SDR_RAY_INTERPOLATED &&
+                  (int)CAM_DEPTH_STOP == (int)SDR_RAY_DEPTH_STOP &&
+                  (int)CAM_NOT_FINAL == (int)SDR_RAY_NOT_FINAL &&
+                  (int)CAM_EYE_INSIDE == (int)SDR_RAY_EYE_INSIDE &&
+                  (int)CAM_CLIPPED == (int)SDR_RAY_CLIPPED &&
+                  (int)CAM_OTHER_TREE == (int)SDR_RAY_KINDS,
+              "camera_kind must extend sdr_ray_kind_t");
+
 const char *const camera_colorings[] = {"leaf", "depth", "error", "kind"};
 const int camera_coloring_count = 4;
 

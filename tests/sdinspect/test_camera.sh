@@ -32,7 +32,9 @@ area() { echo $(($1 * 100 + 196)); } # screen pixels of N map pixels plus the le
 for m in none compatible on-demand; do
   "$SDI_TOOLS/gen_camera" $m 64 48 "$d/$m.dump" >"$d/$m.gen" || no "gen_camera $m"
   # --info alone: the summary, no picture, no X server needed
-  env -u DISPLAY "$SDINSPECT" --camera --info "$d/$m.dump" >"$d/$m.sum" 2>"$d/err" ||
+  # (no VTK rendering, so the ASan build checks leaks here: Mesa's are not in the way)
+  env -u DISPLAY ASAN_OPTIONS=detect_leaks=1 "$SDINSPECT" --camera --info "$d/$m.dump" \
+    >"$d/$m.sum" 2>"$d/err" ||
     no "--camera --info $m: $(cat "$d/err")"
   [ -s "$d/err" ] && no "--camera --info $m said on stderr: $(cat "$d/err")"
   cat "$d/$m.sum"
