@@ -29,7 +29,8 @@ enum camera_kind {
   CAM_KINDS = 7
 };
 
-/** A short name of a camera_kind ("no media" .. "other tree"). */
+/** A short name of a camera_kind ("no media" .. "other tree"; "?" out of range). Static
+ *  storage. O(1). */
 const char *camera_kind_name(int kind);
 
 /** Why a pixel counts as answered at a crack (bits; 0 = not cracked). */
@@ -75,18 +76,19 @@ struct camera_map {
 };
 
 /** Read the pixel map at path (pixmap.c validates it completely), check that it belongs to tree
- *  t (its recorded node and vertex counts equal t's) and classify every pixel against t.
- *  Returns false with a message naming the file on any failure. O(pixels) lookups. */
+ *  t (its recorded node and vertex counts equal t's) and classify every pixel against t into
+ *  out (which owns its pixels; t is not kept). Returns false with a message naming the file on
+ *  any failure. O(pixels) plus a node lookup and a hanging-vertex test per distinct leaf. */
 bool camera_load(const sd_tree_t *t, const std::string &path, camera_map &out, std::string &err);
 
-/** The summary lines (no trailing newline on the last), as printed on stdout. */
+/** The summary lines (no trailing newline on the last), as printed on stdout. O(1). */
 std::string camera_summary(const camera_map &m, const std::string &dump_name);
 
 /** The camera view's colourings, in the order the 'c' key cycles them. */
 extern const char *const camera_colorings[];
 extern const int camera_coloring_count;
 
-/** 1 if name is one of camera_colorings. */
+/** 1 if name is one of camera_colorings. O(1). */
 bool camera_coloring_known(const std::string &name);
 
 /** How the camera view is drawn. */
@@ -98,15 +100,18 @@ struct camera_opts {
 };
 
 /** The default picture size for a map: the map at an integer scale (at least 1, about 640
- *  wide), plus the side panel for the scalar bar or legend and the caption strip. */
+ *  wide; shrunk to fit 1280x960), plus the side panel for the scalar bar or legend and the
+ *  caption strip. O(1). */
 void camera_picture_size(const camera_map &m, int &width, int &height);
 
-/** Render the camera view offscreen to a PNG. Needs an X display (VTK). */
+/** Render the camera view offscreen to a PNG of o.width x o.height (0: camera_picture_size),
+ *  written to a temporary file and renamed (no partial file). Needs an X display (VTK).
+ *  O(pixels). */
 bool camera_render_png(const camera_map &m, const camera_opts &o, const std::string &path,
                        std::string &err);
 
-/** The camera view in a window: keys c (next colouring), k (crack overlay on/off). Returns
- *  when the window is closed. */
+/** The camera view in a window: keys c (next colouring), k (crack overlay on/off); a rectangle
+ *  drag zooms, the middle button pans. Returns 0 when the window is closed. Needs X. */
 int camera_interact(const camera_map &m, const camera_opts &o);
 
 }  // namespace sdi
