@@ -125,7 +125,7 @@ row() {
     "$1" "$4" "$(json samples "$ft")" "$secs" "$(calc "%.2f" "$T_MARCH / $secs")" \
     "$(json err_color_avg "$fc")" "$(json err_color_max "$fc")" \
     "$(json err_opacity_avg "$fc")" "$(json err_opacity_max "$fc")" \
-    "$ca" "$(calc "%.2f" "100 * $ca / ($ans > 0 ? $ans : 1)")" "$ha" \
+    "$ca" "$(json pct_cracked_rays "$fc")" "$ha" \
     "$(json pct_cracked_leaves "$fc")" "$(cat "$D/$2.load")"
   JSON_ROWS="$JSON_ROWS${JSON_ROWS:+,
 }    {\"scene\": \"$NAME\", \"row\": \"$1\", \"threshold\": $4, \"samples\": $(json samples "$ft"), \"cpu_seconds\": $secs, \"err_color_avg\": $(json err_color_avg "$fc"), \"err_color_max\": $(json err_color_max "$fc"), \"err_opacity_avg\": $(json err_opacity_avg "$fc"), \"err_opacity_max\": $(json err_opacity_max "$fc"), \"cracked_answers\": $ca, \"hanging_answers\": $ha, \"interpolated\": $ans}"
@@ -157,7 +157,7 @@ for NAME in $SCENES; do
 
   echo "### $NAME (${SIZE}x$RAYS, march CPU $T_MARCH s, load $(cat "$D/march.load"))"
   echo
-  echo "| index | threshold | samples | CPU s | speed-up (CPU) | colour err avg | colour err max | opacity err avg | opacity err max | crack-affected rays (% of interpolated) | cracked at the answer | % final leaves cracked | load |"
+  echo "| index | threshold | samples | CPU s | speed-up (CPU) | colour err avg | colour err max | opacity err avg | opacity err max | crack-affected rays (% of answers) | cracked at the answer | % final leaves cracked | load |"
   echo "|---|---|---|---|---|---|---|---|---|---|---|---|---|"
   printf "| ray marching | - | %s | %.2f | 1 | 0 | 0 | 0 | 0 | - | - | - | %s |\n" \
     "$(json rays "$D/march.json")" "$T_MARCH" "$(cat "$D/march.load")"

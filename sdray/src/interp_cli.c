@@ -192,8 +192,9 @@ int sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_o
     const char *bad = io.mode == SDR_MODE_COMPATIBLE
                           ? "mode compatible does not apply: a kd-tree cannot be made "
                             "conforming (use --mode on_demand or none)"
-                      : io.cache_bytes > 0 ? "--cache-mb does not apply: the kd-tree has no LRU "
-                                             "cache (the sd-tree only)"
+                      : io.cache_bytes > 0 ? "--cache-mb (or the scene's cache_mb) does not "
+                                             "apply: the kd-tree has no LRU cache (the sd-tree "
+                                             "only)"
                       : cli->dump_tree     ? "--dump does not apply: there is no kd-tree dump "
                                              "format (the sd-tree only)"
                       : cli->save_tree     ? "--save-tree does not apply: there is no kd-tree "

@@ -66,7 +66,7 @@ refused "kdtree + --save-tree" "--save-tree does not apply" \
   --index kdtree --mode on_demand --save-tree "$T/s" "$SMALL"
 refused "kdtree + --load-tree" "--load-tree does not apply" \
   --index kdtree --mode on_demand --load-tree "$T/s" "$SMALL"
-refused "kdtree + --cache-mb" "--cache-mb does not apply" \
+refused "kdtree + --cache-mb" "--cache-mb (or the scene's cache_mb) does not apply" \
   --index kdtree --mode on_demand --cache-mb 4 "$SMALL"
 # the mode may come from the scene file
 sed 's/^render *{.*}//' "$SMALL" >"$T/comp.sds"
