@@ -230,7 +230,16 @@ void camera_fill(vtkRenderer *r, const camera_map &m, const camera_opts &o, int 
     legend.push_back({overlay_rgb, "cracked"});
   const int lx = aw + 12, ly = 14;
   add_legend(r, legend, lx, ly);
-  if (scalar) {
+  if (co == "error" && !m.errors) {
+    /* nothing to scale: say why the picture is dark instead of a bar over nothing */
+    auto t = make<vtkTextActor>();
+    t->SetInput("no errors in this map:\nrender with\nsdray --compare");
+    t->GetTextProperty()->SetFontSize(13);
+    t->GetTextProperty()->SetColor(0.92, 0.92, 0.92);
+    t->GetTextProperty()->SetVerticalJustificationToTop();
+    t->SetDisplayPosition(lx, ah - 10);
+    r->AddActor2D(t);
+  } else if (scalar) {
     int bottom = ly + 20 * (int)legend.size() + 16;
     auto bar = make<vtkScalarBarActor>();
     bar->SetLookupTable(lut);

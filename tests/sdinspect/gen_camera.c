@@ -1,7 +1,7 @@
 /* gen_camera.c: a test helper that writes a tree dump and its pixel map, as sdray --dump does,
  * from a made-up camera over an analytic smoke front, with regions of every kind of pixel.
  *
- *   gen_camera MODE W H OUT.dump      writes OUT.dump and OUT.dump.pixels
+ *   gen_camera MODE W H OUT.dump [noerr]   writes OUT.dump and OUT.dump.pixels
  *
  * MODE is compatible, none or on-demand. Pixel (x, y) casts 3 x 3 rays; ray (a, b) in [0,1]^2 of
  * the image is the line space point (s, t, u, v) = (-0.9 + 1.8 a, 0.9 - 1.8 b, 1 + 0.8 s, 0.4 t)
@@ -13,7 +13,8 @@
  *   y >= 3H/4, W/4 <= x < 3W/8       clipped (marched)
  *   elsewhere                        queried in the tree (refine + interpolate), in row order:
  *                                    interpolated or depth stop, errors against the function
- * The map records class 0 as the dumped tree's. Then the figures sdinspect --camera must
+ * The map records class 0 as the dumped tree's, and errors unless noerr is given (as sdray
+ * without --compare). Then the figures sdinspect --camera must
  * print are computed here, from the tree in memory (not from the files), and printed as
  *   expect kinds INTERPOLATED DEPTH_STOP NOT_FINAL EYE_INSIDE CLIPPED NO_MEDIA OTHER_TREE
  *   expect leaves N
@@ -65,8 +66,9 @@ region(int x, int y, int w, int h)
 int
 main(int argc, char **argv)
 {
-  if (argc != 5) {
-    fprintf(stderr, "usage: gen_camera compatible|none|on-demand W H OUT.dump\n");
+  const int errors = argc != 6;
+  if ((argc != 5 && argc != 6) || (argc == 6 && strcmp(argv[5], "noerr") != 0)) {
+    fprintf(stderr, "usage: gen_camera compatible|none|on-demand W H OUT.dump [noerr]\n");
     return 2;
   }
   sd_tree_params_t p;
@@ -90,7 +92,7 @@ main(int argc, char **argv)
     return 1;
   }
   m.dump_class = 0;
-  m.flags = SDR_PIXMAP_ERRORS;
+  m.flags = errors ? SDR_PIXMAP_ERRORS : 0;
   /* what sdinspect must find, kept independently of the map's records */
   uint64_t kinds[7] = {0}, rays_i = 0, rays_h = 0, rays_m = 0;
   uint64_t *centre = calloc((size_t)w * h, sizeof *centre); /* tree pixels' leaves, else MAX */
@@ -128,14 +130,14 @@ main(int argc, char **argv)
           if (res.answer == SD_ANSWER_INTERPOLATED) {
             float truth[2];
             gen_front(q, truth);
-            float ec = (float)fabs(res.values[0] - truth[0]);
-            float eo = (float)fabs(res.values[1] - truth[1]);
+            float ec = errors ? (float)fabs(res.values[0] - truth[0]) : NAN;
+            float eo = errors ? (float)fabs(res.values[1] - truth[1]) : NAN;
             sdr_pixmap_note(&m, x, y, r, SDR_RAY_INTERPOLATED, key, 0, res.leaf.level,
                             res.hanging, ec, eo);
             rays_i++;
             rays_h += res.hanging != 0;
             hang[i] |= res.hanging != 0;
-            if (!(perr[i] >= ec))
+            if (errors && !(perr[i] >= ec))
               perr[i] = ec;
           } else {
             sdr_pixmap_note(&m, x, y, r, SDR_RAY_DEPTH_STOP, key, 0, res.leaf.level, 0, NAN,

@@ -89,6 +89,15 @@ unknown=$((64 * 48 - known - $7))
 got=$("$C" count "$d/error.png" $NONE)
 [ "$got" -eq "$(area $unknown)" ] || no "error view: $got dark pixels for $unknown unknown errors"
 cmp -s "$d/error.png" "$d/leaf.png" && no "the colourings draw the same picture"
+# a map without errors (sdray without --compare): said, and every pixel of the tree dark
+"$SDI_TOOLS/gen_camera" compatible 64 48 "$d/noerr.dump" noerr >"$d/noerr.gen" || no "noerr"
+[ "$(gen_says error noerr)" = "0 0 0" ] || no "gen_camera noerr measured errors"
+"$SDINSPECT" --camera --color error --no-overlay -o "$d/noerr.png" "$d/noerr.dump" >"$d/noerr.sum" ||
+  no "error view of a map without errors"
+grep -q "^error: not measured (render with sdray --compare)$" "$d/noerr.sum" ||
+  no "the summary does not say that errors were not measured"
+got=$("$C" count "$d/noerr.png" $NONE)
+[ "$got" -eq "$(area $((64 * 48 - $7)))" ] || no "no-error view: $got dark pixels"
 
 # errors: nothing is drawn (expect_fail checks), the message names the map
 map=$d/none.dump.pixels
