@@ -296,11 +296,10 @@ cracked_at(const sd_kdtree_t *t, const sd_kdcell_t *c, const uint32_t *path)
   return 0;
 }
 
-int
-sd_kdtree_is_cracked(const sd_kdtree_t *t, const sd_kdcell_t *c)
+/* sd_kdtree_is_cracked with the lock held. */
+static int
+is_cracked_locked(const sd_kdtree_t *t, const sd_kdcell_t *c)
 {
-  if (!sd_kdcell_is_valid(c))
-    return -1;
   double centre[SD_DIM];
   for (int j = 0; j < SD_DIM; j++)
     centre[j] = (double)c->lo[j] + 0.5 * (double)c->size[j];
@@ -309,6 +308,19 @@ sd_kdtree_is_cracked(const sd_kdtree_t *t, const sd_kdcell_t *c)
   if (n->depth != c->depth || memcmp(n->lo, c->lo, sizeof n->lo) != 0)
     return -1;
   return cracked_at(t, c, path);
+}
+
+int
+sd_kdtree_is_cracked(const sd_kdtree_t *t, const sd_kdcell_t *c)
+{
+  if (!sd_kdcell_is_valid(c))
+    return -1;
+  /* the tree is not const to its lock: queries may run meanwhile */
+  pthread_rwlock_t *lock = (pthread_rwlock_t *)&t->lock;
+  pthread_rwlock_rdlock(lock);
+  const int r = is_cracked_locked(t, c);
+  pthread_rwlock_unlock(lock);
+  return r;
 }
 
 /* ---- creation ---------------------------------------------------------------------------- */
@@ -737,7 +749,7 @@ sd_kdtree_query_cursor(sd_kdtree_t *t, const double x[SD_DIM], unsigned flags,
                                                 : SD_ANSWER_NOT_FINAL;
     c->cracked = res->answer != SD_ANSWER_NONE && epoch == t->epoch
                      ? res->cracked
-                     : sd_kdtree_is_cracked(t, &cell) == 1;
+                     : is_cracked_locked(t, &cell) == 1;
   }
   pthread_rwlock_unlock(&t->lock);
   return st;

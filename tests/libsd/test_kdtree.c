@@ -929,6 +929,12 @@ run_job(void *arg)
     }
     if (st != SD_OK)
       return (void *)1;
+    /* the crack test of a leaf may run while other threads refine (-1: split meanwhile) */
+    if (q % 16 == 0) {
+      const int cr = sd_kdtree_is_cracked(j->t, &r.cell);
+      if (cr < -1 || cr > 1 || (cr == -1 && !(j->flags & SD_QUERY_REFINE)))
+        return (void *)1;
+    }
     if (j->out)
       for (int ch = 0; ch < 2; ch++)
         j->out[2 * q + ch] = r.answer == SD_ANSWER_NONE ? NAN : r.values[ch];

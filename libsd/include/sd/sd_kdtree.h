@@ -23,8 +23,9 @@
  * with no lock held (it must be thread-safe when several threads query): a split inserts the new
  * corners it needs first as pending, drops the write lock to sample them and takes it again to
  * store them; a thread that needs a corner another one is sampling waits for it. So each lattice
- * point is sampled exactly once, with or without concurrency, and samples run in parallel. Stats,
- * cracks, check, the leaf walk and destroy must not overlap queries.
+ * point is sampled exactly once, with or without concurrency, and samples run in parallel.
+ * sd_kdtree_is_cracked may overlap queries too (it takes the read lock); stats, cracks, check,
+ * the leaf walk, vertex lookups and destroy must not.
  */
 #ifndef SD_KDTREE_H
 #define SD_KDTREE_H
@@ -155,7 +156,7 @@ void sd_kdtree_stats(const sd_kdtree_t *t, sd_kdtree_stats_t *st);
 void sd_kdtree_cracks(const sd_kdtree_t *t, sd_crack_stats_t *cs);
 
 /** 1 if leaf c of t has a finer neighbour across a face now, 0 if not, -1 if c is not a leaf of
- *  t. O(d * depth). */
+ *  t. Takes the read lock, so it may run while other threads query. O(d * depth). */
 int sd_kdtree_is_cracked(const sd_kdtree_t *t, const sd_kdcell_t *c);
 
 /** Check the invariants: every internal node has two children that halve it on its split axis,
