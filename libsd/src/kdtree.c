@@ -329,6 +329,8 @@ sd_kdtree_is_cracked(const sd_kdtree_t *t, const sd_kdcell_t *c)
 static sd_status_t
 validate(const sd_tree_params_t *p, char *err, size_t errlen)
 {
+  if (!p || !p->sample)
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "no sampling callback");
   sd_status_t st = sd__params_check(p, SD_KDTREE_MAX_DEPTH, err, errlen);
   if (st != SD_OK)
     return st;

@@ -10,8 +10,6 @@
 sd_status_t
 sd__params_check(const sd_tree_params_t *p, int depth_limit, char *err, size_t errlen)
 {
-  if (!p || !p->sample)
-    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "no sampling callback");
   if (p->channels < 1 || p->channels > SD_MAX_CHANNELS)
     return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "channels must be 1..%d, not %d",
                     SD_MAX_CHANNELS, p->channels);

@@ -1,8 +1,7 @@
 /* params.h: what the sd-tree and the kd-tree share about sd_tree_params_t (not installed):
  * validation of the common fields, the distance between two values, the affine map between the
  * lattice and the domain box, sampling with the finite check, the writer-preferring lock and
- * the wait for another thread's samples. tree.c keeps its own copies for now; these are the ones
- * kdtree.c uses. */
+ * the wait for another thread's samples. */
 #ifndef SD_PARAMS_H
 #define SD_PARAMS_H
 
@@ -10,9 +9,9 @@
 
 #include "sd/sd_tree.h"
 
-/* Check the fields both trees read: the callback, channels, threshold, min_depth and max_depth
- * against depth_limit, distance, min_cell, domain, weights. SD_OK, or SD_ERR_INVALID_ARGUMENT with
- * a message. */
+/* Check the fields both trees read: channels, threshold, min_depth and max_depth against
+ * depth_limit, distance, min_cell, domain, weights (not the callback: a loaded sd-tree may have
+ * none). SD_OK, or SD_ERR_INVALID_ARGUMENT with a message. */
 sd_status_t sd__params_check(const sd_tree_params_t *p, int depth_limit, char *err, size_t errlen);
 
 /* The distance d between two values: p's kind and weights over p->channels. */

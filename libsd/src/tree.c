@@ -8,16 +8,16 @@
  * write lock again. Any other thread that needs a pending vertex's value waits for it. Final
  * leaves never have pending vertices, so the read-only path never waits.
  */
-#define _GNU_SOURCE 1 /* pthread_rwlockattr_setkind_np, where glibc has it */
+
 #include "sd/sd_tree.h"
 
 #include <math.h>
 #include <pthread.h>
-#include <time.h>
 #include <string.h>
 
 #include "internal.h"
 #include "stores.h"
+#include "params.h"
 #include "tree_internal.h"
 
 #define ATOMIC_ADD(p, v) __atomic_fetch_add((p), (v), __ATOMIC_RELAXED)
@@ -86,39 +86,19 @@ note_peak(sd_tree_t *t)
 void
 sd_tree_to_domain(const sd_tree_t *t, const double p[SD_DIM], double x[SD_DIM])
 {
-  for (int j = 0; j < SD_DIM; j++)
-    x[j] = t->p.domain_lo[j] + p[j] / t->scale[j];
+  sd__lattice_to_domain(&t->p, t->scale, p, x);
 }
 
 void
 sd_tree_from_domain(const sd_tree_t *t, const double x[SD_DIM], double p[SD_DIM])
 {
-  for (int j = 0; j < SD_DIM; j++) {
-    double v = (x[j] - t->p.domain_lo[j]) * t->scale[j];
-    p[j] = v < 0.0 ? 0.0 : v > (double)SD_N ? (double)SD_N : v;
-  }
+  sd__domain_to_lattice(&t->p, t->scale, x, p);
 }
 
 static double
 distance(const sd_tree_t *t, const float *a, const float *b)
 {
-  double acc = 0.0;
-  for (int c = 0; c < t->p.channels; c++) {
-    double d = fabs((double)a[c] - (double)b[c]) * (double)t->p.weights[c];
-    switch (t->p.distance) {
-    case SD_DISTANCE_MAX:
-      if (d > acc)
-        acc = d;
-      break;
-    case SD_DISTANCE_EUCLIDEAN:
-      acc += d * fabs((double)a[c] - (double)b[c]);
-      break;
-    case SD_DISTANCE_SUM:
-      acc += d;
-      break;
-    }
-  }
-  return t->p.distance == SD_DISTANCE_EUCLIDEAN ? sqrt(acc) : acc;
+  return sd__params_distance(&t->p, a, b);
 }
 
 /* The values of s's vertices. Returns 1 if all are stored and sampled, 0 if one is pending, -1
@@ -208,14 +188,7 @@ sample_at(const sd_tree_t *t, const double p[SD_DIM], float *out)
 {
   double x[SD_DIM];
   sd_tree_to_domain(t, p, x);
-  if (!t->p.sample) /* a loaded tree opened for inspection only */
-    return 1;
-  if (t->p.sample(t->p.sample_user, x, out) != 0)
-    return 1;
-  for (int c = 0; c < t->p.channels; c++)
-    if (!isfinite(out[c]))
-      return 1;
-  return 0;
+  return sd__params_sample(&t->p, x, out); /* fails without a callback: an inspection tree */
 }
 
 /* ---- hanging vertices and the on-demand tests ------------------------------------------ */
@@ -665,33 +638,15 @@ sd_status_t
 sd__tree_alloc(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t errlen)
 {
   *out = NULL;
-  if (p->channels < 1 || p->channels > SD_MAX_CHANNELS)
-    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "channels must be 1..%d, not %d",
-                    SD_MAX_CHANNELS, p->channels);
-  if (!(p->threshold >= 0.0) || !isfinite(p->threshold))
-    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "threshold must be >= 0");
-  if (p->min_depth < 0 || p->min_depth > SD_MAX_LEVEL)
-    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "minimum depth must be 0..%d, not %d",
-                    SD_MAX_LEVEL, p->min_depth);
-  if (p->max_depth < 0 || p->max_depth > SD_MAX_LEVEL)
-    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "depth constraint must be 0..%d, not %d",
-                    SD_MAX_LEVEL, p->max_depth);
+  sd_status_t st = sd__params_check(p, SD_MAX_LEVEL, err, errlen);
+  if (st != SD_OK)
+    return st;
   if (p->mode < SD_REFINE_COMPATIBLE || p->mode > SD_REFINE_NONE ||
       p->ondemand_test < SD_ONDEMAND_VERTEX_HASH || p->ondemand_test > SD_ONDEMAND_FACET ||
-      p->error_measure < SD_ERROR_VERTEX_SPREAD || p->error_measure > SD_ERROR_BARYCENTER ||
-      p->distance < SD_DISTANCE_MAX || p->distance > SD_DISTANCE_SUM)
-    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "unknown mode, test, measure or distance");
+      p->error_measure < SD_ERROR_VERTEX_SPREAD || p->error_measure > SD_ERROR_BARYCENTER)
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "unknown mode, test or measure");
   if (!(p->prune_fraction > 0.0 && p->prune_fraction < 1.0))
     return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "prune fraction must be in (0, 1)");
-  if (!(p->min_cell >= 0.0))
-    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "minimum cell size must be >= 0");
-  for (int j = 0; j < SD_DIM; j++)
-    if (!(p->domain_hi[j] > p->domain_lo[j]) || !isfinite(p->domain_hi[j] - p->domain_lo[j]))
-      return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "empty or infinite domain on axis %d",
-                      j);
-  for (int c = 0; c < p->channels; c++)
-    if (!(p->weights[c] >= 0.0f) || !isfinite(p->weights[c]))
-      return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "weight %d must be finite and >= 0", c);
   const sd_allocator_t *a = p->alloc ? p->alloc : sd_allocator_default();
   sd_tree_t *t = sd__alloc(a, sizeof *t);
   if (!t)
@@ -700,38 +655,24 @@ sd__tree_alloc(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t err
   t->p = *p;
   t->alloc = *a;
   t->p.alloc = NULL; /* the copy in t->alloc is what is used */
-  for (int j = 0; j < SD_DIM; j++)
-    t->scale[j] = (double)SD_N / (p->domain_hi[j] - p->domain_lo[j]);
+  sd__params_scale(p, t->scale);
   t->room_nodes = ROOM_NODES_MAX;
   if (p->cache_bytes && p->cache_bytes / (64 * sizeof(sd_node_t)) < t->room_nodes)
     t->room_nodes = p->cache_bytes / (64 * sizeof(sd_node_t));
   if (t->room_nodes < 64)
     t->room_nodes = 64;
-  pthread_rwlockattr_t la;
-  pthread_rwlockattr_init(&la);
-#ifdef PTHREAD_RWLOCK_PREFER_WRITER_NONRECURSIVE_NP
-  /* glibc prefers readers by default: a stream of read-locked queries from other threads would
-   * starve the thread that must refine */
-  pthread_rwlockattr_setkind_np(&la, PTHREAD_RWLOCK_PREFER_WRITER_NONRECURSIVE_NP);
-#endif
-  int lock_failed = pthread_rwlock_init(&t->lock, &la) != 0;
-  pthread_rwlockattr_destroy(&la);
-  if (lock_failed) {
+  /* writers preferred: a stream of read-locked queries from other threads would starve the
+   * thread that must refine */
+  if (sd__rwlock_init(&t->lock) != 0) {
     sd__free(a, t, sizeof *t);
     return sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "cannot create the tree's lock");
   }
-  if (pthread_mutex_init(&t->wait_mu, NULL) != 0) {
+  if (sd__waiters_init(&t->waiters) != 0) {
     pthread_rwlock_destroy(&t->lock);
     sd__free(a, t, sizeof *t);
     return sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "cannot create the tree's lock");
   }
-  if (pthread_cond_init(&t->wait_cv, NULL) != 0) {
-    pthread_mutex_destroy(&t->wait_mu);
-    pthread_rwlock_destroy(&t->lock);
-    sd__free(a, t, sizeof *t);
-    return sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "cannot create the tree's lock");
-  }
-  sd_status_t st = sd_nodes_new(256, &t->alloc, &t->nodes);
+  st = sd_nodes_new(256, &t->alloc, &t->nodes);
   if (st == SD_OK)
     st = sd_verts_new(p->channels, 256, &t->alloc, &t->verts);
   if (st != SD_OK) {
@@ -786,8 +727,7 @@ sd_tree_destroy(sd_tree_t *t)
   sd_nodes_destroy(t->nodes);
   sd_verts_destroy(t->verts);
   sd_verts_destroy(t->aux);
-  pthread_cond_destroy(&t->wait_cv);
-  pthread_mutex_destroy(&t->wait_mu);
+  sd__waiters_destroy(&t->waiters);
   pthread_rwlock_destroy(&t->lock);
   sd__free(&a, t, sizeof *t);
 }
@@ -906,10 +846,7 @@ decide(sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const float *vals[SD_C
 static void
 wake_waiters(sd_tree_t *t)
 {
-  pthread_mutex_lock(&t->wait_mu);
-  t->stored_gen++;
-  pthread_cond_broadcast(&t->wait_cv);
-  pthread_mutex_unlock(&t->wait_mu);
+  sd__waiters_wake(&t->waiters);
 }
 
 static sd_status_t
@@ -995,22 +932,9 @@ measure_barycenter(sd_tree_t *t, const sd_simplex_t *s)
 static void
 wait_for_others(sd_tree_t *t, int write)
 {
-  pthread_mutex_lock(&t->wait_mu);
-  const uint64_t gen = t->stored_gen;
-  pthread_mutex_unlock(&t->wait_mu);
+  const uint64_t gen = sd__waiters_gen(&t->waiters);
   pthread_rwlock_unlock(&t->lock);
-  pthread_mutex_lock(&t->wait_mu);
-  if (t->stored_gen == gen) {
-    struct timespec ts;
-    clock_gettime(CLOCK_REALTIME, &ts);
-    ts.tv_nsec += 2000000;
-    if (ts.tv_nsec >= 1000000000L) {
-      ts.tv_sec++;
-      ts.tv_nsec -= 1000000000L;
-    }
-    pthread_cond_timedwait(&t->wait_cv, &t->wait_mu, &ts);
-  }
-  pthread_mutex_unlock(&t->wait_mu);
+  sd__waiters_sleep(&t->waiters, gen);
   if (write)
     wrlock(t);
   else

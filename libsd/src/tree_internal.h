@@ -6,6 +6,8 @@
 
 #include "sd/sd_tree.h"
 
+#include "params.h"
+
 struct sd_tree {
   sd_tree_params_t p;
   sd_allocator_t alloc;
@@ -24,9 +26,7 @@ struct sd_tree {
   uint64_t epoch;     /* bumped whenever the write lock is taken: invalidates cursors */
   /* waiting for another thread's samples: a generation count bumped (and broadcast) whenever
    * pending vertices get their values, so waiters sleep instead of spinning on the rwlock */
-  pthread_mutex_t wait_mu;
-  pthread_cond_t wait_cv;
-  uint64_t stored_gen;
+  sd__waiters_t waiters;  /* threads waiting for another thread's samples */
   /* counters changed under the read lock (atomic) */
   uint64_t queries, interpolated, depth_answers, hanging_answers, cursor_hits;
 };

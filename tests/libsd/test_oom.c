@@ -23,58 +23,11 @@
 
 #include "sd/sd.h"
 #include "test_util.h"
+#include "test_alloc.h"
 
-/* ---- the counting, failing allocator --------------------------------------------------------- */
+/* ---- the counting, failing allocator: test_alloc.h ------------------------------------------- */
 
-typedef struct {
-  long count;     /* allocations asked for while armed */
-  long fail_at;   /* fail the allocation with this 1-based number; 0 = never */
-  long failures;  /* allocations refused */
-  int armed;      /* 0 while the test verifies (sd_tree_check...): nothing counted or failed */
-  size_t live_bytes;
-  long live_blocks;
-} oom_t;
-
-/* A header before each block records its size, so free can be checked against it. */
-#define HDR 16
-
-static void *
-oom_alloc(void *user, size_t size)
-{
-  oom_t *o = user;
-  if (o->armed) {
-    o->count++;
-    if (o->count == o->fail_at) {
-      o->failures++;
-      if (getenv("TEST_OOM_VERBOSE"))
-        fprintf(stderr, "refusing allocation %ld (%zu bytes)\n", o->count, size);
-      return NULL;
-    }
-  }
-  unsigned char *p = malloc(size + HDR);
-  if (!p)
-    return NULL;
-  memcpy(p, &size, sizeof size);
-  o->live_bytes += size;
-  o->live_blocks++;
-  return p + HDR;
-}
-
-static void
-oom_free(void *user, void *ptr, size_t size)
-{
-  oom_t *o = user;
-  if (!ptr)
-    return;
-  unsigned char *p = (unsigned char *)ptr - HDR;
-  size_t had;
-  memcpy(&had, p, sizeof had);
-  /* libsd passes 1 for a zero-size block (sd__free) */
-  CHECK(had == size || (had == 0 && size == 1), "free of a %zu-byte block says %zu", had, size);
-  o->live_bytes -= had;
-  o->live_blocks--;
-  free(p);
-}
+typedef test_alloc_t oom_t;
 
 /* ---- the function the trees sample ----------------------------------------------------------- */
 
@@ -171,8 +124,8 @@ static long
 run(const config_t *c, size_t cache_bytes, long fail_at, outcome_t *out, size_t *peak,
     uint64_t *prunes)
 {
-  oom_t o = {0, fail_at, 0, 1, 0, 0};
-  sd_allocator_t a = {oom_alloc, oom_free, &o};
+  oom_t o;
+  sd_allocator_t a = test_alloc_init(&o, fail_at);
   sd_tree_params_t p;
   sd_tree_params_init(&p);
   p.channels = 2;
