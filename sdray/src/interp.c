@@ -247,12 +247,9 @@ static int index_new(sdr_interp_t *ip, int cls)
   sd_tree_params_t p;
   char err[256];
   tree_params(ip, cls, &p);
-  if (ip->o.index == SDR_INDEX_KDTREE) {
-    /* the kd-tree has no refinement mode and no LRU: sdr_interp_new refused a budget */
-    p.mode = SD_REFINE_ON_DEMAND;
-    p.cache_bytes = 0;
+  /* the kd-tree ignores p.mode; p.cache_bytes is 0 (sdr_interp_new refuses a budget) */
+  if (ip->o.index == SDR_INDEX_KDTREE)
     return sd_kdtree_new(&p, &ip->idx[cls].kd, err, sizeof err) == SD_OK ? 0 : -1;
-  }
   return sd_tree_new(&p, &ip->idx[cls].sd, err, sizeof err) == SD_OK ? 0 : -1;
 }
 

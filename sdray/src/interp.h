@@ -117,7 +117,8 @@ typedef struct sdr_interp_stats {
                                         * kd-tree: by a cell with a finer face neighbour) */
   uint64_t samples, new_samples;       /* vertex samples: held by the trees, taken this render
                                         * (the kd-tree: callback calls, discarded included) */
-  uint64_t discarded_samples;          /* kd-tree: samples another thread stored first */
+  uint64_t discarded_samples;          /* kd-tree: samples of a point another thread stored
+                                        * first (sd_kdtree_stats; 0 on one thread) */
   uint64_t resamples, nodes, leaves, final_leaves, vertices, bisections, prunes;
                                        /* bisections: the kd-tree's splits */
   size_t bytes, peak_bytes;            /* tree memory now and at its peak (sum over trees) */

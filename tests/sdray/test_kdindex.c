@@ -167,7 +167,7 @@ static void test_order_independent(void)
   CHECK(same_image(&t1, &t2), "1 and 2 threads: the same image");
   CHECK(t1.is.discarded_samples == 0, "one thread discards no sample: %llu",
         (unsigned long long)t1.is.discarded_samples);
-  /* two threads may sample a point twice (counted as discarded), never store it twice */
+  /* if two threads sample a point twice (libsd counts it as discarded), it is stored once */
   CHECK(t1.is.vertices == t2.is.vertices && t1.is.nodes == t2.is.nodes &&
             t1.is.samples == t2.is.samples - t2.is.discarded_samples,
         "the same tree: vertices %llu/%llu, nodes %llu/%llu, samples %llu/%llu-%llu",
