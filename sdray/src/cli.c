@@ -43,6 +43,28 @@ sdr_mode_parse(const char *name, sdr_mode_t *out)
   return -1;
 }
 
+/* ORDER sdr_index_t */
+static const char *const index_names[] = {"sdtree", "kdtree"};
+#define N_INDEXES (sizeof index_names / sizeof index_names[0])
+
+const char *
+sdr_index_name(sdr_index_t index)
+{
+  return (unsigned)index < N_INDEXES ? index_names[index] : "?";
+}
+
+int
+sdr_index_parse(const char *name, sdr_index_t *out)
+{
+  size_t i;
+  for (i = 0; i < N_INDEXES; i++)
+    if (strcmp(name, index_names[i]) == 0) {
+      *out = (sdr_index_t)i;
+      return 0;
+    }
+  return -1;
+}
+
 /* ---- numbers ------------------------------------------------------------------------------ */
 
 /* The whole of s is one decimal integer in [lo, hi]. Leading blanks (which strtol skips) are

@@ -103,6 +103,11 @@ void sdr_cli_usage(FILE *fp);
 const char *sdr_mode_name(sdr_mode_t mode);
 int sdr_mode_parse(const char *name, sdr_mode_t *out);
 
+/* Names of the indexes (interp.h), as --index spells them: "sdtree", "kdtree". sdr_index_name
+ * returns "?" for an unknown value; sdr_index_parse returns 0, or -1 for an unknown name. */
+const char *sdr_index_name(sdr_index_t index);
+int sdr_index_parse(const char *name, sdr_index_t *out);
+
 #ifdef __cplusplus
 }
 #endif

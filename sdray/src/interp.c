@@ -72,24 +72,6 @@ static double now_seconds(void)
   return ts.tv_sec + 1e-9 * ts.tv_nsec;
 }
 
-static const char *const index_names[] = {"sdtree", "kdtree"}; /* ORDER sdr_index_t */
-
-const char *sdr_index_name(sdr_index_t index)
-{
-  return (unsigned)index < 2 ? index_names[index] : "?";
-}
-
-int sdr_index_parse(const char *name, sdr_index_t *out)
-{
-  int i;
-  for (i = 0; i < 2; i++)
-    if (strcmp(name, index_names[i]) == 0) {
-      *out = (sdr_index_t)i;
-      return 0;
-    }
-  return -1;
-}
-
 void sdr_interp_opts_init(sdr_interp_opts_t *o)
 {
   memset(o, 0, sizeof *o);

@@ -46,9 +46,7 @@ typedef enum sdr_index {
   SDR_INDEX_KDTREE = 1  /* the adaptive kd-tree (sd_kdtree.h): Figure 2's baseline */
 } sdr_index_t;
 
-/* "sdtree" or "kdtree" ("?" out of range); parse returns 0, or -1 for another name. */
-const char *sdr_index_name(sdr_index_t index);
-int sdr_index_parse(const char *name, sdr_index_t *out);
+/* Its names are in cli.h (sdr_index_name, sdr_index_parse), with the modes'. */
 
 typedef struct sdr_interp_opts {
   sdr_index_t index;        /* SDR_INDEX_SDTREE (default) or SDR_INDEX_KDTREE */

@@ -8,6 +8,7 @@
 #include <stdint.h>
 #include <unistd.h>
 
+#include "cli.h"
 #include "interp.h"
 #include "pixmap.h"
 #include "render.h"
