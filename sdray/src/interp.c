@@ -254,11 +254,11 @@ static const index_t *get_index(sdr_interp_t *ip, tls_t *t, int cls)
     index_destroy(&ip->idx[cls]);
   t->idx[cls] = ip->idx[cls];
   pthread_mutex_unlock(&ip->lock);
-  return index_made(ip, cls) ? x : NULL;
+  return x->sd || x->kd ? x : NULL; /* this thread's copy: no lock needed */
 }
 
-/* Query x in index x (flags SD_QUERY_*) with this thread's cursor of the class; a may be NULL
- * for refine-only queries. Returns the libsd status. */
+/* Query the point q in index x (flags SD_QUERY_*) with this thread's cursor of class cls; a
+ * may be NULL for refine-only queries. Returns the libsd status. */
 static sd_status_t index_query(tls_t *t, const index_t *x, int cls, const double q[4],
                                unsigned flags, idx_answer_t *a)
 {
