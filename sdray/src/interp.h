@@ -6,9 +6,10 @@
  * One index per plane-pair class (raymap.h), created when a ray of that class first comes,
  * all shared by the render threads. Both indexes get the same sampled function, domains and
  * termination parameters; only the cells differ (simplices that form a conforming mesh in
- * compatible mode; boxes whose faces may meet finer boxes: cracks). The tree's function at a 4D point is the smoke integral
- * (sdr_renderer_smoke) over the whole segment of that line inside the media box, as 2 channels
- * (colour, opacity) for grey smoke or 6 (r, g, b colour; r, g, b opacity) otherwise. That equals
+ * compatible mode; boxes whose faces may meet finer boxes: cracks). The tree's function at a 4D
+ * point is the smoke integral (sdr_renderer_smoke) over the whole segment of that line inside
+ * the media box, as 2 channels (colour, opacity) for grey smoke or 6 (r, g, b colour; r, g, b
+ * opacity) otherwise. That equals
  * the eye ray's smoke only when the ray's segment is the whole line segment in the box, so each
  * ray is classified: interpolated; marched because its leaf stopped at the depth constraint (or
  * was not final: a cache prune); marched because the eye is inside the media box; marched
@@ -69,8 +70,8 @@ typedef struct sdr_interp_opts {
                              * each pixel; sdr_interp_dump then writes it beside the dump */
 } sdr_interp_opts_t;
 
-/* Defaults: the sd-tree, on-demand, 1 pass, threshold 0.015, depth 40, unbounded, SD_DISTANCE_MAX, weights
- * 1 and 1, no compare, 16 refine passes at most, min_extent 1/16. */
+/* Defaults: the sd-tree, on-demand, 1 pass, threshold 0.015, depth 40, unbounded,
+ * SD_DISTANCE_MAX, weights 1 and 1, no compare, 16 refine passes at most, min_extent 1/16. */
 void sdr_interp_opts_init(sdr_interp_opts_t *o);
 
 /* The options of a scene's render settings (mode, passes, threshold, depth, cache_mb) over the
