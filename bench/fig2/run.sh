@@ -26,6 +26,8 @@
 #                          "--depth 44 --weight-color 0.5 --weight-opacity 0.5"
 #              THRESHOLD   the sd-tree's threshold, default 0.015
 #              TOL         the match tolerance in percent, default 5
+#              TIMES       time every render without --compare this many times and keep the
+#                          fastest (default 1; 3 makes the CPU-time match robust to the load)
 #              CROP        detail size WxH in pixels, default a quarter of the width and height
 #              OUT         default build/bench/fig2;  IMG  default docs/img
 # The machine is shared: the load average is printed with every row; report it.
@@ -39,6 +41,7 @@ SCENES=${SCENES:-"warehouse cathedral"}
 TUNE=${TUNE:-"--depth 44 --weight-color 0.5 --weight-opacity 0.5"}
 THR=${THRESHOLD:-0.015}
 TOL=${TOL:-5}
+TIMES=${TIMES:-1}
 OUT=${OUT:-build/bench/fig2}
 IMG=${IMG:-docs/img}
 W=${SIZE%x*}; H=${SIZE#*x}
@@ -51,16 +54,25 @@ load() { cut -d' ' -f1 /proc/loadavg 2>/dev/null || echo "?"; }
 json() { sed -n "s/^ *\"$1\": \([0-9.e+-]*\),*$/\1/p" "$2" | head -n 1; }
 calc() { awk "BEGIN { printf \"$1\", $2 }"; }
 
-# render NAME ARGS...: one sdray run of $SCENE on 1 thread; stats in $D/NAME.json, image
-# $D/NAME.exr, the process's CPU seconds (user + sys) in $D/NAME.cpu and $CPU, load in $D/NAME.load
+# render NAME ARGS...: one sdray run of $SCENE on 1 thread ($TIMES runs unless NAME ends in
+# -cmp: the fastest counts; single-threaded runs give the same image and stats); stats in
+# $D/NAME.json, image $D/NAME.exr, the process's CPU seconds (user + sys) in $D/NAME.cpu and
+# $CPU, load in $D/NAME.load
 render() {
   rn=$1; shift
   load >"$D/$rn.load"
-  /usr/bin/time -f "%U %S" -o "$D/$rn.time" \
-    "$SDRAY" -q -s "$SIZE" -r "$RAYS" -t 1 --stats="$D/$rn.json" -o "$D/$rn.exr" \
-    "$@" "$SCENE" 2>"$D/$rn.log" || {
-    echo "run.sh: error: sdray $* $SCENE failed:" >&2; cat "$D/$rn.log" >&2; exit 1; }
-  CPU=$(awk '{ printf "%.2f", $1 + $2 }' "$D/$rn.time")
+  n=1
+  case $rn in *-cmp) ;; *) n=$TIMES ;; esac
+  CPU=""
+  while [ "$n" -gt 0 ]; do
+    /usr/bin/time -f "%U %S" -o "$D/$rn.time" \
+      "$SDRAY" -q -s "$SIZE" -r "$RAYS" -t 1 --stats="$D/$rn.json" -o "$D/$rn.exr" \
+      "$@" "$SCENE" 2>"$D/$rn.log" || {
+      echo "run.sh: error: sdray $* $SCENE failed:" >&2; cat "$D/$rn.log" >&2; exit 1; }
+    c=$(awk '{ printf "%.2f", $1 + $2 }' "$D/$rn.time")
+    if [ -z "$CPU" ] || awk -v a="$c" -v b="$CPU" 'BEGIN { exit !(a < b) }'; then CPU=$c; fi
+    n=$((n - 1))
+  done
   echo "$CPU" >"$D/$rn.cpu"
 }
 
@@ -132,7 +144,7 @@ row() {
 }
 
 echo "machine: $(uname -m), $(nproc) cores, $(sed -n 's/^model name[^:]*: //p' /proc/cpuinfo | head -n 1)"
-echo "sdray $($SDRAY --version | cut -d' ' -f2); ${SIZE}x$RAYS; 1 thread; both indexes: on_demand, one pass, $TUNE; sd-tree threshold $THR; match tolerance $TOL %"
+echo "sdray $($SDRAY --version | cut -d' ' -f2); ${SIZE}x$RAYS; 1 thread; CPU time: the fastest of $TIMES; both indexes: on_demand, one pass, $TUNE; sd-tree threshold $THR; match tolerance $TOL %"
 echo
 JSON_ROWS=""
 for NAME in $SCENES; do
