@@ -28,6 +28,7 @@ typedef struct tls {
   long long rays, interpolated, marched_depth, marched_not_final, marched_eye_inside;
   long long marched_clipped, hanging, compared;
   double sample_seconds, query_seconds, march_seconds, compare_seconds;
+  int untimed;                          /* queries since the last timed one */
   double ec_sum, ec_max, eo_sum, eo_max;
   int px, py, pray;                     /* the pixel and ray being rendered (ray_begin) */
 } tls_t;
@@ -64,6 +65,9 @@ struct sdr_interp {
   pthread_key_t key;
   tls_t *tls_list;
 };
+
+/* One final-pass query in this many is timed for query_seconds (see interp_smoke). */
+#define QUERY_TIMING_STRIDE 8
 
 static double now_seconds(void)
 {
@@ -482,7 +486,8 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
   tls_t *t = get_tls(ip);
   const index_t *tr;
   idx_answer_t res;
-  double x[4], q0, s0, ec = NAN, eo = NAN;
+  double x[4], q0 = 0.0, s0 = 0.0, ec = NAN, eo = NAN;
+  int timed;
   int cls, kind, interpolated = 0;
   long n = 0;
   if (!t)
@@ -512,14 +517,22 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
   }
   if (!(tr = get_index(ip, t, cls)))
     return -1;
-  q0 = now_seconds();
-  s0 = t->sample_seconds;
+  /* The clock costs ~20 ns a read, a few % of a render at 4 M rays: time one query in
+   * QUERY_TIMING_STRIDE (the same stride in every row, so the sample is systematic) and scale. */
+  timed = ++t->untimed >= QUERY_TIMING_STRIDE;
+  if (timed) {
+    t->untimed = 0;
+    q0 = now_seconds();
+    s0 = t->sample_seconds;
+  }
   if (index_query(t, tr, cls, x,
                   ip->o.mode == SDR_MODE_COMPATIBLE ? SD_QUERY_INTERPOLATE
                                                     : SD_QUERY_REFINE | SD_QUERY_INTERPOLATE,
                   &res) != SD_OK)
     return -1;
-  t->query_seconds += (now_seconds() - q0) - (t->sample_seconds - s0);
+  if (timed)
+    t->query_seconds +=
+        QUERY_TIMING_STRIDE * ((now_seconds() - q0) - (t->sample_seconds - s0));
   if (res.answer == SD_ANSWER_INTERPOLATED) {
     values_to_smoke(ip, res.values, out);
     t->interpolated++;

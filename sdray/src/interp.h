@@ -127,7 +127,8 @@ typedef struct sdr_interp_stats {
   double seconds;                      /* all passes, wall clock */
   double refine_seconds;               /* wall clock of the refine-only passes */
   double sample_seconds;               /* time in the sampling callback (summed over threads) */
-  double query_seconds;                /* time in tree queries minus sampling: locate+interpolate */
+  double query_seconds;                /* time in tree queries minus sampling: locate+interpolate
+                                        * (estimated: every 8th query is timed, x 8) */
   double march_seconds;                /* time marching rays directly (not the compare) */
   /* with opts.compare: per-ray absolute errors of the mean colour and opacity, over the rays
    * meeting the box (rays marched directly count as exact) */
