@@ -31,16 +31,12 @@ sdr_mode_name(sdr_mode_t mode)
 int
 sdr_mode_parse(const char *name, sdr_mode_t *out)
 {
-  size_t i;
-  if (strcmp(name, "on-demand") == 0)
-    name = "on_demand";
-  for (i = 0; i < N_MODES; i++) {
-    if (strcmp(name, mode_names[i]) == 0) {
-      *out = (sdr_mode_t)i;
-      return 0;
-    }
-  }
-  return -1;
+  int i = sdr_name_lookup(mode_names, N_MODES,
+                          strcmp(name, "on-demand") == 0 ? "on_demand" : name);
+  if (i < 0)
+    return -1;
+  *out = (sdr_mode_t)i;
+  return 0;
 }
 
 /* ORDER sdr_index_t */
@@ -56,13 +52,11 @@ sdr_index_name(sdr_index_t index)
 int
 sdr_index_parse(const char *name, sdr_index_t *out)
 {
-  size_t i;
-  for (i = 0; i < N_INDEXES; i++)
-    if (strcmp(name, index_names[i]) == 0) {
-      *out = (sdr_index_t)i;
-      return 0;
-    }
-  return -1;
+  int i = sdr_name_lookup(index_names, N_INDEXES, name);
+  if (i < 0)
+    return -1;
+  *out = (sdr_index_t)i;
+  return 0;
 }
 
 /* ---- numbers ------------------------------------------------------------------------------ */
@@ -306,13 +300,12 @@ static int
 opt_distance(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
 {
   static const char *const names[] = {"max", "euclidean", "sum"}; /* ORDER sd_distance_t */
-  int i;
-  for (i = 0; i < 3; i++)
-    if (strcmp(val, names[i]) == 0) {
-      c->distance = i;
-      c->has_distance = 1;
-      return 0;
-    }
+  int i = sdr_name_lookup(names, sizeof names / sizeof names[0], val);
+  if (i >= 0) {
+    c->distance = i;
+    c->has_distance = 1;
+    return 0;
+  }
   sdr_set_err(err, errlen, "%s: unknown distance '%s' (max, euclidean, sum)", opt, val);
   return -1;
 }

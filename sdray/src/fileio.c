@@ -23,6 +23,16 @@ sdr_set_err(char *err, size_t errlen, const char *fmt, ...)
   va_end(ap);
 }
 
+int
+sdr_name_lookup(const char *const *names, size_t n, const char *name)
+{
+  size_t i;
+  for (i = 0; i < n; i++)
+    if (strcmp(name, names[i]) == 0)
+      return (int)i;
+  return -1;
+}
+
 /* strerror, with the one case users meet at a pipe spelt out. */
 static const char *
 io_reason(int e)

@@ -1,6 +1,7 @@
-/* fileio.h: writing files so that a failure never leaves a partial one, and reading a whole
- * file. Plain C99 + POSIX (no image libraries): the pixel map (pixmap.h), which sdinspect also
- * compiles, writes through it as the image writers do.
+/* fileio.h: writing files so that a failure never leaves a partial one, reading a whole file,
+ * and the two helpers every module's messages and option names use. Plain C99 + POSIX (no image
+ * libraries): the pixel map (pixmap.h), which sdinspect also compiles, writes through it as the
+ * image writers do.
  */
 #ifndef SDR_FILEIO_H
 #define SDR_FILEIO_H
@@ -33,6 +34,10 @@ int sdr_file_check_writable(const char *path, char *err, size_t errlen);
 /* Format a message into err (printf-style), truncated to errlen; nothing when err is NULL or
  * errlen is 0. The error-reporting helper of sdray's modules. */
 void sdr_set_err(char *err, size_t errlen, const char *fmt, ...);
+
+/* The position of name in names[0..n-1], or -1 if it is not there: the name tables of modes,
+ * indexes, distances and compressions. O(n) string compares. */
+int sdr_name_lookup(const char *const *names, size_t n, const char *name);
 
 /* Read the whole file path ("-" = stdin) into *data (malloc'd, freed by the caller; NULL on
  * failure), *n its size. A file larger than max bytes is refused (so a reader never allocates

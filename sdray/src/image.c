@@ -139,14 +139,11 @@ sdr_exr_compression_name(sdr_exr_compression_t c)
 int
 sdr_exr_compression_parse(const char *name, sdr_exr_compression_t *out)
 {
-  size_t i;
-  for (i = 0; i < N_EXR_COMPRESSIONS; i++) {
-    if (strcmp(name, exr_compression_names[i]) == 0) {
-      *out = (sdr_exr_compression_t)i;
-      return 0;
-    }
-  }
-  return -1;
+  int i = sdr_name_lookup(exr_compression_names, N_EXR_COMPRESSIONS, name);
+  if (i < 0)
+    return -1;
+  *out = (sdr_exr_compression_t)i;
+  return 0;
 }
 
 /* ---- colour ------------------------------------------------------------------------------- */
