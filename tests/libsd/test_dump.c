@@ -132,14 +132,48 @@ main(void)
       CHECK(sd_tree_query(u, x, SD_QUERY_INTERPOLATE, &r2) == SD_OK, "q");
       CHECK(r1.values[0] == r2.values[0] && r1.answer == r2.answer, "answers differ after load");
     }
-    /* opened for inspection (no callback): refinement that needs a sample fails cleanly */
-    double x0[SD_DIM] = {0.123};
-    sd_status_t st = SD_OK;
-    for (int q = 0; q < 200 && st == SD_OK; q++) {
-      x0[q % SD_DIM] = -0.9 + 0.009 * q;
-      st = sd_tree_query(u, x0, SD_QUERY_REFINE | SD_QUERY_INTERPOLATE, NULL);
+    /* opened for inspection (no callback): refinement that needs a sample fails cleanly. To be
+     * sure a sample is needed, open it again with a minimum depth at the depth constraint (not
+     * stored in dumps: given at load) and refine the coarsest leaf's barycentre. */
+    sd_tree_params_t pw;
+    sd_tree_params_init(&pw);
+    pw.min_depth = sd_tree_params(u)->max_depth;
+    sd_tree_t *w;
+    CHECK(sd_tree_load(a, &pw, &w, err, sizeof err) == SD_OK, "load for refinement: %s", err);
+    sd_simplex_t coarse;
+    coarse.level = -1;
+    cur = 0;
+    while ((n = sd_tree_next_node(w, &cur)) != NULL) {
+      sd_simplex_t s;
+      /* final leaves answer as they are; a leaf nobody made final must split (min_depth) */
+      if (!(n->flags & (SD_NODE_REFINED | SD_NODE_FINAL)) && sd_simplex_from_key(n->key, &s) &&
+          s.level < pw.min_depth && (coarse.level < 0 || s.level < coarse.level))
+        coarse = s;
     }
-    CHECK(st == SD_OK || st == SD_ERR_CALLBACK, "inspection tree: status %d", (int)st);
+    if (coarse.level < 0) {
+      /* every leaf final: no query can need a sample; say so, and check that none fails */
+      printf("mode %d: every leaf of the dump is final: refinement needs no sample\n", mode);
+      double x0[SD_DIM] = {0.25};
+      CHECK(sd_tree_query(w, x0, SD_QUERY_REFINE | SD_QUERY_INTERPOLATE, NULL) == SD_OK,
+            "mode %d: a final tree answers without samples", mode);
+      sd_tree_destroy(w);
+      sd_tree_destroy(u);
+      sd_tree_destroy(t);
+      continue;
+    }
+    sd_coord_t v[SD_CORNERS][SD_DIM];
+    double cb[SD_DIM] = {0}, xb[SD_DIM];
+    sd_simplex_vertices(&coarse, v);
+    for (int i = 0; i < SD_CORNERS; i++)
+      for (int j = 0; j < SD_DIM; j++)
+        cb[j] += (double)v[i][j] / SD_CORNERS;
+    sd_tree_to_domain(w, cb, xb);
+    sd_status_t st = sd_tree_query(w, xb, SD_QUERY_REFINE | SD_QUERY_INTERPOLATE, NULL);
+    CHECK(st == SD_ERR_CALLBACK, "mode %d: refining an inspection tree gives SD_ERR_CALLBACK, "
+          "not status %d", mode, (int)st);
+    CHECK(sd_tree_query(w, xb, SD_QUERY_INTERPOLATE, NULL) == SD_ERR_CALLBACK,
+          "mode %d: the failure is reported to later queries too", mode);
+    sd_tree_destroy(w);
     sd_tree_destroy(u);
     sd_tree_destroy(t);
   }
