@@ -191,6 +191,19 @@ usage_error(const char *msg)
   return SDR_EXIT_USAGE;
 }
 
+/* sdr_file_check_writable of path + suffix (e.g. the dump's FILE.pixels). */
+static int
+check_writable_suffixed(const char *path, const char *suffix, char *err, size_t errlen)
+{
+  char buf[4096];
+  int n = snprintf(buf, sizeof buf, "%s%s", path, suffix);
+  if (n < 0 || (size_t)n >= sizeof buf) {
+    snprintf(err, errlen, "%s%s: file name too long", path, suffix);
+    return -1;
+  }
+  return sdr_file_check_writable(buf, err, errlen);
+}
+
 /* Text on stdout (--help, --version, --dump-scene) must reach its reader too. */
 static int
 finish_stdout(void)
@@ -230,9 +243,14 @@ run(const sdr_cli_t *cli)
       return usage_error("--stats=- and the image both on stdout: give -o FILE or --stats");
     if (cli->frames > 1 && to_stdout)
       return usage_error("--frames needs -o FILE (the frames are FILE-0000.ext, ...)");
-    /* fail before the render, not after it, when the output cannot be created */
+    /* fail before the render, not after it, when an output cannot be created: the image, the
+     * stats, the dump and its pixel map, the saved trees (all in one directory: PREFIX.px) */
     if (sdr_file_check_writable(out, err, sizeof err) != 0 ||
-        (cli->stats_path != NULL && sdr_file_check_writable(cli->stats_path, err, sizeof err))) {
+        (cli->stats_path != NULL && sdr_file_check_writable(cli->stats_path, err, sizeof err)) ||
+        (cli->dump_tree != NULL && check_writable_suffixed(cli->dump_tree, "", err, sizeof err)) ||
+        (cli->dump_tree != NULL &&
+         check_writable_suffixed(cli->dump_tree, ".pixels", err, sizeof err)) ||
+        (cli->save_tree != NULL && check_writable_suffixed(cli->save_tree, ".px", err, sizeof err))) {
       fprintf(stderr, "sdray: error: %s\n", err);
       return SDR_EXIT_FAILURE;
     }

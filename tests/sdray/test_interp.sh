@@ -63,7 +63,16 @@ run --mode compatible --load-tree "$T/none" -o "$T/c3.exr"
 
 # --dump for sdinspect
 run --mode on-demand --compare --dump "$T/tree.dump" -o "$T/d.exr"
-[ "$rc" -eq 0 ] && [ -s "$T/tree.dump" ] || fail "--dump: exit $rc: $(cat "$T/err")"
+[ "$rc" -eq 0 ] && [ -s "$T/tree.dump" ] && [ -s "$T/tree.dump.pixels" ] ||
+  fail "--dump: exit $rc, the tree and its pixel map: $(cat "$T/err")"
+# outputs that cannot be created are refused before the render: nothing is written
+mkdir -p "$T/bad.dump.pixels"
+run --mode on-demand --dump "$T/bad.dump" -o "$T/bad.exr"
+[ "$rc" -eq 1 ] && grep -q "bad.dump.pixels: is a directory" "$T/err" && [ ! -e "$T/bad.exr" ] &&
+  [ ! -e "$T/bad.dump" ] || fail "--dump, pixel map unwritable: exit $rc: $(cat "$T/err")"
+run --mode on-demand --save-tree "$T/missing/t" -o "$T/bad.exr"
+[ "$rc" -eq 1 ] && grep -q "missing/t.px: cannot create" "$T/err" && [ ! -e "$T/bad.exr" ] ||
+  fail "--save-tree into a missing directory: exit $rc: $(cat "$T/err")"
 
 # a camera path: frames named OUT-0000.exr ...
 run --mode on-demand --frames 2 --look-step 0.2,0,0 --stats="$T/frames.json" -o "$T/f.exr"
