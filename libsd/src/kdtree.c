@@ -214,17 +214,10 @@ corner_values(const sd_kdtree_t *t, const sd_kdcell_t *cell, const float *vals[S
 static void
 wrlock(sd_kdtree_t *t)
 {
-  pthread_rwlock_wrlock(&t->lock);
+  sd__rwlock_wrlock(&t->lock);
   t->epoch++;
 }
 
-/* A corner being sampled by the thread that inserted it: channel 0 holds NaN (samples are
- * finite). */
-static int
-is_pending(const float *v)
-{
-  return v[0] != v[0];
-}
 
 /* Drop the write lock until some pending corners are stored or dropped, then take it again. */
 static void
@@ -317,7 +310,7 @@ sd_kdtree_is_cracked(const sd_kdtree_t *t, const sd_kdcell_t *c)
     return -1;
   /* the tree is not const to its lock: queries may run meanwhile */
   pthread_rwlock_t *lock = (pthread_rwlock_t *)&t->lock;
-  pthread_rwlock_rdlock(lock);
+  sd__rwlock_rdlock(lock);
   const int r = is_cracked_locked(t, c);
   pthread_rwlock_unlock(lock);
   return r;
@@ -570,7 +563,7 @@ split(sd_kdtree_t *t, uint32_t li, const sd_kdcell_t *c, int *raced)
       if (!v)
         n++;
       else
-        others += is_pending(v);
+        others += sd__is_pending(v);
     }
     if (n == 0 && others == 0)
       break;
@@ -600,7 +593,7 @@ split(sd_kdtree_t *t, uint32_t li, const sd_kdcell_t *c, int *raced)
         sd_verts_remove(t->verts, key);
       } else {
         float *v = sd_verts_find(t->verts, key);
-        SD_ASSERT(v && is_pending(v)); /* ours: nobody else touches a pending corner */
+        SD_ASSERT(v && sd__is_pending(v)); /* ours: nobody else touches a pending corner */
         memcpy(v, vals[i], (size_t)t->p.channels * sizeof *v);
       }
     }
@@ -636,7 +629,7 @@ query(sd_kdtree_t *t, const double p[SD_DIM], unsigned flags, sd_kdtree_result_t
   sd_status_t st = SD_OK;
 
   /* fast path: the leaf is already final, or we only interpolate */
-  pthread_rwlock_rdlock(&t->lock);
+  sd__rwlock_rdlock(&t->lock);
   uint32_t li = descend(t, 0, p, path);
   if (!(flags & SD_QUERY_REFINE) || (t->nodes[li].flags & SD_NODE_FINAL)) {
     node_cell(&t->nodes[li], &c);
@@ -716,7 +709,7 @@ sd_kdtree_query_cursor(sd_kdtree_t *t, const double x[SD_DIM], unsigned flags,
     return SD_ERR_INVALID_ARGUMENT;
   double p[SD_DIM];
   sd_kdtree_from_domain(t, x, p);
-  pthread_rwlock_rdlock(&t->lock);
+  sd__rwlock_rdlock(&t->lock);
   /* the same cell, and nothing changed since it answered: answer from the cached values */
   if (c->cell.depth >= 0 && c->epoch == t->epoch &&
       (!(flags & SD_QUERY_REFINE) || c->answer != SD_ANSWER_NOT_FINAL) &&
@@ -738,7 +731,7 @@ sd_kdtree_query_cursor(sd_kdtree_t *t, const double x[SD_DIM], unsigned flags,
   if (st != SD_OK)
     return st;
   /* remember the leaf for the next query (refine-only queries too: a build pass is as coherent) */
-  pthread_rwlock_rdlock(&t->lock);
+  sd__rwlock_rdlock(&t->lock);
   const kdnode_t *n = &t->nodes[li];
   sd_kdcell_t cell;
   node_cell(n, &cell);
@@ -890,7 +883,7 @@ sd_kdtree_check(const sd_kdtree_t *t, char *err, size_t errlen)
   sd_key_t key;
   const float *v;
   while (st == SD_OK && (v = sd_verts_next(t->verts, &cur, &key)) != NULL)
-    if (is_pending(v))
+    if (sd__is_pending(v))
       st = sd__fail(err, errlen, SD_ERR_FORMAT, "vertex %016llx is pending, with no query running",
                     (unsigned long long)key);
   sd__free(&t->alloc, seen, words * sizeof *seen);

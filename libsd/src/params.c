@@ -99,6 +99,38 @@ sd__rwlock_init(pthread_rwlock_t *lock)
   return r != 0;
 }
 
+#define SPIN_TRIES 2000
+
+static void
+cpu_relax(void)
+{
+#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+  __builtin_ia32_pause();
+#endif
+}
+
+void
+sd__rwlock_wrlock(pthread_rwlock_t *lock)
+{
+  for (int i = 0; i < SPIN_TRIES; i++) {
+    if (pthread_rwlock_trywrlock(lock) == 0)
+      return;
+    cpu_relax();
+  }
+  pthread_rwlock_wrlock(lock);
+}
+
+void
+sd__rwlock_rdlock(pthread_rwlock_t *lock)
+{
+  for (int i = 0; i < SPIN_TRIES; i++) {
+    if (pthread_rwlock_tryrdlock(lock) == 0)
+      return;
+    cpu_relax();
+  }
+  pthread_rwlock_rdlock(lock);
+}
+
 int
 sd__waiters_init(sd__waiters_t *w)
 {

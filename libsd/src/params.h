@@ -35,6 +35,19 @@ int sd__params_sample(const sd_tree_params_t *p, const double x[SD_DIM], float *
  * success. */
 int sd__rwlock_init(pthread_rwlock_t *lock);
 
+/* Take the lock for writing or reading, spinning a while before blocking: holds are a few
+ * microseconds, and sleeping in the kernel and being woken costs more than that. */
+void sd__rwlock_wrlock(pthread_rwlock_t *lock);
+void sd__rwlock_rdlock(pthread_rwlock_t *lock);
+
+/* A vertex being sampled by the thread that inserted it: channel 0 holds NaN (samples are
+ * finite, sd__params_sample refuses others). */
+static inline int
+sd__is_pending(const float *v)
+{
+  return v[0] != v[0];
+}
+
 /* Threads waiting for other threads' samples: a generation count bumped (and broadcast) whenever
  * samples are stored or dropped. A waiter reads the generation while it still holds the tree's
  * lock, drops the lock, then sleeps until the generation moves: a store in between is not

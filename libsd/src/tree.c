@@ -32,14 +32,6 @@
 #define ROOM_NODES(t) ((t)->room_nodes)
 #define ROOM_VERTS(t) ((t)->room_nodes / 4)
 
-/* A vertex whose sample is being taken: its first channel holds NaN (real samples are finite). */
-static int
-is_pending(const float *v)
-{
-  return v[0] != v[0];
-}
-
-
 /* Keys of the pending vertices one query owns: it samples them with no lock held. */
 typedef struct {
   sd_key_t *keys;
@@ -113,7 +105,7 @@ vertex_values(const sd_tree_t *t, const sd_simplex_t *s, const float *vals[SD_CO
     vals[i] = sd_verts_find(t->verts, sd_vertex_key(v[i]));
     if (!vals[i])
       return -1;
-    if (is_pending(vals[i]))
+    if (sd__is_pending(vals[i]))
       ok = 0;
   }
   return ok;
@@ -144,42 +136,18 @@ owned_free(sd_tree_t *t, owned_t *o)
     sd__free(&t->alloc, o->keys, o->cap * sizeof *o->keys);
 }
 
-/* Lock holds are a few microseconds; sleeping in the kernel and being woken costs more than
- * that, so try for a while before blocking. */
-#define SPIN_TRIES 2000
-
-static void
-cpu_relax(void)
-{
-#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
-  __builtin_ia32_pause();
-#endif
-}
-
 /* The write lock; every holder may move slots, so cursors' cached pointers die here. */
 static void
 wrlock(sd_tree_t *t)
 {
-  int got = 0;
-  for (int i = 0; i < SPIN_TRIES && !got; i++) {
-    got = pthread_rwlock_trywrlock(&t->lock) == 0;
-    if (!got)
-      cpu_relax();
-  }
-  if (!got)
-    pthread_rwlock_wrlock(&t->lock);
+  sd__rwlock_wrlock(&t->lock);
   t->epoch++;
 }
 
 static void
 rdlock(sd_tree_t *t)
 {
-  for (int i = 0; i < SPIN_TRIES; i++) {
-    if (pthread_rwlock_tryrdlock(&t->lock) == 0)
-      return;
-    cpu_relax();
-  }
-  pthread_rwlock_rdlock(&t->lock);
+  sd__rwlock_rdlock(&t->lock);
 }
 
 /* Sample one lattice point into out; 0 on success. Non-finite samples are a callback failure. */
@@ -517,7 +485,8 @@ sweep_vertices(sd_tree_t *t)
         sd_key_t key;
         memcpy(&key, vt->slots + i * vt->stride, sizeof key);
         const float *f = (const float *)(vt->slots + i * vt->stride + sizeof key);
-        if (key == SD_KEY_NONE || (bits[(i - w0) / 64] >> ((i - w0) % 64) & 1) || is_pending(f))
+        if (key == SD_KEY_NONE || (bits[(i - w0) / 64] >> ((i - w0) % 64) & 1) ||
+            sd__is_pending(f))
           continue;
         if (nkill == cap) {
           size_t nc = cap * 4;
