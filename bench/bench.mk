@@ -29,3 +29,20 @@ $(BENCH_FIG2_TOOL): bench/fig2/detail.c $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBS
 .PHONY: bench-fig2
 bench-fig2: $(SDRAY) $(BENCH_FIG2_TOOL)
 	SDRAY=$(SDRAY) DETAIL=$(BENCH_FIG2_TOOL) BENCH_SIZE=$(BENCH_SIZE) sh bench/fig2/run.sh
+
+# make bench-scenes: scenes nobody tuned the method for (scenes/bench/*.sds), each rendered by
+# the march and by interpolation with the default settings, one thread, CPU time in the same run,
+# errors in 8-bit sRGB steps (bench/scenes/compare.c), image strips (docs/img/scenes-*.png); see
+# docs/results.md, "Scenes nobody tuned for".
+#   make bench-scenes                                 400x300, 4 rays per pixel
+#   make bench-scenes BENCH_SIZE=800x600 BENCH_RAYS=9 the paper's size
+BENCH_COMPARE_TOOL := $(BUILD)/bench/scenes/compare
+$(BENCH_COMPARE_TOOL): bench/scenes/compare.c $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel) $(SDRAY_HDR)
+	@mkdir -p $(@D)
+	$(CC) $(SDRAY_CFLAGS) $(SDRAY_VFLAGS_rel) $< $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel) \
+	  $(SDRAY_LIBS) -o $@
+
+.PHONY: bench-scenes
+bench-scenes: $(SDRAY) $(BENCH_COMPARE_TOOL)
+	SDRAY=$(SDRAY) COMPARE=$(BENCH_COMPARE_TOOL) BENCH_SIZE=$(BENCH_SIZE) BENCH_RAYS=$(BENCH_RAYS) \
+	  sh bench/scenes/run.sh

@@ -23,6 +23,8 @@ sd__params_check(const sd_tree_params_t *p, int depth_limit, char *err, size_t e
                     depth_limit, p->max_depth);
   if (p->distance < SD_DISTANCE_MAX || p->distance > SD_DISTANCE_SUM)
     return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "unknown distance %d", (int)p->distance);
+  if (!(p->parent_factor >= 0.0) || !isfinite(p->parent_factor))
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "parent factor must be finite and >= 0");
   if (!(p->min_cell >= 0.0))
     return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "minimum cell size must be >= 0");
   for (int j = 0; j < SD_DIM; j++)
@@ -38,6 +40,8 @@ sd__params_check(const sd_tree_params_t *p, int depth_limit, char *err, size_t e
 double
 sd__params_distance(const sd_tree_params_t *p, const float *a, const float *b)
 {
+  if (p->distance_fn)
+    return p->distance_fn(p->distance_user, a, b, p->channels);
   double acc = 0.0;
   for (int c = 0; c < p->channels; c++) {
     const double d = fabs((double)a[c] - (double)b[c]), w = (double)p->weights[c];

@@ -612,7 +612,7 @@ sd__tree_alloc(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t err
     return st;
   if (p->mode < SD_REFINE_COMPATIBLE || p->mode > SD_REFINE_NONE ||
       p->ondemand_test < SD_ONDEMAND_VERTEX_HASH || p->ondemand_test > SD_ONDEMAND_FACET ||
-      p->error_measure < SD_ERROR_VERTEX_SPREAD || p->error_measure > SD_ERROR_BARYCENTER)
+      p->error_measure < SD_ERROR_VERTEX_SPREAD || p->error_measure > SD_ERROR_SURPLUS)
     return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "unknown mode, test or measure");
   if (!(p->prune_fraction > 0.0 && p->prune_fraction < 1.0))
     return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "prune fraction must be in (0, 1)");
@@ -727,7 +727,7 @@ answer(sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const double lambda[SD
   }
   uint32_t f = ATOMIC_LOAD(&n->flags);
   if (f & SD_NODE_DEPTH_STOP) {
-    res->answer = SD_ANSWER_DEPTH_STOP;
+    res->answer = (f & SD_NODE_RES_STOP) ? SD_ANSWER_RES_STOP : SD_ANSWER_DEPTH_STOP;
     ATOMIC_ADD(&t->depth_answers, 1);
   } else {
     res->answer = (f & SD_NODE_FINAL) ? SD_ANSWER_INTERPOLATED : SD_ANSWER_NOT_FINAL;
@@ -742,6 +742,40 @@ answer(sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const double lambda[SD
     res->hanging = 1;
     ATOMIC_ADD(&t->hanging_answers, 1);
   }
+}
+
+/* SD_ERROR_SURPLUS of leaf s (level > 0, vertices sampled: vals): the distance between the
+ * value at the vertex its parent's bisection made and the mean of the values at the two ends of
+ * the parent's refinement edge. -1 if an end is not stored or not sampled (then the caller uses
+ * the vertex spread). */
+static double
+surplus(const sd_tree_t *t, const sd_simplex_t *s, const float *vals[SD_CORNERS])
+{
+  sd_simplex_t p;
+  sd_coord_t v[SD_CORNERS][SD_DIM];
+  float mean[SD_MAX_CHANNELS];
+  sd_simplex_parent(s, &p);
+  const int k = sd_simplex_tag(&p); /* the new vertex sits at position k in both children */
+  sd_simplex_vertices(&p, v);
+  const float *a = sd_verts_find(t->verts, sd_vertex_key(v[0]));
+  const float *b = sd_verts_find(t->verts, sd_vertex_key(v[k]));
+  if (!a || !b || sd__is_pending(a) || sd__is_pending(b))
+    return -1.0;
+  for (int c = 0; c < t->p.channels; c++)
+    mean[c] = 0.5f * (a[c] + b[c]);
+  return distance(t, vals[k], mean);
+}
+
+/* parent_factor: 1 if s's parent was decided with an error above parent_factor x threshold. */
+static int
+parent_too_rough(const sd_tree_t *t, const sd_simplex_t *s)
+{
+  if (s->level == 0)
+    return 0;
+  sd_simplex_t p;
+  sd_simplex_parent(s, &p);
+  const sd_node_t *n = sd_nodes_find(t->nodes, sd_simplex_key(&p));
+  return n && n->error >= 0.0f && (double)n->error > t->p.parent_factor * t->p.threshold;
 }
 
 /* What the refinement loop does next at a leaf. */
@@ -762,28 +796,25 @@ decide(sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const float *vals[SD_C
   if (n->error < 0.0f) {
     if (t->p.error_measure == SD_ERROR_BARYCENTER)
       return STEP_SAMPLE_BARY;
-    double e = 0.0;
-    for (int i = 0; i < SD_CORNERS; i++)
-      for (int j = i + 1; j < SD_CORNERS; j++) {
-        double d = distance(t, vals[i], vals[j]);
-        if (d > e)
-          e = d;
-      }
+    double e = -1.0;
+    if (t->p.error_measure == SD_ERROR_SURPLUS && s->level > 0)
+      e = surplus(t, s, vals);
+    if (e < 0.0) {
+      e = 0.0;
+      for (int i = 0; i < SD_CORNERS; i++)
+        for (int j = i + 1; j < SD_CORNERS; j++) {
+          double d = distance(t, vals[i], vals[j]);
+          if (d > e)
+            e = d;
+        }
+    }
     n->error = (float)e;
   }
   const int at_depth = s->level >= t->p.max_depth || s->level >= SD_MAX_LEVEL;
   if (s->level < t->p.min_depth && !at_depth)
     return STEP_SPLIT;
-  if ((double)n->error <= t->p.threshold) {
-    n->flags |= SD_NODE_FINAL;
-    return STEP_ANSWER;
-  }
-  if (at_depth) {
-    n->flags |= SD_NODE_FINAL | SD_NODE_DEPTH_STOP;
-    return STEP_ANSWER;
-  }
   int res_stop = 0;
-  if (t->p.min_cell > 0.0 || t->p.resolution) {
+  if (!at_depth && (t->p.min_cell > 0.0 || t->p.resolution)) {
     sd_coord_t v[SD_CORNERS][SD_DIM];
     double dv[SD_CORNERS][SD_DIM];
     sd_simplex_vertices(s, v);
@@ -793,18 +824,37 @@ decide(sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const float *vals[SD_C
         pv[j] = (double)v[i][j];
       sd_tree_to_domain(t, pv, dv[i]);
     }
-    if (t->p.min_cell > 0.0) {
+    if (t->p.resolution) {
+      res_stop = t->p.resolution(t->p.resolution_user, s, (const double(*)[SD_DIM])dv,
+                                 (double)n->error);
+      if (res_stop == SD_RESOLUTION_SPLIT)
+        return STEP_SPLIT; /* coarser than the predicate allows, whatever its error */
+      if (res_stop == SD_RESOLUTION_DIRECT) {
+        n->flags |= SD_NODE_FINAL | SD_NODE_RES_STOP | SD_NODE_DEPTH_STOP;
+        return STEP_ANSWER; /* evaluate directly, whatever its error */
+      }
+    }
+    if (t->p.min_cell > 0.0 && !res_stop) {
       const int k = sd_simplex_tag(s);
       double len2 = 0.0;
       for (int j = 0; j < SD_DIM; j++)
         len2 += (dv[k][j] - dv[0][j]) * (dv[k][j] - dv[0][j]);
       res_stop = sqrt(len2) < t->p.min_cell;
     }
-    if (!res_stop && t->p.resolution)
-      res_stop = t->p.resolution(t->p.resolution_user, s, (const double(*)[SD_DIM])dv) != 0;
+  }
+  if ((double)n->error <= t->p.threshold && !(t->p.parent_factor > 0.0 && !at_depth &&
+                                               parent_too_rough(t, s))) {
+    n->flags |= SD_NODE_FINAL;
+    return STEP_ANSWER;
+  }
+  if (at_depth) {
+    n->flags |= SD_NODE_FINAL | SD_NODE_DEPTH_STOP;
+    return STEP_ANSWER;
   }
   if (res_stop) {
-    n->flags |= SD_NODE_FINAL | SD_NODE_RES_STOP;
+    /* DIRECT: final, but answered like the depth constraint (evaluate directly) */
+    n->flags |= SD_NODE_FINAL | SD_NODE_RES_STOP |
+                (res_stop == SD_RESOLUTION_DIRECT ? SD_NODE_DEPTH_STOP : 0u);
     return STEP_ANSWER;
   }
   return STEP_SPLIT;
@@ -989,7 +1039,8 @@ remember(const sd_tree_t *t, sd_tree_cursor_t *c, sd_node_t *n, const sd_simplex
   c->leaf = *s;
   c->node = n;
   memcpy(c->vals, vals, sizeof c->vals);
-  c->answer = (f & SD_NODE_DEPTH_STOP) ? SD_ANSWER_DEPTH_STOP
+  c->answer = (f & SD_NODE_DEPTH_STOP) ? ((f & SD_NODE_RES_STOP) ? SD_ANSWER_RES_STOP
+                                                                 : SD_ANSWER_DEPTH_STOP)
               : (f & SD_NODE_FINAL)    ? SD_ANSWER_INTERPOLATED
                                        : SD_ANSWER_NOT_FINAL;
   c->hanging = hanging >= 0 ? hanging
@@ -1270,7 +1321,7 @@ sd_tree_check(const sd_tree_t *t, char *err, size_t errlen)
         return sd__fail(err, errlen, SD_ERR_FORMAT,
                         "final leaf at level %d has e(S) = %g above the threshold %g",
                         s.level, (double)n->error, t->p.threshold);
-      if (depth_stop && !ok_depth)
+      if (depth_stop && !ok_depth && !res_stop)
         return sd__fail(err, errlen, SD_ERR_FORMAT, "depth-stopped leaf above the constraint");
     }
     if (t->p.mode == SD_REFINE_COMPATIBLE && sd_tree_has_hanging_vertex(t, &s))
@@ -1282,6 +1333,23 @@ sd_tree_check(const sd_tree_t *t, char *err, size_t errlen)
     return sd__fail(err, errlen, SD_ERR_FORMAT, "%llu roots instead of %d",
                     (unsigned long long)roots, SD_ROOTS);
   return SD_OK;
+}
+
+uint64_t
+sd_tree_reopen_resolution_stops(sd_tree_t *t)
+{
+  const uint32_t stop = SD_NODE_FINAL | SD_NODE_RES_STOP | SD_NODE_DEPTH_STOP;
+  uint64_t n = 0;
+  size_t cur = 0;
+  sd_node_t *node;
+  while ((node = (sd_node_t *)sd_nodes_next(t->nodes, &cur)) != NULL)
+    if ((node->flags & SD_NODE_RES_STOP) && !(node->flags & SD_NODE_REFINED)) {
+      node->flags &= ~stop;
+      n++;
+    }
+  if (n)
+    t->epoch++; /* cursors remember how their leaf answered: that changed */
+  return n;
 }
 
 const sd_node_t *

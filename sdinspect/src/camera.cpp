@@ -17,6 +17,7 @@ static_assert((int)CAM_NO_MEDIA == (int)SDR_RAY_NO_MEDIA &&
                   (int)CAM_NOT_FINAL == (int)SDR_RAY_NOT_FINAL &&
                   (int)CAM_EYE_INSIDE == (int)SDR_RAY_EYE_INSIDE &&
                   (int)CAM_CLIPPED == (int)SDR_RAY_CLIPPED &&
+                  (int)CAM_RES_STOP == (int)SDR_RAY_RES_STOP &&
                   (int)CAM_OTHER_TREE == (int)SDR_RAY_KINDS,
               "camera_kind must extend sdr_ray_kind_t");
 
@@ -121,7 +122,7 @@ bool camera_load(const sd_tree_t *t, const std::string &path, camera_map &out, s
     c.rays_marched += r.marched;
     if (r.hanging > 0)
       p.crack |= CAM_CRACK_HANGING;
-    const bool answered = r.kind >= SDR_RAY_INTERPOLATED && r.kind <= SDR_RAY_NOT_FINAL;
+    const bool answered = sdr_ray_kind_has_leaf(r.kind);
     if (answered && r.cls != m.dump_class) {
       p.kind = CAM_OTHER_TREE;
     } else if (answered) {
@@ -180,8 +181,8 @@ std::string camera_summary(const camera_map &m, const std::string &dump_name)
                       dump_name.c_str(), m.path.c_str(), m.width, m.height, m.rays,
                       class_name(m.dump_class));
   s += "pixels:";
-  for (int k : {CAM_INTERPOLATED, CAM_DEPTH_STOP, CAM_NOT_FINAL, CAM_EYE_INSIDE, CAM_CLIPPED,
-                CAM_NO_MEDIA, CAM_OTHER_TREE})
+  for (int k : {CAM_INTERPOLATED, CAM_RES_STOP, CAM_DEPTH_STOP, CAM_NOT_FINAL, CAM_EYE_INSIDE,
+                CAM_CLIPPED, CAM_NO_MEDIA, CAM_OTHER_TREE})
     s += fmt("%s %s %llu", k == CAM_INTERPOLATED ? "" : ",", camera_kind_name(k),
              (unsigned long long)c.kind[k]);
   s += "\n";

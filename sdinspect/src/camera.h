@@ -25,8 +25,9 @@ enum camera_kind {
   CAM_NOT_FINAL = 3,
   CAM_EYE_INSIDE = 4,
   CAM_CLIPPED = 5,
-  CAM_OTHER_TREE = 6,
-  CAM_KINDS = 7
+  CAM_RES_STOP = 6,
+  CAM_OTHER_TREE = 7,
+  CAM_KINDS = 8
 };
 
 /** A short name of a camera_kind ("no media" .. "other tree"; "?" out of range). Static

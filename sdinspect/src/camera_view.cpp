@@ -57,6 +57,7 @@ const rgb kind_rgb[CAM_KINDS] = {
     {230, 220, 60},  /* not final */
     {60, 190, 90},   /* eye inside */
     {170, 110, 70},  /* clipped */
+    {200, 60, 60},   /* resolution limit */
     other_tree_rgb}; /* other tree */
 const int panel_px = 180, caption_px = 46;
 
@@ -220,8 +221,8 @@ void camera_fill(vtkRenderer *r, const camera_map &m, const camera_opts &o, int 
 
   std::vector<std::pair<rgb, std::string>> legend;
   if (co == "kind")
-    for (int kk : {CAM_INTERPOLATED, CAM_DEPTH_STOP, CAM_NOT_FINAL, CAM_EYE_INSIDE, CAM_CLIPPED,
-                   CAM_NO_MEDIA, CAM_OTHER_TREE})
+    for (int kk : {CAM_INTERPOLATED, CAM_RES_STOP, CAM_DEPTH_STOP, CAM_NOT_FINAL,
+                   CAM_EYE_INSIDE, CAM_CLIPPED, CAM_NO_MEDIA, CAM_OTHER_TREE})
       legend.push_back({kind_rgb[kk], camera_kind_name(kk)});
   else
     legend = {{other_tree_rgb, "other tree"},

@@ -297,6 +297,36 @@ opt_look_step(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t 
 }
 
 static int
+opt_line_space(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  static const char *const names[] = {"eye", "box"}; /* ORDER sdr_line_space_t */
+  int i = sdr_name_lookup(names, sizeof names / sizeof names[0], val);
+  if (i >= 0) {
+    c->line_space = i;
+    c->has_line_space = 1;
+    return 0;
+  }
+  sdr_set_err(err, errlen, "%s: unknown line space '%s' (eye, box)", opt, val);
+  return -1;
+}
+
+static int
+opt_error(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  /* ORDER sd_error_measure_t */
+  static const char *const names[] = {"spread", "barycenter", "surplus"};
+  int i = sdr_name_lookup(names, sizeof names / sizeof names[0], val);
+  if (i >= 0) {
+    c->error_measure = i;
+    c->has_error_measure = 1;
+    return 0;
+  }
+  sdr_set_err(err, errlen, "%s: unknown error measure '%s' (spread, barycenter, surplus)", opt,
+              val);
+  return -1;
+}
+
+static int
 opt_distance(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
 {
   static const char *const names[] = {"max", "euclidean", "sum"}; /* ORDER sd_distance_t */
@@ -389,20 +419,40 @@ static const opt_def_t options[] = {
   {"mode", 'm', ARG_REQUIRED, "MODE", CUSTOM(opt_mode),
    "march (every ray marched), compatible, on_demand (also on-demand), none"
    " (the sd-tree modes: rendering by interpolation)"},
+  {"tolerance", 0, ARG_REQUIRED, "T", REAL(tolerance, 0.0, 1, 255.0),
+   "interpolation accuracy: a leaf interpolates while the pixels its lines would show differ by"
+   " at most T steps of 8-bit sRGB (default 2; scene: tolerance)"},
   {"threshold", 0, ARG_REQUIRED, "X", REAL(threshold, 0.0, 1, 1e9),
-   "sd-tree distance threshold (> 0)"},
+   "expert: an absolute distance threshold of colour and opacity instead of --tolerance (> 0)"},
+  {"min-rays", 0, ARG_REQUIRED, "N", REAL(min_rays, 0.0, 0, 1e9),
+   "expert: the resolution limit: a leaf holding fewer of the camera's eye rays is not split and"
+   " its rays are marched (default 32; 0 = off; scene: min_rays)"},
+  {"max-rays", 0, ARG_REQUIRED, "N", REAL(max_rays, 0.0, 0, 1e12),
+   "expert: no leaf holding more of the camera's eye rays answers; it is split (default 512; "
+   "0 = off)"},
+  {"budget", 0, ARG_REQUIRED, "F", REAL(budget, 0.0, 0, 1e6),
+   "expert: samples per eye ray a region of line space may spend before it stops refining and "
+   "marches (default 0.04; 0 = no budget)"},
+  {"line-space", 0, ARG_REQUIRED, "eye|box", CUSTOM(opt_line_space),
+   "expert: name lines by planes through the eye (default: trees for this viewpoint) or by the "
+   "media box's faces (the paper's: trees that serve every eye outside the box)"},
   {"depth", 0, ARG_REQUIRED, "N", INT(depth, 1, SDR_CLI_MAX_DEPTH),
-   "sd-tree depth constraint (1-51)"},
+   "expert: sd-tree depth constraint (1-51, default 48)"},
   {"cache-mb", 0, ARG_REQUIRED, "X", REAL(cache_mb, 0.0, 0, 1e9),
    "sd-tree cache budget in MiB (0 = unbounded)"},
   {"passes", 0, ARG_REQUIRED, "N", INT(passes, 1, SDR_CLI_MAX_PASSES),
    "on-demand passes (1-3)"},
   {"weight-color", 0, ARG_REQUIRED, "X", REAL(weight_color, 0.0, 0, 1e6),
-   "weight of colour in the sd-tree distance (default 1)"},
+   "expert: weight of colour in the absolute distance of --threshold (default 1)"},
   {"weight-opacity", 0, ARG_REQUIRED, "X", REAL(weight_opacity, 0.0, 0, 1e6),
-   "weight of opacity in the sd-tree distance (default 1)"},
+   "expert: weight of opacity in the absolute distance of --threshold (default 1)"},
+  {"error", 0, ARG_REQUIRED, "spread|surplus|barycenter", CUSTOM(opt_error),
+   "expert: a leaf's error e(S): the largest difference between its vertices (spread, the "
+   "paper's; default), the surplus of the sample that made it, or the error at its barycentre "
+   "(a sample more per leaf)"},
   {"distance", 0, ARG_REQUIRED, "max|euclidean|sum", CUSTOM(opt_distance),
-   "how the sd-tree distance combines the weighted channels (default max)"},
+   "expert: how the absolute distance of --threshold combines the weighted channels (default "
+   "max)"},
   {"index", 0, ARG_REQUIRED, "sdtree|kdtree", CUSTOM(opt_index),
    "the index over line space of the interpolation modes: sdtree (default) or kdtree (the "
    "paper's Figure 2 baseline: cracks between cells; modes on_demand and none only, no "
@@ -464,7 +514,7 @@ cli_init(sdr_cli_t *c)
   memset(c, 0, sizeof *c);
   c->format = SDR_FORMAT_EXR;
   c->exr_compression = SDR_EXR_ZIP;
-  c->mode = SDR_MODE_MARCH;
+  c->mode = SDR_MODE_ON_DEMAND;
   c->index = SDR_INDEX_SDTREE;
 }
 
@@ -570,6 +620,12 @@ sdr_cli_parse(int argc, char *const argv[], sdr_cli_t *c, char *err, size_t errl
     sdr_set_err(err, errlen, "--quiet and --progress contradict each other");
     return SDR_EXIT_USAGE;
   }
+  if (c->has_tolerance && c->has_threshold) {
+    sdr_set_err(err, errlen,
+                "--tolerance (error on the screen) and --threshold (absolute error) are two ways "
+                "to set the same thing: give one");
+    return SDR_EXIT_USAGE;
+  }
   return SDR_EXIT_OK;
 }
 
@@ -586,8 +642,22 @@ sdr_cli_apply(const sdr_cli_t *c, sdr_settings_t *s)
     s->threads = c->threads;
   if (c->has_mode)
     s->mode = c->mode;
-  if (c->has_threshold)
+  if (c->has_threshold) {
     s->threshold = c->threshold;
+    s->tolerance = 0.0; /* an absolute threshold replaces the display tolerance */
+  }
+  if (c->has_tolerance)
+    s->tolerance = c->tolerance;
+  if (c->has_min_rays)
+    s->min_rays = c->min_rays;
+  if (c->has_max_rays)
+    s->max_rays = c->max_rays;
+  if (c->has_budget)
+    s->budget = c->budget;
+  if (c->has_weight_color)
+    s->weight_color = c->weight_color;
+  if (c->has_weight_opacity)
+    s->weight_opacity = c->weight_opacity;
   if (c->has_depth)
     s->depth = c->depth;
   if (c->has_cache_mb)

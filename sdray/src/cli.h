@@ -46,9 +46,9 @@ typedef struct sdr_cli {
   sdr_exr_compression_t exr_compression;
 
   int has_width, has_height, has_rays, has_threads, has_mode;
-  int has_threshold, has_depth, has_cache_mb, has_passes;
+  int has_threshold, has_depth, has_cache_mb, has_passes, has_tolerance, has_min_rays;
   int width, height, rays, threads, depth, passes;
-  double threshold, cache_mb;
+  double threshold, cache_mb, tolerance, min_rays;
   sdr_mode_t mode;
 
   /* rendering by interpolation (interp.h); strings borrowed from argv, NULL = not given */
@@ -64,6 +64,12 @@ typedef struct sdr_cli {
   double look_step[3];
   int has_weight_color, has_weight_opacity;
   double weight_color, weight_opacity; /* --weight-color, --weight-opacity: distance weights */
+  int has_max_rays, has_budget;
+  double max_rays, budget;     /* --max-rays, --budget (interp.h) */
+  int has_line_space;
+  int line_space;              /* --line-space eye|box (sdr_line_space_t) */
+  int has_error_measure;
+  int error_measure;           /* --error spread|barycenter|surplus (sd_error_measure_t) */
   int has_distance;
   int distance;                /* --distance max|euclidean|sum (sd_distance_t) */
   sdr_index_t index;           /* --index sdtree|kdtree (default the sd-tree) */

@@ -2,6 +2,7 @@
  * interp.h). The render path is one; the index_* functions below are the only code that knows
  * which index answers. */
 #include "interp.h"
+#include "footprint.h"
 #include "pixmap.h"
 
 #include <math.h>
@@ -26,8 +27,9 @@ typedef struct tls {
   sd_tree_cursor_t cur[SDR_RAYMAP_CLASSES]; /* coherent queries: adjacent rays, same leaf */
   sd_kdtree_cursor_t kcur[SDR_RAYMAP_CLASSES];
   long long rays, interpolated, marched_depth, marched_not_final, marched_eye_inside;
-  long long marched_clipped, hanging, compared;
+  long long marched_clipped, marched_resolution, hanging, compared;
   double sample_seconds, query_seconds, march_seconds, compare_seconds;
+  uint64_t samples_taken;               /* sample_line calls on this thread (the budgets) */
   int untimed;                          /* queries since the last timed one */
   double ec_sum, ec_max, eo_sum, eo_max;
   int px, py, pray;                     /* the pixel and ray being rendered (ray_begin) */
@@ -40,20 +42,49 @@ typedef struct leaf_err {
   size_t cap, n;
 } leaf_err_t;
 
+/* The sample budget of the regions of one class's tree (see resolution_stop): open addressing
+ * over the keys of the regions' nodes, under the class's region_lock. */
+typedef struct region {
+  sd_key_t key;   /* SD_KEY_NONE: free */
+  float rays;     /* the current camera's eye rays in the region */
+  float spent;    /* samples its queries took since the camera was set */
+  float credit;   /* eye rays in its leaves that became final (it has shown it interpolates) */
+} region_t;
+
 typedef struct class_ctx {
   struct sdr_interp *ip;
   int cls;
+  int region_level;  /* the regions are the nodes at this level (-1: no budget) */
+  region_t *regions; /* table of cap slots (a power of two) */
+  size_t cap, n;
+  int full;          /* the table could not grow: no more budgets (refine as without them) */
+  pthread_mutex_t region_lock; /* the table: charged after queries, read by the predicate */
 } class_ctx_t;
 
 enum { PHASE_REFINE = 0, PHASE_FINAL = 1 };
 
+/* Samples of the display curve (display_step): 8-bit sRGB steps of linear values in [0, 1]. */
+#define DISPLAY_TABLE 4096
+
 struct sdr_interp {
   const sdr_renderer_t *r;             /* samples come from this renderer (media, lights) */
   sdr_interp_opts_t o;
-  sdr_raymap_t map;
+  sdr_raymap_t full;                   /* the media box */
+  sdr_raymap_t map[SDR_RAYMAP_CLASSES]; /* per class: the box, or with the eye inside the part
+                                        * of it ahead of the eye (see set_boxes) */
+  int map_ok[SDR_RAYMAP_CLASSES];      /* 0: that part is empty (the eye is on its far face) */
+  int boxes_set, eye_inside, from_eye; /* how map[] was last set (set_boxes) */
+  double eye[3];
+  sdr_footprint_t fp[SDR_RAYMAP_CLASSES]; /* the current camera's rays per leaf, per class */
+  sdr_camera_rays_t cam;               /* the camera the footprints and trees were set for */
+  int have_cam;
   int channels;                        /* smoke channels: 2 (grey) or 6 */
+  int surf;                            /* index of the 3 surface channels (= channels) */
   int guard;                           /* guard channels after them: 0 or 4 (see tree_params) */
+  int guard_at;                        /* index of the first guard channel */
+  double guard_weight;                 /* weight of a guard channel in the distance */
   double tol;                          /* distance below which two points coincide */
+  float display[DISPLAY_TABLE + 2];    /* display_step's table */
   index_t idx[SDR_RAYMAP_CLASSES];
   class_ctx_t ctx[SDR_RAYMAP_CLASSES];
   leaf_err_t leaf_err[SDR_RAYMAP_CLASSES];
@@ -82,8 +113,16 @@ void sdr_interp_opts_init(sdr_interp_opts_t *o)
   o->index = SDR_INDEX_SDTREE;
   o->mode = SDR_MODE_ON_DEMAND;
   o->passes = 1;
+  o->tolerance = SDR_DEFAULT_TOLERANCE;
   o->threshold = 0.015;
-  o->depth = 40;
+  o->min_rays = SDR_DEFAULT_MIN_RAYS;
+  o->max_rays = SDR_DEFAULT_MAX_RAYS;
+  o->budget = SDR_DEFAULT_BUDGET;
+  o->budget_gain = SDR_DEFAULT_BUDGET_GAIN;
+  o->budget_max = SDR_DEFAULT_BUDGET_MAX;
+  o->parent_factor = SDR_DEFAULT_PARENT_FACTOR;
+  o->depth = SDR_DEFAULT_DEPTH;
+  o->error_measure = SD_ERROR_VERTEX_SPREAD;
   o->distance = SD_DISTANCE_MAX;
   o->weight_color = 1.0;
   o->weight_opacity = 1.0;
@@ -95,8 +134,14 @@ void sdr_interp_opts_from_settings(sdr_interp_opts_t *o, const sdr_settings_t *s
 {
   o->mode = s->mode;
   o->passes = s->passes;
+  o->tolerance = s->tolerance;
   o->threshold = s->threshold;
+  o->min_rays = s->min_rays;
+  o->max_rays = s->max_rays;
+  o->budget = s->budget;
   o->depth = s->depth;
+  o->weight_color = s->weight_color;
+  o->weight_opacity = s->weight_opacity;
   o->cache_bytes = s->cache_mb > 0.0 ? (size_t)(s->cache_mb * 1048576.0) : 0;
 }
 
@@ -149,13 +194,25 @@ static int sample_line(void *user, const double x[SD_DIM], float *out)
   sdr_interp_t *ip = c->ip;
   sdr_vec3_t a, b;
   sdr_smoke_t sm;
+  sdr_rgb_t surf;
   double t0 = now_seconds();
   tls_t *t = get_tls(ip);
   if (!t)
     return -1;
   memset(&sm, 0, sizeof sm);
-  if (sdr_raymap_segment(&ip->map, c->cls, x, &a, &b))
+  surf = sdr_renderer_scene(ip->r)->background;
+  if (sdr_raymap_segment(&ip->map[c->cls], c->cls, x, &a, &b)) {
+    sdr_vec3_t d;
+    double len, t_hit;
     sdr_renderer_smoke(ip->r, a, b, &sm);
+    /* what the line shows behind the box: the display distance weighs the smoke against it */
+    d.x = b.x - a.x, d.y = b.y - a.y, d.z = b.z - a.z;
+    len = sqrt(d.x * d.x + d.y * d.y + d.z * d.z);
+    if (len > 0.0) {
+      d.x /= len, d.y /= len, d.z /= len;
+      sdr_renderer_surface(ip->r, b, d, &t_hit, &surf);
+    }
+  }
   if (ip->channels == 2) {
     out[0] = (float)((sm.color.r + sm.color.g + sm.color.b) / 3.0);
     out[1] = (float)((sm.opacity.r + sm.opacity.g + sm.opacity.b) / 3.0);
@@ -163,44 +220,258 @@ static int sample_line(void *user, const double x[SD_DIM], float *out)
     out[0] = (float)sm.color.r, out[1] = (float)sm.color.g, out[2] = (float)sm.color.b;
     out[3] = (float)sm.opacity.r, out[4] = (float)sm.opacity.g, out[5] = (float)sm.opacity.b;
   }
+  out[ip->surf] = (float)surf.r, out[ip->surf + 1] = (float)surf.g;
+  out[ip->surf + 2] = (float)surf.b;
   if (ip->guard) {
+    const sdr_raymap_t *m = &ip->map[c->cls];
     int k;
     for (k = 0; k < 4; k++)
-      out[ip->channels + k] = (float)((x[k] - ip->map.dom_lo[c->cls][k]) /
-                                      (ip->map.dom_hi[c->cls][k] - ip->map.dom_lo[c->cls][k]));
+      out[ip->guard_at + k] =
+          (float)((x[k] - m->dom_lo[c->cls][k]) / (m->dom_hi[c->cls][k] - m->dom_lo[c->cls][k]));
   }
   t->sample_seconds += now_seconds() - t0;
+  t->samples_taken++;
   return 0;
+}
+
+/* 8-bit sRGB steps of linear value v, as a PNG shows it (colour clamped to [0,1], sRGB curve,
+ * x 255), but continued above 1 with the curve's slope there so that bright values of an EXR
+ * still count: the unit of the display tolerance. */
+static double display_step(const sdr_interp_t *ip, double v)
+{
+  double f;
+  int i;
+  if (!(v > 0.0))
+    return 0.0;
+  if (v >= 1.0)
+    return 255.0 + (v - 1.0) * (255.0 * 1.055 / 2.4);
+  f = v * DISPLAY_TABLE;
+  i = (int)f;
+  return ip->display[i] + (f - i) * (ip->display[i + 1] - ip->display[i]);
+}
+
+static void display_init(sdr_interp_t *ip)
+{
+  int i;
+  for (i = 0; i <= DISPLAY_TABLE + 1; i++) {
+    const double v = i >= DISPLAY_TABLE ? 1.0 : (double)i / DISPLAY_TABLE;
+    ip->display[i] =
+        (float)(255.0 * (v <= 0.0031308 ? 12.92 * v : 1.055 * pow(v, 1.0 / 2.4) - 0.055));
+  }
+}
+
+/* The distance of two samples in what a viewer sees (the default; opts.tolerance): the largest,
+ * over the three colour channels, of the difference in display steps of the pixel the two lines
+ * would show, smoke colour + (1 - opacity) x background, with the background at either of the
+ * two lines' surface colours (the darker is where a step is smallest, the brighter where opacity
+ * matters most). So a difference in the smoke counts for what it changes on the screen: much
+ * over black, little in bright smoke. The guard channels count as in tree_params. */
+static double display_distance(void *user, const float *a, const float *b, int channels)
+{
+  const sdr_interp_t *ip = user;
+  const int grey = ip->channels == 2, op = grey ? 1 : 3;
+  double d = 0.0;
+  int k;
+  (void)channels;
+  for (k = 0; k < 3; k++) {
+    const int c = grey ? 0 : k;
+    const double ca = a[c], cb = b[c], ta = 1.0 - a[op + c], tb = 1.0 - b[op + c];
+    const double sa = a[ip->surf + k], sb = b[ip->surf + k];
+    const double lo = sa < sb ? sa : sb, hi = sa < sb ? sb : sa;
+    const double e0 = fabs(display_step(ip, ca + ta * lo) - display_step(ip, cb + tb * lo));
+    const double e1 = fabs(display_step(ip, ca + ta * hi) - display_step(ip, cb + tb * hi));
+    if (e0 > d)
+      d = e0;
+    if (e1 > d)
+      d = e1;
+  }
+  for (k = 0; k < ip->guard; k++) {
+    const double e = ip->guard_weight * fabs((double)a[ip->guard_at + k] - b[ip->guard_at + k]);
+    if (e > d)
+      d = e;
+  }
+  return d;
+}
+
+/* The threshold the trees compare e(S) with: the display tolerance, or the absolute one. */
+static double tree_threshold(const sdr_interp_t *ip)
+{
+  return ip->o.tolerance > 0.0 ? ip->o.tolerance : ip->o.threshold;
+}
+
+/* The domain point of lattice point q of class cls's tree (libsd's map: lattice [0, SD_N]^4 onto
+ * the tree's domain box). */
+static void lattice_to_line(const sdr_interp_t *ip, int cls, const sd_coord_t q[SD_DIM],
+                            double x[SD_DIM])
+{
+  const sdr_raymap_t *m = &ip->map[cls];
+  int j;
+  for (j = 0; j < SD_DIM; j++)
+    x[j] = m->dom_lo[cls][j] + (double)q[j] / SD_N * (m->dom_hi[cls][j] - m->dom_lo[cls][j]);
+}
+
+/* The region of s (its ancestor at the class's region level) and its entry in the budget table,
+ * made on first use. NULL when s is above the region level, or the table cannot grow. */
+static region_t *region_of(class_ctx_t *c, const sd_simplex_t *s)
+{
+  sd_simplex_t a = *s;
+  sd_key_t key;
+  size_t i;
+  if (c->region_level < 0 || s->level <= c->region_level || c->full)
+    return NULL;
+  while (a.level > c->region_level)
+    sd_simplex_parent(&a, &a);
+  key = sd_simplex_key(&a);
+  if (2 * (c->n + 1) > c->cap) {
+    size_t nc = c->cap ? 2 * c->cap : 256, j;
+    region_t *nr = malloc(nc * sizeof *nr);
+    if (!nr) {
+      c->full = 1; /* the budget is an economy, not a correctness matter */
+      return NULL;
+    }
+    for (j = 0; j < nc; j++)
+      nr[j].key = SD_KEY_NONE;
+    for (j = 0; j < c->cap; j++)
+      if (c->regions[j].key != SD_KEY_NONE) {
+        size_t h = (size_t)((c->regions[j].key * 0x9E3779B97F4A7C15ull) >> 20) & (nc - 1);
+        while (nr[h].key != SD_KEY_NONE)
+          h = (h + 1) & (nc - 1);
+        nr[h] = c->regions[j];
+      }
+    free(c->regions);
+    c->regions = nr;
+    c->cap = nc;
+  }
+  i = (size_t)((key * 0x9E3779B97F4A7C15ull) >> 20) & (c->cap - 1);
+  while (c->regions[i].key != SD_KEY_NONE && c->regions[i].key != key)
+    i = (i + 1) & (c->cap - 1);
+  if (c->regions[i].key == SD_KEY_NONE) {
+    sd_coord_t q[SD_CORNERS][SD_DIM];
+    double v[SD_CORNERS][SD_DIM];
+    int k;
+    sd_simplex_vertices(&a, q);
+    for (k = 0; k < SD_CORNERS; k++)
+      lattice_to_line(c->ip, c->cls, q[k], v[k]);
+    c->regions[i].key = key;
+    c->regions[i].rays = (float)sdr_footprint_rays(&c->ip->fp[c->cls], (const double(*)[4])v);
+    c->regions[i].spent = 0.0f;
+    c->regions[i].credit = 0.0f;
+    c->n++;
+  }
+  return &c->regions[i];
+}
+
+/* Charge the samples a query took to the region of the leaf that answered it. */
+static void charge(sdr_interp_t *ip, int cls, const sd_simplex_t *leaf, uint64_t samples)
+{
+  class_ctx_t *c = &ip->ctx[cls];
+  region_t *reg;
+  if (!(ip->o.budget > 0.0) || samples == 0 || leaf->level < 0)
+    return;
+  pthread_mutex_lock(&c->region_lock);
+  reg = region_of(c, leaf);
+  if (reg)
+    reg->spent += (float)samples;
+  pthread_mutex_unlock(&c->region_lock);
+}
+
+/* The renderer's economy, asked by libsd for every leaf it decides (sd_resolution_fn), with the
+ * current camera's eye rays in the leaf (footprint.h):
+ *  - a leaf holding more than opts.max_rays eye rays is split whatever its error: no leaf that
+ *    large may answer on the word of its 5 vertex lines alone (a thin shaft can pass between
+ *    them);
+ *  - a leaf within the tolerance is final;
+ *  - a leaf holding fewer than opts.min_rays rays is not split: the resolution limit in line
+ *    space, where a new sample costs about as much as the marches it could save; its rays are
+ *    marched (SD_RESOLUTION_DIRECT);
+ *  - first of all, a leaf whose region (its ancestor at the level where a node holds about
+ *    SDR_REGION_RAYS rays) has spent opts.budget samples per ray of the region (the samples
+ *    that the queries answered there took: charge) is neither split nor trusted to
+ *    interpolate, whatever its error (a region that burnt its budget is one where five vertex
+ *    values agreeing proves little): where the smoke is too fine to interpolate, refinement would go on to the
+ *    resolution limit and its samples would be lost; the budget bounds that loss to a few
+ *    percent of the march, while a coherent region finishes far below it.
+ * Runs under the tree's write lock. */
+static int resolution_stop(void *user, const sd_simplex_t *s, const double v[SD_CORNERS][SD_DIM],
+                           double error)
+{
+  class_ctx_t *c = user;
+  const sdr_interp_t *ip = c->ip;
+  region_t *reg;
+  double n;
+  if (!ip->have_cam)
+    return SD_RESOLUTION_CONTINUE;
+  n = sdr_footprint_rays(&ip->fp[c->cls], v);
+  if (ip->o.budget > 0.0) {
+    int over = 0;
+    pthread_mutex_lock(&c->region_lock);
+    reg = region_of(c, s);
+    if (reg) {
+      double allow = ip->o.budget * reg->rays + ip->o.budget_gain * reg->credit;
+      if (allow > ip->o.budget_max * reg->rays)
+        allow = ip->o.budget_max * reg->rays;
+      over = reg->spent >= allow;
+      if (!over && error <= tree_threshold(ip) && !(ip->o.max_rays > 0.0 && n > ip->o.max_rays))
+        reg->credit += (float)n;
+    }
+    pthread_mutex_unlock(&c->region_lock);
+    if (over)
+      return SD_RESOLUTION_DIRECT;
+  }
+  if (ip->o.max_rays > 0.0 && n > ip->o.max_rays)
+    return SD_RESOLUTION_SPLIT;
+  if (error <= tree_threshold(ip))
+    return SD_RESOLUTION_CONTINUE;
+  return n < ip->o.min_rays ? SD_RESOLUTION_DIRECT : SD_RESOLUTION_CONTINUE;
 }
 
 static void tree_params(sdr_interp_t *ip, int cls, sd_tree_params_t *p)
 {
   int i, k;
   sd_tree_params_init(p);
-  /* The guard channels are the normalised line coordinates: linear, so interpolated exactly
-   * (they add no error), but their spread over a leaf is its extent, so with the max distance
-   * and weight threshold / min_extent no leaf is final while larger than min_extent of the
-   * domain. Without them a coarse leaf whose 5 corner lines all miss the box (zero smoke at every
-   * vertex: e(S) = 0) would answer 0 for lines through its middle that cross the box. libsd has
-   * no minimum depth (yet); this is one. */
-  p->channels = ip->channels + ip->guard;
+  /* Channels: the smoke (answers), the colour behind the line (for the display distance only),
+   * the guard. The guard channels are the normalised line coordinates: linear, so interpolated
+   * exactly (they add no error), but their spread over a leaf is its extent, so with the max
+   * distance and weight threshold / min_extent no leaf is final while larger than min_extent of
+   * the domain. Without them a coarse leaf whose 5 corner lines all miss the box (zero smoke at
+   * every vertex: e(S) = 0) would answer 0 for lines through its middle that cross the box. */
+  p->channels = ip->guard_at + ip->guard;
+  for (k = 0; k < ip->channels; k++)
+    p->weights[k] = (float)(k < ip->channels / 2 ? ip->o.weight_color : ip->o.weight_opacity);
+  for (k = 0; k < 3; k++)
+    p->weights[ip->surf + k] = 0.0f;
   for (k = 0; k < ip->guard; k++)
-    p->weights[ip->channels + k] = (float)(ip->o.threshold / ip->o.min_extent);
+    p->weights[ip->guard_at + k] = (float)ip->guard_weight;
   p->sample = sample_line;
   p->sample_user = &ip->ctx[cls];
   for (i = 0; i < 4; i++) {
-    p->domain_lo[i] = ip->map.dom_lo[cls][i];
-    p->domain_hi[i] = ip->map.dom_hi[cls][i];
+    p->domain_lo[i] = ip->map[cls].dom_lo[cls][i];
+    p->domain_hi[i] = ip->map[cls].dom_hi[cls][i];
   }
-  for (k = 0; k < ip->channels; k++)
-    p->weights[k] = (float)(k < ip->channels / 2 ? ip->o.weight_color : ip->o.weight_opacity);
   p->distance = ip->o.distance;
-  p->threshold = ip->o.threshold;
+  if (ip->o.tolerance > 0.0) {
+    p->distance_fn = display_distance;
+    p->distance_user = ip;
+  }
+  p->threshold = tree_threshold(ip);
+  p->error_measure = ip->o.error_measure;
+  /* the surplus of a linear function is 0: the guard channels cannot make a minimum size under
+   * it, so a minimum depth does (a leaf at level 4 m spans at most 2^-m of each coordinate) */
+  if (ip->o.error_measure == SD_ERROR_SURPLUS && ip->o.min_extent > 0.0) {
+    int m = (int)ceil(-log2(ip->o.min_extent) - 1e-9);
+    p->min_depth = 4 * (m < 0 ? 0 : m) < ip->o.depth ? 4 * (m < 0 ? 0 : m) : ip->o.depth;
+  }
   p->max_depth = ip->o.depth;
+  p->parent_factor = ip->o.parent_factor;
   p->cache_bytes = ip->o.cache_bytes;
   p->mode = ip->o.mode == SDR_MODE_COMPATIBLE ? SD_REFINE_COMPATIBLE
             : ip->o.mode == SDR_MODE_NONE     ? SD_REFINE_NONE
                                               : SD_REFINE_ON_DEMAND;
+  /* the kd-tree takes no simplex predicate (it is the paper's baseline as it stands) */
+  if (ip->o.min_rays > 0.0 && ip->o.index == SDR_INDEX_SDTREE) {
+    p->resolution = resolution_stop;
+    p->resolution_user = &ip->ctx[cls];
+  }
 }
 
 /* ---- the index ---------------------------------------------------------------------------- */
@@ -212,6 +483,7 @@ typedef struct idx_answer {
   sd_key_t key;   /* the answering leaf's key (sd_simplex_key or sd_kdcell_key) */
   int level;      /* its level (sd-tree) or depth (kd-tree): the same volume scale */
   int cracked;    /* sd-tree: a hanging vertex; kd-tree: a finer neighbour across a face */
+  sd_simplex_t leaf; /* sd-tree: the answering leaf (level -1 for the kd-tree) */
 } idx_answer_t;
 
 /* Counters of one class's index, in the sd-tree's terms. */
@@ -275,6 +547,7 @@ static sd_status_t index_query(tls_t *t, const index_t *x, int cls, const double
       memcpy(a->values, res.values, sizeof a->values);
       a->key = res.key;
       a->level = res.cell.depth;
+      a->leaf.level = -1;
       a->cracked = res.cracked;
     }
   } else {
@@ -285,6 +558,7 @@ static sd_status_t index_query(tls_t *t, const index_t *x, int cls, const double
       memcpy(a->values, res.values, sizeof a->values);
       a->key = sd_simplex_key(&res.leaf);
       a->level = res.leaf.level;
+      a->leaf = res.leaf;
       a->cracked = res.hanging != 0;
     }
   }
@@ -413,9 +687,12 @@ static int classify(const sdr_interp_t *ip, sdr_vec3_t a, sdr_vec3_t b, int *cls
 {
   sdr_vec3_t d, la, lb;
   d.x = b.x - a.x, d.y = b.y - a.y, d.z = b.z - a.z;
-  if (sdr_raymap_point(&ip->map, a, d, cls, x) != 0)
+  if (!(d.x != 0.0 || d.y != 0.0 || d.z != 0.0))
     return RAY_EMPTY;
-  if (!sdr_raymap_segment(&ip->map, *cls, x, &la, &lb))
+  *cls = sdr_raymap_class(d);
+  if (!ip->map_ok[*cls] || sdr_raymap_point(&ip->map[*cls], a, d, cls, x) != 0)
+    return RAY_EYE_INSIDE; /* the eye on the far face of its part of the box: a sliver */
+  if (!sdr_raymap_segment(&ip->map[*cls], *cls, x, &la, &lb))
     return RAY_EYE_INSIDE; /* a segment of length > 0 whose line misses: only rounding */
   if (dist3(a, la) > ip->tol)
     return RAY_EYE_INSIDE;
@@ -487,6 +764,7 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
   const index_t *tr;
   idx_answer_t res;
   double x[4], q0 = 0.0, s0 = 0.0, ec = NAN, eo = NAN;
+  uint64_t taken;
   int timed;
   int cls, kind, interpolated = 0;
   long n = 0;
@@ -499,7 +777,13 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
       return 0;
     if (!(tr = get_index(ip, t, cls)))
       return -1;
-    return index_query(t, tr, cls, x, SD_QUERY_REFINE, NULL) == SD_OK ? 0 : -1;
+    {
+      const uint64_t before = t->samples_taken;
+      if (index_query(t, tr, cls, x, SD_QUERY_REFINE, &res) != SD_OK)
+        return -1;
+      charge(ip, cls, &res.leaf, t->samples_taken - before);
+      return 0;
+    }
   }
   t->rays++;
   if (kind == RAY_EMPTY) {
@@ -525,11 +809,13 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
     q0 = now_seconds();
     s0 = t->sample_seconds;
   }
+  taken = t->samples_taken;
   if (index_query(t, tr, cls, x,
                   ip->o.mode == SDR_MODE_COMPATIBLE ? SD_QUERY_INTERPOLATE
                                                     : SD_QUERY_REFINE | SD_QUERY_INTERPOLATE,
                   &res) != SD_OK)
     return -1;
+  charge(ip, cls, &res.leaf, t->samples_taken - taken);
   if (timed)
     t->query_seconds +=
         QUERY_TIMING_STRIDE * ((now_seconds() - q0) - (t->sample_seconds - s0));
@@ -538,6 +824,9 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
     t->interpolated++;
     t->hanging += res.cracked != 0;
     interpolated = 1;
+  } else if (res.answer == SD_ANSWER_RES_STOP) {
+    t->marched_resolution++;
+    n = march(t, r, a, b, out);
   } else if (res.answer == SD_ANSWER_DEPTH_STOP) {
     t->marched_depth++;
     n = march(t, r, a, b, out);
@@ -564,9 +853,10 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
     }
   }
   note_ray(ip, t,
-           interpolated                              ? SDR_RAY_INTERPOLATED
+           interpolated                         ? SDR_RAY_INTERPOLATED
+           : res.answer == SD_ANSWER_RES_STOP   ? SDR_RAY_RES_STOP
            : res.answer == SD_ANSWER_DEPTH_STOP ? SDR_RAY_DEPTH_STOP
-                                                     : SDR_RAY_NOT_FINAL,
+                                                : SDR_RAY_NOT_FINAL,
            cls, &res, ec, eo);
   return n;
 }
@@ -599,10 +889,14 @@ int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_inte
     snprintf(err, errlen, "the kd-tree has no cache budget (no LRU): the sd-tree only");
     return -1;
   }
-  if (!(o->threshold > 0.0) || o->depth < 1 || o->depth > SD_MAX_LEVEL || o->passes < 1 ||
-      o->passes > 3 || !(o->weight_color >= 0.0) || !(o->weight_opacity >= 0.0) ||
-      o->max_refine_passes < 1 || !(o->min_extent >= 0.0 && o->min_extent <= 1.0)) {
-    snprintf(err, errlen, "bad interpolation options (threshold > 0, depth 1..%d, passes 1..3)",
+  if (!(o->threshold > 0.0) || !(o->tolerance >= 0.0) || !isfinite(o->tolerance) ||
+      !(o->min_rays >= 0.0) || !isfinite(o->min_rays) || o->depth < 1 ||
+      o->depth > SD_MAX_LEVEL || o->passes < 1 || o->passes > 3 || !(o->weight_color >= 0.0) ||
+      !(o->weight_opacity >= 0.0) || o->max_refine_passes < 1 ||
+      !(o->min_extent >= 0.0 && o->min_extent <= 1.0)) {
+    snprintf(err, errlen,
+             "bad interpolation options (threshold > 0, tolerance >= 0, min_rays >= 0, depth "
+             "1..%d, passes 1..3)",
              SD_MAX_LEVEL);
     return -1;
   }
@@ -613,25 +907,48 @@ int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_inte
   }
   ip->r = r;
   ip->o = *o;
-  if (sdr_raymap_init(&ip->map, s->media.box_min, s->media.box_max) != 0) {
+  if (sdr_raymap_init(&ip->full, s->media.box_min, s->media.box_max) != 0) {
     free(ip);
     snprintf(err, errlen, "the media box is empty or not finite");
     return -1;
   }
+  for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
+    ip->map[c] = ip->full;
+    ip->map_ok[c] = 1;
+  }
   ip->channels = smoke_is_grey(s) ? 2 : 6;
-  /* the guard is a minimum leaf size only under the max distance (see tree_params) */
-  ip->guard = o->min_extent > 0.0 && o->distance == SD_DISTANCE_MAX ? 4 : 0;
+  ip->surf = ip->channels;
+  ip->guard_at = ip->surf + 3;
+  /* the guard is a minimum leaf size only under a max distance (see tree_params) */
+  ip->guard = o->min_extent > 0.0 && o->error_measure != SD_ERROR_SURPLUS &&
+                      (o->tolerance > 0.0 || o->distance == SD_DISTANCE_MAX)
+                  ? 4
+                  : 0;
+  ip->guard_weight = tree_threshold(ip) / (o->min_extent > 0.0 ? o->min_extent : 1.0);
   ip->tol = 1e-7 * dist3(s->media.box_min, s->media.box_max);
+  display_init(ip);
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
     ip->ctx[c].ip = ip;
     ip->ctx[c].cls = c;
+    ip->ctx[c].region_level = -1;
   }
   if (pthread_mutex_init(&ip->lock, NULL) != 0) {
     free(ip);
     snprintf(err, errlen, "cannot create a mutex");
     return -1;
   }
+  for (c = 0; c < SDR_RAYMAP_CLASSES; c++)
+    if (pthread_mutex_init(&ip->ctx[c].region_lock, NULL) != 0) {
+      while (c-- > 0)
+        pthread_mutex_destroy(&ip->ctx[c].region_lock);
+      pthread_mutex_destroy(&ip->lock);
+      free(ip);
+      snprintf(err, errlen, "cannot create a mutex");
+      return -1;
+    }
   if (pthread_key_create(&ip->key, NULL) != 0) {
+    for (c = 0; c < SDR_RAYMAP_CLASSES; c++)
+      pthread_mutex_destroy(&ip->ctx[c].region_lock);
     pthread_mutex_destroy(&ip->lock);
     free(ip);
     snprintf(err, errlen, "cannot create a thread key");
@@ -651,6 +968,8 @@ void sdr_interp_destroy(sdr_interp_t *ip)
     index_destroy(&ip->idx[c]);
     free(ip->leaf_err[c].keys);
     free(ip->leaf_err[c].err);
+    free(ip->ctx[c].regions);
+    pthread_mutex_destroy(&ip->ctx[c].region_lock);
   }
   sdr_pixmap_free(&ip->pixmap);
   while ((t = ip->tls_list)) {
@@ -665,9 +984,143 @@ void sdr_interp_destroy(sdr_interp_t *ip)
 int sdr_interp_eye_inside(const sdr_interp_t *ip, const sdr_renderer_t *r)
 {
   sdr_vec3_t o, d;
+  const sdr_raymap_t *m = &ip->full;
   sdr_renderer_eye_ray(r, 0.5, 0.5, &o, &d);
-  return o.x >= ip->map.lo[0] && o.x <= ip->map.hi[0] && o.y >= ip->map.lo[1] &&
-         o.y <= ip->map.hi[1] && o.z >= ip->map.lo[2] && o.z <= ip->map.hi[2];
+  return o.x >= m->lo[0] && o.x <= m->hi[0] && o.y >= m->lo[1] && o.y <= m->hi[1] &&
+         o.z >= m->lo[2] && o.z <= m->hi[2];
+}
+
+/* 1 if class c's index covers the domain map[c] gives it now (a tree loaded or made for this
+ * view), 0 if it covers another. */
+static int same_domain(const sdr_interp_t *ip, int c)
+{
+  const sdr_raymap_t *m = &ip->map[c];
+  const sd_tree_params_t *p;
+  int k;
+  if (!ip->idx[c].sd)
+    return 0; /* the kd-tree: made per view, like an sd-tree of another domain */
+  p = sd_tree_params(ip->idx[c].sd);
+  for (k = 0; k < 4; k++)
+    if (p->domain_lo[k] != m->dom_lo[c][k] || p->domain_hi[k] != m->dom_hi[c][k])
+      return 0;
+  return 1;
+}
+
+/* The part of line space each class's trees cover (the domain, and the planes that name a line).
+ *
+ * The paper's line space (opts.line_space SDR_LINES_BOX, with the eye outside the box): a line
+ * is named by where it crosses the box's front and back faces, and the trees hold the smoke over
+ * its whole segment in the box, for any eye outside (a camera path reuses them).
+ *
+ * From the eye (SDR_LINES_EYE, the default, and always with the eye inside): the front plane of
+ * each class goes through the eye E, and its (s, t) domain shrinks to a thin slab around E, since
+ * every eye ray crosses that plane at E. A wide leaf in the box's line space holds lines that
+ * cross the front face far apart and pass beside a thin feature (a shaft) that the eye rays
+ * between them cross; here a leaf's lines all pass within the slab of the eye, so its vertices
+ * are (almost) eye rays, and refinement follows what the eye sees. The trees are then the eye's:
+ * a new eye position drops them.
+ *
+ * With E inside the box, class +k (rays going up axis k) also covers only the part of the box
+ * with x_k >= E_k, class -k the part with x_k <= E_k: an eye ray of class +k enters that part at
+ * E and leaves where it leaves the box, so its segment is its line's whole segment in the part.
+ *
+ * Returns 1 if a tree was dropped. */
+static int set_boxes(sdr_interp_t *ip, const sdr_renderer_t *r)
+{
+  sdr_vec3_t o, d;
+  double e[3], size;
+  int inside = sdr_interp_eye_inside(ip, r), c, dropped = 0;
+  const int from_eye = inside || ip->o.line_space == SDR_LINES_EYE;
+  sdr_renderer_eye_ray(r, 0.5, 0.5, &o, &d);
+  e[0] = o.x, e[1] = o.y, e[2] = o.z;
+  if (ip->boxes_set && inside == ip->eye_inside && from_eye == ip->from_eye &&
+      (!from_eye || memcmp(e, ip->eye, sizeof e) == 0))
+    return 0;
+  size = ip->full.hi[0] - ip->full.lo[0] + ip->full.hi[1] - ip->full.lo[1] + ip->full.hi[2] -
+         ip->full.lo[2];
+  for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
+    sdr_vec3_t lo, hi;
+    const int k = c / 2;
+    double l[3], h[3];
+    memcpy(l, ip->full.lo, sizeof l);
+    memcpy(h, ip->full.hi, sizeof h);
+    if (inside) {
+      if (c % 2 == 0)
+        l[k] = e[k];
+      else
+        h[k] = e[k];
+    }
+    lo.x = l[0], lo.y = l[1], lo.z = l[2];
+    hi.x = h[0], hi.y = h[1], hi.z = h[2];
+    ip->map_ok[c] = sdr_raymap_init(&ip->map[c], lo, hi) == 0 && h[k] - l[k] > ip->tol;
+    if (from_eye && ip->map_ok[c] &&
+        sdr_raymap_eye_plane(&ip->map[c], c, e, SDR_EYE_SLAB * size) != 0)
+      ip->map_ok[c] = 0; /* the eye on the back plane: no ray of the class meets the box */
+    if (index_made(ip, c) && !same_domain(ip, c)) {
+      index_destroy(&ip->idx[c]);
+      dropped = 1;
+    }
+  }
+  ip->boxes_set = 1;
+  ip->eye_inside = inside;
+  ip->from_eye = from_eye;
+  memcpy(ip->eye, e, sizeof e);
+  return dropped;
+}
+
+/* The region level of class c for the current footprints: a node's share of the class's eye
+ * rays halves about every two levels (its cross-section with the 2D sheet of eye rays halves with
+ * every two halvings of its volume), so the level where a node holds SDR_REGION_RAYS rays is
+ * about 2 log2(rays in a root / SDR_REGION_RAYS). The budgets restart. */
+static void set_regions(sdr_interp_t *ip, int c)
+{
+  class_ctx_t *x = &ip->ctx[c];
+  sd_simplex_t root;
+  double rays = 0.0;
+  int r;
+  free(x->regions);
+  x->regions = NULL;
+  x->cap = x->n = 0;
+  x->full = 0;
+  x->region_level = -1;
+  if (!ip->map_ok[c] || !ip->fp[c].valid)
+    return;
+  for (r = 0; r < SD_ROOTS; r++) {
+    sd_coord_t q[SD_CORNERS][SD_DIM];
+    double v[SD_CORNERS][SD_DIM];
+    int k;
+    sd_simplex_root(r, &root);
+    sd_simplex_vertices(&root, q);
+    for (k = 0; k < SD_CORNERS; k++)
+      lattice_to_line(ip, c, q[k], v[k]);
+    rays += sdr_footprint_rays(&ip->fp[c], (const double(*)[4])v);
+  }
+  if (rays / SD_ROOTS > SDR_REGION_RAYS)
+    x->region_level = (int)floor(2.0 * log2(rays / SD_ROOTS / SDR_REGION_RAYS) + 0.5);
+  else
+    x->region_level = 0;
+}
+
+/* The camera of renderer r: the footprints of its rays (the resolution limit), and the
+ * resolution stops of trees made for another camera reopened. */
+static void set_camera(sdr_interp_t *ip, const sdr_renderer_t *r)
+{
+  const sdr_settings_t *set = &sdr_renderer_scene(r)->settings;
+  sdr_camera_rays_t cam;
+  int c;
+  memset(&cam, 0, sizeof cam);
+  sdr_renderer_camera(r, &cam.eye, &cam.dir, &cam.right, &cam.up);
+  cam.rays = (double)set->width * set->height * set->rays_per_pixel;
+  if (ip->have_cam && memcmp(&cam, &ip->cam, sizeof cam) == 0)
+    return;
+  for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
+    sdr_footprint_init(&ip->fp[c], &cam, &ip->map[c], c);
+    if (ip->idx[c].sd && ip->have_cam)
+      sd_tree_reopen_resolution_stops(ip->idx[c].sd);
+    set_regions(ip, c);
+  }
+  ip->cam = cam;
+  ip->have_cam = 1;
 }
 
 static uint64_t total_bisections(const sdr_interp_t *ip, int *trees)
@@ -718,6 +1171,12 @@ static void reset_counters(sdr_interp_t *ip, int keep_trees)
   }
 }
 
+void sdr_interp_set_view(sdr_interp_t *ip, const sdr_renderer_t *r)
+{
+  reset_counters(ip, !set_boxes(ip, r));
+  set_camera(ip, r);
+}
+
 int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_render_opts_t *o,
                       sdr_image_t *img, sdr_render_stats_t *st, char *err, size_t errlen)
 {
@@ -741,7 +1200,7 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
     if (ip->o.compare)
       ip->pixmap.flags |= SDR_PIXMAP_ERRORS;
   }
-  reset_counters(ip, 1);
+  sdr_interp_set_view(ip, r);
   ip->samples_at_start = total_samples(ip);
   ip->passes = 0;
   ip->refine_seconds = 0.0;
@@ -819,6 +1278,7 @@ void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st)
     st->marched_not_final += t->marched_not_final;
     st->marched_eye_inside += t->marched_eye_inside;
     st->marched_clipped += t->marched_clipped;
+    st->marched_resolution += t->marched_resolution;
     st->hanging_answers += t->hanging;
     st->sample_seconds += t->sample_seconds;
     st->query_seconds += t->query_seconds;
@@ -910,6 +1370,7 @@ int sdr_interp_load(sdr_interp_t *ip, const char *prefix, char *err, size_t errl
     sd_tree_t *t;
     char msg[512];
     FILE *f;
+    int k;
     if (class_path(path, sizeof path, prefix, c) != 0) {
       snprintf(err, errlen, "%s: file name too long", prefix);
       return -1;
@@ -922,12 +1383,24 @@ int sdr_interp_load(sdr_interp_t *ip, const char *prefix, char *err, size_t errl
       snprintf(err, errlen, "%s: %s", path, msg);
       return -1;
     }
-    if (sd_tree_params(t)->channels != ip->channels + ip->guard) {
+    if (sd_tree_params(t)->channels != ip->guard_at + ip->guard) {
       snprintf(err, errlen, "%s: the tree has %d channels, this scene and options need %d", path,
-               sd_tree_params(t)->channels, ip->channels + ip->guard);
+               sd_tree_params(t)->channels, ip->guard_at + ip->guard);
       sd_tree_destroy(t);
       return -1;
     }
+    for (k = 0; k < 4; k++)
+      if (sd_tree_params(t)->domain_lo[k] != p.domain_lo[k] ||
+          sd_tree_params(t)->domain_hi[k] != p.domain_hi[k]) {
+        snprintf(err, errlen,
+                 "%s: the tree covers another part of line space than this scene's media box "
+                 "(made for another box, or from inside the box)",
+                 path);
+        sd_tree_destroy(t);
+        return -1;
+      }
+    /* its resolution stops were made for the camera that saved it */
+    sd_tree_reopen_resolution_stops(t);
     sd_tree_destroy(ip->idx[c].sd);
     ip->idx[c].sd = t;
     n++;

@@ -49,13 +49,49 @@ typedef enum sdr_index {
 
 /* Its names are in cli.h (sdr_index_name, sdr_index_parse), with the modes'. */
 
+/* How a line is named in the trees (see set_boxes in interp.c). */
+typedef enum sdr_line_space {
+  SDR_LINES_EYE = 0, /* front planes through the eye, a thin slab around it: the default */
+  SDR_LINES_BOX = 1  /* the paper's: the box faces; one set of trees for every eye outside */
+} sdr_line_space_t;
+
+/* The half-side of the eye slab, as a fraction of the sum of the box's three extents. */
+#define SDR_EYE_SLAB 0.01
+
+/* The regions of the sample budget hold about this many eye rays. */
+#define SDR_REGION_RAYS 4096.0
+#define SDR_DEFAULT_BUDGET_GAIN 0.25
+#define SDR_DEFAULT_BUDGET_MAX 0.25
+
+/* Two levels must agree before a leaf is final (sd_tree_params_t.parent_factor). */
+#define SDR_DEFAULT_PARENT_FACTOR 3.0
+
 typedef struct sdr_interp_opts {
   sdr_index_t index;        /* SDR_INDEX_SDTREE (default) or SDR_INDEX_KDTREE */
   sdr_mode_t mode;          /* SDR_MODE_COMPATIBLE, SDR_MODE_ON_DEMAND or SDR_MODE_NONE */
+  sdr_line_space_t line_space; /* SDR_LINES_EYE (default) or SDR_LINES_BOX */
   int passes;               /* on-demand passes 1..3 (the sd-tree's other modes ignore it; the
                              * kd-tree uses it in both of its modes) */
-  double threshold;         /* distance threshold of e(S) (> 0) */
+  double tolerance;         /* > 0: e(S) in what a viewer sees, 8-bit sRGB steps of the pixel
+                             * the lines would show (the default, SDR_DEFAULT_TOLERANCE); 0: the
+                             * absolute threshold below with the weighted distance */
+  double threshold;         /* absolute distance threshold of e(S) (> 0), when tolerance is 0 */
+  double min_rays;          /* the resolution limit: a leaf holding fewer of the camera's eye
+                             * rays is not bisected and its rays are marched (footprint.h;
+                             * default SDR_DEFAULT_MIN_RAYS; 0 = off; the sd-tree only) */
+  double max_rays;          /* no leaf holding more eye rays is final (default
+                             * SDR_DEFAULT_MAX_RAYS; 0 = off) */
+  double parent_factor;     /* a leaf is final only if its parent's error was within this many
+                             * tolerances (libsd's parent_factor; default
+                             * SDR_DEFAULT_PARENT_FACTOR; 0 = off) */
+  double budget;            /* samples per eye ray a region of line space may spend before it
+                             * stops refining (default SDR_DEFAULT_BUDGET; 0 = off) ... */
+  double budget_gain;       /* ... plus this many per eye ray of its leaves that became final
+                             * (default SDR_DEFAULT_BUDGET_GAIN) ... */
+  double budget_max;        /* ... up to this many per eye ray (SDR_DEFAULT_BUDGET_MAX) */
   int depth;                /* depth constraint (tree levels, 1..SD_MAX_LEVEL) */
+  sd_error_measure_t error_measure; /* e(S): SD_ERROR_SURPLUS (default), the paper's
+                             * SD_ERROR_VERTEX_SPREAD, or SD_ERROR_BARYCENTER (a sample more) */
   size_t cache_bytes;       /* LRU budget of EACH tree; 0 = unbounded (the kd-tree: must be 0) */
   sd_distance_t distance;   /* the weighted distance over colour and opacity */
   double weight_color;      /* channel weights of the distance (default 1, 1) */
@@ -70,12 +106,14 @@ typedef struct sdr_interp_opts {
                              * each pixel; sdr_interp_dump then writes it beside the dump */
 } sdr_interp_opts_t;
 
-/* Defaults: the sd-tree, on-demand, 1 pass, threshold 0.015, depth 40, unbounded,
- * SD_DISTANCE_MAX, weights 1 and 1, no compare, 16 refine passes at most, min_extent 1/16. */
+/* Defaults: the sd-tree, on-demand, 1 pass, tolerance SDR_DEFAULT_TOLERANCE (absolute threshold
+ * 0.015 when the tolerance is 0), min_rays SDR_DEFAULT_MIN_RAYS, depth SDR_DEFAULT_DEPTH,
+ * unbounded, SD_DISTANCE_MAX, weights 1 and 1, no compare, 16 refine passes at most, min_extent
+ * 1/16. */
 void sdr_interp_opts_init(sdr_interp_opts_t *o);
 
-/* The options of a scene's render settings (mode, passes, threshold, depth, cache_mb) over the
- * defaults. */
+/* The options of a scene's render settings (mode, passes, tolerance, threshold, min_rays,
+ * depth, weights, cache_mb) over the defaults. */
 void sdr_interp_opts_from_settings(sdr_interp_opts_t *o, const sdr_settings_t *s);
 
 typedef struct sdr_interp sdr_interp_t;
@@ -89,9 +127,15 @@ int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_inte
 /* Free everything (trees included). NULL is a no-op. */
 void sdr_interp_destroy(sdr_interp_t *ip);
 
-/* 1 if the camera location of renderer r is inside (or on) the media box of ip: every ray is
- * then marched (the trees hold whole-segment integrals, not the eye ray's). */
+/* 1 if the camera location of renderer r is inside (or on) the media box of ip: each class's
+ * trees then cover only the part of the box ahead of the eye (interp.c, set_boxes). */
 int sdr_interp_eye_inside(const sdr_interp_t *ip, const sdr_renderer_t *r);
+
+/* Set up the trees' line space for the camera of renderer r (what sdr_interp_render does first):
+ * call it before sdr_interp_load, so that trees saved for this view are recognised as such.
+ * Drops held trees made for another part of line space (with opts.line_space SDR_LINES_EYE, or
+ * the eye inside the box: another eye position). O(trees). */
+void sdr_interp_set_view(sdr_interp_t *ip, const sdr_renderer_t *r);
 
 /* Render the image of renderer r (its camera; its scene must have the same media and lights as
  * the one ip was made for, e.g. a shallow copy with another camera) as sdr_render_with does
@@ -112,6 +156,8 @@ typedef struct sdr_interp_stats {
   long long marched_not_final;         /* leaf not final (pruned by the cache): marched */
   long long marched_eye_inside;        /* the ray starts inside the box: marched */
   long long marched_clipped;           /* a surface inside the box cuts the segment: marched */
+  long long marched_resolution;        /* the leaf reached the resolution limit (min_rays)
+                                        * with its error above the tolerance: marched */
   long long hanging_answers;           /* interpolated by a leaf with a hanging vertex (the
                                         * kd-tree: by a cell with a finer face neighbour) */
   uint64_t samples, new_samples;       /* vertex samples: held by the trees, taken this render

@@ -83,7 +83,13 @@ static void interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_st
           : o->mode == SDR_MODE_NONE     ? "none"
                                          : "on_demand",
           o->passes);
+  fprintf(f, "    \"error_units\": \"%s\",\n", o->tolerance > 0.0 ? "display" : "absolute");
+  json_num(f, "tolerance", o->tolerance, 1);
   json_num(f, "threshold", o->threshold, 1);
+  json_num(f, "min_rays", o->min_rays, 1);
+  json_num(f, "max_rays", o->max_rays, 1);
+  json_num(f, "budget", o->budget, 1);
+  fprintf(f, "    \"line_space\": \"%s\",\n", o->line_space == SDR_LINES_BOX ? "box" : "eye");
   fprintf(f, "    \"depth\": %d,\n    \"distance\": \"%s\",\n", o->depth,
           dist[o->distance >= 0 && o->distance <= 2 ? o->distance : 0]);
   json_num(f, "weight_color", o->weight_color, 1);
@@ -96,8 +102,21 @@ static void interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_st
           st->marched_depth);
   fprintf(f, "    \"marched_not_final\": %lld,\n    \"marched_eye_inside\": %lld,\n",
           st->marched_not_final, st->marched_eye_inside);
-  fprintf(f, "    \"marched_clipped\": %lld,\n    \"hanging_answers\": %lld,\n",
-          st->marched_clipped, st->hanging_answers);
+  fprintf(f, "    \"marched_clipped\": %lld,\n    \"marched_resolution\": %lld,\n",
+          st->marched_clipped, st->marched_resolution);
+  fprintf(f, "    \"hanging_answers\": %lld,\n", st->hanging_answers);
+  /* the fractions of the rays meeting the media: how each was answered */
+  json_num(f, "fraction_interpolated", through > 0 ? st->interpolated / through : 0.0, 1);
+  json_num(f, "fraction_marched_resolution",
+           through > 0 ? st->marched_resolution / through : 0.0, 1);
+  json_num(f, "fraction_marched_eye_inside",
+           through > 0 ? st->marched_eye_inside / through : 0.0, 1);
+  json_num(f, "fraction_marched_other",
+           through > 0
+               ? (st->marched_depth + st->marched_not_final + st->marched_clipped) / through
+               : 0.0,
+           1);
+  json_num(f, "samples_per_ray", through > 0 ? st->new_samples / through : 0.0, 1);
   fprintf(f, "    \"samples\": %llu,\n    \"new_samples\": %llu,\n    \"resamples\": %llu,\n",
           (unsigned long long)st->samples, (unsigned long long)st->new_samples,
           (unsigned long long)st->resamples);
@@ -178,10 +197,10 @@ int sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_o
   *json = NULL;
   sdr_interp_opts_init(&io);
   sdr_interp_opts_from_settings(&io, &s->settings);
-  if (cli->has_weight_color)
-    io.weight_color = cli->weight_color;
-  if (cli->has_weight_opacity)
-    io.weight_opacity = cli->weight_opacity;
+  if (cli->has_line_space)
+    io.line_space = (sdr_line_space_t)cli->line_space;
+  if (cli->has_error_measure)
+    io.error_measure = (sd_error_measure_t)cli->error_measure;
   if (cli->has_distance)
     io.distance = (sd_distance_t)cli->distance;
   io.compare = cli->compare;
@@ -215,7 +234,9 @@ int sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_o
     return SDR_EXIT_SCENE;
   }
   if (cli->load_tree) {
-    int n = sdr_interp_load(ip, cli->load_tree, err, sizeof err);
+    int n;
+    sdr_interp_set_view(ip, r0);
+    n = sdr_interp_load(ip, cli->load_tree, err, sizeof err);
     if (n < 0) {
       fprintf(stderr, "sdray: error: --load-tree: %s\n", err);
       goto done;
@@ -256,12 +277,6 @@ int sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_o
         goto done;
       }
     }
-    if (sdr_interp_eye_inside(ip, rf))
-      fprintf(stderr,
-              "sdray: warning: %sthe eye <%g, %g, %g> is inside the media box: the sd-tree "
-              "holds whole-segment integrals, so every ray is marched\n",
-              frames > 1 ? "this frame: " : "", fs.camera.location.x, fs.camera.location.y,
-              fs.camera.location.z);
     memset(&st, 0, sizeof st);
     bad = sdr_interp_render(ip, rf, ro, &img, &st, err, sizeof err);
     if (rf != r0)

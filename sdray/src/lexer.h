@@ -38,7 +38,8 @@ extern "C" {
   K(LIT_OCTAVES, "lit_octaves") K(LN, "ln") K(LOCATION, "location") K(LOG, "log")         \
   K(LOOK_AT, "look_at") K(MATRIX, "matrix") K(MAX, "max")                                 \
   K(MAX_TRACE_LEVEL, "max_trace_level") K(MEDIA, "media")                                 \
-  K(MEDIA_INTERACTION, "media_interaction") K(MERGE, "merge") K(MIN, "min") K(MOD, "mod") \
+  K(MEDIA_INTERACTION, "media_interaction") K(MERGE, "merge") K(MIN, "min")                \
+  K(MIN_RAYS, "min_rays") K(MOD, "mod")                                                   \
   K(MODE, "mode") K(NO, "no") K(NO_SHADOW, "no_shadow") K(OBJECT, "object")               \
   K(OCTAVES, "octaves") K(OFF, "off") K(OMEGA, "omega") K(ON, "on")                       \
   K(PARALLEL, "parallel") K(PASSES, "passes") K(PERSPECTIVE, "perspective")               \
@@ -50,10 +51,12 @@ extern "C" {
   K(SHADOWLESS, "shadowless") K(SIN, "sin") K(SKY, "sky") K(SMOKEVARY, "smokevary")       \
   K(SPHERE, "sphere") K(SQRT, "sqrt") K(STEP_INVARIANT, "step_invariant")                 \
   K(STEPSIZE, "stepsize") K(TAN, "tan") K(TEXTURE, "texture") K(THREADS, "threads")       \
-  K(THRESHOLD, "threshold") K(TRANSLATE, "translate") K(TRUE, "true") K(UNION, "union")   \
+  K(THRESHOLD, "threshold") K(TOLERANCE, "tolerance") K(TRANSLATE, "translate")            \
+  K(TRUE, "true") K(UNION, "union")                                                       \
   K(UP, "up") K(USE_NOISE, "use_noise") K(VCROSS, "vcross") K(VDOT, "vdot")               \
   K(VLENGTH, "vlength") K(VNORMALIZE, "vnormalize") K(VROTATE, "vrotate")                 \
-  K(WIDTH, "width") K(X, "x") K(Y, "y") K(YES, "yes") K(Z, "z")
+  K(WEIGHT_COLOR, "weight_color") K(WEIGHT_OPACITY, "weight_opacity") K(WIDTH, "width")   \
+  K(X, "x") K(Y, "y") K(YES, "yes") K(Z, "z")
 
 /* The directives, `#name` (ALPHABETICALLY SORTED as well). */
 #define SDR_DIRECTIVES(X)                                                                 \

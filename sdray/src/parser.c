@@ -2492,8 +2492,10 @@ static void parse_background(sdr_parser_t *p)
 }
 
 /* render -> 'render' '{' {'width' int | 'height' int | 'rays' int | 'mode' MODE | 'passes' int
- *           | 'threshold' float | 'depth' int | 'cache_mb' float | 'threads' int} '}'
- * MODE -> 'march' | 'compatible' | 'on_demand' | 'none' */
+ *           | 'tolerance' float | 'threshold' float | 'min_rays' float | 'weight_color' float
+ *           | 'weight_opacity' float | 'depth' int | 'cache_mb' float | 'threads' int} '}'
+ * MODE -> 'march' | 'compatible' | 'on_demand' | 'none'
+ * A threshold (absolute error) replaces the tolerance (display error): the later one counts. */
 static void parse_render(sdr_parser_t *p)
 {
   static const char *const modes[] = {"march", "compatible", "on_demand", "none"};
@@ -2504,8 +2506,9 @@ static void parse_render(sdr_parser_t *p)
   while (!p->failed && !end_block(p)) {
     int k = peek(p)->kind;
     if (k != SDR_KW_WIDTH && k != SDR_KW_HEIGHT && k != SDR_KW_RAYS && k != SDR_KW_MODE &&
-        k != SDR_KW_PASSES && k != SDR_KW_THRESHOLD && k != SDR_KW_DEPTH &&
-        k != SDR_KW_CACHE_MB && k != SDR_KW_THREADS) {
+        k != SDR_KW_PASSES && k != SDR_KW_THRESHOLD && k != SDR_KW_TOLERANCE &&
+        k != SDR_KW_MIN_RAYS && k != SDR_KW_WEIGHT_COLOR && k != SDR_KW_WEIGHT_OPACITY &&
+        k != SDR_KW_DEPTH && k != SDR_KW_CACHE_MB && k != SDR_KW_THREADS) {
       bad_item(p, "render");
       break;
     }
@@ -2530,7 +2533,14 @@ static void parse_render(sdr_parser_t *p)
                                         "'march', 'compatible', 'on_demand' or 'none'");
       break;
     case SDR_KW_PASSES: st->passes = (int)parse_int(p, "passes", 1, 3); break;
-    case SDR_KW_THRESHOLD: st->threshold = parse_positive(p, "threshold"); break;
+    case SDR_KW_THRESHOLD:
+      st->threshold = parse_positive(p, "threshold");
+      st->tolerance = 0.0;
+      break;
+    case SDR_KW_TOLERANCE: st->tolerance = parse_positive(p, "tolerance"); break;
+    case SDR_KW_MIN_RAYS: st->min_rays = parse_nonneg(p, "min_rays"); break;
+    case SDR_KW_WEIGHT_COLOR: st->weight_color = parse_nonneg(p, "weight_color"); break;
+    case SDR_KW_WEIGHT_OPACITY: st->weight_opacity = parse_nonneg(p, "weight_opacity"); break;
     case SDR_KW_DEPTH: st->depth = (int)parse_int(p, "depth", 1, 51); break;
     case SDR_KW_CACHE_MB: st->cache_mb = parse_nonneg(p, "cache_mb"); break;
     default: st->threads = (int)parse_int(p, "threads", 0, 1024); break;
@@ -2821,7 +2831,11 @@ void sdr_scene_print(const sdr_scene_t *s, FILE *f)
   size_t i;
   fprintf(f, "render width %d height %d rays %d mode %s passes %d", st->width, st->height,
           st->rays_per_pixel, (unsigned)st->mode < 4 ? modes[st->mode] : "?", st->passes);
+  put_f(f, "tolerance", st->tolerance);
   put_f(f, "threshold", st->threshold);
+  put_f(f, "min_rays", st->min_rays);
+  put_f(f, "weight_color", st->weight_color);
+  put_f(f, "weight_opacity", st->weight_opacity);
   fprintf(f, " depth %d", st->depth);
   put_f(f, "cache_mb", st->cache_mb);
   fprintf(f, " threads %d\n", st->threads);

@@ -284,7 +284,7 @@ int sdr_pixmap_decode(sdr_pixmap_t *m, const unsigned char *data, size_t n, cons
     if (pad1 || pad2 || r->kind >= SDR_RAY_KINDS || r->cls < -1 || r->cls > 5 ||
         (uint32_t)r->interpolated + r->marched > rays || r->hanging > r->interpolated ||
         (r->key == KEY_NONE && r->level != 0) || (r->kind == SDR_RAY_NO_MEDIA && r->cls != -1) ||
-        (r->key != KEY_NONE) != (r->kind >= SDR_RAY_INTERPOLATED && r->kind <= SDR_RAY_NOT_FINAL) ||
+        (r->key != KEY_NONE) != sdr_ray_kind_has_leaf(r->kind) ||
         !error_ok(r->err_color) || !error_ok(r->err_opacity)) {
       sdr_set_err(err, errlen, "%s: pixel (%zu, %zu): invalid record", name, i % w, i / w);
       sdr_pixmap_free(m);
@@ -314,7 +314,8 @@ int sdr_pixmap_read(sdr_pixmap_t *m, const char *path, char *err, size_t errlen)
 
 const char *sdr_ray_kind_name(int kind)
 {
-  static const char *const names[SDR_RAY_KINDS] = {"no media",   "interpolated", "depth stop",
-                                                   "not final",  "eye inside",   "clipped"};
+  static const char *const names[SDR_RAY_KINDS] = {
+      "no media", "interpolated", "depth stop", "not final", "eye inside", "clipped",
+      "resolution limit"};
   return kind >= 0 && kind < SDR_RAY_KINDS ? names[kind] : "?";
 }

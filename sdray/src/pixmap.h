@@ -28,8 +28,14 @@ typedef enum sdr_ray_kind {
   SDR_RAY_NOT_FINAL = 3,    /* the leaf was not final (a cache prune): marched */
   SDR_RAY_EYE_INSIDE = 4,   /* the eye is inside the media box: marched */
   SDR_RAY_CLIPPED = 5,      /* a surface inside the box cuts the segment: marched */
-  SDR_RAY_KINDS = 6
+  SDR_RAY_RES_STOP = 6,     /* the leaf stopped at the resolution limit: marched */
+  SDR_RAY_KINDS = 7
 } sdr_ray_kind_t;
+
+/* 1 for the kinds whose ray a leaf of a tree answered (it has a key and a level): interpolated,
+ * depth stop, not final, resolution limit. */
+#define sdr_ray_kind_has_leaf(k)                                                               \
+  (((k) >= SDR_RAY_INTERPOLATED && (k) <= SDR_RAY_NOT_FINAL) || (k) == SDR_RAY_RES_STOP)
 
 /* One pixel. The "centre ray" is ray n / 2 of the pixel's n = k * k stratified rays (row-major
  * on the sub-pixel grid): the centre cell when k is odd. */

@@ -26,6 +26,8 @@ int sdr_raymap_init(sdr_raymap_t *m, sdr_vec3_t box_min, sdr_vec3_t box_max)
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
     int ax = c / 2, i;
     double ext = m->hi[ax] - m->lo[ax];
+    m->front[c] = c % 2 == 0 ? m->lo[ax] : m->hi[ax];
+    m->back[c] = c % 2 == 0 ? m->hi[ax] : m->lo[ax];
     for (i = 0; i < 2; i++) {
       int j = (ax + 1 + i) % 3;
       m->dom_lo[c][i] = m->dom_lo[c][2 + i] = m->lo[j] - ext;
@@ -50,11 +52,30 @@ int sdr_raymap_class(sdr_vec3_t d)
 /* The planes of class c: front (entered first) and back coordinates along its axis. */
 static void planes(const sdr_raymap_t *m, int c, double *front, double *back)
 {
-  int ax = c / 2;
-  if (c % 2 == 0)
-    *front = m->lo[ax], *back = m->hi[ax];
-  else
-    *front = m->hi[ax], *back = m->lo[ax];
+  *front = m->front[c];
+  *back = m->back[c];
+}
+
+int sdr_raymap_eye_plane(sdr_raymap_t *m, int cls, const double eye[3], double slab)
+{
+  const int ax = cls / 2;
+  int i;
+  if (cls < 0 || cls >= SDR_RAYMAP_CLASSES || !(slab > 0.0) || !isfinite(slab) ||
+      !isfinite(eye[ax]) || eye[ax] == m->back[cls])
+    return -1;
+  /* The eye must not sit on a face of the mesh: the faces of the simplices lie in planes where
+   * s, t, s + t or s - t is a dyadic fraction of the domain, and a sheet of eye rays lying in
+   * one would be counted by the simplices on both sides and interpolated from one face. So it
+   * sits at sqrt(2) - 1 and sqrt(3) - 1 of the slab: neither they nor their sum or difference
+   * (1.146, 0.318) is near a dyadic fraction of the coarse levels. */
+  static const double at[2] = {0.414213562373095, 0.732050807568877};
+  m->front[cls] = eye[ax];
+  for (i = 0; i < 2; i++) {
+    const double e = eye[(ax + 1 + i) % 3];
+    m->dom_lo[cls][i] = e - 2.0 * slab * at[i];
+    m->dom_hi[cls][i] = e + 2.0 * slab * (1.0 - at[i]);
+  }
+  return 0;
 }
 
 int sdr_raymap_point(const sdr_raymap_t *m, sdr_vec3_t o, sdr_vec3_t d, int *cls, double x[4])

@@ -30,6 +30,8 @@ extern "C" {
 /* The media box and the 4D domains of its 6 classes. */
 typedef struct sdr_raymap {
   double lo[3], hi[3];                       /* the media box */
+  double front[SDR_RAYMAP_CLASSES];          /* per class: the front and back planes' coordinate */
+  double back[SDR_RAYMAP_CLASSES];           /* along its axis (the box faces, see init) */
   double dom_lo[SDR_RAYMAP_CLASSES][4];      /* per class: s, t, u, v lower bounds */
   double dom_hi[SDR_RAYMAP_CLASSES][4];
 } sdr_raymap_t;
@@ -37,6 +39,15 @@ typedef struct sdr_raymap {
 /* Set up the map of box [box_min, box_max]. Returns 0, or -1 if the box is empty or not finite
  * in some axis (then *m is unusable). */
 int sdr_raymap_init(sdr_raymap_t *m, sdr_vec3_t box_min, sdr_vec3_t box_max);
+
+/* Move the front plane of class cls to the plane through eye orthogonal to its axis, and make
+ * its (s, t) domain a square of side 2 slab around the eye there (the eye off its centre, away
+ * from every face of the mesh): for the lines of one
+ * viewpoint, which all cross that plane at the eye. Lines elsewhere in the domain are still
+ * lines near the eye's; their segment in the box is whatever part of the box they cross. The
+ * (u, v) domain on the back plane stays. Returns 0, or -1 if the eye's plane is the back plane
+ * or slab is not > 0 and finite. */
+int sdr_raymap_eye_plane(sdr_raymap_t *m, int cls, const double eye[3], double slab);
 
 /* The class (0..5) of direction d (not all zero; ties go to the lower axis). */
 int sdr_raymap_class(sdr_vec3_t d);

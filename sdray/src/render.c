@@ -132,6 +132,19 @@ void sdr_renderer_eye_ray(const sdr_renderer_t *r, double px, double py, sdr_vec
   *dir = vscale(d, 1.0 / vlen(d));
 }
 
+void sdr_renderer_camera(const sdr_renderer_t *r, sdr_vec3_t *eye, sdr_vec3_t *dir,
+                         sdr_vec3_t *right, sdr_vec3_t *up)
+{
+  if (eye)
+    *eye = r->eye;
+  if (dir)
+    *dir = r->dir;
+  if (right)
+    *right = r->right;
+  if (up)
+    *up = r->up;
+}
+
 int sdr_renderer_surface(const sdr_renderer_t *r, sdr_vec3_t o, sdr_vec3_t dir, double *t_hit,
                          sdr_rgb_t *color)
 {

@@ -48,6 +48,12 @@ void sdr_renderer_destroy(sdr_renderer_t *r);
 void sdr_renderer_eye_ray(const sdr_renderer_t *r, double px, double py, sdr_vec3_t *origin,
                           sdr_vec3_t *dir);
 
+/* The camera: the eye and the vectors of its rays (the unnormalised direction of image point
+ * (u, v) in [-1/2, 1/2]^2, u to the right and v up, is dir + u right + v up; pixel (px, py) of a
+ * W x H image is u = px / W - 1/2, v = 1/2 - py / H). Any pointer may be NULL. O(1). */
+void sdr_renderer_camera(const sdr_renderer_t *r, sdr_vec3_t *eye, sdr_vec3_t *dir,
+                         sdr_vec3_t *right, sdr_vec3_t *up);
+
 /* First solid surface along o + t*dir (dir unit), t > 0. Returns 1 and sets *t_hit and *color
  * (diffuse + ambient, shadow tests toward every light), or 0 when nothing is hit (then *color is
  * the scene background and *t_hit is HUGE_VAL). Transparent objects (transmit >= 1, e.g. the

@@ -63,10 +63,16 @@ void sdr_scene_init(sdr_scene_t *s)
   s->settings.width = 800;
   s->settings.height = 600;
   s->settings.rays_per_pixel = 9;
-  s->settings.mode = SDR_MODE_MARCH;
+  s->settings.mode = SDR_MODE_ON_DEMAND;
   s->settings.passes = 1;
+  s->settings.tolerance = SDR_DEFAULT_TOLERANCE;
   s->settings.threshold = 0.015;
-  s->settings.depth = 40;
+  s->settings.min_rays = SDR_DEFAULT_MIN_RAYS;
+  s->settings.max_rays = SDR_DEFAULT_MAX_RAYS;
+  s->settings.budget = SDR_DEFAULT_BUDGET;
+  s->settings.weight_color = 1.0;
+  s->settings.weight_opacity = 1.0;
+  s->settings.depth = SDR_DEFAULT_DEPTH;
   s->settings.cache_mb = 0.0;
   s->settings.threads = 0;
 }

@@ -130,14 +130,31 @@ typedef enum sdr_mode {
   SDR_MODE_NONE = 3         /* no compatibility: shows cracks */
 } sdr_mode_t;
 
+/* The defaults of rendering by interpolation: its accuracy in 8-bit sRGB steps, its resolution
+ * limit in eye rays per leaf and its depth constraint (measured on the scenes of scenes/bench/:
+ * docs/results.md, "Scenes nobody tuned for"). */
+#define SDR_DEFAULT_TOLERANCE 2.0
+#define SDR_DEFAULT_MIN_RAYS 8.0
+#define SDR_DEFAULT_MAX_RAYS 512.0
+#define SDR_DEFAULT_BUDGET 0.02
+#define SDR_DEFAULT_DEPTH 48
+
 /* Render settings: `global_settings`-like block in the file, overridable on the command line. */
 typedef struct sdr_settings {
   int width, height;       /* default 800x600 */
   int rays_per_pixel;      /* perfect square, default 9 (3x3 stratified) */
-  sdr_mode_t mode;         /* default march */
+  sdr_mode_t mode;         /* default on_demand (rendering by interpolation) */
   int passes;              /* on-demand passes, default 1 */
-  double threshold;        /* sd-tree distance threshold, default 0.015 */
-  int depth;               /* sd-tree depth constraint, default 40 */
+  double tolerance;        /* sd-tree error in 8-bit sRGB steps, default SDR_DEFAULT_TOLERANCE;
+                            * 0 = use the absolute threshold */
+  double threshold;        /* absolute sd-tree distance threshold, default 0.015 (used when
+                            * tolerance is 0: setting a threshold sets tolerance 0) */
+  double min_rays;         /* resolution limit, eye rays per leaf, default SDR_DEFAULT_MIN_RAYS */
+  double max_rays;         /* largest leaf, eye rays, default SDR_DEFAULT_MAX_RAYS (0 = off) */
+  double budget;           /* samples per eye ray a region may spend, default SDR_DEFAULT_BUDGET */
+  double weight_color;     /* weights of the absolute distance, default 1 and 1 */
+  double weight_opacity;
+  int depth;               /* sd-tree depth constraint, default SDR_DEFAULT_DEPTH */
   double cache_mb;         /* sd-tree cache budget in MiB, 0 = unbounded (default) */
   int threads;             /* 0 = all cores (default) */
 } sdr_settings_t;

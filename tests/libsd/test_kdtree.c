@@ -724,11 +724,12 @@ test_depth(void)
 /* ---- bad input and failures --------------------------------------------------------------- */
 
 static int
-no_resolution(void *user, const sd_simplex_t *s, const double v[SD_CORNERS][SD_DIM])
+no_resolution(void *user, const sd_simplex_t *s, const double v[SD_CORNERS][SD_DIM], double e)
 {
   (void)user;
   (void)s;
   (void)v;
+  (void)e;
   return 0;
 }
 

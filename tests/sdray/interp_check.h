@@ -19,6 +19,21 @@ typedef struct run {
   sdr_interp_stats_t is;
 } run_t;
 
+/* The paper's method as it stands, for the tests of its modes on tiny images: the absolute
+ * threshold with the vertex spread, the box's line space, no resolution limit, no sample budget,
+ * no largest leaf, no parent check (the renderer's economy is tested on its own). */
+static void paper_opts(sdr_interp_opts_t *o)
+{
+  o->tolerance = 0.0;
+  o->line_space = SDR_LINES_BOX;
+  o->min_rays = 0.0;
+  o->max_rays = 0.0;
+  o->budget = 0.0;
+  o->parent_factor = 0.0;
+  o->error_measure = SD_ERROR_VERTEX_SPREAD;
+  o->depth = 40;
+}
+
 /* Render with ip on `threads` threads into *out (the test stops on failure). */
 static void render_interp(sdr_interp_t *ip, const sdr_renderer_t *r, int threads, run_t *out)
 {
@@ -52,10 +67,10 @@ static void accounted(const run_t *x, const char *what)
   CHECK(s->rays > x->rs.rays / 2 && s->rays <= x->rs.rays,
         "%s: most eye rays meet the box: %lld of %lld", what, s->rays, x->rs.rays);
   CHECK(s->interpolated + s->marched_depth + s->marched_not_final + s->marched_eye_inside +
-                s->marched_clipped == s->rays,
-        "%s: every ray accounted for: %lld + %lld + %lld + %lld + %lld != %lld", what,
+                s->marched_clipped + s->marched_resolution == s->rays,
+        "%s: every ray accounted for: %lld + %lld + %lld + %lld + %lld + %lld != %lld", what,
         s->interpolated, s->marched_depth, s->marched_not_final, s->marched_eye_inside,
-        s->marched_clipped, s->rays);
+        s->marched_clipped, s->marched_resolution, s->rays);
 }
 
 #endif

@@ -86,6 +86,7 @@ static void one_mode(const sdr_renderer_t *r, sdr_mode_t mode, int passes, int t
   sdr_interp_t *ip;
   char err[512];
   sdr_interp_opts_init(&io);
+  paper_opts(&io);
   io.mode = mode;
   io.passes = passes;
   io.threshold = 0.03; /* the compatible closure is costly: keep the test small */
@@ -222,6 +223,7 @@ static void test_save_load(void)
     one_mode(r, modes[m], 1, 1, &first, &ip);
     CHECK(sdr_interp_save(ip, prefix, err, sizeof err) == 1, "save: %s", err);
     sdr_interp_opts_init(&io);
+    paper_opts(&io);
     io.mode = modes[m];
     io.threshold = 0.03;
     CHECK(sdr_interp_new(r, &io, &ip2, err, sizeof err) == 0, "%s", err);
@@ -262,7 +264,9 @@ static void test_save_load(void)
   sdr_scene_free(&s);
 }
 
-/* The eye inside the media box: said so, and every ray is marched (the march image exactly). */
+/* The eye inside the media box: each class's trees cover the part of the box ahead of the eye
+ * (interp.c, set_boxes), so the rays are interpolated like any others, and within the bounds of
+ * test_modes of the march. */
 static void test_eye_inside(void)
 {
   sdr_scene_t s;
@@ -282,9 +286,17 @@ static void test_eye_inside(void)
   one_mode(r, SDR_MODE_ON_DEMAND, 1, 2, &x, &ip);
   CHECK(sdr_interp_eye_inside(ip, r) == 1, "the eye is inside");
   accounted(&x, "eye inside");
-  CHECK(x.is.marched_eye_inside == x.is.rays && x.is.interpolated == 0,
-        "every ray marched: %lld of %lld", x.is.marched_eye_inside, x.is.rays);
-  CHECK(memcmp(x.img.rgba, march.rgba, sizeof(float) * 4 * W * H) == 0, "the march image");
+  CHECK(x.is.interpolated > x.is.rays / 2 && x.is.marched_eye_inside < x.is.rays / 10,
+        "most rays interpolated: %lld of %lld (%lld marched for the eye)", x.is.interpolated,
+        x.is.rays, x.is.marched_eye_inside);
+  {
+    double avg, max;
+    image_error(&x.img, &march, &avg, &max);
+    CHECK(avg < 0.004 && max < 0.05, "eye inside: pixel error avg %g max %g", avg, max);
+    CHECK(x.is.err_color_max < 0.06 && x.is.err_opacity_max < 0.06,
+          "eye inside: per-ray errors colour %g opacity %g", x.is.err_color_max,
+          x.is.err_opacity_max);
+  }
   sdr_interp_destroy(ip);
   sdr_image_free(&x.img);
   sdr_image_free(&march);

@@ -77,7 +77,7 @@ static void sample_map(sdr_pixmap_t *m)
     for (x = 0; x < 5; x++)
       for (k = 0; k < 4; k++) {
         int kind = (x + y + k) % SDR_RAY_KINDS;
-        int leaf = kind >= SDR_RAY_INTERPOLATED && kind <= SDR_RAY_NOT_FINAL;
+        int leaf = sdr_ray_kind_has_leaf(kind);
         sdr_pixmap_note(m, x, y, k, (sdr_ray_kind_t)kind, leaf ? (uint64_t)(1000 + x + 7 * y) : UINT64_MAX,
                         kind == SDR_RAY_NO_MEDIA ? -1 : (x + y) % 6, leaf ? 10 + y : 0, k & 1,
                         (float)(0.01 * x), (float)(0.02 * y));

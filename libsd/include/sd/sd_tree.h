@@ -44,7 +44,14 @@ typedef enum sd_ondemand_test {
 /** The error of a leaf that the threshold is compared with. */
 typedef enum sd_error_measure {
   SD_ERROR_VERTEX_SPREAD = 0, /**< e(S): largest distance between values at two vertices (paper) */
-  SD_ERROR_BARYCENTER = 1     /**< distance of sample and interpolant at the barycentre (costs a sample) */
+  SD_ERROR_BARYCENTER = 1,    /**< distance of sample and interpolant at the barycentre (costs a sample) */
+  SD_ERROR_SURPLUS = 2        /**< the hierarchical surplus: distance between the sample at the
+                                   vertex whose bisection made S and the parent's interpolant
+                                   there (the mean of its refinement edge's ends); roots use the
+                                   vertex spread. Costs no sample; siblings share it. With it a
+                                   function linear over a region stops refining there at once,
+                                   so set min_depth to guard against coarse leaves whose
+                                   vertices happen to agree */
 } sd_error_measure_t;
 
 /** The distance d between two values: weighted over channels with the params' weights. */
@@ -58,10 +65,33 @@ typedef enum sd_distance {
  *  Return 0 on success, non-zero to fail the query (the tree then reports SD_ERR_CALLBACK). */
 typedef int (*sd_sample_fn)(void *user, const double x[SD_DIM], float *out);
 
-/** Optional "pixel resolution reached" predicate for a leaf about to be bisected, given its
- *  vertices in domain coordinates: return non-zero to stop refining (the leaf is used). */
+/** Optional resolution predicate (the paper's "pixel resolution reached"), asked once for every
+ *  leaf that the termination rule decides (below the depth constraint and at or past
+ *  min_depth), given its vertices in domain coordinates and its error e(S). It returns one of
+ *  the SD_RESOLUTION_* values (any other non-zero value means SD_RESOLUTION_INTERPOLATE).
+ *  SD_RESOLUTION_INTERPOLATE applies only when e(S) exceeds the threshold (else the leaf is
+ *  final as usual); SD_RESOLUTION_DIRECT and SD_RESOLUTION_SPLIT apply whatever e(S). Called
+ *  with the tree's write lock held: it must be thread-safe and must not call back into the
+ *  tree. */
 typedef int (*sd_resolution_fn)(void *user, const sd_simplex_t *s,
-                                const double vertices[SD_CORNERS][SD_DIM]);
+                                const double vertices[SD_CORNERS][SD_DIM], double error);
+
+/** What a resolution predicate answers. */
+enum {
+  SD_RESOLUTION_CONTINUE = 0,    /**< not reached: bisect as the termination rule says */
+  SD_RESOLUTION_INTERPOLATE = 1, /**< reached: the leaf is final and interpolates (the paper) */
+  SD_RESOLUTION_DIRECT = 2,      /**< stop: the leaf is final but does not interpolate, whatever
+                                      its error; its queries answer SD_ANSWER_RES_STOP (evaluate
+                                      directly, as at the depth constraint) */
+  SD_RESOLUTION_SPLIT = 3        /**< too coarse: bisect the leaf even if e(S) is below the
+                                      threshold (a minimum resolution) */
+};
+
+/** Optional distance between two samples a and b (channels floats each), replacing the
+ *  built-in weighted one (then weights and distance are ignored). It must be >= 0, symmetric,
+ *  deterministic and thread-safe; it is called with a lock held and must not call back into
+ *  the tree. Not stored in dumps: give it again to sd_tree_load. */
+typedef double (*sd_distance_fn)(void *user, const float *a, const float *b, int channels);
 
 typedef struct sd_tree_params {
   int channels;                     /**< K floats per sample, 1..SD_MAX_CHANNELS (required) */
@@ -71,12 +101,19 @@ typedef struct sd_tree_params {
   double domain_hi[SD_DIM];
   float weights[SD_MAX_CHANNELS];   /**< per-channel weights of d, default 1 */
   sd_distance_t distance;           /**< default SD_DISTANCE_MAX */
+  sd_distance_fn distance_fn;       /**< optional caller's distance (above); NULL = built-in */
+  void *distance_user;              /**< passed to distance_fn; not owned */
   double threshold;                 /**< distance threshold, default 0.015 */
   int max_depth;                    /**< depth constraint, default 40 (or SD_MAX_LEVEL if less) */
   int min_depth;                    /**< no leaf above this level is final, whatever e(S) (default
                                          0): guards against coarse leaves whose vertices happen to
                                          agree. Not stored in dumps: give it again to sd_tree_load */
   double min_cell;                  /**< stop when the refinement edge is shorter (domain units); 0 = off */
+  double parent_factor;             /**< > 0: a leaf within the threshold is final only if its
+                                         parent's error was within parent_factor x threshold
+                                         too (two levels must agree: 5 vertex values that meet
+                                         by chance in a varying region no longer end the
+                                         refinement); 0 = off (default). Not stored in dumps */
   sd_resolution_fn resolution;      /**< optional pixel-resolution predicate; NULL = off */
   void *resolution_user;
   sd_refine_mode_t mode;            /**< default SD_REFINE_ON_DEMAND */
@@ -111,7 +148,10 @@ typedef enum sd_answer {
   SD_ANSWER_DEPTH_STOP = 1,   /**< the leaf stopped at the depth constraint: evaluate directly */
   SD_ANSWER_NOT_FINAL = 2,    /**< interpolate-only reached a leaf that is not final: values hold
                                    its interpolant anyway (a coarser answer) */
-  SD_ANSWER_NONE = 3          /**< refine-only: no values */
+  SD_ANSWER_NONE = 3,         /**< refine-only: no values */
+  SD_ANSWER_RES_STOP = 4      /**< the leaf stopped at the resolution predicate's
+                                   SD_RESOLUTION_DIRECT: evaluate directly (values hold its
+                                   interpolant, not to be used as the answer) */
 } sd_answer_t;
 
 typedef struct sd_query_result {
@@ -204,6 +244,12 @@ const sd_tree_params_t *sd_tree_params(const sd_tree_t *t);
 /** Domain point of lattice point p, and back (the tree's affine map). */
 void sd_tree_to_domain(const sd_tree_t *t, const double p[SD_DIM], double x[SD_DIM]);
 void sd_tree_from_domain(const sd_tree_t *t, const double x[SD_DIM], double p[SD_DIM]);
+
+/** Make every leaf that a resolution predicate stopped (final with SD_NODE_RES_STOP) a plain
+ *  leaf again, whose next query asks the predicate anew: for a predicate that changed (e.g. a
+ *  renderer's camera moved). Must not overlap queries. Returns how many leaves it reopened.
+ *  O(nodes). */
+uint64_t sd_tree_reopen_resolution_stops(sd_tree_t *t);
 
 /** 1 if final leaf s has a hanging vertex (an edge midpoint is a mesh vertex). O(d^2) lookups. */
 int sd_tree_has_hanging_vertex(const sd_tree_t *t, const sd_simplex_t *s);
