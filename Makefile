@@ -23,6 +23,10 @@ CSTD    := -std=c99 -Wall -Wextra -Wpedantic -Werror
 CXXSTD  := -std=c++17 -Wall -Wextra -Wpedantic -Werror
 OPT     ?= -O2 -g
 SAN     := -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all
+# Header dependencies come from the compiler: every compile writes TARGET.d beside its target
+# (-MP adds a phony rule per header, so a deleted header does not break the build); the .d
+# files are read back at the end of this file. In a rule made by $(eval), write $$(DEPFLAGS).
+DEPFLAGS = -MMD -MP -MT $@ -MF $@.d
 CPPFLAGS_COMMON := -D_POSIX_C_SOURCE=200809L
 
 DEPS    := tools/deps.sh
@@ -33,7 +37,7 @@ $(BUILD)/.deps-$(1):
 	@sh $(DEPS) $(1)
 	@touch $$@
 endef
-$(foreach g,build image oracle vtk memcheck fuzz peer,$(eval $(call need,$(g))))
+$(foreach g,build image oracle vtk memcheck fuzz peer format docs,$(eval $(call need,$(g))))
 
 ALL_TARGETS   :=
 CHECK_TARGETS :=
@@ -42,14 +46,27 @@ INSTALL_TARGETS :=
 UNINSTALL_TARGETS :=
 
 include version.mk
--include libsd/libsd.mk
--include sdray/sdray.mk
--include sdinspect/sdinspect.mk
--include tests/tests.mk
--include bench/bench.mk
--include tests/fuzz/fuzz.mk
+include libsd/libsd.mk
+include sdray/sdray.mk
+include sdinspect/sdinspect.mk
+include tests/tests.mk
+include bench/bench.mk
+include tests/fuzz/fuzz.mk
 
-.PHONY: all check bench clean install uninstall render
+# Formatting (.clang-format, docs/building.md): `make format` rewrites FORMAT_FILES in place;
+# check-format (part of make check) fails when one of them is not formatted. The set grows a
+# directory at a time (sdray/ and tests/ next). FORMAT_PENDING: files that other work in flight
+# is changing, formatted in one commit once it has landed.
+FORMAT_PENDING := libsd/src/tree.c libsd/src/dump.c
+FORMAT_FILES := $(filter-out $(FORMAT_PENDING),$(sort $(wildcard libsd/include/sd/*.h \
+                  libsd/src/*.c libsd/src/*.h libsd/examples/*.c sdinspect/src/*.cpp sdinspect/src/*.h)))
+format: | $(BUILD)/.deps-format
+	clang-format -i --style=file $(FORMAT_FILES)
+check-format: | $(BUILD)/.deps-format
+	@$(RUNTEST) format/clang-format sh tools/check-format.sh $(FORMAT_FILES)
+CHECK_TARGETS += check-format
+
+.PHONY: all check bench clean install uninstall render format check-format
 all: $(ALL_TARGETS)
 
 # Each test runs through tools/runtest.sh (one PASS/FAIL line each, logs in build/test-logs);
@@ -70,3 +87,7 @@ uninstall: $(UNINSTALL_TARGETS)
 
 clean:
 	rm -rf $(BUILD)
+
+# The compiler-written header dependencies of everything built so far (none before the first
+# build, when everything is built anyway).
+-include $(shell find $(BUILD) -name '*.d' -type f 2>/dev/null)

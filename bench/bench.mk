@@ -5,9 +5,9 @@
 #   make bench-paper BENCH_SIZE=200x150   a quick run
 
 BENCH_PAPER_TOOL := $(BUILD)/bench/paper/sidebyside
-$(BENCH_PAPER_TOOL): bench/paper/sidebyside.c $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel) $(SDRAY_HDR)
+$(BENCH_PAPER_TOOL): bench/paper/sidebyside.c $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel)
 	@mkdir -p $(@D)
-	$(CC) $(SDRAY_CFLAGS) $(SDRAY_VFLAGS_rel) $< $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel) \
+	$(CC) $(SDRAY_CFLAGS) $(SDRAY_VFLAGS_rel) $(DEPFLAGS) $< $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel) \
 	  $(SDRAY_LIBS) -o $@
 
 .PHONY: bench-paper
@@ -21,9 +21,9 @@ bench-paper: $(SDRAY) $(BENCH_PAPER_TOOL)
 #   make bench-fig2                                  400x300, 4 rays per pixel
 #   make bench-fig2 BENCH_SIZE=800x600 BENCH_RAYS=9  the paper's size
 BENCH_FIG2_TOOL := $(BUILD)/bench/fig2/detail
-$(BENCH_FIG2_TOOL): bench/fig2/detail.c $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel) $(SDRAY_HDR)
+$(BENCH_FIG2_TOOL): bench/fig2/detail.c $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel)
 	@mkdir -p $(@D)
-	$(CC) $(SDRAY_CFLAGS) $(SDRAY_VFLAGS_rel) $< $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel) \
+	$(CC) $(SDRAY_CFLAGS) $(SDRAY_VFLAGS_rel) $(DEPFLAGS) $< $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel) \
 	  $(SDRAY_LIBS) -o $@
 
 .PHONY: bench-fig2

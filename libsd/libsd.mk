@@ -5,10 +5,9 @@
 # run for every variant; the CGAL oracle is tests/oracle/*.cpp.
 
 LIBSD_SRC    := $(wildcard libsd/src/*.c)
-LIBSD_HDR    := $(wildcard libsd/include/sd/*.h) $(wildcard libsd/src/*.h)
 LIBSD_TESTS  := $(basename $(notdir $(wildcard tests/libsd/test_*.c)))
-LIBSD_CFLAGS := $(CSTD) $(CPPFLAGS_COMMON) -Ilibsd/include -Ilibsd/src \
-                -DSD_VERSION_STRING='"$(SD_VERSION)"'
+# -fvisibility=hidden: libsd.so exports only what the headers mark SD_API (sd_api.h).
+LIBSD_CFLAGS := $(CSTD) $(CPPFLAGS_COMMON) -Ilibsd/include -Ilibsd/src -fvisibility=hidden
 LIBSD_SONAME := libsd.so.$(SD_VERSION_MAJOR)
 
 # variant -> extra flags
@@ -20,15 +19,15 @@ LIBSD_VFLAGS_t4   := -DSD_DIM=4 $(OPT) -DSD_ENABLE_ASSERT
 LIBSD_VARIANTS    := d4 d3 d2 asan t4
 
 define libsd_variant
-$(BUILD)/libsd/$(1)/%.o: libsd/src/%.c $(LIBSD_HDR) | $(BUILD)/.deps-build
+$(BUILD)/libsd/$(1)/%.o: libsd/src/%.c | $(BUILD)/.deps-build
 	@mkdir -p $$(@D)
-	$$(CC) $$(LIBSD_CFLAGS) $$(LIBSD_VFLAGS_$(1)) -c $$< -o $$@
+	$$(CC) $$(LIBSD_CFLAGS) $$(LIBSD_VFLAGS_$(1)) $$(DEPFLAGS) -c $$< -o $$@
 $(BUILD)/libsd/$(1)/libsd.a: $(patsubst libsd/src/%.c,$(BUILD)/libsd/$(1)/%.o,$(LIBSD_SRC))
 	@rm -f $$@
 	$$(AR) rcs $$@ $$^
-$(BUILD)/tests/libsd/$(1)/%: tests/libsd/%.c $(wildcard tests/libsd/*.h) $(BUILD)/libsd/$(1)/libsd.a $(LIBSD_HDR)
+$(BUILD)/tests/libsd/$(1)/%: tests/libsd/%.c $(BUILD)/libsd/$(1)/libsd.a
 	@mkdir -p $$(@D)
-	$$(CC) $$(LIBSD_CFLAGS) $$(LIBSD_VFLAGS_$(1)) -Itests/libsd $$< $(BUILD)/libsd/$(1)/libsd.a -lm -lpthread -o $$@
+	$$(CC) $$(LIBSD_CFLAGS) $$(LIBSD_VFLAGS_$(1)) $$(DEPFLAGS) -Itests/libsd $$< $(BUILD)/libsd/$(1)/libsd.a -lm -lpthread -o $$@
 endef
 $(foreach v,$(LIBSD_VARIANTS),$(eval $(call libsd_variant,$(v))))
 
@@ -67,9 +66,9 @@ ORACLE_SRC   := $(wildcard tests/oracle/*.cpp)
 ORACLE_BINS  := $(patsubst tests/oracle/%.cpp,$(BUILD)/tests/oracle/%,$(ORACLE_SRC))
 ORACLE_FLAGS := $(CXXSTD) -O1 -frounding-math -DCGAL_EIGEN3_ENABLED -isystem /usr/include/eigen3 \
                 -DSD_DIM=4 -Ilibsd/include -Wno-unused-parameter
-$(BUILD)/tests/oracle/%: tests/oracle/%.cpp $(wildcard tests/libsd/*.h) $(BUILD)/libsd/t4/libsd.a $(LIBSD_HDR) | $(BUILD)/.deps-oracle
+$(BUILD)/tests/oracle/%: tests/oracle/%.cpp $(BUILD)/libsd/t4/libsd.a | $(BUILD)/.deps-oracle
 	@mkdir -p $(@D)
-	$(CXX) $(ORACLE_FLAGS) $< $(BUILD)/libsd/t4/libsd.a -lmpfr -lgmp -lpthread -o $@
+	$(CXX) $(ORACLE_FLAGS) $(DEPFLAGS) $< $(BUILD)/libsd/t4/libsd.a -lmpfr -lgmp -lpthread -o $@
 check-oracle: $(ORACLE_BINS)
 	@fail=0; for t in $(ORACLE_BINS); do $(RUNTEST) oracle/$$(basename $$t) $$t || fail=1; done; exit $$fail
 ifneq ($(ORACLE_SRC),)
@@ -79,9 +78,9 @@ endif
 # ---- benchmarks -----------------------------------------------------------------------
 LIBSD_BENCH_SRC  := $(wildcard bench/libsd/*.c)
 LIBSD_BENCH_BINS := $(patsubst bench/libsd/%.c,$(BUILD)/bench/libsd/%,$(LIBSD_BENCH_SRC))
-$(BUILD)/bench/libsd/%: bench/libsd/%.c $(BUILD)/libsd/d4/libsd.a $(LIBSD_HDR)
+$(BUILD)/bench/libsd/%: bench/libsd/%.c $(BUILD)/libsd/d4/libsd.a
 	@mkdir -p $(@D)
-	$(CC) $(LIBSD_CFLAGS) -DSD_DIM=4 -O2 -g $< $(BUILD)/libsd/d4/libsd.a -lm -lpthread -o $@
+	$(CC) $(LIBSD_CFLAGS) -DSD_DIM=4 -O2 -g $(DEPFLAGS) $< $(BUILD)/libsd/d4/libsd.a -lm -lpthread -o $@
 .PHONY: bench-libsd
 bench-libsd: $(LIBSD_BENCH_BINS)
 	@for b in $(LIBSD_BENCH_BINS); do echo "== $$b"; $$b || exit 1; done
@@ -90,17 +89,19 @@ BENCH_TARGETS += bench-libsd
 # ---- install --------------------------------------------------------------------------
 .PHONY: install-libsd uninstall-libsd
 install-libsd: $(LIBSD_A) $(LIBSD_SO)
-	install -d $(DESTDIR)$(PREFIX)/lib $(DESTDIR)$(PREFIX)/include/sd $(DESTDIR)$(PREFIX)/lib/pkgconfig
+	install -d $(DESTDIR)$(PREFIX)/lib $(DESTDIR)$(PREFIX)/include/sd $(DESTDIR)$(PREFIX)/lib/pkgconfig \
+	  $(DESTDIR)$(PREFIX)/share/man/man3
 	install -m 644 $(LIBSD_A) $(DESTDIR)$(PREFIX)/lib/
 	install -m 755 $(LIBSD_SO) $(DESTDIR)$(PREFIX)/lib/
 	ln -sf libsd.so.$(SD_VERSION) $(DESTDIR)$(PREFIX)/lib/$(LIBSD_SONAME)
 	ln -sf $(LIBSD_SONAME) $(DESTDIR)$(PREFIX)/lib/libsd.so
 	install -m 644 libsd/include/sd/*.h $(DESTDIR)$(PREFIX)/include/sd/
+	install -m 644 docs/man/libsd.3 $(DESTDIR)$(PREFIX)/share/man/man3/
 	sed -e 's|@PREFIX@|$(PREFIX)|' -e 's|@VERSION@|$(SD_VERSION)|' libsd/libsd.pc.in \
 	  > $(DESTDIR)$(PREFIX)/lib/pkgconfig/libsd.pc
 uninstall-libsd:
 	rm -f $(DESTDIR)$(PREFIX)/lib/libsd.a $(DESTDIR)$(PREFIX)/lib/libsd.so* \
-	  $(DESTDIR)$(PREFIX)/lib/pkgconfig/libsd.pc
+	  $(DESTDIR)$(PREFIX)/lib/pkgconfig/libsd.pc $(DESTDIR)$(PREFIX)/share/man/man3/libsd.3
 	rm -rf $(DESTDIR)$(PREFIX)/include/sd
 INSTALL_TARGETS += install-libsd
 UNINSTALL_TARGETS += uninstall-libsd

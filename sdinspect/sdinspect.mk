@@ -9,7 +9,6 @@
 # fileio.c, which it reads and writes files with) are compiled here as C, -Isdray/src.
 
 SDI_SRC     := $(wildcard sdinspect/src/*.cpp)
-SDI_HDR     := $(wildcard sdinspect/src/*.h)
 SDI_OBJ     := $(patsubst sdinspect/src/%.cpp,$(BUILD)/sdinspect/%.o,$(SDI_SRC))
 SDI_CXXFLAGS := $(CXXSTD) -O1 -g -DSD_DIM=4 -Ilibsd/include -Isdinspect/src -Isdray/src \
                 -DSD_VERSION_STRING='"$(SD_VERSION)"'
@@ -25,16 +24,15 @@ SDI_VTK_LIBS := -lvtkRenderingOpenGL2-9.1 -lvtkRenderingCore-9.1 -lvtkIOImage-9.
 SDI_LIBSD   := $(BUILD)/libsd/d4/libsd.a
 SDINSPECT   := $(BUILD)/bin/sdinspect
 SDI_SDR_SRC := sdray/src/pixmap.c sdray/src/fileio.c
-SDI_SDR_HDR := sdray/src/pixmap.h sdray/src/fileio.h
 SDI_SDR_CFLAGS := $(CSTD) $(CPPFLAGS_COMMON) -O2 -g -Isdray/src
 SDI_SDR_OBJ := $(patsubst sdray/src/%.c,$(BUILD)/sdinspect/sdr/%.o,$(SDI_SDR_SRC))
 SDI_SDR_ASAN_OBJ := $(patsubst sdray/src/%.c,$(BUILD)/sdinspect/asan/sdr/%.o,$(SDI_SDR_SRC))
-$(BUILD)/sdinspect/sdr/%.o: sdray/src/%.c $(SDI_SDR_HDR)
+$(BUILD)/sdinspect/sdr/%.o: sdray/src/%.c
 	@mkdir -p $(@D)
-	$(CC) $(SDI_SDR_CFLAGS) -c $< -o $@
-$(BUILD)/sdinspect/asan/sdr/%.o: sdray/src/%.c $(SDI_SDR_HDR)
+	$(CC) $(SDI_SDR_CFLAGS) $(DEPFLAGS) -c $< -o $@
+$(BUILD)/sdinspect/asan/sdr/%.o: sdray/src/%.c
 	@mkdir -p $(@D)
-	$(CC) $(SDI_SDR_CFLAGS) $(SAN) -c $< -o $@
+	$(CC) $(SDI_SDR_CFLAGS) $(SAN) $(DEPFLAGS) -c $< -o $@
 
 # One VTK translation unit at a time even under make -j (each takes ~250 MB and a core): the
 # VTK objects are chained by order-only prerequisites (.NOTPARALLEL with targets needs make 4.4).
@@ -42,12 +40,12 @@ $(BUILD)/sdinspect/plots.o: | $(BUILD)/sdinspect/view.o
 $(BUILD)/sdinspect/interact.o: | $(BUILD)/sdinspect/plots.o
 $(BUILD)/sdinspect/camera_view.o: | $(BUILD)/sdinspect/interact.o
 $(BUILD)/sdinspect/camera.o: | $(BUILD)/sdinspect/camera_view.o
-$(BUILD)/sdinspect/slice.o: sdinspect/src/slice.cpp $(SDI_HDR) $(LIBSD_HDR) | $(BUILD)/.deps-build
+$(BUILD)/sdinspect/slice.o: sdinspect/src/slice.cpp | $(BUILD)/.deps-build
 	@mkdir -p $(@D)
-	$(CXX) $(SDI_CXXFLAGS) -c $< -o $@
-$(BUILD)/sdinspect/%.o: sdinspect/src/%.cpp $(SDI_HDR) $(LIBSD_HDR) $(SDI_SDR_HDR) | $(BUILD)/.deps-vtk
+	$(CXX) $(SDI_CXXFLAGS) $(DEPFLAGS) -c $< -o $@
+$(BUILD)/sdinspect/%.o: sdinspect/src/%.cpp | $(BUILD)/.deps-vtk
 	@mkdir -p $(@D)
-	$(CXX) $(SDI_CXXFLAGS) $(SDI_VTK_CXXFLAGS) -c $< -o $@
+	$(CXX) $(SDI_CXXFLAGS) $(SDI_VTK_CXXFLAGS) $(DEPFLAGS) -c $< -o $@
 $(SDINSPECT): $(SDI_OBJ) $(SDI_SDR_OBJ) $(SDI_LIBSD) | $(BUILD)/.deps-vtk
 	@mkdir -p $(@D)
 	$(CXX) $(SDI_OBJ) $(SDI_SDR_OBJ) $(SDI_LIBSD) $(SDI_VTK_LIBS) -lm -lpthread -o $@
@@ -63,10 +61,12 @@ $(BUILD)/sdinspect/asan/interact.o: | $(BUILD)/sdinspect/asan/plots.o
 $(BUILD)/sdinspect/asan/camera_view.o: | $(BUILD)/sdinspect/asan/interact.o
 $(BUILD)/sdinspect/asan/camera.o: | $(BUILD)/sdinspect/asan/camera_view.o
 $(BUILD)/sdinspect/asan/view.o: | $(BUILD)/sdinspect/camera.o
-$(BUILD)/sdinspect/asan/%.o: sdinspect/src/%.cpp $(SDI_HDR) $(LIBSD_HDR) $(SDI_SDR_HDR) \
-                             | $(BUILD)/.deps-vtk
+$(BUILD)/sdinspect/asan/slice.o: sdinspect/src/slice.cpp | $(BUILD)/.deps-build
 	@mkdir -p $(@D)
-	$(CXX) $(SDI_CXXFLAGS) $(SAN) $(SDI_VTK_CXXFLAGS) -c $< -o $@
+	$(CXX) $(SDI_CXXFLAGS) $(SAN) $(DEPFLAGS) -c $< -o $@
+$(BUILD)/sdinspect/asan/%.o: sdinspect/src/%.cpp | $(BUILD)/.deps-vtk
+	@mkdir -p $(@D)
+	$(CXX) $(SDI_CXXFLAGS) $(SAN) $(SDI_VTK_CXXFLAGS) $(DEPFLAGS) -c $< -o $@
 $(BUILD)/sdinspect/asan/sdinspect: $(SDI_ASAN_OBJ) $(SDI_SDR_ASAN_OBJ) $(BUILD)/libsd/asan/libsd.a \
                                    | $(BUILD)/.deps-vtk
 	$(CXX) $(SAN) $(SDI_ASAN_OBJ) $(SDI_SDR_ASAN_OBJ) $(BUILD)/libsd/asan/libsd.a \
@@ -76,27 +76,24 @@ $(BUILD)/sdinspect/asan/sdinspect: $(SDI_ASAN_OBJ) $(SDI_SDR_ASAN_OBJ) $(BUILD)/
 # ---- tests ----------------------------------------------------------------------------
 SDI_TDIR    := $(BUILD)/tests/sdinspect
 SDI_SHTESTS := $(notdir $(wildcard tests/sdinspect/test_*.sh))
-$(SDI_TDIR)/gen_tree: tests/sdinspect/gen_tree.c tests/sdinspect/gen_common.h $(SDI_LIBSD) \
-                      $(LIBSD_HDR)
+$(SDI_TDIR)/gen_tree: tests/sdinspect/gen_tree.c $(SDI_LIBSD)
 	@mkdir -p $(@D)
-	$(CC) $(CSTD) $(CPPFLAGS_COMMON) -O2 -DSD_DIM=4 -Ilibsd/include $< $(SDI_LIBSD) -lm -lpthread -o $@
+	$(CC) $(CSTD) $(CPPFLAGS_COMMON) $(DEPFLAGS) -O2 -DSD_DIM=4 -Ilibsd/include $< $(SDI_LIBSD) -lm -lpthread -o $@
 # gen_camera writes a dump and its pixel map with pixmap.c, as sdray --dump does.
-$(SDI_TDIR)/gen_camera: tests/sdinspect/gen_camera.c tests/sdinspect/gen_common.h \
-                        $(SDI_SDR_OBJ) $(SDI_LIBSD) $(LIBSD_HDR) $(SDI_SDR_HDR)
+$(SDI_TDIR)/gen_camera: tests/sdinspect/gen_camera.c $(SDI_SDR_OBJ) $(SDI_LIBSD)
 	@mkdir -p $(@D)
-	$(CC) $(CSTD) $(CPPFLAGS_COMMON) -O2 -DSD_DIM=4 -Ilibsd/include -Isdray/src $< \
+	$(CC) $(CSTD) $(CPPFLAGS_COMMON) $(DEPFLAGS) -O2 -DSD_DIM=4 -Ilibsd/include -Isdray/src $< \
 	  $(SDI_SDR_OBJ) $(SDI_LIBSD) -lm -lpthread -o $@
-SDI_SLICE_TEST := tests/sdinspect/test_slice.cpp sdinspect/src/slice.cpp
-$(SDI_TDIR)/test_slice: $(SDI_SLICE_TEST) $(SDI_HDR) $(SDI_LIBSD)
+$(SDI_TDIR)/test_slice: tests/sdinspect/test_slice.cpp $(BUILD)/sdinspect/slice.o $(SDI_LIBSD)
 	@mkdir -p $(@D)
-	$(CXX) $(SDI_CXXFLAGS) $(SDI_SLICE_TEST) $(SDI_LIBSD) -lm -lpthread -o $@
-$(SDI_TDIR)/asan/test_slice: $(SDI_SLICE_TEST) $(SDI_HDR) $(BUILD)/libsd/asan/libsd.a
+	$(CXX) $(SDI_CXXFLAGS) $(DEPFLAGS) $^ -lm -lpthread -o $@
+$(SDI_TDIR)/asan/test_slice: tests/sdinspect/test_slice.cpp $(BUILD)/sdinspect/asan/slice.o \
+                             $(BUILD)/libsd/asan/libsd.a
 	@mkdir -p $(@D)
-	$(CXX) $(SDI_CXXFLAGS) $(SAN) $(SDI_SLICE_TEST) $(BUILD)/libsd/asan/libsd.a -lm -lpthread -o $@
-$(SDI_TDIR)/check_output: tests/sdinspect/check_output.cpp $(SDI_LIBSD) $(LIBSD_HDR) \
-                          | $(BUILD)/.deps-vtk
+	$(CXX) $(SDI_CXXFLAGS) $(SAN) $(DEPFLAGS) $^ -lm -lpthread -o $@
+$(SDI_TDIR)/check_output: tests/sdinspect/check_output.cpp $(SDI_LIBSD) | $(BUILD)/.deps-vtk
 	@mkdir -p $(@D)
-	$(CXX) $(SDI_CXXFLAGS) $(SDI_VTK_CXXFLAGS) $< $(SDI_LIBSD) -lvtkIOXML-9.1 -lvtkIOImage-9.1 \
+	$(CXX) $(SDI_CXXFLAGS) $(SDI_VTK_CXXFLAGS) $(DEPFLAGS) $< $(SDI_LIBSD) -lvtkIOXML-9.1 -lvtkIOImage-9.1 \
 	  -lvtkCommonDataModel-9.1 -lvtkCommonExecutionModel-9.1 -lvtkCommonCore-9.1 -lm -lpthread -o $@
 
 # The test trees (gen_tree MODE FUNCTION QUERIES): a uniform one, and adaptive ones in each

@@ -5,7 +5,6 @@
 # tests/sdray/test_*.sh (shell tests, given SDRAY=<binary>), built normally and under ASan.
 
 SDRAY_SRC     := $(filter-out sdray/src/main.c,$(wildcard sdray/src/*.c))
-SDRAY_HDR     := $(wildcard sdray/src/*.h)
 SDRAY_CTESTS  := $(basename $(notdir $(wildcard tests/sdray/test_*.c)))
 SDRAY_SHTESTS := $(notdir $(wildcard tests/sdray/test_*.sh))
 SDRAY_LIBS    := -lOpenEXRCore -lpng16 -lz -lm -lpthread
@@ -18,17 +17,17 @@ SDRAY_LIBSD_rel   := $(BUILD)/libsd/d4/libsd.a
 SDRAY_LIBSD_asan  := $(BUILD)/libsd/asan/libsd.a
 
 define sdray_variant
-$(BUILD)/sdray/$(1)/%.o: sdray/src/%.c $(SDRAY_HDR) $(LIBSD_HDR) | $(BUILD)/.deps-build $(BUILD)/.deps-image
+$(BUILD)/sdray/$(1)/%.o: sdray/src/%.c | $(BUILD)/.deps-build $(BUILD)/.deps-image
 	@mkdir -p $$(@D)
-	$$(CC) $$(SDRAY_CFLAGS) $$(SDRAY_VFLAGS_$(1)) -c $$< -o $$@
+	$$(CC) $$(SDRAY_CFLAGS) $$(SDRAY_VFLAGS_$(1)) $$(DEPFLAGS) -c $$< -o $$@
 $(BUILD)/sdray/$(1)/libsdr.a: $(patsubst sdray/src/%.c,$(BUILD)/sdray/$(1)/%.o,$(SDRAY_SRC))
 	@rm -f $$@
 	$$(AR) rcs $$@ $$^
 $(BUILD)/sdray/$(1)/sdray: $(BUILD)/sdray/$(1)/main.o $(BUILD)/sdray/$(1)/libsdr.a $(SDRAY_LIBSD_$(1))
 	$$(CC) $$(SDRAY_VFLAGS_$(1)) $$^ $(SDRAY_LIBS) -o $$@
-$(BUILD)/tests/sdray/$(1)/%: tests/sdray/%.c $(BUILD)/sdray/$(1)/libsdr.a $(SDRAY_LIBSD_$(1)) $(SDRAY_HDR)
+$(BUILD)/tests/sdray/$(1)/%: tests/sdray/%.c $(BUILD)/sdray/$(1)/libsdr.a $(SDRAY_LIBSD_$(1))
 	@mkdir -p $$(@D)
-	$$(CC) $$(SDRAY_CFLAGS) $$(SDRAY_VFLAGS_$(1)) -Itests/sdray $$< $(BUILD)/sdray/$(1)/libsdr.a \
+	$$(CC) $$(SDRAY_CFLAGS) $$(SDRAY_VFLAGS_$(1)) $$(DEPFLAGS) -Itests/sdray $$< $(BUILD)/sdray/$(1)/libsdr.a \
 	  $(SDRAY_LIBSD_$(1)) $(SDRAY_LIBS) -o $$@
 endef
 $(foreach v,rel asan,$(eval $(call sdray_variant,$(v))))

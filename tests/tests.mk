@@ -1,8 +1,15 @@
 # tests/tests.mk: tests that span components (install + embedding, header documentation).
 .PHONY: check-install check-docs
-check-install: $(LIBSD_A) $(LIBSD_SO)
+check-install: $(LIBSD_A) $(LIBSD_SO) | $(BUILD)/.deps-docs
 	@$(RUNTEST) install/test_install sh tests/install/test_install.sh
 CHECK_TARGETS += check-install
+
+# libsd's ABI: the exported symbols (nm) are the headers' SD_API ones, a program built with
+# another SD_DIM does not link, the version check.
+.PHONY: check-abi
+check-abi: $(LIBSD_A) $(LIBSD_SO)
+	@TMPDIR=$(BUILD)/tmp $(RUNTEST) install/test_abi sh tests/install/test_abi.sh $(LIBSD_SO) $(LIBSD_A)
+CHECK_TARGETS += check-abi
 
 # Every function declared in an installed header carries a doc comment (issue 8).
 check-docs:

@@ -10,7 +10,7 @@ for h in "$@"; do
     /\*\/[ \t]*$/ { commented = 1; grouped = 1; incomment = 0; next }
     /^[ \t]*\/\*/ { incomment = 1 }
     incomment { next }
-    /^[a-z_].*(^|[^a-z_])sd_[a-z0-9_]+[ \t]*\(/ && !/^typedef/ && !/^#/ {
+    /^(SD_API )?[a-z_].*(^|[^a-z_])sd_[a-z0-9_]+[ \t]*\(/ && !/^typedef/ && !/^#/ {
       if (!grouped) { printf "%s:%d: undocumented: %s\n", file, NR, $0; bad = 1 }
       grouped = 1; next
     }

@@ -5,7 +5,7 @@
 # `make check-libsd` never waits for VTK. When a package is missing: as root it runs
 # apt-get itself; otherwise it prints the exact command and fails.
 #
-# Groups (see docs/building.md and ../shared/docs/dependencies.md):
+# Groups (docs/building.md lists the packages and what needs them):
 #   build    compiler, make, pkg-config
 #   image    OpenEXRCore (C) and libpng, for sdray's output, plus the openexr tools for tests
 #   oracle   CGAL 5.5 with Eigen, GMP and MPFR, for the exact test oracle
@@ -13,6 +13,8 @@
 #   memcheck valgrind
 #   fuzz     clang with libFuzzer
 #   peer     POV-Ray 3.7, the peer renderer of the benchmarks
+#   format   clang-format 14, for make format and the format check
+#   docs     groff, to check that the manual pages format
 set -eu
 
 pkgs_for() {
@@ -24,6 +26,8 @@ pkgs_for() {
     memcheck) echo "valgrind" ;;
     fuzz)     echo "clang llvm libclang-rt-14-dev" ;;
     peer)     echo "povray povray-includes" ;;
+    format)   echo "clang-format" ;;
+    docs)     echo "groff-base" ;;
     *) echo "tools/deps.sh: error: unknown group '$1'" >&2; exit 2 ;;
   esac
 }

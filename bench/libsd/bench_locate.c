@@ -13,6 +13,8 @@
 #include <time.h>
 
 #include "sd/sd.h"
+#include "sd/sd_nodes.h"
+#include "sd/sd_verts.h"
 
 static uint64_t
 rnd(uint64_t *s)

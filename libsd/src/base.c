@@ -7,9 +7,8 @@
 
 #include "internal.h"
 
-#ifndef SD_VERSION_STRING
-#define SD_VERSION_STRING "0.0.0"
-#endif
+/* The dimension guard's target (sd_api.h): only a library of this SD_DIM defines it. */
+const int SD__ABI_TAG(SD_DIM) = SD_DIM;
 
 const char *
 sd_status_string(sd_status_t status)
@@ -84,5 +83,14 @@ sd_dim(void)
 const char *
 sd_version(void)
 {
-  return SD_VERSION_STRING;
+  return SD_VERSION_TEXT;
+}
+
+int
+sd_version_check(int major, int minor, int patch)
+{
+  (void)patch;
+  if (major != SD_VERSION_MAJOR)
+    return 0;
+  return SD_VERSION_MAJOR == 0 ? minor == SD_VERSION_MINOR : minor <= SD_VERSION_MINOR;
 }

@@ -9,12 +9,12 @@
 #ifdef SD_ENABLE_ASSERT
 #include <stdio.h>
 #include <stdlib.h>
-#define SD_ASSERT(c)                                                                   \
-  do {                                                                                 \
-    if (!(c)) {                                                                        \
-      fprintf(stderr, "%s:%d: libsd assertion failed: %s\n", __FILE__, __LINE__, #c); \
-      abort();                                                                         \
-    }                                                                                  \
+#define SD_ASSERT(c)                                                                               \
+  do {                                                                                             \
+    if (!(c)) {                                                                                    \
+      fprintf(stderr, "%s:%d: libsd assertion failed: %s\n", __FILE__, __LINE__, #c);              \
+      abort();                                                                                     \
+    }                                                                                              \
   } while (0)
 #else
 #define SD_ASSERT(c) ((void)0)

@@ -15,6 +15,7 @@
  * each point is sampled once, and samples of different threads run in parallel.
  */
 #include "sd/sd_kdtree.h"
+#include "sd/sd_verts.h"
 
 #include <math.h>
 #include <pthread.h>
@@ -34,9 +35,9 @@
 
 typedef struct {
   sd_coord_t lo[SD_DIM];
-  uint32_t child;   /* index of the lower child (the upper one is child + 1); 0 = a leaf */
+  uint32_t child; /* index of the lower child (the upper one is child + 1); 0 = a leaf */
   uint8_t depth;
-  uint8_t flags;    /* KD_FLAGS */
+  uint8_t flags; /* KD_FLAGS */
   uint16_t unused;
   float error;      /* vertex spread once computed, else -1 */
   uint32_t queries; /* answers given as a leaf (saturates) */
@@ -50,8 +51,8 @@ struct sd_kdtree {
   sd_verts_t *verts;
   pthread_rwlock_t lock;
   sd__waiters_t waiters; /* threads waiting for pending corners */
-  double scale[SD_DIM]; /* lattice units per domain unit */
-  uint64_t epoch;       /* bumped whenever the write lock is taken: invalidates cursors */
+  double scale[SD_DIM];  /* lattice units per domain unit */
+  uint64_t epoch;        /* bumped whenever the write lock is taken: invalidates cursors */
   size_t peak_bytes;
   /* changed under the write lock */
   uint64_t samples, splits;
@@ -217,7 +218,6 @@ wrlock(sd_kdtree_t *t)
   sd__rwlock_wrlock(&t->lock);
   t->epoch++;
 }
-
 
 /* Drop the write lock until some pending corners are stored or dropped, then take it again. */
 static void
@@ -871,8 +871,7 @@ sd_kdtree_check(const sd_kdtree_t *t, char *err, size_t errlen)
                       "final leaf %zu at depth %d breaks the termination rule (error %g)", i,
                       n->depth, (double)n->error);
       else if (depth_stop && !ok_depth)
-        st = sd__fail(err, errlen, SD_ERR_FORMAT, "depth-stopped leaf %zu above the constraint",
-                      i);
+        st = sd__fail(err, errlen, SD_ERR_FORMAT, "depth-stopped leaf %zu above the constraint", i);
     }
   }
   for (size_t i = 1; i < t->count && st == SD_OK; i++)

@@ -258,6 +258,68 @@ sd_nodes_leaf_neighbor(const sd_nodes_t *t, const sd_simplex_t *s, int i, sd_sim
   return 1;
 }
 
+/* ---- compatible refinement ---------------------------------------------------------------- */
+
+/* Maubach's closure as a star walk (algorithms.md §7.2): collect the star of s's refinement
+ * edge by crossing the facets that contain it, stepping only out of members that exist; a
+ * missing member's parent is a coarser leaf, bisected first (recursively, so the members found
+ * so far stay leaves); then bisect every member that is still a leaf, after the caller's hook. */
+static sd_status_t
+compat_bisect(sd_nodes_t *t, const sd_simplex_t *s, sd_star_fn hook, void *user, int depth)
+{
+  sd_simplex_t star[SD__STAR_MAX];
+  int n = 0;
+  star[n++] = *s;
+  const int k = sd_simplex_tag(s);
+  if (depth > SD_MAX_LEVEL + 1)
+    return SD_ERR_FORMAT; /* cannot happen in a conforming mesh: each step is a level up */
+  for (int m = 0; m < n; m++) {
+    for (int i = 1; i <= SD_DIM; i++) {
+      sd_simplex_t y;
+      if (i == k || !sd_simplex_neighbor(&star[m], i, &y, NULL) || sd__in_list(star, (size_t)n, &y))
+        continue;
+      if (!sd_nodes_find(t, sd_simplex_key(&y))) {
+        sd_simplex_t par;
+        sd_simplex_parent(&y, &par);
+        if (!sd_nodes_is_leaf(t, &par))
+          return SD_ERR_FORMAT; /* Maubach: the missing member's parent is a leaf */
+        sd_status_t st = compat_bisect(t, &par, hook, user, depth + 1);
+        if (st != SD_OK)
+          return st;
+      }
+      if (n == SD__STAR_MAX)
+        return SD_ERR_FORMAT;
+      star[n++] = y;
+    }
+  }
+  /* Members already refined exist only in a mesh that lost conformity (a failed step): skip. */
+  int todo = 0;
+  for (int m = 0; m < n; m++)
+    if (sd_nodes_is_leaf(t, &star[m]))
+      star[todo++] = star[m];
+  if (todo == 0)
+    return SD_OK;
+  /* Reserve for the whole star and ask the hook before the first bisection: the members share
+   * one new vertex, so a star is split completely or not at all, and a failure leaves only whole
+   * stars split, a conforming mesh (a half-split star has hanging vertices). */
+  sd_status_t st = sd_nodes_reserve(t, 2 * (size_t)todo);
+  if (st == SD_OK && hook)
+    st = hook(user, star, todo);
+  for (int m = 0; m < todo && st == SD_OK; m++)
+    st = sd_nodes_bisect(t, &star[m]);
+  return st;
+}
+
+sd_status_t
+sd_nodes_bisect_compatible(sd_nodes_t *t, const sd_simplex_t *s, sd_star_fn hook, void *user)
+{
+  if (!t || !s || !sd_simplex_is_valid(s) || !sd_nodes_is_leaf(t, s))
+    return SD_ERR_INVALID_ARGUMENT;
+  if (s->level >= SD_MAX_LEVEL)
+    return SD_ERR_LIMIT;
+  return compat_bisect(t, s, hook, user, 0);
+}
+
 sd__table_t *
 sd__nodes_table(sd_nodes_t *t)
 {

@@ -57,16 +57,16 @@ sd__params_scale(const sd_tree_params_t *p, double scale[SD_DIM])
 }
 
 void
-sd__lattice_to_domain(const sd_tree_params_t *p, const double scale[SD_DIM],
-                      const double q[SD_DIM], double x[SD_DIM])
+sd__lattice_to_domain(const sd_tree_params_t *p, const double scale[SD_DIM], const double q[SD_DIM],
+                      double x[SD_DIM])
 {
   for (int j = 0; j < SD_DIM; j++)
     x[j] = p->domain_lo[j] + q[j] / scale[j];
 }
 
 void
-sd__domain_to_lattice(const sd_tree_params_t *p, const double scale[SD_DIM],
-                      const double x[SD_DIM], double q[SD_DIM])
+sd__domain_to_lattice(const sd_tree_params_t *p, const double scale[SD_DIM], const double x[SD_DIM],
+                      double q[SD_DIM])
 {
   for (int j = 0; j < SD_DIM; j++) {
     const double v = (x[j] - p->domain_lo[j]) * scale[j];

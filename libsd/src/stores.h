@@ -6,6 +6,19 @@
 #include "sd/sd_verts.h"
 #include "table.h"
 
+/* The largest star of a refinement edge: 48 in 4D (algorithms.md §7.1); d! * 2 bounds it. */
+#define SD__STAR_MAX (2 * SD_ROOTS)
+
+/* 1 if s is one of list[0..n-1] (stars are small: a linear scan). */
+static inline int
+sd__in_list(const sd_simplex_t *list, size_t n, const sd_simplex_t *s)
+{
+  for (size_t i = 0; i < n; i++)
+    if (sd_simplex_equal(&list[i], s))
+      return 1;
+  return 0;
+}
+
 sd__table_t *sd__nodes_table(sd_nodes_t *t);
 const sd__table_t *sd__nodes_ctable(const sd_nodes_t *t);
 sd__table_t *sd__verts_table(sd_verts_t *t);

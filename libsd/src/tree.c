@@ -263,72 +263,39 @@ bisect_one(sd_tree_t *t, const sd_simplex_t *s, owned_t *own)
   return SD_OK;
 }
 
-static int
-in_list(const sd_simplex_t *list, size_t n, const sd_simplex_t *s)
-{
-  for (size_t i = 0; i < n; i++)
-    if (sd_simplex_equal(&list[i], s))
-      return 1;
-  return 0;
-}
+/* Compatible bisection of leaf s (sd_nodes_bisect_compatible): before each star of the
+ * closure is bisected, its one new vertex is inserted pending, owned by this query. */
+typedef struct star_ctx {
+  sd_tree_t *t;
+  owned_t *own;
+} star_ctx_t;
 
-/* The largest star of a refinement edge: 48 in 4D (algorithms.md §7.1); d! * 2 bounds it. */
-#define STAR_MAX (2 * SD_ROOTS)
-
-/* Compatible bisection of leaf s (algorithms.md §7.2): walk the star of its refinement edge from
- * existing members; a missing member's parent is a coarser leaf, bisected first (recursively);
- * then bisect every member. */
 static sd_status_t
-compat_bisect(sd_tree_t *t, const sd_simplex_t *s, owned_t *own, int depth)
+star_vertex(void *user, const sd_simplex_t *star, int n)
 {
-  sd_simplex_t star[STAR_MAX];
-  size_t n = 0;
-  star[n++] = *s;
-  const int k = sd_simplex_tag(s);
-  if (depth > SD_MAX_LEVEL + 1)
-    return SD_ERR_LIMIT; /* cannot happen in a conforming mesh */
-  for (size_t m = 0; m < n; m++) {
-    for (int i = 1; i <= SD_DIM; i++) {
-      if (i == k)
-        continue;
-      sd_simplex_t y;
-      if (!sd_simplex_neighbor(&star[m], i, &y, NULL) || in_list(star, n, &y))
-        continue;
-      const sd_node_t *yn = sd_nodes_find(t->nodes, sd_simplex_key(&y));
-      if (!yn) {
-        sd_simplex_t par;
-        sd_simplex_parent(&y, &par);
-        const sd_node_t *pn = sd_nodes_find(t->nodes, sd_simplex_key(&par));
-        if (!pn || (pn->flags & SD_NODE_REFINED))
-          return SD_ERR_FORMAT; /* Maubach: the missing member's parent is a leaf */
-        sd_status_t st = compat_bisect(t, &par, own, depth + 1);
-        if (st != SD_OK)
-          return st;
-      }
-      if (n == STAR_MAX)
-        return SD_ERR_FORMAT;
-      star[n++] = y;
-    }
-  }
-  /* Reserve for the whole star before its first bisection: the members share one new vertex,
-   * so a star is then split completely or not at all, and running out of memory in a closure
-   * leaves only whole stars split, a conforming mesh (a half-split star has hanging vertices). */
-  sd_status_t rs = sd_nodes_reserve(t->nodes, 2 * n);
-  if (rs == SD_OK)
-    rs = sd_verts_reserve(t->verts, 1);
-  if (rs == SD_OK && !owned_reserve(t, own))
-    rs = SD_ERR_OUT_OF_MEMORY;
-  if (rs != SD_OK)
-    return rs;
-  for (size_t m = 0; m < n; m++) {
-    const sd_node_t *xn = sd_nodes_find(t->nodes, sd_simplex_key(&star[m]));
-    if (xn && (xn->flags & SD_NODE_REFINED))
-      continue; /* already split (only in a mesh that lost conformity, e.g. a failed step) */
-    sd_status_t st = bisect_one(t, &star[m], own);
+  star_ctx_t *c = user;
+  sd_coord_t z[SD_DIM];
+  sd_simplex_split_vertex(&star[0], z);
+  const sd_key_t zk = sd_vertex_key(z);
+  if (!sd_verts_find(c->t->verts, zk)) {
+    float *vals;
+    if (!owned_reserve(c->t, c->own))
+      return SD_ERR_OUT_OF_MEMORY;
+    sd_status_t st = sd_verts_insert(c->t->verts, zk, &vals, NULL);
     if (st != SD_OK)
       return st;
+    vals[0] = NAN;
+    c->own->keys[c->own->n++] = zk;
   }
+  c->t->bisections += (uint64_t)n;
   return SD_OK;
+}
+
+static sd_status_t
+compat_bisect(sd_tree_t *t, const sd_simplex_t *s, owned_t *own)
+{
+  star_ctx_t c = {t, own};
+  return sd_nodes_bisect_compatible(t->nodes, s, star_vertex, &c);
 }
 
 /* ---- the LRU cache ---------------------------------------------------------------------- */
@@ -384,16 +351,16 @@ try_collapse(sd_tree_t *t, const sd_simplex_t *pc, uint32_t T)
     collapse(t, pc, newest);
     return;
   }
-  sd_simplex_t star[STAR_MAX];
+  sd_simplex_t star[SD__STAR_MAX];
   size_t ns = 0;
   star[ns++] = *pc;
   const int k = sd_simplex_tag(pc);
   for (size_t m = 0; m < ns; m++) {
     for (int i = 1; i <= SD_DIM; i++) {
       sd_simplex_t y;
-      if (i == k || !sd_simplex_neighbor(&star[m], i, &y, NULL) || in_list(star, ns, &y))
+      if (i == k || !sd_simplex_neighbor(&star[m], i, &y, NULL) || sd__in_list(star, ns, &y))
         continue;
-      if (ns == STAR_MAX || !children_prunable(t, &y, T, &newest))
+      if (ns == SD__STAR_MAX || !children_prunable(t, &y, T, &newest))
         return;
       star[ns++] = y;
     }
@@ -1116,7 +1083,7 @@ query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_result_t *r
     /* the prune may have moved slots; find the leaf again before splitting it */
     if (!sd_nodes_find(t->nodes, sd_simplex_key(&s)))
       continue;
-    st = t->p.mode == SD_REFINE_COMPATIBLE ? compat_bisect(t, &s, &own, 0)
+    st = t->p.mode == SD_REFINE_COMPATIBLE ? compat_bisect(t, &s, &own)
                                            : bisect_one(t, &s, &own);
     const uint64_t epoch = t->epoch;
     if (st == SD_OK && own.n)

@@ -26,7 +26,7 @@ struct sd_tree {
   uint64_t epoch;     /* bumped whenever the write lock is taken: invalidates cursors */
   /* waiting for another thread's samples: a generation count bumped (and broadcast) whenever
    * pending vertices get their values, so waiters sleep instead of spinning on the rwlock */
-  sd__waiters_t waiters;  /* threads waiting for another thread's samples */
+  sd__waiters_t waiters; /* threads waiting for another thread's samples */
   /* counters changed under the read lock (atomic) */
   uint64_t queries, interpolated, depth_answers, hanging_answers, cursor_hits;
 };

@@ -3,6 +3,8 @@
 
 #include "pixmap.h"
 
+#include <sd/sd_nodes.h>
+
 #include <algorithm>
 #include <cstdarg>
 #include <cstdio>
@@ -43,8 +45,8 @@ namespace {
 /* The class names of raymap.h, and the suffixes of sdray --save-tree's dumps. */
 const char *class_name(int cls)
 {
-  static const char *const n[6] = {"+X (px)", "-X (nx)", "+Y (py)", "-Y (ny)", "+Z (pz)",
-                                   "-Z (nz)"};
+  static const char *const n[6] = {"+X (px)", "-X (nx)", "+Y (py)",
+                                   "-Y (ny)", "+Z (pz)", "-Z (nz)"};
   return cls >= 0 && cls < 6 ? n[cls] : "none";
 }
 
@@ -86,9 +88,8 @@ bool camera_load(const sd_tree_t *t, const std::string &path, camera_map &out, s
   if (m.dump_nodes != st.nodes || m.dump_vertices != st.vertices) {
     err = fmt("%s: the pixel map belongs to another dump: it was written beside a tree of %llu "
               "nodes and %llu vertices, this dump has %llu nodes and %llu vertices",
-              path.c_str(), (unsigned long long)m.dump_nodes,
-              (unsigned long long)m.dump_vertices, (unsigned long long)st.nodes,
-              (unsigned long long)st.vertices);
+              path.c_str(), (unsigned long long)m.dump_nodes, (unsigned long long)m.dump_vertices,
+              (unsigned long long)st.nodes, (unsigned long long)st.vertices);
     return false;
   }
   if (m.dump_class < 0) {
@@ -175,10 +176,10 @@ bool camera_load(const sd_tree_t *t, const std::string &path, camera_map &out, s
 std::string camera_summary(const camera_map &m, const std::string &dump_name)
 {
   const camera_counts &c = m.counts;
-  std::string s = fmt("camera view of %s (pixel map %s): %ux%u pixels, %u rays each, the dump's "
-                      "tree is class %s\n",
-                      dump_name.c_str(), m.path.c_str(), m.width, m.height, m.rays,
-                      class_name(m.dump_class));
+  std::string s =
+      fmt("camera view of %s (pixel map %s): %ux%u pixels, %u rays each, the dump's "
+          "tree is class %s\n",
+          dump_name.c_str(), m.path.c_str(), m.width, m.height, m.rays, class_name(m.dump_class));
   s += "pixels:";
   for (int k : {CAM_INTERPOLATED, CAM_DEPTH_STOP, CAM_NOT_FINAL, CAM_EYE_INSIDE, CAM_CLIPPED,
                 CAM_NO_MEDIA, CAM_OTHER_TREE})
@@ -213,8 +214,8 @@ void camera_picture_size(const camera_map &m, int &width, int &height)
   int k = std::max(1, (int)fit);
   double w = (double)m.width * k, h = (double)m.height * k;
   double shrink = std::min(1.0, std::min(1280.0 / w, 960.0 / h));
-  width = (int)std::lround(w * shrink) + 180;  /* the side panel */
-  height = (int)std::lround(h * shrink) + 46;  /* the caption strip */
+  width = (int)std::lround(w * shrink) + 180; /* the side panel */
+  height = (int)std::lround(h * shrink) + 46; /* the caption strip */
   width = std::max(width, 360), height = std::max(height, 300);
 }
 

@@ -54,12 +54,12 @@ struct camera_pixel {
 /** The counts the summary prints. */
 struct camera_counts {
   uint64_t kind[CAM_KINDS] = {};
-  uint64_t leaves = 0;      /**< distinct leaves among the dump's tree's pixels */
+  uint64_t leaves = 0;       /**< distinct leaves among the dump's tree's pixels */
   uint64_t final_leaves = 0; /**< the dump's final leaves, for comparison */
-  uint64_t cracked = 0;     /**< pixels with any CAM_CRACK_* bit */
+  uint64_t cracked = 0;      /**< pixels with any CAM_CRACK_* bit */
   uint64_t crack_hanging = 0, crack_bisected = 0, crack_now = 0; /**< per reason (overlap) */
-  uint64_t missing = 0;     /**< pixels whose leaf the dump does not hold */
-  uint64_t err_known = 0;   /**< pixels with a measured error */
+  uint64_t missing = 0;   /**< pixels whose leaf the dump does not hold */
+  uint64_t err_known = 0; /**< pixels with a measured error */
   double err_mean = 0.0, err_max = 0.0;
   int level_min = 0, level_max = 0; /**< over the pixels with a leaf of the dump's tree */
   uint64_t rays_interpolated = 0, rays_hanging = 0, rays_marched = 0; /**< over all pixels */
@@ -67,10 +67,10 @@ struct camera_counts {
 
 /** The pixel map of one dump, classified: width x height pixels, row-major from the top left. */
 struct camera_map {
-  std::string path;       /**< the map's file */
+  std::string path; /**< the map's file */
   uint32_t width = 0, height = 0, rays = 0;
-  int dump_class = -1;    /**< the plane-pair class of the dumped tree */
-  bool errors = false;    /**< errors were measured (sdray --compare) */
+  int dump_class = -1; /**< the plane-pair class of the dumped tree */
+  bool errors = false; /**< errors were measured (sdray --compare) */
   std::vector<camera_pixel> px;
   camera_counts counts;
 };

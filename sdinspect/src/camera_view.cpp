@@ -48,16 +48,15 @@ struct rgb {
 /* The fixed colours. The overlay is pure magenta: no colouring produces it (the leaf hues
  * have saturation <= 0.75, the scalar maps run from blue over green to red). */
 const rgb overlay_rgb = {255, 0, 255};
-const rgb other_tree_rgb = {128, 128, 128}; /* answered by another plane pair's tree */
-const rgb no_value_rgb = {48, 50, 58};      /* no leaf (marched, no media) or error unknown */
-const rgb kind_rgb[CAM_KINDS] = {
-    no_value_rgb,    /* no media */
-    {70, 150, 230},  /* interpolated */
-    {240, 160, 40},  /* depth stop */
-    {230, 220, 60},  /* not final */
-    {60, 190, 90},   /* eye inside */
-    {170, 110, 70},  /* clipped */
-    other_tree_rgb}; /* other tree */
+const rgb other_tree_rgb = {128, 128, 128};       /* answered by another plane pair's tree */
+const rgb no_value_rgb = {48, 50, 58};            /* no leaf (marched, no media) or error unknown */
+const rgb kind_rgb[CAM_KINDS] = {no_value_rgb,    /* no media */
+                                 {70, 150, 230},  /* interpolated */
+                                 {240, 160, 40},  /* depth stop */
+                                 {230, 220, 60},  /* not final */
+                                 {60, 190, 90},   /* eye inside */
+                                 {170, 110, 70},  /* clipped */
+                                 other_tree_rgb}; /* other tree */
 const int panel_px = 180, caption_px = 46;
 
 /* A distinct, stable colour per leaf key: a 64-bit mix of the key to hue, saturation 0.45..0.75
@@ -243,8 +242,9 @@ void camera_fill(vtkRenderer *r, const camera_map &m, const camera_opts &o, int 
     int bottom = ly + 20 * (int)legend.size() + 16;
     auto bar = make<vtkScalarBarActor>();
     bar->SetLookupTable(lut);
-    std::string title = co == "depth" ? "leaf depth" : clamped ? "colour error\n(top 1% clamped)"
-                                                               : "colour error";
+    std::string title = co == "depth" ? "leaf depth"
+                        : clamped     ? "colour error\n(top 1% clamped)"
+                                      : "colour error";
     bar->SetTitle(title.c_str());
     bar->SetNumberOfLabels(5);
     bar->SetLabelFormat(co == "depth" ? "%.0f" : "%.3g");

@@ -51,8 +51,7 @@ void refresh(state &st)
                 "%s   x%d = %.5g%s   %s   (%zu leaves cut)\n"
                 "slider: position  a: axis  c: colour  k: cracks  x: cutaway  p: plane pair  "
                 "d: 3D/2D",
-                st.names[st.pair].c_str(), a, st.spec.at[0],
-                st.spec.naxes == 2 ? second : "",
+                st.names[st.pair].c_str(), a, st.spec.at[0], st.spec.naxes == 2 ? second : "",
                 st.opts.cracks ? "crack view" : ("colour: " + st.opts.field).c_str(),
                 s.cells.size());
   st.opts.caption = cap;

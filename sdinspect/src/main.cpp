@@ -35,7 +35,7 @@ const char *const usage_text =
     "                     with --camera: leaf, depth, error or kind (default leaf)\n"
     "  --cracks           crack view: cracked leaves red, hanging vertices as yellow dots\n"
     "  --queried          draw only the leaves that answered queries (the rays' leaves)\n"
-"  --cutaway          3D: leave out the cells of the octant nearest the camera (see inside)\n"
+    "  --cutaway          3D: leave out the cells of the octant nearest the camera (see inside)\n"
     "  --stretch          scale the axes to equal lengths (automatic past 10:1 extents)\n"
     "  --zoom F           zoom the camera by F towards where the queries went\n"
     "  -o FILE.png        render offscreen to FILE.png (needs an X server; see below)\n"
@@ -235,16 +235,17 @@ Display *x_display(char **argv, int argc, bool window, std::string &png,
 /* sdinspect --camera: the pixel map of trees[pair] (dump_name.pixels, or pixels), checked
  * against it, summarised on stdout and drawn to png or in a window. Returns the exit status. */
 int camera_main(int argc, char **argv, std::vector<sd_tree_t *> &trees, size_t pair,
-                const std::string &dump_name, std::string pixels, sdi::camera_opts co,
-                bool info, std::string png, bool force_window, int width, int height)
+                const std::string &dump_name, std::string pixels, sdi::camera_opts co, bool info,
+                std::string png, bool force_window, int width, int height)
 {
   const bool given = !pixels.empty();
   if (!given)
     pixels = dump_name + ".pixels";
   if (access(pixels.c_str(), F_OK) != 0)
     die("cannot open the pixel map " + pixels + ": " + std::strerror(errno) +
-        (given ? "" : " (sdray --dump FILE writes FILE.pixels beside the dump; --pixels names "
-                      "another)"));
+        (given ? ""
+               : " (sdray --dump FILE writes FILE.pixels beside the dump; --pixels names "
+                 "another)"));
   sdi::camera_map map;
   std::string err;
   /* the map is checked before any X server is started, as the dumps are */
@@ -344,8 +345,8 @@ int main(int argc, char **argv)
       std::string s = value();
       int w = 0, h = 0;
       char tail = 0;
-      if (std::sscanf(s.c_str(), "%dx%d%c", &w, &h, &tail) != 2 || w < 16 || h < 16 ||
-          w > 8192 || h > 8192)
+      if (std::sscanf(s.c_str(), "%dx%d%c", &w, &h, &tail) != 2 || w < 16 || h < 16 || w > 8192 ||
+          h > 8192)
         die("bad --size '" + s + "': want WxH, each 16..8192", 2);
       vo.width = w, vo.height = h, size_given = true;
     } else if (a == "--pair") {
@@ -368,8 +369,10 @@ int main(int argc, char **argv)
     if (!color.empty())
       co.coloring = color;
     if (!vtu.empty() || !vtp.empty() || !plots.empty() || !slice_only.empty())
-      die(std::string(!vtu.empty() ? "--vtu" : !vtp.empty() ? "--vtp" : !plots.empty() ? "--plots"
-                                                                            : slice_only.c_str()) +
+      die(std::string(!vtu.empty()     ? "--vtu"
+                      : !vtp.empty()   ? "--vtp"
+                      : !plots.empty() ? "--plots"
+                                       : slice_only.c_str()) +
               " belongs to the slice views, not to --camera",
           2);
   } else if (!color.empty()) {
@@ -424,8 +427,7 @@ int main(int argc, char **argv)
   for (int i = 0; i < spec.naxes; i++) {
     spec.axis[i] = fixes[(size_t)i].axis;
     if (!resolve(fixes[(size_t)i], tree, spec.at[i]))
-      die("bad --slice value '" + fixes[(size_t)i].value +
-              "': want a number, 'mid', 'busy' or P%",
+      die("bad --slice value '" + fixes[(size_t)i].value + "': want a number, 'mid', 'busy' or P%",
           2);
   }
   if (!vtu.empty() && spec.naxes != 1)

@@ -140,8 +140,8 @@ bool tree_plots_png(const sd_tree_t *t, const std::string &prefix, int width, in
     vtkPlotPoints::SafeDownCast(c.add(vtkChart::POINTS, ex, ey, "depth", "e(S)", 60, 110, 200))
         ->SetMarkerStyle(vtkPlotPoints::CROSS);
     if (!ax.empty())
-      vtkPlotPoints::SafeDownCast(c.add(vtkChart::POINTS, ax, ay, "depth",
-                                        "error vs marched truth (aux)", 230, 120, 20))
+      vtkPlotPoints::SafeDownCast(
+          c.add(vtkChart::POINTS, ax, ay, "depth", "error vs marched truth (aux)", 230, 120, 20))
           ->SetMarkerStyle(vtkPlotPoints::CIRCLE);
     std::vector<double> mx, my;
     for (int l = 0; l <= maxl; l++) {

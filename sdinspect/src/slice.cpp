@@ -1,6 +1,8 @@
 /* slice.cpp: exact sections of the leaves (see slice.h). Pure geometry on libsd's codes. */
 #include "slice.h"
 
+#include <sd/sd_verts.h>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -53,8 +55,8 @@ bool takes(double fmin, double fmax, bool top)
  * written as n-vectors (the caller drops coordinate k). */
 template <int N>
 void cut_edges(const std::vector<std::array<double, N>> &v,
-               const std::vector<std::pair<int, int>> &edges,
-               int k, double c, std::vector<std::array<double, N>> &out)
+               const std::vector<std::pair<int, int>> &edges, int k, double c,
+               std::vector<std::array<double, N>> &out)
 {
   for (const std::array<double, N> &q : v)
     if (q[k] == c)

@@ -35,26 +35,26 @@ struct slice_spec {
 struct leaf_section {
   sd_key_t key = 0;
   int level = 0;
-  float error = -1.0f;    /**< e(S), negative when not evaluated */
-  unsigned flags = 0;     /**< SD_NODE_* */
+  float error = -1.0f; /**< e(S), negative when not evaluated */
+  unsigned flags = 0;  /**< SD_NODE_* */
   unsigned queries = 0;
-  float aux = 0.0f;       /**< the dump's per-leaf error (NaN if unknown) */
-  int cracked = 0;        /**< a final leaf with a hanging vertex (sd_tree_has_hanging_vertex) */
-  double color = 0.0;     /**< interpolated colour channels (mean) at the section's centroid */
-  double opacity = 0.0;   /**< interpolated opacity channels (mean), NaN for 1 channel */
+  float aux = 0.0f;     /**< the dump's per-leaf error (NaN if unknown) */
+  int cracked = 0;      /**< a final leaf with a hanging vertex (sd_tree_has_hanging_vertex) */
+  double color = 0.0;   /**< interpolated colour channels (mean) at the section's centroid */
+  double opacity = 0.0; /**< interpolated opacity channels (mean), NaN for 1 channel */
   /** 3D: 4 corners per tetrahedron, one after the other; 2D: the polygon's corners in
    *  counter-clockwise order (third coordinate 0). Free-axis domain coordinates. */
   std::vector<point3> pts;
-  double measure = 0.0;   /**< the section's volume (3D) or area (2D), domain units */
+  double measure = 0.0; /**< the section's volume (3D) or area (2D), domain units */
 };
 
 /** A whole slice. */
 struct slice {
-  int dim = 3;                    /**< 3 or 2: the section's dimension */
-  int free_axis[3] = {0, 1, 2};   /**< the tree axes of output x, y (, z) */
+  int dim = 3;                  /**< 3 or 2: the section's dimension */
+  int free_axis[3] = {0, 1, 2}; /**< the tree axes of output x, y (, z) */
   std::vector<leaf_section> cells;
-  std::vector<point3> hanging;    /**< hanging vertices of cut cracked leaves, projected */
-  double box_measure = 0.0;       /**< the section of the domain box (product of free extents) */
+  std::vector<point3> hanging; /**< hanging vertices of cut cracked leaves, projected */
+  double box_measure = 0.0;    /**< the section of the domain box (product of free extents) */
 };
 
 /** Load a dump for inspection through libsd (which validates it completely). The tree gets no

@@ -44,7 +44,7 @@ VTK_MODULE_INIT(vtkRenderingContextOpenGL2);
 
 namespace sdi {
 
-const char *const field_names[] = {"depth", "error", "final",   "cracked",
+const char *const field_names[] = {"depth",   "error", "final",   "cracked",
                                    "queries", "color", "opacity", "aux"};
 const int field_count = 8;
 
@@ -144,8 +144,8 @@ ptr<vtkDataSet> make_dataset(const slice &s, const std::function<bool(const leaf
     ds = pd;
   }
   vtkCellData *cd = ds->GetCellData();
-  for (vtkDataArray *a : std::initializer_list<vtkDataArray *>{key, depth, err, fin, cr, q, col,
-                                                                opa, aux})
+  for (vtkDataArray *a :
+       std::initializer_list<vtkDataArray *>{key, depth, err, fin, cr, q, col, opa, aux})
     cd->AddArray(a);
   return ds;
 }
@@ -261,7 +261,7 @@ void scene_fill(vtkRenderer *r, const slice &all, const view_opts &o)
     for (const point3 &p : c.pts)
       for (int k = 0; k < 3; k++)
         bounds[2 * k] = std::min(bounds[2 * k], p[k]),
-                  bounds[2 * k + 1] = std::max(bounds[2 * k + 1], p[k]);
+                   bounds[2 * k + 1] = std::max(bounds[2 * k + 1], p[k]);
   if (filter && !o.queried_only)
     filtered.hanging = all.hanging;
   else if (o.queried_only) /* the hanging vertices within what is drawn */
@@ -286,8 +286,8 @@ void scene_fill(vtkRenderer *r, const slice &all, const view_opts &o)
   const bool stretch = o.stretch || (shortest > 0.0 && longest > 10.0 * shortest);
   if (stretch)
     for (int k = 0; k < s.dim; k++)
-      scale[k] = bounds[2 * k + 1] > bounds[2 * k] ? longest / (bounds[2 * k + 1] - bounds[2 * k])
-                                                   : 1.0;
+      scale[k] =
+          bounds[2 * k + 1] > bounds[2 * k] ? longest / (bounds[2 * k + 1] - bounds[2 * k]) : 1.0;
   double shown[6];
   for (int k = 0; k < 6; k++)
     shown[k] = bounds[k] * scale[k / 2];
@@ -411,8 +411,7 @@ void scene_fill(vtkRenderer *r, const slice &all, const view_opts &o)
   r->AddActor2D(text);
 
   vtkCamera *cam = r->GetActiveCamera();
-  double c[3] = {(shown[0] + shown[1]) / 2, (shown[2] + shown[3]) / 2,
-                 (shown[4] + shown[5]) / 2};
+  double c[3] = {(shown[0] + shown[1]) / 2, (shown[2] + shown[3]) / 2, (shown[4] + shown[5]) / 2};
   if (o.zoom != 1.0) {
     /* zoom towards where the queries went: the query-weighted mean of the cells' corners */
     double w = 0.0, m[3] = {0, 0, 0};
@@ -469,8 +468,7 @@ bool window_png(void *vtk_render_window, const std::string &path, std::string &e
   return true;
 }
 
-bool slice_render_png(const slice &s, const view_opts &o, const std::string &path,
-                      std::string &err)
+bool slice_render_png(const slice &s, const view_opts &o, const std::string &path, std::string &err)
 {
   auto r = make<vtkRenderer>();
   auto win = make<vtkRenderWindow>();

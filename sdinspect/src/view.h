@@ -27,7 +27,7 @@ struct view_opts {
   bool stretch = false;        /**< scale the axes to equal lengths (automatic past 10:1) */
   double zoom = 1.0;           /**< camera zoom about the centre of what is drawn */
   int width = 800, height = 600;
-  std::string caption;         /**< the text in the top left corner */
+  std::string caption; /**< the text in the top left corner */
 };
 
 /** 1 if name is one of field_names. */

@@ -35,15 +35,15 @@ FUZZ_MAXLEN_dump   := 65536
 # the same code either way
 FUZZ_PARSER_LIMITS := -DMAX_OBJECTS=1000 -DMAX_WHILE_ITERATIONS=1000L -DMAX_TOTAL_ITERATIONS=10000L \
                       -DMAX_INCLUDES=100L
-$(BUILD)/fuzz/obj/sdray/%.o: sdray/src/%.c $(SDRAY_HDR) $(LIBSD_HDR) tests/fuzz/fuzz.mk | $(BUILD)/.deps-fuzz $(BUILD)/.deps-image
+$(BUILD)/fuzz/obj/sdray/%.o: sdray/src/%.c tests/fuzz/fuzz.mk | $(BUILD)/.deps-fuzz $(BUILD)/.deps-image
 	@mkdir -p $(@D)
-	$(FUZZ_CC) $(FUZZ_CFLAGS) $(if $(filter parser,$*),$(FUZZ_PARSER_LIMITS)) -c $< -o $@
-$(BUILD)/fuzz/obj/libsd/%.o: libsd/src/%.c $(LIBSD_HDR) | $(BUILD)/.deps-fuzz
+	$(FUZZ_CC) $(FUZZ_CFLAGS) $(DEPFLAGS) $(if $(filter parser,$*),$(FUZZ_PARSER_LIMITS)) -c $< -o $@
+$(BUILD)/fuzz/obj/libsd/%.o: libsd/src/%.c | $(BUILD)/.deps-fuzz
 	@mkdir -p $(@D)
-	$(FUZZ_CC) $(FUZZ_CFLAGS) -c $< -o $@
-$(BUILD)/fuzz/obj/fuzz_%.o: tests/fuzz/fuzz_%.c $(SDRAY_HDR) $(LIBSD_HDR) | $(BUILD)/.deps-fuzz
+	$(FUZZ_CC) $(FUZZ_CFLAGS) $(DEPFLAGS) -c $< -o $@
+$(BUILD)/fuzz/obj/fuzz_%.o: tests/fuzz/fuzz_%.c | $(BUILD)/.deps-fuzz
 	@mkdir -p $(@D)
-	$(FUZZ_CC) $(FUZZ_CFLAGS) -c $< -o $@
+	$(FUZZ_CC) $(FUZZ_CFLAGS) $(DEPFLAGS) -c $< -o $@
 
 define fuzz_link
 $(BUILD)/fuzz/fuzz_$(1): $(BUILD)/fuzz/obj/fuzz_$(1).o $(addprefix $(BUILD)/fuzz/obj/,$(addsuffix .o,$(FUZZ_OBJS_$(1)))) | $(BUILD)/.deps-fuzz

@@ -19,6 +19,8 @@
 #include <string.h>
 
 #include "sd/sd.h"
+#include "sd/sd_nodes.h"
+#include "sd/sd_verts.h"
 #include "test_util.h"
 #include "test_mesh.h"
 
@@ -705,6 +707,125 @@ test_neighbors(uint64_t seed)
          plain.broken, plain.coarser_larger);
 }
 
+/* A hook that refuses the star after `left` more members. */
+typedef struct refuse {
+  long left, members;
+} refuse_t;
+
+static sd_status_t
+refuse_hook(void *user, const sd_simplex_t *star, int n)
+{
+  refuse_t *r = (refuse_t *)user;
+  if (r->left < n)
+    return SD_ERR_CALLBACK;
+  r->left -= n;
+  return tm_star_hook(&r->members, star, n);
+}
+
+/* libsd's compatible bisection on the node table (sd_nodes_bisect_compatible) against the
+ * test's own closure (tm_compat_bisect): the same random refinement builds the same hierarchy,
+ * node for node; the result conforms (check_leaf_neighbors); a hook that fails stops the
+ * closure between stars, leaving a conforming mesh; bad arguments are refused. */
+static void
+test_compatible(uint64_t seed)
+{
+  uint64_t rng = seed, rng2 = seed;
+  double focus[SD_DIM];
+  for (int j = 0; j < SD_DIM; j++)
+    focus[j] = floor(ldexp(test_uniform(&rng) * SD_N, 20)) * ldexp(1.0, -20);
+  rng2 = rng;
+  sd_nodes_t *mine, *lib;
+  CHECK(sd_nodes_new(0, NULL, &mine) == SD_OK && sd_nodes_add_roots(mine) == SD_OK, "new");
+  CHECK(sd_nodes_new(0, NULL, &lib) == SD_OK && sd_nodes_add_roots(lib) == SD_OK, "new");
+  const long b1 = tm_refine(mine, &rng, focus, CONF_STEPS, CONF_LEVEL, TM_CLOSURE);
+  const long b2 = tm_refine(lib, &rng2, focus, CONF_STEPS, CONF_LEVEL, TM_LIBSD_CLOSURE);
+  CHECK(b1 == b2, "the test's closure made %ld bisections, libsd's %ld", b1, b2);
+  const size_t nodes = sd_nodes_count(lib);
+  CHECK(sd_nodes_count(mine) == nodes, "%zu nodes against libsd's %zu", sd_nodes_count(mine),
+        nodes);
+  size_t cur = 0;
+  const sd_node_t *n;
+  while ((n = sd_nodes_next(mine, &cur)) != NULL) {
+    const sd_node_t *m = sd_nodes_find(lib, n->key);
+    CHECK(m != NULL, "libsd's closure lacks node %llx", (unsigned long long)n->key);
+    CHECK((m->flags & SD_NODE_REFINED) == (n->flags & SD_NODE_REFINED), "refined flags differ");
+  }
+  nb_stats_t conf;
+  memset(&conf, 0, sizeof conf);
+  check_leaf_neighbors(lib, 1, &conf);
+
+  /* a hook that fails part-way: whole stars only, still conforming, the status passed on */
+  tm_list_t leaves = {NULL, 0, 0};
+  tm_leaves(lib, &leaves);
+  long refused = 0, partial = 0;
+  for (size_t i = 0; i < leaves.n && refused < 40; i += 1 + leaves.n / 97) {
+    const sd_simplex_t *s = &leaves.s[i];
+    if (!sd_nodes_is_leaf(lib, s) || s->level >= SD_MAX_LEVEL)
+      continue;
+    const size_t before = sd_nodes_count(lib);
+    refuse_t r = {(long)(test_rand(&rng) % 6), 0};
+    sd_status_t st = sd_nodes_bisect_compatible(lib, s, refuse_hook, &r);
+    CHECK(st == SD_OK || st == SD_ERR_CALLBACK, "status %s", sd_status_string(st));
+    CHECK(sd_nodes_count(lib) == before + 2 * (size_t)r.members,
+          "%ld members bisected but %zu nodes added", r.members, sd_nodes_count(lib) - before);
+    if (st == SD_ERR_CALLBACK) {
+      refused++;
+      partial += r.members > 0;
+      CHECK(sd_nodes_is_leaf(lib, s), "the refused star's member was bisected");
+    }
+  }
+  CHECK(refused > 0 && partial > 0, "no refusal part-way through a closure (%ld, %ld)", refused,
+        partial);
+  memset(&conf, 0, sizeof conf);
+  check_leaf_neighbors(lib, 1, &conf);
+  tm_list_free(&leaves);
+
+  /* bad arguments */
+  sd_simplex_t root, bad;
+  sd_simplex_root(0, &root);
+  CHECK(sd_nodes_bisect_compatible(lib, &root, NULL, NULL) == SD_ERR_INVALID_ARGUMENT,
+        "a refined root accepted");
+  bad = root;
+  bad.a[0] = bad.a[1]; /* not a signed permutation */
+  CHECK(sd_nodes_bisect_compatible(lib, &bad, NULL, NULL) == SD_ERR_INVALID_ARGUMENT,
+        "an invalid code accepted");
+  CHECK(sd_nodes_bisect_compatible(NULL, &root, NULL, NULL) == SD_ERR_INVALID_ARGUMENT,
+        "no table accepted");
+  sd_simplex_t deep = root;
+  while (deep.level < SD_MAX_LEVEL)
+    sd_simplex_child(&deep, 0, &deep);
+  CHECK(sd_nodes_bisect_compatible(lib, &deep, NULL, NULL) == SD_ERR_INVALID_ARGUMENT,
+        "a level-%d code that is not stored accepted", deep.level);
+  sd_nodes_destroy(mine);
+  sd_nodes_destroy(lib);
+
+  /* on a mesh that does not conform, the closure reports it (or succeeds where it can) */
+  sd_nodes_t *plain;
+  CHECK(sd_nodes_new(0, NULL, &plain) == SD_OK && sd_nodes_add_roots(plain) == SD_OK, "new");
+  tm_refine(plain, &rng, focus, 400, SD_MAX_LEVEL, TM_PLAIN);
+  tm_list_t pl = {NULL, 0, 0};
+  tm_leaves(plain, &pl);
+  long format = 0, limit = 0;
+  for (size_t i = 0; i < pl.n; i++) {
+    if (!sd_nodes_is_leaf(plain, &pl.s[i]))
+      continue;
+    sd_status_t st = sd_nodes_bisect_compatible(plain, &pl.s[i], NULL, NULL);
+    CHECK(st == SD_OK || st == SD_ERR_FORMAT || st == SD_ERR_LIMIT, "status %s",
+          sd_status_string(st));
+    format += st == SD_ERR_FORMAT;
+    limit += st == SD_ERR_LIMIT;
+  }
+  CHECK(format > 0, "no SD_ERR_FORMAT on a mesh made by plain bisection");
+  CHECK(limit > 0, "no leaf at SD_MAX_LEVEL refused with SD_ERR_LIMIT");
+  tm_list_free(&pl);
+  sd_nodes_destroy(plain);
+  printf("  sd_nodes_bisect_compatible seed %llu: %ld bisections, the same %zu nodes as the "
+         "test's closure, conforming (%ld facets); %ld closures refused by the hook (%ld "
+         "part-way), still conforming; plain mesh: %ld SD_ERR_FORMAT, %ld SD_ERR_LIMIT\n",
+         (unsigned long long)seed, b2, nodes, conf.facets,
+         refused, partial, format, limit);
+}
+
 int
 main(void)
 {
@@ -725,6 +846,7 @@ main(void)
     test_hierarchy(1000 + (uint64_t)h, foci[h]);
   test_neighbors(77);
   test_neighbors(78);
+  test_compatible(79);
   printf("test_locate (d=%d): %ld checks: ok\n", SD_DIM, sd_test_checks);
   return 0;
 }

@@ -4,12 +4,13 @@
  * subset of both: static inline helpers, explicit casts from void *, no compound literals.
  * Include test_util.h first (CHECK, test_rand).
  *
- * Two refinements of the same hierarchy:
+ * Refinements of the same hierarchy:
  *   - plain bisection of the leaf that contains a random point (not conforming: hanging
  *     vertices are allowed), which reaches SD_MAX_LEVEL near a focus point cheaply;
- *   - the conforming closure of algorithms.md §7.2 (compat_bisect): a leaf is bisected only
- *     together with its whole star, and a missing star member is first created by bisecting
- *     its parent, recursively.
+ *   - the conforming closure of algorithms.md §7.2, written here independently of libsd
+ *     (tm_compat_bisect): a leaf is bisected only together with its whole star, and a missing
+ *     star member is first created by bisecting its parent, recursively;
+ *   - the same closure by libsd's sd_nodes_bisect_compatible, whose stars the hook checks.
  */
 #ifndef SD_TEST_MESH_H
 #define SD_TEST_MESH_H
@@ -19,6 +20,8 @@
 #include <string.h>
 
 #include "sd/sd.h"
+#include "sd/sd_nodes.h"
+#include "sd/sd_verts.h"
 
 /* A growable array of codes. */
 typedef struct tm_list {
@@ -111,6 +114,25 @@ tm_compat_bisect(sd_nodes_t *t, const sd_simplex_t *s, long *count)
   *count += n;
 }
 
+/* The hook of sd_nodes_bisect_compatible in the tests: checks what the call promises of each
+ * star (stored leaves of one level sharing one refinement edge) and counts the members. */
+static inline sd_status_t
+tm_star_hook(void *user, const sd_simplex_t *star, int n)
+{
+  CHECK(n >= 1 && n <= TM_STAR_MAX, "star of %d members", n);
+  sd_coord_t z0[SD_DIM];
+  sd_simplex_split_vertex(&star[0], z0);
+  for (int m = 0; m < n; m++) {
+    sd_coord_t z[SD_DIM];
+    sd_simplex_split_vertex(&star[m], z);
+    CHECK(star[m].level == star[0].level, "star members at levels %d and %d", star[m].level,
+          star[0].level);
+    CHECK(memcmp(z, z0, sizeof z) == 0, "star member %d splits another edge", m);
+  }
+  *(long *)user += n;
+  return SD_OK;
+}
+
 /* A random lattice point, quantised to multiples of 2^-frac_bits: uniform in the cube half of
  * the time; otherwise the focus itself (1 in 8) or the focus plus a uniform offset at a random
  * scale N 2^-e, e in [0, 17], which reaches the finest levels around the focus. */
@@ -136,9 +158,13 @@ tm_random_point(uint64_t *rng, const double focus[SD_DIM], int frac_bits, double
     p[j] = floor(p[j] * q) / q;
 }
 
+/* How tm_refine bisects a leaf. */
+enum { TM_PLAIN = 0, TM_CLOSURE = 1, TM_LIBSD_CLOSURE = 2 };
+
 /* Refine: `steps` times, locate the leaf containing a random point (tm_random_point with
- * 2^-30 resolution) and, if its level is below max_level, bisect it (plain) or its star
- * (conforming, §7.2). Returns the number of bisections. */
+ * 2^-30 resolution) and, if its level is below max_level, bisect it (TM_PLAIN) or its star
+ * (conforming, §7.2: TM_CLOSURE here, TM_LIBSD_CLOSURE libsd's). The random sequence does not
+ * depend on the mode until the meshes differ. Returns the number of bisections. */
 static inline long
 tm_refine(sd_nodes_t *t, uint64_t *rng, const double focus[SD_DIM], long steps, int max_level,
           int conforming)
@@ -151,7 +177,10 @@ tm_refine(sd_nodes_t *t, uint64_t *rng, const double focus[SD_DIM], long steps, 
     CHECK(sd_nodes_locate(t, p, &leaf, lam) != NULL, "locate found no root");
     if (leaf.level >= max_level)
       continue;
-    if (conforming) {
+    if (conforming == TM_LIBSD_CLOSURE) {
+      sd_status_t st = sd_nodes_bisect_compatible(t, &leaf, tm_star_hook, &count);
+      CHECK(st == SD_OK, "sd_nodes_bisect_compatible: %s", sd_status_string(st));
+    } else if (conforming) {
       tm_compat_bisect(t, &leaf, &count);
     } else {
       sd_status_t st = sd_nodes_bisect(t, &leaf);

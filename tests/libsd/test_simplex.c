@@ -13,6 +13,8 @@
 #include <string.h>
 
 #include "sd/sd.h"
+#include "sd/sd_nodes.h"
+#include "sd/sd_verts.h"
 #include "test_util.h"
 
 #ifndef TEST_LEVEL

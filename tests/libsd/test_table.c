@@ -16,6 +16,8 @@
 #include <string.h>
 
 #include "sd/sd.h"
+#include "sd/sd_nodes.h"
+#include "sd/sd_verts.h"
 #include "test_util.h"
 
 /* ---- a counting, optionally failing allocator ------------------------------------------- */

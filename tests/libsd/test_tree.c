@@ -7,6 +7,8 @@
 #include <time.h>
 
 #include "sd/sd.h"
+#include "sd/sd_nodes.h"
+#include "sd/sd_verts.h"
 #include "test_util.h"
 
 /* ---- functions and a recording sampler --------------------------------------------------- */

@@ -1,7 +1,8 @@
-// oracle_mesh.cpp: CGAL as the exact oracle for libsd's 4D hierarchies (issue 2).
+// oracle_mesh.cpp: CGAL as the exact oracle for libsd's 4D hierarchies.
 //
-// For several random adaptive refinements (conforming ones made by the compat_bisect closure
-// of algorithms.md §7.2, and plain random bisection down to SD_MAX_LEVEL):
+// For several random adaptive refinements (conforming ones made by the compatible closure of
+// algorithms.md §7.2, both the tests' own and libsd's sd_nodes_bisect_compatible, and plain
+// random bisection down to SD_MAX_LEVEL):
 //   - every node's orientation, by CGAL's exact orientation predicate (Epick_d: filtered,
 //     exact on double input; all our coordinates are dyadic, so exactly representable), is
 //     non-zero and follows the fixed rule: a root's is the sign of its axis permutation,
@@ -33,6 +34,8 @@
 #include <vector>
 
 #include "sd/sd.h"
+#include "sd/sd_nodes.h"
+#include "sd/sd_verts.h"
 #include "../libsd/test_util.h"
 #include "../libsd/test_mesh.h"
 
@@ -413,19 +416,21 @@ analyse(const char *name, uint64_t seed, sd_nodes_t *t, const double focus[4], b
   tm_list_free(&leaves);
 }
 
+// how is TM_PLAIN, TM_CLOSURE (the tests' own closure) or TM_LIBSD_CLOSURE (libsd's public
+// sd_nodes_bisect_compatible): the oracle checks that both closures give simplicial complexes.
 static void
 run_mesh(const char *name, uint64_t seed, const double focus[4], long steps, int max_level,
-         bool conforming, int npoints)
+         int how, int npoints)
 {
   uint64_t rng = seed;
   sd_nodes_t *t;
   CHECK(sd_nodes_new(0, NULL, &t) == SD_OK && sd_nodes_add_roots(t) == SD_OK, "new table");
-  tm_refine(t, &rng, focus, steps, max_level, conforming ? 1 : 0);
-  analyse(name, seed, t, focus, conforming, npoints);
+  tm_refine(t, &rng, focus, steps, max_level, how);
+  analyse(name, seed, t, focus, how != TM_PLAIN, npoints);
   sd_nodes_destroy(t);
 }
 
-// ---- the adaptive sd-tree itself (libsd's compatible mode, issue 3) ------------------------
+// ---- the adaptive sd-tree itself (libsd's compatible mode) ---------------------------------
 
 // A function with a step across a tilted hyperplane through the focus region: refinement
 // concentrates along it.
@@ -487,11 +492,15 @@ main()
   const double centre[4] = {SD_N / 2, SD_N / 2, SD_N / 2, SD_N / 2};
   const double face[4] = {0.0, 9000.5, 17000.75, 24000.0};
   const double corner[4] = {1.0 / 1024, 0.5, 3.0, 2.0};
-  run_mesh("conforming, random focus", 21, random_focus, 250, 18, true, 6000);
-  run_mesh("conforming, focus on a face", 22, face, 250, 18, true, 6000);
-  run_mesh("conforming, cube centre", 23, centre, 200, 20, true, 6000);
-  run_mesh("plain bisection, random focus", 24, random_focus, 6000, SD_MAX_LEVEL, false, 6000);
-  run_mesh("plain bisection, origin corner", 25, corner, 6000, SD_MAX_LEVEL, false, 6000);
+  run_mesh("conforming (the tests' closure), random focus", 21, random_focus, 250, 18, TM_CLOSURE,
+           6000);
+  run_mesh("conforming (sd_nodes_bisect_compatible), random focus", 26, random_focus, 250, 18,
+           TM_LIBSD_CLOSURE, 6000);
+  run_mesh("conforming (sd_nodes_bisect_compatible), focus on a face", 22, face, 250, 18,
+           TM_LIBSD_CLOSURE, 6000);
+  run_mesh("conforming (the tests' closure), cube centre", 23, centre, 200, 20, TM_CLOSURE, 6000);
+  run_mesh("plain bisection, random focus", 24, random_focus, 6000, SD_MAX_LEVEL, TM_PLAIN, 6000);
+  run_mesh("plain bisection, origin corner", 25, corner, 6000, SD_MAX_LEVEL, TM_PLAIN, 6000);
   run_tree("sd_tree compatible mode, step function", 31, SD_REFINE_COMPATIBLE, 300, true);
   run_tree("sd_tree mode none, step function", 32, SD_REFINE_NONE, 300, false);
   std::printf("oracle_mesh: %ld checks: ok\n", sd_test_checks);

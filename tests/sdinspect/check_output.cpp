@@ -16,6 +16,8 @@
  * Exit 0 when every check holds.
  */
 #include <sd/sd.h>
+#include <sd/sd_nodes.h>
+#include <sd/sd_verts.h>
 
 #include <vtkCellArray.h>
 #include <vtkCellData.h>

@@ -31,6 +31,8 @@
 #include "gen_common.h"
 #include "pixmap.h"
 #include "sd/sd.h"
+#include "sd/sd_nodes.h"
+#include "sd/sd_verts.h"
 
 static int
 sample(void *user, const double x[SD_DIM], float *out)

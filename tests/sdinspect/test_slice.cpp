@@ -14,6 +14,8 @@
  */
 #include "slice.h"
 
+#include <sd/sd_nodes.h>
+
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>

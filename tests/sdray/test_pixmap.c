@@ -9,6 +9,7 @@
 #include "pixmap.h"
 #include "render.h"
 #include "render_fixtures.h"
+#include "sd/sd_nodes.h"
 
 static uint64_t fnv(const unsigned char *p, size_t n)
 {

@@ -51,24 +51,24 @@ typedef struct sd_kdcell {
 
 /** The side lengths of every cell at depth (0..SD_KDTREE_MAX_DEPTH): SD_N >> (depth / SD_DIM),
  *  halved once more on the axes below depth mod SD_DIM. Allocates nothing. O(d). */
-void sd_kdcell_sizes(int depth, sd_coord_t size[SD_DIM]);
+SD_API void sd_kdcell_sizes(int depth, sd_coord_t size[SD_DIM]);
 
 /** The axis a cell at depth splits on: depth mod SD_DIM. O(1). */
-int sd_kdcell_split_axis(int depth);
+SD_API int sd_kdcell_split_axis(int depth);
 
 /** The location code of c: a marker bit 1 << depth above the depth path bits (1 = the upper
  *  child), one per split. Unique per cell, never SD_KEY_NONE, usable as a hash key for
  *  per-cell bookkeeping (e.g. per-leaf errors in a renderer). Precondition: c is a cell of the
  *  hierarchy (sd_kdcell_is_valid). O(depth). */
-sd_key_t sd_kdcell_key(const sd_kdcell_t *c);
+SD_API sd_key_t sd_kdcell_key(const sd_kdcell_t *c);
 
 /** The cell with this location code. Returns 1, or 0 when key is not a code (then *out is
  *  unspecified). O(depth). */
-int sd_kdcell_from_key(sd_key_t key, sd_kdcell_t *out);
+SD_API int sd_kdcell_from_key(sd_key_t key, sd_kdcell_t *out);
 
 /** 1 if c is a cell of the hierarchy: depth in range, sizes those of its depth, lo a multiple of
  *  the sizes, inside the cube; else 0. O(d). */
-int sd_kdcell_is_valid(const sd_kdcell_t *c);
+SD_API int sd_kdcell_is_valid(const sd_kdcell_t *c);
 
 typedef struct sd_kdtree sd_kdtree_t;
 
@@ -78,10 +78,11 @@ typedef struct sd_kdtree sd_kdtree_t;
  *  SD_ERR_INVALID_ARGUMENT with a message); max_depth and min_depth may go up to
  *  SD_KDTREE_MAX_DEPTH; min_cell compares with the side being split (domain units). On failure
  *  *out is NULL and err (may be NULL) holds a message. Cost: 2^SD_DIM samples. */
-sd_status_t sd_kdtree_new(const sd_tree_params_t *p, sd_kdtree_t **out, char *err, size_t errlen);
+SD_API sd_status_t sd_kdtree_new(const sd_tree_params_t *p, sd_kdtree_t **out, char *err,
+                                 size_t errlen);
 
 /** Free the tree and everything it holds. NULL is a no-op. */
-void sd_kdtree_destroy(sd_kdtree_t *t);
+SD_API void sd_kdtree_destroy(sd_kdtree_t *t);
 
 /** The result of a kd-tree query. */
 typedef struct sd_kdtree_result {
@@ -105,8 +106,8 @@ typedef struct sd_kdtree_result {
  *  SD_ERR_INVALID_ARGUMENT for a NaN coordinate. res may be NULL. Cost: O(depth) for
  *  the descent, 2^SD_DIM vertex lookups to interpolate, up to 2 SD_DIM short descents for the
  *  crack test, plus the samples of new corners. */
-sd_status_t sd_kdtree_query(sd_kdtree_t *t, const double x[SD_DIM], unsigned flags,
-                            sd_kdtree_result_t *res);
+SD_API sd_status_t sd_kdtree_query(sd_kdtree_t *t, const double x[SD_DIM], unsigned flags,
+                                   sd_kdtree_result_t *res);
 
 /** A cursor for coherent queries, as sd_tree_cursor_t: it remembers the last cell, its corner
  *  values and crack flag, so a query that lands in the same cell while the tree has not changed
@@ -122,11 +123,11 @@ typedef struct sd_kdtree_cursor {
 } sd_kdtree_cursor_t;
 
 /** Reset a cursor to "no cell remembered" (also makes it safe to use with another tree). O(1). */
-void sd_kdtree_cursor_init(sd_kdtree_cursor_t *c);
+SD_API void sd_kdtree_cursor_init(sd_kdtree_cursor_t *c);
 
 /** sd_kdtree_query with a cursor: the same answers, bit for bit, faster for coherent points. */
-sd_status_t sd_kdtree_query_cursor(sd_kdtree_t *t, const double x[SD_DIM], unsigned flags,
-                                   sd_kdtree_cursor_t *c, sd_kdtree_result_t *res);
+SD_API sd_status_t sd_kdtree_query_cursor(sd_kdtree_t *t, const double x[SD_DIM], unsigned flags,
+                                          sd_kdtree_cursor_t *c, sd_kdtree_result_t *res);
 
 /** Counters of a kd-tree. */
 typedef struct sd_kdtree_stats {
@@ -134,63 +135,63 @@ typedef struct sd_kdtree_stats {
   uint64_t discarded_samples; /**< samples thrown away: always 0 (each point is sampled once;
                                    kept for callers that report it) */
   uint64_t nodes, leaves, final_leaves, depth_stopped;
-  uint64_t vertices;          /**< lattice points in the vertex table */
+  uint64_t vertices; /**< lattice points in the vertex table */
   uint64_t splits;
   uint64_t queries, interpolated, depth_answers;
-  uint64_t cracked_answers;   /**< answers given by a cell that was cracked at that moment */
-  uint64_t cursor_hits;       /**< queries a cursor answered from its cached cell */
-  size_t bytes;               /**< bytes held now: header, node array, vertex table */
-  size_t peak_bytes;          /**< the largest bytes seen */
-  size_t node_bytes;          /**< bytes of one node record */
-  int max_depth;              /**< the deepest leaf */
+  uint64_t cracked_answers; /**< answers given by a cell that was cracked at that moment */
+  uint64_t cursor_hits;     /**< queries a cursor answered from its cached cell */
+  size_t bytes;             /**< bytes held now: header, node array, vertex table */
+  size_t peak_bytes;        /**< the largest bytes seen */
+  size_t node_bytes;        /**< bytes of one node record */
+  int max_depth;            /**< the deepest leaf */
   uint64_t depth_histogram[SD_KDTREE_MAX_DEPTH + 1]; /**< leaves per depth */
 } sd_kdtree_stats_t;
 
 /** Fill *st. O(nodes) for the leaf counts and the histogram. */
-void sd_kdtree_stats(const sd_kdtree_t *t, sd_kdtree_stats_t *st);
+SD_API void sd_kdtree_stats(const sd_kdtree_t *t, sd_kdtree_stats_t *st);
 
 /** Crack statistics with sd_tree_cracks' meaning, on the tree as it is now: a final leaf is
  *  cracked when it has a finer neighbour across a face (a leaf whose face is a proper part of
  *  its face); an answer counts as cracked when its cell is cracked now or has been split since
  *  it answered. O(leaves * d * depth). */
-void sd_kdtree_cracks(const sd_kdtree_t *t, sd_crack_stats_t *cs);
+SD_API void sd_kdtree_cracks(const sd_kdtree_t *t, sd_crack_stats_t *cs);
 
 /** 1 if leaf c of t has a finer neighbour across a face now, 0 if not, -1 if c is not a leaf of
  *  t. Takes the read lock, so it may run while other threads query. O(d * depth). */
-int sd_kdtree_is_cracked(const sd_kdtree_t *t, const sd_kdcell_t *c);
+SD_API int sd_kdtree_is_cracked(const sd_kdtree_t *t, const sd_kdcell_t *c);
 
 /** Check the invariants: every internal node has two children that halve it on its split axis,
  *  every node but the root is the child of exactly one node, every leaf's corners are stored,
  *  final leaves meet the termination rule, the leaves' volumes sum to SD_N^SD_DIM. Returns SD_OK
  *  or SD_ERR_FORMAT with a message. O(nodes * 2^d). For tests. */
-sd_status_t sd_kdtree_check(const sd_kdtree_t *t, char *err, size_t errlen);
+SD_API sd_status_t sd_kdtree_check(const sd_kdtree_t *t, char *err, size_t errlen);
 
 /** One leaf, as the leaf walk gives it. */
 typedef struct sd_kdtree_leaf {
   sd_kdcell_t cell;
-  sd_key_t key;      /**< sd_kdcell_key(&cell) */
-  uint32_t flags;    /**< SD_NODE_FINAL, SD_NODE_DEPTH_STOP, SD_NODE_RES_STOP (sd_nodes.h) */
-  float error;       /**< the vertex spread once computed, else negative */
-  uint32_t queries;  /**< answers it gave (saturates) */
+  sd_key_t key;     /**< sd_kdcell_key(&cell) */
+  uint32_t flags;   /**< SD_NODE_FINAL, SD_NODE_DEPTH_STOP, SD_NODE_RES_STOP (sd_nodes.h) */
+  float error;      /**< the vertex spread once computed, else negative */
+  uint32_t queries; /**< answers it gave (saturates) */
 } sd_kdtree_leaf_t;
 
 /** Walk the leaves (read-only): start with *cursor = 0; returns 1 and fills *out, or 0 at the
  *  end. The tree must not change during the walk. O(1) amortised per leaf. */
-int sd_kdtree_next_leaf(const sd_kdtree_t *t, size_t *cursor, sd_kdtree_leaf_t *out);
+SD_API int sd_kdtree_next_leaf(const sd_kdtree_t *t, size_t *cursor, sd_kdtree_leaf_t *out);
 
 /** The values of the vertex at lattice point x, or NULL if it was never sampled. O(1). */
-const float *sd_kdtree_vertex(const sd_kdtree_t *t, const sd_coord_t x[SD_DIM]);
+SD_API const float *sd_kdtree_vertex(const sd_kdtree_t *t, const sd_coord_t x[SD_DIM]);
 
 /** The vertex table, read-only, for inspection tools. */
-const sd_verts_t *sd_kdtree_verts(const sd_kdtree_t *t);
+SD_API const sd_verts_t *sd_kdtree_verts(const sd_kdtree_t *t);
 
 /** The parameters the tree was made with (callbacks included). */
-const sd_tree_params_t *sd_kdtree_params(const sd_kdtree_t *t);
+SD_API const sd_tree_params_t *sd_kdtree_params(const sd_kdtree_t *t);
 
 /** Domain point of lattice point p, and back (clamped into the cube): the sd-tree's map for the
  *  same domain box. */
-void sd_kdtree_to_domain(const sd_kdtree_t *t, const double p[SD_DIM], double x[SD_DIM]);
-void sd_kdtree_from_domain(const sd_kdtree_t *t, const double x[SD_DIM], double p[SD_DIM]);
+SD_API void sd_kdtree_to_domain(const sd_kdtree_t *t, const double p[SD_DIM], double x[SD_DIM]);
+SD_API void sd_kdtree_from_domain(const sd_kdtree_t *t, const double x[SD_DIM], double p[SD_DIM]);
 
 #ifdef __cplusplus
 }

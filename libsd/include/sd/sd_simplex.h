@@ -28,76 +28,76 @@ typedef struct sd_simplex {
 } sd_simplex_t;
 
 /** The tag k = SD_DIM - (level mod SD_DIM), 1..SD_DIM: the refinement edge is (x_0, x_k). O(1). */
-int sd_simplex_tag(const sd_simplex_t *s);
+SD_API int sd_simplex_tag(const sd_simplex_t *s);
 
 /** Edge length h = SD_N >> (level / SD_DIM) of the cube that contains the simplex. O(1). */
-sd_coord_t sd_simplex_cube_size(const sd_simplex_t *s);
+SD_API sd_coord_t sd_simplex_cube_size(const sd_simplex_t *s);
 
 /** Root number id (0..SD_ROOTS-1, the lexicographic rank of the axis permutation) of the
  *  hypercube's Kuhn triangulation: x_0 = 0, x_i = x_{i-1} + SD_N e_{pi(i)}. O(d^2). */
-void sd_simplex_root(int id, sd_simplex_t *out);
+SD_API void sd_simplex_root(int id, sd_simplex_t *out);
 
 /** The root containing point p (lattice coordinates, within [0, SD_N]): the permutation that
  *  sorts p's coordinates in decreasing order (ties: the lower axis first). Returns the root id. */
-int sd_simplex_root_of_point(const double p[SD_DIM], sd_simplex_t *out);
+SD_API int sd_simplex_root_of_point(const double p[SD_DIM], sd_simplex_t *out);
 
 /** 1 if s is a well-formed code of the hierarchy inside the root cube (level in range, a a
  *  signed permutation, t on the lattice of its level and all vertices inside the cube, and the
  *  code reachable by bisection from a root), else 0. O(d^2). */
-int sd_simplex_is_valid(const sd_simplex_t *s);
+SD_API int sd_simplex_is_valid(const sd_simplex_t *s);
 
 /** 1 if the two codes are equal. O(d). */
-int sd_simplex_equal(const sd_simplex_t *s, const sd_simplex_t *u);
+SD_API int sd_simplex_equal(const sd_simplex_t *s, const sd_simplex_t *u);
 
 /** Vertices x_0..x_d from the code (§4.2), in lattice coordinates. O(d^2). */
-void sd_simplex_vertices(const sd_simplex_t *s, sd_coord_t v[SD_CORNERS][SD_DIM]);
+SD_API void sd_simplex_vertices(const sd_simplex_t *s, sd_coord_t v[SD_CORNERS][SD_DIM]);
 
 /** The new vertex made by bisecting s: the midpoint of its refinement edge (x_0 + x_k)/2. O(d). */
-void sd_simplex_split_vertex(const sd_simplex_t *s, sd_coord_t z[SD_DIM]);
+SD_API void sd_simplex_split_vertex(const sd_simplex_t *s, sd_coord_t z[SD_DIM]);
 
 /** Child c (0 or 1) of s (§4.3). Precondition: s->level < SD_MAX_LEVEL. O(d). */
-void sd_simplex_child(const sd_simplex_t *s, int c, sd_simplex_t *out);
+SD_API void sd_simplex_child(const sd_simplex_t *s, int c, sd_simplex_t *out);
 
 /** Which child of its parent s is (0 or 1). Precondition: s->level >= 1. O(d). */
-int sd_simplex_child_index(const sd_simplex_t *s);
+SD_API int sd_simplex_child_index(const sd_simplex_t *s);
 
 /** The parent of s (§4.4). Precondition: s->level >= 1. O(d). */
-void sd_simplex_parent(const sd_simplex_t *s, sd_simplex_t *out);
+SD_API void sd_simplex_parent(const sd_simplex_t *s, sd_simplex_t *out);
 
 /** The same-level neighbour of s across facet i (0..SD_DIM) (§6.1). Returns 1 and writes *out
  *  (and, if nonshared is not NULL, the position in *out of its vertex not shared with s), or
  *  returns 0 when the facet lies on the cube boundary (then *out is unspecified). O(d^2). */
-int sd_simplex_neighbor(const sd_simplex_t *s, int i, sd_simplex_t *out, int *nonshared);
+SD_API int sd_simplex_neighbor(const sd_simplex_t *s, int i, sd_simplex_t *out, int *nonshared);
 
 /** The packed node key (level, signed permutation rank, cube index) of §8: unique per code,
  *  never SD_KEY_NONE. O(d^2). */
-sd_key_t sd_simplex_key(const sd_simplex_t *s);
+SD_API sd_key_t sd_simplex_key(const sd_simplex_t *s);
 
 /** The code with this key. Returns 1, or 0 if the key is not a valid code's key. O(d^2). */
-int sd_simplex_from_key(sd_key_t key, sd_simplex_t *out);
+SD_API int sd_simplex_from_key(sd_key_t key, sd_simplex_t *out);
 
 /** Barycentric coordinates of point p (lattice coordinates) in s, directly from the code in
  *  O(d) (§5). lambda[i] belongs to x_i; they sum to 1 and are all >= 0 iff p lies in s. */
-void sd_simplex_barycentric(const sd_simplex_t *s, const double p[SD_DIM],
-                            double lambda[SD_CORNERS]);
+SD_API void sd_simplex_barycentric(const sd_simplex_t *s, const double p[SD_DIM],
+                                   double lambda[SD_CORNERS]);
 
 /** One step of point location (§5): replaces *s by the child containing the point whose
  *  barycentric coordinates in s are lambda, and updates lambda in place to the child's.
  *  Returns the child index taken (ties go to child 0). Precondition: level < SD_MAX_LEVEL. O(d). */
-int sd_simplex_descend(sd_simplex_t *s, double lambda[SD_CORNERS]);
+SD_API int sd_simplex_descend(sd_simplex_t *s, double lambda[SD_CORNERS]);
 
 /** Start of point location: the root containing p, and p's barycentrics in it. O(d log d). */
-void sd_simplex_locate_root(const double p[SD_DIM], sd_simplex_t *root,
-                            double lambda[SD_CORNERS]);
+SD_API void sd_simplex_locate_root(const double p[SD_DIM], sd_simplex_t *root,
+                                   double lambda[SD_CORNERS]);
 
 /** Signed-permutation rank of a (§4.5), 0..SD_SIGNED_PERMS-1, and its inverse. O(d^2). */
-int sd_sigperm_rank(const int8_t a[SD_DIM]);
-void sd_sigperm_unrank(int rank, int8_t a[SD_DIM]);
+SD_API int sd_sigperm_rank(const int8_t a[SD_DIM]);
+SD_API void sd_sigperm_unrank(int rank, int8_t a[SD_DIM]);
 
 /** Map a point of [-1,1]^SD_DIM (the renderer's hypercube) to lattice coordinates and back.
- *  The one place where floating point meets the lattice (G14). */
-void sd_point_from_unit(const double x[SD_DIM], double p[SD_DIM]);
-void sd_point_to_unit(const double p[SD_DIM], double x[SD_DIM]);
+ *  The one place where floating point meets the lattice. */
+SD_API void sd_point_from_unit(const double x[SD_DIM], double p[SD_DIM]);
+SD_API void sd_point_to_unit(const double p[SD_DIM], double x[SD_DIM]);
 
 #ifdef __cplusplus
 }

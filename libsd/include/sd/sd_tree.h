@@ -21,8 +21,7 @@
 #ifndef SD_TREE_H
 #define SD_TREE_H
 
-#include "sd_nodes.h"
-#include "sd_verts.h"
+#include "sd_simplex.h"
 
 #ifdef __cplusplus
 extern "C" {
@@ -30,21 +29,28 @@ extern "C" {
 
 /** How bisection keeps (or does not keep) the mesh conforming. */
 typedef enum sd_refine_mode {
-  SD_REFINE_COMPATIBLE = 0, /**< bisect the whole star of the refinement edge first (§2.4) */
-  SD_REFINE_ON_DEMAND = 1,  /**< split a leaf when a query reaches it and a neighbour split an edge (§3.2) */
-  SD_REFINE_NONE = 2        /**< plain bisection, cracks allowed (the kd-tree-like baseline) */
+  /** bisect the whole star of the refinement edge first (paper §2.4, algorithms.md §7.2) */
+  SD_REFINE_COMPATIBLE = 0,
+  /** split a leaf when a query reaches it and a neighbour split an edge (paper §3.2) */
+  SD_REFINE_ON_DEMAND = 1,
+  /** plain bisection, cracks allowed (the kd-tree-like baseline) */
+  SD_REFINE_NONE = 2
 } sd_refine_mode_t;
 
 /** The on-demand test that decides a leaf must split before it answers. */
 typedef enum sd_ondemand_test {
-  SD_ONDEMAND_VERTEX_HASH = 0, /**< exact: an edge midpoint of S is a mesh vertex (algorithms.md §7.3) */
-  SD_ONDEMAND_FACET = 1        /**< the paper's test: a facet neighbour split an edge S shares */
+  /** exact: an edge midpoint of S is a mesh vertex (algorithms.md §7.3) */
+  SD_ONDEMAND_VERTEX_HASH = 0,
+  /** the paper's test: a facet neighbour split an edge S shares */
+  SD_ONDEMAND_FACET = 1
 } sd_ondemand_test_t;
 
 /** The error of a leaf that the threshold is compared with. */
 typedef enum sd_error_measure {
-  SD_ERROR_VERTEX_SPREAD = 0, /**< e(S): largest distance between values at two vertices (paper) */
-  SD_ERROR_BARYCENTER = 1     /**< distance of sample and interpolant at the barycentre (costs a sample) */
+  /** e(S): the largest distance between the values at two vertices (the paper's) */
+  SD_ERROR_VERTEX_SPREAD = 0,
+  /** the distance of sample and interpolant at the barycentre (costs a sample) */
+  SD_ERROR_BARYCENTER = 1
 } sd_error_measure_t;
 
 /** The distance d between two values: weighted over channels with the params' weights. */
@@ -64,20 +70,20 @@ typedef int (*sd_resolution_fn)(void *user, const sd_simplex_t *s,
                                 const double vertices[SD_CORNERS][SD_DIM]);
 
 typedef struct sd_tree_params {
-  int channels;                     /**< K floats per sample, 1..SD_MAX_CHANNELS (required) */
-  sd_sample_fn sample;              /**< the function (required) */
-  void *sample_user;                /**< passed to sample; not owned */
-  double domain_lo[SD_DIM];         /**< the domain box, default [-1, 1]^SD_DIM */
+  int channels;             /**< K floats per sample, 1..SD_MAX_CHANNELS (required) */
+  sd_sample_fn sample;      /**< the function (required) */
+  void *sample_user;        /**< passed to sample; not owned */
+  double domain_lo[SD_DIM]; /**< the domain box, default [-1, 1]^SD_DIM */
   double domain_hi[SD_DIM];
-  float weights[SD_MAX_CHANNELS];   /**< per-channel weights of d, default 1 */
-  sd_distance_t distance;           /**< default SD_DISTANCE_MAX */
-  double threshold;                 /**< distance threshold, default 0.015 */
-  int max_depth;                    /**< depth constraint, default 40 (or SD_MAX_LEVEL if less) */
-  int min_depth;                    /**< no leaf above this level is final, whatever e(S) (default
-                                         0): guards against coarse leaves whose vertices happen to
-                                         agree. Not stored in dumps: give it again to sd_tree_load */
-  double min_cell;                  /**< stop when the refinement edge is shorter (domain units); 0 = off */
-  sd_resolution_fn resolution;      /**< optional pixel-resolution predicate; NULL = off */
+  float weights[SD_MAX_CHANNELS]; /**< per-channel weights of d, default 1 */
+  sd_distance_t distance;         /**< default SD_DISTANCE_MAX */
+  double threshold;               /**< distance threshold, default 0.015 */
+  int max_depth;                  /**< depth constraint, default 40 (or SD_MAX_LEVEL if less) */
+  /** No leaf above this level is final, whatever e(S) (default 0): guards against coarse leaves
+   *  whose vertices happen to agree. Not stored in dumps: give it again to sd_tree_load. */
+  int min_depth;
+  double min_cell;             /**< stop at edges shorter than this (domain units); 0 = off */
+  sd_resolution_fn resolution; /**< optional pixel-resolution predicate; NULL = off */
   void *resolution_user;
   sd_refine_mode_t mode;            /**< default SD_REFINE_ON_DEMAND */
   sd_ondemand_test_t ondemand_test; /**< default SD_ONDEMAND_VERTEX_HASH */
@@ -88,21 +94,22 @@ typedef struct sd_tree_params {
 } sd_tree_params_t;
 
 /** Fill p with the defaults above (channels 0 and sample NULL: the caller must set them). */
-void sd_tree_params_init(sd_tree_params_t *p);
+SD_API void sd_tree_params_init(sd_tree_params_t *p);
 
 typedef struct sd_tree sd_tree_t;
 
 /** Create a tree: validate p, sample the 2^SD_DIM corners and make the roots. On failure *out
  *  is NULL and err (may be NULL) holds a message. Cost: 2^SD_DIM samples. */
-sd_status_t sd_tree_new(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t errlen);
+SD_API sd_status_t sd_tree_new(const sd_tree_params_t *p, sd_tree_t **out, char *err,
+                               size_t errlen);
 
 /** Free the tree and everything it holds. NULL is a no-op. */
-void sd_tree_destroy(sd_tree_t *t);
+SD_API void sd_tree_destroy(sd_tree_t *t);
 
 /** What a query does. */
 enum {
-  SD_QUERY_REFINE = 1u << 0,      /**< refine the leaf until it is final (a build pass) */
-  SD_QUERY_INTERPOLATE = 1u << 1  /**< interpolate and count the answer */
+  SD_QUERY_REFINE = 1u << 0,     /**< refine the leaf until it is final (a build pass) */
+  SD_QUERY_INTERPOLATE = 1u << 1 /**< interpolate and count the answer */
 };
 
 /** How a query was answered. */
@@ -116,18 +123,18 @@ typedef enum sd_answer {
 
 typedef struct sd_query_result {
   sd_answer_t answer;
-  double values[SD_MAX_CHANNELS];  /**< the interpolated channels (see answer) */
-  sd_simplex_t leaf;               /**< the leaf that answered */
-  double lambda[SD_CORNERS];       /**< the point's barycentrics in it */
-  int hanging;                     /**< the leaf had a hanging vertex when it answered */
+  double values[SD_MAX_CHANNELS]; /**< the interpolated channels (see answer) */
+  sd_simplex_t leaf;              /**< the leaf that answered */
+  double lambda[SD_CORNERS];      /**< the point's barycentrics in it */
+  int hanging;                    /**< the leaf had a hanging vertex when it answered */
 } sd_query_result_t;
 
 /** Query the point x (domain coordinates, clamped into the domain box). flags is a combination
  *  of SD_QUERY_*. Returns SD_OK, SD_ERR_CALLBACK when sampling failed, SD_ERR_OUT_OF_MEMORY, or
  *  SD_ERR_INVALID_ARGUMENT for a NaN coordinate. res may be NULL for refine-only queries. Cost:
  *  O(depth) lookups plus the samples of new vertices. */
-sd_status_t sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags,
-                          sd_query_result_t *res);
+SD_API sd_status_t sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags,
+                                 sd_query_result_t *res);
 
 /** A cursor for coherent queries (consecutive points close together, as adjacent pixels' rays):
  *  it remembers the last leaf and its vertex values, so a query that lands in the same leaf
@@ -143,34 +150,34 @@ typedef struct sd_tree_cursor {
 } sd_tree_cursor_t;
 
 /** Reset a cursor to "no leaf remembered" (also makes it safe to use with another tree). */
-void sd_tree_cursor_init(sd_tree_cursor_t *c);
+SD_API void sd_tree_cursor_init(sd_tree_cursor_t *c);
 
 /** sd_tree_query with a cursor: the same answers, faster for coherent points. A cursor hit
  *  costs O(d) arithmetic; otherwise the leaf is searched for near the cursor's leaf (a lookup or
  *  two when the point crossed one of its facets), then from the roots. */
-sd_status_t sd_tree_query_cursor(sd_tree_t *t, const double x[SD_DIM], unsigned flags,
-                                 sd_tree_cursor_t *c, sd_query_result_t *res);
+SD_API sd_status_t sd_tree_query_cursor(sd_tree_t *t, const double x[SD_DIM], unsigned flags,
+                                        sd_tree_cursor_t *c, sd_query_result_t *res);
 
 /** Counters of a tree. */
 typedef struct sd_tree_stats {
-  uint64_t samples;          /**< callback calls (vertices, plus barycentres if measured) */
-  uint64_t vertex_samples;   /**< samples taken at mesh vertices */
-  uint64_t resamples;        /**< vertex samples of vertices that an LRU prune had dropped */
+  uint64_t samples;        /**< callback calls (vertices, plus barycentres if measured) */
+  uint64_t vertex_samples; /**< samples taken at mesh vertices */
+  uint64_t resamples;      /**< vertex samples of vertices that an LRU prune had dropped */
   uint64_t nodes, leaves, final_leaves, depth_stopped;
   uint64_t vertices;
   uint64_t queries, interpolated, depth_answers;
-  uint64_t hanging_answers;  /**< answers given by a leaf with a hanging vertex at that moment */
-  uint64_t cursor_hits;      /**< queries a cursor answered from its cached leaf */
+  uint64_t hanging_answers; /**< answers given by a leaf with a hanging vertex at that moment */
+  uint64_t cursor_hits;     /**< queries a cursor answered from its cached leaf */
   uint64_t prunes, pruned_nodes, pruned_vertices;
   uint64_t bisections;
-  size_t bytes;              /**< bytes held now (tables and the tree header) */
-  size_t peak_bytes;         /**< the largest bytes seen */
-  int max_level;             /**< the deepest leaf */
+  size_t bytes;                               /**< bytes held now (tables and the tree header) */
+  size_t peak_bytes;                          /**< the largest bytes seen */
+  int max_level;                              /**< the deepest leaf */
   uint64_t depth_histogram[SD_MAX_LEVEL + 1]; /**< leaves per level */
 } sd_tree_stats_t;
 
 /** Fill *st. O(nodes) for the leaf counts and the histogram. */
-void sd_tree_stats(const sd_tree_t *t, sd_tree_stats_t *st);
+SD_API void sd_tree_stats(const sd_tree_t *t, sd_tree_stats_t *st);
 
 /** Crack statistics as in the paper's Table 1, on the tree as it is now. A final leaf is cracked
  *  when a mesh vertex lies on its closure that is not one of its vertices (the exact vertex-hash
@@ -180,40 +187,41 @@ typedef struct sd_crack_stats {
   uint64_t final_leaves, cracked_leaves;
   uint64_t answered, cracked_answers;
 } sd_crack_stats_t;
-void sd_tree_cracks(const sd_tree_t *t, sd_crack_stats_t *cs);
+SD_API void sd_tree_cracks(const sd_tree_t *t, sd_crack_stats_t *cs);
 
 /** Check the tree's invariants: closure under parent, both children of every refined node, every
  *  leaf's vertices stored, final leaves meeting the termination rule, and in compatible mode a
  *  conforming mesh (no hanging vertex on any leaf). Returns SD_OK or SD_ERR_FORMAT with a message.
  *  O(nodes). For tests and the dump loader. */
-sd_status_t sd_tree_check(const sd_tree_t *t, char *err, size_t errlen);
+SD_API sd_status_t sd_tree_check(const sd_tree_t *t, char *err, size_t errlen);
 
 /** Iterate over the nodes (read-only): start with *cursor = 0; NULL at the end. */
-const sd_node_t *sd_tree_next_node(const sd_tree_t *t, size_t *cursor);
+SD_API const sd_node_t *sd_tree_next_node(const sd_tree_t *t, size_t *cursor);
 
 /** The values of the vertex at lattice point x, or NULL. */
-const float *sd_tree_vertex(const sd_tree_t *t, const sd_coord_t x[SD_DIM]);
+SD_API const float *sd_tree_vertex(const sd_tree_t *t, const sd_coord_t x[SD_DIM]);
 
-/** The node and vertex tables, read-only, for inspection tools. */
-const sd_nodes_t *sd_tree_nodes(const sd_tree_t *t);
-const sd_verts_t *sd_tree_verts(const sd_tree_t *t);
+/** The node and vertex tables, read-only, for inspection tools: their functions are the extended
+ *  API (sd_nodes.h, sd_verts.h). */
+SD_API const sd_nodes_t *sd_tree_nodes(const sd_tree_t *t);
+SD_API const sd_verts_t *sd_tree_verts(const sd_tree_t *t);
 
 /** The parameters the tree was made with (callbacks included). */
-const sd_tree_params_t *sd_tree_params(const sd_tree_t *t);
+SD_API const sd_tree_params_t *sd_tree_params(const sd_tree_t *t);
 
 /** Domain point of lattice point p, and back (the tree's affine map). */
-void sd_tree_to_domain(const sd_tree_t *t, const double p[SD_DIM], double x[SD_DIM]);
-void sd_tree_from_domain(const sd_tree_t *t, const double x[SD_DIM], double p[SD_DIM]);
+SD_API void sd_tree_to_domain(const sd_tree_t *t, const double p[SD_DIM], double x[SD_DIM]);
+SD_API void sd_tree_from_domain(const sd_tree_t *t, const double x[SD_DIM], double p[SD_DIM]);
 
 /** 1 if final leaf s has a hanging vertex (an edge midpoint is a mesh vertex). O(d^2) lookups. */
-int sd_tree_has_hanging_vertex(const sd_tree_t *t, const sd_simplex_t *s);
+SD_API int sd_tree_has_hanging_vertex(const sd_tree_t *t, const sd_simplex_t *s);
 
 /** Write the tree to a dump file (format in docs/dump-format.md). aux, if not NULL, gives one
  *  float per node stored with it (e.g. a per-leaf error the caller measured; NaN = unknown).
  *  Writes a temporary file and renames it, so a failure leaves no partial file. */
 typedef float (*sd_node_aux_fn)(void *user, const sd_node_t *node);
-sd_status_t sd_tree_dump(const sd_tree_t *t, const char *path, sd_node_aux_fn aux, void *user,
-                         char *err, size_t errlen);
+SD_API sd_status_t sd_tree_dump(const sd_tree_t *t, const char *path, sd_node_aux_fn aux,
+                                void *user, char *err, size_t errlen);
 
 /** Load a dump into a new tree (*out, freed by the caller with sd_tree_destroy). p supplies what
  *  a file cannot hold (sampling and resolution callbacks, allocator, cache budget); p may be NULL
@@ -221,11 +229,11 @@ sd_status_t sd_tree_dump(const sd_tree_t *t, const char *path, sd_node_aux_fn au
  *  with SD_ERR_CALLBACK). The file is validated completely: a damaged or hostile file gets
  *  SD_ERR_FORMAT and a message naming it, never a crash or an allocation larger than the file's
  *  size. Per-node aux floats stored in the dump are read with sd_tree_node_aux. O(file size). */
-sd_status_t sd_tree_load(const char *path, const sd_tree_params_t *p, sd_tree_t **out, char *err,
-                         size_t errlen);
+SD_API sd_status_t sd_tree_load(const char *path, const sd_tree_params_t *p, sd_tree_t **out,
+                                char *err, size_t errlen);
 
 /** The aux float a loaded dump stored for the node with this key (NaN if none). O(1). */
-float sd_tree_node_aux(const sd_tree_t *t, sd_key_t key);
+SD_API float sd_tree_node_aux(const sd_tree_t *t, sd_key_t key);
 
 #ifdef __cplusplus
 }
