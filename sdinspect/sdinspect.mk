@@ -13,7 +13,8 @@ SDI_OBJ     := $(patsubst sdinspect/src/%.cpp,$(BUILD)/sdinspect/%.o,$(SDI_SRC))
 SDI_CXXFLAGS := $(CXXSTD) -O1 -g -DSD_DIM=4 -Ilibsd/include -Isdinspect/src -Isdray/src \
                 -DSD_VERSION_STRING='"$(SD_VERSION)"'
 SDI_VTK_CXXFLAGS := -isystem /usr/include/vtk-9.1
-# The nine of dependencies.md §5, plus charts, text, annotation and the interaction widgets.
+# The nine every VTK program here needs (docs/building.md, "VTK"), plus charts, text,
+# annotation and the interaction widgets.
 SDI_VTK_LIBS := -lvtkRenderingOpenGL2-9.1 -lvtkRenderingCore-9.1 -lvtkIOImage-9.1 -lvtkIOXML-9.1 \
                 -lvtkFiltersGeneral-9.1 -lvtkFiltersCore-9.1 -lvtkCommonExecutionModel-9.1 \
                 -lvtkCommonDataModel-9.1 -lvtkCommonCore-9.1 \

@@ -50,10 +50,11 @@ ifneq ($(SDRAY_CTESTS)$(SDRAY_SHTESTS),)
 CHECK_TARGETS += check-sdray
 endif
 
-# The default scene, as in the README.
+# The README's first command: build everything (sdinspect too, for the README's next commands)
+# and render the default scene. RENDER_FLAGS: more sdray options, e.g. --size 200x150.
 .PHONY: render
-render: $(SDRAY)
-	$(SDRAY) -o warehouse.png scenes/warehouse.sds
+render: all
+	$(SDRAY) $(RENDER_FLAGS) -o warehouse.png scenes/warehouse.sds
 
 .PHONY: install-sdray uninstall-sdray
 install-sdray: $(SDRAY)

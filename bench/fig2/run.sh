@@ -21,7 +21,7 @@
 #              DETAIL      the detail tool (make bench-fig2 builds it)
 #              BENCH_SIZE  image size, default 400x300 (800x600 is the paper's)
 #              BENCH_RAYS  rays per pixel, default 4 (the paper: 9)
-#              SCENES      default "warehouse cathedral" (scenes/NAME.sds)
+#              SCENES      default "warehouse cathedral" (scenes/*.sds)
 #              TUNE        sd-tree options of both indexes, default
 #                          "--depth 44 --weight-color 0.5 --weight-opacity 0.5"
 #              THRESHOLD   the sd-tree's threshold, default 0.015

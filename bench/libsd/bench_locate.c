@@ -1,5 +1,5 @@
 /* bench_locate.c: point location and interpolation speed, and bytes per node and vertex, on a 4D
- * hierarchy refined adaptively to about 10^6 leaves and depth 30 or more (issue 2).
+ * hierarchy refined adaptively to about 10^6 leaves and depth 30 or more.
  *
  * The hierarchy: random bisections biased toward a 2D surface in the hypercube (a smooth
  * feature of codimension 2), so the leaves range from coarse to deep. Queries: random points (uniform in

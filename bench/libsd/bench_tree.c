@@ -1,4 +1,4 @@
-/* bench_tree.c: the adaptive tree on a function as costly as a ray march (issue 3).
+/* bench_tree.c: the adaptive tree on a function as costly as a ray march.
  *
  * The function of 4 variables costs tens of microseconds (a loop of transcendental calls), with a
  * smooth part and a soft ridge. The queries are the "rays" of a 480x360 pinhole image: the points

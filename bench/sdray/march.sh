@@ -1,6 +1,6 @@
 #!/bin/sh
 # bench/sdray/march.sh: the brute-force ray marcher on the warehouse (scenes/warehouse.sds)
-# against POV-Ray 3.7 rendering ../shared/peer/warehouse-peer.pov with the same eye rays
+# against POV-Ray 3.7 rendering bench/peer/warehouse-peer.pov with the same eye rays
 # (+A0.0 +AM1 +R3: 9 supersamples per pixel), both on 2 threads, in the same run.
 # Prints one table row per render: wall and CPU time, time per eye ray and per march step.
 #
@@ -9,7 +9,7 @@
 #              THREADS  default 2
 #              POVRAY   default povray; SKIP_POV=1 skips POV-Ray entirely
 #              SKIP_POV_800=1  skips POV-Ray at 800x600 (it takes about 15 minutes)
-#              PEER     the peer scene, default ../shared/peer/warehouse-peer.pov
+#              PEER     the peer scene, default bench/peer/warehouse-peer.pov
 #              OUT      where the images go, default build/bench
 # The machine is shared: the load average is printed before every render; report it.
 set -eu
@@ -17,7 +17,7 @@ SDRAY=${SDRAY:?set SDRAY to the sdray binary}
 SIZES=${SIZES:-"200x150 800x600"}
 THREADS=${THREADS:-2}
 POVRAY=${POVRAY:-povray}
-PEER=${PEER:-../shared/peer/warehouse-peer.pov}
+PEER=${PEER:-bench/peer/warehouse-peer.pov}
 OUT=${OUT:-build/bench}
 SCENE=scenes/warehouse.sds
 mkdir -p "$OUT"

@@ -4,7 +4,7 @@
 
 #include "sd/sd_base.h"
 
-/* Contract checks (G9): on in test builds (-DSD_ENABLE_ASSERT), compiled out in the release
+/* Contract checks: on in test builds (-DSD_ENABLE_ASSERT), compiled out in the release
  * library, which never aborts. */
 #ifdef SD_ENABLE_ASSERT
 #include <stdio.h>
@@ -20,7 +20,7 @@
 #define SD_ASSERT(c) ((void)0)
 #endif
 
-/* splitmix64's finaliser (algorithms.md §8): a cheap, well-mixing 64-bit hash. */
+/* splitmix64's finaliser (docs/algorithms.md §8): a cheap, well-mixing 64-bit hash. */
 static inline uint64_t
 sd__mix64(uint64_t x)
 {

@@ -260,7 +260,7 @@ sd_nodes_leaf_neighbor(const sd_nodes_t *t, const sd_simplex_t *s, int i, sd_sim
 
 /* ---- compatible refinement ---------------------------------------------------------------- */
 
-/* Maubach's closure as a star walk (algorithms.md §7.2): collect the star of s's refinement
+/* Maubach's closure as a star walk (docs/algorithms.md §7.2): collect the star of s's refinement
  * edge by crossing the facets that contain it, stepping only out of members that exist; a
  * missing member's parent is a coarser leaf, bisected first (recursively, so the members found
  * so far stay leaves); then bisect every member that is still a leaf, after the caller's hook. */

@@ -1,4 +1,4 @@
-/* simplex.c: codes of the Maubach/Kuhn hierarchy, following ../shared/docs/algorithms.md.
+/* simplex.c: codes of the Maubach/Kuhn hierarchy, following docs/algorithms.md.
  *
  * Indexing: the spec numbers the signed axes a_1..a_d; here they are a[0..d-1], so a_j is
  * a[j-1]. Vertices are x_0..x_d as in the spec.

@@ -6,7 +6,7 @@
 #include "sd/sd_verts.h"
 #include "table.h"
 
-/* The largest star of a refinement edge: 48 in 4D (algorithms.md §7.1); d! * 2 bounds it. */
+/* The largest star of a refinement edge: 48 in 4D (docs/algorithms.md §7.1); d! * 2 bounds it. */
 #define SD__STAR_MAX (2 * SD_ROOTS)
 
 /* 1 if s is one of list[0..n-1] (stars are small: a linear scan). */

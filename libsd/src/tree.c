@@ -1,5 +1,5 @@
 /* tree.c: the adaptive sd-tree: sampling, termination, the three refinement modes, queries,
- * the LRU cache, statistics and invariant checks (paper §2.3-§3.2, algorithms.md §7).
+ * the LRU cache, statistics and invariant checks (paper §2.3-§3.2, docs/algorithms.md §7).
  *
  * Concurrency (see sd_tree.h): one rwlock per tree. A query first locates its leaf under the
  * read lock; if the leaf is final (and, on demand, needs no split) it answers there. Otherwise it
@@ -161,7 +161,7 @@ sample_at(const sd_tree_t *t, const double p[SD_DIM], float *out)
 
 /* ---- hanging vertices and the on-demand tests ------------------------------------------ */
 
-/* The exact test of algorithms.md §7.3: an edge midpoint of s is a mesh vertex. With only >= 0,
+/* The exact test of docs/algorithms.md §7.3: an edge midpoint of s is a mesh vertex. With only >= 0,
  * just the edges at vertex `only` (the others are known clean). */
 static int
 hanging_at(const sd_tree_t *t, const sd_simplex_t *s, int only)
@@ -192,7 +192,7 @@ sd_tree_has_hanging_vertex(const sd_tree_t *t, const sd_simplex_t *s)
   return hanging_at(t, s, -1);
 }
 
-/* The paper's test from codes (algorithms.md §7.3 must_split_codes): a facet neighbour was
+/* The paper's test from codes (docs/algorithms.md §7.3 must_split_codes): a facet neighbour was
  * bisected along an edge of the shared facet. */
 static int
 must_split_facet(const sd_tree_t *t, const sd_simplex_t *s)

@@ -28,8 +28,9 @@ const char *const usage_text =
     "\n"
     "options:\n"
     "  --slice A=V[,B=W]  fix coordinate A (0..3) at V, and B at W for a 2D slice (default:\n"
-    "                     3=mid). V is in domain coordinates, 'mid', P% of the range, or\n"
-    "                     'busy': the query-weighted mean of the leaves (where rays went)\n"
+    "                     3=busy). V is in domain coordinates, 'mid', P% of the range, or\n"
+    "                     'busy': the query-weighted mean of the leaves (where rays went; the\n"
+    "                     middle when no leaf answered a query)\n"
     "  --color FIELD      depth, error (e(S)), final, cracked, queries, color, opacity, aux\n"
     "                     (the dump's per-leaf error against the marched truth); default depth;\n"
     "                     with --camera: leaf, depth, error or kind (default leaf)\n"
@@ -64,7 +65,7 @@ const char *const usage_text =
     "\n"
     "examples:\n"
     "  sdray -m on_demand --compare --dump tree.dump -o w.png scenes/warehouse.sds\n"
-    "  sdinspect -o slice.png --slice 3=mid --color error tree.dump\n"
+    "  sdinspect -o slice.png --color error tree.dump\n"
     "  sdinspect -o cracks.png --cracks --slice 3=0.1 tree.dump\n"
     "  sdinspect -o fig1b.png --slice 2=busy,3=busy --zoom 30 tree.dump\n"
     "  sdinspect -o rays.png --queried --slice 3=busy --color aux tree.dump\n"
@@ -279,7 +280,7 @@ int camera_main(int argc, char **argv, std::vector<sd_tree_t *> &trees, size_t p
 int main(int argc, char **argv)
 {
   std::vector<std::string> dumps;
-  std::vector<fix> fixes = {{3, "mid"}};
+  std::vector<fix> fixes = {{3, "busy"}}; /* through where the queries went */
   sdi::view_opts vo;
   std::string png, vtu, vtp, plots, pixels;
   bool info = false, force_window = false, camera = false, size_given = false;

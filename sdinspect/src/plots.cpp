@@ -17,6 +17,7 @@
 #include <vtkTextProperty.h>
 
 #include <cmath>
+#include <cstdio>
 #include <vector>
 
 namespace sdi {
@@ -103,9 +104,20 @@ bool tree_plots_png(const sd_tree_t *t, const std::string &prefix, int width, in
     }
   });
 
+  const double thr = sd_tree_params(t)->threshold;
+  char thr_name[64];
+  std::snprintf(thr_name, sizeof thr_name, "threshold %g", thr);
+  /* Depth axes run from 0 (the roots), so that the charts of two trees compare by eye. */
+  auto depth_axis = [&](chart_png &c) {
+    vtkAxis *a = c.chart->GetAxis(vtkAxis::BOTTOM);
+    a->SetBehavior(vtkAxis::FIXED);
+    a->SetRange(-0.5, maxl + 0.75);
+  };
+
   /* Leaves per depth, and how many of them are cracked. */
   {
     chart_png c(width, height, "Leaves per depth", "depth (bisection level)", "leaves");
+    depth_axis(c);
     std::vector<double> x, l, k;
     for (int i = 0; i <= maxl; i++)
       x.push_back(i), l.push_back(leaves[i]), k.push_back(cracked[i]);
@@ -116,12 +128,14 @@ bool tree_plots_png(const sd_tree_t *t, const std::string &prefix, int width, in
       return false;
   }
 
-  /* Histogram of e(S): 40 bins from 0 to the largest error. */
+  /* Histogram of e(S): 40 bins from 0 to the largest error (or past the threshold), with the
+   * threshold drawn: the leaves left of it are final, those right of it were not split further. */
   {
     chart_png c(width, height, "Histogram of e(S) over the leaves", "e(S)", "leaves");
     double emax = 0.0;
     for (double e : errs)
       emax = std::max(emax, e);
+    emax = std::max(emax, 1.05 * thr);
     const int nb = 40;
     double w = emax > 0.0 ? emax / nb : 1.0;
     std::vector<double> x(nb), y(nb, 0.0);
@@ -130,6 +144,11 @@ bool tree_plots_png(const sd_tree_t *t, const std::string &prefix, int width, in
     for (double e : errs)
       y[std::min(nb - 1, (int)(e / w))] += 1.0;
     c.add(vtkChart::BAR, x, y, "e(S)", "leaves", 60, 110, 200);
+    double ymax = 1.0;
+    for (double v : y)
+      ymax = std::max(ymax, v);
+    c.add(vtkChart::LINE, {thr, thr}, {0.0, ymax}, "e(S)", thr_name, 220, 40, 40)->SetWidth(2.0f);
+    c.chart->SetShowLegend(true);
     if (!c.write(prefix + "-error.png", err))
       return false;
   }
@@ -137,6 +156,7 @@ bool tree_plots_png(const sd_tree_t *t, const std::string &prefix, int width, in
   /* Error against depth: every leaf's e(S), the aux error beside it, and the mean per depth. */
   {
     chart_png c(width, height, "Leaf error against depth", "depth (bisection level)", "error");
+    depth_axis(c);
     vtkPlotPoints::SafeDownCast(c.add(vtkChart::POINTS, ex, ey, "depth", "e(S)", 60, 110, 200))
         ->SetMarkerStyle(vtkPlotPoints::CROSS);
     if (!ax.empty())
@@ -154,6 +174,8 @@ bool tree_plots_png(const sd_tree_t *t, const std::string &prefix, int width, in
         mx.push_back(l), my.push_back(sum / n);
     }
     c.add(vtkChart::LINE, mx, my, "depth", "mean e(S)", 20, 20, 20)->SetWidth(2.0f);
+    c.add(vtkChart::LINE, {0.0, maxl + 0.75}, {thr, thr}, "depth", thr_name, 220, 40, 40)
+        ->SetWidth(1.5f);
     c.chart->SetShowLegend(true);
     if (!c.write(prefix + "-error-depth.png", err))
       return false;

@@ -36,7 +36,7 @@
 #include <functional>
 #include <unistd.h>
 
-/* The object factories a plain Makefile build must register itself (dependencies.md §5). */
+/* The object factories a plain Makefile build must register itself (docs/building.md, "VTK"). */
 VTK_MODULE_INIT(vtkRenderingOpenGL2);
 VTK_MODULE_INIT(vtkInteractionStyle);
 VTK_MODULE_INIT(vtkRenderingFreeType);
@@ -296,10 +296,15 @@ void scene_fill(vtkRenderer *r, const slice &all, const view_opts &o)
     r->AddActor(a);
   };
 
+  /* A note under the caption: what the colours that the scalar bar does not show mean (grey). */
+  std::string legend;
   if (!o.cracks) {
     int f = field_index(o.field);
     double range[2];
     field_range(s, f, range);
+    size_t unknown = 0;
+    for (const leaf_section &c : s.cells)
+      unknown += !std::isfinite(field_value(c, f));
     auto lut = make<vtkLookupTable>();
     lut->SetHueRange(0.667, 0.0); /* blue (low) to red (high) */
     lut->SetNumberOfTableValues(256);
@@ -327,8 +332,20 @@ void scene_fill(vtkRenderer *r, const slice &all, const view_opts &o)
     bar->GetPositionCoordinate()->SetValue(0.88, 0.1);
     bar->SetWidth(0.1);
     bar->SetHeight(0.8);
-    r->AddActor2D(bar);
+    if (unknown < s.cells.size()) /* a bar over nothing would suggest values that are not there */
+      r->AddActor2D(bar);
+    if (unknown > 0) {
+      const char *why = f == 1   ? "e(S) not evaluated (no query reached the leaf)"
+                        : f == 7 ? "no error measured (no compared ray)"
+                                 : "no value";
+      legend = "grey: " + std::string(why) + "\n" + std::to_string(unknown) + " of " +
+               std::to_string(s.cells.size()) + " leaves in this slice";
+      if (unknown == s.cells.size())
+        legend += ": all of them";
+    }
   } else {
+    legend = "red: cracked final leaf (a hanging vertex)\n"
+             "grey: the other leaves\nyellow dots: hanging vertices";
     /* The crack view: sound leaves grey (translucent in 3D, so that cracked ones inside show),
      * cracked leaves in unlit red, hanging vertices as yellow spheres. */
     auto rest = make<vtkDataSetMapper>();
@@ -400,6 +417,17 @@ void scene_fill(vtkRenderer *r, const slice &all, const view_opts &o)
     axes->GetLabelTextProperty(k)->SetColor(0.9, 0.9, 0.9);
   }
   r->AddActor(axes);
+
+  if (!legend.empty()) {
+    auto note = make<vtkTextActor>();
+    note->SetInput(legend.c_str());
+    note->GetTextProperty()->SetFontSize(13);
+    note->GetTextProperty()->SetColor(0.8, 0.8, 0.8);
+    note->GetTextProperty()->SetVerticalJustificationToTop();
+    note->GetPositionCoordinate()->SetCoordinateSystemToNormalizedViewport();
+    note->GetPositionCoordinate()->SetValue(0.01, 0.94);
+    r->AddActor2D(note);
+  }
 
   auto text = make<vtkTextActor>();
   text->SetInput((o.caption + (stretch ? "   (axes stretched)" : "")).c_str());

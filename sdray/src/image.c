@@ -3,7 +3,7 @@
  *
  * Both encoders produce the whole file in memory first. OpenEXRCore has to: it writes the
  * chunk-offset table last, backwards, at a position just after the header, so a pipe cannot be
- * its target (dependencies.md §3). Doing the same for PNG gives one output path for both formats:
+ * its target. Doing the same for PNG gives one output path for both formats:
  * stdout and a file receive the same bytes, and a file is written as a temporary that is renamed
  * into place only when complete.
  */

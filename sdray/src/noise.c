@@ -1,4 +1,4 @@
-/* noise.c: improved Perlin noise and fBm (see noise.h and smoke-shader.md 2.1). */
+/* noise.c: improved Perlin noise and fBm (see noise.h). */
 #include "noise.h"
 
 #include <math.h>

@@ -93,7 +93,7 @@ typedef struct sdr_media {
   int present;
   sdr_vec3_t box_min, box_max;
   sdr_integrator_t integrator;
-  /* AppNote parameters (smoke-shader.md 1.2), defaults as there unless noted */
+  /* AppNote parameters (docs/scene-language.md), the AppNote's defaults unless noted */
   double density;     /* extinction scale, default 60 */
   double stepsize;    /* march step, default 0.1 */
   double lightscale;  /* default 15 */

@@ -1,5 +1,5 @@
 /* shade.c: the AppNote #20 smoke shader and the physical single-scattering integrator (see
- * shade.h; the algorithm is smoke-shader.md 1.3, step by step). */
+ * shade.h; the algorithm, step by step: docs/sdray.md, "The AppNote #20 smoke shader"). */
 #include "shade.h"
 
 #include <math.h>
@@ -166,7 +166,7 @@ static double jitter_u(unsigned seed, sdr_vec3_t a, sdr_vec3_t b)
   return (double)(h >> 11) * (1.0 / 9007199254740992.0);
 }
 
-/* smoke-shader.md 1.3, steps 2-6; the viewer-side end of the segment plays the ray origin. */
+/* The AppNote loop (docs/sdray.md, steps 1-4); the viewer-side end of the segment plays the ray origin. */
 static long march_appnote(const sdr_shader_t *sh, sdr_vec3_t a, const double D[3], double len,
                           double u, sdr_smoke_t *out)
 {

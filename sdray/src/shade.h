@@ -1,5 +1,5 @@
 /* shade.h: the smoke integrals along one segment: the RenderMan AppNote #20 smoke shader
- * (smoke-shader.md 1.3, faithfully) and a step-size-invariant physical single-scattering
+ * (faithfully, docs/sdray.md) and a step-size-invariant physical single-scattering
  * integrator. The renderer (render.c) calls these through sdr_renderer_smoke.
  *
  * AppNote: fixed steps from the segment start (optionally jittered, seeded), trapezoid sums

@@ -3,7 +3,7 @@
  * Built and run by tests/fuzz/fuzz.mk (`make fuzz`, and a short replay in `make check`). By hand:
  *   make build/fuzz/fuzz_parser && nice -n 19 build/fuzz/fuzz_parser -max_len=4096 \
  *     -max_total_time=300 build/fuzz/work/parser tests/fuzz/corpus/parser
- * The input is named tests/sdray/parser/fuzz.sds so that #include "inc/..." finds real files and
+ * The input is named fuzz.sds in tests/sdray/parser/ so that #include "inc/..." finds real files and
  * includes are fuzzed too. Every input must either parse (and then print) or fail with a
  * "file:line:col: error:" message; anything else (a crash, a sanitizer report, a leak, a
  * missing message) is a bug.

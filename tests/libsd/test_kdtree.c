@@ -1,4 +1,4 @@
-/* test_kdtree.c: the adaptive kd-tree baseline (sd_kdtree.h, issue 9): multilinear functions
+/* test_kdtree.c: the adaptive kd-tree baseline (sd_kdtree.h): multilinear functions
  * reproduced exactly, cells tiling the cube, corners sampled once, the crack (the interpolant
  * jumps across a face with a finer neighbour, while the sd-tree's compatible mode is continuous
  * on the same function), crack statistics against a brute-force oracle, the depth rules, bad

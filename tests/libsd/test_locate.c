@@ -1,5 +1,5 @@
 /* test_locate.c: point location, barycentrics, interpolation and leaf neighbours on adaptive
- * hierarchies (algorithms.md §5, §6.2, §7.2).
+ * hierarchies (docs/algorithms.md §5, §6.2, §7.2).
  *
  * Ground truth is exact: every query point is a multiple of 2^-FRAC_BITS lattice units, so
  * after scaling by 2^FRAC_BITS it is an integer, and its barycentric coordinates in a simplex

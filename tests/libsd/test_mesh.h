@@ -7,7 +7,7 @@
  * Refinements of the same hierarchy:
  *   - plain bisection of the leaf that contains a random point (not conforming: hanging
  *     vertices are allowed), which reaches SD_MAX_LEVEL near a focus point cheaply;
- *   - the conforming closure of algorithms.md §7.2, written here independently of libsd
+ *   - the conforming closure of docs/algorithms.md §7.2, written here independently of libsd
  *     (tm_compat_bisect): a leaf is bisected only together with its whole star, and a missing
  *     star member is first created by bisecting its parent, recursively;
  *   - the same closure by libsd's sd_nodes_bisect_compatible, whose stars the hook checks.
@@ -65,10 +65,10 @@ tm_leaves(const sd_nodes_t *t, tm_list_t *out)
   }
 }
 
-/* Stars have at most 48 members in 4D (algorithms.md §7.1). */
+/* Stars have at most 48 members in 4D (docs/algorithms.md §7.1). */
 #define TM_STAR_MAX 64
 
-/* compat_bisect (algorithms.md §7.2) on the stored leaf s of a conforming hierarchy: bisects
+/* compat_bisect (docs/algorithms.md §7.2) on the stored leaf s of a conforming hierarchy: bisects
  * s's whole star, creating missing members first. Adds the bisections made to *count. The
  * spec's claims are checked on the way: every member reached exists or has a stored leaf as
  * parent, and no member found is already refined. */

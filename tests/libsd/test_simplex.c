@@ -1,4 +1,4 @@
-/* test_simplex.c: exhaustive checks of the code algebra on uniform refinement (algorithms.md §9).
+/* test_simplex.c: exhaustive checks of the code algebra on uniform refinement (docs/algorithms.md §9).
  *
  * Ground truth is an explicit bisection of vertex lists by Maubach's rule (§3), independent of
  * the code formulas. For every node down to TEST_LEVEL (2D 14, 3D 12, 4D 10 levels, beyond the

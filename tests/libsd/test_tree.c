@@ -1,5 +1,5 @@
 /* test_tree.c: the adaptive tree over analytic functions: termination, sampling once, the three
- * refinement modes, C0 continuity, the LRU cache and concurrent queries (issue 3).
+ * refinement modes, C0 continuity, the LRU cache and concurrent queries.
  */
 #include <math.h>
 #include <pthread.h>

@@ -1,7 +1,7 @@
 // oracle_mesh.cpp: CGAL as the exact oracle for libsd's 4D hierarchies.
 //
 // For several random adaptive refinements (conforming ones made by the compatible closure of
-// algorithms.md §7.2, both the tests' own and libsd's sd_nodes_bisect_compatible, and plain
+// docs/algorithms.md §7.2, both the tests' own and libsd's sd_nodes_bisect_compatible, and plain
 // random bisection down to SD_MAX_LEVEL):
 //   - every node's orientation, by CGAL's exact orientation predicate (Epick_d: filtered,
 //     exact on double input; all our coordinates are dyadic, so exactly representable), is

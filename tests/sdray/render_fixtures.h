@@ -102,7 +102,7 @@ static inline sdr_light_t *fx_light(sdr_scene_t *s, sdr_vec3_t pos, sdr_rgb_t co
   return l;
 }
 
-/* The warehouse of the paper's section 4, as shared/peer/warehouse-peer.pov builds it: a closed
+/* The warehouse of the paper's section 4, as bench/peer/warehouse-peer.pov builds it: a closed
  * room with four windows in the left wall, a parallel sun shining in, the smoke box filling the
  * room in front of the eye. Media parameters are the calibrated ones of scenes/warehouse.sds. */
 static inline void fx_warehouse(sdr_scene_t *s)

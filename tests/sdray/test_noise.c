@@ -1,4 +1,4 @@
-/* test_noise.c: improved Perlin noise and fBm against test vectors (smoke-shader.md 2.1), the
+/* test_noise.c: improved Perlin noise and fBm against test vectors (Perlin's rule), the
  * lattice zeros, continuity, period, and the statistics of 2.4. */
 #include <math.h>
 #include <stdio.h>

@@ -1,5 +1,5 @@
 /* test_shade.c: the smoke integrals against closed forms and an independent transcription of
- * the AppNote #20 loop (smoke-shader.md 1.3): homogeneous smoke under constant light (opacity
+ * the AppNote #20 loop (docs/sdray.md): homogeneous smoke under constant light (opacity
  * 1 - exp(-tau), the colour sum in closed form, both colour rules, RGB scatter), noise and
  * shadows, jitter, and the physical integrator (Beer-Lambert, phase functions, self-shadowing,
  * step-size invariance). */
@@ -110,7 +110,7 @@ static void test_appnote_homogeneous(void)
         }
         teardown(&f);
       }
-  /* the faithful colour rule is proportional to the step size (smoke-shader.md 1.4) */
+  /* the faithful colour rule is proportional to the step size (docs/sdray.md) */
   {
     fixture_t f;
     sdr_smoke_t a, b;
@@ -128,7 +128,7 @@ static void test_appnote_homogeneous(void)
   }
 }
 
-/* An independent transcription of smoke-shader.md 1.3 with noise, lit-only octaves and an
+/* An independent transcription of the AppNote loop (docs/sdray.md) with noise, lit-only octaves and an
  * analytic shadow: smoke box [0,20]x[0,10]x[0,10], light straight down, a slab above x in
  * [10, 30] shadowing that part. */
 static void reference(const sdr_media_t *m, double li_on, sdr_vec3_t a, sdr_vec3_t b,

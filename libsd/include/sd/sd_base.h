@@ -35,7 +35,7 @@ extern "C" {
 /** Signed permutations of the axes, SD_DIM! * 2^SD_DIM. */
 #define SD_SIGNED_PERMS (SD_ROOTS << SD_DIM)
 
-/** The root hypercube is [0, SD_N]^SD_DIM in integer lattice coordinates (algorithms.md §1). */
+/** The root hypercube is [0, SD_N]^SD_DIM in integer lattice coordinates (docs/algorithms.md §1). */
 #define SD_COORD_BITS 15
 #define SD_N (1 << SD_COORD_BITS)
 
@@ -51,7 +51,7 @@ extern "C" {
 
 /** Integer lattice coordinate (vertex positions, translations). */
 typedef int32_t sd_coord_t;
-/** Packed node key (algorithms.md §8) or vertex key. */
+/** Packed node key (docs/algorithms.md §8) or vertex key. */
 typedef uint64_t sd_key_t;
 /** A key no node or vertex has: marks empty slots. */
 #define SD_KEY_NONE UINT64_MAX

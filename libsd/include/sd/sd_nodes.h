@@ -70,7 +70,7 @@ SD_API sd_status_t sd_nodes_bisect(sd_nodes_t *t, const sd_simplex_t *s);
  *  returned by sd_nodes_bisect_compatible. */
 typedef sd_status_t (*sd_star_fn)(void *user, const sd_simplex_t *star, int n);
 
-/** Compatible bisection of the stored leaf s (Maubach's closure, algorithms.md §7.2): bisects
+/** Compatible bisection of the stored leaf s (Maubach's closure, docs/algorithms.md §7.2): bisects
  *  every leaf that has s's refinement edge as its own (s's star, at most 48 in 4D), first
  *  bisecting, recursively, each coarser leaf that the star needs split, so that a conforming
  *  hierarchy stays conforming (no hanging vertex anywhere). hook (may be NULL) is called once

@@ -1,4 +1,4 @@
-/* sd_simplex.h: the code of a simplex and its algebra (algorithms.md §2-§6).
+/* sd_simplex.h: the code of a simplex and its algebra (docs/algorithms.md §2-§6).
  *
  * A simplex of the hierarchy is named by its code (level l, signed permutation a, translation
  * t): no pointers, no tree needed. From the code alone we get its vertices, its children, its

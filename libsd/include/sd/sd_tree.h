@@ -29,7 +29,7 @@ extern "C" {
 
 /** How bisection keeps (or does not keep) the mesh conforming. */
 typedef enum sd_refine_mode {
-  /** bisect the whole star of the refinement edge first (paper §2.4, algorithms.md §7.2) */
+  /** bisect the whole star of the refinement edge first (paper §2.4, docs/algorithms.md §7.2) */
   SD_REFINE_COMPATIBLE = 0,
   /** split a leaf when a query reaches it and a neighbour split an edge (paper §3.2) */
   SD_REFINE_ON_DEMAND = 1,
@@ -39,7 +39,7 @@ typedef enum sd_refine_mode {
 
 /** The on-demand test that decides a leaf must split before it answers. */
 typedef enum sd_ondemand_test {
-  /** exact: an edge midpoint of S is a mesh vertex (algorithms.md §7.3) */
+  /** exact: an edge midpoint of S is a mesh vertex (docs/algorithms.md §7.3) */
   SD_ONDEMAND_VERTEX_HASH = 0,
   /** the paper's test: a facet neighbour split an edge S shares */
   SD_ONDEMAND_FACET = 1

@@ -1,4 +1,4 @@
-/* sd_verts.h: the vertex table, the sample cache of a hierarchy (algorithms.md §8).
+/* sd_verts.h: the vertex table, the sample cache of a hierarchy (docs/algorithms.md §8).
  *
  * EXTENDED API, as sd_nodes.h: the raw table behind a tree, not included by sd.h, and free to
  * change in a minor version.
