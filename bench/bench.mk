@@ -4,6 +4,13 @@
 #   make bench-paper                      800x600, 9 rays per pixel
 #   make bench-paper BENCH_SIZE=200x150   a quick run
 
+# bench/common/label writes the labels into the side-by-side pictures of both (docs/img).
+BENCH_LABEL_TOOL := $(BUILD)/bench/common/label
+$(BENCH_LABEL_TOOL): bench/common/label.c $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel)
+	@mkdir -p $(@D)
+	$(CC) $(SDRAY_CFLAGS) $(SDRAY_VFLAGS_rel) $(DEPFLAGS) -Ibench/common $< \
+	  $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel) $(SDRAY_LIBS) -o $@
+
 BENCH_PAPER_TOOL := $(BUILD)/bench/paper/sidebyside
 $(BENCH_PAPER_TOOL): bench/paper/sidebyside.c $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel)
 	@mkdir -p $(@D)
@@ -11,8 +18,8 @@ $(BENCH_PAPER_TOOL): bench/paper/sidebyside.c $(BUILD)/sdray/rel/libsdr.a $(SDRA
 	  $(SDRAY_LIBS) -o $@
 
 .PHONY: bench-paper
-bench-paper: $(SDRAY) $(BENCH_PAPER_TOOL)
-	SDRAY=$(SDRAY) SIDEBYSIDE=$(BENCH_PAPER_TOOL) BENCH_SIZE=$(BENCH_SIZE) sh bench/paper/run.sh
+bench-paper: $(SDRAY) $(BENCH_PAPER_TOOL) $(BENCH_LABEL_TOOL)
+	SDRAY=$(SDRAY) SIDEBYSIDE=$(BENCH_PAPER_TOOL) LABEL=$(BENCH_LABEL_TOOL) BENCH_SIZE=$(BENCH_SIZE) sh bench/paper/run.sh
 
 # make bench-fig2: the paper's Figure 2 argument (bench/fig2/run.sh): the warehouse and the
 # cathedral with the kd-tree (--index kdtree) against the sd-tree at equal samples and at equal
@@ -27,5 +34,5 @@ $(BENCH_FIG2_TOOL): bench/fig2/detail.c $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBS
 	  $(SDRAY_LIBS) -o $@
 
 .PHONY: bench-fig2
-bench-fig2: $(SDRAY) $(BENCH_FIG2_TOOL)
-	SDRAY=$(SDRAY) DETAIL=$(BENCH_FIG2_TOOL) BENCH_SIZE=$(BENCH_SIZE) sh bench/fig2/run.sh
+bench-fig2: $(SDRAY) $(BENCH_FIG2_TOOL) $(BENCH_LABEL_TOOL)
+	SDRAY=$(SDRAY) DETAIL=$(BENCH_FIG2_TOOL) LABEL=$(BENCH_LABEL_TOOL) BENCH_SIZE=$(BENCH_SIZE) sh bench/fig2/run.sh

@@ -34,6 +34,8 @@
 set -eu
 SDRAY=${SDRAY:?set SDRAY to the sdray binary}
 DETAIL=${DETAIL:?set DETAIL to the detail tool}
+LABEL=${LABEL:?set LABEL to the label tool}
+ROWS="rows: the whole image (the detail framed in red); the detail, enlarged; its colour difference against the march (white: 0.03 or more)"
 SIZE=${BENCH_SIZE:-400x300}
 [ -n "$SIZE" ] || SIZE=400x300
 RAYS=${BENCH_RAYS:-4}
@@ -186,6 +188,11 @@ for NAME in $SCENES; do
     "$D/march.exr" sd | sed "s|^|equal samples, the sd-tree's worst detail: |"
   "$DETAIL" "$IMG/fig2-$NAME-time.png" "$CW" "$CH" "$D/$KT.exr" "$D/sd.exr" "$D/march.exr" kd |
     sed "s|^|equal CPU time, the kd-tree's worst detail: |"
+  for v in samples samples-sdworst time; do
+    case $v in time) kd="kd-tree, equal CPU time" ;; *) kd="kd-tree, equal samples" ;; esac
+    "$LABEL" "$IMG/fig2-$NAME-$v.png" "$IMG/fig2-$NAME-$v.png" \
+      "$kd|sd-tree (on-demand, one pass)|ray marched" "$ROWS"
+  done
   echo
 done
 

@@ -13,6 +13,7 @@
 #
 # Environment: SDRAY       the sdray binary (make bench-paper sets it)
 #              SIDEBYSIDE  the side-by-side tool (make bench-paper builds it)
+#              LABEL       the labelling tool for the pictures (make bench-paper builds it)
 #              BENCH_SIZE  image size, default 800x600 (e.g. 200x150 for a quick run)
 #              BENCH_RAYS  rays per pixel, default 9
 #              THREADS     default 1 (the paper's timings are single-threaded); the 2-thread
@@ -27,6 +28,8 @@
 set -eu
 SDRAY=${SDRAY:?set SDRAY to the sdray binary}
 SIDEBYSIDE=${SIDEBYSIDE:?set SIDEBYSIDE to the sidebyside tool}
+LABEL=${LABEL:?set LABEL to the label tool}
+HEAT="colour difference (white: 0.03 or more)"
 SIZE=${BENCH_SIZE:-800x600}
 [ -n "$SIZE" ] || SIZE=800x600
 RAYS=${BENCH_RAYS:-9}
@@ -137,6 +140,7 @@ for thr in 0.015 0.035 0.05; do
   f=$CMP_OUT/$n-cmp.json
   png=$IMG/paper-fig4-thr$thr.png
   "$SIDEBYSIDE" "$OUT/march.exr" "$OUT/$n.exr" "$png" >/dev/null
+  "$LABEL" "$png" "$png" "ray marched|on-demand one pass, threshold $thr|$HEAT"
   printf "| %s | %.5f | %.5f | %.5f | %.5f | %s | %.2f | %s |\n" "$thr" \
     "$(json err_color_avg "$f")" "$(json err_color_max "$f")" "$(json err_opacity_avg "$f")" \
     "$(json err_opacity_max "$f")" "$(json samples "$OUT/$n.json")" \
@@ -144,6 +148,8 @@ for thr in 0.015 0.035 0.05; do
   FIG_JSON="$FIG_JSON${FIG_JSON:+, }{\"threshold\": $thr, \"err_color_avg\": $(json err_color_avg "$f"), \"err_color_max\": $(json err_color_max "$f"), \"samples\": $(json samples "$OUT/$n.json")}"
 done
 "$SIDEBYSIDE" "$OUT/march.exr" "$OUT/compatible.exr" "$IMG/paper-compatible.png" >/dev/null
+"$LABEL" "$IMG/paper-compatible.png" "$IMG/paper-compatible.png" \
+  "ray marched|compatible two-pass, threshold 0.015|$HEAT"
 echo
 
 # ---- 2 threads --------------------------------------------------------------------------------
