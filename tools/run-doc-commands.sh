@@ -32,6 +32,7 @@ build_abs=$(cd "$BUILD" && pwd)
 
 rm -rf "$work"
 mkdir -p "$work/repo" "$work/scripts" "$work/logs"
+work=$(cd "$work" && pwd)
 git ls-files -co --exclude-standard -z | xargs -0 tar -cf - --no-recursion | tar -xf - -C "$work/repo"
 ln -s "$build_abs" "$work/repo/build"
 
