@@ -41,8 +41,9 @@ const char *const usage_text =
     "  --zoom F           zoom the camera by F towards where the queries went\n"
     "  -o FILE.png        render offscreen to FILE.png (needs an X server; see below)\n"
     "  --size WxH         picture size (default 800x600)\n"
-    "  --vtu FILE.vtu     write a 3D slice for ParaView (ASCII; needs no X server)\n"
-    "  --vtp FILE.vtp     write a 2D slice for ParaView (ASCII; needs no X server)\n"
+    "  --vtu FILE.vtu     write a 3D slice for ParaView (binary, zlib; needs no X server)\n"
+    "  --vtp FILE.vtp     write a 2D slice for ParaView (binary, zlib; needs no X server)\n"
+    "  --ascii            write --vtu and --vtp files as ASCII XML instead (diffable)\n"
     "  --plots PREFIX     PREFIX-depth.png, PREFIX-error.png, PREFIX-error-depth.png\n"
     "  --info             print the tree's counts and the slice's measure on stdout (with\n"
     "                     --camera and no -o: the summary only, no X server needed)\n"
@@ -283,7 +284,7 @@ int main(int argc, char **argv)
   std::vector<fix> fixes = {{3, "busy"}}; /* through where the queries went */
   sdi::view_opts vo;
   std::string png, vtu, vtp, plots, pixels;
-  bool info = false, force_window = false, camera = false, size_given = false;
+  bool info = false, force_window = false, camera = false, size_given = false, ascii = false;
   std::string slice_only; /* the last option given that only the slice views use */
   sdi::camera_opts co;
   std::string color;
@@ -320,6 +321,8 @@ int main(int argc, char **argv)
       co.overlay = false;
     } else if (a == "-i" || a == "--interactive") {
       force_window = true;
+    } else if (a == "--ascii") {
+      ascii = true, slice_only = a;
     } else if (a == "--cutaway") {
       vo.cutaway = true, slice_only = a;
     } else if (a == "--stretch") {
@@ -489,9 +492,9 @@ int main(int argc, char **argv)
                 sl.dim, sl.cells.size(), cracked, sl.hanging.size(), sum, sl.box_measure,
                 std::fabs(sum - sl.box_measure) / sl.box_measure);
   }
-  if (!vtu.empty() && !sdi::slice_write(sl, vtu, err))
+  if (!vtu.empty() && !sdi::slice_write(sl, vtu, ascii, err))
     die(err);
-  if (!vtp.empty() && !sdi::slice_write(sl, vtp, err))
+  if (!vtp.empty() && !sdi::slice_write(sl, vtp, ascii, err))
     die(err);
   if (!png.empty() && !sdi::slice_render_png(sl, vo, png, err))
     die(err);

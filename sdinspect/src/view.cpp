@@ -194,7 +194,19 @@ bool probe(const std::string &tmp, const std::string &path, std::string &err)
 
 }  // namespace
 
-bool slice_write(const slice &s, const std::string &path, std::string &err)
+/* ASCII, or binary appended raw data compressed with zlib. */
+static void set_format(vtkXMLWriter *w, bool ascii)
+{
+  if (ascii) {
+    w->SetDataModeToAscii();
+    return;
+  }
+  w->SetDataModeToAppended();
+  w->EncodeAppendedDataOff();
+  w->SetCompressorTypeToZLib();
+}
+
+bool slice_write(const slice &s, const std::string &path, bool ascii, std::string &err)
 {
   auto ds = make_dataset(s, [](const leaf_section &) { return true; });
   std::string tmp = temp_name(path);
@@ -204,13 +216,13 @@ bool slice_write(const slice &s, const std::string &path, std::string &err)
   if (s.dim == 3) {
     auto w = make<vtkXMLUnstructuredGridWriter>();
     w->SetInputData(ds);
-    w->SetDataModeToAscii();
+    set_format(w, ascii);
     w->SetFileName(tmp.c_str());
     ok = w->Write();
   } else {
     auto w = make<vtkXMLPolyDataWriter>();
     w->SetInputData(ds);
-    w->SetDataModeToAscii();
+    set_format(w, ascii);
     w->SetFileName(tmp.c_str());
     ok = w->Write();
   }

@@ -34,10 +34,12 @@ struct view_opts {
 bool field_known(const std::string &name);
 
 /** Write the slice as XML for ParaView: an unstructured grid of tetrahedra (.vtu) for a 3D
- *  slice, polygons (.vtp) for a 2D one, ASCII, double coordinates, one cell field per leaf
- *  field (leaf_key, depth, error, final, cracked, queries, color, opacity, aux). Written to a
- *  temporary file and renamed: no partial file on failure. */
-bool slice_write(const slice &s, const std::string &path, std::string &err);
+ *  slice, polygons (.vtp) for a 2D one, double coordinates, one cell field per leaf field
+ *  (leaf_key, depth, error, final, cracked, queries, color, opacity, aux). Binary, compressed
+ *  with zlib (VTK's appended raw format, several times smaller), or ASCII when ascii is set (for
+ *  diffs; ASCII is exact too: doubles are written with 17 digits). Written to a temporary file
+ *  and renamed: no partial file on failure. */
+bool slice_write(const slice &s, const std::string &path, bool ascii, std::string &err);
 
 /** Put the slice's actors (cells, scalar bar or crack glyphs, axes, caption) into r, which is
  *  cleared first. */

@@ -1,7 +1,8 @@
 #!/bin/sh
 # test_slices.sh: the .vtu / .vtp files are exact and carry their leaves' fields (read back with
 # VTK by check_output, against the dump loaded by libsd), for uniform and adaptive trees in
-# every refinement mode, at generic and at dyadic (lattice-plane) positions; they are ASCII.
+# every refinement mode, at generic and at dyadic (lattice-plane) positions; binary and
+# compressed, or ASCII with --ascii.
 # Given SDINSPECT, SDI_TOOLS (check_output), SDI_DUMPS (the test trees), TMPDIR.
 set -u
 d=$(mktemp -d "${TMPDIR:-/tmp}/sdi-slices.XXXXXX") || exit 1
@@ -27,11 +28,20 @@ for t in uniform flat compatible none ondemand; do
       "$SDI_TOOLS/check_output" vtp "$d/s.vtp" "$dump" "$1" "$2" "$3" "$4"
   done
 done
-# ASCII, so that files can be compared as text; and the same file twice over
-grep -q 'format="ascii"' "$d/s.vtu" || { echo "FAIL: the .vtu is not ASCII"; fail=1; }
-grep -q 'format="ascii"' "$d/s.vtp" || { echo "FAIL: the .vtp is not ASCII"; fail=1; }
-"$SDINSPECT" --vtu "$d/a.vtu" --slice 3=25% "$SDI_DUMPS/none.dump" &&
-  "$SDINSPECT" --vtu "$d/b.vtu" --slice 3=-0.25 "$SDI_DUMPS/none.dump" &&
+# binary and compressed by default; --ascii gives text with the same content (check_output reads
+# both back the same); the same file twice over
+grep -q 'format="appended"' "$d/s.vtu" && grep -q 'vtkZLibDataCompressor' "$d/s.vtu" ||
+  { echo "FAIL: the .vtu is not binary and compressed"; fail=1; }
+grep -q 'format="appended"' "$d/s.vtp" || { echo "FAIL: the .vtp is not binary"; fail=1; }
+check "ascii vtu run" "$SDINSPECT" --ascii --vtu "$d/t.vtu" --slice 3=0.123456789 "$SDI_DUMPS/ondemand.dump"
+check "ascii vtu" "$SDI_TOOLS/check_output" vtu "$d/t.vtu" "$SDI_DUMPS/ondemand.dump" 3 0.123456789
+grep -q 'format="ascii"' "$d/t.vtu" || { echo "FAIL: --ascii did not write ASCII"; fail=1; }
+"$SDINSPECT" --vtu "$d/c.vtu" --slice 3=0.123456789 "$SDI_DUMPS/ondemand.dump" || fail=1
+bs=$(wc -c <"$d/c.vtu"); as=$(wc -c <"$d/t.vtu")
+echo "ondemand x3=0.123456789: binary compressed $bs bytes, ASCII $as bytes"
+[ "$bs" -lt "$as" ] || { echo "FAIL: the binary file is not smaller"; fail=1; }
+"$SDINSPECT" --ascii --vtu "$d/a.vtu" --slice 3=25% "$SDI_DUMPS/none.dump" &&
+  "$SDINSPECT" --ascii --vtu "$d/b.vtu" --slice 3=-0.25 "$SDI_DUMPS/none.dump" &&
   cmp -s "$d/a.vtu" "$d/b.vtu" || { echo "FAIL: 3=25% and 3=-0.25 differ"; fail=1; }
 # --info reports the same tiling
 info=$("$SDINSPECT" --info --slice 1=0.2 "$SDI_DUMPS/ondemand.dump")
