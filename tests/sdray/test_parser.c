@@ -1,6 +1,6 @@
 /* test_parser.c: the scene language (lexer.c, parser.c).
  *
- *  - golden files: every tests/sdray/parser/*.sds is parsed; its dump (sdr_scene_print) must
+ *  - golden files: every .sds file in tests/sdray/parser/ is parsed; its dump (sdr_scene_print) must
  *    equal NAME.out, or its error message NAME.err. SDR_REGEN=1 rewrites those files instead of
  *    comparing (review the diff before committing them);
  *  - one test per error message: err_cases below, each with its exact text, and a check that

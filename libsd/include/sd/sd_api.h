@@ -9,7 +9,9 @@
  * refers to the symbol sd_abi_dim_<SD_DIM>, which only a library built for that dimension
  * defines: a program built with -DSD_DIM=3 against the 4D library fails to link with
  * "undefined reference to `sd_abi_dim_3'" instead of running with wrong struct sizes. (With GCC
- * and Clang; other compilers get no guard, and sd_dim() tells the library's dimension.)
+ * and Clang; other compilers get no guard, and sd_dim() tells the library's dimension. A
+ * translation unit that includes the headers only for their types and constants, in a program
+ * that does not link libsd, may define SD_NO_DIM_GUARD before including them.)
  */
 #ifndef SD_API_H
 #define SD_API_H
