@@ -23,7 +23,7 @@ FUZZ_OPTS    := -timeout=10 -rss_limit_mb=1536 -malloc_limit_mb=1024 -print_fina
 
 # what each target links (object stems under sdray/src and libsd/src)
 FUZZ_OBJS_parser := $(addprefix sdray/,lexer parser scene)
-FUZZ_OBJS_cli    := $(addprefix sdray/,cli fileio image scene)
+FUZZ_OBJS_cli    := $(addprefix sdray/,cli fileio image scene) libsd/base # base: the SD_DIM tag
 FUZZ_OBJS_dump   := $(addprefix libsd/,$(basename $(notdir $(LIBSD_SRC))))
 FUZZ_LIBS_cli    := -lOpenEXRCore -lpng16 -lz
 FUZZ_MAXLEN_parser := 4096
