@@ -73,9 +73,10 @@ expect_rc 0 "-h"
 run --help --no-such-option
 expect_rc 0 "--help stops parsing"
 
-major=$(sed -n 's/^SD_VERSION_MAJOR := //p' version.mk)
-minor=$(sed -n 's/^SD_VERSION_MINOR := //p' version.mk)
-patch=$(sed -n 's/^SD_VERSION_PATCH := //p' version.mk)
+# the one version number, in libsd's sd_version.h
+major=$(sed -n 's/^#define SD_VERSION_MAJOR //p' libsd/include/sd/sd_version.h)
+minor=$(sed -n 's/^#define SD_VERSION_MINOR //p' libsd/include/sd/sd_version.h)
+patch=$(sed -n 's/^#define SD_VERSION_PATCH //p' libsd/include/sd/sd_version.h)
 run --version
 expect_rc 0 "--version"
 if [ "$(cat "$L/out")" = "sdray $major.$minor.$patch" ]; then ok; else
