@@ -4,23 +4,23 @@
 
 #include "sd/sd_base.h"
 
-/* Contract checks (G9): on in test builds (-DSD_ENABLE_ASSERT), compiled out in the release
+/* Contract checks: on in test builds (-DSD_ENABLE_ASSERT), compiled out in the release
  * library, which never aborts. */
 #ifdef SD_ENABLE_ASSERT
 #include <stdio.h>
 #include <stdlib.h>
-#define SD_ASSERT(c)                                                                   \
-  do {                                                                                 \
-    if (!(c)) {                                                                        \
-      fprintf(stderr, "%s:%d: libsd assertion failed: %s\n", __FILE__, __LINE__, #c); \
-      abort();                                                                         \
-    }                                                                                  \
+#define SD_ASSERT(c)                                                                               \
+  do {                                                                                             \
+    if (!(c)) {                                                                                    \
+      fprintf(stderr, "%s:%d: libsd assertion failed: %s\n", __FILE__, __LINE__, #c);              \
+      abort();                                                                                     \
+    }                                                                                              \
   } while (0)
 #else
 #define SD_ASSERT(c) ((void)0)
 #endif
 
-/* splitmix64's finaliser (algorithms.md §8): a cheap, well-mixing 64-bit hash. */
+/* splitmix64's finaliser (docs/algorithms.md §8): a cheap, well-mixing 64-bit hash. */
 static inline uint64_t
 sd__mix64(uint64_t x)
 {

@@ -28,20 +28,22 @@ const char *const usage_text =
     "\n"
     "options:\n"
     "  --slice A=V[,B=W]  fix coordinate A (0..3) at V, and B at W for a 2D slice (default:\n"
-    "                     3=mid). V is in domain coordinates, 'mid', P% of the range, or\n"
-    "                     'busy': the query-weighted mean of the leaves (where rays went)\n"
+    "                     3=busy). V is in domain coordinates, 'mid', P% of the range, or\n"
+    "                     'busy': the query-weighted mean of the leaves (where rays went; the\n"
+    "                     middle when no leaf answered a query)\n"
     "  --color FIELD      depth, error (e(S)), final, cracked, queries, color, opacity, aux\n"
     "                     (the dump's per-leaf error against the marched truth); default depth;\n"
     "                     with --camera: leaf, depth, error or kind (default leaf)\n"
     "  --cracks           crack view: cracked leaves red, hanging vertices as yellow dots\n"
     "  --queried          draw only the leaves that answered queries (the rays' leaves)\n"
-"  --cutaway          3D: leave out the cells of the octant nearest the camera (see inside)\n"
+    "  --cutaway          3D: leave out the cells of the octant nearest the camera (see inside)\n"
     "  --stretch          scale the axes to equal lengths (automatic past 10:1 extents)\n"
     "  --zoom F           zoom the camera by F towards where the queries went\n"
     "  -o FILE.png        render offscreen to FILE.png (needs an X server; see below)\n"
     "  --size WxH         picture size (default 800x600)\n"
-    "  --vtu FILE.vtu     write a 3D slice for ParaView (ASCII; needs no X server)\n"
-    "  --vtp FILE.vtp     write a 2D slice for ParaView (ASCII; needs no X server)\n"
+    "  --vtu FILE.vtu     write a 3D slice for ParaView (binary, zlib; needs no X server)\n"
+    "  --vtp FILE.vtp     write a 2D slice for ParaView (binary, zlib; needs no X server)\n"
+    "  --ascii            write --vtu and --vtp files as ASCII XML instead (diffable)\n"
     "  --plots PREFIX     PREFIX-depth.png, PREFIX-error.png, PREFIX-error-depth.png\n"
     "  --info             print the tree's counts and the slice's measure on stdout (with\n"
     "                     --camera and no -o: the summary only, no X server needed)\n"
@@ -64,7 +66,7 @@ const char *const usage_text =
     "\n"
     "examples:\n"
     "  sdray -m on_demand --compare --dump tree.dump -o w.png scenes/warehouse.sds\n"
-    "  sdinspect -o slice.png --slice 3=mid --color error tree.dump\n"
+    "  sdinspect -o slice.png --color error tree.dump\n"
     "  sdinspect -o cracks.png --cracks --slice 3=0.1 tree.dump\n"
     "  sdinspect -o fig1b.png --slice 2=busy,3=busy --zoom 30 tree.dump\n"
     "  sdinspect -o rays.png --queried --slice 3=busy --color aux tree.dump\n"
@@ -235,16 +237,17 @@ Display *x_display(char **argv, int argc, bool window, std::string &png,
 /* sdinspect --camera: the pixel map of trees[pair] (dump_name.pixels, or pixels), checked
  * against it, summarised on stdout and drawn to png or in a window. Returns the exit status. */
 int camera_main(int argc, char **argv, std::vector<sd_tree_t *> &trees, size_t pair,
-                const std::string &dump_name, std::string pixels, sdi::camera_opts co,
-                bool info, std::string png, bool force_window, int width, int height)
+                const std::string &dump_name, std::string pixels, sdi::camera_opts co, bool info,
+                std::string png, bool force_window, int width, int height)
 {
   const bool given = !pixels.empty();
   if (!given)
     pixels = dump_name + ".pixels";
   if (access(pixels.c_str(), F_OK) != 0)
     die("cannot open the pixel map " + pixels + ": " + std::strerror(errno) +
-        (given ? "" : " (sdray --dump FILE writes FILE.pixels beside the dump; --pixels names "
-                      "another)"));
+        (given ? ""
+               : " (sdray --dump FILE writes FILE.pixels beside the dump; --pixels names "
+                 "another)"));
   sdi::camera_map map;
   std::string err;
   /* the map is checked before any X server is started, as the dumps are */
@@ -278,10 +281,10 @@ int camera_main(int argc, char **argv, std::vector<sd_tree_t *> &trees, size_t p
 int main(int argc, char **argv)
 {
   std::vector<std::string> dumps;
-  std::vector<fix> fixes = {{3, "mid"}};
+  std::vector<fix> fixes = {{3, "busy"}}; /* through where the queries went */
   sdi::view_opts vo;
   std::string png, vtu, vtp, plots, pixels;
-  bool info = false, force_window = false, camera = false, size_given = false;
+  bool info = false, force_window = false, camera = false, size_given = false, ascii = false;
   std::string slice_only; /* the last option given that only the slice views use */
   sdi::camera_opts co;
   std::string color;
@@ -318,6 +321,8 @@ int main(int argc, char **argv)
       co.overlay = false;
     } else if (a == "-i" || a == "--interactive") {
       force_window = true;
+    } else if (a == "--ascii") {
+      ascii = true, slice_only = a;
     } else if (a == "--cutaway") {
       vo.cutaway = true, slice_only = a;
     } else if (a == "--stretch") {
@@ -344,8 +349,8 @@ int main(int argc, char **argv)
       std::string s = value();
       int w = 0, h = 0;
       char tail = 0;
-      if (std::sscanf(s.c_str(), "%dx%d%c", &w, &h, &tail) != 2 || w < 16 || h < 16 ||
-          w > 8192 || h > 8192)
+      if (std::sscanf(s.c_str(), "%dx%d%c", &w, &h, &tail) != 2 || w < 16 || h < 16 || w > 8192 ||
+          h > 8192)
         die("bad --size '" + s + "': want WxH, each 16..8192", 2);
       vo.width = w, vo.height = h, size_given = true;
     } else if (a == "--pair") {
@@ -368,8 +373,10 @@ int main(int argc, char **argv)
     if (!color.empty())
       co.coloring = color;
     if (!vtu.empty() || !vtp.empty() || !plots.empty() || !slice_only.empty())
-      die(std::string(!vtu.empty() ? "--vtu" : !vtp.empty() ? "--vtp" : !plots.empty() ? "--plots"
-                                                                            : slice_only.c_str()) +
+      die(std::string(!vtu.empty()     ? "--vtu"
+                      : !vtp.empty()   ? "--vtp"
+                      : !plots.empty() ? "--plots"
+                                       : slice_only.c_str()) +
               " belongs to the slice views, not to --camera",
           2);
   } else if (!color.empty()) {
@@ -424,8 +431,7 @@ int main(int argc, char **argv)
   for (int i = 0; i < spec.naxes; i++) {
     spec.axis[i] = fixes[(size_t)i].axis;
     if (!resolve(fixes[(size_t)i], tree, spec.at[i]))
-      die("bad --slice value '" + fixes[(size_t)i].value +
-              "': want a number, 'mid', 'busy' or P%",
+      die("bad --slice value '" + fixes[(size_t)i].value + "': want a number, 'mid', 'busy' or P%",
           2);
   }
   if (!vtu.empty() && spec.naxes != 1)
@@ -486,9 +492,9 @@ int main(int argc, char **argv)
                 sl.dim, sl.cells.size(), cracked, sl.hanging.size(), sum, sl.box_measure,
                 std::fabs(sum - sl.box_measure) / sl.box_measure);
   }
-  if (!vtu.empty() && !sdi::slice_write(sl, vtu, err))
+  if (!vtu.empty() && !sdi::slice_write(sl, vtu, ascii, err))
     die(err);
-  if (!vtp.empty() && !sdi::slice_write(sl, vtp, err))
+  if (!vtp.empty() && !sdi::slice_write(sl, vtp, ascii, err))
     die(err);
   if (!png.empty() && !sdi::slice_render_png(sl, vo, png, err))
     die(err);

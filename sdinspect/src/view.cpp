@@ -36,7 +36,7 @@
 #include <functional>
 #include <unistd.h>
 
-/* The object factories a plain Makefile build must register itself (dependencies.md §5). */
+/* The object factories a plain Makefile build must register itself (docs/building.md, "VTK"). */
 VTK_MODULE_INIT(vtkRenderingOpenGL2);
 VTK_MODULE_INIT(vtkInteractionStyle);
 VTK_MODULE_INIT(vtkRenderingFreeType);
@@ -44,7 +44,7 @@ VTK_MODULE_INIT(vtkRenderingContextOpenGL2);
 
 namespace sdi {
 
-const char *const field_names[] = {"depth", "error", "final",   "cracked",
+const char *const field_names[] = {"depth",   "error", "final",   "cracked",
                                    "queries", "color", "opacity", "aux"};
 const int field_count = 8;
 
@@ -144,8 +144,8 @@ ptr<vtkDataSet> make_dataset(const slice &s, const std::function<bool(const leaf
     ds = pd;
   }
   vtkCellData *cd = ds->GetCellData();
-  for (vtkDataArray *a : std::initializer_list<vtkDataArray *>{key, depth, err, fin, cr, q, col,
-                                                                opa, aux})
+  for (vtkDataArray *a :
+       std::initializer_list<vtkDataArray *>{key, depth, err, fin, cr, q, col, opa, aux})
     cd->AddArray(a);
   return ds;
 }
@@ -194,7 +194,19 @@ bool probe(const std::string &tmp, const std::string &path, std::string &err)
 
 }  // namespace
 
-bool slice_write(const slice &s, const std::string &path, std::string &err)
+/* ASCII, or binary appended raw data compressed with zlib. */
+static void set_format(vtkXMLWriter *w, bool ascii)
+{
+  if (ascii) {
+    w->SetDataModeToAscii();
+    return;
+  }
+  w->SetDataModeToAppended();
+  w->EncodeAppendedDataOff();
+  w->SetCompressorTypeToZLib();
+}
+
+bool slice_write(const slice &s, const std::string &path, bool ascii, std::string &err)
 {
   auto ds = make_dataset(s, [](const leaf_section &) { return true; });
   std::string tmp = temp_name(path);
@@ -204,13 +216,13 @@ bool slice_write(const slice &s, const std::string &path, std::string &err)
   if (s.dim == 3) {
     auto w = make<vtkXMLUnstructuredGridWriter>();
     w->SetInputData(ds);
-    w->SetDataModeToAscii();
+    set_format(w, ascii);
     w->SetFileName(tmp.c_str());
     ok = w->Write();
   } else {
     auto w = make<vtkXMLPolyDataWriter>();
     w->SetInputData(ds);
-    w->SetDataModeToAscii();
+    set_format(w, ascii);
     w->SetFileName(tmp.c_str());
     ok = w->Write();
   }
@@ -261,7 +273,7 @@ void scene_fill(vtkRenderer *r, const slice &all, const view_opts &o)
     for (const point3 &p : c.pts)
       for (int k = 0; k < 3; k++)
         bounds[2 * k] = std::min(bounds[2 * k], p[k]),
-                  bounds[2 * k + 1] = std::max(bounds[2 * k + 1], p[k]);
+                   bounds[2 * k + 1] = std::max(bounds[2 * k + 1], p[k]);
   if (filter && !o.queried_only)
     filtered.hanging = all.hanging;
   else if (o.queried_only) /* the hanging vertices within what is drawn */
@@ -286,8 +298,8 @@ void scene_fill(vtkRenderer *r, const slice &all, const view_opts &o)
   const bool stretch = o.stretch || (shortest > 0.0 && longest > 10.0 * shortest);
   if (stretch)
     for (int k = 0; k < s.dim; k++)
-      scale[k] = bounds[2 * k + 1] > bounds[2 * k] ? longest / (bounds[2 * k + 1] - bounds[2 * k])
-                                                   : 1.0;
+      scale[k] =
+          bounds[2 * k + 1] > bounds[2 * k] ? longest / (bounds[2 * k + 1] - bounds[2 * k]) : 1.0;
   double shown[6];
   for (int k = 0; k < 6; k++)
     shown[k] = bounds[k] * scale[k / 2];
@@ -296,10 +308,15 @@ void scene_fill(vtkRenderer *r, const slice &all, const view_opts &o)
     r->AddActor(a);
   };
 
+  /* A note under the caption: what the colours that the scalar bar does not show mean (grey). */
+  std::string legend;
   if (!o.cracks) {
     int f = field_index(o.field);
     double range[2];
     field_range(s, f, range);
+    size_t unknown = 0;
+    for (const leaf_section &c : s.cells)
+      unknown += !std::isfinite(field_value(c, f));
     auto lut = make<vtkLookupTable>();
     lut->SetHueRange(0.667, 0.0); /* blue (low) to red (high) */
     lut->SetNumberOfTableValues(256);
@@ -327,8 +344,20 @@ void scene_fill(vtkRenderer *r, const slice &all, const view_opts &o)
     bar->GetPositionCoordinate()->SetValue(0.88, 0.1);
     bar->SetWidth(0.1);
     bar->SetHeight(0.8);
-    r->AddActor2D(bar);
+    if (unknown < s.cells.size()) /* a bar over nothing would suggest values that are not there */
+      r->AddActor2D(bar);
+    if (unknown > 0) {
+      const char *why = f == 1   ? "e(S) not evaluated (no query reached the leaf)"
+                        : f == 7 ? "no error measured (no compared ray)"
+                                 : "no value";
+      legend = "grey: " + std::string(why) + "\n" + std::to_string(unknown) + " of " +
+               std::to_string(s.cells.size()) + " leaves in this slice";
+      if (unknown == s.cells.size())
+        legend += ": all of them";
+    }
   } else {
+    legend = "red: cracked final leaf (a hanging vertex)\n"
+             "grey: the other leaves\nyellow dots: hanging vertices";
     /* The crack view: sound leaves grey (translucent in 3D, so that cracked ones inside show),
      * cracked leaves in unlit red, hanging vertices as yellow spheres. */
     auto rest = make<vtkDataSetMapper>();
@@ -401,6 +430,17 @@ void scene_fill(vtkRenderer *r, const slice &all, const view_opts &o)
   }
   r->AddActor(axes);
 
+  if (!legend.empty()) {
+    auto note = make<vtkTextActor>();
+    note->SetInput(legend.c_str());
+    note->GetTextProperty()->SetFontSize(13);
+    note->GetTextProperty()->SetColor(0.8, 0.8, 0.8);
+    note->GetTextProperty()->SetVerticalJustificationToTop();
+    note->GetPositionCoordinate()->SetCoordinateSystemToNormalizedViewport();
+    note->GetPositionCoordinate()->SetValue(0.01, 0.94);
+    r->AddActor2D(note);
+  }
+
   auto text = make<vtkTextActor>();
   text->SetInput((o.caption + (stretch ? "   (axes stretched)" : "")).c_str());
   text->GetTextProperty()->SetFontSize(15);
@@ -411,8 +451,7 @@ void scene_fill(vtkRenderer *r, const slice &all, const view_opts &o)
   r->AddActor2D(text);
 
   vtkCamera *cam = r->GetActiveCamera();
-  double c[3] = {(shown[0] + shown[1]) / 2, (shown[2] + shown[3]) / 2,
-                 (shown[4] + shown[5]) / 2};
+  double c[3] = {(shown[0] + shown[1]) / 2, (shown[2] + shown[3]) / 2, (shown[4] + shown[5]) / 2};
   if (o.zoom != 1.0) {
     /* zoom towards where the queries went: the query-weighted mean of the cells' corners */
     double w = 0.0, m[3] = {0, 0, 0};
@@ -469,8 +508,7 @@ bool window_png(void *vtk_render_window, const std::string &path, std::string &e
   return true;
 }
 
-bool slice_render_png(const slice &s, const view_opts &o, const std::string &path,
-                      std::string &err)
+bool slice_render_png(const slice &s, const view_opts &o, const std::string &path, std::string &err)
 {
   auto r = make<vtkRenderer>();
   auto win = make<vtkRenderWindow>();

@@ -1,5 +1,5 @@
 /* test_tree.c: the adaptive tree over analytic functions: termination, sampling once, the three
- * refinement modes, C0 continuity, the LRU cache and concurrent queries (issue 3).
+ * refinement modes, C0 continuity, the LRU cache and concurrent queries.
  */
 #include <math.h>
 #include <pthread.h>
@@ -7,6 +7,8 @@
 #include <time.h>
 
 #include "sd/sd.h"
+#include "sd/sd_nodes.h"
+#include "sd/sd_verts.h"
 #include "test_util.h"
 
 /* ---- functions and a recording sampler --------------------------------------------------- */
