@@ -83,6 +83,9 @@ struct sdr_interp {
   int guard;                           /* guard channels after them: 0 or 4 (see tree_params) */
   int guard_at;                        /* index of the first guard channel */
   double guard_weight;                 /* weight of a guard channel in the distance */
+  double budget;                       /* opts.budget, 0 in compatible mode: the budgets depend
+                                        * on the order of the queries, and a compatible image
+                                        * must not */
   double tol;                          /* distance below which two points coincide */
   float display[DISPLAY_TABLE + 2];    /* display_step's table */
   index_t idx[SDR_RAYMAP_CLASSES];
@@ -366,7 +369,7 @@ static void charge(sdr_interp_t *ip, int cls, const sd_simplex_t *leaf, uint64_t
 {
   class_ctx_t *c = &ip->ctx[cls];
   region_t *reg;
-  if (!(ip->o.budget > 0.0) || samples == 0 || leaf->level < 0)
+  if (!(ip->budget > 0.0) || samples == 0 || leaf->level < 0)
     return;
   pthread_mutex_lock(&c->region_lock);
   reg = region_of(c, leaf);
@@ -402,12 +405,12 @@ static int resolution_stop(void *user, const sd_simplex_t *s, const double v[SD_
   if (!ip->have_cam)
     return SD_RESOLUTION_CONTINUE;
   n = sdr_footprint_rays(&ip->fp[c->cls], v);
-  if (ip->o.budget > 0.0) {
+  if (ip->budget > 0.0) {
     int over = 0;
     pthread_mutex_lock(&c->region_lock);
     reg = region_of(c, s);
     if (reg) {
-      double allow = ip->o.budget * reg->rays + ip->o.budget_gain * reg->credit;
+      double allow = ip->budget * reg->rays + ip->o.budget_gain * reg->credit;
       if (allow > ip->o.budget_max * reg->rays)
         allow = ip->o.budget_max * reg->rays;
       over = reg->spent >= allow;
@@ -926,6 +929,7 @@ int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_inte
                   : 0;
   ip->guard_weight = tree_threshold(ip) / (o->min_extent > 0.0 ? o->min_extent : 1.0);
   ip->tol = 1e-7 * dist3(s->media.box_min, s->media.box_max);
+  ip->budget = o->mode == SDR_MODE_COMPATIBLE ? 0.0 : o->budget;
   display_init(ip);
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
     ip->ctx[c].ip = ip;
@@ -1399,8 +1403,8 @@ int sdr_interp_load(sdr_interp_t *ip, const char *prefix, char *err, size_t errl
         sd_tree_destroy(t);
         return -1;
       }
-    /* its resolution stops were made for the camera that saved it */
-    sd_tree_reopen_resolution_stops(t);
+    /* its resolution stops stay as the saving render decided them: for the same view (the
+     * only one an eye-space tree loads for) they are what this render would decide again */
     sd_tree_destroy(ip->idx[c].sd);
     ip->idx[c].sd = t;
     n++;

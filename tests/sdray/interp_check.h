@@ -22,7 +22,7 @@ typedef struct run {
 /* The paper's method as it stands, for the tests of its modes on tiny images: the absolute
  * threshold with the vertex spread, the box's line space, no resolution limit, no sample budget,
  * no largest leaf, no parent check (the renderer's economy is tested on its own). */
-static void paper_opts(sdr_interp_opts_t *o)
+static inline void paper_opts(sdr_interp_opts_t *o)
 {
   o->tolerance = 0.0;
   o->line_space = SDR_LINES_BOX;
@@ -35,7 +35,7 @@ static void paper_opts(sdr_interp_opts_t *o)
 }
 
 /* Render with ip on `threads` threads into *out (the test stops on failure). */
-static void render_interp(sdr_interp_t *ip, const sdr_renderer_t *r, int threads, run_t *out)
+static inline void render_interp(sdr_interp_t *ip, const sdr_renderer_t *r, int threads, run_t *out)
 {
   sdr_render_opts_t o;
   char err[512];
@@ -48,7 +48,7 @@ static void render_interp(sdr_interp_t *ip, const sdr_renderer_t *r, int threads
 }
 
 /* Average and largest absolute difference over every channel of every pixel (same sizes). */
-static void image_error(const sdr_image_t *a, const sdr_image_t *b, double *avg, double *max)
+static inline void image_error(const sdr_image_t *a, const sdr_image_t *b, double *avg, double *max)
 {
   size_t i, n = (size_t)a->width * a->height * 4;
   *avg = *max = 0.0;
@@ -61,7 +61,7 @@ static void image_error(const sdr_image_t *a, const sdr_image_t *b, double *avg,
 }
 
 /* Most eye rays meet the box, and each of those is interpolated or marched for one reason. */
-static void accounted(const run_t *x, const char *what)
+static inline void accounted(const run_t *x, const char *what)
 {
   const sdr_interp_stats_t *s = &x->is;
   CHECK(s->rays > x->rs.rays / 2 && s->rays <= x->rs.rays,

@@ -335,7 +335,7 @@ no_files "$T/o" "write errors"
 run --stats -q -t 2 -o "$T/o/s.exr" $SMALL
 expect_rc 0 "--stats"
 for want in '"sdray": "' '"scene": "tests/sdray/cli/small.sds"' '"format": "exr"' \
-  '"mode": "march"' \
+  '"mode": "on_demand"' '"interp": {' '"error_units": "display"' \
   '"width": 32,' '"height": 24,' '"samples_per_pixel": 1,' '"threads": 2,' '"rays": 768,' \
   '"steps": ' '"seconds": ' '"color": {"min": ' '"opacity": {"min": '; do
   expect_err_has "$want" "--stats"

@@ -2,7 +2,7 @@
 # test_interp.sh: the sd-tree modes on the command line: every mode renders, --stats accounts for
 # every ray, --compare and --reference report errors within bounds, --save-tree + --load-tree
 # re-renders the same image without sampling, --dump writes a tree, --frames writes a sequence,
-# the eye inside the media box is reported and marched.
+# the eye inside the media box is interpolated from the part of the box ahead of it.
 #
 # Run from the repository root as  SDRAY=<binary> TMPDIR=build/tmp sh tests/sdray/test_interp.sh
 set -u
@@ -29,7 +29,7 @@ run() {
   rc=$?
 }
 
-run -o "$T/march.exr"
+run -m march -o "$T/march.exr"
 [ "$rc" -eq 0 ] || fail "march: exit $rc: $(cat "$T/err")"
 
 for m in compatible on-demand none; do
@@ -40,7 +40,8 @@ for m in compatible on-demand none; do
   f=$T/$m.json
   rays=$(json rays_meeting_box "$f")
   sum=$(($(json interpolated "$f") + $(json marched_depth "$f") + $(json marched_not_final "$f") + \
-    $(json marched_eye_inside "$f") + $(json marched_clipped "$f")))
+    $(json marched_eye_inside "$f") + $(json marched_clipped "$f") + \
+    $(json marched_resolution "$f")))
   [ "$rays" -gt 0 ] && [ "$sum" -eq "$rays" ] || fail "$m: $sum of $rays rays accounted for"
   [ "$(json eye_rays "$f")" -eq 192 ] || fail "$m: eye rays $(json eye_rays "$f")"
   awk -v a="$(json err_color_avg "$f")" -v m="$(json err_color_max "$f")" \
@@ -80,28 +81,32 @@ run --mode on-demand --frames 2 --look-step 0.2,0,0 --stats="$T/frames.json" -o 
   fail "--frames: exit $rc, files $(ls "$T")"
 grep -q '"interp": \[{' "$T/frames.json" || fail "--frames: stats are not one object per frame"
 
-# the eye inside the media box: a warning, every ray marched, the march image
+# the eye inside the media box: each class's trees cover the part of the box ahead of the eye,
+# so rays are interpolated as from outside (here at 64x48 with the resolution limit off, so
+# that most are), every ray accounted for, the image close to the march
 cat >"$T/inside.sds" <<'EOF'
 camera { location <0, 0, 0.2> look_at <0, 0, 1> angle 40 }
 light_source { <5, 5, -5> color rgb <1, 1, 1> }
 box { <-3, -3, 2>, <3, 3, 2.5> pigment { color rgb <0.8, 0.7, 0.6> } }
 box { <-1, -1, -1>, <1, 1, 1> pigment { color rgbt <1, 1, 1, 1> } hollow
       interior { media { density 5 stepsize 0.2 lightscale 1 } } }
-render { width 16 height 12 rays 1 }
+render { width 64 height 48 rays 1 }
 EOF
-"$SDRAY" -q -t 1 -o "$T/in-march.exr" "$T/inside.sds" 2>"$T/err"
-"$SDRAY" -q -t 1 --mode on-demand --stats="$T/in.json" --reference "$T/in-march.exr" \
-  -o "$T/in.exr" "$T/inside.sds" 2>"$T/err"
+"$SDRAY" -q -t 1 -m march -o "$T/in-march.exr" "$T/inside.sds" 2>"$T/err"
+"$SDRAY" -q -t 1 --mode on-demand --min-rays 0 --stats="$T/in.json" \
+  --reference "$T/in-march.exr" -o "$T/in.exr" "$T/inside.sds" 2>"$T/err"
 rc=$?
 [ "$rc" -eq 0 ] || fail "eye inside: exit $rc: $(cat "$T/err")"
-grep -q "warning: the eye <0, 0, 0.2> is inside the media box" "$T/err" ||
-  fail "eye inside: no warning: $(cat "$T/err")"
-[ "$(json marched_eye_inside "$T/in.json")" = 192 ] && [ "$(json interpolated "$T/in.json")" = 0 ] ||
-  fail "eye inside: $(json marched_eye_inside "$T/in.json") rays marched"
-# (EXR holds half floats: the reference read back differs by their rounding)
-e=$(sed -n 's/.*colour error avg [0-9.]* max \([0-9.]*\), alpha error avg [0-9.]* max \([0-9.]*\)$/\1 \2/p' "$T/err")
-awk -v c="${e% *}" -v a="${e#* }" 'BEGIN { exit !(c != "" && c < 0.001 && a < 0.001) }' ||
-  fail "eye inside: not the march image: $(cat "$T/err")"
+grep -q "warning" "$T/err" && fail "eye inside: a warning: $(cat "$T/err")"
+f=$T/in.json
+rays=$(json rays_meeting_box "$f")
+sum=$(($(json interpolated "$f") + $(json marched_depth "$f") + $(json marched_not_final "$f") + \
+  $(json marched_eye_inside "$f") + $(json marched_clipped "$f") + $(json marched_resolution "$f")))
+[ "$rays" -eq 3072 ] && [ "$sum" -eq "$rays" ] || fail "eye inside: $sum of $rays rays accounted for"
+[ "$(json interpolated "$f")" -gt 2000 ] || fail "eye inside: $(json interpolated "$f") interpolated"
+e=$(sed -n 's/.*colour error avg \([0-9.]*\) max \([0-9.]*\), alpha.*/\1 \2/p' "$T/err")
+awk -v a="${e% *}" -v m="${e#* }" 'BEGIN { exit !(a != "" && a < 0.002 && m < 0.03) }' ||
+  fail "eye inside: pixel error against the march: $(cat "$T/err")"
 
 if [ "$fails" -ne 0 ]; then
   echo "test_interp.sh: $fails failure(s)"

@@ -9,6 +9,7 @@
 #include "pixmap.h"
 #include "render.h"
 #include "render_fixtures.h"
+#include "interp_check.h"
 #include "sd/sd_nodes.h"
 
 static uint64_t fnv(const unsigned char *p, size_t n)
@@ -174,7 +175,10 @@ static void test_round_trip(void)
 }
 
 /* A render by interpolation keeps a map that agrees with its statistics and its dumped tree. */
-static void test_render(sdr_mode_t mode)
+/* paper: the paper's method as it stands (interp_check.h), which interpolates most rays of
+ * this tiny image; else the renderer's defaults, which march most of them at the resolution
+ * limit: both kinds of record appear */
+static void test_render(sdr_mode_t mode, int paper)
 {
   enum { W = 20, H = 15, RPP = 4 };
   sdr_scene_t s;
@@ -194,6 +198,8 @@ static void test_render(sdr_mode_t mode)
   fx_smoke_box(&s, W, H, RPP);
   CHECK(sdr_renderer_new(&s, &r, err, sizeof err) == 0, "%s", err);
   sdr_interp_opts_init(&io);
+  if (paper)
+    paper_opts(&io);
   io.mode = mode;
   io.threshold = 0.03;
   io.compare = 1;
@@ -242,15 +248,16 @@ static void test_render(sdr_mode_t mode)
   CHECK(interp == st.interpolated, "interpolated rays: map %lld, stats %lld", interp,
         st.interpolated);
   CHECK(marched == st.marched_depth + st.marched_not_final + st.marched_eye_inside +
-                       st.marched_clipped,
+                       st.marched_clipped + st.marched_resolution,
         "marched rays: map %lld, stats %lld", marched,
-        st.marched_depth + st.marched_not_final + st.marched_eye_inside + st.marched_clipped);
+        st.marched_depth + st.marched_not_final + st.marched_eye_inside + st.marched_clipped +
+            st.marched_resolution);
   CHECK(hanging == st.hanging_answers, "hanging answers: map %lld, stats %lld", hanging,
         st.hanging_answers);
   CHECK(centre_leaves > W * H / 4, "most centre rays name a leaf of the dumped tree: %lld",
         centre_leaves);
-  printf("mode %d: %lld interpolated, %lld marched, %lld hanging rays; %lld centre leaves\n",
-         (int)mode, interp, marched, hanging, centre_leaves);
+  printf("mode %d%s: %lld interpolated, %lld marched, %lld hanging rays; %lld centre leaves\n",
+         (int)mode, paper ? " (the paper's)" : "", interp, marched, hanging, centre_leaves);
   remove(path);
   remove(mpath);
   sd_tree_destroy(tree);
@@ -265,9 +272,11 @@ int main(void)
 {
   test_note();
   test_round_trip();
-  test_render(SDR_MODE_ON_DEMAND);
-  test_render(SDR_MODE_NONE);
-  test_render(SDR_MODE_COMPATIBLE);
+  test_render(SDR_MODE_ON_DEMAND, 1);
+  test_render(SDR_MODE_NONE, 1);
+  test_render(SDR_MODE_COMPATIBLE, 1);
+  test_render(SDR_MODE_ON_DEMAND, 0);
+  test_render(SDR_MODE_COMPATIBLE, 0);
   printf("test_pixmap: ok\n");
   return 0;
 }

@@ -37,7 +37,14 @@ static void test_defaults(void)
   sdr_scene_init(&s);
   CHECK(s.settings.width == 800 && s.settings.height == 600, "default size");
   CHECK(s.settings.rays_per_pixel == 9, "default rays");
-  CHECK(s.settings.threshold == 0.015 && s.settings.depth == 40, "default sd-tree params");
+  CHECK(s.settings.mode == SDR_MODE_ON_DEMAND && s.settings.passes == 1,
+        "rendering by interpolation by default");
+  CHECK(s.settings.tolerance == SDR_DEFAULT_TOLERANCE && s.settings.threshold == 0.015 &&
+            s.settings.min_rays == SDR_DEFAULT_MIN_RAYS &&
+            s.settings.max_rays == SDR_DEFAULT_MAX_RAYS &&
+            s.settings.budget == SDR_DEFAULT_BUDGET && s.settings.depth == SDR_DEFAULT_DEPTH &&
+            s.settings.weight_color == 1.0 && s.settings.weight_opacity == 1.0,
+        "default sd-tree params");
   CHECK(s.media.density == 60 && s.media.stepsize == 0.1 && s.media.lightscale == 15,
         "AppNote defaults");
   CHECK(s.media.integend == 1000 && s.media.octaves == 3 && s.media.lit_octaves == 1,
