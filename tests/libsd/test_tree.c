@@ -729,6 +729,290 @@ now_s(void)
     printf("  (%s: %.2f s)\n", #call, now_s() - t0_);                 \
   } while (0)
 
+/* ---- the caller's economy: resolution predicate, distance, parent check, surplus --------- */
+
+/* The defaults, 2 channels of smp's function. */
+static void
+base_params(sd_tree_params_t *p, sampler_t *smp)
+{
+  sd_tree_params_init(p);
+  p->channels = 2;
+  p->sample = sample_fn;
+  p->sample_user = smp;
+}
+
+/* A predicate that marches (DIRECT) every leaf with a vertex left of x0 = -0.5 whose error is
+ * above the threshold, splits (SPLIT) every leaf above min_level whatever its error, and
+ * records the errors it was given. */
+typedef struct {
+  int min_level, direct, calls;
+  double max_error_seen;
+} pred_t;
+
+static int
+predicate(void *user, const sd_simplex_t *s, const double v[SD_CORNERS][SD_DIM], double error)
+{
+  pred_t *p = user;
+  p->calls++;
+  if (error > p->max_error_seen)
+    p->max_error_seen = error;
+  if (s->level < p->min_level)
+    return SD_RESOLUTION_SPLIT;
+  if (p->direct)
+    for (int i = 0; i < SD_CORNERS; i++)
+      if (v[i][0] < -0.5)
+        return SD_RESOLUTION_DIRECT;
+  return SD_RESOLUTION_CONTINUE;
+}
+
+static void
+test_resolution(void)
+{
+  sampler_t smp;
+  pred_t pr = {2 * SD_DIM, 1, 0, 0.0};
+  sampler_init(&smp, F_CONST, 1 << 16);
+  sd_tree_params_t p;
+  base_params(&p, &smp);
+  p.resolution = predicate;
+  p.resolution_user = &pr;
+  sd_tree_t *t = NULL;
+  char err[256];
+  CHECK(sd_tree_new(&p, &t, err, sizeof err) == SD_OK, "%s", err);
+  smp.tree = t;
+  /* a constant: e(S) = 0 everywhere, yet SPLIT refines every queried leaf to min_level, and
+   * DIRECT marches the leaves touching x0 < -0.5 whatever their error */
+  uint64_t rng = 11;
+  long direct = 0, interp = 0;
+  for (int q = 0; q < 500; q++) {
+    double x[SD_DIM];
+    sd_query_result_t r;
+    random_point(&rng, x);
+    CHECK(sd_tree_query(t, x, SD_QUERY_REFINE | SD_QUERY_INTERPOLATE, &r) == SD_OK, "query");
+    CHECK(r.leaf.level >= pr.min_level, "SPLIT: level %d < %d", r.leaf.level, pr.min_level);
+    sd_coord_t v[SD_CORNERS][SD_DIM];
+    double d[SD_CORNERS][SD_DIM];
+    int left = 0;
+    sd_simplex_vertices(&r.leaf, v);
+    for (int i = 0; i < SD_CORNERS; i++) {
+      double q2[SD_DIM];
+      for (int j = 0; j < SD_DIM; j++)
+        q2[j] = (double)v[i][j];
+      sd_tree_to_domain(t, q2, d[i]);
+      left |= d[i][0] < -0.5;
+    }
+    CHECK(r.answer == (left ? SD_ANSWER_RES_STOP : SD_ANSWER_INTERPOLATED),
+          "answer %d for a leaf %s x0 = -0.5", (int)r.answer, left ? "left of" : "right of");
+    direct += r.answer == SD_ANSWER_RES_STOP;
+    interp += r.answer == SD_ANSWER_INTERPOLATED;
+  }
+  CHECK(direct > 50 && interp > 50, "both answers: %ld direct, %ld interpolated", direct, interp);
+  CHECK(pr.max_error_seen == 0.0, "the predicate got e(S) of a constant: %g", pr.max_error_seen);
+  check_tree(t, "resolution stops");
+  /* the cursor's cached answer agrees with the plain query */
+  {
+    sd_tree_cursor_t c;
+    sd_tree_cursor_init(&c);
+    rng = 11;
+    for (int q = 0; q < 200; q++) {
+      double x[SD_DIM];
+      sd_query_result_t a, b;
+      random_point(&rng, x);
+      CHECK(sd_tree_query(t, x, SD_QUERY_INTERPOLATE, &a) == SD_OK, "plain");
+      CHECK(sd_tree_query_cursor(t, x, SD_QUERY_INTERPOLATE, &c, &b) == SD_OK, "cursor");
+      CHECK(a.answer == b.answer && sd_simplex_key(&a.leaf) == sd_simplex_key(&b.leaf),
+            "cursor and plain query agree");
+      CHECK(sd_tree_query_cursor(t, x, SD_QUERY_INTERPOLATE, &c, &b) == SD_OK &&
+                a.answer == b.answer,
+            "a cursor hit agrees");
+    }
+  }
+  /* reopened, with a predicate that no longer marches: the same points interpolate */
+  pr.direct = 0;
+  CHECK(sd_tree_reopen_resolution_stops(t) > 0, "stops reopened");
+  CHECK(sd_tree_reopen_resolution_stops(t) == 0, "nothing left to reopen");
+  rng = 11;
+  for (int q = 0; q < 500; q++) {
+    double x[SD_DIM];
+    sd_query_result_t r;
+    random_point(&rng, x);
+    CHECK(sd_tree_query(t, x, SD_QUERY_REFINE | SD_QUERY_INTERPOLATE, &r) == SD_OK, "query");
+    CHECK(r.answer == SD_ANSWER_INTERPOLATED && fabs(r.values[0] - 0.25) < 1e-6,
+          "reopened: answer %d value %g", (int)r.answer, r.values[0]);
+  }
+  check_tree(t, "reopened");
+  sd_tree_destroy(t);
+  sampler_free(&smp);
+}
+
+/* A caller's distance: 10 x the difference of channel 0 (channel 1 ignored). */
+static double
+dist10(void *user, const float *a, const float *b, int channels)
+{
+  int *calls = user;
+  (void)channels;
+  ++*calls;
+  return 10.0 * fabs((double)a[0] - (double)b[0]);
+}
+
+/* distance_fn replaces the weighted distance: threshold 0.1 on 10|a0 - b0| builds node for
+ * node the tree of threshold 0.01 with weights (1, 0) */
+static void
+test_distance_fn(void)
+{
+  sd_tree_t *t[2];
+  sampler_t smp[2];
+  int calls = 0;
+  for (int k = 0; k < 2; k++) {
+    sd_tree_params_t p;
+    char err[256];
+    sampler_init(&smp[k], F_SMOOTH, 1 << 16);
+    base_params(&p, &smp[k]);
+    p.max_depth = 3 * SD_DIM;
+    if (k == 0) {
+      p.distance_fn = dist10;
+      p.distance_user = &calls;
+      p.threshold = 0.1;
+    } else {
+      p.weights[1] = 0.0f;
+      p.threshold = 0.01;
+    }
+    CHECK(sd_tree_new(&p, &t[k], err, sizeof err) == SD_OK, "%s", err);
+    smp[k].tree = t[k];
+    uint64_t rng = 5;
+    for (int q = 0; q < 400; q++) {
+      double x[SD_DIM];
+      random_point(&rng, x);
+      CHECK(sd_tree_query(t[k], x, SD_QUERY_REFINE, NULL) == SD_OK, "query");
+    }
+    check_tree(t[k], "distance");
+  }
+  sd_tree_stats_t a, b;
+  sd_tree_stats(t[0], &a);
+  sd_tree_stats(t[1], &b);
+  CHECK(calls > 0, "the caller's distance was used");
+  CHECK(a.nodes == b.nodes && a.vertices == b.vertices && a.final_leaves == b.final_leaves,
+        "the same tree: %llu/%llu nodes", (unsigned long long)a.nodes,
+        (unsigned long long)b.nodes);
+  size_t cur = 0;
+  const sd_node_t *n;
+  while ((n = sd_tree_next_node(t[0], &cur)) != NULL)
+    CHECK(sd_nodes_find(sd_tree_nodes(t[1]), n->key) != NULL, "node %llx in both",
+          (unsigned long long)n->key);
+  for (int k = 0; k < 2; k++) {
+    sd_tree_destroy(t[k]);
+    sampler_free(&smp[k]);
+  }
+}
+
+/* parent_factor: no final leaf below a parent whose error exceeded factor x threshold; it
+ * refines a step more than without it */
+static void
+test_parent_factor(void)
+{
+  uint64_t nodes[2];
+  for (int k = 0; k < 2; k++) {
+    sampler_t smp;
+    sd_tree_params_t p;
+    sd_tree_t *t;
+    char err[256];
+    sampler_init(&smp, F_STEP, 1 << 18);
+    base_params(&p, &smp);
+    p.threshold = 0.1;
+    p.max_depth = 4 * SD_DIM + 2;
+    p.parent_factor = k ? 2.0 : 0.0;
+    CHECK(sd_tree_new(&p, &t, err, sizeof err) == SD_OK, "%s", err);
+    smp.tree = t;
+    uint64_t rng = 21;
+    for (int q = 0; q < 1500; q++) {
+      double x[SD_DIM];
+      random_point(&rng, x);
+      CHECK(sd_tree_query(t, x, SD_QUERY_REFINE, NULL) == SD_OK, "query");
+    }
+    check_tree(t, "parent factor");
+    size_t cur = 0;
+    const sd_node_t *n;
+    long checked = 0;
+    while (k && (n = sd_tree_next_node(t, &cur)) != NULL) {
+      sd_simplex_t s, par;
+      if (!(n->flags & SD_NODE_FINAL) || (n->flags & SD_NODE_DEPTH_STOP))
+        continue;
+      CHECK(sd_simplex_from_key(n->key, &s) == 1, "key");
+      if (s.level == 0 || s.level >= p.max_depth)
+        continue; /* at the depth constraint a leaf within the threshold is final anyway */
+      sd_simplex_parent(&s, &par);
+      const sd_node_t *pn = sd_nodes_find(sd_tree_nodes(t), sd_simplex_key(&par));
+      CHECK(pn && !(pn->error > 2.0 * 0.1), "final leaf under a rough parent (%g)",
+            pn ? (double)pn->error : -1.0);
+      checked++;
+    }
+    CHECK(!k || checked > 0, "final leaves checked");
+    sd_tree_stats_t st;
+    sd_tree_stats(t, &st);
+    nodes[k] = st.nodes;
+    sd_tree_destroy(t);
+    sampler_free(&smp);
+  }
+  CHECK(nodes[1] > nodes[0], "the parent check refines more: %llu against %llu",
+        (unsigned long long)nodes[1], (unsigned long long)nodes[0]);
+}
+
+/* SD_ERROR_SURPLUS: a linear function has no surplus, so the roots' children are final at once
+ * and interpolate it exactly; on a smooth one every final leaf's error is its surplus */
+static void
+test_surplus(void)
+{
+  for (int fn = F_LINEAR; fn <= F_SMOOTH; fn++) {
+    sampler_t smp;
+    sd_tree_params_t p;
+    sd_tree_t *t;
+    char err[256];
+    sampler_init(&smp, fn, 1 << 16);
+    base_params(&p, &smp);
+    p.threshold = 0.002;
+    p.max_depth = 4 * SD_DIM;
+    p.error_measure = SD_ERROR_SURPLUS;
+    CHECK(sd_tree_new(&p, &t, err, sizeof err) == SD_OK, "%s", err);
+    smp.tree = t;
+    uint64_t rng = 33;
+    for (int q = 0; q < 300; q++) {
+      double x[SD_DIM];
+      float f[2];
+      sd_query_result_t r;
+      random_point(&rng, x);
+      CHECK(sd_tree_query(t, x, SD_QUERY_REFINE | SD_QUERY_INTERPOLATE, &r) == SD_OK, "query");
+      eval(fn, x, f);
+      if (fn == F_LINEAR)
+        CHECK(r.leaf.level <= 1 && fabs(r.values[0] - f[0]) < 1e-5,
+              "linear: level %d, error %g", r.leaf.level, fabs(r.values[0] - f[0]));
+    }
+    check_tree(t, "surplus");
+    size_t cur = 0;
+    const sd_node_t *n;
+    while ((n = sd_tree_next_node(t, &cur)) != NULL) {
+      sd_simplex_t s, par;
+      if (!(n->flags & SD_NODE_FINAL) || (n->flags & SD_NODE_DEPTH_STOP))
+        continue;
+      CHECK(sd_simplex_from_key(n->key, &s) == 1 && s.level > 0, "a final child");
+      sd_simplex_parent(&s, &par);
+      sd_coord_t v[SD_CORNERS][SD_DIM], w[SD_CORNERS][SD_DIM];
+      sd_simplex_vertices(&par, v);
+      sd_simplex_vertices(&s, w);
+      const int k = sd_simplex_tag(&par);
+      const float *a = sd_tree_vertex(t, v[0]), *b = sd_tree_vertex(t, v[k]);
+      const float *m = sd_tree_vertex(t, w[k]);
+      CHECK(a && b && m, "the edge's ends and midpoint are vertices");
+      double e = 0.0;
+      for (int c = 0; c < 2; c++) {
+        double d = fabs((double)m[c] - 0.5 * ((double)a[c] + (double)b[c]));
+        e = d > e ? d : e;
+      }
+      CHECK(fabs(e - (double)n->error) < 1e-6, "stored error %g, surplus %g", (double)n->error, e);
+    }
+    sd_tree_destroy(t);
+    sampler_free(&smp);
+  }
+}
+
 int
 main(void)
 {
@@ -743,6 +1027,10 @@ main(void)
   RUN(test_cursor());
   RUN(test_callback_failure());
   RUN(test_threads());
+  RUN(test_resolution());
+  RUN(test_distance_fn());
+  RUN(test_parent_factor());
+  RUN(test_surplus());
   printf("test_tree (d=%d): %ld checks: ok\n", SD_DIM, sd_test_checks);
   return 0;
 }
