@@ -40,7 +40,7 @@ SIZE=${BENCH_SIZE:-400x300}
 [ -n "$SIZE" ] || SIZE=400x300
 RAYS=${BENCH_RAYS:-4}
 SCENES=${SCENES:-"warehouse cathedral"}
-TUNE=${TUNE:-"--depth 44 --weight-color 0.5 --weight-opacity 0.5"}
+TUNE=${TUNE:-"--paper --depth 44 --weight-color 0.5 --weight-opacity 0.5"}
 THR=${THRESHOLD:-0.015}
 TOL=${TOL:-5}
 TIMES=${TIMES:-1}
@@ -153,7 +153,7 @@ for NAME in $SCENES; do
   SCENE=scenes/$NAME.sds
   D=$OUT/$NAME
   rm -rf "$D"; mkdir -p "$D"
-  render march
+  render march --mode march
   T_MARCH=$CPU
   # shellcheck disable=SC2086
   render sd --mode on_demand --passes 1 $TUNE --threshold "$THR"

@@ -35,7 +35,7 @@ SIZE=${BENCH_SIZE:-800x600}
 RAYS=${BENCH_RAYS:-9}
 THREADS=${THREADS:-1}
 CTHREADS=${CTHREADS:-2}
-TUNE=${TUNE:-"--depth 44 --weight-color 0.5 --weight-opacity 0.5"}
+TUNE=${TUNE:-"--paper --depth 44 --weight-color 0.5 --weight-opacity 0.5"}
 OUT=${OUT:-build/bench/paper}
 IMG=${IMG:-docs/img}
 SCENE=scenes/warehouse.sds
@@ -70,7 +70,7 @@ echo "sdray $($SDRAY --version | cut -d' ' -f2); $SCENE at ${SIZE}x$RAYS; thread
 echo
 
 # ---- march --------------------------------------------------------------------------------
-render march "$THREADS"
+render march "$THREADS" --mode march
 T_MARCH=$(cpu march)
 W_MARCH=$(json seconds "$OUT/march.json")
 RAYS_SHOT=$(json rays "$OUT/march.json")
@@ -157,7 +157,7 @@ echo "### The same at 2 threads (the trees shared by the threads)"
 echo
 echo "| algorithm | wall s, $THREADS thread(s) | wall s, 2 threads | CPU s, 2 threads | speed-up (wall), $THREADS | speed-up (wall), 2 | speed-up (CPU), 2 | load |"
 echo "|---|---|---|---|---|---|---|---|"
-render march-t2 2
+render march-t2 2 --mode march
 T2_MARCH=$(json seconds "$OUT/march-t2.json")
 C2_MARCH=$(cpu march-t2)
 printf "| ray marching | %.2f | %.2f | %.2f | 1 | 1 | 1 | %s |\n" "$W_MARCH" "$T2_MARCH" "$C2_MARCH" "$LOAD_BEFORE"

@@ -43,7 +43,7 @@ echo "|---|---|---|---|---|---|---|---|---|---|---|"
 for size in $SIZES; do
   w=${size%x*}; h=${size#*x}
   l=$(load)
-  set -- $(timed "$SDRAY" -q -s "$size" -r 9 -t "$THREADS" --stats="$OUT/sdray-$size.json" \
+  set -- $(timed "$SDRAY" -q -m march -s "$size" -r 9 -t "$THREADS" --stats="$OUT/sdray-$size.json" \
     -o "$OUT/sdray-$size.png" "$SCENE")
   wall=$1; cpu=$2
   rays=$(json rays "$OUT/sdray-$size.json"); steps=$(json steps "$OUT/sdray-$size.json")

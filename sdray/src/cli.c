@@ -433,6 +433,10 @@ static const opt_def_t options[] = {
   {"budget", 0, ARG_REQUIRED, "F", REAL(budget, 0.0, 0, 1e6),
    "expert: samples per eye ray a region of line space may spend before it stops refining and "
    "marches (default 0.04; 0 = no budget)"},
+  {"paper", 0, ARG_NONE, NULL, FLAG(paper),
+   "the paper's method as published: the absolute --threshold (default 0.015) with the vertex "
+   "spread, lines named by the media box's faces, no resolution limit, no sample budget, no "
+   "largest leaf, no parent check (the benchmarks of its tables use it)"},
   {"line-space", 0, ARG_REQUIRED, "eye|box", CUSTOM(opt_line_space),
    "expert: name lines by planes through the eye (default: trees for this viewpoint) or by the "
    "media box's faces (the paper's: trees that serve every eye outside the box)"},
@@ -618,6 +622,10 @@ sdr_cli_parse(int argc, char *const argv[], sdr_cli_t *c, char *err, size_t errl
   }
   if (c->quiet && c->progress) {
     sdr_set_err(err, errlen, "--quiet and --progress contradict each other");
+    return SDR_EXIT_USAGE;
+  }
+  if (c->paper && c->has_tolerance) {
+    sdr_set_err(err, errlen, "--paper uses the absolute --threshold, not --tolerance");
     return SDR_EXIT_USAGE;
   }
   if (c->has_tolerance && c->has_threshold) {

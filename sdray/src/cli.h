@@ -66,6 +66,7 @@ typedef struct sdr_cli {
   double weight_color, weight_opacity; /* --weight-color, --weight-opacity: distance weights */
   int has_max_rays, has_budget;
   double max_rays, budget;     /* --max-rays, --budget (interp.h) */
+  int paper;                   /* --paper: the paper's method as published (interp_cli.c) */
   int has_line_space;
   int line_space;              /* --line-space eye|box (sdr_line_space_t) */
   int has_error_measure;

@@ -197,6 +197,18 @@ int sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_o
   *json = NULL;
   sdr_interp_opts_init(&io);
   sdr_interp_opts_from_settings(&io, &s->settings);
+  if (cli->paper) {
+    /* the paper's method as published, whatever the defaults (options given with it win) */
+    io.tolerance = 0.0;
+    io.line_space = SDR_LINES_BOX;
+    io.error_measure = SD_ERROR_VERTEX_SPREAD;
+    io.min_rays = cli->has_min_rays ? cli->min_rays : 0.0;
+    io.max_rays = cli->has_max_rays ? cli->max_rays : 0.0;
+    io.budget = cli->has_budget ? cli->budget : 0.0;
+    io.parent_factor = 0.0;
+    if (!cli->has_depth)
+      io.depth = 40; /* the depth constraint before the resolution limit made it a backstop */
+  }
   if (cli->has_line_space)
     io.line_space = (sdr_line_space_t)cli->line_space;
   if (cli->has_error_measure)
