@@ -272,7 +272,8 @@ void camera_fill(vtkRenderer *r, const camera_map &m, const camera_opts &o, int 
                 100.0 * (double)c.kind[CAM_OTHER_TREE] / n,
                 100.0 *
                     (double)(c.kind[CAM_DEPTH_STOP] + c.kind[CAM_NOT_FINAL] +
-                             c.kind[CAM_EYE_INSIDE] + c.kind[CAM_CLIPPED]) /
+                             c.kind[CAM_EYE_INSIDE] + c.kind[CAM_CLIPPED] +
+                             c.kind[CAM_RES_STOP]) /
                     n,
                 (unsigned long long)c.leaves, 100.0 * (double)c.cracked / n);
   auto text = make<vtkTextActor>();

@@ -426,13 +426,13 @@ static const opt_def_t options[] = {
    "expert: an absolute distance threshold of colour and opacity instead of --tolerance (> 0)"},
   {"min-rays", 0, ARG_REQUIRED, "N", REAL(min_rays, 0.0, 0, 1e9),
    "expert: the resolution limit: a leaf holding fewer of the camera's eye rays is not split and"
-   " its rays are marched (default 32; 0 = off; scene: min_rays)"},
+   " its rays are marched (default 8; 0 = off; scene: min_rays)"},
   {"max-rays", 0, ARG_REQUIRED, "N", REAL(max_rays, 0.0, 0, 1e12),
    "expert: no leaf holding more of the camera's eye rays answers; it is split (default 512; "
    "0 = off)"},
   {"budget", 0, ARG_REQUIRED, "F", REAL(budget, 0.0, 0, 1e6),
    "expert: samples per eye ray a region of line space may spend before it stops refining and "
-   "marches (default 0.04; 0 = no budget)"},
+   "marches (default 0.02; 0 = no budget)"},
   {"paper", 0, ARG_NONE, NULL, FLAG(paper),
    "the paper's method as published: the absolute --threshold (default 0.015) with the vertex "
    "spread, lines named by the media box's faces, no resolution limit, no sample budget, no "
@@ -718,10 +718,11 @@ sdr_cli_usage(FILE *fp)
   size_t i;
   fputs("usage: sdray [options] scene.sds\n"
         "\n"
-        "Renders a smoke scene (.sds) by ray marching. The image goes to -o FILE, whose\n"
-        "extension picks the format, or as EXR to stdout. EXR is linear half-float RGBA;\n"
-        "PNG is sRGB-encoded RGBA. Options given here override the scene's render\n"
-        "settings.\n"
+        "Renders a smoke scene (.sds): by interpolation in sd-trees over the space of\n"
+        "lines (the default, within --tolerance steps of 8-bit sRGB of the march), or by\n"
+        "marching every ray (--mode march). The image goes to -o FILE, whose extension\n"
+        "picks the format, or as EXR to stdout. EXR is linear half-float RGBA; PNG is\n"
+        "sRGB-encoded RGBA. Options given here override the scene's render settings.\n"
         "\n"
         "options:\n",
         fp);
@@ -768,6 +769,7 @@ sdr_cli_usage(FILE *fp)
         "\n"
         "examples:\n"
         "  sdray -o warehouse.png scenes/warehouse.sds\n"
+        "  sdray --mode march -o reference.png scenes/warehouse.sds\n"
         "  sdray --size 200x150 --rays 1 -o preview.exr scenes/warehouse.sds\n"
         "  sdray scenes/warehouse.sds > warehouse.exr      (EXR on stdout)\n"
         "  sdray --format png --png16 scene.sds | display -\n"

@@ -20,7 +20,8 @@ gen_says() { sed -n "s/^expect $1 //p" "$d/$2.gen"; }
 summary() {
   f=$d/$1.sum
   case $2 in
-  kinds) sed -n 's/^pixels: interpolated \([0-9]*\), depth stop \([0-9]*\), not final \([0-9]*\), eye inside \([0-9]*\), clipped \([0-9]*\), no media \([0-9]*\), other tree \([0-9]*\)$/\1 \2 \3 \4 \5 \6 \7/p' "$f" ;;
+  # (the generator's tree has no resolution stops: their count must be 0)
+  kinds) sed -n 's/^pixels: interpolated \([0-9]*\), resolution limit 0, depth stop \([0-9]*\), not final \([0-9]*\), eye inside \([0-9]*\), clipped \([0-9]*\), no media \([0-9]*\), other tree \([0-9]*\)$/\1 \2 \3 \4 \5 \6 \7/p' "$f" ;;
   leaves) sed -n 's/^leaves: \([0-9]*\) answered.*/\1/p' "$f" ;;
   cracked) sed -n 's/^cracked pixels: \([0-9]*\) (rays from a leaf with a hanging vertex \([0-9]*\), leaf bisected since \([0-9]*\), leaf cracked now \([0-9]*\))$/\1 \2 \3 \4/p' "$f" ;;
   rays) sed -n 's/^rays: \([0-9]*\) interpolated (\([0-9]*\) by a leaf with a hanging vertex), \([0-9]*\) marched$/\1 \2 \3/p' "$f" ;;

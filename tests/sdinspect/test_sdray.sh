@@ -30,13 +30,14 @@ ls "$d"/w.?? >/dev/null 2>&1 || no "sdray --save-tree wrote no plane-pair dump"
 cat "$d/cam"
 stat() { sed -n "s/^ *\"$1\": \([0-9]*\),*$/\1/p" "$d/w.json" | head -n 1; }
 marched=$(($(stat marched_depth) + $(stat marched_not_final) + $(stat marched_eye_inside) +
-  $(stat marched_clipped)))
+  $(stat marched_clipped) + $(stat marched_resolution)))
 want="$(stat interpolated) $(stat hanging_answers) $marched"
 got=$(sed -n 's/^rays: \([0-9]*\) interpolated (\([0-9]*\) by a leaf with a hanging vertex), \([0-9]*\) marched$/\1 \2 \3/p' "$d/cam")
 echo "rays interpolated, hanging, marched: camera view $got, sdray --stats $want"
 [ "$got" = "$want" ] || no "the pixel map's rays ($got) are not sdray's ($want)"
-set -- $(sed -n 's/^pixels: interpolated \([0-9]*\), depth stop \([0-9]*\), not final \([0-9]*\), eye inside \([0-9]*\), clipped \([0-9]*\), no media \([0-9]*\), other tree \([0-9]*\)$/\1 \2 \3 \4 \5 \6 \7/p' "$d/cam")
-[ $(($1 + $2 + $3 + $4 + $5 + $6 + $7)) -eq 1200 ] || no "the kinds do not sum to 40x30 pixels"
+set -- $(sed -n 's/^pixels: interpolated \([0-9]*\), resolution limit \([0-9]*\), depth stop \([0-9]*\), not final \([0-9]*\), eye inside \([0-9]*\), clipped \([0-9]*\), no media \([0-9]*\), other tree \([0-9]*\)$/\1 \2 \3 \4 \5 \6 \7 \8/p' "$d/cam")
+[ $# -eq 8 ] && [ $(($1 + $2 + $3 + $4 + $5 + $6 + $7 + $8)) -eq 1200 ] ||
+  no "the kinds do not sum to 40x30 pixels"
 known=$(sed -n 's/^error .*: \([0-9]*\) pixels of this tree measured.*/\1/p' "$d/cam")
 [ "${known:-0}" -gt 0 ] || no "no pixel has an error with --compare"
 for c in leaf depth error kind; do
