@@ -220,8 +220,8 @@ void camera_fill(vtkRenderer *r, const camera_map &m, const camera_opts &o, int 
 
   std::vector<std::pair<rgb, std::string>> legend;
   if (co == "kind")
-    for (int kk : {CAM_INTERPOLATED, CAM_RES_STOP, CAM_DEPTH_STOP, CAM_NOT_FINAL,
-                   CAM_EYE_INSIDE, CAM_CLIPPED, CAM_NO_MEDIA, CAM_OTHER_TREE})
+    for (int kk : {CAM_INTERPOLATED, CAM_RES_STOP, CAM_DEPTH_STOP, CAM_NOT_FINAL, CAM_EYE_INSIDE,
+                   CAM_CLIPPED, CAM_NO_MEDIA, CAM_OTHER_TREE})
       legend.push_back({kind_rgb[kk], camera_kind_name(kk)});
   else
     legend = {{other_tree_rgb, "other tree"},
@@ -272,8 +272,7 @@ void camera_fill(vtkRenderer *r, const camera_map &m, const camera_opts &o, int 
                 100.0 * (double)c.kind[CAM_OTHER_TREE] / n,
                 100.0 *
                     (double)(c.kind[CAM_DEPTH_STOP] + c.kind[CAM_NOT_FINAL] +
-                             c.kind[CAM_EYE_INSIDE] + c.kind[CAM_CLIPPED] +
-                             c.kind[CAM_RES_STOP]) /
+                             c.kind[CAM_EYE_INSIDE] + c.kind[CAM_CLIPPED] + c.kind[CAM_RES_STOP]) /
                     n,
                 (unsigned long long)c.leaves, 100.0 * (double)c.cracked / n);
   auto text = make<vtkTextActor>();

@@ -113,7 +113,7 @@ typedef struct sd_tree_params {
   /** No leaf above this level is final, whatever e(S) (default 0): guards against coarse leaves
    *  whose vertices happen to agree. Not stored in dumps: give it again to sd_tree_load. */
   int min_depth;
-  double min_cell;             /**< stop at edges shorter than this (domain units); 0 = off */
+  double min_cell; /**< stop at edges shorter than this (domain units); 0 = off */
   /** > 0: a leaf within the threshold is final only if its parent's error was within
    *  parent_factor x threshold too (two levels must agree: 5 vertex values that meet by chance
    *  in a varying region no longer end the refinement); 0 = off (default). Not stored in dumps:
