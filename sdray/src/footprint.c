@@ -6,6 +6,72 @@
 
 #define MAX_POLY 32
 
+/* The slopes w whose ray from eye e meets the box of m, as the half-planes of the convex hull of
+ * the slopes of the box's corners ahead of the eye (a central projection of a convex body is the
+ * hull of its vertices' projections). With the eye inside or on the box every ray meets it:
+ * n_sil 0. With no corner ahead, none does: one half-plane that nothing satisfies. */
+static void silhouette(sdr_footprint_t *f, const sdr_raymap_t *m, const double e[3], int k,
+                       int j0, int j1, double sigma)
+{
+  double p[8][2], h[9][2];
+  int n = 0, i, lo, hn = 0;
+  const double ext = m->hi[k] - m->lo[k];
+  f->n_sil = 0;
+  if (e[0] >= m->lo[0] && e[0] <= m->hi[0] && e[1] >= m->lo[1] && e[1] <= m->hi[1] &&
+      e[2] >= m->lo[2] && e[2] <= m->hi[2])
+    return;
+  for (i = 0; i < 8; i++) {
+    const double c[3] = {i & 1 ? m->hi[0] : m->lo[0], i & 2 ? m->hi[1] : m->lo[1],
+                         i & 4 ? m->hi[2] : m->lo[2]};
+    /* the part of the box ahead of the eye along the class's direction: a corner behind the
+     * eye's plane is moved onto a plane just ahead of it (its slopes are then very large, and
+     * the class's |w| <= 1 clips them) */
+    double tau = sigma * (c[k] - e[k]);
+    if (tau < 1e-6 * ext)
+      tau = 1e-6 * ext;
+    p[n][0] = sigma * (c[j0] - e[j0]) / tau;
+    p[n][1] = sigma * (c[j1] - e[j1]) / tau;
+    n++;
+  }
+  /* the hull (monotone chain, counter-clockwise) */
+  for (i = 1; i < n; i++) {
+    double t0 = p[i][0], t1 = p[i][1];
+    int j = i - 1;
+    while (j >= 0 && (p[j][0] > t0 || (p[j][0] == t0 && p[j][1] > t1))) {
+      p[j + 1][0] = p[j][0], p[j + 1][1] = p[j][1];
+      j--;
+    }
+    p[j + 1][0] = t0, p[j + 1][1] = t1;
+  }
+  for (lo = 0; lo < 2; lo++) {
+    const int start = hn;
+    for (i = 0; i < n; i++) {
+      const double *q = p[lo ? n - 1 - i : i];
+      while (hn >= start + 2 &&
+             (h[hn - 1][0] - h[hn - 2][0]) * (q[1] - h[hn - 2][1]) -
+                     (h[hn - 1][1] - h[hn - 2][1]) * (q[0] - h[hn - 2][0]) <=
+                 0.0)
+        hn--;
+      h[hn][0] = q[0], h[hn][1] = q[1];
+      hn++;
+    }
+    hn--; /* the last point starts the other chain */
+  }
+  if (hn < 3) {
+    f->n_sil = 1; /* degenerate: no ray meets the box with any area */
+    f->sil[0][0] = -1.0, f->sil[0][1] = 0.0, f->sil[0][2] = 0.0;
+    return;
+  }
+  for (i = 0; i < hn && i < 8; i++) {
+    const double *a = h[i], *b = h[(i + 1) % hn];
+    /* left of a -> b: (b - a) x (w - a) >= 0 */
+    f->sil[i][1] = -(b[1] - a[1]);
+    f->sil[i][2] = b[0] - a[0];
+    f->sil[i][0] = -(f->sil[i][1] * a[0] + f->sil[i][2] * a[1]);
+  }
+  f->n_sil = hn < 8 ? hn : 8;
+}
+
 void sdr_footprint_init(sdr_footprint_t *f, const sdr_camera_rays_t *c, const sdr_raymap_t *m,
                         int cls)
 {
@@ -45,6 +111,7 @@ void sdr_footprint_init(sdr_footprint_t *f, const sdr_camera_rays_t *c, const sd
   }
   f->density = c->rays;
   f->valid = 1;
+  silhouette(f, m, e, k, j0, j1, sigma);
 }
 
 /* Solve the 4x4 system a x = r for 3 right-hand sides at once (partial pivoting). 0 if
@@ -132,6 +199,9 @@ double sdr_footprint_rays(const sdr_footprint_t *f, const double v[5][4])
   }
   if (n > 0)
     n = clip(poly, n, h);
+  /* the rays that meet the box */
+  for (i = 0; i < f->n_sil && n > 0; i++)
+    n = clip(poly, n, f->sil[i]);
   /* the frustum: tau >= 0, -tau/2 <= u tau <= tau/2, the same for v */
   for (i = 0; i < 5 && n > 0; i++) {
     const int ax = i == 0 ? -1 : (i - 1) / 2;

@@ -14,7 +14,9 @@
  * of eye rays whose lines lie in S, up to the discreteness of the ray grid. The renderer stops
  * refining a leaf when that number drops below a few dozen rays (the resolution limit of the
  * paper's section 2.3 in line space): past it, a new sample costs about as much as the marches
- * it could save.
+ * it could save. Only rays that meet the box count: with the eye outside, the slopes are also
+ * clipped to the box's silhouette (the convex hull of its corners' slopes), since a ray that
+ * misses the box costs nothing to march.
  *
  * Everything here is O(1), allocates nothing and is reentrant.
  */
@@ -35,6 +37,9 @@ typedef struct sdr_footprint {
   double df, db;      /* the sheet's slopes: x(w) = x0 + (df w, db w) */
   double q0[3], q[3][2]; /* the image point of slope w: (u tau, v tau, tau) = q0 + q w */
   double density;     /* eye rays per unit area of the (u, v) image square */
+  int n_sil;          /* half-planes h0 + h1 w0 + h2 w1 >= 0 of the slopes whose ray from the
+                       * eye meets the box (0: all do, the eye is in or on the box) */
+  double sil[8][3];
 } sdr_footprint_t;
 
 /* The camera: eye, and the unnormalised direction of image point (u, v) in [-1/2, 1/2]^2 is

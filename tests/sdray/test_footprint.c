@@ -1,7 +1,8 @@
 /* test_footprint.c: the eye rays a simplex of line space holds (footprint.h), against a brute
- * force count of the eye rays of a small image: for cameras outside and inside the box, looking
- * along every axis both ways (so every class is seen), and simplices of many sizes around eye
- * rays' points and away from them. */
+ * force count of the eye rays of a small image that meet the box: for cameras outside and
+ * inside the box, looking along every axis both ways (so every class is seen, and the box's
+ * silhouette cuts the view), and simplices of many sizes around eye rays' points and away from
+ * them. */
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -80,7 +81,9 @@ static int inside(const double v[5][4], const double x[4])
   }
 }
 
-/* The eye rays of class cls whose lines lie in v, counted one by one. */
+/* The eye rays of class cls that meet the box and whose lines lie in v, counted one by one. */
+static long missed; /* rays in a simplex that miss the box (brute counts them out) */
+
 static int brute(const sdr_camera_rays_t *c, const sdr_raymap_t *m, int cls, const double v[5][4])
 {
   int px, py, n = 0;
@@ -90,9 +93,15 @@ static int brute(const sdr_camera_rays_t *c, const sdr_raymap_t *m, int cls, con
       sdr_vec3_t d = fx_v(c->dir.x + u * c->right.x + w * c->up.x,
                           c->dir.y + u * c->right.y + w * c->up.y,
                           c->dir.z + u * c->right.z + w * c->up.z);
+      const double o[3] = {c->eye.x, c->eye.y, c->eye.z}, dd[3] = {d.x, d.y, d.z};
+      double t0 = 0.0, t1 = HUGE_VAL;
       int k;
       if (sdr_raymap_point(m, c->eye, d, &k, x) != 0 || k != cls)
         continue;
+      if (!sdr_box_clip(m->lo, m->hi, o, dd, &t0, &t1)) {
+        missed += inside(v, x); /* misses the box: not counted */
+        continue;
+      }
       n += inside(v, x);
     }
   return n;
@@ -155,6 +164,7 @@ int main(void)
       }
     }
   CHECK(big >= 40, "enough large footprints were checked (%d)", big);
+  CHECK(missed > 1000, "the silhouette mattered: %ld rays in simplices missed the box", missed);
   printf("test_footprint: %d simplices, %d with >= 100 rays, largest relative error there %.3f\n",
          checked, big, worst);
   return 0;
