@@ -208,10 +208,11 @@ static int sample_line(void *user, const double x[SD_DIM], float *out)
     sdr_vec3_t d;
     double len, t_hit;
     sdr_renderer_smoke(ip->r, a, b, &sm);
-    /* what the line shows behind the box: the display distance weighs the smoke against it */
+    /* what the line shows behind the box: the display distance weighs the smoke against it
+     * (the absolute distance does not look at it, and its sample costs no surface query) */
     d.x = b.x - a.x, d.y = b.y - a.y, d.z = b.z - a.z;
     len = sqrt(d.x * d.x + d.y * d.y + d.z * d.z);
-    if (len > 0.0) {
+    if (len > 0.0 && ip->o.tolerance > 0.0) {
       d.x /= len, d.y /= len, d.z /= len;
       sdr_renderer_surface(ip->r, b, d, &t_hit, &surf);
     }
