@@ -7,11 +7,15 @@
  * before allocating anything, the checksum before parsing, and every field and the hierarchy's
  * invariants after.
  */
+#define _XOPEN_SOURCE 700 /* realpath */
+#include <errno.h>
+#include <fcntl.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
+#include <sys/types.h>
 #include <unistd.h>
 
 #include "internal.h"
@@ -93,13 +97,20 @@ put_f64(wbuf_t *b, double f)
   put_u64(b, v);
 }
 
+#define FNV_START 0xcbf29ce484222325ULL
+
 static uint64_t
-fnv1a(const unsigned char *p, size_t n)
+fnv1a_more(uint64_t h, const unsigned char *p, size_t n)
 {
-  uint64_t h = 0xcbf29ce484222325ULL;
   for (size_t i = 0; i < n; i++)
     h = (h ^ p[i]) * 0x100000001b3ULL;
   return h;
+}
+
+static uint64_t
+fnv1a(const unsigned char *p, size_t n)
+{
+  return fnv1a_more(FNV_START, p, n);
 }
 
 /* ---- a bounds-checked reader ------------------------------------------------------------------ */
@@ -166,16 +177,128 @@ cmp_key(const void *a, const void *b)
   return x < y ? -1 : x > y;
 }
 
-sd_status_t
-sd_tree_dump(const sd_tree_t *t, const char *path, sd_node_aux_fn aux, void *user, char *err,
-             size_t errlen)
+/* ---- writing the file ---------------------------------------------------------------------- */
+
+static const char *
+file_kind(mode_t m)
 {
+  return S_ISDIR(m) ? "a directory" : S_ISFIFO(m) ? "a FIFO" : S_ISCHR(m) ? "a character device"
+         : S_ISBLK(m) ? "a block device" : S_ISSOCK(m) ? "a socket" : "not a regular file";
+}
+
+/* The name to replace: path itself, or for a symbolic link the file it leads to (the link
+ * stays). Anything but a regular file or a new name is refused and never opened: renaming over a
+ * device node (as root) or writing into a FIFO would touch something that is not the output.
+ * *real: NULL when path itself is the target, else the resolved name (libc's malloc). */
+static sd_status_t
+dump_target(const char *path, char **real, char *err, size_t errlen)
+{
+  struct stat sb;
+  *real = NULL;
+  if (lstat(path, &sb) != 0)
+    return errno == ENOENT ? SD_OK
+                           : sd__fail(err, errlen, SD_ERR_IO, "cannot write %s: %s", path,
+                                      strerror(errno));
+  if (S_ISLNK(sb.st_mode)) {
+    if (stat(path, &sb) != 0)
+      return sd__fail(err, errlen, SD_ERR_IO,
+                      "cannot write %s: a symbolic link to nothing usable (%s)", path,
+                      strerror(errno));
+    if (!S_ISREG(sb.st_mode))
+      return sd__fail(err, errlen, SD_ERR_IO,
+                      "cannot write %s: it links to %s, not a regular file (refusing to write "
+                      "through it)", path, file_kind(sb.st_mode));
+    *real = realpath(path, NULL);
+    if (!*real)
+      return sd__fail(err, errlen, SD_ERR_IO, "cannot write %s: cannot resolve the link: %s", path,
+                      strerror(errno));
+    return SD_OK;
+  }
+  if (!S_ISREG(sb.st_mode))
+    return sd__fail(err, errlen, SD_ERR_IO,
+                    "cannot write %s: it is %s, not a regular file (refusing to replace it)", path,
+                    file_kind(sb.st_mode));
+  return SD_OK;
+}
+
+static int
+write_all(int fd, const unsigned char *p, size_t n)
+{
+  while (n > 0) {
+    const ssize_t k = write(fd, p, n);
+    if (k < 0) {
+      if (errno == EINTR)
+        continue;
+      return -1;
+    }
+    p += k;
+    n -= (size_t)k;
+  }
+  return 0;
+}
+
+/* Write n bytes to target through a new temporary ".NAME.tmp-PID-K" in its directory (created
+ * exclusively, so nothing that already exists is opened), synced and renamed over target. */
+static sd_status_t
+write_replace(const char *target, const char *path, const unsigned char *data, size_t n,
+              const sd_allocator_t *a, char *err, size_t errlen)
+{
+  const char *slash = strrchr(target, '/');
+  const char *base = slash ? slash + 1 : target;
+  const size_t dirlen = (size_t)(base - target), len = strlen(target) + 64;
+  if (*base == '\0')
+    return sd__fail(err, errlen, SD_ERR_IO, "cannot write %s: not a file name", path);
+  char *tmp = sd__alloc(a, len);
+  if (!tmp)
+    return sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "out of memory writing %s", path);
+  int fd = -1;
+  for (int k = 0; k < 100 && fd < 0; k++) {
+    snprintf(tmp, len, "%.*s.%s.tmp-%ld-%d", (int)dirlen, target, base, (long)getpid(), k);
+    fd = open(tmp, O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
+    if (fd < 0 && errno != EEXIST)
+      break;
+  }
+  if (fd < 0) {
+    const int e = errno;
+    sd__free(a, tmp, len);
+    return sd__fail(err, errlen, SD_ERR_IO, "cannot write %s: cannot create a file beside it: %s",
+                    path, strerror(e));
+  }
+  /* synced before the rename: after a crash the name holds the old or the new file, never an
+   * empty one (EINVAL: a file system that cannot sync) */
+  const char *step = NULL;
+  int e = 0;
+  if (write_all(fd, data, n) != 0)
+    step = "write failed", e = errno;
+  else if (fsync(fd) != 0 && errno != EINVAL)
+    step = "sync failed", e = errno;
+  if (close(fd) != 0 && !step)
+    step = "close failed", e = errno;
+  if (!step && rename(tmp, target) != 0)
+    step = "cannot rename the temporary file into place", e = errno;
+  sd_status_t st = SD_OK;
+  if (step) {
+    unlink(tmp);
+    st = sd__fail(err, errlen, SD_ERR_IO, "cannot write %s: %s: %s", path, step, strerror(e));
+  }
+  sd__free(a, tmp, len);
+  return st;
+}
+
+/* ---- dumping ------------------------------------------------------------------------------- */
+
+sd_status_t
+sd__tree_dump_bytes(const sd_tree_t *t, const char *path, sd_node_aux_fn aux, void *user,
+                    unsigned char **out, size_t *out_n, size_t *out_cap, char *err, size_t errlen)
+{
+  sd_status_t st = SD_OK;
+  *out = NULL;
+  *out_n = *out_cap = 0;
   const sd_tree_params_t *p = &t->p;
   const size_t nn = sd_nodes_count(t->nodes), nv = sd_verts_count(t->verts);
   sd_key_t *nk = sd__alloc(&t->alloc, (nn + 1) * sizeof *nk);
   sd_key_t *vk = sd__alloc(&t->alloc, (nv + 1) * sizeof *vk);
   wbuf_t b = {NULL, 0, 0, &t->alloc, 0};
-  sd_status_t st = SD_OK;
   if (!nk || !vk) {
     st = sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "out of memory writing %s", path);
     goto done;
@@ -220,17 +343,34 @@ sd_tree_dump(const sd_tree_t *t, const char *path, sd_node_aux_fn aux, void *use
   put_u64(&b, t->prunes);
   put_u64(&b, nn);
   put_u64(&b, nv);
+  /* what the loader refuses is refused here, so that every dump written loads back */
   for (i = 0; i < nn; i++) {
     n = sd_nodes_find(t->nodes, nk[i]);
+    const float a = aux ? aux(user, n) : 0.0f;
+    if (!isfinite(n->error) || isinf(a)) {
+      st = sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT,
+                    "%s: node %016llx has an infinite %s (only finite values, or NaN for an "
+                    "unknown aux, can be stored)", path, (unsigned long long)nk[i],
+                    isinf(a) ? "aux value" : "error");
+      goto done;
+    }
     put_u64(&b, n->key);
     put_u32(&b, n->flags & KNOWN_FLAGS);
     put_f32(&b, n->error);
     put_u32(&b, n->queries);
     if (aux)
-      put_f32(&b, aux(user, n));
+      put_f32(&b, a);
   }
   for (i = 0; i < nv; i++) {
     const float *v = sd_verts_find(t->verts, vk[i]);
+    for (int c = 0; c < p->channels; c++)
+      if (!isfinite(v[c])) {
+        st = sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT,
+                      "%s: vertex %016llx has no sample (one failed, or a query is running): "
+                      "query the tree again, which samples it, before dumping",
+                      path, (unsigned long long)vk[i]);
+        goto done;
+      }
     put_u64(&b, vk[i]);
     for (int c = 0; c < p->channels; c++)
       put_f32(&b, v[c]);
@@ -244,43 +384,50 @@ sd_tree_dump(const sd_tree_t *t, const char *path, sd_node_aux_fn aux, void *use
     st = sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "out of memory writing %s", path);
     goto done;
   }
-  {
-    /* a temporary beside the target, renamed over it only when complete */
-    size_t plen = strlen(path);
-    char *tmp = sd__alloc(&t->alloc, plen + 16);
-    if (!tmp) {
-      st = sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "out of memory writing %s", path);
-      goto done;
-    }
-    snprintf(tmp, plen + 16, "%s.tmp%ld", path, (long)getpid());
-    FILE *f = fopen(tmp, "wb");
-    int ok = f != NULL;
-    if (ok)
-      ok = fwrite(b.p, 1, b.n, f) == b.n;
-    if (f)
-      ok = (fclose(f) == 0) && ok;
-    if (ok)
-      ok = rename(tmp, path) == 0;
-    if (!ok) {
-      remove(tmp);
-      st = sd__fail(err, errlen, SD_ERR_IO, "cannot write %s", path);
-    }
-    sd__free(&t->alloc, tmp, plen + 16);
-  }
+  *out = b.p;
+  *out_n = b.n;
+  *out_cap = b.cap;
+  b.p = NULL;
+  b.cap = 0;
 done:
   sd__free(&t->alloc, nk, (nn + 1) * sizeof *nk);
   sd__free(&t->alloc, vk, (nv + 1) * sizeof *vk);
-  sd__free(&t->alloc, b.p, b.cap);
+  if (b.p)
+    sd__free(&t->alloc, b.p, b.cap);
   return st;
 }
 
 sd_status_t
-sd__tree_load_bytes(const unsigned char *data, size_t size, const char *path, const sd_tree_params_t *user,
-           sd_tree_t **out, char *err, size_t errlen)
+sd_tree_dump(const sd_tree_t *t, const char *path, sd_node_aux_fn aux, void *user, char *err,
+             size_t errlen)
+{
+  if (!t || !path)
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "no tree or no file name");
+  char *real = NULL;
+  unsigned char *bytes;
+  size_t n, cap;
+  sd_status_t st = dump_target(path, &real, err, errlen);
+  if (st == SD_OK)
+    st = sd__tree_dump_bytes(t, path, aux, user, &bytes, &n, &cap, err, errlen);
+  if (st == SD_OK) {
+    st = write_replace(real ? real : path, path, bytes, n, &t->alloc, err, errlen);
+    sd__free(&t->alloc, bytes, cap);
+  }
+  free(real);
+  return st;
+}
+
+/* The layout checks, before anything is allocated: magic, version, dimension, channels and
+ * flags, then the node and vertex counts against the file's size, which they must account for
+ * exactly. data holds the first avail bytes of a file of size bytes (avail >= the header when
+ * the file is that long). */
+static sd_status_t
+check_layout(const unsigned char *data, size_t avail, uint64_t size, const char *path,
+             uint32_t *channels_out, uint32_t *flags_out, char *err, size_t errlen)
 {
 #define BAD(...) sd__fail(err, errlen, SD_ERR_FORMAT, __VA_ARGS__)
-  rbuf_t r = {data, size, 0};
-  if (size < 8 + 16 || memcmp(data, DUMP_MAGIC, 8) != 0)
+  rbuf_t r = {data, avail, 0};
+  if (size < 8 + 16 || avail < 8 + 16 || memcmp(data, DUMP_MAGIC, 8) != 0)
     return BAD("%s: not an sd-tree dump (bad magic)", path);
   r.at = 8;
   uint32_t version = get_u32(&r), dim = get_u32(&r), channels = get_u32(&r),
@@ -294,17 +441,35 @@ sd__tree_load_bytes(const unsigned char *data, size_t size, const char *path, co
   if (flags & ~DUMP_HAS_AUX)
     return BAD("%s: unknown flags %#x", path, flags);
   const size_t hb = header_bytes((int)channels);
-  if (size < hb + 8)
-    return BAD("%s: truncated header (%zu bytes)", path, size);
-  /* sizes before anything else: the counts must account for the file exactly */
+  if (size < hb + 8 || avail < hb)
+    return BAD("%s: truncated header (%llu bytes)", path, (unsigned long long)size);
   const size_t node_rec = 8 + 4 + 4 + 4 + ((flags & DUMP_HAS_AUX) ? 4 : 0);
   const size_t vert_rec = 8 + 4 * (size_t)channels;
-  rbuf_t rc = {data, size, hb - 16};
+  rbuf_t rc = {data, avail, hb - 16};
   uint64_t nn = get_u64(&rc), nv = get_u64(&rc);
   const uint64_t body = size - hb - 8;
   if (nn > body / node_rec || nv > body / vert_rec || nn * node_rec + nv * vert_rec != body)
-    return BAD("%s: truncated or padded (%zu bytes for %llu nodes and %llu vertices)", path, size,
-               (unsigned long long)nn, (unsigned long long)nv);
+    return BAD("%s: truncated or padded (%llu bytes for %llu nodes and %llu vertices)", path,
+               (unsigned long long)size, (unsigned long long)nn, (unsigned long long)nv);
+  *channels_out = channels;
+  *flags_out = flags;
+  return SD_OK;
+#undef BAD
+}
+
+sd_status_t
+sd__tree_load_bytes(const unsigned char *data, size_t size, const char *path, const sd_tree_params_t *user,
+           sd_tree_t **out, char *err, size_t errlen)
+{
+#define BAD(...) sd__fail(err, errlen, SD_ERR_FORMAT, __VA_ARGS__)
+  uint32_t channels, flags;
+  sd_status_t lst = check_layout(data, size, size, path, &channels, &flags, err, errlen);
+  if (lst != SD_OK)
+    return lst;
+  const size_t hb = header_bytes((int)channels);
+  rbuf_t r = {data, size, 8 + 16};
+  rbuf_t rc = {data, size, hb - 16};
+  const uint64_t nn = get_u64(&rc), nv = get_u64(&rc);
   rbuf_t rs = {data, size, size - 8};
   if (get_u64(&rs) != fnv1a(data, size - 8))
     return BAD("%s: checksum mismatch (the file is damaged)", path);
@@ -415,38 +580,117 @@ sd__tree_load_bytes(const unsigned char *data, size_t size, const char *path, co
 #undef BAD
 }
 
+/* pread all n bytes at off; 0, or -1 with errno (EIO for a file that shrank). */
+static int
+read_at(int fd, unsigned char *buf, size_t n, uint64_t off)
+{
+  while (n > 0) {
+    const ssize_t k = pread(fd, buf, n, (off_t)off);
+    if (k < 0) {
+      if (errno == EINTR)
+        continue;
+      return -1;
+    }
+    if (k == 0) {
+      errno = EIO;
+      return -1;
+    }
+    buf += k;
+    n -= (size_t)k;
+    off += (uint64_t)k;
+  }
+  return 0;
+}
+
 sd_status_t
 sd_tree_load(const char *path, const sd_tree_params_t *p, sd_tree_t **out, char *err,
              size_t errlen)
 {
+  if (!out)
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "no place for the tree (out is NULL)");
   *out = NULL;
+  if (!path)
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "no file name");
+  if (p && p->alloc && (!p->alloc->alloc || !p->alloc->free))
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT,
+                    "the allocator lacks its alloc or free function");
   const sd_allocator_t *a = p && p->alloc ? p->alloc : sd_allocator_default();
-  FILE *f = fopen(path, "rb");
-  if (!f)
-    return sd__fail(err, errlen, SD_ERR_IO, "cannot open %s", path);
+  /* O_NONBLOCK: opening a FIFO must not wait for a writer; it is refused just below */
+  const int fd = open(path, O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+  if (fd < 0)
+    return sd__fail(err, errlen, SD_ERR_IO, "cannot open %s: %s", path, strerror(errno));
   struct stat sb;
-  if (fstat(fileno(f), &sb) != 0 || !S_ISREG(sb.st_mode)) {
-    fclose(f);
-    return sd__fail(err, errlen, SD_ERR_IO, "%s is not a regular file", path);
+  if (fstat(fd, &sb) != 0 || !S_ISREG(sb.st_mode)) {
+    const int fst = errno;
+    sd_status_t st = sd__fail(err, errlen, SD_ERR_IO, "%s is %s, not a regular file", path,
+                              fstat(fd, &sb) == 0 ? file_kind(sb.st_mode) : strerror(fst));
+    close(fd);
+    return st;
   }
   if ((uint64_t)sb.st_size > DUMP_MAX_BYTES) {
-    fclose(f);
+    close(fd);
     return sd__fail(err, errlen, SD_ERR_LIMIT, "%s is too large for a dump", path);
   }
-  size_t size = (size_t)sb.st_size;
-  unsigned char *data = sd__alloc(a, size + 1);
-  if (!data) {
-    fclose(f);
+  const uint64_t size = (uint64_t)sb.st_size;
+  /* the header first: its counts must account for the file's size exactly */
+  unsigned char head[8 + 16 + 8 * 2 * SD_DIM + 4 * SD_MAX_CHANNELS + 64 + 128];
+  const size_t hmax = header_bytes(SD_MAX_CHANNELS);
+  const size_t hn = size < hmax ? (size_t)size : hmax;
+  uint32_t channels, flags;
+  sd_status_t st;
+  if (hn > sizeof head || read_at(fd, head, hn, 0) != 0) {
+    st = sd__fail(err, errlen, SD_ERR_IO, "cannot read %s: %s", path, strerror(errno));
+    close(fd);
+    return st;
+  }
+  st = check_layout(head, hn, size, path, &channels, &flags, err, errlen);
+  if (st != SD_OK) {
+    close(fd);
+    return st;
+  }
+  /* then the checksum, streamed: a damaged file is refused without holding it in memory */
+  const size_t chunk = 1 << 16;
+  unsigned char *buf = sd__alloc(a, chunk);
+  if (!buf) {
+    close(fd);
     return sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "out of memory reading %s", path);
   }
-  size_t got = fread(data, 1, size, f);
-  int extra = fgetc(f) != EOF; /* the file grew while we read it */
-  fclose(f);
-  sd_status_t st;
-  if (got != size || extra)
-    st = sd__fail(err, errlen, SD_ERR_IO, "cannot read %s", path);
+  uint64_t h = FNV_START, sum = 0;
+  int rd = 0;
+  for (uint64_t off = 0; off < size - 8 && rd == 0; off += chunk) {
+    const size_t k = size - 8 - off < chunk ? (size_t)(size - 8 - off) : chunk;
+    rd = read_at(fd, buf, k, off);
+    if (rd == 0)
+      h = fnv1a_more(h, buf, k);
+  }
+  if (rd == 0)
+    rd = read_at(fd, buf, 8, size - 8);
+  if (rd == 0)
+    for (int i = 0; i < 8; i++)
+      sum |= (uint64_t)buf[i] << (8 * i);
+  sd__free(a, buf, chunk);
+  if (rd != 0) {
+    st = sd__fail(err, errlen, SD_ERR_IO, "cannot read %s: %s", path, strerror(errno));
+    close(fd);
+    return st;
+  }
+  if (sum != h) {
+    close(fd);
+    return sd__fail(err, errlen, SD_ERR_FORMAT, "%s: checksum mismatch (the file is damaged)",
+                    path);
+  }
+  /* the whole file, then every field (sd__tree_load_bytes checks all of it again: the file may
+   * have changed in between) */
+  unsigned char *data = sd__alloc(a, (size_t)size);
+  if (!data) {
+    close(fd);
+    return sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "out of memory reading %s", path);
+  }
+  if (read_at(fd, data, (size_t)size, 0) != 0)
+    st = sd__fail(err, errlen, SD_ERR_IO, "cannot read %s: %s", path, strerror(errno));
   else
-    st = sd__tree_load_bytes(data, size, path, p, out, err, errlen);
-  sd__free(a, data, size + 1);
+    st = sd__tree_load_bytes(data, (size_t)size, path, p, out, err, errlen);
+  close(fd);
+  sd__free(a, data, (size_t)size);
   return st;
 }

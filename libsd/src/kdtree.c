@@ -50,9 +50,10 @@ struct sd_kdtree {
   size_t count, cap;
   sd_verts_t *verts;
   pthread_rwlock_t lock;
-  sd__waiters_t waiters; /* threads waiting for pending corners */
-  double scale[SD_DIM];  /* lattice units per domain unit */
-  uint64_t epoch;        /* bumped whenever the write lock is taken: invalidates cursors */
+  sd__waiters_t waiters;   /* threads waiting for pending corners */
+  sd__sampler_t *samplers; /* threads in the sampling callback now (re-entry is refused) */
+  double scale[SD_DIM];    /* lattice units per domain unit */
+  uint64_t epoch;          /* bumped whenever the write lock is taken: invalidates cursors */
   size_t peak_bytes;
   /* changed under the write lock */
   uint64_t samples, splits;
@@ -65,7 +66,13 @@ struct sd_kdtree {
 void
 sd_kdcell_sizes(int depth, sd_coord_t size[SD_DIM])
 {
-  SD_ASSERT(depth >= 0 && depth <= SD_KDTREE_MAX_DEPTH);
+  if (!size)
+    return;
+  if (depth < 0 || depth > SD_KDTREE_MAX_DEPTH) {
+    for (int j = 0; j < SD_DIM; j++)
+      size[j] = 0; /* no cell has this depth */
+    return;
+  }
   const int q = depth / SD_DIM, r = depth % SD_DIM;
   for (int j = 0; j < SD_DIM; j++)
     size[j] = (sd_coord_t)SD_N >> (q + (j < r));
@@ -87,7 +94,8 @@ path_bit(const sd_coord_t lo[SD_DIM], int i)
 sd_key_t
 sd_kdcell_key(const sd_kdcell_t *c)
 {
-  SD_ASSERT(sd_kdcell_is_valid(c));
+  if (!c || !sd_kdcell_is_valid(c))
+    return SD_KEY_NONE;
   sd_key_t key = 1;
   for (int i = 0; i < c->depth; i++)
     key = key << 1 | (sd_key_t)path_bit(c->lo, i);
@@ -97,7 +105,7 @@ sd_kdcell_key(const sd_kdcell_t *c)
 int
 sd_kdcell_from_key(sd_key_t key, sd_kdcell_t *out)
 {
-  if (key == 0 || key == SD_KEY_NONE)
+  if (!out || key == 0 || key == SD_KEY_NONE)
     return 0;
   int depth = 0;
   while ((key >> depth) > 1)
@@ -117,7 +125,7 @@ sd_kdcell_from_key(sd_key_t key, sd_kdcell_t *out)
 int
 sd_kdcell_is_valid(const sd_kdcell_t *c)
 {
-  if (c->depth < 0 || c->depth > SD_KDTREE_MAX_DEPTH)
+  if (!c || c->depth < 0 || c->depth > SD_KDTREE_MAX_DEPTH)
     return 0;
   sd_coord_t size[SD_DIM];
   sd_kdcell_sizes(c->depth, size);
@@ -162,12 +170,16 @@ corner(const sd_kdcell_t *cell, int c, sd_coord_t x[SD_DIM])
 void
 sd_kdtree_to_domain(const sd_kdtree_t *t, const double p[SD_DIM], double x[SD_DIM])
 {
+  if (!t || !p || !x)
+    return;
   sd__lattice_to_domain(&t->p, t->scale, p, x);
 }
 
 void
 sd_kdtree_from_domain(const sd_kdtree_t *t, const double x[SD_DIM], double p[SD_DIM])
 {
+  if (!t || !x || !p)
+    return;
   sd__domain_to_lattice(&t->p, t->scale, x, p);
 }
 
@@ -306,7 +318,7 @@ is_cracked_locked(const sd_kdtree_t *t, const sd_kdcell_t *c)
 int
 sd_kdtree_is_cracked(const sd_kdtree_t *t, const sd_kdcell_t *c)
 {
-  if (!sd_kdcell_is_valid(c))
+  if (!t || !sd_kdcell_is_valid(c))
     return -1;
   /* the tree is not const to its lock: queries may run meanwhile */
   pthread_rwlock_t *lock = (pthread_rwlock_t *)&t->lock;
@@ -376,6 +388,8 @@ init_node(kdnode_t *n, const sd_coord_t lo[SD_DIM], int depth)
 sd_status_t
 sd_kdtree_new(const sd_tree_params_t *p, sd_kdtree_t **out, char *err, size_t errlen)
 {
+  if (!out)
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "no place for the tree (out is NULL)");
   *out = NULL;
   sd_status_t st = validate(p, err, errlen);
   if (st != SD_OK)
@@ -581,11 +595,14 @@ split(sd_kdtree_t *t, uint32_t li, const sd_kdcell_t *c, int *raced)
       SD_ASSERT(st == SD_OK); /* reserved */
       v[0] = NAN;
     }
+    sd__sampler_t me;
+    sd__samplers_push(&t->samplers, &me);
     pthread_rwlock_unlock(&t->lock);
     int taken = 0, failed = 0;
     for (; taken < n && !failed; taken++)
       failed = sample_at(t, pts[taken], vals[taken]);
     wrlock(t);
+    sd__samplers_pop(&t->samplers, &me);
     t->samples += (uint64_t)taken;
     for (int i = 0; i < n; i++) {
       const sd_key_t key = sd_vertex_key(pts[i]);
@@ -622,7 +639,6 @@ static sd_status_t
 query(sd_kdtree_t *t, const double p[SD_DIM], unsigned flags, sd_kdtree_result_t *res,
       uint32_t *leaf, uint64_t *epoch)
 {
-  ATOMIC_ADD(&t->queries, 1);
   uint32_t path[SD_KDTREE_MAX_DEPTH + 1];
   const float *vals[SD_KDTREE_CORNERS];
   sd_kdcell_t c;
@@ -630,6 +646,11 @@ query(sd_kdtree_t *t, const double p[SD_DIM], unsigned flags, sd_kdtree_result_t
 
   /* fast path: the leaf is already final, or we only interpolate */
   sd__rwlock_rdlock(&t->lock);
+  if (t->samplers && sd__samplers_has_self(t->samplers)) {
+    pthread_rwlock_unlock(&t->lock);
+    return SD_ERR_INVALID_ARGUMENT; /* from this tree's own sampling callback */
+  }
+  ATOMIC_ADD(&t->queries, 1);
   uint32_t li = descend(t, 0, p, path);
   if (!(flags & SD_QUERY_REFINE) || (t->nodes[li].flags & SD_NODE_FINAL)) {
     node_cell(&t->nodes[li], &c);
@@ -675,9 +696,12 @@ query(sd_kdtree_t *t, const double p[SD_DIM], unsigned flags, sd_kdtree_result_t
   return st;
 }
 
+/* 1 unless the query's arguments are usable: a tree, a point without NaN, known flags. */
 static int
-has_nan(const double x[SD_DIM])
+bad_args(const sd_kdtree_t *t, const double x[SD_DIM], unsigned flags)
 {
+  if (!t || !x || (flags & ~(unsigned)(SD_QUERY_REFINE | SD_QUERY_INTERPOLATE)))
+    return 1;
   for (int j = 0; j < SD_DIM; j++)
     if (x[j] != x[j])
       return 1;
@@ -687,7 +711,7 @@ has_nan(const double x[SD_DIM])
 sd_status_t
 sd_kdtree_query(sd_kdtree_t *t, const double x[SD_DIM], unsigned flags, sd_kdtree_result_t *res)
 {
-  if (has_nan(x))
+  if (bad_args(t, x, flags))
     return SD_ERR_INVALID_ARGUMENT;
   double p[SD_DIM];
   sd_kdtree_from_domain(t, x, p);
@@ -697,6 +721,8 @@ sd_kdtree_query(sd_kdtree_t *t, const double x[SD_DIM], unsigned flags, sd_kdtre
 void
 sd_kdtree_cursor_init(sd_kdtree_cursor_t *c)
 {
+  if (!c)
+    return;
   memset(c, 0, sizeof *c);
   c->cell.depth = -1;
 }
@@ -705,11 +731,15 @@ sd_status_t
 sd_kdtree_query_cursor(sd_kdtree_t *t, const double x[SD_DIM], unsigned flags,
                        sd_kdtree_cursor_t *c, sd_kdtree_result_t *res)
 {
-  if (has_nan(x))
+  if (bad_args(t, x, flags) || !c)
     return SD_ERR_INVALID_ARGUMENT;
   double p[SD_DIM];
   sd_kdtree_from_domain(t, x, p);
   sd__rwlock_rdlock(&t->lock);
+  if (t->samplers && sd__samplers_has_self(t->samplers)) {
+    pthread_rwlock_unlock(&t->lock);
+    return SD_ERR_INVALID_ARGUMENT; /* from this tree's own sampling callback */
+  }
   /* the same cell, and nothing changed since it answered: answer from the cached values */
   if (c->cell.depth >= 0 && c->epoch == t->epoch &&
       (!(flags & SD_QUERY_REFINE) || c->answer != SD_ANSWER_NOT_FINAL) &&
@@ -755,7 +785,11 @@ sd_kdtree_query_cursor(sd_kdtree_t *t, const double x[SD_DIM], unsigned flags,
 void
 sd_kdtree_stats(const sd_kdtree_t *t, sd_kdtree_stats_t *st)
 {
+  if (!st)
+    return;
   memset(st, 0, sizeof *st);
+  if (!t)
+    return;
   st->samples = t->samples;
   st->splits = t->splits;
   st->queries = t->queries;
@@ -786,7 +820,11 @@ sd_kdtree_stats(const sd_kdtree_t *t, sd_kdtree_stats_t *st)
 void
 sd_kdtree_cracks(const sd_kdtree_t *t, sd_crack_stats_t *cs)
 {
+  if (!cs)
+    return;
   memset(cs, 0, sizeof *cs);
+  if (!t)
+    return;
   for (size_t i = 0; i < t->count; i++) {
     const kdnode_t *n = &t->nodes[i];
     int cracked = 1; /* an internal node answered, then split: its answers disagree now */
@@ -808,6 +846,8 @@ sd_kdtree_cracks(const sd_kdtree_t *t, sd_crack_stats_t *cs)
 sd_status_t
 sd_kdtree_check(const sd_kdtree_t *t, char *err, size_t errlen)
 {
+  if (!t)
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "no tree");
   if (t->count < 1 || t->nodes[0].depth != 0)
     return sd__fail(err, errlen, SD_ERR_FORMAT, "no root cell");
   for (int j = 0; j < SD_DIM; j++)
@@ -895,6 +935,8 @@ sd_kdtree_check(const sd_kdtree_t *t, char *err, size_t errlen)
 int
 sd_kdtree_next_leaf(const sd_kdtree_t *t, size_t *cursor, sd_kdtree_leaf_t *out)
 {
+  if (!t || !cursor || !out)
+    return 0;
   while (*cursor < t->count) {
     const kdnode_t *n = &t->nodes[(*cursor)++];
     if (n->child)
@@ -912,6 +954,8 @@ sd_kdtree_next_leaf(const sd_kdtree_t *t, size_t *cursor, sd_kdtree_leaf_t *out)
 const float *
 sd_kdtree_vertex(const sd_kdtree_t *t, const sd_coord_t x[SD_DIM])
 {
+  if (!t || !x)
+    return NULL;
   for (int j = 0; j < SD_DIM; j++)
     if (x[j] < 0 || x[j] > SD_N)
       return NULL;
@@ -921,11 +965,15 @@ sd_kdtree_vertex(const sd_kdtree_t *t, const sd_coord_t x[SD_DIM])
 const sd_verts_t *
 sd_kdtree_verts(const sd_kdtree_t *t)
 {
+  if (!t)
+    return NULL;
   return t->verts;
 }
 
 const sd_tree_params_t *
 sd_kdtree_params(const sd_kdtree_t *t)
 {
+  if (!t)
+    return NULL;
   return &t->p;
 }

@@ -13,7 +13,11 @@ struct sd_nodes {
 sd_status_t
 sd_nodes_new(size_t capacity, const sd_allocator_t *alloc, sd_nodes_t **out)
 {
+  if (!out)
+    return SD_ERR_INVALID_ARGUMENT;
   *out = NULL;
+  if (alloc && (!alloc->alloc || !alloc->free))
+    return SD_ERR_INVALID_ARGUMENT;
   const sd_allocator_t *a = alloc ? alloc : sd_allocator_default();
   sd_nodes_t *t = sd__alloc(a, sizeof *t);
   if (!t)
@@ -40,18 +44,24 @@ sd_nodes_destroy(sd_nodes_t *t)
 size_t
 sd_nodes_count(const sd_nodes_t *t)
 {
+  if (!t)
+    return 0;
   return t->tab.count;
 }
 
 size_t
 sd_nodes_bytes(const sd_nodes_t *t)
 {
+  if (!t)
+    return 0;
   return sizeof *t + t->tab.cap * t->tab.stride;
 }
 
 sd_node_t *
 sd_nodes_find(const sd_nodes_t *t, sd_key_t key)
 {
+  if (!t || key == SD_KEY_NONE)
+    return NULL;
   return sd__table_find(&t->tab, key);
 }
 
@@ -60,6 +70,8 @@ sd_nodes_insert(sd_nodes_t *t, sd_key_t key, sd_node_t **node, int *created)
 {
   void *slot;
   int fresh = 0;
+  if (!t || !node || key == SD_KEY_NONE)
+    return SD_ERR_INVALID_ARGUMENT;
   sd_status_t st = sd__table_insert(&t->tab, key, &slot, &fresh);
   if (st != SD_OK)
     return st;
@@ -75,24 +87,32 @@ sd_nodes_insert(sd_nodes_t *t, sd_key_t key, sd_node_t **node, int *created)
 int
 sd_nodes_remove(sd_nodes_t *t, sd_key_t key)
 {
+  if (!t || key == SD_KEY_NONE)
+    return 0;
   return sd__table_remove(&t->tab, key);
 }
 
 sd_status_t
 sd_nodes_reserve(sd_nodes_t *t, size_t extra)
 {
+  if (!t)
+    return SD_ERR_INVALID_ARGUMENT;
   return sd__table_reserve(&t->tab, extra);
 }
 
 sd_node_t *
 sd_nodes_next(const sd_nodes_t *t, size_t *cursor)
 {
+  if (!t || !cursor)
+    return NULL;
   return sd__table_next(&t->tab, cursor);
 }
 
 sd_status_t
 sd_nodes_add_roots(sd_nodes_t *t)
 {
+  if (!t)
+    return SD_ERR_INVALID_ARGUMENT;
   sd_status_t st = sd_nodes_reserve(t, SD_ROOTS);
   if (st != SD_OK)
     return st;
@@ -108,7 +128,7 @@ sd_nodes_add_roots(sd_nodes_t *t)
 }
 
 sd_status_t
-sd_nodes_bisect(sd_nodes_t *t, const sd_simplex_t *s)
+sd__nodes_bisect_stamped(sd_nodes_t *t, const sd_simplex_t *s, uint32_t stamp)
 {
   const sd_key_t key = sd_simplex_key(s);
   sd_node_t *n = sd_nodes_find(t, key);
@@ -126,15 +146,27 @@ sd_nodes_bisect(sd_nodes_t *t, const sd_simplex_t *s)
     st = sd_nodes_insert(t, sd_simplex_key(&ch), &cn, NULL);
     if (st != SD_OK)
       return st;
+    cn->stamp = stamp;
   }
   n = sd_nodes_find(t, key); /* the inserts may have moved it */
   n->flags = (n->flags | SD_NODE_REFINED) & ~(uint32_t)(SD_NODE_FINAL | SD_NODE_DEPTH_STOP);
   return SD_OK;
 }
 
+sd_status_t
+sd_nodes_bisect(sd_nodes_t *t, const sd_simplex_t *s)
+{
+  /* an invalid code can share a valid one's key (a root's, say): check the code itself */
+  if (!t || !s || !sd_simplex_is_valid(s))
+    return SD_ERR_INVALID_ARGUMENT;
+  return sd__nodes_bisect_stamped(t, s, 0);
+}
+
 int
 sd_nodes_is_leaf(const sd_nodes_t *t, const sd_simplex_t *s)
 {
+  if (!t || !s || !sd_simplex_is_valid(s))
+    return 0;
   const sd_node_t *n = sd_nodes_find(t, sd_simplex_key(s));
   return n && !(n->flags & SD_NODE_REFINED);
 }
@@ -143,6 +175,8 @@ sd_node_t *
 sd_nodes_locate(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *leaf,
                 double lambda[SD_CORNERS])
 {
+  if (!t || !p || !leaf || !lambda)
+    return NULL;
   sd_simplex_t s;
   sd_simplex_locate_root(p, &s, lambda);
   sd_node_t *n = sd_nodes_find(t, sd_simplex_key(&s));
@@ -162,6 +196,8 @@ sd_nodes_locate_fast(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *
   sd_simplex_t path[SD_MAX_LEVEL + 1];
   double lam[SD_MAX_LEVEL + 1][SD_CORNERS];
   int have = 0;
+  if (!t || !p || !leaf || !lambda)
+    return NULL;
   sd_simplex_locate_root(p, &path[0], lam[0]);
   sd_node_t *found = sd_nodes_find(t, sd_simplex_key(&path[0]));
   int lo = 0, hi = -1;
@@ -208,7 +244,9 @@ sd_node_t *
 sd_nodes_locate_hint(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *leaf,
                      double lambda[SD_CORNERS])
 {
-  if (leaf->level >= 0) {
+  if (!t || !p || !leaf || !lambda)
+    return NULL;
+  if (leaf->level >= 0 && sd_simplex_is_valid(leaf)) {
     sd_simplex_barycentric(leaf, p, lambda);
     int inside = 1;
     for (int i = 0; i < SD_CORNERS; i++)
@@ -222,39 +260,71 @@ sd_nodes_locate_hint(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *
   return sd_nodes_locate_fast(t, p, leaf, lambda);
 }
 
+/* 1 if every vertex of s except vertex i is a vertex of u: u's closure holds s's facet i as one
+ * of its own facets (not only a part of a larger facet). */
+static int
+has_facet_of(const sd_simplex_t *u, const sd_simplex_t *s, int i)
+{
+  sd_coord_t vs[SD_CORNERS][SD_DIM], vu[SD_CORNERS][SD_DIM];
+  sd_simplex_vertices(s, vs);
+  sd_simplex_vertices(u, vu);
+  for (int a = 0; a < SD_CORNERS; a++) {
+    if (a == i)
+      continue;
+    int found = 0;
+    for (int b = 0; b < SD_CORNERS && !found; b++)
+      found = memcmp(vs[a], vu[b], sizeof vs[a]) == 0;
+    if (!found)
+      return 0;
+  }
+  return 1;
+}
+
 int
 sd_nodes_leaf_neighbor(const sd_nodes_t *t, const sd_simplex_t *s, int i, sd_simplex_t *out)
 {
   sd_simplex_t nb;
   int j;
+  if (!t || !s || !out || i < 0 || i > SD_DIM || !sd_simplex_is_valid(s))
+    return -1;
   if (!sd_simplex_neighbor(s, i, &nb, &j))
     return 0;
   const sd_node_t *n = sd_nodes_find(t, sd_simplex_key(&nb));
-  if (n) {
-    if (!(n->flags & SD_NODE_REFINED)) {
-      *out = nb;
-      return 1;
+  if (!n) {
+    /* Coarser: the nearest stored ancestor of nb is a leaf (the hierarchy is closed under
+     * parent); it is the neighbour if its facet is exactly s's. Where the mesh does not conform
+     * its facet may be larger (s's facet is then only a part of it, and a vertex of s hangs on
+     * it). In a conforming mesh it is nb's parent. */
+    while (!n) {
+      if (nb.level == 0)
+        return -1;
+      sd_simplex_parent(&nb, &nb);
+      n = sd_nodes_find(t, sd_simplex_key(&nb));
     }
-    /* One level finer: the child of nb that keeps the whole shared facet, i.e. the one that
-     * drops nb's non-shared vertex j, which must be an end of nb's refinement edge. */
-    const int kn = sd_simplex_tag(&nb);
-    if (j != 0 && j != kn)
+    if ((n->flags & SD_NODE_REFINED) || !has_facet_of(&nb, s, i))
       return -1;
-    sd_simplex_t ch;
-    sd_simplex_child(&nb, j == 0 ? 1 : 0, &ch);
-    if (!sd_nodes_is_leaf(t, &ch))
-      return -1;
-    *out = ch;
+    *out = nb;
     return 1;
   }
-  /* One level coarser: nb is missing, so its parent must be a stored leaf. */
-  if (nb.level == 0)
-    return -1;
-  sd_simplex_t par;
-  sd_simplex_parent(&nb, &par);
-  if (!sd_nodes_is_leaf(t, &par))
-    return -1;
-  *out = par;
+  /* Same level, or finer: descend into the child that keeps the whole shared facet (the one
+   * that drops nb's non-shared vertex, which must be an end of the refinement edge) until a
+   * leaf; if a bisection splits the facet, no leaf across has it whole. In a conforming mesh the
+   * descent is at most one level. */
+  while (n->flags & SD_NODE_REFINED) {
+    if (nb.level >= SD_MAX_LEVEL)
+      return -1;
+    sd_simplex_t ch[2];
+    sd_simplex_child(&nb, 0, &ch[0]);
+    sd_simplex_child(&nb, 1, &ch[1]);
+    const int c = has_facet_of(&ch[0], s, i) ? 0 : has_facet_of(&ch[1], s, i) ? 1 : -1;
+    if (c < 0)
+      return -1;
+    nb = ch[c];
+    n = sd_nodes_find(t, sd_simplex_key(&nb));
+    if (!n)
+      return -1; /* a refined node without its child: not a hierarchy */
+  }
+  *out = nb;
   return 1;
 }
 
@@ -264,8 +334,17 @@ sd_nodes_leaf_neighbor(const sd_nodes_t *t, const sd_simplex_t *s, int i, sd_sim
  * edge by crossing the facets that contain it, stepping only out of members that exist; a
  * missing member's parent is a coarser leaf, bisected first (recursively, so the members found
  * so far stay leaves); then bisect every member that is still a leaf, after the caller's hook. */
+/* is_leaf for codes this file computed (valid by construction: no check again) */
+static int
+leaf_unchecked(const sd_nodes_t *t, const sd_simplex_t *s)
+{
+  const sd_node_t *n = sd_nodes_find(t, sd_simplex_key(s));
+  return n && !(n->flags & SD_NODE_REFINED);
+}
+
 static sd_status_t
-compat_bisect(sd_nodes_t *t, const sd_simplex_t *s, sd_star_fn hook, void *user, int depth)
+compat_bisect(sd_nodes_t *t, const sd_simplex_t *s, sd_star_fn hook, void *user, int depth,
+              uint32_t stamp)
 {
   sd_simplex_t star[SD__STAR_MAX];
   int n = 0;
@@ -281,9 +360,9 @@ compat_bisect(sd_nodes_t *t, const sd_simplex_t *s, sd_star_fn hook, void *user,
       if (!sd_nodes_find(t, sd_simplex_key(&y))) {
         sd_simplex_t par;
         sd_simplex_parent(&y, &par);
-        if (!sd_nodes_is_leaf(t, &par))
+        if (!leaf_unchecked(t, &par))
           return SD_ERR_FORMAT; /* Maubach: the missing member's parent is a leaf */
-        sd_status_t st = compat_bisect(t, &par, hook, user, depth + 1);
+        sd_status_t st = compat_bisect(t, &par, hook, user, depth + 1, stamp);
         if (st != SD_OK)
           return st;
       }
@@ -295,7 +374,7 @@ compat_bisect(sd_nodes_t *t, const sd_simplex_t *s, sd_star_fn hook, void *user,
   /* Members already refined exist only in a mesh that lost conformity (a failed step): skip. */
   int todo = 0;
   for (int m = 0; m < n; m++)
-    if (sd_nodes_is_leaf(t, &star[m]))
+    if (leaf_unchecked(t, &star[m]))
       star[todo++] = star[m];
   if (todo == 0)
     return SD_OK;
@@ -306,18 +385,27 @@ compat_bisect(sd_nodes_t *t, const sd_simplex_t *s, sd_star_fn hook, void *user,
   if (st == SD_OK && hook)
     st = hook(user, star, todo);
   for (int m = 0; m < todo && st == SD_OK; m++)
-    st = sd_nodes_bisect(t, &star[m]);
+    st = sd__nodes_bisect_stamped(t, &star[m], stamp);
   return st;
+}
+
+sd_status_t
+sd__nodes_bisect_compatible_stamped(sd_nodes_t *t, const sd_simplex_t *s, sd_star_fn hook,
+                                    void *user, uint32_t stamp)
+{
+  if (!leaf_unchecked(t, s))
+    return SD_ERR_INVALID_ARGUMENT;
+  if (s->level >= SD_MAX_LEVEL)
+    return SD_ERR_LIMIT;
+  return compat_bisect(t, s, hook, user, 0, stamp);
 }
 
 sd_status_t
 sd_nodes_bisect_compatible(sd_nodes_t *t, const sd_simplex_t *s, sd_star_fn hook, void *user)
 {
-  if (!t || !s || !sd_simplex_is_valid(s) || !sd_nodes_is_leaf(t, s))
+  if (!t || !s || !sd_simplex_is_valid(s))
     return SD_ERR_INVALID_ARGUMENT;
-  if (s->level >= SD_MAX_LEVEL)
-    return SD_ERR_LIMIT;
-  return compat_bisect(t, s, hook, user, 0);
+  return sd__nodes_bisect_compatible_stamped(t, s, hook, user, 0);
 }
 
 sd__table_t *

@@ -27,10 +27,18 @@ sd__params_check(const sd_tree_params_t *p, int depth_limit, char *err, size_t e
     return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "parent factor must be finite and >= 0");
   if (!(p->min_cell >= 0.0))
     return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "minimum cell size must be >= 0");
-  for (int j = 0; j < SD_DIM; j++)
+  for (int j = 0; j < SD_DIM; j++) {
     if (!(p->domain_hi[j] > p->domain_lo[j]) || !isfinite(p->domain_hi[j] - p->domain_lo[j]))
       return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "empty or infinite domain on axis %d",
                       j);
+    /* a width below about 1e-304 has no finite lattice scale (SD_N / width overflows) */
+    if (!isfinite((double)SD_N / (p->domain_hi[j] - p->domain_lo[j])))
+      return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "domain too narrow on axis %d (%g)", j,
+                      p->domain_hi[j] - p->domain_lo[j]);
+  }
+  if (p->alloc && (!p->alloc->alloc || !p->alloc->free))
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT,
+                    "the allocator lacks its alloc or free function");
   for (int c = 0; c < p->channels; c++)
     if (!(p->weights[c] >= 0.0f) || !isfinite(p->weights[c]))
       return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "weight %d must be finite and >= 0", c);
@@ -133,6 +141,34 @@ sd__rwlock_rdlock(pthread_rwlock_t *lock)
     cpu_relax();
   }
   pthread_rwlock_rdlock(lock);
+}
+
+void
+sd__samplers_push(sd__sampler_t **head, sd__sampler_t *me)
+{
+  me->self = pthread_self();
+  me->next = *head;
+  *head = me;
+}
+
+void
+sd__samplers_pop(sd__sampler_t **head, sd__sampler_t *me)
+{
+  for (sd__sampler_t **q = head; *q; q = &(*q)->next)
+    if (*q == me) {
+      *q = me->next;
+      return;
+    }
+}
+
+int
+sd__samplers_has_self(const sd__sampler_t *head)
+{
+  const pthread_t self = pthread_self();
+  for (; head; head = head->next)
+    if (pthread_equal(head->self, self))
+      return 1;
+  return 0;
 }
 
 int

@@ -10,8 +10,9 @@
 #include "sd/sd_tree.h"
 
 /* Check the fields both trees read: channels, threshold, min_depth and max_depth against
- * depth_limit, distance, min_cell, domain, weights (not the callback: a loaded sd-tree may have
- * none). SD_OK, or SD_ERR_INVALID_ARGUMENT with a message. */
+ * depth_limit, distance, min_cell, domain (finite, non-empty, and wide enough for a finite
+ * lattice scale), weights, an allocator with both functions (not the callback: a loaded sd-tree
+ * may have none). SD_OK, or SD_ERR_INVALID_ARGUMENT with a message. */
 sd_status_t sd__params_check(const sd_tree_params_t *p, int depth_limit, char *err, size_t errlen);
 
 /* The distance d between two values: p's kind and weights over p->channels. */
@@ -57,6 +58,25 @@ typedef struct {
   pthread_cond_t cv;
   uint64_t gen;
 } sd__waiters_t;
+
+/* The threads that are inside a tree's sampling callback right now (with the tree's lock
+ * released). A query from inside the callback could wait for ever for the sample its own thread
+ * is taking, so it is refused instead. Each record lives on its sampling thread's stack; it is
+ * pushed and popped under the tree's write lock and read under either lock. */
+typedef struct sd__sampler {
+  pthread_t self;
+  struct sd__sampler *next;
+} sd__sampler_t;
+
+/* Register the calling thread (me: its record) before it drops the lock to sample. */
+void sd__samplers_push(sd__sampler_t **head, sd__sampler_t *me);
+
+/* Remove me again (the write lock held again). */
+void sd__samplers_pop(sd__sampler_t **head, sd__sampler_t *me);
+
+/* 1 when the calling thread is in the list: it is calling back into the tree from its own
+ * sampling callback. O(threads sampling now). */
+int sd__samplers_has_self(const sd__sampler_t *head);
 
 /* 0 on success. */
 int sd__waiters_init(sd__waiters_t *w);

@@ -23,16 +23,30 @@ add_axis(sd_coord_t x[SD_DIM], int a, sd_coord_t h)
     x[-a - 1] -= h;
 }
 
+/* tag and cube size for this file's own calls, inlined (the public calls check NULL too); the
+ * cube of a level outside 0..SD_MAX_LEVEL is 0, never a shift by a bad count */
+static inline int
+tag_of(const sd_simplex_t *s)
+{
+  return SD_DIM - s->level % SD_DIM;
+}
+
+static inline sd_coord_t
+cube_of(const sd_simplex_t *s)
+{
+  return (unsigned)s->level <= SD_MAX_LEVEL ? (sd_coord_t)SD_N >> (s->level / SD_DIM) : 0;
+}
+
 int
 sd_simplex_tag(const sd_simplex_t *s)
 {
-  return SD_DIM - s->level % SD_DIM;
+  return s ? tag_of(s) : 0;
 }
 
 sd_coord_t
 sd_simplex_cube_size(const sd_simplex_t *s)
 {
-  return (sd_coord_t)SD_N >> (s->level / SD_DIM);
+  return s ? cube_of(s) : 0;
 }
 
 /* Lexicographic rank of a permutation of 1..d (Lehmer code). */
@@ -93,17 +107,19 @@ sd_sigperm_unrank(int rank, int8_t a[SD_DIM])
     a[j] = (int8_t)((rank >> j & 1) ? -p[j] : p[j]);
 }
 
-void
+sd_status_t
 sd_simplex_root(int id, sd_simplex_t *out)
 {
   int p[SD_DIM];
-  SD_ASSERT(id >= 0 && id < SD_ROOTS);
+  if (id < 0 || id >= SD_ROOTS || !out)
+    return SD_ERR_INVALID_ARGUMENT;
   perm_unrank(id, p);
   out->level = 0;
   for (int j = 0; j < SD_DIM; j++) {
     out->a[j] = (int8_t)p[j];
     out->t[j] = 0;
   }
+  return SD_OK;
 }
 
 /* Axes in order of decreasing coordinate; stable, so ties keep the lower axis first. */
@@ -126,6 +142,8 @@ int
 sd_simplex_root_of_point(const double p[SD_DIM], sd_simplex_t *out)
 {
   int pi[SD_DIM], perm[SD_DIM];
+  if (!p || !out)
+    return -1;
   sort_axes(p, pi);
   out->level = 0;
   for (int j = 0; j < SD_DIM; j++) {
@@ -139,6 +157,8 @@ sd_simplex_root_of_point(const double p[SD_DIM], sd_simplex_t *out)
 int
 sd_simplex_equal(const sd_simplex_t *s, const sd_simplex_t *u)
 {
+  if (!s || !u)
+    return s == u;
   if (s->level != u->level)
     return 0;
   for (int j = 0; j < SD_DIM; j++)
@@ -150,8 +170,10 @@ sd_simplex_equal(const sd_simplex_t *s, const sd_simplex_t *u)
 void
 sd_simplex_vertices(const sd_simplex_t *s, sd_coord_t v[SD_CORNERS][SD_DIM])
 {
-  const int k = sd_simplex_tag(s);
-  const sd_coord_t h = sd_simplex_cube_size(s);
+  if (!s || !v)
+    return;
+  const int k = tag_of(s);
+  const sd_coord_t h = cube_of(s);
   sd_coord_t sum[SD_DIM] = {0}; /* S_i in units of h/2 */
   for (int j = 0; j < SD_DIM; j++)
     v[0][j] = s->t[j];
@@ -166,8 +188,10 @@ sd_simplex_vertices(const sd_simplex_t *s, sd_coord_t v[SD_CORNERS][SD_DIM])
 void
 sd_simplex_split_vertex(const sd_simplex_t *s, sd_coord_t z[SD_DIM])
 {
-  const int k = sd_simplex_tag(s);
-  const sd_coord_t h2 = sd_simplex_cube_size(s) / 2;
+  if (!s || !z)
+    return;
+  const int k = tag_of(s);
+  const sd_coord_t h2 = cube_of(s) / 2;
   sd_coord_t t[SD_DIM];
   for (int j = 0; j < SD_DIM; j++)
     t[j] = s->t[j];
@@ -177,12 +201,15 @@ sd_simplex_split_vertex(const sd_simplex_t *s, sd_coord_t z[SD_DIM])
     z[j] = t[j];
 }
 
-void
+sd_status_t
 sd_simplex_child(const sd_simplex_t *s, int c, sd_simplex_t *out)
 {
-  SD_ASSERT(s->level < SD_MAX_LEVEL);
-  const int k = sd_simplex_tag(s);
-  const sd_coord_t h = sd_simplex_cube_size(s);
+  if (!s || !out || (c != 0 && c != 1) || s->level < 0)
+    return SD_ERR_INVALID_ARGUMENT;
+  if (s->level >= SD_MAX_LEVEL)
+    return SD_ERR_LIMIT; /* the child would not fit the key */
+  const int k = tag_of(s);
+  const sd_coord_t h = cube_of(s);
   sd_simplex_t r = *s;
   r.level = (int8_t)(s->level + 1);
   if (c) {
@@ -194,19 +221,21 @@ sd_simplex_child(const sd_simplex_t *s, int c, sd_simplex_t *out)
     add_axis(r.t, a1, h);
   }
   *out = r;
+  return SD_OK;
 }
 
 int
 sd_simplex_child_index(const sd_simplex_t *s)
 {
-  SD_ASSERT(s->level >= 1);
+  if (!s || s->level < 1 || s->level > SD_MAX_LEVEL)
+    return -1;
   const int lp = s->level - 1;
   const int qp = lp / SD_DIM;
   const int kp = SD_DIM - lp % SD_DIM;
   /* y = x_d of s, the centre of the parent's cube; only its axis alpha is needed.
    * x_d = t + h S_d when k = d, else t + (h/2) S_d. */
-  const int k = sd_simplex_tag(s);
-  const sd_coord_t step = k == SD_DIM ? sd_simplex_cube_size(s) : sd_simplex_cube_size(s) / 2;
+  const int k = tag_of(s);
+  const sd_coord_t step = k == SD_DIM ? cube_of(s) : cube_of(s) / 2;
   const int alpha = iabs8(s->a[kp - 1]);
   sd_coord_t y = s->t[alpha - 1];
   for (int i = 0; i < SD_DIM; i++)
@@ -216,10 +245,11 @@ sd_simplex_child_index(const sd_simplex_t *s)
   return ((s->a[kp - 1] > 0) == (beta == 0)) ? 0 : 1;
 }
 
-void
+sd_status_t
 sd_simplex_parent(const sd_simplex_t *s, sd_simplex_t *out)
 {
-  SD_ASSERT(s->level >= 1);
+  if (!s || !out || s->level < 1 || s->level > SD_MAX_LEVEL)
+    return SD_ERR_INVALID_ARGUMENT;
   const int c = sd_simplex_child_index(s);
   const int lp = s->level - 1;
   const int kp = SD_DIM - lp % SD_DIM;
@@ -235,6 +265,7 @@ sd_simplex_parent(const sd_simplex_t *s, sd_simplex_t *out)
     add_axis(r.t, ak, hp);
   }
   *out = r;
+  return SD_OK;
 }
 
 static int
@@ -250,8 +281,8 @@ inside_cube(const sd_coord_t x[SD_DIM])
 static void
 vertex_i(const sd_simplex_t *s, int i, sd_coord_t x[SD_DIM])
 {
-  const int k = sd_simplex_tag(s);
-  const sd_coord_t h = sd_simplex_cube_size(s);
+  const int k = tag_of(s);
+  const sd_coord_t h = cube_of(s);
   for (int j = 0; j < SD_DIM; j++)
     x[j] = s->t[j];
   for (int m = 1; m <= i; m++)
@@ -261,9 +292,10 @@ vertex_i(const sd_simplex_t *s, int i, sd_coord_t x[SD_DIM])
 int
 sd_simplex_neighbor(const sd_simplex_t *s, int i, sd_simplex_t *out, int *nonshared)
 {
-  SD_ASSERT(i >= 0 && i <= SD_DIM);
-  const int k = sd_simplex_tag(s);
-  const sd_coord_t h = sd_simplex_cube_size(s);
+  if (!s || !out || i < 0 || i > SD_DIM || s->level < 0 || s->level > SD_MAX_LEVEL)
+    return -1;
+  const int k = tag_of(s);
+  const sd_coord_t h = cube_of(s);
   sd_simplex_t r = *s;
   int j = i; /* position in r of the vertex r does not share with s */
   if (i == 0 && k == SD_DIM) {
@@ -321,10 +353,14 @@ sd_simplex_neighbor(const sd_simplex_t *s, int i, sd_simplex_t *out, int *nonsha
 sd_key_t
 sd_simplex_key(const sd_simplex_t *s)
 {
-  const sd_coord_t h = sd_simplex_cube_size(s);
+  if (!s || s->level < 0 || s->level > SD_MAX_LEVEL)
+    return SD_KEY_NONE; /* no node has it: lookups find nothing */
+  const sd_coord_t h = cube_of(s);
   sd_key_t m = 0;
   for (int j = 0; j < SD_DIM; j++) {
     int ax = iabs8(s->a[j]) - 1;
+    if (ax < 0 || ax >= SD_DIM)
+      return SD_KEY_NONE; /* not a signed permutation */
     int sd = s->a[j] > 0 ? 1 : -1;
     sd_key_t mj = (sd_key_t)((2 * s->t[ax] + h * sd) / (2 * h));
     m |= mj << (ax * SD_KEY_QBITS_RAW);
@@ -338,7 +374,7 @@ sd_simplex_key(const sd_simplex_t *s)
 static int
 parity_ok(const sd_simplex_t *s, const sd_key_t m[SD_DIM])
 {
-  const int k = sd_simplex_tag(s);
+  const int k = tag_of(s);
   for (int j = 0; j < k; j++) {
     int ax = iabs8(s->a[j]) - 1;
     int odd = (int)(m[ax] & 1);
@@ -354,13 +390,13 @@ sd_simplex_from_key(sd_key_t key, sd_simplex_t *out)
   const sd_key_t qmask = ((sd_key_t)1 << SD_KEY_QBITS_RAW) - 1;
   const int level = (int)(key >> (SD_SIG_BITS + SD_DIM * SD_KEY_QBITS_RAW));
   const int sig = (int)((key >> (SD_DIM * SD_KEY_QBITS_RAW)) & ((1u << SD_SIG_BITS) - 1));
-  if (key == SD_KEY_NONE || level > SD_MAX_LEVEL || sig >= SD_SIGNED_PERMS)
+  if (!out || key == SD_KEY_NONE || level > SD_MAX_LEVEL || sig >= SD_SIGNED_PERMS)
     return 0;
   sd_simplex_t r;
   r.level = (int8_t)level;
   sd_sigperm_unrank(sig, r.a);
   const int q = level / SD_DIM;
-  const sd_coord_t h = sd_simplex_cube_size(&r);
+  const sd_coord_t h = cube_of(&r);
   sd_key_t m[SD_DIM];
   for (int ax = 0; ax < SD_DIM; ax++) {
     m[ax] = (key >> (ax * SD_KEY_QBITS_RAW)) & qmask;
@@ -381,7 +417,7 @@ sd_simplex_from_key(sd_key_t key, sd_simplex_t *out)
 int
 sd_simplex_is_valid(const sd_simplex_t *s)
 {
-  if (s->level < 0 || s->level > SD_MAX_LEVEL)
+  if (!s || s->level < 0 || s->level > SD_MAX_LEVEL)
     return 0;
   int seen = 0;
   for (int j = 0; j < SD_DIM; j++) {
@@ -390,7 +426,7 @@ sd_simplex_is_valid(const sd_simplex_t *s)
       return 0;
     seen |= 1 << v;
   }
-  const sd_coord_t h = sd_simplex_cube_size(s);
+  const sd_coord_t h = cube_of(s);
   sd_key_t m[SD_DIM];
   for (int j = 0; j < SD_DIM; j++) {
     int ax = iabs8(s->a[j]) - 1;
@@ -409,8 +445,10 @@ sd_simplex_is_valid(const sd_simplex_t *s)
 void
 sd_simplex_barycentric(const sd_simplex_t *s, const double p[SD_DIM], double lambda[SD_CORNERS])
 {
-  const int k = sd_simplex_tag(s);
-  const double inv_h = 1.0 / (double)sd_simplex_cube_size(s);
+  if (!s || !p || !lambda)
+    return;
+  const int k = tag_of(s);
+  const double inv_h = 1.0 / (double)cube_of(s);
   double w[SD_DIM + 2], L[SD_DIM + 2];
   for (int j = 1; j <= SD_DIM; j++) {
     int a = s->a[j - 1], ax = iabs8(a) - 1;
@@ -429,7 +467,9 @@ sd_simplex_barycentric(const sd_simplex_t *s, const double p[SD_DIM], double lam
 int
 sd_simplex_descend(sd_simplex_t *s, double lambda[SD_CORNERS])
 {
-  const int k = sd_simplex_tag(s);
+  if (!s || !lambda || s->level < 0 || s->level >= SD_MAX_LEVEL)
+    return -1; /* no child fits the key: s and lambda stay as they are */
+  const int k = tag_of(s);
   if (lambda[0] >= lambda[k]) {
     sd_simplex_child(s, 0, s);
     lambda[0] -= lambda[k];
@@ -448,6 +488,8 @@ sd_simplex_descend(sd_simplex_t *s, double lambda[SD_CORNERS])
 void
 sd_simplex_locate_root(const double p[SD_DIM], sd_simplex_t *root, double lambda[SD_CORNERS])
 {
+  if (!p || !root || !lambda)
+    return;
   int pi[SD_DIM];
   sort_axes(p, pi);
   root->level = 0;

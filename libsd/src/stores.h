@@ -21,6 +21,15 @@ sd__in_list(const sd_simplex_t *list, size_t n, const sd_simplex_t *s)
 
 sd__table_t *sd__nodes_table(sd_nodes_t *t);
 const sd__table_t *sd__nodes_ctable(const sd_nodes_t *t);
+
+/* sd_nodes_bisect for a code the caller made (valid by construction, not checked again), the
+ * children stamped with the LRU clock value stamp. */
+sd_status_t sd__nodes_bisect_stamped(sd_nodes_t *t, const sd_simplex_t *s, uint32_t stamp);
+
+/* sd_nodes_bisect_compatible for a code the caller made, every node it adds stamped with stamp
+ * (the tree's LRU clock: what a refinement step just made is the newest). */
+sd_status_t sd__nodes_bisect_compatible_stamped(sd_nodes_t *t, const sd_simplex_t *s,
+                                                sd_star_fn hook, void *user, uint32_t stamp);
 sd__table_t *sd__verts_table(sd_verts_t *t);
 const sd__table_t *sd__verts_ctable(const sd_verts_t *t);
 

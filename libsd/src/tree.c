@@ -7,10 +7,19 @@
  * thread that bisects; that thread samples them with no lock held and stores the values under the
  * write lock again. Any other thread that needs a pending vertex's value waits for it. Final
  * leaves never have pending vertices, so the read-only path never waits.
+ *
+ * A sample that fails leaves its vertices *orphaned*: still pending (no leaf using them answers
+ * or becomes final) but owned by nobody; the next refining query samples them again (it fails
+ * only if its own samples do), as does any query whose leaf needs one (the kd-tree drops its
+ * failed corners instead: it links cells only once their corners are in). So a failed callback
+ * fails the queries that needed it, never the tree. A query from inside the
+ * tree's own sampling callback is refused (SD_ERR_INVALID_ARGUMENT): it could wait for ever for
+ * the sample its own thread is taking.
  */
 
 #include "sd/sd_tree.h"
 
+#include <float.h>
 #include <math.h>
 #include <pthread.h>
 #include <string.h>
@@ -42,6 +51,8 @@ typedef struct {
 void
 sd_tree_params_init(sd_tree_params_t *p)
 {
+  if (!p)
+    return;
   memset(p, 0, sizeof *p);
   for (int j = 0; j < SD_DIM; j++) {
     p->domain_lo[j] = -1.0;
@@ -59,6 +70,33 @@ sd_tree_params_init(sd_tree_params_t *p)
 }
 
 /* ---- small helpers --------------------------------------------------------------------- */
+
+/* An orphaned vertex (see the top of this file): channel 0 is a NaN with this payload, a pending
+ * vertex being sampled has the plain NAN (another payload). */
+#define ORPHAN_BITS 0x7fc0a5a5u
+
+static void
+mark_orphan(float *v)
+{
+  const uint32_t b = ORPHAN_BITS;
+  memcpy(v, &b, sizeof b);
+}
+
+static int
+is_orphan(const float *v)
+{
+  uint32_t b;
+  memcpy(&b, v, sizeof b);
+  return b == ORPHAN_BITS;
+}
+
+/* e(S) as stored: a distance beyond float range (samples near FLT_MAX) saturates at FLT_MAX, so
+ * that it stays finite (the dump format refuses infinite errors) and above every threshold. */
+static float
+stored_error(double e)
+{
+  return e < (double)FLT_MAX ? (float)e : FLT_MAX;
+}
 
 static size_t
 tree_bytes(const sd_tree_t *t)
@@ -78,12 +116,16 @@ note_peak(sd_tree_t *t)
 void
 sd_tree_to_domain(const sd_tree_t *t, const double p[SD_DIM], double x[SD_DIM])
 {
+  if (!t || !p || !x)
+    return;
   sd__lattice_to_domain(&t->p, t->scale, p, x);
 }
 
 void
 sd_tree_from_domain(const sd_tree_t *t, const double x[SD_DIM], double p[SD_DIM])
 {
+  if (!t || !x || !p)
+    return;
   sd__domain_to_lattice(&t->p, t->scale, x, p);
 }
 
@@ -189,6 +231,8 @@ hanging_at(const sd_tree_t *t, const sd_simplex_t *s, int only)
 int
 sd_tree_has_hanging_vertex(const sd_tree_t *t, const sd_simplex_t *s)
 {
+  if (!t || !s || !sd_simplex_is_valid(s))
+    return 0;
   return hanging_at(t, s, -1);
 }
 
@@ -230,9 +274,12 @@ must_split(const sd_tree_t *t, const sd_simplex_t *s, int clean)
 
 /* ---- bisection ------------------------------------------------------------------------- */
 
-/* Bisect stored leaf s; its new midpoint (if new) is inserted pending and owned by the caller. */
+/* Bisect stored leaf s; its new midpoint (if new) is inserted pending and owned by the caller.
+ * The children are stamped with the query's clock now: they were just used, and a prune in the
+ * same step must not take back what the step made (in compatible mode it would undo a closure
+ * that the next bisection needs again, over and over). */
 static sd_status_t
-bisect_one(sd_tree_t *t, const sd_simplex_t *s, owned_t *own)
+bisect_one(sd_tree_t *t, const sd_simplex_t *s, owned_t *own, uint32_t now)
 {
   sd_coord_t z[SD_DIM];
   sd_simplex_split_vertex(s, z);
@@ -256,7 +303,7 @@ bisect_one(sd_tree_t *t, const sd_simplex_t *s, owned_t *own)
     vals[0] = NAN;
     own->keys[own->n++] = zk;
   }
-  st = sd_nodes_bisect(t->nodes, s);
+  st = sd__nodes_bisect_stamped(t->nodes, s, now);
   if (st != SD_OK)
     return st;
   t->bisections++;
@@ -292,10 +339,11 @@ star_vertex(void *user, const sd_simplex_t *star, int n)
 }
 
 static sd_status_t
-compat_bisect(sd_tree_t *t, const sd_simplex_t *s, owned_t *own)
+compat_bisect(sd_tree_t *t, const sd_simplex_t *s, owned_t *own, uint32_t now)
 {
   star_ctx_t c = {t, own};
-  return sd_nodes_bisect_compatible(t->nodes, s, star_vertex, &c);
+  /* the new nodes stamped now, as bisect_one's (see there) */
+  return sd__nodes_bisect_compatible_stamped(t->nodes, s, star_vertex, &c, now);
 }
 
 /* ---- the LRU cache ---------------------------------------------------------------------- */
@@ -406,7 +454,8 @@ collapse_older_than(sd_tree_t *t, uint32_t T, int max_level)
 }
 
 /* Free the vertices no leaf uses (every vertex of an internal node is a vertex of a leaf below
- * it, so marking the leaves' vertices suffices). Pending vertices stay: their owner returns.
+ * it, so marking the leaves' vertices suffices). Pending vertices stay: their owner returns
+ * (orphans have none: they go like the others).
  * This must not give up when memory is short: a collapsed star's midpoint left behind would look
  * like a hanging vertex of the coarser leaves. So without memory for the marks it marks the table
  * in windows of MARK_WINDOW slots with a stack bitmap, and without memory for the list of keys to
@@ -453,7 +502,7 @@ sweep_vertices(sd_tree_t *t)
         memcpy(&key, vt->slots + i * vt->stride, sizeof key);
         const float *f = (const float *)(vt->slots + i * vt->stride + sizeof key);
         if (key == SD_KEY_NONE || (bits[(i - w0) / 64] >> ((i - w0) % 64) & 1) ||
-            sd__is_pending(f))
+            (sd__is_pending(f) && !is_orphan(f)))
           continue;
         if (nkill == cap) {
           size_t nc = cap * 4;
@@ -622,6 +671,8 @@ sd__tree_alloc(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t err
 sd_status_t
 sd_tree_new(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t errlen)
 {
+  if (!out)
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "no place for the tree (out is NULL)");
   *out = NULL;
   if (!p || !p->sample)
     return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "no sampling callback");
@@ -663,6 +714,8 @@ sd_tree_destroy(sd_tree_t *t)
   sd_nodes_destroy(t->nodes);
   sd_verts_destroy(t->verts);
   sd_verts_destroy(t->aux);
+  if (t->orphans)
+    sd__free(&a, t->orphans, t->cap_orphans * sizeof *t->orphans);
   sd__waiters_destroy(&t->waiters);
   pthread_rwlock_destroy(&t->lock);
   sd__free(&a, t, sizeof *t);
@@ -704,7 +757,7 @@ answer(sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const double lambda[SD
     ATOMIC_ADD(&n->queries, 1);
   /* hanging < 0: not known yet (the exact test costs 10 lookups; compatible meshes have none) */
   if (hanging < 0)
-    hanging = t->p.mode != SD_REFINE_COMPATIBLE && sd_tree_has_hanging_vertex(t, s);
+    hanging = t->p.mode != SD_REFINE_COMPATIBLE && hanging_at(t, s, -1);
   if (hanging) {
     res->hanging = 1;
     ATOMIC_ADD(&t->hanging_answers, 1);
@@ -775,7 +828,7 @@ decide(sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const float *vals[SD_C
             e = d;
         }
     }
-    n->error = (float)e;
+    n->error = stored_error(e);
   }
   const int at_depth = s->level >= t->p.max_depth || s->level >= SD_MAX_LEVEL;
   if (s->level < t->p.min_depth && !at_depth)
@@ -827,14 +880,39 @@ decide(sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const float *vals[SD_C
   return STEP_SPLIT;
 }
 
-/* Sample the owned pending vertices with no lock held, then store them under the write lock
- * (which the caller holds again on return). */
 static void
 wake_waiters(sd_tree_t *t)
 {
   sd__waiters_wake(&t->waiters);
 }
 
+/* Remember n orphaned vertices for retry_orphans (write lock held). Without memory for the list
+ * they are still sampled again by the queries whose leaves need them. */
+static void
+note_orphans(sd_tree_t *t, const sd_key_t *keys, size_t n)
+{
+  if (t->n_orphans + n > t->cap_orphans) {
+    size_t cap = t->cap_orphans ? 2 * t->cap_orphans : 64;
+    while (cap < t->n_orphans + n)
+      cap *= 2;
+    sd_key_t *k = sd__alloc(&t->alloc, cap * sizeof *k);
+    if (!k)
+      return;
+    if (t->n_orphans)
+      memcpy(k, t->orphans, t->n_orphans * sizeof *k);
+    if (t->orphans)
+      sd__free(&t->alloc, t->orphans, t->cap_orphans * sizeof *k);
+    t->orphans = k;
+    t->cap_orphans = cap;
+  }
+  memcpy(t->orphans + t->n_orphans, keys, n * sizeof *keys);
+  t->n_orphans += n;
+}
+
+/* Sample the owned pending vertices with no lock held, then store them under the write lock
+ * (which the caller holds again on return). When the callback fails, the samples taken before
+ * are stored and the rest are orphaned (the next query that needs one samples it again).
+ * own is empty on return. */
 static sd_status_t
 sample_owned(sd_tree_t *t, owned_t *own)
 {
@@ -847,30 +925,40 @@ sample_owned(sd_tree_t *t, owned_t *own)
   float *b = buf ? buf : local;
   const size_t chunk = buf ? own->n : sizeof local / sizeof local[0] / (size_t)K;
   int failed = 0;
+  sd__sampler_t me;
   for (size_t i0 = 0; i0 < own->n && !failed; i0 += chunk) {
     const size_t i1 = own->n - i0 < chunk ? own->n : i0 + chunk;
+    size_t got = i0; /* samples of this chunk taken so far */
+    sd__samplers_push(&t->samplers, &me);
     pthread_rwlock_unlock(&t->lock);
-    for (size_t i = i0; i < i1 && !failed; i++) {
+    for (; got < i1 && !failed; got++) {
       sd_coord_t x[SD_DIM];
       double p[SD_DIM];
-      sd_vertex_from_key(own->keys[i], x);
+      sd_vertex_from_key(own->keys[got], x);
       for (int j = 0; j < SD_DIM; j++)
         p[j] = (double)x[j];
-      failed = sample_at(t, p, b + (i - i0) * (size_t)K);
+      failed = sample_at(t, p, b + (got - i0) * (size_t)K);
     }
-    wrlock(t);
     if (failed)
-      break;
-    for (size_t i = i0; i < i1; i++) {
+      got--; /* the last one tried is the one that failed */
+    wrlock(t);
+    sd__samplers_pop(&t->samplers, &me);
+    for (size_t i = i0; i < got; i++) {
       float *v = sd_verts_find(t->verts, own->keys[i]);
       if (v)
         memcpy(v, b + (i - i0) * (size_t)K, (size_t)K * sizeof *v);
     }
-    t->samples += i1 - i0;
-    t->vertex_samples += i1 - i0;
+    t->samples += got - i0 + (size_t)failed;
+    t->vertex_samples += got - i0;
+    if (failed) {
+      for (size_t i = got; i < own->n; i++) {
+        float *v = sd_verts_find(t->verts, own->keys[i]);
+        if (v)
+          mark_orphan(v);
+      }
+      note_orphans(t, own->keys + got, own->n - got);
+    }
   }
-  if (failed)
-    t->failed = SD_ERR_CALLBACK;
   wake_waiters(t);
   if (buf)
     sd__free(&t->alloc, buf, need * sizeof *buf);
@@ -878,25 +966,89 @@ sample_owned(sd_tree_t *t, owned_t *own)
   return failed ? SD_ERR_CALLBACK : SD_OK;
 }
 
-/* The barycentre sample of leaf s for the SD_ERROR_BARYCENTER measure (no lock held). */
+/* Take over every orphan the list knows (write lock held) and sample them: the retry of the
+ * next refining query. What fails again is orphaned again; the caller's query goes on either
+ * way (it fails only on its own samples). */
+static void
+retry_orphans(sd_tree_t *t)
+{
+  owned_t own;
+  own.keys = own.inline_keys;
+  own.n = 0;
+  own.cap = sizeof own.inline_keys / sizeof own.inline_keys[0];
+  size_t i = 0;
+  for (; i < t->n_orphans; i++) {
+    float *f = sd_verts_find(t->verts, t->orphans[i]);
+    if (!f || !is_orphan(f))
+      continue; /* sampled since by the query that needed it, or pruned */
+    if (!owned_reserve(t, &own))
+      break; /* out of memory: the rest wait for the next query */
+    f[0] = NAN;
+    own.keys[own.n++] = t->orphans[i];
+  }
+  memmove(t->orphans, t->orphans + i, (t->n_orphans - i) * sizeof *t->orphans);
+  t->n_orphans -= i;
+  if (own.n)
+    (void)sample_owned(t, &own);
+  owned_free(t, &own);
+}
+
+/* Take over the orphaned vertices of leaf s (write lock held) and sample them. SD_OK when
+ * there were none or all are sampled now; SD_ERR_CALLBACK (they are orphaned again) or
+ * SD_ERR_OUT_OF_MEMORY (they stay orphaned). */
+static sd_status_t
+resample_orphans(sd_tree_t *t, const sd_simplex_t *s)
+{
+  sd_coord_t v[SD_CORNERS][SD_DIM];
+  owned_t own;
+  own.keys = own.inline_keys;
+  own.n = 0;
+  own.cap = sizeof own.inline_keys / sizeof own.inline_keys[0];
+  sd_simplex_vertices(s, v);
+  for (int i = 0; i < SD_CORNERS; i++) {
+    const sd_key_t key = sd_vertex_key(v[i]);
+    float *f = sd_verts_find(t->verts, key);
+    if (f && is_orphan(f)) {
+      f[0] = NAN; /* pending again, ours to sample */
+      own.keys[own.n++] = key; /* SD_CORNERS fit the inline keys */
+    }
+  }
+  const sd_status_t st = own.n ? sample_owned(t, &own) : SD_OK;
+  owned_free(t, &own);
+  return st;
+}
+
+/* 1 if one of the values is an orphaned vertex's. */
+static int
+any_orphan(const float *vals[SD_CORNERS])
+{
+  for (int i = 0; i < SD_CORNERS; i++)
+    if (vals[i] && is_orphan(vals[i]))
+      return 1;
+  return 0;
+}
+
+/* The barycentre sample of leaf s for the SD_ERROR_BARYCENTER measure (no lock held). A failed
+ * sample fails this query only: e(S) stays unknown and the next query measures it again. */
 static sd_status_t
 measure_barycenter(sd_tree_t *t, const sd_simplex_t *s)
 {
   sd_coord_t v[SD_CORNERS][SD_DIM];
   double b[SD_DIM] = {0};
   float fb[SD_MAX_CHANNELS];
+  sd__sampler_t me;
   sd_simplex_vertices(s, v);
   for (int i = 0; i < SD_CORNERS; i++)
     for (int j = 0; j < SD_DIM; j++)
       b[j] += (double)v[i][j] / SD_CORNERS;
+  sd__samplers_push(&t->samplers, &me);
   pthread_rwlock_unlock(&t->lock);
   int failed = sample_at(t, b, fb);
   wrlock(t);
-  if (failed) {
-    t->failed = SD_ERR_CALLBACK;
-    return SD_ERR_CALLBACK;
-  }
+  sd__samplers_pop(&t->samplers, &me);
   t->samples++;
+  if (failed)
+    return SD_ERR_CALLBACK;
   sd_node_t *n = sd_nodes_find(t->nodes, sd_simplex_key(s));
   const float *vals[SD_CORNERS];
   if (!n || (n->flags & SD_NODE_REFINED) || n->error >= 0.0f || vertex_values(t, s, vals) != 1)
@@ -908,7 +1060,7 @@ measure_barycenter(sd_tree_t *t, const sd_simplex_t *s)
       acc += (double)vals[i][c] / SD_CORNERS;
     fi[c] = (float)acc;
   }
-  n->error = (float)distance(t, fb, fi);
+  n->error = stored_error(distance(t, fb, fi));
   return SD_OK;
 }
 
@@ -1011,7 +1163,7 @@ remember(const sd_tree_t *t, sd_tree_cursor_t *c, sd_node_t *n, const sd_simplex
               : (f & SD_NODE_FINAL)    ? SD_ANSWER_INTERPOLATED
                                        : SD_ANSWER_NOT_FINAL;
   c->hanging = hanging >= 0 ? hanging
-               : t->p.mode != SD_REFINE_COMPATIBLE && sd_tree_has_hanging_vertex(t, s);
+               : t->p.mode != SD_REFINE_COMPATIBLE && hanging_at(t, s, -1);
 }
 
 /* sd_tree_query, with cursor c (may be NULL) as the locate hint and filled with the answering
@@ -1022,8 +1174,6 @@ query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_result_t *r
 {
   double p[SD_DIM], lambda[SD_CORNERS];
   sd_tree_from_domain(t, x, p);
-  const uint32_t now = ATOMIC_ADD(&t->clock, 1) + 1;
-  ATOMIC_ADD(&t->queries, 1);
   sd_simplex_t s;
   sd_node_t *n;
   const float *vals[SD_CORNERS];
@@ -1031,12 +1181,19 @@ query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_result_t *r
 
   /* fast path: the leaf is already final (or we only interpolate) */
   rdlock(t);
+  if (t->samplers && sd__samplers_has_self(t->samplers)) {
+    pthread_rwlock_unlock(&t->lock);
+    return SD_ERR_INVALID_ARGUMENT; /* from this tree's own sampling callback */
+  }
+  const uint32_t now = ATOMIC_ADD(&t->clock, 1) + 1;
+  ATOMIC_ADD(&t->queries, 1);
+  int located; /* s and lambda hold p's leaf, found under this hold of the read lock */
   for (;;) {
-    if (t->failed) {
-      st = t->failed;
-      break;
-    }
+    located = 0;
+    if ((flags & SD_QUERY_REFINE) && t->n_orphans)
+      break; /* samples failed before: a refining query retries them (the write path) */
     n = locate_near(t, c, p, &s, lambda);
+    located = 1;
     if (!n) {
       st = SD_ERR_FORMAT;
       break;
@@ -1058,6 +1215,17 @@ query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_result_t *r
       break;
     }
     if (have == 0) {
+      if (any_orphan(vals)) {
+        /* a failed sample left it: take it over under the write lock */
+        pthread_rwlock_unlock(&t->lock);
+        wrlock(t);
+        st = resample_orphans(t, &s);
+        pthread_rwlock_unlock(&t->lock);
+        if (st != SD_OK)
+          return st;
+        rdlock(t);
+        continue;
+      }
       wait_for_others(t, 0);
       continue;
     }
@@ -1078,15 +1246,13 @@ query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_result_t *r
   own.n = 0;
   own.cap = sizeof own.inline_keys / sizeof own.inline_keys[0];
   wrlock(t);
+  if (t->n_orphans)
+    retry_orphans(t); /* samples that failed before: the callback may work again */
   /* 0: s and lambda are already p's leaf: nobody wrote since the read pass found it (our own
    * wrlock is the one epoch step), or we just bisected and descended */
-  int relocate = t->epoch != seen + 1;
+  int relocate = !located || t->epoch != seen + 1;
   int clean = -1;   /* >= 0: only s's edges at this vertex need the on-demand test */
   for (;;) {
-    if (t->failed) {
-      st = t->failed;
-      break;
-    }
     n = relocate ? NULL : sd_nodes_find(t->nodes, sd_simplex_key(&s));
     if (!n || (n->flags & SD_NODE_REFINED)) {
       n = sd_nodes_locate_fast(t->nodes, p, &s, lambda);
@@ -1104,6 +1270,12 @@ query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_result_t *r
       break;
     }
     if (have == 0) {
+      if (any_orphan(vals)) {
+        st = resample_orphans(t, &s);
+        if (st != SD_OK)
+          break;
+        continue;
+      }
       wait_for_others(t, 1);
       continue;
     }
@@ -1134,8 +1306,8 @@ query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_result_t *r
     /* the prune may have moved slots; find the leaf again before splitting it */
     if (!sd_nodes_find(t->nodes, sd_simplex_key(&s)))
       continue;
-    st = t->p.mode == SD_REFINE_COMPATIBLE ? compat_bisect(t, &s, &own)
-                                           : bisect_one(t, &s, &own);
+    st = t->p.mode == SD_REFINE_COMPATIBLE ? compat_bisect(t, &s, &own, now)
+                                           : bisect_one(t, &s, &own, now);
     const uint64_t epoch = t->epoch;
     if (st == SD_OK && own.n)
       st = sample_owned(t, &own);
@@ -1152,23 +1324,33 @@ query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_result_t *r
         clean = k;
     }
   }
-  /* a step that ran out of memory may have split whole stars first: sample their new vertices,
-   * so that none is left pending and the tree stays usable */
-  if (own.n && st == SD_ERR_OUT_OF_MEMORY)
+  /* a step that failed (out of memory, say) may have split whole stars first: sample their new
+   * vertices, so that none is left pending and the tree stays usable (a sample that fails
+   * orphans them: a later query samples them again) */
+  if (own.n)
     (void)sample_owned(t, &own);
-  if (own.n && st != SD_OK)
-    t->failed = t->failed ? t->failed : st; /* pending vertices nobody will sample */
   pthread_rwlock_unlock(&t->lock);
   owned_free(t, &own);
   return st;
 }
 
+/* The checks every query makes first: a tree, a point without NaN, known flags. */
+static int
+query_args_ok(const sd_tree_t *t, const double x[SD_DIM], unsigned flags)
+{
+  if (!t || !x || (flags & ~(unsigned)(SD_QUERY_REFINE | SD_QUERY_INTERPOLATE)))
+    return 0;
+  for (int j = 0; j < SD_DIM; j++)
+    if (x[j] != x[j])
+      return 0;
+  return 1;
+}
+
 sd_status_t
 sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_result_t *res)
 {
-  for (int j = 0; j < SD_DIM; j++)
-    if (x[j] != x[j])
-      return SD_ERR_INVALID_ARGUMENT;
+  if (!query_args_ok(t, x, flags))
+    return SD_ERR_INVALID_ARGUMENT;
   return query(t, x, flags, res, NULL);
 }
 
@@ -1177,7 +1359,11 @@ sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_res
 void
 sd_tree_stats(const sd_tree_t *t, sd_tree_stats_t *st)
 {
+  if (!st)
+    return;
   memset(st, 0, sizeof *st);
+  if (!t)
+    return;
   st->samples = t->samples;
   st->vertex_samples = t->vertex_samples;
   st->bisections = t->bisections;
@@ -1213,7 +1399,11 @@ sd_tree_stats(const sd_tree_t *t, sd_tree_stats_t *st)
 void
 sd_tree_cracks(const sd_tree_t *t, sd_crack_stats_t *cs)
 {
+  if (!cs)
+    return;
   memset(cs, 0, sizeof *cs);
+  if (!t)
+    return;
   size_t cur = 0;
   const sd_node_t *n;
   while ((n = sd_nodes_next(t->nodes, &cur)) != NULL) {
@@ -1222,7 +1412,7 @@ sd_tree_cracks(const sd_tree_t *t, sd_crack_stats_t *cs)
       continue;
     int cracked = 0;
     if (!(n->flags & SD_NODE_REFINED)) {
-      cracked = sd_tree_has_hanging_vertex(t, &s);
+      cracked = hanging_at(t, &s, -1);
       if (n->flags & SD_NODE_FINAL) {
         cs->final_leaves++;
         cs->cracked_leaves += (uint64_t)cracked;
@@ -1239,6 +1429,8 @@ sd_tree_cracks(const sd_tree_t *t, sd_crack_stats_t *cs)
 sd_status_t
 sd_tree_check(const sd_tree_t *t, char *err, size_t errlen)
 {
+  if (!t)
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "no tree");
   size_t cur = 0;
   const sd_node_t *n;
   uint64_t roots = 0;
@@ -1291,7 +1483,7 @@ sd_tree_check(const sd_tree_t *t, char *err, size_t errlen)
       if (depth_stop && !ok_depth && !res_stop)
         return sd__fail(err, errlen, SD_ERR_FORMAT, "depth-stopped leaf above the constraint");
     }
-    if (t->p.mode == SD_REFINE_COMPATIBLE && sd_tree_has_hanging_vertex(t, &s))
+    if (t->p.mode == SD_REFINE_COMPATIBLE && hanging_at(t, &s, -1))
       return sd__fail(err, errlen, SD_ERR_FORMAT,
                       "compatible tree has a hanging vertex on leaf %016llx (level %d)",
                       (unsigned long long)n->key, s.level);
@@ -1322,37 +1514,51 @@ sd_tree_reopen_resolution_stops(sd_tree_t *t)
 const sd_node_t *
 sd_tree_next_node(const sd_tree_t *t, size_t *cursor)
 {
+  if (!t || !cursor)
+    return NULL;
   return sd_nodes_next(t->nodes, cursor);
 }
 
 const float *
 sd_tree_vertex(const sd_tree_t *t, const sd_coord_t x[SD_DIM])
 {
-  return sd_verts_find(t->verts, sd_vertex_key(x));
+  if (!t || !x)
+    return NULL;
+  for (int j = 0; j < SD_DIM; j++)
+    if (x[j] < 0 || x[j] > SD_N)
+      return NULL; /* off the lattice: its key would wrap onto another point's */
+  const float *v = sd_verts_find(t->verts, sd_vertex_key(x));
+  return v && !sd__is_pending(v) ? v : NULL;
 }
 
 const sd_nodes_t *
 sd_tree_nodes(const sd_tree_t *t)
 {
+  if (!t)
+    return NULL;
   return t->nodes;
 }
 
 const sd_verts_t *
 sd_tree_verts(const sd_tree_t *t)
 {
+  if (!t)
+    return NULL;
   return t->verts;
 }
 
 const sd_tree_params_t *
 sd_tree_params(const sd_tree_t *t)
 {
+  if (!t)
+    return NULL;
   return &t->p;
 }
 
 float
 sd_tree_node_aux(const sd_tree_t *t, sd_key_t key)
 {
-  const float *v = t->aux ? sd_verts_find(t->aux, key) : NULL;
+  const float *v = t && t->aux ? sd_verts_find(t->aux, key) : NULL;
   return v ? v[0] : NAN;
 }
 
@@ -1361,6 +1567,8 @@ sd_tree_node_aux(const sd_tree_t *t, sd_key_t key)
 void
 sd_tree_cursor_init(sd_tree_cursor_t *c)
 {
+  if (!c)
+    return;
   memset(c, 0, sizeof *c);
   c->leaf.level = -1;
 }
@@ -1369,14 +1577,17 @@ sd_status_t
 sd_tree_query_cursor(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_tree_cursor_t *c,
                      sd_query_result_t *res)
 {
-  for (int j = 0; j < SD_DIM; j++)
-    if (x[j] != x[j])
-      return SD_ERR_INVALID_ARGUMENT;
+  if (!query_args_ok(t, x, flags) || !c)
+    return SD_ERR_INVALID_ARGUMENT;
   double p[SD_DIM], lambda[SD_CORNERS];
   sd_tree_from_domain(t, x, p);
   rdlock(t);
+  if (t->samplers && sd__samplers_has_self(t->samplers)) {
+    pthread_rwlock_unlock(&t->lock);
+    return SD_ERR_INVALID_ARGUMENT; /* from this tree's own sampling callback */
+  }
   /* the same leaf, and nothing changed since it answered: answer from the cached values */
-  if (!t->failed && c->leaf.level >= 0 && c->epoch == t->epoch &&
+  if (c->leaf.level >= 0 && c->epoch == t->epoch &&
       (!(flags & SD_QUERY_REFINE) || c->answer != SD_ANSWER_NOT_FINAL)) {
     sd_simplex_barycentric(&c->leaf, p, lambda);
     int inside = 1;

@@ -30,8 +30,10 @@ sd_vertex_from_key(sd_key_t key, sd_coord_t x[SD_DIM])
 sd_status_t
 sd_verts_new(int channels, size_t capacity, const sd_allocator_t *alloc, sd_verts_t **out)
 {
+  if (!out)
+    return SD_ERR_INVALID_ARGUMENT;
   *out = NULL;
-  if (channels < 1 || channels > SD_MAX_CHANNELS)
+  if (channels < 1 || channels > SD_MAX_CHANNELS || (alloc && (!alloc->alloc || !alloc->free)))
     return SD_ERR_INVALID_ARGUMENT;
   const sd_allocator_t *a = alloc ? alloc : sd_allocator_default();
   sd_verts_t *t = sd__alloc(a, sizeof *t);
@@ -62,24 +64,32 @@ sd_verts_destroy(sd_verts_t *t)
 int
 sd_verts_channels(const sd_verts_t *t)
 {
+  if (!t)
+    return 0;
   return t->channels;
 }
 
 size_t
 sd_verts_count(const sd_verts_t *t)
 {
+  if (!t)
+    return 0;
   return t->tab.count;
 }
 
 size_t
 sd_verts_bytes(const sd_verts_t *t)
 {
+  if (!t)
+    return 0;
   return sizeof *t + t->tab.cap * t->tab.stride;
 }
 
 float *
 sd_verts_find(const sd_verts_t *t, sd_key_t key)
 {
+  if (!t || key == SD_KEY_NONE)
+    return NULL;
   unsigned char *p = sd__table_find(&t->tab, key);
   return p ? (float *)(p + sizeof(sd_key_t)) : NULL;
 }
@@ -88,6 +98,8 @@ sd_status_t
 sd_verts_insert(sd_verts_t *t, sd_key_t key, float **values, int *created)
 {
   void *slot;
+  if (!t || !values || key == SD_KEY_NONE)
+    return SD_ERR_INVALID_ARGUMENT;
   sd_status_t st = sd__table_insert(&t->tab, key, &slot, created);
   if (st == SD_OK)
     *values = (float *)((unsigned char *)slot + sizeof(sd_key_t));
@@ -97,22 +109,29 @@ sd_verts_insert(sd_verts_t *t, sd_key_t key, float **values, int *created)
 int
 sd_verts_remove(sd_verts_t *t, sd_key_t key)
 {
+  if (!t || key == SD_KEY_NONE)
+    return 0;
   return sd__table_remove(&t->tab, key);
 }
 
 sd_status_t
 sd_verts_reserve(sd_verts_t *t, size_t extra)
 {
+  if (!t)
+    return SD_ERR_INVALID_ARGUMENT;
   return sd__table_reserve(&t->tab, extra);
 }
 
 float *
 sd_verts_next(const sd_verts_t *t, size_t *cursor, sd_key_t *key)
 {
+  if (!t || !cursor)
+    return NULL;
   unsigned char *p = sd__table_next(&t->tab, cursor);
   if (!p)
     return NULL;
-  memcpy(key, p, sizeof *key);
+  if (key)
+    memcpy(key, p, sizeof *key);
   return (float *)(p + sizeof(sd_key_t));
 }
 
@@ -121,6 +140,8 @@ sd_verts_interpolate(const sd_verts_t *t, const sd_simplex_t *s, const double la
                      double *out)
 {
   sd_coord_t v[SD_CORNERS][SD_DIM];
+  if (!t || !s || !lambda || !out || !sd_simplex_is_valid(s))
+    return SD_ERR_INVALID_ARGUMENT;
   sd_simplex_vertices(s, v);
   const int K = t->channels;
   for (int c = 0; c < K; c++)

@@ -8,6 +8,7 @@
 #include <X11/Xlib.h>
 
 #include <cerrno>
+#include <csignal>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -289,6 +290,10 @@ int main(int argc, char **argv)
   sdi::camera_opts co;
   std::string color;
   long pair = 0;
+  /* a file size limit (ulimit -f) or a closed pipe must be a write error with its reason, and
+   * no half-written file, not a death by signal */
+  std::signal(SIGXFSZ, SIG_IGN);
+  std::signal(SIGPIPE, SIG_IGN);
   for (int i = 1; i < argc; i++) {
     std::string a = argv[i];
     auto value = [&](void) -> std::string {

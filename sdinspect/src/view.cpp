@@ -1,6 +1,8 @@
 /* view.cpp: datasets, files and offscreen pictures of a slice (see view.h). */
 #include "view.h"
 
+#include "fileio.h"
+
 #include <vtkActor.h>
 #include <vtkAutoInit.h>
 #include <vtkCamera.h>
@@ -24,6 +26,7 @@
 #include <vtkTextActor.h>
 #include <vtkTextProperty.h>
 #include <vtkTypeInt64Array.h>
+#include <vtkUnsignedCharArray.h>
 #include <vtkUnstructuredGrid.h>
 #include <vtkWindowToImageFilter.h>
 #include <vtkXMLPolyDataWriter.h>
@@ -173,22 +176,28 @@ int field_index(const std::string &name)
   return 0;
 }
 
-/* A rename-into-place name in the target's directory. */
-std::string temp_name(const std::string &path)
+/* Write bytes a VTK writer made in memory with sdray's atomic writer (fileio.h): a temporary
+ * beside the target, renamed into place only when complete, and never a device, FIFO or a link
+ * to one. A file written by VTK itself is neither: its writer opens the name, truncates it and
+ * leaves half a file when the disk fills or the size limit is reached. */
+bool write_bytes(const std::string &path, const void *data, size_t n, std::string &err)
 {
-  return path + ".tmp" + std::to_string((long)getpid());
-}
-
-/* Can tmp be created? Tried first so that the message names the reason (VTK's writers only
- * print a log line of their own). */
-bool probe(const std::string &tmp, const std::string &path, std::string &err)
-{
-  FILE *f = std::fopen(tmp.c_str(), "wb");
-  if (!f) {
-    err = "cannot write " + path + ": " + std::strerror(errno);
+  char msg[1024];
+  if (sdr_file_write_atomic(path.c_str(), data, n, msg, sizeof msg) != 0) {
+    err = msg;
     return false;
   }
-  std::fclose(f);
+  return true;
+}
+
+/* Refuse an output that cannot be written before the (possibly slow) work that makes it. */
+bool probe(const std::string &path, std::string &err)
+{
+  char msg[1024];
+  if (sdr_file_check_writable(path.c_str(), msg, sizeof msg) != 0) {
+    err = msg;
+    return false;
+  }
   return true;
 }
 
@@ -208,30 +217,33 @@ static void set_format(vtkXMLWriter *w, bool ascii)
 
 bool slice_write(const slice &s, const std::string &path, bool ascii, std::string &err)
 {
-  auto ds = make_dataset(s, [](const leaf_section &) { return true; });
-  std::string tmp = temp_name(path);
-  if (!probe(tmp, path, err))
+  if (!probe(path, err))
     return false;
+  auto ds = make_dataset(s, [](const leaf_section &) { return true; });
   int ok;
+  std::string text;
   if (s.dim == 3) {
     auto w = make<vtkXMLUnstructuredGridWriter>();
     w->SetInputData(ds);
     set_format(w, ascii);
-    w->SetFileName(tmp.c_str());
+    w->WriteToOutputStringOn();
     ok = w->Write();
+    if (ok == 1)
+      text = w->GetOutputString();
   } else {
     auto w = make<vtkXMLPolyDataWriter>();
     w->SetInputData(ds);
     set_format(w, ascii);
-    w->SetFileName(tmp.c_str());
+    w->WriteToOutputStringOn();
     ok = w->Write();
+    if (ok == 1)
+      text = w->GetOutputString();
   }
-  if (ok != 1 || std::rename(tmp.c_str(), path.c_str()) != 0) {
-    std::remove(tmp.c_str());
-    err = "cannot write " + path;
+  if (ok != 1 || text.empty()) {
+    err = "cannot write " + path + ": the VTK writer failed (out of memory?)";
     return false;
   }
-  return true;
+  return write_bytes(path, text.data(), text.size(), err);
 }
 
 void scene_fill(vtkRenderer *r, const slice &all, const view_opts &o)
@@ -493,19 +505,18 @@ bool window_png(void *vtk_render_window, const std::string &path, std::string &e
   grab->SetInputBufferTypeToRGB();
   grab->ReadFrontBufferOff();
   grab->Update();
-  std::string tmp = temp_name(path);
-  if (!probe(tmp, path, err))
+  if (!probe(path, err))
     return false;
   auto w = make<vtkPNGWriter>();
   w->SetInputConnection(grab->GetOutputPort());
-  w->SetFileName(tmp.c_str());
+  w->WriteToMemoryOn();
   w->Write();
-  if (w->GetErrorCode() != 0 || std::rename(tmp.c_str(), path.c_str()) != 0) {
-    std::remove(tmp.c_str());
-    err = "cannot write " + path;
+  vtkUnsignedCharArray *png = w->GetResult();
+  if (w->GetErrorCode() != 0 || png == nullptr || png->GetNumberOfValues() == 0) {
+    err = "cannot write " + path + ": the PNG encoder failed";
     return false;
   }
-  return true;
+  return write_bytes(path, png->GetPointer(0), (size_t)png->GetNumberOfValues(), err);
 }
 
 bool slice_render_png(const slice &s, const view_opts &o, const std::string &path, std::string &err)

@@ -443,7 +443,8 @@ static const opt_def_t options[] = {
   {"depth", 0, ARG_REQUIRED, "N", INT(depth, 1, SDR_CLI_MAX_DEPTH),
    "expert: sd-tree depth constraint (1-51, default 48)"},
   {"cache-mb", 0, ARG_REQUIRED, "X", REAL(cache_mb, 0.0, 0, 1e9),
-   "sd-tree cache budget in MiB (0 = unbounded)"},
+   "sd-tree cache budget of each tree in MiB (0 = unbounded, the default; mode compatible: "
+   "16 unless given)"},
   {"passes", 0, ARG_REQUIRED, "N", INT(passes, 1, SDR_CLI_MAX_PASSES),
    "on-demand passes (1-3)"},
   {"weight-color", 0, ARG_REQUIRED, "X", REAL(weight_color, 0.0, 0, 1e6),
@@ -668,8 +669,10 @@ sdr_cli_apply(const sdr_cli_t *c, sdr_settings_t *s)
     s->weight_opacity = c->weight_opacity;
   if (c->has_depth)
     s->depth = c->depth;
-  if (c->has_cache_mb)
+  if (c->has_cache_mb) {
     s->cache_mb = c->cache_mb;
+    s->cache_mb_set = 1;
+  }
   if (c->has_passes)
     s->passes = c->passes;
 }
@@ -723,6 +726,11 @@ sdr_cli_usage(FILE *fp)
         "marching every ray (--mode march). The image goes to -o FILE, whose extension\n"
         "picks the format, or as EXR to stdout. EXR is linear half-float RGBA; PNG is\n"
         "sRGB-encoded RGBA. Options given here override the scene's render settings.\n"
+        "Every output (image, frames, --stats=FILE, --dump, --save-tree) is written at\n"
+        "the end, all or none, each through a temporary file renamed over it; only\n"
+        "regular files are replaced: a device, FIFO or socket, or a link to one, is\n"
+        "refused (use -o - and a redirection). Inputs must be regular files (the scene\n"
+        "may also be a pipe).\n"
         "\n"
         "options:\n",
         fp);
@@ -778,8 +786,11 @@ sdr_cli_usage(FILE *fp)
         "\n"
         "exit codes:\n"
         "  0  success\n"
-        "  1  render or I/O failure (nothing is written on failure)\n"
-        "  2  usage error: bad option, value or output name; stdout is a terminal\n"
+        "  1  render or I/O failure, an output that is not a regular file (nothing is\n"
+        "     written on failure)\n"
+        "  2  usage error: bad option, value or output name; stdout is a terminal; an\n"
+        "     option of the interpolating modes (--dump, --save-tree, --load-tree,\n"
+        "     --frames, --camera-step, --look-step) in mode march\n"
         "  3  scene error: the scene cannot be read or parsed\n",
         fp);
 }

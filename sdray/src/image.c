@@ -12,11 +12,13 @@
 #include <OpenEXR/openexr.h> /* as a system header: its anonymous unions are not C99 */
 #include <png.h>
 
+#include <errno.h>
 #include <limits.h>
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 /* The largest side we accept; keeps every byte count below 2^31 (EXR line strides are int32). */
 #define MAX_SIDE 65536
@@ -238,7 +240,8 @@ buffer_write_at(sdr_buffer_t *b, const void *src, size_t n, size_t offset)
 /* Per-context I/O state, reached from the library callbacks through user_data. */
 typedef struct exr_io {
   sdr_buffer_t *out;          /* writing */
-  const unsigned char *in;    /* reading */
+  const unsigned char *in;    /* reading: the file in memory, or */
+  int in_fd;                  /* its descriptor (-1: in memory), read where the library asks */
   size_t in_size;
   int out_of_memory;
   char msg[256];              /* the library's first error message */
@@ -275,7 +278,7 @@ exr_mem_read(exr_const_context_t ctxt, void *ud, void *buffer, uint64_t sz, uint
              exr_stream_error_func_ptr_t error_cb)
 {
   exr_io_t *io = ud;
-  size_t n;
+  size_t n, done = 0;
   (void)ctxt;
   (void)error_cb;
   if (offset >= io->in_size)
@@ -283,8 +286,20 @@ exr_mem_read(exr_const_context_t ctxt, void *ud, void *buffer, uint64_t sz, uint
   n = io->in_size - (size_t)offset;
   if (sz < n)
     n = (size_t)sz;
-  memcpy(buffer, io->in + offset, n);
-  return (int64_t)n;
+  if (io->in_fd < 0) {
+    memcpy(buffer, io->in + offset, n);
+    return (int64_t)n;
+  }
+  while (done < n) {
+    ssize_t k = pread(io->in_fd, (unsigned char *)buffer + done, n - done,
+                      (off_t)(offset + done));
+    if (k < 0 && errno == EINTR)
+      continue;
+    if (k <= 0)
+      return done > 0 ? (int64_t)done : -1;
+    done += (size_t)k;
+  }
+  return (int64_t)done;
 }
 
 static int64_t
@@ -420,8 +435,10 @@ typedef struct png_job {
   const sdr_image_t *src;
   const sdr_write_opts_t *opts;
   unsigned char *row;         /* one packed output row */
-  const unsigned char *in;    /* reading: the file */
+  const unsigned char *in;    /* reading: the file in memory, or */
+  int in_fd;                  /* its descriptor (-1: in memory), read as libpng asks */
   size_t in_size, in_pos;
+  int expect_w, expect_h;     /* the size the caller wants (0: any), checked before decoding */
   sdr_image_t *dst;
   unsigned char *raw;         /* decoded samples, 8- or 16-bit RGBA */
   png_bytep *rows;
@@ -467,9 +484,21 @@ static void
 png_mem_read(png_structp png, png_bytep data, png_size_t n)
 {
   png_job_t *j = png_get_io_ptr(png);
+  size_t done = 0;
   if (n > j->in_size - j->in_pos)
     png_error(png, "file is truncated");
-  memcpy(data, j->in + j->in_pos, n);
+  if (j->in_fd < 0) {
+    memcpy(data, j->in + j->in_pos, n);
+  } else {
+    while (done < n) {
+      ssize_t k = pread(j->in_fd, data + done, n - done, (off_t)(j->in_pos + done));
+      if (k < 0 && errno == EINTR)
+        continue;
+      if (k <= 0)
+        png_error(png, "file is truncated or unreadable");
+      done += (size_t)k;
+    }
+  }
   j->in_pos += n;
 }
 
@@ -604,22 +633,18 @@ sdr_image_write(const sdr_image_t *img, const sdr_write_opts_t *opts, const char
 
 /* ---- reading ------------------------------------------------------------------------------ */
 
-/* Read a whole file ("-" = stdin) into *b. */
-static int
-slurp(const char *path, sdr_buffer_t *b, char *err, size_t errlen)
-{
-  unsigned char *data;
-  size_t n;
-  if (sdr_file_read_all(path, (size_t)-1 / 2, &data, &n, err, errlen) != 0)
-    return -1;
-  b->data = data;
-  b->size = b->cap = n;
-  return 0;
-}
+/* Where a reader's bytes come from: a file in memory (stdin, read whole) or an open regular
+ * file, read only where a decoder asks, so that nothing proportional to the file's size is
+ * allocated: memory follows the image size in the header, which is checked first. */
+typedef struct img_src {
+  const unsigned char *data; /* in memory, or NULL */
+  int fd;                    /* else the descriptor */
+  size_t size;
+  int expect_w, expect_h;    /* the size the caller wants (0: any) */
+} img_src_t;
 
 static int
-decode_exr(const char *path, const sdr_buffer_t *file, sdr_image_t *img, char *err,
-           size_t errlen)
+decode_exr(const char *path, const img_src_t *file, sdr_image_t *img, char *err, size_t errlen)
 {
   exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
   exr_context_t ctx = NULL;
@@ -636,6 +661,7 @@ decode_exr(const char *path, const sdr_buffer_t *file, sdr_image_t *img, char *e
 
   memset(&io, 0, sizeof io);
   io.in = file->data;
+  io.in_fd = file->data != NULL ? -1 : file->fd;
   io.in_size = file->size;
   init.user_data = &io;
   init.read_fn = exr_mem_read;
@@ -678,6 +704,9 @@ decode_exr(const char *path, const sdr_buffer_t *file, sdr_image_t *img, char *e
     h64 = (int64_t)dw.max.y - dw.min.y + 1;
     if (w64 < 1 || h64 < 1 || w64 > MAX_SIDE || h64 > MAX_SIDE)
       snprintf(what, sizeof what, "unsupported data window size");
+    else if (file->expect_w > 0 && (w64 != file->expect_w || h64 != file->expect_h))
+      snprintf(what, sizeof what, "the image is %lldx%lld, not %dx%d", (long long)w64,
+               (long long)h64, file->expect_w, file->expect_h);
     else if (sdr_image_init(img, (int)w64, (int)h64, err, errlen) != 0)
       snprintf(what, sizeof what, "%s", err != NULL && errlen ? err : "out of memory");
   }
@@ -783,6 +812,11 @@ png_read_guarded(png_job_t *j)
   ctype = png_get_color_type(j->png, j->info);
   if (w < 1 || h < 1 || w > MAX_SIDE || h > MAX_SIDE)
     png_error(j->png, "unsupported image size");
+  if (j->expect_w > 0 && (w != (png_uint_32)j->expect_w || h != (png_uint_32)j->expect_h)) {
+    snprintf(j->msg, sizeof j->msg, "the image is %ux%u, not %dx%d", (unsigned)w, (unsigned)h,
+             j->expect_w, j->expect_h);
+    png_error(j->png, j->msg);
+  }
   /* normalise every colour type to 8- or 16-bit RGBA */
   png_set_expand(j->png);
   if (ctype == PNG_COLOR_TYPE_GRAY || ctype == PNG_COLOR_TYPE_GRAY_ALPHA)
@@ -809,21 +843,24 @@ png_read_guarded(png_job_t *j)
 }
 
 static int
-decode_png(const char *path, const sdr_buffer_t *file, sdr_image_t *img, int *bit_depth,
-           char *err, size_t errlen)
+decode_png(const char *path, const img_src_t *file, const unsigned char *sig, sdr_image_t *img,
+           int *bit_depth, char *err, size_t errlen)
 {
   png_job_t j;
   int rc;
 
   img->width = img->height = 0;
   img->rgba = NULL;
-  if (file->size < 8 || png_sig_cmp(file->data, 0, 8) != 0) {
+  if (file->size < 8 || png_sig_cmp(sig, 0, 8) != 0) {
     sdr_set_err(err, errlen, "%s: not a PNG file", path);
     return -1;
   }
   memset(&j, 0, sizeof j);
   j.in = file->data;
+  j.in_fd = file->data != NULL ? -1 : file->fd;
   j.in_size = file->size;
+  j.expect_w = file->expect_w;
+  j.expect_h = file->expect_h;
   j.dst = img;
   j.png = png_create_read_struct(PNG_LIBPNG_VER_STRING, &j, png_on_error, png_on_warning);
   if (j.png != NULL)
@@ -853,47 +890,86 @@ decode_png(const char *path, const sdr_buffer_t *file, sdr_image_t *img, int *bi
   return rc;
 }
 
-/* Read path and decode it as want (-1: whichever its first bytes say). */
+/* stdin is read whole (it cannot be read at offsets), up to what the largest image can need */
+#define MAX_STDIN_BYTES ((size_t)MAX_PIXELS * 16 + ((size_t)64 << 20))
+
+/* Read path and decode it as want (-1: whichever its first bytes say); expect_w x expect_h is
+ * the size required (0: any), checked from the header before the pixels are allocated. */
 static int
-read_image(const char *path, int want, sdr_image_t *img, int *bit_depth, char *err,
-           size_t errlen)
+read_image(const char *path, int want, int expect_w, int expect_h, sdr_image_t *img,
+           int *bit_depth, char *err, size_t errlen)
 {
   static const unsigned char exr_magic[4] = {0x76, 0x2f, 0x31, 0x01};
-  sdr_buffer_t file;
+  unsigned char *mem = NULL, sig[8] = {0};
+  img_src_t file;
   int rc, is_exr, is_png;
   img->width = img->height = 0;
   img->rgba = NULL;
-  if (slurp(path, &file, err, errlen) != 0)
-    return -1;
-  is_exr = file.size >= 4 && memcmp(file.data, exr_magic, 4) == 0;
-  is_png = file.size >= 8 && png_sig_cmp(file.data, 0, 8) == 0;
+  memset(&file, 0, sizeof file);
+  file.fd = -1;
+  file.expect_w = expect_w;
+  file.expect_h = expect_h;
+  if (strcmp(path, "-") == 0) {
+    if (sdr_file_read_fd(STDIN_FILENO, "<stdin>", MAX_STDIN_BYTES, &mem, &file.size, err,
+                         errlen) != 0)
+      return -1;
+    file.data = mem;
+    memcpy(sig, mem, file.size < 8 ? file.size : 8);
+  } else {
+    long long size;
+    if (sdr_file_open_input(path, 0, &file.fd, &size, err, errlen) != 0)
+      return -1;
+    file.size = (size_t)size;
+    if (size >= 8 && pread(file.fd, sig, 8, 0) != 8) {
+      sdr_set_err(err, errlen, "%s: cannot read: %s", path, strerror(errno));
+      close(file.fd);
+      return -1;
+    }
+  }
+  is_exr = file.size >= 4 && memcmp(sig, exr_magic, 4) == 0;
+  is_png = file.size >= 8 && png_sig_cmp(sig, 0, 8) == 0;
   if (want == SDR_FORMAT_EXR || (want < 0 && is_exr)) {
     rc = decode_exr(path, &file, img, err, errlen);
   } else if (want == SDR_FORMAT_PNG || (want < 0 && is_png)) {
-    rc = decode_png(path, &file, img, bit_depth, err, errlen);
+    rc = decode_png(path, &file, sig, img, bit_depth, err, errlen);
   } else {
     sdr_set_err(err, errlen, "%s: neither an EXR nor a PNG file", path);
     rc = -1;
   }
-  sdr_buffer_free(&file);
+  if (file.fd >= 0)
+    close(file.fd);
+  free(mem);
   return rc;
 }
 
 int
 sdr_image_read_exr(const char *path, sdr_image_t *img, char *err, size_t errlen)
 {
-  return read_image(path, SDR_FORMAT_EXR, img, NULL, err, errlen);
+  return read_image(path, SDR_FORMAT_EXR, 0, 0, img, NULL, err, errlen);
 }
 
 int
 sdr_image_read_png(const char *path, sdr_image_t *img, int *bit_depth, char *err,
                    size_t errlen)
 {
-  return read_image(path, SDR_FORMAT_PNG, img, bit_depth, err, errlen);
+  return read_image(path, SDR_FORMAT_PNG, 0, 0, img, bit_depth, err, errlen);
 }
 
 int
 sdr_image_read(const char *path, sdr_image_t *img, char *err, size_t errlen)
 {
-  return read_image(path, -1, img, NULL, err, errlen);
+  return read_image(path, -1, 0, 0, img, NULL, err, errlen);
+}
+
+int
+sdr_image_read_sized(const char *path, int width, int height, sdr_image_t *img, char *err,
+                     size_t errlen)
+{
+  if (width < 1 || height < 1) {
+    img->width = img->height = 0;
+    img->rgba = NULL;
+    sdr_set_err(err, errlen, "%s: bad expected size %dx%d", path, width, height);
+    return -1;
+  }
+  return read_image(path, -1, width, height, img, NULL, err, errlen);
 }

@@ -129,8 +129,16 @@ int sdr_image_read_exr(const char *path, sdr_image_t *img, char *err, size_t err
 int sdr_image_read_png(const char *path, sdr_image_t *img, int *bit_depth, char *err,
                        size_t errlen);
 
-/* Read an EXR or a PNG, recognised by its first bytes (not its name). As the readers above. */
+/* Read an EXR or a PNG, recognised by its first bytes (not its name). As the readers above.
+ * Every reader checks the file with fstat first (a regular file; a FIFO or device is refused
+ * without blocking) and reads it where the decoder asks, so memory follows the image size its
+ * header states, not the file's size; stdin is read whole, bounded by the largest image. */
 int sdr_image_read(const char *path, sdr_image_t *img, char *err, size_t errlen);
+
+/* sdr_image_read of an image that must be width x height: another size in the header is refused
+ * before any pixel is allocated or decoded ("the image is WxH, not WxH"). For references. */
+int sdr_image_read_sized(const char *path, int width, int height, sdr_image_t *img, char *err,
+                         size_t errlen);
 
 /* ---- colour ----------------------------------------------------------------------------- */
 

@@ -3,13 +3,19 @@
  * which index answers. */
 #include "interp.h"
 #include "footprint.h"
+#include "cli.h"
+#include "fileio.h"
 #include "pixmap.h"
 
 #include <math.h>
 #include <pthread.h>
+#include <signal.h>
+#include <errno.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <time.h>
 
 /* One class's index: the sd-tree or the kd-tree (which one is the interp's o.index); NULL
@@ -98,7 +104,37 @@ struct sdr_interp {
   pthread_mutex_t lock;                /* idx[] creation, the tls list, leaf_err */
   pthread_key_t key;
   tls_t *tls_list;
+  pthread_mutex_t fail_lock;           /* fail, fail_msg */
+  int fail;                            /* a smoke query failed: fail_msg says why (the first) */
+  char fail_msg[512];
 };
+
+/* Keep the first failure's message for the render's error (render.h's smoke_error). */
+static void note_failure(sdr_interp_t *ip, const char *fmt, ...)
+#if defined(__GNUC__)
+    __attribute__((format(printf, 2, 3)))
+#endif
+    ;
+static void note_failure(sdr_interp_t *ip, const char *fmt, ...)
+{
+  va_list ap;
+  pthread_mutex_lock(&ip->fail_lock);
+  if (!ip->fail) {
+    ip->fail = 1;
+    va_start(ap, fmt);
+    vsnprintf(ip->fail_msg, sizeof ip->fail_msg, fmt, ap);
+    va_end(ap);
+  }
+  pthread_mutex_unlock(&ip->fail_lock);
+}
+
+static void interp_smoke_error(void *user, char *err, size_t errlen)
+{
+  sdr_interp_t *ip = user;
+  pthread_mutex_lock(&ip->fail_lock);
+  snprintf(err, errlen, "%s", ip->fail ? ip->fail_msg : "the interpolating smoke function failed");
+  pthread_mutex_unlock(&ip->fail_lock);
+}
 
 /* One final-pass query in this many is timed for query_seconds (see interp_smoke). */
 #define QUERY_TIMING_STRIDE 8
@@ -146,6 +182,10 @@ void sdr_interp_opts_from_settings(sdr_interp_opts_t *o, const sdr_settings_t *s
   o->weight_color = s->weight_color;
   o->weight_opacity = s->weight_opacity;
   o->cache_bytes = s->cache_mb > 0.0 ? (size_t)(s->cache_mb * 1048576.0) : 0;
+  /* a conforming tree can need gigabytes where the smoke has sharp edges (every closure reaches
+   * the depth constraint): compatible mode is bounded unless a budget (0 too) was given */
+  if (!s->cache_mb_set && s->mode == SDR_MODE_COMPATIBLE)
+    o->cache_bytes = (size_t)SDR_COMPATIBLE_DEFAULT_MB << 20;
 }
 
 /* Grey smoke (equal channels everywhere) needs 2 channels; anything coloured 6. */
@@ -200,8 +240,10 @@ static int sample_line(void *user, const double x[SD_DIM], float *out)
   sdr_rgb_t surf;
   double t0 = now_seconds();
   tls_t *t = get_tls(ip);
-  if (!t)
+  if (!t) {
+    note_failure(ip, "out of memory for a render thread's counters");
     return -1;
+  }
   memset(&sm, 0, sizeof sm);
   surf = sdr_renderer_scene(ip->r)->background;
   if (sdr_raymap_segment(&ip->map[c->cls], c->cls, x, &a, &b)) {
@@ -215,6 +257,13 @@ static int sample_line(void *user, const double x[SD_DIM], float *out)
       d.x /= len, d.y /= len, d.z /= len;
       sdr_renderer_surface(ip->r, b, d, &t_hit, &surf);
     }
+  }
+  if (!isfinite(sm.color.r + sm.color.g + sm.color.b + sm.opacity.r + sm.opacity.g +
+                sm.opacity.b)) {
+    note_failure(ip, "the smoke of line (%g, %g, %g, %g) of class %s is not a finite number: "
+                 "the media's values overflow", x[0], x[1], x[2], x[3],
+                 sdr_raymap_class_name(c->cls));
+    return -1;
   }
   if (ip->channels == 2) {
     out[0] = (float)((sm.color.r + sm.color.g + sm.color.b) / 3.0);
@@ -507,11 +556,20 @@ static int index_new(sdr_interp_t *ip, int cls)
 {
   sd_tree_params_t p;
   char err[256];
+  sd_status_t st;
   tree_params(ip, cls, &p);
   /* the kd-tree ignores p.mode; p.cache_bytes is 0 (sdr_interp_new refuses a budget) */
   if (ip->o.index == SDR_INDEX_KDTREE)
-    return sd_kdtree_new(&p, &ip->idx[cls].kd, err, sizeof err) == SD_OK ? 0 : -1;
-  return sd_tree_new(&p, &ip->idx[cls].sd, err, sizeof err) == SD_OK ? 0 : -1;
+    st = sd_kdtree_new(&p, &ip->idx[cls].kd, err, sizeof err);
+  else
+    st = sd_tree_new(&p, &ip->idx[cls].sd, err, sizeof err);
+  if (st != SD_OK) {
+    note_failure(ip, "cannot make the %s of class %s: %s",
+                 ip->o.index == SDR_INDEX_KDTREE ? "kd-tree" : "sd-tree",
+                 sdr_raymap_class_name(cls), err);
+    return -1;
+  }
+  return 0;
 }
 
 static void index_destroy(index_t *x)
@@ -566,6 +624,26 @@ static sd_status_t index_query(tls_t *t, const index_t *x, int cls, const double
     }
   }
   return st;
+}
+
+/* The message of a failed query (the sampling callback keeps its own, more precise one). */
+static void query_failed(sdr_interp_t *ip, const index_t *x, int cls, sd_status_t st)
+{
+  size_t bytes = 0;
+  if (x->sd) {
+    sd_tree_stats_t ts;
+    sd_tree_stats(x->sd, &ts);
+    bytes = ts.bytes;
+  } else if (x->kd) {
+    sd_kdtree_stats_t ks;
+    sd_kdtree_stats(x->kd, &ks);
+    bytes = ks.bytes;
+  }
+  note_failure(ip, "the %s of class %s (%.1f MiB): %s%s", x->kd ? "kd-tree" : "sd-tree",
+               sdr_raymap_class_name(cls), bytes / 1048576.0, sd_status_string(st),
+               st == SD_ERR_OUT_OF_MEMORY
+                   ? " (give the trees a budget, --cache-mb, or a coarser --threshold or --depth)"
+                   : "");
 }
 
 /* The counters of class cls's index and, when cs is not NULL, its crack statistics (O(nodes)).
@@ -771,8 +849,11 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
   int timed;
   int cls, kind, interpolated = 0;
   long n = 0;
-  if (!t)
+  sd_status_t st;
+  if (!t) {
+    note_failure(ip, "out of memory for a render thread's counters");
     return -1;
+  }
   memset(out, 0, sizeof *out);
   kind = classify(ip, a, b, &cls, x);
   if (ip->phase == PHASE_REFINE) {
@@ -782,8 +863,11 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
       return -1;
     {
       const uint64_t before = t->samples_taken;
-      if (index_query(t, tr, cls, x, SD_QUERY_REFINE, &res) != SD_OK)
+      st = index_query(t, tr, cls, x, SD_QUERY_REFINE, &res);
+      if (st != SD_OK) {
+        query_failed(ip, tr, cls, st);
         return -1;
+      }
       charge(ip, cls, &res.leaf, t->samples_taken - before);
       return 0;
     }
@@ -813,11 +897,14 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
     s0 = t->sample_seconds;
   }
   taken = t->samples_taken;
-  if (index_query(t, tr, cls, x,
-                  ip->o.mode == SDR_MODE_COMPATIBLE ? SD_QUERY_INTERPOLATE
-                                                    : SD_QUERY_REFINE | SD_QUERY_INTERPOLATE,
-                  &res) != SD_OK)
+  st = index_query(t, tr, cls, x,
+                   ip->o.mode == SDR_MODE_COMPATIBLE ? SD_QUERY_INTERPOLATE
+                                                     : SD_QUERY_REFINE | SD_QUERY_INTERPOLATE,
+                   &res);
+  if (st != SD_OK) {
+    query_failed(ip, tr, cls, st);
     return -1;
+  }
   charge(ip, cls, &res.leaf, t->samples_taken - taken);
   if (timed)
     t->query_seconds +=
@@ -958,6 +1045,13 @@ int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_inte
     snprintf(err, errlen, "cannot create a thread key");
     return -1;
   }
+  if (pthread_mutex_init(&ip->fail_lock, NULL) != 0) {
+    pthread_key_delete(ip->key);
+    pthread_mutex_destroy(&ip->lock);
+    free(ip);
+    snprintf(err, errlen, "cannot create a mutex");
+    return -1;
+  }
   *out = ip;
   return 0;
 }
@@ -981,8 +1075,14 @@ void sdr_interp_destroy(sdr_interp_t *ip)
     free(t);
   }
   pthread_key_delete(ip->key);
+  pthread_mutex_destroy(&ip->fail_lock);
   pthread_mutex_destroy(&ip->lock);
   free(ip);
+}
+
+const sdr_interp_opts_t *sdr_interp_opts(const sdr_interp_t *ip)
+{
+  return &ip->o;
 }
 
 int sdr_interp_eye_inside(const sdr_interp_t *ip, const sdr_renderer_t *r)
@@ -1127,15 +1227,18 @@ static void set_camera(sdr_interp_t *ip, const sdr_renderer_t *r)
   ip->have_cam = 1;
 }
 
-static uint64_t total_bisections(const sdr_interp_t *ip, int *trees)
+/* Bisections and LRU prunes summed over the trees, and how many trees exist. */
+static uint64_t total_bisections(const sdr_interp_t *ip, int *trees, uint64_t *prunes)
 {
   uint64_t b = 0;
   int c;
   *trees = 0;
+  *prunes = 0;
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
     idx_stats_t st;
     if (index_stats(ip, c, &st, NULL)) {
       b += st.bisections;
+      *prunes += st.prunes;
       ++*trees;
     }
   }
@@ -1194,6 +1297,8 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
     sdr_render_opts_init(&ro);
   ro.smoke = interp_smoke;
   ro.smoke_user = ip;
+  ro.smoke_error = interp_smoke_error;
+  ip->fail = 0;
   ro.ray_begin = ip->o.record_pixels ? interp_ray_begin : NULL;
   if (ip->o.record_pixels) {
     const sdr_settings_t *set = &sdr_renderer_scene(r)->settings;
@@ -1217,16 +1322,19 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
     sdr_image_t scratch = {0, 0, NULL};
     sdr_render_opts_t rp = ro;
     int trees0, trees1, rc;
-    uint64_t b0 = total_bisections(ip, &trees0), b1;
+    uint64_t p0, p1, b0 = total_bisections(ip, &trees0, &p0), b1;
     rp.progress = NULL; /* the bar shows the final pass */
     rc = sdr_render_with(r, &rp, &scratch, &tmp_st, err, errlen);
     sdr_image_free(&scratch);
     ip->passes++;
     if (rc != 0)
       return -1;
-    b1 = total_bisections(ip, &trees1);
-    /* compatible: stable when a pass neither bisected nor made a tree */
-    if (ip->o.mode == SDR_MODE_COMPATIBLE && b1 == b0 && trees1 == trees0)
+    b1 = total_bisections(ip, &trees1, &p1);
+    /* compatible: stable when a pass neither bisected nor made a tree. A pass that had to prune
+     * (the cache budget) is the last one: the trees cannot hold what the rays need, so another
+     * pass would only prune and redo the same refinement (16 times over); the final pass marches
+     * the rays whose leaves are not final instead */
+    if (ip->o.mode == SDR_MODE_COMPATIBLE && ((b1 == b0 && trees1 == trees0) || p1 != p0))
       break;
   }
   ip->refine_seconds = now_seconds() - t0;
@@ -1329,9 +1437,32 @@ static int dump_one(const sdr_interp_t *ip, int c, const char *path, char *err, 
 {
   aux_ctx_t a;
   char msg[512];
+  const char *to = path;
+  sigset_t block, old;
+  int masked;
+  sd_status_t st;
   a.m = &ip->leaf_err[c];
-  if (sd_tree_dump(ip->idx[c].sd, path, node_aux, &a, msg, sizeof msg) != SD_OK) {
-    snprintf(err, errlen, "%s: %s", path, msg);
+  /* with staged outputs (fileio.h) libsd writes the staged temporary, renamed at commit */
+  if (sdr_outputs_active() && sdr_outputs_temp(path, &to, err, errlen) != 0)
+    return -1;
+  /* libsd's own temporary beside it is unknown to the staged set's signal handler: hold the
+   * ending signals off while it exists */
+  sigemptyset(&block);
+  sigaddset(&block, SIGINT);
+  sigaddset(&block, SIGTERM);
+  sigaddset(&block, SIGHUP);
+  sigaddset(&block, SIGQUIT);
+  masked = pthread_sigmask(SIG_BLOCK, &block, &old) == 0;
+  st = sd_tree_dump(ip->idx[c].sd, to, node_aux, &a, msg, sizeof msg);
+  if (masked)
+    pthread_sigmask(SIG_SETMASK, &old, NULL);
+  if (st != SD_OK) {
+    /* libsd names the file it wrote: say the output's name, not its staged temporary's */
+    const char *at = to != path ? strstr(msg, to) : NULL;
+    if (at != NULL)
+      snprintf(err, errlen, "%.*s%s%s", (int)(at - msg), msg, path, at + strlen(to));
+    else
+      snprintf(err, errlen, "%s", msg);
     return -1;
   }
   return 0;
@@ -1363,6 +1494,62 @@ int sdr_interp_save(const sdr_interp_t *ip, const char *prefix, char *err, size_
   return n;
 }
 
+static sdr_mode_t mode_of_tree(sd_refine_mode_t m)
+{
+  return m == SD_REFINE_COMPATIBLE ? SDR_MODE_COMPATIBLE
+         : m == SD_REFINE_NONE     ? SDR_MODE_NONE
+                                   : SDR_MODE_ON_DEMAND;
+}
+
+/* Does loaded tree t fit class c of this scene (its domain) and the options (its parameters)?
+ * adopt: take its parameters as the options (the first tree loaded: libsd keeps a dump's
+ * parameters, so the options must say what is really used); else they must be equal. */
+static int check_loaded(sdr_interp_t *ip, int c, const sd_tree_t *t, const sd_tree_params_t *want,
+                        int adopt, const char *path, char *err, size_t errlen)
+{
+  const sd_tree_params_t *lp = sd_tree_params(t);
+  const int k = ip->channels;
+  int j;
+  if (lp->channels != ip->guard_at + ip->guard) {
+    snprintf(err, errlen, "%s: the tree has %d channels, this scene and options need %d", path,
+             lp->channels, ip->guard_at + ip->guard);
+    return -1;
+  }
+  for (j = 0; j < 4; j++)
+    if (lp->domain_lo[j] != want->domain_lo[j] || lp->domain_hi[j] != want->domain_hi[j]) {
+      snprintf(err, errlen, "%s: the tree covers [%g, %g] on line axis %d, but class %s here "
+               "needs [%g, %g] (made for another media box or view, or from inside the box)",
+               path, lp->domain_lo[j], lp->domain_hi[j], j, sdr_raymap_class_name(c),
+               want->domain_lo[j], want->domain_hi[j]);
+      return -1;
+    }
+  if (adopt) {
+    /* the dump keeps the threshold in the units it was made in: the display tolerance, or the
+     * absolute threshold (tree_threshold); it is taken as this render's units say */
+    if (ip->o.tolerance > 0.0)
+      ip->o.tolerance = lp->threshold;
+    else
+      ip->o.threshold = lp->threshold;
+    ip->o.depth = lp->max_depth;
+    ip->o.distance = lp->distance;
+    ip->o.mode = mode_of_tree(lp->mode);
+    ip->o.weight_color = lp->weights[0];
+    ip->o.weight_opacity = lp->weights[k / 2];
+    return 0;
+  }
+  if (lp->threshold != tree_threshold(ip) || lp->max_depth != ip->o.depth ||
+      lp->distance != ip->o.distance || mode_of_tree(lp->mode) != ip->o.mode ||
+      lp->weights[0] != (float)ip->o.weight_color ||
+      lp->weights[k / 2] != (float)ip->o.weight_opacity) {
+    snprintf(err, errlen, "%s: made with other parameters (threshold %g, depth %d, mode %s) than "
+             "the trees loaded before it (threshold %g, depth %d, mode %s)", path, lp->threshold,
+             lp->max_depth, sdr_mode_name(mode_of_tree(lp->mode)), tree_threshold(ip),
+             ip->o.depth, sdr_mode_name(ip->o.mode));
+    return -1;
+  }
+  return 0;
+}
+
 int sdr_interp_load(sdr_interp_t *ip, const char *prefix, char *err, size_t errlen)
 {
   char path[4096];
@@ -1373,36 +1560,24 @@ int sdr_interp_load(sdr_interp_t *ip, const char *prefix, char *err, size_t errl
     sd_tree_params_t p;
     sd_tree_t *t;
     char msg[512];
-    FILE *f;
-    int k;
+    struct stat st;
     if (class_path(path, sizeof path, prefix, c) != 0) {
       snprintf(err, errlen, "%s: file name too long", prefix);
       return -1;
     }
-    if (!(f = fopen(path, "rb")))
+    /* a name that is not there is a class without a tree; anything else is loaded (never
+     * opened here: a FIFO would block the open; libsd refuses it without blocking) */
+    if (lstat(path, &st) != 0 && errno == ENOENT)
       continue;
-    fclose(f);
     tree_params(ip, c, &p);
     if (sd_tree_load(path, &p, &t, msg, sizeof msg) != SD_OK) {
-      snprintf(err, errlen, "%s: %s", path, msg);
+      snprintf(err, errlen, "%s", msg);
       return -1;
     }
-    if (sd_tree_params(t)->channels != ip->guard_at + ip->guard) {
-      snprintf(err, errlen, "%s: the tree has %d channels, this scene and options need %d", path,
-               sd_tree_params(t)->channels, ip->guard_at + ip->guard);
+    if (check_loaded(ip, c, t, &p, n == 0, path, err, errlen) != 0) {
       sd_tree_destroy(t);
       return -1;
     }
-    for (k = 0; k < 4; k++)
-      if (sd_tree_params(t)->domain_lo[k] != p.domain_lo[k] ||
-          sd_tree_params(t)->domain_hi[k] != p.domain_hi[k]) {
-        snprintf(err, errlen,
-                 "%s: the tree covers another part of line space than this scene's media box "
-                 "(made for another box, or from inside the box)",
-                 path);
-        sd_tree_destroy(t);
-        return -1;
-      }
     /* its resolution stops stay as the saving render decided them: for the same view (the
      * only one an eye-space tree loads for) they are what this render would decide again */
     sd_tree_destroy(ip->idx[c].sd);

@@ -112,8 +112,13 @@ typedef struct sdr_interp_opts {
  * 1/16. */
 void sdr_interp_opts_init(sdr_interp_opts_t *o);
 
+/* The cache budget of each tree in mode compatible when none is given, in MiB: a 96x72 render of
+ * a small scene stays under 200 MB. */
+#define SDR_COMPATIBLE_DEFAULT_MB 16
+
 /* The options of a scene's render settings (mode, passes, tolerance, threshold, min_rays,
- * depth, weights, cache_mb) over the defaults. */
+ * depth, weights, cache_mb) over the defaults; mode compatible without a cache_mb (scene or
+ * command line) gets SDR_COMPATIBLE_DEFAULT_MB. */
 void sdr_interp_opts_from_settings(sdr_interp_opts_t *o, const sdr_settings_t *s);
 
 typedef struct sdr_interp sdr_interp_t;
@@ -126,6 +131,10 @@ int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_inte
 
 /* Free everything (trees included). NULL is a no-op. */
 void sdr_interp_destroy(sdr_interp_t *ip);
+
+/* The options in force: those given to sdr_interp_new, with the parameters of loaded trees
+ * (sdr_interp_load) and the default cache budget of compatible mode filled in. Borrowed. */
+const sdr_interp_opts_t *sdr_interp_opts(const sdr_interp_t *ip);
 
 /* 1 if the camera location of renderer r is inside (or on) the media box of ip: each class's
  * trees then cover only the part of the box ahead of the eye (interp.c, set_boxes). */
@@ -193,9 +202,13 @@ void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st);
  * message (nothing half-written: each file is written atomically). */
 int sdr_interp_save(const sdr_interp_t *ip, const char *prefix, char *err, size_t errlen);
 
-/* Load the trees "<prefix>.<class>" that exist (made by sdr_interp_save for the same smoke and
- * media box: this is not checkable and is the caller's promise), replacing trees held. Returns
- * the number of trees loaded (0 if no file exists), or -1 with a message (also for the kd-tree). */
+/* Load the trees "<prefix>.<class>" that exist (made by sdr_interp_save for the same smoke:
+ * this is not checkable and is the caller's promise), replacing trees held. Each must cover the
+ * domain its class has for this media box (another box's tree is refused), and all must have the
+ * same parameters; those (threshold, depth, distance, weights, refinement mode) become the
+ * options, since libsd keeps a dump's own (sdr_interp_opts tells what is used). Returns the
+ * number of trees loaded (0 if no file exists), or -1 with a message naming the file (also for
+ * the kd-tree). A FIFO or device is refused without blocking. */
 int sdr_interp_load(sdr_interp_t *ip, const char *prefix, char *err, size_t errlen);
 
 /* Write the tree that answered the most rays to path (for sdinspect), aux as in sdr_interp_save,

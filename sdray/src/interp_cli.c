@@ -17,7 +17,8 @@ int sdr_print_reference(const sdr_cli_t *cli, const sdr_image_t *img, double out
   sdr_image_t ref = {0, 0, NULL};
   double csum = 0.0, cmax = 0.0, asum = 0.0, amax = 0.0;
   size_t i, n;
-  if (sdr_image_read(cli->reference, &ref, err, errlen) != 0) {
+  /* the render's size is required: a forged header cannot make the reader allocate more */
+  if (sdr_image_read_sized(cli->reference, img->width, img->height, &ref, err, errlen) != 0) {
     sdr_image_free(&ref);
     return -1;
   }
@@ -261,6 +262,23 @@ int sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_o
     if (!cli->quiet)
       fprintf(stderr, "sdray: loaded %d tree%s from %s.*\n", n, n == 1 ? "" : "s",
               cli->load_tree);
+    {
+      /* libsd keeps a dump's own parameters: say so when they are not the ones asked for */
+      const sdr_interp_opts_t *used = sdr_interp_opts(ip);
+      const char *unit = used->tolerance > 0.0 ? "tolerance" : "threshold";
+      const double want = used->tolerance > 0.0 ? io.tolerance : io.threshold,
+                   got = used->tolerance > 0.0 ? used->tolerance : used->threshold;
+      if (got != want || used->depth != io.depth || used->distance != io.distance ||
+          used->mode != io.mode || used->weight_color != io.weight_color ||
+          used->weight_opacity != io.weight_opacity)
+        fprintf(stderr,
+                "sdray: warning: --load-tree: the trees were made with mode %s, %s %g, "
+                "depth %d, weights %g/%g; those are used (not mode %s, %s %g, depth %d, "
+                "weights %g/%g)\n",
+                sdr_mode_name(used->mode), unit, got, used->depth, used->weight_color,
+                used->weight_opacity, sdr_mode_name(io.mode), unit, want, io.depth,
+                io.weight_color, io.weight_opacity);
+    }
   }
   fj = open_memstream(&frames_json, &frames_len);
   if (!fj) {
@@ -329,11 +347,19 @@ int sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_o
     }
     sdr_image_free(&img);
     sdr_interp_stats(ip, &ist);
+    if (sdr_interp_opts(ip)->mode == SDR_MODE_COMPATIBLE && ist.prunes > 0 &&
+        ist.marched_not_final > 0)
+      fprintf(stderr,
+              "sdray: warning: %sthe cache budget (%.1f MiB per tree) cannot hold the conforming "
+              "tree: refinement stopped after %d pass%s and %lld of %lld rays were marched "
+              "instead (--cache-mb 0: unbounded)\n",
+              frames > 1 ? "this frame: " : "", sdr_interp_opts(ip)->cache_bytes / 1048576.0,
+              ist.passes - 1, ist.passes == 2 ? "" : "es", ist.marched_not_final, ist.rays);
     if (!cli->quiet && frames > 1)
       fprintf(stderr, "sdray: frame %d: %.3f s, %llu new samples, %lld of %lld rays interpolated\n",
               f, st.seconds, (unsigned long long)ist.new_samples, ist.interpolated, ist.rays);
     fputs(f == 0 ? "" : ", ", fj);
-    interp_json(fj, &io, &ist, &st, f, peak_rss(), ref);
+    interp_json(fj, sdr_interp_opts(ip), &ist, &st, f, peak_rss(), ref);
   }
   if (fclose(fj) != 0) {
     fj = NULL;

@@ -212,6 +212,11 @@ static int lex_string(sdr_lexer_t *lx, sdr_token_t *t)
       return fail(lx, "missing '\"' to close the string");
     }
     if (c == '"') break;
+    if (c == 0) {
+      /* a C string would end here: a file name would be cut short without a word */
+      strcpy(t->text, "\"");
+      return fail(lx, "NUL byte in a string");
+    }
     if (c == '\\' && (peek_at(lx, 1) == '"' || peek_at(lx, 1) == '\\')) {
       advance(lx);
       c = peek_at(lx, 0);

@@ -15,6 +15,7 @@
 #include <unistd.h>
 
 #include "cli.h"
+#include "fileio.h"
 #include "interp_cli.h"
 #include "image.h"
 #include "parser.h"
@@ -204,6 +205,46 @@ check_writable_suffixed(const char *path, const char *suffix, char *err, size_t 
   return sdr_file_check_writable(buf, err, errlen);
 }
 
+/* Options that do nothing in mode march (the mode may come from the scene file, or from a scene
+ * without media): the ones that promise a file or a camera path are usage errors, the tuning
+ * ones a warning. 0, or SDR_EXIT_USAGE with the message printed. */
+static int
+check_march_options(const sdr_cli_t *cli, const char *why)
+{
+  const char *bad = cli->dump_tree    ? "--dump"
+                    : cli->save_tree  ? "--save-tree"
+                    : cli->load_tree  ? "--load-tree"
+                    : cli->has_frames ? "--frames"
+                    : cli->has_camera_step ? "--camera-step"
+                    : cli->has_look_step   ? "--look-step"
+                                           : NULL;
+  char tuning[512] = "";
+  if (bad) {
+    fprintf(stderr, "sdray: error: %s needs an interpolating mode (--mode compatible, on_demand "
+                    "or none): %s\n", bad, why);
+    return SDR_EXIT_USAGE;
+  }
+  if (cli->has_threshold) strcat(tuning, " --threshold");
+  if (cli->has_depth) strcat(tuning, " --depth");
+  if (cli->has_cache_mb) strcat(tuning, " --cache-mb");
+  if (cli->has_passes) strcat(tuning, " --passes");
+  if (cli->has_distance) strcat(tuning, " --distance");
+  if (cli->has_weight_color) strcat(tuning, " --weight-color");
+  if (cli->has_weight_opacity) strcat(tuning, " --weight-opacity");
+  if (cli->has_tolerance) strcat(tuning, " --tolerance");
+  if (cli->has_min_rays) strcat(tuning, " --min-rays");
+  if (cli->has_max_rays) strcat(tuning, " --max-rays");
+  if (cli->has_budget) strcat(tuning, " --budget");
+  if (cli->has_line_space) strcat(tuning, " --line-space");
+  if (cli->has_error_measure) strcat(tuning, " --error-measure");
+  if (cli->paper) strcat(tuning, " --paper");
+  if (cli->compare) strcat(tuning, " --compare");
+  if (cli->index != SDR_INDEX_SDTREE) strcat(tuning, " --index");
+  if (tuning[0])
+    fprintf(stderr, "sdray: warning:%s: no effect in mode march (%s)\n", tuning, why);
+  return 0;
+}
+
 /* Text on stdout (--help, --version, --dump-scene) must reach its reader too. */
 static int
 finish_stdout(void)
@@ -254,6 +295,19 @@ run(const sdr_cli_t *cli)
       fprintf(stderr, "sdray: error: %s\n", err);
       return SDR_EXIT_FAILURE;
     }
+    /* an input that cannot be read fails now, not after the render */
+    if (cli->reference != NULL) {
+      int fd;
+      long long size;
+      if (sdr_file_open_input(cli->reference, 0, &fd, &size, err, sizeof err) != 0) {
+        fprintf(stderr, "sdray: error: --reference: %s\n", err);
+        return SDR_EXIT_FAILURE;
+      }
+      close(fd);
+    }
+    /* every output is staged and replaces its target only when all of them are complete
+     * (main commits): a failure anywhere leaves no file */
+    sdr_outputs_begin();
   }
 
   sdr_scene_init(&scene); /* so that freeing is safe whatever the loader did */
@@ -276,6 +330,13 @@ run(const sdr_cli_t *cli)
             cli->scene_path, sdr_mode_name(scene.settings.mode));
     scene.settings.mode = SDR_MODE_MARCH;
     render = mode_renderer(scene.settings.mode);
+    rc = check_march_options(cli, "the scene has no media");
+  } else {
+    rc = render != NULL ? check_march_options(cli, "the mode is march") : 0;
+  }
+  if (rc != 0) {
+    sdr_scene_free(&scene);
+    return rc;
   }
 
   sdr_render_opts_init(&ro);
@@ -316,12 +377,11 @@ run(const sdr_cli_t *cli)
            scene.settings.rays_per_pixel);
   wo.comment = comment;
   rc = SDR_EXIT_OK;
-  if (sdr_image_write(&img, &wo, out, err, sizeof err) != 0) {
-    fprintf(stderr, "sdray: error: %s\n", err);
+  if (cli->reference != NULL && sdr_print_reference(cli, &img, NULL, err, sizeof err) != 0) {
+    fprintf(stderr, "sdray: error: --reference: %s\n", err);
     rc = SDR_EXIT_FAILURE;
   }
-  if (rc == SDR_EXIT_OK && cli->reference != NULL &&
-      sdr_print_reference(cli, &img, NULL, err, sizeof err) != 0) {
+  if (rc == SDR_EXIT_OK && sdr_image_write(&img, &wo, out, err, sizeof err) != 0) {
     fprintf(stderr, "sdray: error: %s\n", err);
     rc = SDR_EXIT_FAILURE;
   }
@@ -353,8 +413,12 @@ main(int argc, char **argv)
   sdr_cli_t cli;
   char err[ERRLEN];
 
-  /* a closed pipe on stdout must be an error message and exit code 1, not a silent death */
+  int rc;
+  /* a closed pipe on stdout must be an error message and exit code 1, not a silent death; so
+   * must a file size limit (ulimit -f): write() then fails with EFBIG, which is reported, and
+   * the temporary is removed */
   signal(SIGPIPE, SIG_IGN);
+  signal(SIGXFSZ, SIG_IGN);
   if (sdr_cli_parse(argc, argv, &cli, err, sizeof err) != SDR_EXIT_OK)
     return usage_error(err);
   if (cli.help) {
@@ -365,5 +429,13 @@ main(int argc, char **argv)
     printf("sdray %s\n", SD_VERSION_STRING);
     return finish_stdout();
   }
-  return run(&cli);
+  rc = run(&cli);
+  if (sdr_outputs_active()) {
+    if (rc == SDR_EXIT_OK && sdr_outputs_commit(err, sizeof err) != 0) {
+      fprintf(stderr, "sdray: error: %s\n", err);
+      rc = SDR_EXIT_FAILURE;
+    }
+    sdr_outputs_abort(); /* after a failure: nothing replaces a target */
+  }
+  return rc;
 }

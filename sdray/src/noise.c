@@ -23,12 +23,16 @@
 
 static const unsigned char perm[512] = {SDR_PERM_256, SDR_PERM_256};
 
-/* floor that is right for negative numbers and cheaper than floor() in the inner loop; the
- * noise domain of a scene stays far inside int range. */
-static int fast_floor(double x)
+/* The lattice cell of x, reduced to the noise's period 0..255, and x's fraction in it. A 64-bit
+ * cast is the floor (cheaper than floor() in the inner loop) for any |x| < 2^63; an int cast
+ * would overflow past 2^31 (a frequency of 1e9 gets there). Past 2^52 every double is an integer
+ * and the fraction is 0; the parser keeps scenes below that. */
+static int lattice_cell(double x, double *frac)
 {
-  int i = (int)x;
-  return i - (x < (double)i);
+  long long i = (long long)x;
+  i -= x < (double)i;
+  *frac = x - (double)i;
+  return (int)(i & 255);
 }
 
 static double fade(double t)
@@ -54,13 +58,9 @@ static double grad(int h, double x, double y, double z)
 
 double sdr_noise3(double x, double y, double z)
 {
-  int fx = fast_floor(x), fy = fast_floor(y), fz = fast_floor(z);
-  int X = fx & 255, Y = fy & 255, Z = fz & 255;
+  int X = lattice_cell(x, &x), Y = lattice_cell(y, &y), Z = lattice_cell(z, &z);
   double u, v, w;
   int A, AA, AB, B, BA, BB;
-  x -= fx;
-  y -= fy;
-  z -= fz;
   u = fade(x);
   v = fade(y);
   w = fade(z);

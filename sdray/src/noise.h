@@ -14,7 +14,9 @@ extern "C" {
 
 /* Signed improved noise at (x, y, z): 0 at every integer lattice point, nominal range [-1, 1]
  * (4 M random samples ranged -0.9995 .. +1.0015, standard deviation 0.27), mean 0, period 256 per axis.
- * C2-continuous. Cost: one lattice cell, 8 gradient dot products, about 20 ns. */
+ * C2-continuous. Each coordinate must be finite and below 2^63 in magnitude (past 2^52 the
+ * noise is 0: no fractional part is left; the scene parser refuses media whose noise coordinates
+ * get there). Cost: one lattice cell, 8 gradient dot products, about 20 ns. */
 double sdr_noise3(double x, double y, double z);
 
 /* fBm: sum_{i=first}^{first+count-1} gain^i * noise(lacunarity^i * (x, y, z)), i.e. octaves

@@ -24,7 +24,10 @@
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
+#include "fileio.h"
 #include "lexer.h"
 
 #define MAX_INCLUDE_DEPTH 16
@@ -164,6 +167,7 @@ typedef struct sdr_parser {
   long includes;         /* #include directives read so far */
   int camera_line;
   int media_line;
+  loc_t media_at;     /* the media keyword, for the checks made once the scene is whole */
   size_t lights_cap;
 } sdr_parser_t;
 
@@ -269,48 +273,61 @@ static char *dup_str(const char *s)
 
 /* ---- files and tokens ------------------------------------------------------------------- */
 
-/* Read a whole file, refusing more than MAX_FILE_SIZE bytes. Returns 0, or -1 with a reason. */
+/* Read a whole file, refusing more than MAX_FILE_SIZE bytes. The descriptor is checked before
+ * anything is read: a regular file (its size bounded before reading), or a pipe or FIFO (as
+ * `sdray <(gen)` gives; bounded while reading); a device or directory is refused, and a FIFO
+ * without a writer does not block the open. Returns 0, or -1 with a reason. */
 static int read_file(const char *path, char **text, size_t *len, char *why, size_t whylen)
 {
-  FILE *f = fopen(path, "rb");
-  char *buf = NULL;
-  size_t n = 0, cap = 0;
-  if (f == NULL) {
-    snprintf(why, whylen, "cannot open '%s': %s", path, strerror(errno));
+  unsigned char *data = NULL;
+  long long size;
+  size_t n = 0;
+  int fd, rc;
+  char msg[512];
+  if (sdr_file_open_input(path, 1, &fd, &size, msg, sizeof msg) != 0) {
+    struct stat st;
+    if (stat(path, &st) != 0)
+      snprintf(why, whylen, "cannot open '%.400s': %s", path, strerror(errno));
+    else
+      snprintf(why, whylen, "cannot read '%.400s': %s", path,
+               S_ISDIR(st.st_mode) ? strerror(EISDIR) : "not a regular file or a pipe");
     return -1;
   }
-  for (;;) {
-    size_t got;
-    if (n == cap) {
-      char *nb;
-      cap = cap ? cap * 2 : 65536;
-      nb = realloc(buf, cap + 1);
-      if (nb == NULL) {
-        snprintf(why, whylen, "out of memory reading '%s'", path);
-        break;
-      }
-      buf = nb;
-    }
-    got = fread(buf + n, 1, cap - n, f);
-    n += got;
-    if (n > (size_t)MAX_FILE_SIZE) {
-      snprintf(why, whylen, "'%s' is too large (max 16 MiB)", path);
-      break;
-    }
-    if (got == 0) {
-      if (ferror(f)) {
-        snprintf(why, whylen, "cannot read '%s': %s", path, strerror(errno));
-        break;
-      }
-      fclose(f);
-      *text = buf;
-      *len = n;
-      return 0;
-    }
+  if (size > (long long)MAX_FILE_SIZE) {
+    close(fd);
+    snprintf(why, whylen, "'%.400s' is too large (max 16 MiB)", path);
+    return -1;
   }
-  fclose(f);
-  free(buf);
-  return -1;
+  rc = sdr_file_read_fd(fd, path, (size_t)MAX_FILE_SIZE, &data, &n, msg, sizeof msg);
+  close(fd);
+  if (rc != 0) {
+    if (strstr(msg, "too large") != NULL)
+      snprintf(why, whylen, "'%.400s' is too large (max 16 MiB)", path);
+    else if (strstr(msg, "out of memory") != NULL)
+      snprintf(why, whylen, "out of memory reading '%.400s'", path);
+    else
+      snprintf(why, whylen, "cannot read '%.400s': %s", path, strerror(errno));
+    return -1;
+  }
+  if (size < 0 && n == 0) {
+    /* a FIFO nobody writes to reads as empty at once: not an (empty) scene, a mistake */
+    free(data);
+    snprintf(why, whylen, "cannot read '%.400s': a pipe or FIFO that gave nothing (no writer?)",
+             path);
+    return -1;
+  }
+  {
+    /* the parser wants room for a terminating NUL */
+    char *buf = realloc(data, n + 1);
+    if (buf == NULL) {
+      free(data);
+      snprintf(why, whylen, "out of memory reading '%.400s'", path);
+      return -1;
+    }
+    *text = buf;
+    *len = n;
+  }
+  return 0;
 }
 
 static const char *keep_name(sdr_parser_t *p, const char *name)
@@ -2341,6 +2358,65 @@ static void parse_media(sdr_parser_t *p)
     perr(p, &kw, "'integend' must be greater than 'integstart'");
 }
 
+/* The media's numbers together, once the scene is whole (box, lights): each value alone may be
+ * finite and still overflow inside the shader, which would give NaN pixels, or lose the
+ * noise's fractional part (integer lattice cells past 2^52), which would give a noise that is 0
+ * everywhere. Reported at the media keyword, naming the parameters. */
+static void check_media_numbers(sdr_parser_t *p)
+{
+  const sdr_media_t *m = &p->scene->media;
+  const sdr_scene_t *s = p->scene;
+  const double two52 = 4503599627370496.0;
+  double ext = 0.0, amp = 0.0, g = 1.0, lights = 0.0, scat, diag, bound, phase = 1.0;
+  int i, o;
+  if (p->failed || !m->present) return;
+  if (m->use_noise) {
+    /* the noise coordinates of the box's corners (the world -> noise map is affine) */
+    for (i = 0; i < 8; i++) {
+      sdr_vec3_t c, q;
+      c.x = (i & 1) ? m->box_max.x : m->box_min.x;
+      c.y = (i & 2) ? m->box_max.y : m->box_min.y;
+      c.z = (i & 4) ? m->box_max.z : m->box_min.z;
+      q = m->has_noise_xform ? sdr_xform_point(&m->noise_xform, c) : c;
+      if (!(fabs(q.x) <= ext)) ext = fabs(q.x);
+      if (!(fabs(q.y) <= ext)) ext = fabs(q.y);
+      if (!(fabs(q.z) <= ext)) ext = fabs(q.z);
+    }
+    ext *= m->freq * fmax(1.0, pow(m->lacunarity, m->octaves - 1));
+    if (!(ext <= two52)) {
+      perr(p, &p->media_at, "the noise is too fine for the media box: its coordinates reach %g "
+           "(at most 2^52 = %g, past which the noise has no fractional part); lower "
+           "'frequency' or 'lacunarity', or the density block's scale", ext, two52);
+      return;
+    }
+    for (o = 0; o < m->octaves; o++, g *= m->gain)
+      amp += g;
+    if (!(amp * m->smokevary * 4.0 < HUGE_VAL)) {
+      perr(p, &p->media_at, "'gain' %g over %d octaves (times 'smokevary' %g) overflows: the "
+           "noise sum is not a finite number", m->gain, m->octaves, m->smokevary);
+      return;
+    }
+  }
+  for (i = 0; i < (int)s->n_lights; i++)
+    if (s->lights[i].media_interaction)
+      lights += fabs(s->lights[i].color.r) + fabs(s->lights[i].color.g) +
+                fabs(s->lights[i].color.b);
+  scat = fmax(m->scatter.r, fmax(m->scatter.g, m->scatter.b));
+  diag = sqrt((m->box_max.x - m->box_min.x) * (m->box_max.x - m->box_min.x) +
+              (m->box_max.y - m->box_min.y) * (m->box_max.y - m->box_min.y) +
+              (m->box_max.z - m->box_min.z) * (m->box_max.z - m->box_min.z));
+  /* a generous bound on every intermediate of both integrators: extinction per step, light
+   * gathered per step, summed over the steps of the longest segment, phase functions included */
+  if (m->integrator == SDR_INTEGRATOR_PHYSICAL && m->phase == SDR_PHASE_HG)
+    phase = (1.0 + fabs(m->hg_g)) / ((1.0 - fabs(m->hg_g)) * (1.0 - fabs(m->hg_g))); /* its peak */
+  bound = phase * m->density * fmax(1.0, scat) * fmax(1.0, lights) * fmax(1.0, m->lightscale) *
+          fmax(1.0, diag) * fmax(1.0, m->stepsize) * fmax(1.0, diag / m->stepsize) * 1e16;
+  if (!(bound < HUGE_VAL))
+    perr(p, &p->media_at, "the media's numbers overflow together (density %g, scatter %g, "
+         "lights %g, lightscale %g, box diagonal %g, stepsize %g): the smoke would not be a "
+         "finite number", m->density, scat, lights, m->lightscale, diag, m->stepsize);
+}
+
 /* interior -> 'interior' '{' media '}' */
 static void parse_interior(sdr_parser_t *p, objctx_t *c)
 {
@@ -2364,6 +2440,7 @@ static void parse_interior(sdr_parser_t *p, objctx_t *c)
         return;
       }
       p->media_line = ml.line;
+      p->media_at = ml;
       parse_media(p);
       c->media = 1;
     } else {
@@ -2542,7 +2619,10 @@ static void parse_render(sdr_parser_t *p)
     case SDR_KW_WEIGHT_COLOR: st->weight_color = parse_nonneg(p, "weight_color"); break;
     case SDR_KW_WEIGHT_OPACITY: st->weight_opacity = parse_nonneg(p, "weight_opacity"); break;
     case SDR_KW_DEPTH: st->depth = (int)parse_int(p, "depth", 1, 51); break;
-    case SDR_KW_CACHE_MB: st->cache_mb = parse_nonneg(p, "cache_mb"); break;
+    case SDR_KW_CACHE_MB:
+      st->cache_mb = parse_nonneg(p, "cache_mb");
+      st->cache_mb_set = 1;
+      break;
     default: st->threads = (int)parse_int(p, "threads", 0, 1024); break;
     }
   }
@@ -2683,6 +2763,7 @@ static int parse_top(const char *name, char *text, size_t len, sdr_scene_t *out,
     if (p->errlen) snprintf(err, errlen, "%s:1:1: error: out of memory", name);
     p->failed = 1;
   }
+  check_media_numbers(p);
   if (!p->failed) {
     out->path = dup_str(name);
     if (out->path == NULL) {

@@ -5,6 +5,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include "fileio.h"
 
@@ -296,16 +297,51 @@ int sdr_pixmap_decode(sdr_pixmap_t *m, const unsigned char *data, size_t n, cons
 
 int sdr_pixmap_read(sdr_pixmap_t *m, const char *path, char *err, size_t errlen)
 {
-  unsigned char *data;
+  unsigned char head[SDR_PIXMAP_HEADER_BYTES], *data = NULL;
+  const unsigned char *p = head + sizeof magic;
+  long long size;
+  uint64_t w, h, want;
   size_t n;
-  int rc;
+  int fd, rc;
   memset(m, 0, sizeof *m);
   m->dump_class = -1;
-  if (sdr_file_read_all(path,
-                        SDR_PIXMAP_HEADER_BYTES +
-                            (size_t)SDR_PIXMAP_LIMIT * SDR_PIXMAP_LIMIT * SDR_PIXMAP_RECORD_BYTES +
-                            8,
-                        &data, &n, err, errlen) != 0)
+  if (sdr_file_open_input(path, 0, &fd, &size, err, errlen) != 0)
+    return -1;
+  /* the header first: the size it gives for its width and height must be the file's, before
+   * anything larger than the header is allocated or read */
+  if (size < (long long)sizeof head || pread(fd, head, sizeof head, 0) != (ssize_t)sizeof head) {
+    close(fd);
+    return sdr_pixmap_decode(m, head, 0, path, err, errlen); /* "bad magic or too short" */
+  }
+  if (memcmp(head, magic, sizeof magic) != 0) {
+    close(fd);
+    return sdr_pixmap_decode(m, head, sizeof head, path, err, errlen); /* its "bad magic" */
+  }
+  w = get(&p, 4); /* the version */
+  if (w != PIXMAP_VERSION) {
+    close(fd);
+    sdr_set_err(err, errlen, "%s: pixel map version %u (this build reads version %u)", path,
+                (unsigned)w, PIXMAP_VERSION);
+    return -1;
+  }
+  w = get(&p, 4);
+  h = get(&p, 4);
+  if (w < 1 || h < 1 || w > SDR_PIXMAP_LIMIT || h > SDR_PIXMAP_LIMIT) {
+    close(fd);
+    sdr_set_err(err, errlen, "%s: image size %ux%u out of range", path, (unsigned)w,
+                (unsigned)h);
+    return -1;
+  }
+  want = SDR_PIXMAP_HEADER_BYTES + w * h * SDR_PIXMAP_RECORD_BYTES + 8;
+  if ((uint64_t)size != want) {
+    close(fd);
+    sdr_set_err(err, errlen, "%s: %lld bytes, but a %ux%u pixel map has %llu (truncated or "
+                "damaged)", path, size, (unsigned)w, (unsigned)h, (unsigned long long)want);
+    return -1;
+  }
+  rc = sdr_file_read_fd(fd, path, (size_t)want, &data, &n, err, errlen);
+  close(fd);
+  if (rc != 0)
     return -1;
   rc = sdr_pixmap_decode(m, data, n, path, err, errlen);
   free(data);

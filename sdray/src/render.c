@@ -224,6 +224,8 @@ typedef struct job {
   int k;             /* sub-pixel grid is k x k */
   pthread_mutex_t lock;
   int next_row, rows_done, failed;
+  int nonfinite;     /* a smoke value was not finite (failed is set too) */
+  int bad_x, bad_y;  /* where */
 } job_t;
 
 static long march_default(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b,
@@ -233,8 +235,9 @@ static long march_default(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr
   return sdr_renderer_smoke(r, a, b, out);
 }
 
-/* Render row y; returns 0 or -1 when the smoke function failed. */
-static int render_row(job_t *j, int y)
+/* Render row y; returns 0, -1 when the smoke function failed, or -2 when a smoke value or a
+ * pixel is not a finite number (*bad_x: the pixel). */
+static int render_row(job_t *j, int y, int *bad_x)
 {
   const sdr_renderer_t *r = j->r;
   sdr_smoke_fn fn = j->o->smoke ? j->o->smoke : march_default;
@@ -265,6 +268,11 @@ static int render_row(job_t *j, int y)
           if (n < 0)
             return -1;
           st->steps += n;
+          if (!isfinite(sm.color.r + sm.color.g + sm.color.b + sm.opacity.r + sm.opacity.g +
+                        sm.opacity.b)) {
+            *bad_x = x;
+            return -2;
+          }
         }
         acc[0] += sm.color.r + (1.0 - sm.opacity.r) * surf.r;
         acc[1] += sm.color.g + (1.0 - sm.opacity.g) * surf.g;
@@ -283,6 +291,10 @@ static int render_row(job_t *j, int y)
     px[1] = (float)(acc[1] * inv_n);
     px[2] = (float)(acc[2] * inv_n);
     px[3] = (float)(acc[3] * inv_n);
+    if (!isfinite(px[0]) || !isfinite(px[1]) || !isfinite(px[2]) || !isfinite(px[3])) {
+      *bad_x = x;
+      return -2;
+    }
   }
   return 0;
 }
@@ -297,8 +309,14 @@ static void *worker(void *arg)
     pthread_mutex_unlock(&j->lock);
     if (y >= j->r->height)
       break;
-    rc = render_row(j, y);
+    int bad_x = -1;
+    rc = render_row(j, y, &bad_x);
     pthread_mutex_lock(&j->lock);
+    if (rc == -2 && !j->failed) {
+      j->nonfinite = 1;
+      j->bad_x = bad_x;
+      j->bad_y = y;
+    }
     if (rc != 0)
       j->failed = 1;
     else if (j->o->progress)
@@ -371,7 +389,13 @@ int sdr_render_with(const sdr_renderer_t *r, const sdr_render_opts_t *o, sdr_ima
     pthread_join(tid[i], NULL);
   pthread_mutex_destroy(&j.lock);
   if (j.failed) {
-    snprintf(err, errlen, "the smoke function failed");
+    if (j.nonfinite)
+      snprintf(err, errlen, "pixel (%d, %d) is not a finite number: the scene's values overflow "
+               "(a huge density, gain, frequency, light or colour?)", j.bad_x, j.bad_y);
+    else if (o->smoke_error)
+      o->smoke_error(o->smoke_user, err, errlen);
+    else
+      snprintf(err, errlen, "the smoke function failed");
     rc = -1;
   } else if (st) {
     long long nr = (long long)r->width * r->height * n;

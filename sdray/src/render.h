@@ -79,7 +79,7 @@ const sdr_scene_t *sdr_renderer_scene(const sdr_renderer_t *r);
 
 /* A replacement for sdr_renderer_smoke (the sd-tree plugs in here). Must fill *out for the
  * segment a -> b and return the number of march steps it took (0 when it interpolated), or -1
- * on failure (the render then stops with an error). Called from several threads at once when
+ * on failure (the render then stops with an error; opts.smoke_error tells why). Called from several threads at once when
  * threads > 1: it must be thread-safe; for an image identical for any thread count it must also
  * give results independent of call order. */
 typedef long (*sdr_smoke_fn)(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b,
@@ -95,6 +95,10 @@ typedef struct sdr_render_opts {
    * index 0..n-1 among the pixel's n rays (row-major on the sub-pixel grid), so that the smoke
    * function can tell which pixel it serves (sdray's pixel map). */
   void (*ray_begin)(void *user, int x, int y, int ray);
+  /* Optional: when opts.smoke failed, called once after the threads stopped to write why into
+   * err (the render's message then carries the smoke function's own: a libsd failure with the
+   * tree and reason, say), instead of a generic "the smoke function failed". */
+  void (*smoke_error)(void *user, char *err, size_t errlen);
 } sdr_render_opts_t;
 
 /* Set every option to its default (0 / NULL). Call first, then set fields (forward-compatible). */
@@ -120,7 +124,8 @@ typedef struct sdr_render_stats {
  * image and the statistics are identical for any thread count. progress (if set) is called with
  * the fraction of rows done, non-decreasing, from worker threads but never concurrently.
  * st may be NULL. Returns 0, or -1 with a message in err (bad settings, out of memory, thread
- * creation failure, opts.smoke failure). Cost: O(pixels * n * cost of the smoke and surface). */
+ * creation failure, opts.smoke failure, a smoke value or pixel that is not a finite number:
+ * the scene's numbers overflow, and no image with NaN or infinite pixels is returned). Cost: O(pixels * n * cost of the smoke and surface). */
 int sdr_render(const sdr_scene_t *s, const sdr_render_opts_t *o, sdr_image_t *img,
                sdr_render_stats_t *st, char *err, size_t errlen);
 

@@ -74,6 +74,7 @@ void sdr_scene_init(sdr_scene_t *s)
   s->settings.weight_opacity = 1.0;
   s->settings.depth = SDR_DEFAULT_DEPTH;
   s->settings.cache_mb = 0.0;
+  s->settings.cache_mb_set = 0;
   s->settings.threads = 0;
 }
 

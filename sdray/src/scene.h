@@ -156,6 +156,8 @@ typedef struct sdr_settings {
   double weight_opacity;
   int depth;               /* sd-tree depth constraint, default SDR_DEFAULT_DEPTH */
   double cache_mb;         /* sd-tree cache budget in MiB, 0 = unbounded (default) */
+  int cache_mb_set;        /* cache_mb was given (scene or command line): without it, mode
+                            * compatible gets a default budget (interp.h) */
   int threads;             /* 0 = all cores (default) */
 } sdr_settings_t;
 

@@ -22,7 +22,7 @@ FUZZ_BINS    := $(addprefix $(BUILD)/fuzz/fuzz_,$(FUZZ_NAMES))
 FUZZ_OPTS    := -timeout=10 -rss_limit_mb=1536 -malloc_limit_mb=1024 -print_final_stats=1
 
 # what each target links (object stems under sdray/src and libsd/src)
-FUZZ_OBJS_parser := $(addprefix sdray/,lexer parser scene)
+FUZZ_OBJS_parser := $(addprefix sdray/,fileio lexer parser scene)
 FUZZ_OBJS_cli    := $(addprefix sdray/,cli fileio image scene) libsd/base # base: the SD_DIM tag
 FUZZ_OBJS_dump   := $(addprefix libsd/,$(basename $(notdir $(LIBSD_SRC))))
 FUZZ_LIBS_cli    := -lOpenEXRCore -lpng16 -lz

@@ -16,6 +16,7 @@ typedef struct {
   int armed;     /* 0: nothing is counted or refused (while a test verifies) */
   size_t live_bytes;
   long live_blocks;
+  size_t largest; /* the largest block asked for while armed */
 } test_alloc_t;
 
 /* A header before each block records its size, so free can be checked against it. */
@@ -25,6 +26,8 @@ static inline void *
 test_alloc_alloc(void *user, size_t size)
 {
   test_alloc_t *o = (test_alloc_t *)user;
+  if (o->armed && size > o->largest)
+    o->largest = size;
   if (o->armed && ++o->count == o->fail_at) {
     o->failures++;
     return NULL;

@@ -593,16 +593,13 @@ check_leaf_neighbors(const sd_nodes_t *t, int conforming, nb_stats_t *st)
         const sd_simplex_t *o = &leaves.s[f[pe].leaf];
         const int dl = o->level - S->level;
         CHECK(!bnd, "a boundary facet is shared");
+        /* a leaf holding the whole facet is always found, at any level distance */
+        CHECK(r == 1, "leaf_neighbor returned %d across facet %d (level %d) shared with level %d",
+              r, i, S->level, o->level);
+        CHECK(sd_simplex_equal(&out, o), "leaf_neighbor across facet %d (level %d) is not the "
+              "leaf sharing it (level %d vs %d)", i, S->level, out.level, o->level);
         if (r == 1) {
-          CHECK(sd_simplex_equal(&out, o), "leaf_neighbor across facet %d (level %d) is not the "
-                "leaf sharing it (level %d vs %d)", i, S->level, out.level, o->level);
-        } else {
-          CHECK(!conforming && r == -1 && (dl < -1 || dl > 1),
-                "leaf_neighbor returned %d across facet %d (level %d) shared with level %d", r, i,
-                S->level, o->level);
-        }
-        if (r == 1) {
-          CHECK(dl >= -1 && dl <= 1, "neighbour %d levels away", dl);
+          CHECK(!conforming || (dl >= -1 && dl <= 1), "neighbour %d levels away", dl);
           if (dl == 0)
             st->same++;
           else if (dl > 0)
@@ -618,15 +615,20 @@ check_leaf_neighbors(const sd_nodes_t *t, int conforming, nb_stats_t *st)
       } else {
         CHECK(!conforming, "interior facet %d of a level-%d leaf is not shared: not conforming",
               i, S->level);
-        CHECK(r != 0, "interior facet %d (level %d): leaf_neighbor returned 0", i, S->level);
-        if (r == 1) {
-          /* only a coarser leaf whose facet strictly contains S's (the mesh is not
-           * conforming on the far side, which §6.2 does not detect) */
-          CHECK(out.level < S->level && sd_nodes_is_leaf(t, &out) &&
-                facet_inside_facet(v, i, &out), "leaf_neighbor across a split facet %d "
-                "(level %d) returned level %d, which does not carry it", i, S->level, out.level);
-          st->coarser_larger++;
-          continue;
+        /* no leaf has exactly this facet (split across, or part of a larger coarser facet,
+         * which facet_inside_facet tells): -1, never a leaf that only carries a part of it */
+        CHECK(r == -1, "interior facet %d (level %d) held by no leaf: leaf_neighbor returned %d",
+              i, S->level, r);
+        {
+          sd_simplex_t nb;
+          int jn;
+          if (sd_simplex_neighbor(S, i, &nb, &jn) && !sd_nodes_find(t, sd_simplex_key(&nb))) {
+            sd_simplex_t par = nb;
+            while (par.level > 0 && !sd_nodes_find(t, sd_simplex_key(&par)))
+              sd_simplex_parent(&par, &par);
+            if (sd_nodes_is_leaf(t, &par) && facet_inside_facet(v, i, &par))
+              st->coarser_larger++;
+          }
         }
         st->broken++;
       }

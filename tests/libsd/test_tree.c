@@ -594,7 +594,11 @@ test_callback_failure(void)
   }
   CHECK(st == SD_ERR_CALLBACK, "a failing callback gave status %d", (int)st);
   double x[SD_DIM] = {0};
-  CHECK(sd_tree_query(t, x, SD_QUERY_REFINE, NULL) == SD_ERR_CALLBACK, "failure is sticky");
+  /* a callback that keeps failing fails the queries that need it (test_contract.c tests that
+   * the tree recovers when it works again) */
+  CHECK(sd_tree_query(t, x, SD_QUERY_REFINE, NULL) == SD_ERR_CALLBACK, "still failing");
+  char why[256];
+  CHECK(sd_tree_check(t, why, sizeof why) == SD_OK, "a tree with failed samples: %s", why);
   sd_tree_destroy(t);
   sampler_free(&smp);
   sd_tree_params_t p;

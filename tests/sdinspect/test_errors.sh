@@ -17,7 +17,7 @@ for f in trunc flip text empty; do
   expect_fail 1 "sdinspect: error: .*$f.dump" --vtu "$d/o.vtu" "$d/$f.dump"
 done
 expect_fail 1 "sdinspect: error: cannot open $d/missing.dump" --vtu "$d/o.vtu" "$d/missing.dump"
-expect_fail 1 "sdinspect: error: .* is not a regular file" --vtu "$d/o.vtu" "$d"
+expect_fail 1 "sdinspect: error: .* is a directory, not a regular file" --vtu "$d/o.vtu" "$d"
 # a damaged second dump is reported too, and nothing is rendered (no X server needed)
 expect_fail 1 "flip.dump" -o "$d/o.png" "$src" "$d/flip.dump"
 expect_fail 2 "unknown option" --frobnicate "$src"
@@ -30,6 +30,6 @@ expect_fail 2 "bad --size" --size 3x3 -o "$d/o.png" "$src"
 expect_fail 2 "only 1 dump" --pair 1 --vtu "$d/o.vtu" "$src"
 expect_fail 2 "needs a value" "$src" --vtu
 # an unwritable target: an error, no partial file
-expect_fail 1 "cannot write" --vtu "$d/nodir/o.vtu" "$src"
+expect_fail 1 "cannot create a file in directory" --vtu "$d/nodir/o.vtu" "$src"
 "$SDINSPECT" --help | grep -q "^examples:" || { echo "FAIL: --help has no examples"; fail=1; }
 exit $fail

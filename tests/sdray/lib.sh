@@ -12,3 +12,17 @@ fail() {
 ok() {
   checks=$((checks + 1))
 }
+
+# exit_has CODE WHAT TEXT: the last run's exit ($rc) is CODE and its stderr ($L/err) holds TEXT;
+# true if so, else the failure is reported (a crash is an exit >= 128, a hang 124)
+exit_has() {
+  if [ "$rc" -ne "$1" ]; then
+    fail "$2: exit $rc, want $1; stderr: $(head -c 400 "$L/err")"
+    return 1
+  fi
+  if ! grep -qF -- "$3" "$L/err"; then
+    fail "$2: stderr lacks '$3': $(head -c 400 "$L/err")"
+    return 1
+  fi
+  return 0
+}

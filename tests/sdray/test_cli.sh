@@ -229,18 +229,15 @@ if command -v exrheader >/dev/null 2>&1; then
   done
 fi
 
-# a FIFO as the target is written in place (it cannot be renamed over)
+# a FIFO as the target is refused, never opened (its reader would get half an image, or one
+# meant for a file); "-o -" with a redirection is the way to a pipe
 mkfifo "$T/f.exr"
-cat "$T/f.exr" >"$T/fromfifo" &
-reader=$!
-# (bounded, and the reader released, so that a regression fails instead of hanging)
 timeout 60 "$SDRAY" -o "$T/f.exr" $SMALL >"$L/out" 2>"$L/err" </dev/null
 rc=$?
-expect_rc 0 "-o FIFO"
-[ "$rc" -eq 0 ] || kill "$reader" 2>/dev/null
-wait "$reader"
-if cmp -s "$T/fromfifo" "$T/a.exr"; then ok; else fail "EXR through -o FIFO differs"; fi
-rm -f "$T/f.exr" "$T/fromfifo"
+expect_rc 1 "-o FIFO"
+expect_err "sdray: error: $T/f.exr: is a FIFO, not a regular file: refusing to replace it" "-o FIFO"
+if [ -p "$T/f.exr" ]; then ok; else fail "-o FIFO: the FIFO was replaced"; fi
+rm -f "$T/f.exr"
 
 # the image does not depend on the thread count
 run -t 1 -o "$T/t1.exr" $SMALL
@@ -273,7 +270,8 @@ expect_err "sdray: error: $T/o/missing/x.exr: cannot create a file in directory 
   "missing output directory"
 run -o "$T/o" --format exr $SMALL
 expect_rc 1 "output is a directory"
-expect_err "sdray: error: $T/o: is a directory" "output is a directory"
+expect_err "sdray: error: $T/o: is a directory, not a regular file: refusing to replace it" \
+  "output is a directory"
 run --stats="$T/o/missing/s.json" -o "$T/o/x.exr" $SMALL
 expect_rc 1 "unwritable stats path"
 no_files "$T/o" "unwritable stats path (checked before the render)"
@@ -313,9 +311,11 @@ if [ -w /dev/full ]; then
   rc=$?
   expect_rc 1 "stdout is /dev/full"
   expect_err "sdray: error: <stdout>: write failed: No space left on device" "stdout is /dev/full"
+  # a device as -o is refused before anything is written (never opened: as root, replacing
+  # the node by a file would destroy it)
   run --format exr -o /dev/full $SMALL
   expect_rc 1 "-o /dev/full"
-  expect_err "sdray: error: /dev/full: write failed: No space left on device" "-o /dev/full"
+  expect_err "sdray: error: /dev/full: is a character device, not a regular file: refusing to replace it" "-o /dev/full"
 fi
 # A FIFO opened read-write on fd 3 and write-only on fd 4; closing fd 3 leaves fd 4 a pipe with
 # no reader at all, so the write fails with EPIPE whatever the timing.

@@ -446,7 +446,8 @@ test_write_errors(ctx_t *c)
   CHECK(rmdir(path) == 0, "rmdir %s (it must be empty)", path);
   CHECK(count_entries(c) == before, "files left behind: %d, before %d", count_entries(c), before);
 
-  /* a full disk: /dev/full as a stream and as a target path (a device: written in place) */
+  /* a full disk: /dev/full as a stream; as a target path it is a device, refused and never
+   * opened (replacing a device node, as root, would destroy it) */
   fp = fopen("/dev/full", "w");
   if (fp != NULL) {
     CHECK(sdr_image_write_stream(&img, NULL, fp, "/dev/full", c->err, sizeof c->err) == -1,
@@ -456,7 +457,8 @@ test_write_errors(ctx_t *c)
     sdr_write_opts_init(&o);
     o.format = SDR_FORMAT_PNG;
     CHECK(sdr_image_write(&img, &o, "/dev/full", c->err, sizeof c->err) == -1 &&
-            strstr(c->err, "No space left") != NULL, "/dev/full path: %s", c->err);
+            strstr(c->err, "a character device, not a regular file") != NULL,
+          "/dev/full path: %s", c->err);
   } else {
     printf("note: no /dev/full, the full-disk case is not exercised\n");
   }

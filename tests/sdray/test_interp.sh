@@ -51,10 +51,11 @@ for m in compatible on-demand none; do
 done
 [ "$(json cracked_leaves "$T/compatible.json")" = 0 ] || fail "compatible: cracked leaves"
 
-# save, load, re-render: compatible is stable, so the same image and no new sample
-run --mode compatible --save-tree "$T/tree" -o "$T/c1.exr"
+# save, load, re-render: compatible (unbounded: its default budget may prune) is stable, so the
+# same image and no new sample
+run --mode compatible --cache-mb 0 --save-tree "$T/tree" -o "$T/c1.exr"
 [ "$rc" -eq 0 ] && [ -s "$T/tree.pz" ] || fail "--save-tree: exit $rc, files: $(ls "$T")"
-run --mode compatible --load-tree "$T/tree" --stats="$T/load.json" -o "$T/c2.exr"
+run --mode compatible --cache-mb 0 --load-tree "$T/tree" --stats="$T/load.json" -o "$T/c2.exr"
 [ "$rc" -eq 0 ] || fail "--load-tree: exit $rc: $(cat "$T/err")"
 cmp -s "$T/c1.exr" "$T/c2.exr" || fail "--load-tree: a different image"
 [ "$(json new_samples "$T/load.json")" = 0 ] || fail "--load-tree: $(json new_samples "$T/load.json") new samples"

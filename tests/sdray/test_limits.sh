@@ -28,14 +28,8 @@ run() {
 
 # refused CODE WHAT TEXT: exit CODE (a crash is >= 128, a hang 124), stderr has TEXT, nothing in $T/o
 refused() {
-  if [ "$rc" -ne "$1" ]; then
-    fail "$2: exit $rc, want $1; stderr: $(head -c 300 "$L/err")"
-  elif ! grep -qF -- "$3" "$L/err"; then
-    fail "$2: stderr lacks '$3': $(head -c 300 "$L/err")"
-  elif [ -n "$(ls -A "$T/o")" ]; then
-    fail "$2: files left: $(ls -A "$T/o")"
-  else
-    ok
+  if exit_has "$@"; then
+    if [ -n "$(ls -A "$T/o")" ]; then fail "$2: files left: $(ls -A "$T/o")"; else ok; fi
   fi
   rm -f "$T/o/"*
 }

@@ -340,6 +340,60 @@ static const err_case_t err_cases[] = {
 #define N_ERR_CASES (sizeof err_cases / sizeof err_cases[0])
 
 /* Cases whose source is generated: nesting limits and sizes. */
+/* Values that are each in range but overflow together inside the shader, or make the noise
+ * degenerate: refused at the media keyword with file:line:col, not rendered as NaN pixels. And a
+ * NUL byte inside a string (an #include name would be cut short at it). */
+static void test_number_ranges(char generated[][1024], int *ng)
+{
+  static const struct {
+    const char *media, *want;
+  } cases[] = {
+      {"density 5 frequency 1e100", "t.sds:1:57: error: the noise is too fine for the media box: "
+                                    "its coordinates reach 4e+100"},
+      {"density 5 density { scale 1e-300 }", "t.sds:1:57: error: the noise is too fine"},
+      {"density 5 frequency 1e15 lacunarity 10 octaves 3", "t.sds:1:57: error: the noise is too "
+                                                           "fine"},
+      {"density 5 gain 1e30 octaves 16", "t.sds:1:57: error: 'gain' 1e+30 over 16 octaves"},
+      {"density 1e306 lightscale 1e10", "t.sds:1:57: error: the media's numbers overflow "
+                                        "together"},
+      {"density 1 scatter <1e300, 1, 1>", "t.sds:1:57: error: the media's numbers overflow"},
+  };
+  char src[512], err[1024];
+  sdr_scene_t s;
+  size_t i;
+  for (i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+    snprintf(src, sizeof src, "light_source { <0, 5, 0> rgb 1 } box { -1, 1 interior { media { "
+                              "%s } } }", cases[i].media);
+    CHECK(parse(src, &s, err, sizeof err) != 0, cases[i].media);
+    CHECK(strncmp(err, cases[i].want, strlen(cases[i].want)) == 0, err);
+    snprintf(generated[(*ng)++], 1024, "%s", err);
+  }
+  /* near the limits, but finite: accepted (the renderer's own check catches what remains) */
+  CHECK(parse("box { -1, 1 interior { media { density 5 frequency 1e9 gain 1e30 } } }", &s, err,
+              sizeof err) == 0, err);
+  sdr_scene_free(&s);
+  {
+    /* a FIFO nobody writes to: an error, not an empty scene (and no wait at the open) */
+    char dir[] = "/tmp/test_parser.XXXXXX", fifo[64];
+    CHECK(mkdtemp(dir) != NULL, "mkdtemp");
+    snprintf(fifo, sizeof fifo, "%s/f.sds", dir);
+    CHECK(mkfifo(fifo, 0600) == 0, "mkfifo");
+    CHECK(sdr_scene_load(fifo, &s, err, sizeof err) != 0, "a FIFO without a writer accepted");
+    CHECK(strstr(err, "a pipe or FIFO that gave nothing") != NULL, err);
+    snprintf(generated[(*ng)++], 1024, "%s", err);
+    sdr_scene_free(&s);
+    unlink(fifo);
+    rmdir(dir);
+  }
+  {
+    static const char nul[] = "#include \"a.sds\0junk\"\n";
+    CHECK(sdr_scene_parse("t.sds", nul, sizeof nul - 1, &s, err, sizeof err) != 0,
+          "a NUL byte in a string accepted");
+    CHECK(strcmp(err, "t.sds:1:10: error: NUL byte in a string near '\"'") == 0, err);
+    snprintf(generated[(*ng)++], 1024, "%s", err);
+  }
+}
+
 static void test_limits(char generated[][1024], int *ng)
 {
   char *src = malloc(70000), err[1024];
@@ -543,7 +597,7 @@ static int collect_formats(const char *path, char formats[][256], int max, int n
 static void test_errors(void)
 {
   static char formats[256][256];
-  static char generated[32][1024];
+  static char generated[64][1024];
   int ng = 0, nf = 0, i;
   size_t k;
   for (k = 0; k < N_ERR_CASES; k++) {
@@ -572,6 +626,7 @@ static void test_errors(void)
     sdr_scene_free(&s);
   }
   test_limits(generated, &ng);
+  test_number_ranges(generated, &ng);
   test_include_depth(generated, &ng);
   nf = collect_formats("sdray/src/parser.c", formats, 256, nf);
   nf = collect_formats("sdray/src/lexer.c", formats, 256, nf);

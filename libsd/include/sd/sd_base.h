@@ -56,7 +56,9 @@ typedef uint64_t sd_key_t;
 /** A key no node or vertex has: marks empty slots. */
 #define SD_KEY_NONE UINT64_MAX
 
-/** Status of every fallible libsd call. SD_OK is 0; the values are stable. */
+/** Status of every fallible libsd call. SD_OK is 0; the values are stable. A NULL pointer
+ *  where an object or an output is required gives SD_ERR_INVALID_ARGUMENT (calls that return a
+ *  pointer give NULL, counts 0; destroy calls accept NULL); never a crash. */
 typedef enum sd_status {
   SD_OK = 0,
   SD_ERR_INVALID_ARGUMENT = 1, /**< a parameter is out of range or inconsistent */

@@ -50,7 +50,8 @@ typedef struct sd_kdcell {
 } sd_kdcell_t;
 
 /** The side lengths of every cell at depth (0..SD_KDTREE_MAX_DEPTH): SD_N >> (depth / SD_DIM),
- *  halved once more on the axes below depth mod SD_DIM. Allocates nothing. O(d). */
+ *  halved once more on the axes below depth mod SD_DIM; all 0 for a depth outside that range.
+ *  Allocates nothing. O(d). */
 SD_API void sd_kdcell_sizes(int depth, sd_coord_t size[SD_DIM]);
 
 /** The axis a cell at depth splits on: depth mod SD_DIM. O(1). */
@@ -58,8 +59,8 @@ SD_API int sd_kdcell_split_axis(int depth);
 
 /** The location code of c: a marker bit 1 << depth above the depth path bits (1 = the upper
  *  child), one per split. Unique per cell, never SD_KEY_NONE, usable as a hash key for
- *  per-cell bookkeeping (e.g. per-leaf errors in a renderer). Precondition: c is a cell of the
- *  hierarchy (sd_kdcell_is_valid). O(depth). */
+ *  per-cell bookkeeping (e.g. per-leaf errors in a renderer). SD_KEY_NONE when c is not a cell
+ *  of the hierarchy (sd_kdcell_is_valid) or NULL. O(depth). */
 SD_API sd_key_t sd_kdcell_key(const sd_kdcell_t *c);
 
 /** The cell with this location code. Returns 1, or 0 when key is not a code (then *out is
@@ -101,9 +102,10 @@ typedef struct sd_kdtree_result {
  *  boundary to the cells at it). Returns SD_OK, SD_ERR_CALLBACK when a sample failed,
  *  SD_ERR_OUT_OF_MEMORY, SD_ERR_LIMIT past 2^32 - 1 nodes (in these three cases the split that
  *  failed is not made, though out of memory may leave the corners it sampled stored for a
- *  retry; the splits before it in this query stay, and the tree remains valid and usable:
- *  unlike the sd-tree, a failed sample is not sticky), or
- *  SD_ERR_INVALID_ARGUMENT for a NaN coordinate. res may be NULL. Cost: O(depth) for
+ *  retry; the splits before it in this query stay, and the tree remains valid and usable, as
+ *  the sd-tree does), or SD_ERR_INVALID_ARGUMENT for NULL t or x, a NaN coordinate, an unknown
+ *  flag, or a call from inside this tree's own sampling callback (it could wait for ever for its
+ *  own thread's sample). res may be NULL. Cost: O(depth) for
  *  the descent, 2^SD_DIM vertex lookups to interpolate, up to 2 SD_DIM short descents for the
  *  crack test, plus the samples of new corners. */
 SD_API sd_status_t sd_kdtree_query(sd_kdtree_t *t, const double x[SD_DIM], unsigned flags,

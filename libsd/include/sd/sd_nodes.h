@@ -60,7 +60,8 @@ SD_API sd_node_t *sd_nodes_next(const sd_nodes_t *t, size_t *cursor);
 SD_API sd_status_t sd_nodes_add_roots(sd_nodes_t *t);
 
 /** Bisect the stored leaf s: insert both children and flag s refined. The caller samples the
- *  new vertex. SD_ERR_LIMIT at SD_MAX_LEVEL, SD_ERR_INVALID_ARGUMENT if s is not a stored leaf. */
+ *  new vertex. SD_ERR_LIMIT at SD_MAX_LEVEL, SD_ERR_INVALID_ARGUMENT if s is not a valid code
+ *  (sd_simplex_is_valid: an invalid code may share a stored node's key) or not a stored leaf. */
 SD_API sd_status_t sd_nodes_bisect(sd_nodes_t *t, const sd_simplex_t *s);
 
 /** Called by sd_nodes_bisect_compatible just before it bisects one star: star[0..n-1] are
@@ -84,7 +85,8 @@ typedef sd_status_t (*sd_star_fn)(void *user, const sd_simplex_t *star, int n);
 SD_API sd_status_t sd_nodes_bisect_compatible(sd_nodes_t *t, const sd_simplex_t *s, sd_star_fn hook,
                                               void *user);
 
-/** 1 if s is stored and has no children. */
+/** 1 if s is a valid code (sd_simplex_is_valid), stored and has no children; else 0 (also
+ *  for NULL). O(d^2) plus a lookup. */
 SD_API int sd_nodes_is_leaf(const sd_nodes_t *t, const sd_simplex_t *s);
 
 /** Point location (§5): the stored leaf containing lattice point p (inside [0,SD_N]^d), with
@@ -105,9 +107,15 @@ SD_API sd_node_t *sd_nodes_locate_fast(const sd_nodes_t *t, const double p[SD_DI
 SD_API sd_node_t *sd_nodes_locate_hint(const sd_nodes_t *t, const double p[SD_DIM],
                                        sd_simplex_t *leaf, double lambda[SD_CORNERS]);
 
-/** Leaf neighbour across facet i in a conforming hierarchy (§6.2): the stored leaf sharing
- *  s's facet i (same level, one finer or one coarser), written to *out. Returns 1, 0 at the cube
- *  boundary, or -1 if the mesh is not conforming there (the neighbour split the shared facet). */
+/** Leaf neighbour across facet i (§6.2): the stored leaf whose facet is exactly s's facet i,
+ *  written to *out. Returns 1; 0 when the facet lies on the cube boundary; -1 when no stored
+ *  leaf has exactly that facet, which happens only where the mesh does not conform: the leaves
+ *  across split the facet (a bisection across it cut one of its edges), or the leaf across is
+ *  coarser with a larger facet that s's is only a part of. In a conforming mesh every interior
+ *  facet gets 1, with a leaf of the same level, one finer or one coarser; elsewhere the leaf
+ *  found may be more levels away. -1 also for an invalid code, i outside 0..SD_DIM or NULL.
+ *  *out is written only when 1 is returned. O(d^2) per level between s and the answer, one
+ *  lookup per level. */
 SD_API int sd_nodes_leaf_neighbor(const sd_nodes_t *t, const sd_simplex_t *s, int i,
                                   sd_simplex_t *out);
 

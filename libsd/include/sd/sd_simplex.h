@@ -34,8 +34,9 @@ SD_API int sd_simplex_tag(const sd_simplex_t *s);
 SD_API sd_coord_t sd_simplex_cube_size(const sd_simplex_t *s);
 
 /** Root number id (0..SD_ROOTS-1, the lexicographic rank of the axis permutation) of the
- *  hypercube's Kuhn triangulation: x_0 = 0, x_i = x_{i-1} + SD_N e_{pi(i)}. O(d^2). */
-SD_API void sd_simplex_root(int id, sd_simplex_t *out);
+ *  hypercube's Kuhn triangulation: x_0 = 0, x_i = x_{i-1} + SD_N e_{pi(i)}. Returns SD_OK, or
+ *  SD_ERR_INVALID_ARGUMENT (nothing written) for an id out of range or a NULL out. O(d^2). */
+SD_API sd_status_t sd_simplex_root(int id, sd_simplex_t *out);
 
 /** The root containing point p (lattice coordinates, within [0, SD_N]): the permutation that
  *  sorts p's coordinates in decreasing order (ties: the lower axis first). Returns the root id. */
@@ -55,22 +56,30 @@ SD_API void sd_simplex_vertices(const sd_simplex_t *s, sd_coord_t v[SD_CORNERS][
 /** The new vertex made by bisecting s: the midpoint of its refinement edge (x_0 + x_k)/2. O(d). */
 SD_API void sd_simplex_split_vertex(const sd_simplex_t *s, sd_coord_t z[SD_DIM]);
 
-/** Child c (0 or 1) of s (§4.3). Precondition: s->level < SD_MAX_LEVEL. O(d). */
-SD_API void sd_simplex_child(const sd_simplex_t *s, int c, sd_simplex_t *out);
+/** Child c (0 or 1) of s (§4.3). Returns SD_OK; SD_ERR_LIMIT when s is at SD_MAX_LEVEL (its
+ *  children would not fit the key); SD_ERR_INVALID_ARGUMENT for c not 0 or 1, a negative level or
+ *  a NULL pointer. *out is written only on SD_OK. O(d). */
+SD_API sd_status_t sd_simplex_child(const sd_simplex_t *s, int c, sd_simplex_t *out);
 
-/** Which child of its parent s is (0 or 1). Precondition: s->level >= 1. O(d). */
+/** Which child of its parent s is (0 or 1); -1 for a root (level < 1), a level above
+ *  SD_MAX_LEVEL or NULL. O(d). */
 SD_API int sd_simplex_child_index(const sd_simplex_t *s);
 
-/** The parent of s (§4.4). Precondition: s->level >= 1. O(d). */
-SD_API void sd_simplex_parent(const sd_simplex_t *s, sd_simplex_t *out);
+/** The parent of s (§4.4). Returns SD_OK, or SD_ERR_INVALID_ARGUMENT (nothing written) for a
+ *  root (level < 1), a level above SD_MAX_LEVEL or a NULL pointer. O(d). */
+SD_API sd_status_t sd_simplex_parent(const sd_simplex_t *s, sd_simplex_t *out);
 
 /** The same-level neighbour of s across facet i (0..SD_DIM) (§6.1). Returns 1 and writes *out
  *  (and, if nonshared is not NULL, the position in *out of its vertex not shared with s), or
- *  returns 0 when the facet lies on the cube boundary (then *out is unspecified). O(d^2). */
+ *  returns 0 when the facet lies on the cube boundary (then *out is unspecified), or -1 for i
+ *  outside 0..SD_DIM, a level outside 0..SD_MAX_LEVEL or a NULL pointer (nothing written). A
+ *  caller that tests the result as a truth value must pass a valid i. O(d^2). */
 SD_API int sd_simplex_neighbor(const sd_simplex_t *s, int i, sd_simplex_t *out, int *nonshared);
 
 /** The packed node key (level, signed permutation rank, cube index) of §8: unique per code,
- *  never SD_KEY_NONE. O(d^2). */
+ *  never SD_KEY_NONE for a level in 0..SD_MAX_LEVEL; SD_KEY_NONE for a level outside it (a key
+ *  no table holds). Keys of codes that are not valid (sd_simplex_is_valid) may equal a valid
+ *  code's: check codes that do not come from this library before using their keys. O(d^2). */
 SD_API sd_key_t sd_simplex_key(const sd_simplex_t *s);
 
 /** The code with this key. Returns 1, or 0 if the key is not a valid code's key. O(d^2). */
@@ -83,7 +92,8 @@ SD_API void sd_simplex_barycentric(const sd_simplex_t *s, const double p[SD_DIM]
 
 /** One step of point location (§5): replaces *s by the child containing the point whose
  *  barycentric coordinates in s are lambda, and updates lambda in place to the child's.
- *  Returns the child index taken (ties go to child 0). Precondition: level < SD_MAX_LEVEL. O(d). */
+ *  Returns the child index taken (ties go to child 0), or -1 (s and lambda unchanged) when s is
+ *  at SD_MAX_LEVEL or has a negative level. O(d). */
 SD_API int sd_simplex_descend(sd_simplex_t *s, double lambda[SD_CORNERS]);
 
 /** Start of point location: the root containing p, and p's barycentrics in it. O(d log d). */

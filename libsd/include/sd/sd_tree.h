@@ -16,7 +16,14 @@
  * called with no lock held, so expensive samples run in parallel. A vertex is sampled exactly once
  * even under concurrency: the thread that creates it owns its sample, others wait for it. The
  * sampling callback must therefore be thread-safe when queries run on several threads. Stats,
- * dump, load, check and destroy must not overlap queries.
+ * dump, load, check and destroy must not overlap queries. The sampling callback must not query
+ * its own tree: such a query is refused with SD_ERR_INVALID_ARGUMENT (it could wait for ever for
+ * the sample its own thread is taking).
+ *
+ * Failures: a failed sample fails the query that needed it (SD_ERR_CALLBACK), not the tree: the
+ * vertices whose samples failed stay unsampled, no leaf using them answers or becomes final, and
+ * the next query that needs one samples it again. Running out of memory likewise leaves a valid,
+ * usable tree.
  */
 #ifndef SD_TREE_H
 #define SD_TREE_H
@@ -67,7 +74,8 @@ typedef enum sd_distance {
 } sd_distance_t;
 
 /** Sample the function at point x (domain coordinates) into out[0..channels-1].
- *  Return 0 on success, non-zero to fail the query (the tree then reports SD_ERR_CALLBACK). */
+ *  Return 0 on success, non-zero to fail the query (the tree then reports SD_ERR_CALLBACK, as it
+ *  does for a sample that is not finite). */
 typedef int (*sd_sample_fn)(void *user, const double x[SD_DIM], float *out);
 
 /** Optional resolution predicate (the paper's "pixel resolution reached"), asked once for every
@@ -135,7 +143,9 @@ SD_API void sd_tree_params_init(sd_tree_params_t *p);
 typedef struct sd_tree sd_tree_t;
 
 /** Create a tree: validate p, sample the 2^SD_DIM corners and make the roots. On failure *out
- *  is NULL and err (may be NULL) holds a message. Cost: 2^SD_DIM samples. */
+ *  is NULL and err (may be NULL) holds a message: SD_ERR_INVALID_ARGUMENT (NULL p or out, no
+ *  callback, a parameter out of range, an allocator lacking a function), SD_ERR_CALLBACK (a
+ *  corner's sample failed), SD_ERR_OUT_OF_MEMORY. Cost: 2^SD_DIM samples. */
 SD_API sd_status_t sd_tree_new(const sd_tree_params_t *p, sd_tree_t **out, char *err,
                                size_t errlen);
 
@@ -169,9 +179,17 @@ typedef struct sd_query_result {
 } sd_query_result_t;
 
 /** Query the point x (domain coordinates, clamped into the domain box). flags is a combination
- *  of SD_QUERY_*. Returns SD_OK, SD_ERR_CALLBACK when sampling failed, SD_ERR_OUT_OF_MEMORY, or
- *  SD_ERR_INVALID_ARGUMENT for a NaN coordinate. res may be NULL for refine-only queries. Cost:
- *  O(depth) lookups plus the samples of new vertices. */
+ *  of SD_QUERY_*. res may be NULL (nothing is reported). Returns:
+ *  - SD_OK;
+ *  - SD_ERR_INVALID_ARGUMENT: t or x NULL, a NaN coordinate, an unknown flag, or a call from
+ *    inside this tree's own sampling callback;
+ *  - SD_ERR_CALLBACK: a sample the query needed failed or was not finite (also: a tree loaded
+ *    without a callback that needs a sample); the tree stays usable, see "Failures" above;
+ *  - SD_ERR_OUT_OF_MEMORY: the tree stays valid and usable;
+ *  - SD_ERR_FORMAT or SD_ERR_LIMIT: the tree's structure is broken (a leaf without a stored
+ *    vertex, a compatible mesh that does not conform). Never for a tree made by sd_tree_new or
+ *    accepted by sd_tree_load, which keep the invariants sd_tree_check tests.
+ *  Cost: O(depth) lookups plus the samples of new vertices. */
 SD_API sd_status_t sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags,
                                  sd_query_result_t *res);
 
@@ -191,9 +209,10 @@ typedef struct sd_tree_cursor {
 /** Reset a cursor to "no leaf remembered" (also makes it safe to use with another tree). */
 SD_API void sd_tree_cursor_init(sd_tree_cursor_t *c);
 
-/** sd_tree_query with a cursor: the same answers, faster for coherent points. A cursor hit
- *  costs O(d) arithmetic; otherwise the leaf is searched for near the cursor's leaf (a lookup or
- *  two when the point crossed one of its facets), then from the roots. */
+/** sd_tree_query with a cursor: the same answers and statuses (SD_ERR_INVALID_ARGUMENT also for
+ *  a NULL cursor), faster for coherent points. A cursor hit costs O(d) arithmetic; otherwise the
+ *  leaf is searched for near the cursor's leaf (a lookup or two when the point crossed one of
+ *  its facets), then from the roots. */
 SD_API sd_status_t sd_tree_query_cursor(sd_tree_t *t, const double x[SD_DIM], unsigned flags,
                                         sd_tree_cursor_t *c, sd_query_result_t *res);
 
@@ -237,7 +256,9 @@ SD_API sd_status_t sd_tree_check(const sd_tree_t *t, char *err, size_t errlen);
 /** Iterate over the nodes (read-only): start with *cursor = 0; NULL at the end. */
 SD_API const sd_node_t *sd_tree_next_node(const sd_tree_t *t, size_t *cursor);
 
-/** The values of the vertex at lattice point x, or NULL. */
+/** The values of the vertex at lattice point x, or NULL: not a vertex, not sampled (yet, or its
+ *  sample failed), or x outside [0, SD_N]^SD_DIM (vertex keys hold 16 bits per axis: such a point
+ *  would otherwise name another one). */
 SD_API const float *sd_tree_vertex(const sd_tree_t *t, const sd_coord_t x[SD_DIM]);
 
 /** The node and vertex tables, read-only, for inspection tools: their functions are the extended
@@ -262,8 +283,15 @@ SD_API uint64_t sd_tree_reopen_resolution_stops(sd_tree_t *t);
 SD_API int sd_tree_has_hanging_vertex(const sd_tree_t *t, const sd_simplex_t *s);
 
 /** Write the tree to a dump file (format in docs/dump-format.md). aux, if not NULL, gives one
- *  float per node stored with it (e.g. a per-leaf error the caller measured; NaN = unknown).
- *  Writes a temporary file and renames it, so a failure leaves no partial file. */
+ *  float per node stored with it (e.g. a per-leaf error the caller measured; NaN = unknown; an
+ *  infinite value is refused). Every dump written loads back: a tree sd_tree_load would refuse
+ *  (an unsampled vertex, say, after a failed sample) gets SD_ERR_INVALID_ARGUMENT and no file.
+ *  The file is written as a temporary in the target's directory, synced and renamed over the
+ *  target, so a failure leaves no partial file. The target must be a regular file or a new name:
+ *  a device, FIFO, socket or directory is refused (SD_ERR_IO) and never opened; a symbolic link
+ *  to a regular file stays, the file it names is replaced; a link to anything else, or to
+ *  nothing, is refused. Write errors give SD_ERR_IO with the system's reason (a process with a
+ *  file size limit should ignore SIGXFSZ to get that error rather than be killed). */
 typedef float (*sd_node_aux_fn)(void *user, const sd_node_t *node);
 SD_API sd_status_t sd_tree_dump(const sd_tree_t *t, const char *path, sd_node_aux_fn aux,
                                 void *user, char *err, size_t errlen);
@@ -271,9 +299,12 @@ SD_API sd_status_t sd_tree_dump(const sd_tree_t *t, const char *path, sd_node_au
 /** Load a dump into a new tree (*out, freed by the caller with sd_tree_destroy). p supplies what
  *  a file cannot hold (sampling and resolution callbacks, allocator, cache budget); p may be NULL
  *  for a tree opened only to inspect or interpolate (refinement that needs a sample then fails
- *  with SD_ERR_CALLBACK). The file is validated completely: a damaged or hostile file gets
- *  SD_ERR_FORMAT and a message naming it, never a crash or an allocation larger than the file's
- *  size. Per-node aux floats stored in the dump are read with sd_tree_node_aux. O(file size). */
+ *  with SD_ERR_CALLBACK). Only a regular file is read (SD_ERR_IO otherwise; a FIFO or device is
+ *  opened without blocking and checked before any read). The file is validated completely: a
+ *  damaged or hostile file gets SD_ERR_FORMAT and a message naming it, never a crash; nothing
+ *  larger than the header is allocated before the file's size matches the counts in its header
+ *  and its checksum is right. Per-node aux floats stored in the dump are read with
+ *  sd_tree_node_aux. O(file size). */
 SD_API sd_status_t sd_tree_load(const char *path, const sd_tree_params_t *p, sd_tree_t **out,
                                 char *err, size_t errlen);
 
