@@ -23,6 +23,8 @@
 #include <unistd.h>
 
 #include "sd/sd.h"
+#include "sd/sd_nodes.h" /* the extended API: the tables themselves */
+#include "sd/sd_verts.h"
 #include "test_util.h"
 #include "test_alloc.h"
 
