@@ -5,9 +5,13 @@
 # tests/sdray/test_*.sh (shell tests, given SDRAY=<binary>), built normally and under ASan.
 
 SDRAY_SRC     := $(filter-out sdray/src/main.c,$(wildcard sdray/src/*.c))
+SDRAY_CXXSRC  := $(wildcard sdray/src/*.cpp)
 SDRAY_CTESTS  := $(basename $(notdir $(wildcard tests/sdray/test_*.c)))
 SDRAY_SHTESTS := $(notdir $(wildcard tests/sdray/test_*.sh))
-SDRAY_LIBS    := -lOpenEXRCore -lpng16 -lz -lm -lpthread
+# OpenVDB (tools/deps.sh group "vdb") for the density files; vdb.cpp is the only C++ in sdray, so
+# the C link adds the C++ runtime
+SDRAY_LIBS    := -lOpenEXRCore -lpng16 -lopenvdb -ltbb -lImath -lstdc++ -lz -lm -lpthread
+SDRAY_CXXFLAGS := $(CXXSTD) -Isdray/src
 SDRAY_CFLAGS  := $(CSTD) $(CPPFLAGS_COMMON) -Isdray/src -Ilibsd/include \
                  -DSD_VERSION_STRING='"$(SD_VERSION)"' -DSD_DIM=4
 
@@ -20,7 +24,11 @@ define sdray_variant
 $(BUILD)/sdray/$(1)/%.o: sdray/src/%.c | $(BUILD)/.deps-build $(BUILD)/.deps-image
 	@mkdir -p $$(@D)
 	$$(CC) $$(SDRAY_CFLAGS) $$(SDRAY_VFLAGS_$(1)) $$(DEPFLAGS) -c $$< -o $$@
-$(BUILD)/sdray/$(1)/libsdr.a: $(patsubst sdray/src/%.c,$(BUILD)/sdray/$(1)/%.o,$(SDRAY_SRC))
+$(BUILD)/sdray/$(1)/%.o: sdray/src/%.cpp | $(BUILD)/.deps-build $(BUILD)/.deps-vdb
+	@mkdir -p $$(@D)
+	$$(CXX) $$(SDRAY_CXXFLAGS) $$(SDRAY_VFLAGS_$(1)) $$(DEPFLAGS) -c $$< -o $$@
+$(BUILD)/sdray/$(1)/libsdr.a: $(patsubst sdray/src/%.c,$(BUILD)/sdray/$(1)/%.o,$(SDRAY_SRC)) \
+                              $(patsubst sdray/src/%.cpp,$(BUILD)/sdray/$(1)/%.o,$(SDRAY_CXXSRC))
 	@rm -f $$@
 	$$(AR) rcs $$@ $$^
 $(BUILD)/sdray/$(1)/sdray: $(BUILD)/sdray/$(1)/main.o $(BUILD)/sdray/$(1)/libsdr.a $(SDRAY_LIBSD_$(1))

@@ -11,6 +11,12 @@
 #define FACE_NONE (-1)           /* span end made by clipping to the query window: no surface */
 #define FACE_SPHERE 6
 #define FACE_PLANE 7
+#define FACE_SIDE 8              /* cylinder and cone: the lateral surface */
+#define FACE_BASE 9              /* cylinder and cone: the end caps */
+#define FACE_CAP 10
+#define FACE_TORUS 11
+#define FACE_OPEN 12             /* the missing cap of an `open` cylinder or cone: no surface */
+#define FACES 16                 /* face codes per object */
 
 /* A direction prepared for slab tests: components, reciprocals, and which are zero (a zero
  * component would make 0 * inf = NaN in the slab formula, so it is tested separately). */
@@ -20,7 +26,7 @@ typedef struct dir3 {
 } dir3_t;
 
 /* One piece of a ray inside a solid, t0 < t1; f0/f1 name the surface at each end as
- * object index * 8 + face, or FACE_NONE. */
+ * object index * FACES + face, or FACE_NONE. */
 typedef struct span {
   double t0, t1;
   long f0, f1;
@@ -138,6 +144,213 @@ static int bbox_hit(const bbox_t *b, const ray_t *r, double tmin, double tmax)
   return clip_slabs(r->o, &r->w, b->lo, b->hi, &tmin, &tmax, &a0, &a1);
 }
 
+/* Real roots of t^2 * A + 2 B t + C = 0 in *t0 <= *t1; 0 when none (or A == 0). */
+static int quadratic(double A, double B, double C, double *t0, double *t1)
+{
+  double disc = B * B - A * C, q;
+  if (A == 0.0 || !(disc > 0.0))
+    return 0;
+  /* the stable form: no cancellation between -B and sqrt(disc) */
+  q = -(B + (B < 0.0 ? -sqrt(disc) : sqrt(disc)));
+  *t0 = q / A;
+  *t1 = C / q;
+  if (*t0 > *t1) {
+    double t = *t0;
+    *t0 = *t1;
+    *t1 = t;
+  }
+  return 1;
+}
+
+/* The span of o + t d inside the solid { q(t) <= 0 } for q(t) = A t^2 + 2 B t + C, as a list of
+ * up to 2 intervals (A < 0 gives two unbounded ones). */
+static int quadric_spans(double A, double B, double C, double lo[2], double hi[2])
+{
+  double t0, t1;
+  if (A == 0.0) { /* linear (or constant) */
+    if (B == 0.0) {
+      if (C > 0.0)
+        return 0;
+      lo[0] = -HUGE_VAL, hi[0] = HUGE_VAL;
+      return 1;
+    }
+    if (B > 0.0)
+      lo[0] = -HUGE_VAL, hi[0] = -C / (2.0 * B);
+    else
+      lo[0] = -C / (2.0 * B), hi[0] = HUGE_VAL;
+    return 1;
+  }
+  if (!quadratic(A, B, C, &t0, &t1)) {
+    if (A > 0.0)
+      return 0;
+    lo[0] = -HUGE_VAL, hi[0] = HUGE_VAL;
+    return 1;
+  }
+  if (A > 0.0) {
+    lo[0] = t0, hi[0] = t1;
+    return 1;
+  }
+  lo[0] = -HUGE_VAL, hi[0] = t0;
+  lo[1] = t1, hi[1] = HUGE_VAL;
+  return 2;
+}
+
+/* Cylinder (k = 0) and cone in object space: axis from a to b, radius r at a growing by k per
+ * unit of axis; spans tagged with the side and cap faces. */
+static void eval_axial(const sdr_object_t *ob, long id, const double o[3], const double dd[3],
+                       span_list_t *out)
+{
+  double w[3] = {ob->b.x - ob->a.x, ob->b.y - ob->a.y, ob->b.z - ob->a.z};
+  double L = sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+  double oc[3] = {o[0] - ob->a.x, o[1] - ob->a.y, o[2] - ob->a.z}, ow, dw, op[3], dp[3];
+  double k = (ob->r2 - ob->r) / L, rho0, A, B, C, lo[2], hi[2], s0, s1;
+  int j, n, m;
+  w[0] /= L, w[1] /= L, w[2] /= L;
+  ow = oc[0] * w[0] + oc[1] * w[1] + oc[2] * w[2];
+  dw = dd[0] * w[0] + dd[1] * w[1] + dd[2] * w[2];
+  for (j = 0; j < 3; j++) {
+    op[j] = oc[j] - ow * w[j];
+    dp[j] = dd[j] - dw * w[j];
+  }
+  rho0 = ob->r + k * ow; /* the radius at the ray origin's axial position */
+  A = dp[0] * dp[0] + dp[1] * dp[1] + dp[2] * dp[2] - k * k * dw * dw;
+  B = op[0] * dp[0] + op[1] * dp[1] + op[2] * dp[2] - k * rho0 * dw;
+  C = op[0] * op[0] + op[1] * op[1] + op[2] * op[2] - rho0 * rho0;
+  /* the slab 0 <= axial <= L */
+  if (dw == 0.0) {
+    if (ow < 0.0 || ow > L)
+      return;
+    s0 = -HUGE_VAL, s1 = HUGE_VAL;
+  } else {
+    s0 = -ow / dw, s1 = (L - ow) / dw;
+    if (s0 > s1) {
+      double t = s0;
+      s0 = s1;
+      s1 = t;
+    }
+  }
+  n = quadric_spans(A, B, C, lo, hi);
+  m = 0;
+  for (j = 0; j < n && m < 2; j++) {
+    double t0 = lo[j] > s0 ? lo[j] : s0, t1 = hi[j] < s1 ? hi[j] : s1;
+    long f0, f1;
+    if (!(t0 < t1))
+      continue;
+    /* at the slab ends the surface is a cap: the base at axial 0, the cap at L */
+    if (lo[j] > s0)
+      f0 = id + FACE_SIDE;
+    else
+      f0 = id + ((dw > 0.0) == 1 ? FACE_BASE : FACE_CAP);
+    if (hi[j] < s1)
+      f1 = id + FACE_SIDE;
+    else
+      f1 = id + ((dw > 0.0) == 1 ? FACE_CAP : FACE_BASE);
+    if (ob->open) {
+      if (f0 % FACES != FACE_SIDE)
+        f0 = id + FACE_OPEN;
+      if (f1 % FACES != FACE_SIDE)
+        f1 = id + FACE_OPEN;
+    }
+    out->s[m].t0 = t0, out->s[m].t1 = t1, out->s[m].f0 = f0, out->s[m].f1 = f1;
+    m++;
+  }
+  out->n = m;
+}
+
+/* Evaluate the polynomial c[0] + c[1] s + ... + c[n] s^n. */
+static double poly_eval(const double *c, int n, double x)
+{
+  double v = c[n];
+  int i;
+  for (i = n - 1; i >= 0; i--)
+    v = v * x + c[i];
+  return v;
+}
+
+/* The root of polynomial c (degree n) in [a, b] where it changes sign, by bisection. */
+static double bisect_root(const double *c, int n, double a, double b, double fa)
+{
+  int it;
+  for (it = 0; it < 100 && b - a > 1e-15 * (1.0 + fabs(a) + fabs(b)); it++) {
+    double m = 0.5 * (a + b), fm = poly_eval(c, n, m);
+    if ((fm < 0.0) == (fa < 0.0))
+      a = m, fa = fm;
+    else
+      b = m;
+  }
+  return 0.5 * (a + b);
+}
+
+/* The real roots of polynomial c of degree n (1..4) in [lo, hi], ascending: the roots of its
+ * derivative cut [lo, hi] into pieces where it is monotonic, and each piece with a sign change
+ * holds exactly one root, found by bisection. Robust where roots are close (grazing rays), unlike
+ * the closed forms. Returns the count (at most n). */
+static int poly_roots(const double *c, int n, double lo, double hi, double *r)
+{
+  double d[4], cut[5], fa;
+  int nd = 0, nc = 0, i, k = 0;
+  if (n == 1) {
+    if (c[1] == 0.0)
+      return 0;
+    r[0] = -c[0] / c[1];
+    return r[0] >= lo && r[0] <= hi;
+  }
+  for (i = 1; i <= n; i++)
+    d[i - 1] = i * c[i];
+  cut[nc++] = lo;
+  nd = poly_roots(d, n - 1, lo, hi, cut + 1);
+  nc += nd;
+  cut[nc++] = hi;
+  fa = poly_eval(c, n, cut[0]);
+  for (i = 0; i + 1 < nc; i++) {
+    double fb = poly_eval(c, n, cut[i + 1]);
+    if (fa == 0.0) {
+      if (k == 0 || r[k - 1] != cut[i]) r[k++] = cut[i];
+    } else if ((fa < 0.0) != (fb < 0.0) && fb != 0.0) {
+      r[k++] = bisect_root(c, n, cut[i], cut[i + 1], fa);
+    }
+    fa = fb;
+  }
+  if (fa == 0.0 && (k == 0 || r[k - 1] != cut[nc - 1]))
+    r[k++] = cut[nc - 1];
+  return k < n ? k : n;
+}
+
+/* Torus about the y axis, object space: (|p|^2 + R^2 - r^2)^2 <= 4 R^2 (x^2 + z^2). */
+static void eval_torus(const sdr_object_t *ob, long id, const double o[3], const double dd[3],
+                       span_list_t *out)
+{
+  double R = ob->r, rr = ob->r2, dl2 = dd[0] * dd[0] + dd[1] * dd[1] + dd[2] * dd[2];
+  double dl = sqrt(dl2), u[3] = {dd[0] / dl, dd[1] / dl, dd[2] / dl}, t0, q[3], roots[4];
+  double bound = R + rr, oq, qq, k, c3, c2, c1, c0;
+  int n, i, m = 0;
+  /* move the origin to the point of the ray nearest the centre: small, well-scaled terms */
+  t0 = -(o[0] * u[0] + o[1] * u[1] + o[2] * u[2]);
+  q[0] = o[0] + t0 * u[0], q[1] = o[1] + t0 * u[1], q[2] = o[2] + t0 * u[2];
+  qq = q[0] * q[0] + q[1] * q[1] + q[2] * q[2];
+  if (qq > bound * bound)
+    return;
+  oq = q[0] * u[0] + q[1] * u[1] + q[2] * u[2]; /* ~0 */
+  k = qq + R * R - rr * rr;
+  /* (s^2 + 2 oq s + k)^2 - 4 R^2 ((qx + s ux)^2 + (qz + s uz)^2) in s */
+  c3 = 4.0 * oq;
+  c2 = 2.0 * k + 4.0 * oq * oq - 4.0 * R * R * (u[0] * u[0] + u[2] * u[2]);
+  c1 = 4.0 * oq * k - 8.0 * R * R * (q[0] * u[0] + q[2] * u[2]);
+  c0 = k * k - 4.0 * R * R * (q[0] * q[0] + q[2] * q[2]);
+  {
+    double c[5] = {c0, c1, c2, c3, 1.0}, h = sqrt(bound * bound - qq);
+    n = poly_roots(c, 4, -h, h, roots);
+  }
+  for (i = 0; i + 1 < n && m < 2; i += 2) {
+    out->s[m].t0 = (t0 + roots[i]) / dl;
+    out->s[m].t1 = (t0 + roots[i + 1]) / dl;
+    out->s[m].f0 = out->s[m].f1 = id + FACE_TORUS;
+    if (out->s[m].t0 < out->s[m].t1)
+      m++;
+  }
+  out->n = m;
+}
+
 /* The spans of primitive number oi, clipped to (tmin, tmax). */
 static void eval_prim(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin, double tmax,
                       span_list_t *out)
@@ -146,7 +359,8 @@ static void eval_prim(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmi
   double o[3], dbuf[3];
   dir3_t local;
   const dir3_t *d;
-  long id = (long)oi * 8;
+  long id = (long)oi * FACES;
+  int k, m;
   out->n = 0;
   to_object_point(ob, r->o, o);
   if (!ob->has_xform)
@@ -168,19 +382,17 @@ static void eval_prim(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmi
     out->s[0].f1 = id + a1 * 2 + (d->d[a1] > 0.0);
     out->s[0].t0 = t0;
     out->s[0].t1 = t1;
+    out->n = 1;
   } else if (ob->kind == SDR_SHAPE_SPHERE) {
     double oc[3] = {o[0] - ob->a.x, o[1] - ob->a.y, o[2] - ob->a.z};
     double A = d->d[0] * d->d[0] + d->d[1] * d->d[1] + d->d[2] * d->d[2];
     double B = oc[0] * d->d[0] + oc[1] * d->d[1] + oc[2] * d->d[2];
     double C = oc[0] * oc[0] + oc[1] * oc[1] + oc[2] * oc[2] - ob->r * ob->r;
-    double disc = B * B - A * C, q;
-    if (disc <= 0.0 || A == 0.0)
+    if (!quadratic(A, B, C, &out->s[0].t0, &out->s[0].t1))
       return;
-    q = sqrt(disc);
-    out->s[0].t0 = (-B - q) / A;
-    out->s[0].t1 = (-B + q) / A;
     out->s[0].f0 = out->s[0].f1 = id + FACE_SPHERE;
-  } else { /* plane: inside a.p < r */
+    out->n = 1;
+  } else if (ob->kind == SDR_SHAPE_PLANE) { /* inside a.p < r */
     double ao = ob->a.x * o[0] + ob->a.y * o[1] + ob->a.z * o[2];
     double ad = ob->a.x * d->d[0] + ob->a.y * d->d[1] + ob->a.z * d->d[2];
     out->s[0].f0 = out->s[0].f1 = id + FACE_PLANE;
@@ -196,17 +408,27 @@ static void eval_prim(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmi
       out->s[0].t0 = (ob->r - ao) / ad;
       out->s[0].t1 = HUGE_VAL;
     }
-  }
-  if (out->s[0].t0 <= tmin) {
-    out->s[0].t0 = tmin;
-    out->s[0].f0 = FACE_NONE;
-  }
-  if (out->s[0].t1 >= tmax) {
-    out->s[0].t1 = tmax;
-    out->s[0].f1 = FACE_NONE;
-  }
-  if (out->s[0].t0 < out->s[0].t1)
     out->n = 1;
+  } else if (ob->kind == SDR_SHAPE_TORUS) {
+    eval_torus(ob, id, o, d->d, out);
+  } else { /* cylinder, cone */
+    eval_axial(ob, id, o, d->d, out);
+  }
+  /* clip to the query window; an end made by the clip is no surface */
+  for (k = 0, m = 0; k < out->n; k++) {
+    span_t sp = out->s[k];
+    if (sp.t0 <= tmin) {
+      sp.t0 = tmin;
+      sp.f0 = FACE_NONE;
+    }
+    if (sp.t1 >= tmax) {
+      sp.t1 = tmax;
+      sp.f1 = FACE_NONE;
+    }
+    if (sp.t0 < sp.t1)
+      out->s[m++] = sp;
+  }
+  out->n = m;
 }
 
 static void push(span_list_t *l, double t0, long f0, double t1, long f1)
@@ -312,7 +534,7 @@ static void eval(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin, do
   out->n = 0;
   if (r->masked && !((r->live >> oi) & 1u))
     return;
-  if (ob->kind <= SDR_SHAPE_PLANE) {
+  if (!SDR_SHAPE_IS_CSG(ob->kind)) {
     eval_prim(g, oi, r, tmin, tmax, out);
     return;
   }
@@ -423,7 +645,27 @@ static int prepare_bounds(sdr_geom_t *g, size_t oi, int depth, char *err, size_t
     }
     return 0;
   }
-  if (ob->kind > SDR_SHAPE_INTERSECTION || ob->first_child + ob->n_children > s->n_children) {
+  if (ob->kind == SDR_SHAPE_CYLINDER || ob->kind == SDR_SHAPE_CONE) {
+    /* the box of the two end discs: per axis, radius * sqrt(1 - w_k^2) around each end */
+    double w[3] = {ob->b.x - ob->a.x, ob->b.y - ob->a.y, ob->b.z - ob->a.z};
+    double L = sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]), lo[3], hi[3];
+    double pa[3] = {ob->a.x, ob->a.y, ob->a.z}, pb[3] = {ob->b.x, ob->b.y, ob->b.z};
+    double rb = ob->kind == SDR_SHAPE_CONE ? ob->r2 : ob->r;
+    for (k = 0; k < 3; k++) {
+      double e = sqrt(fmax(0.0, 1.0 - (w[k] / L) * (w[k] / L)));
+      lo[k] = fmin(pa[k] - ob->r * e, pb[k] - rb * e);
+      hi[k] = fmax(pa[k] + ob->r * e, pb[k] + rb * e);
+    }
+    bbox_of_local(ob, lo, hi, b);
+    return 0;
+  }
+  if (ob->kind == SDR_SHAPE_TORUS) {
+    double lo[3] = {-(ob->r + ob->r2), -ob->r2, -(ob->r + ob->r2)};
+    double hi[3] = {ob->r + ob->r2, ob->r2, ob->r + ob->r2};
+    bbox_of_local(ob, lo, hi, b);
+    return 0;
+  }
+  if (!SDR_SHAPE_IS_CSG(ob->kind) || ob->first_child + ob->n_children > s->n_children) {
     snprintf(err, errlen, "malformed object at line %d", ob->line);
     return -1;
   }
@@ -438,8 +680,8 @@ static int prepare_bounds(sdr_geom_t *g, size_t oi, int depth, char *err, size_t
     }
     if (prepare_bounds(g, ci, depth + 1, err, errlen) != 0)
       return -1;
-    if (s->objects[ci].kind > SDR_SHAPE_PLANE)
-      g->prim_diff[oi] = 0;
+    if (SDR_SHAPE_IS_CSG(s->objects[ci].kind) || s->objects[ci].kind == SDR_SHAPE_TORUS)
+      g->prim_diff[oi] = 0; /* the fast path takes one interval per child */
     cb = &g->box[ci];
     for (k = 0; k < 3; k++) {
       if (ob->kind == SDR_SHAPE_UNION || c == 0) {
@@ -687,22 +929,48 @@ static void ray_init(ray_t *r, sdr_vec3_t o, sdr_vec3_t d)
   r->masked = 0;
 }
 
+/* A span end that is a surface a ray can hit (not the query window, not an open cap). */
+static int is_surface(long f)
+{
+  return f != FACE_NONE && f % FACES != FACE_OPEN;
+}
+
 static sdr_vec3_t face_normal(const sdr_geom_t *g, long f, const ray_t *r, double t)
 {
-  const sdr_object_t *ob = &g->s->objects[f / 8];
-  int face = (int)(f % 8);
+  const sdr_object_t *ob = &g->s->objects[f / FACES];
+  int face = (int)(f % FACES);
   double n[3] = {0, 0, 0}, w[3];
   sdr_vec3_t res;
   int k;
   if (face < 6) {
     n[face / 2] = 1.0;
-  } else if (face == FACE_SPHERE) {
+  } else if (face == FACE_SPHERE || face == FACE_SIDE || face == FACE_TORUS) {
     double p[3] = {r->o[0] + t * r->w.d[0], r->o[1] + t * r->w.d[1], r->o[2] + t * r->w.d[2]};
     double q[3];
     to_object_point(ob, p, q);
-    n[0] = q[0] - ob->a.x;
-    n[1] = q[1] - ob->a.y;
-    n[2] = q[2] - ob->a.z;
+    if (face == FACE_SPHERE) {
+      n[0] = q[0] - ob->a.x;
+      n[1] = q[1] - ob->a.y;
+      n[2] = q[2] - ob->a.z;
+    } else if (face == FACE_TORUS) { /* away from the nearest point of the core circle */
+      double h = sqrt(q[0] * q[0] + q[2] * q[2]);
+      double f = h > 0.0 ? ob->r / h : 0.0;
+      n[0] = q[0] - f * q[0];
+      n[1] = q[1];
+      n[2] = q[2] - f * q[2];
+    } else { /* the side of a cylinder or cone: the gradient of |q_perp|^2 - rho(h)^2 */
+      double w[3] = {ob->b.x - ob->a.x, ob->b.y - ob->a.y, ob->b.z - ob->a.z};
+      double L = sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]), qa[3], h, rho, kk;
+      w[0] /= L, w[1] /= L, w[2] /= L;
+      qa[0] = q[0] - ob->a.x, qa[1] = q[1] - ob->a.y, qa[2] = q[2] - ob->a.z;
+      h = qa[0] * w[0] + qa[1] * w[1] + qa[2] * w[2];
+      kk = ob->kind == SDR_SHAPE_CONE ? (ob->r2 - ob->r) / L : 0.0;
+      rho = ob->r + kk * h;
+      for (k = 0; k < 3; k++)
+        n[k] = qa[k] - h * w[k] - kk * rho * w[k];
+    }
+  } else if (face == FACE_BASE || face == FACE_CAP) {
+    n[0] = ob->b.x - ob->a.x, n[1] = ob->b.y - ob->a.y, n[2] = ob->b.z - ob->a.z;
   } else {
     n[0] = ob->a.x, n[1] = ob->a.y, n[2] = ob->a.z;
   }
@@ -731,12 +999,12 @@ int sdr_geom_intersect(const sdr_geom_t *g, sdr_vec3_t o, sdr_vec3_t d, double t
     eval(g, g->vis[i], &r, tmin, best, &l, 0);
     /* the first real surface: a span start, or the far end of a span we start inside */
     for (k = 0; k < l.n; k++) {
-      if (l.s[k].f0 != FACE_NONE && l.s[k].t0 > tmin && l.s[k].t0 < best) {
+      if (is_surface(l.s[k].f0) && l.s[k].t0 > tmin && l.s[k].t0 < best) {
         best = l.s[k].t0;
         best_f = l.s[k].f0;
         break;
       }
-      if (l.s[k].f1 != FACE_NONE && l.s[k].t1 < best) {
+      if (is_surface(l.s[k].f1) && l.s[k].t1 < best) {
         best = l.s[k].t1;
         best_f = l.s[k].f1;
         break;
@@ -747,13 +1015,25 @@ int sdr_geom_intersect(const sdr_geom_t *g, sdr_vec3_t o, sdr_vec3_t d, double t
     return 0;
   hit->t = best;
   hit->normal = face_normal(g, best_f, &r, best);
-  hit->prim = &g->s->objects[best_f / 8];
+  hit->prim = &g->s->objects[best_f / FACES];
   return 1;
 }
 
-/* Does object oi meet the ray in (tmin, tmax)? The same answer as eval's list being non-empty,
- * without building lists where that is not needed: a union meets the ray if a child does, and a
- * difference of primitives (a wall minus its windows) meets it unless the cutters' intervals
+/* Does a span list cross a surface? A shadow ray is blocked where it passes through a surface,
+ * as in POV-Ray: a point inside a solid (in front of a plane used as a wall, say) is not in its
+ * shadow unless the ray leaves the solid before the light. */
+static int crosses(const span_list_t *l)
+{
+  int k;
+  for (k = 0; k < l->n; k++)
+    if (is_surface(l->s[k].f0) || is_surface(l->s[k].f1))
+      return 1;
+  return 0;
+}
+
+/* Does a surface of object oi lie on the ray in (tmin, tmax)? The same answer as crosses() on
+ * eval's list, without building lists where that is not needed: a union does if a child does,
+ * and a difference of primitives (a wall minus its windows) does unless the cutters' intervals
  * cover the first primitive's interval. */
 static int occludes(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin, double tmax,
                     int depth)
@@ -764,9 +1044,9 @@ static int occludes(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin,
   size_t c;
   if (r->masked && !((r->live >> oi) & 1u))
     return 0;
-  if (ob->kind <= SDR_SHAPE_PLANE) {
+  if (!SDR_SHAPE_IS_CSG(ob->kind)) {
     eval_prim(g, oi, r, tmin, tmax, &l);
-    return l.n > 0;
+    return crosses(&l);
   }
   if (depth >= MAX_DEPTH || !bbox_hit(&g->box[oi], r, tmin, tmax))
     return 0;
@@ -784,15 +1064,21 @@ static int occludes(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin,
       return 0;
     lo = l.s[0].t0;
     hi = l.s[0].t1;
-    for (c = 1; c < ob->n_children && n < SDR_GEOM_MAX_SPANS; c++) {
-      size_t ci = s->children[ob->first_child + c];
-      if (r->masked && !((r->live >> ci) & 1u))
-        continue;
-      eval_prim(g, ci, r, lo, hi, &l);
-      if (l.n > 0) {
-        c0[n] = l.s[0].t0;
-        c1[n++] = l.s[0].t1;
+    {
+      /* the segment entirely inside the first solid and no cutter: no surface in between */
+      int inside = !is_surface(l.s[0].f0) && !is_surface(l.s[0].f1);
+      for (c = 1; c < ob->n_children && n < SDR_GEOM_MAX_SPANS; c++) {
+        size_t ci = s->children[ob->first_child + c];
+        if (r->masked && !((r->live >> ci) & 1u))
+          continue;
+        eval_prim(g, ci, r, lo, hi, &l);
+        if (l.n > 0) {
+          c0[n] = l.s[0].t0;
+          c1[n++] = l.s[0].t1;
+        }
       }
+      if (inside && n == 0)
+        return 0;
     }
     /* sweep: advance cur over every cutter interval that contains it */
     cur = lo;
@@ -807,7 +1093,7 @@ static int occludes(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin,
     return cur < hi;
   }
   eval(g, oi, r, tmin, tmax, &l, depth);
-  return l.n > 0;
+  return crosses(&l);
 }
 
 static int occluded_ray(const sdr_geom_t *g, const ray_t *r, double tmin, double tmax)
@@ -908,4 +1194,29 @@ int sdr_geom_inside(const sdr_geom_t *g, sdr_vec3_t p)
         return 1;
   }
   return 0;
+}
+
+int sdr_geom_object_spans(const sdr_geom_t *g, size_t oi, sdr_vec3_t o, sdr_vec3_t d, double tmin,
+                          double tmax, double *t0, double *t1, int max)
+{
+  ray_t r;
+  span_list_t l;
+  int k, n = 0;
+  if (oi >= g->s->n_objects)
+    return 0;
+  ray_init(&r, o, d);
+  eval(g, oi, &r, tmin, tmax, &l, 0);
+  for (k = 0; k < l.n && n < max; k++) {
+    t0[n] = l.s[k].t0;
+    t1[n] = l.s[k].t1;
+    n++;
+  }
+  return n;
+}
+
+void sdr_geom_object_bounds(const sdr_geom_t *g, size_t oi, sdr_vec3_t *lo, sdr_vec3_t *hi)
+{
+  const bbox_t *b = &g->box[oi];
+  lo->x = b->lo[0], lo->y = b->lo[1], lo->z = b->lo[2];
+  hi->x = b->hi[0], hi->y = b->hi[1], hi->z = b->hi[2];
 }

@@ -1,6 +1,6 @@
 /* geometry.h: ray queries against the scene's solids: first hit (with normal and material) and
  * shadow tests, for boxes, spheres, planes and CSG union / difference / intersection under
- * affine transforms.
+ * affine transforms, plus cylinders, cones and tori.
  *
  * A ray meets a solid in a list of parameter intervals; CSG combines the lists (union merges,
  * intersection intersects, difference subtracts), so window openings cut out of a wall are
@@ -51,7 +51,9 @@ typedef struct sdr_hit {
 int sdr_geom_intersect(const sdr_geom_t *g, sdr_vec3_t o, sdr_vec3_t d, double tmin, double tmax,
                        sdr_hit_t *hit);
 
-/* 1 if a shadow-casting solid meets o + t*d for some tmin < t < tmax, else 0. */
+/* 1 if a surface of a shadow-casting object lies on o + t*d for some tmin < t < tmax, else 0
+ * (POV-Ray's shadow rule: a ray that stays inside a solid, in front of a plane used as a wall,
+ * say, is not blocked by it). */
 int sdr_geom_occluded(const sdr_geom_t *g, sdr_vec3_t o, sdr_vec3_t d, double tmin, double tmax);
 
 /* 1 if light number li of the scene is blocked from point p, else 0 (always 0 for a shadowless
@@ -63,6 +65,15 @@ int sdr_geom_light_blocked(const sdr_geom_t *g, size_t li, sdr_vec3_t p);
 
 /* Unit direction from p toward light li and the distance to it (HUGE_VAL for parallel lights). */
 sdr_vec3_t sdr_geom_light_dir(const sdr_geom_t *g, size_t li, sdr_vec3_t p, double *dist);
+
+/* The pieces of o + t*d with tmin < t < tmax inside root object oi (any root, media
+ * containers included): up to max intervals (t0[i], t1[i]) in increasing order; returns their
+ * number (a piece beyond max is dropped). d need not be unit. Allocates nothing. O(object). */
+int sdr_geom_object_spans(const sdr_geom_t *g, size_t oi, sdr_vec3_t o, sdr_vec3_t d, double tmin,
+                          double tmax, double *t0, double *t1, int max);
+
+/* The world-space bounding box of object oi (infinite components for planes). O(1). */
+void sdr_geom_object_bounds(const sdr_geom_t *g, size_t oi, sdr_vec3_t *lo, sdr_vec3_t *hi);
 
 /* 1 if p is inside the solid of some visible root object, else 0 (for tests and scene checks).
  * Points on a boundary may go either way. */

@@ -21,46 +21,62 @@ extern "C" {
 /* The reserved words, ALPHABETICALLY SORTED (sdr_keyword_lookup bisects this list; the parser
  * test checks that every keyword maps back to itself). K(CODE_SUFFIX, "spelling"). */
 #define SDR_KEYWORDS(K)                                                                   \
-  K(ABS, "abs") K(ACOS, "acos") K(ALBEDO, "albedo") K(AMBIENT, "ambient")                 \
+  K(AA_LEVEL, "aa_level") K(AA_THRESHOLD, "aa_threshold") K(ABS, "abs")                   \
+  K(ABSORPTION, "absorption") K(ACOS, "acos") K(ALBEDO, "albedo") K(AMBIENT, "ambient")   \
   K(AMBIENT_LIGHT, "ambient_light") K(ANGLE, "angle") K(ASIN, "asin")                     \
   K(ASSUMED_GAMMA, "assumed_gamma") K(ATAN, "atan") K(ATAN2, "atan2")                     \
-  K(BACKGROUND, "background") K(BOX, "box") K(CACHE_MB, "cache_mb") K(CAMERA, "camera")   \
-  K(CEIL, "ceil") K(COLOR, "color") K(COLOUR, "colour") K(COS, "cos")                     \
-  K(DEGREES, "degrees") K(DENSITY, "density") K(DEPTH, "depth")                           \
+  K(BACKGROUND, "background") K(BOX, "box") K(BOXED, "boxed") K(BOZO, "bozo")             \
+  K(BUMPS, "bumps") K(CACHE_MB, "cache_mb") K(CAMERA, "camera") K(CEIL, "ceil")           \
+  K(COLOR, "color") K(COLOR_MAP, "color_map") K(COLOUR, "colour")                         \
+  K(COLOUR_MAP, "colour_map") K(CONE, "cone") K(CONFIDENCE, "confidence") K(COS, "cos")   \
+  K(CUBIC_WAVE, "cubic_wave") K(CYLINDER, "cylinder") K(CYLINDRICAL, "cylindrical")       \
+  K(DEGREES, "degrees") K(DENSITY, "density") K(DENSITY_FILE, "density_file")             \
+  K(DENSITY_MAP, "density_map") K(DENTS, "dents") K(DEPTH, "depth") K(DF3, "df3")         \
   K(DIFFERENCE, "difference") K(DIFFUSE, "diffuse") K(DIRECTION, "direction")             \
-  K(ECCENTRICITY, "eccentricity") K(EXP, "exp") K(EXTINCTION, "extinction")               \
-  K(FALSE, "false") K(FINISH, "finish") K(FLOOR, "floor") K(FREQ, "freq")                 \
-  K(FREQUENCY, "frequency") K(GAIN, "gain") K(GLOBAL_SETTINGS, "global_settings")         \
-  K(HEIGHT, "height") K(HOLLOW, "hollow") K(INT, "int") K(INTEGEND, "integend")           \
-  K(INTEGRATOR, "integrator") K(INTEGSTART, "integstart") K(INTERIOR, "interior")         \
-  K(INTERSECTION, "intersection") K(JITTER, "jitter") K(LACUNARITY, "lacunarity")         \
-  K(LAMBDA, "lambda") K(LIGHT_SOURCE, "light_source") K(LIGHTSCALE, "lightscale")         \
-  K(LIT_OCTAVES, "lit_octaves") K(LN, "ln") K(LOCATION, "location") K(LOG, "log")         \
-  K(LOOK_AT, "look_at") K(MATRIX, "matrix") K(MAX, "max")                                 \
-  K(MAX_TRACE_LEVEL, "max_trace_level") K(MEDIA, "media")                                 \
-  K(MEDIA_INTERACTION, "media_interaction") K(MERGE, "merge") K(MIN, "min") K(MOD, "mod") \
-  K(MODE, "mode") K(NO, "no") K(NO_SHADOW, "no_shadow") K(OBJECT, "object")               \
-  K(OCTAVES, "octaves") K(OFF, "off") K(OMEGA, "omega") K(ON, "on")                       \
+  K(ECCENTRICITY, "eccentricity") K(EMISSION, "emission") K(EXP, "exp")                   \
+  K(EXTINCTION, "extinction") K(FADE_DISTANCE, "fade_distance")                           \
+  K(FADE_POWER, "fade_power") K(FALLOFF, "falloff") K(FALSE, "false")                     \
+  K(FINISH, "finish") K(FLOOR, "floor") K(FREQ, "freq") K(FREQUENCY, "frequency")         \
+  K(GAIN, "gain") K(GLOBAL_SETTINGS, "global_settings") K(GRADIENT, "gradient")           \
+  K(GRANITE, "granite") K(HEIGHT, "height") K(HOLLOW, "hollow") K(INT, "int")             \
+  K(INTEGEND, "integend") K(INTEGRATOR, "integrator") K(INTEGSTART, "integstart")         \
+  K(INTERIOR, "interior") K(INTERPOLATE, "interpolate") K(INTERSECTION, "intersection")   \
+  K(INTERVALS, "intervals") K(IOR, "ior") K(JITTER, "jitter")                             \
+  K(LACUNARITY, "lacunarity") K(LAMBDA, "lambda") K(LIGHT_SOURCE, "light_source")         \
+  K(LIGHTSCALE, "lightscale") K(LIT_OCTAVES, "lit_octaves") K(LN, "ln")                   \
+  K(LOCATION, "location") K(LOG, "log") K(LOOK_AT, "look_at") K(MATRIX, "matrix")         \
+  K(MAX, "max") K(MAX_TRACE_LEVEL, "max_trace_level") K(MEDIA, "media")                   \
+  K(MEDIA_ATTENUATION, "media_attenuation") K(MEDIA_INTERACTION, "media_interaction")     \
+  K(MERGE, "merge") K(METHOD, "method") K(MIN, "min") K(MOD, "mod") K(MODE, "mode")       \
+  K(NO, "no") K(NO_SHADOW, "no_shadow") K(NOISE_GENERATOR, "noise_generator")             \
+  K(OBJECT, "object") K(OCTAVES, "octaves") K(OFF, "off") K(OMEGA, "omega") K(ON, "on")   \
+  K(ONION, "onion") K(OPEN, "open") K(OUTPUT_ALPHA, "output_alpha")                       \
   K(PARALLEL, "parallel") K(PASSES, "passes") K(PERSPECTIVE, "perspective")               \
-  K(PHASE, "phase") K(PI, "pi") K(PIGMENT, "pigment") K(PLANE, "plane")                   \
-  K(POINT_AT, "point_at") K(POW, "pow") K(RADIANS, "radians") K(RAYS, "rays")             \
+  K(PHASE, "phase") K(PI, "pi") K(PIGMENT, "pigment") K(PLANAR, "planar")                 \
+  K(PLANE, "plane") K(POINT_AT, "point_at") K(POLY_WAVE, "poly_wave")                     \
+  K(POW, "pow") K(RADIANS, "radians")                     \
+  K(RADIUS, "radius") K(RAMP_WAVE, "ramp_wave") K(RATIO, "ratio") K(RAYS, "rays")         \
   K(RENDER, "render") K(RGB, "rgb") K(RGBF, "rgbf") K(RGBFT, "rgbft") K(RGBT, "rgbt")     \
-  K(RIGHT, "right") K(ROTATE, "rotate") K(SCALE, "scale") K(SCATTER, "scatter")           \
-  K(SCATTERING, "scattering") K(SEED, "seed") K(SELF_SHADOW, "self_shadow")               \
-  K(SHADOWLESS, "shadowless") K(SIN, "sin") K(SKY, "sky") K(SMOKEVARY, "smokevary")       \
-  K(SPHERE, "sphere") K(SQRT, "sqrt") K(STEP_INVARIANT, "step_invariant")                 \
-  K(STEPSIZE, "stepsize") K(TAN, "tan") K(TEXTURE, "texture") K(THREADS, "threads")       \
-  K(THRESHOLD, "threshold") K(TRANSLATE, "translate") K(TRUE, "true") K(UNION, "union")   \
-  K(UP, "up") K(USE_NOISE, "use_noise") K(VCROSS, "vcross") K(VDOT, "vdot")               \
+  K(RIGHT, "right") K(ROTATE, "rotate") K(SAMPLES, "samples") K(SCALE, "scale")           \
+  K(SCALLOP_WAVE, "scallop_wave") K(SCATTER, "scatter") K(SCATTERING, "scattering")       \
+  K(SEED, "seed") K(SELF_SHADOW, "self_shadow") K(SHADOWLESS, "shadowless")               \
+  K(SIN, "sin") K(SINE_WAVE, "sine_wave") K(SKY, "sky") K(SMOKEVARY, "smokevary")         \
+  K(SPHERE, "sphere") K(SPHERICAL, "spherical") K(SPOTLIGHT, "spotlight")                 \
+  K(SPOTTED, "spotted") K(SQRT, "sqrt") K(STEP_INVARIANT, "step_invariant")               \
+  K(STEPSIZE, "stepsize") K(STURM, "sturm") K(TAN, "tan") K(TEXTURE, "texture")           \
+  K(THREADS, "threads") K(THRESHOLD, "threshold") K(TIGHTNESS, "tightness")               \
+  K(TORUS, "torus") K(TRANSLATE, "translate") K(TRIANGLE_WAVE, "triangle_wave")           \
+  K(TRUE, "true") K(TURBULENCE, "turbulence") K(UNION, "union") K(UP, "up")               \
+  K(USE_NOISE, "use_noise") K(VARIANCE, "variance") K(VCROSS, "vcross") K(VDOT, "vdot")   \
   K(VLENGTH, "vlength") K(VNORMALIZE, "vnormalize") K(VROTATE, "vrotate")                 \
-  K(WIDTH, "width") K(X, "x") K(Y, "y") K(YES, "yes") K(Z, "z")
+  K(WIDTH, "width") K(WRINKLES, "wrinkles") K(X, "x") K(Y, "y") K(YES, "yes") K(Z, "z")
 
 /* The directives, `#name` (ALPHABETICALLY SORTED as well). */
 #define SDR_DIRECTIVES(X)                                                                 \
   X(DECLARE, "declare") X(ELSE, "else") X(ELSEIF, "elseif") X(END, "end") X(FOR, "for")  \
   X(IF, "if")                                                                             \
   X(IFDEF, "ifdef") X(IFNDEF, "ifndef") X(INCLUDE, "include") X(LOCAL, "local")           \
-  X(UNDEF, "undef") X(VERSION, "version") X(WHILE, "while")
+  X(MACRO, "macro") X(UNDEF, "undef") X(VERSION, "version") X(WHILE, "while")
 
 #define SDR_X_ENUM_KW(name, text) SDR_KW_##name,
 #define SDR_X_ENUM_DIR(name, text) SDR_DIR_##name,

@@ -25,7 +25,10 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "geometry.h"
 #include "lexer.h"
+#include "pattern.h"
+#include "vdb.h"
 
 #define MAX_INCLUDE_DEPTH 16
 #define MAX_NESTING 64           /* blocks, expressions, CSG trees, directives */
@@ -50,7 +53,12 @@
 #define FALSE_EPSILON 1e-10 /* POV-Ray: |v| below this is false, and a = b means |a-b| below it */
 #define NO_INDEX ((size_t)-1)
 
-typedef enum vtype { VT_FLOAT, VT_VECTOR, VT_COLOR, VT_OBJECT, VT_PIGMENT, VT_FINISH } vtype_t;
+typedef enum vtype {
+  VT_FLOAT, VT_VECTOR, VT_COLOR, VT_OBJECT, VT_PIGMENT, VT_FINISH,
+  VT_DENSITY, /* a density { } block: obj indexes the parser's density store */
+  VT_MEDIA,   /* a media { } block (POV-Ray media): obj indexes the parser's media store */
+  VT_MACRO    /* a #macro: obj indexes the parser's macros */
+} vtype_t;
 
 /* A value of the language. Vectors have n = 3..5 components in v; colours always 5
  * (r, g, b, filter, transmit); a pigment is a colour; a finish is v[0] ambient, v[1] diffuse;
@@ -120,7 +128,25 @@ typedef struct pobj {
   sdr_object_t o;
   int has_pigment, has_finish;
   int height; /* 1 for a shape, 1 + the tallest child for CSG */
+  /* POV-Ray media in the interior: the parser's media store [media_first, + media_n), and the
+   * object's transform when the interior was read (transforms before it do not move the media,
+   * as in POV-Ray) */
+  size_t media_first, media_n;
+  sdr_xform_t media_base;
+  int media_line;
+  const char *media_file;
 } pobj_t;
+
+/* A #macro: its parameters and a copy of its body (the text up to its #end). */
+typedef struct macro {
+  char name[SDR_LEX_MAX_IDENT + 1];
+  char params[16][SDR_LEX_MAX_IDENT + 1];
+  int nparams;
+  char *body;         /* owned */
+  size_t len;
+  const char *file;   /* where it was defined (kept in the parser's name list) */
+  int line, col;      /* of the body's first character */
+} macro_t;
 
 typedef struct sdr_parser {
   sdr_scene_t *scene;
@@ -163,8 +189,21 @@ typedef struct sdr_parser {
   long total_iterations; /* #while and #for rounds so far */
   long includes;         /* #include directives read so far */
   int camera_line;
-  int media_line;
+  int media_line;         /* the AppNote / physical media (one per scene) */
+  int pov_media_line;     /* the first POV-Ray media */
   size_t lights_cap;
+  /* POV-Ray media and density blocks, as parsed (templates: each container gets its own copy,
+   * placed by its transform, at the end) */
+  sdr_pov_media_t *pmed;
+  size_t npmed, cappmed;
+  sdr_density_t *pdens;
+  size_t npdens, cappdens;
+  size_t caps_grids;
+  macro_t *macros;
+  size_t nmacros, capmacros;
+  int no_expand;          /* > 0: an identifier is a name being defined, not a macro call */
+  size_t skip_end;        /* byte offset of the #end that ended the last skip_block */
+  int warned_noise_gen;   /* the noise_generator 1/2 substitution was reported */
 } sdr_parser_t;
 
 /* ---- errors --------------------------------------------------------------------------- */
@@ -365,6 +404,8 @@ static void pop_file(sdr_parser_t *p)
 }
 
 static void handle_directive(sdr_parser_t *p, const sdr_token_t *d, const char *file);
+static void invoke_macro(sdr_parser_t *p, size_t mi, const sdr_token_t *t);
+static symbol_t *sym_find(sdr_parser_t *p, const char *name);
 
 /* Fetch the next raw token of the innermost file into *t (directives included). Lexical errors
  * are reported here. */
@@ -420,6 +461,10 @@ static const sdr_token_t *peek(sdr_parser_t *p)
     } else if (k > SDR_DIR_FIRST_ && k < SDR_KW_FIRST_) {
       sdr_token_t d = p->tok;
       handle_directive(p, &d, p->tok_file);
+    } else if (k == SDR_TOK_IDENT && !p->no_expand && sym_find(p, p->tok.text) &&
+               sym_find(p, p->tok.text)->val.type == VT_MACRO) {
+      sdr_token_t d = p->tok;
+      invoke_macro(p, sym_find(p, p->tok.text)->val.obj, &d);
     } else {
       p->has_tok = 1;
     }
@@ -605,6 +650,9 @@ static const char *type_name(const value_t *v, char buf[32])
   case VT_COLOR: return "a colour";
   case VT_OBJECT: return "an object";
   case VT_PIGMENT: return "a pigment";
+  case VT_DENSITY: return "a density";
+  case VT_MEDIA: return "a media";
+  case VT_MACRO: return "a macro";
   default: return "a finish";
   }
 }
@@ -730,7 +778,8 @@ static int enter_expr(sdr_parser_t *p)
 
 static int is_object_keyword(int k)
 {
-  return k == SDR_KW_BOX || k == SDR_KW_SPHERE || k == SDR_KW_PLANE || k == SDR_KW_UNION ||
+  return k == SDR_KW_BOX || k == SDR_KW_SPHERE || k == SDR_KW_PLANE || k == SDR_KW_CYLINDER ||
+         k == SDR_KW_CONE || k == SDR_KW_TORUS || k == SDR_KW_UNION ||
          k == SDR_KW_MERGE || k == SDR_KW_DIFFERENCE || k == SDR_KW_INTERSECTION ||
          k == SDR_KW_OBJECT;
 }
@@ -1373,9 +1422,10 @@ static int skip_block(sdr_parser_t *p, int to_else, const char *what, int line)
       return SDR_TOK_EOF;
     }
     if (k == SDR_DIR_IF || k == SDR_DIR_IFDEF || k == SDR_DIR_IFNDEF || k == SDR_DIR_WHILE ||
-        k == SDR_DIR_FOR) {
+        k == SDR_DIR_FOR || k == SDR_DIR_MACRO) {
       depth++;
     } else if (k == SDR_DIR_END) {
+      p->skip_end = t.pos;
       if (depth == 0) return k;
       depth--;
     } else if ((k == SDR_DIR_ELSE || k == SDR_DIR_ELSEIF) && depth == 0 && to_else) {
@@ -1414,10 +1464,13 @@ static void directive_if(sdr_parser_t *p, const sdr_token_t *d)
       return;
     }
     consume(p);
+    p->no_expand++;
     if (peek(p)->kind != SDR_TOK_IDENT) {
+      p->no_expand--;
       perr_here(p, "expected an identifier");
       return;
     }
+    p->no_expand--;
     taken = sym_find(p, peek(p)->text) != NULL;
     if (d->kind == SDR_DIR_IFNDEF) taken = !taken;
     consume(p);
@@ -1475,10 +1528,13 @@ static void directive_for(sdr_parser_t *p, const sdr_token_t *d)
     return;
   }
   consume(p);
+  p->no_expand++;
   if (peek(p)->kind != SDR_TOK_IDENT) {
+    p->no_expand--;
     perr_here(p, "expected an identifier");
     return;
   }
+  p->no_expand--;
   strcpy(name, peek(p)->text);
   consume(p);
   if (!expect(p, ',')) return;
@@ -1572,6 +1628,24 @@ static void directive_end(sdr_parser_t *p, const sdr_token_t *d, int kind)
 
 static void parse_pigment_block(sdr_parser_t *p, double color[5]);
 static void parse_finish_block(sdr_parser_t *p, double fin[2]);
+/* What a density { } block said, in both readings: POV-Ray's pattern block (d) and the AppNote
+ * noise (octaves, frequency, lacunarity/lambda, gain/omega, smokevary, use_noise). */
+typedef struct dens_read {
+  size_t idx;          /* its density in the store */
+  int octaves, has_octaves;
+  double frequency, lambda, omega, smokevary;
+  int has_frequency, has_lambda, has_omega, has_smokevary;
+  int use_noise, has_use_noise;
+  int has_xform;
+  loc_t pov_at;        /* the first POV-Ray-only item (has_pov) */
+  int has_pov;
+  loc_t appnote_at;    /* the first AppNote-only item (has_appnote) */
+  int has_appnote;
+} dens_read_t;
+
+static void parse_density_block(sdr_parser_t *p, dens_read_t *dr, const loc_t *kw);
+static void density_as_pov(sdr_parser_t *p, const dens_read_t *dr);
+static int parse_media(sdr_parser_t *p, size_t *pov_idx);
 
 /* declare -> ('#declare' | '#local') IDENT '=' (expr ';' | object [';'] | pigment [';']
  *            | finish [';']) */
@@ -1580,16 +1654,45 @@ static void directive_declare(sdr_parser_t *p, int local)
   char name[SDR_LEX_MAX_IDENT + 1];
   value_t v;
   int depth = local ? p->nfiles - 1 : 0, k;
+  p->no_expand++; /* the name may be a macro's: it is being redefined, not called */
   if (peek(p)->kind != SDR_TOK_IDENT) {
+    p->no_expand--;
     perr_here(p, "expected an identifier");
     return;
   }
   strcpy(name, peek(p)->text);
   consume(p);
+  p->no_expand--;
   if (!expect(p, '=')) return;
   k = peek(p)->kind;
   memset(&v, 0, sizeof v);
-  if (is_object_keyword(k)) {
+  if (k == SDR_KW_DENSITY) {
+    loc_t kw = here(p);
+    dens_read_t dr;
+    consume(p);
+    parse_density_block(p, &dr, &kw);
+    if (p->failed) return;
+    if (dr.has_appnote) {
+      perr(p, &dr.appnote_at, "a declared density is POV-Ray's: this keyword belongs to sdray's "
+                              "AppNote shader");
+      return;
+    }
+    density_as_pov(p, &dr);
+    v.type = VT_DENSITY;
+    v.obj = dr.idx;
+  } else if (k == SDR_KW_MEDIA) {
+    loc_t kw = here(p);
+    size_t mi = 0;
+    int r = parse_media(p, &mi);
+    if (r < 0) return;
+    if (r == 0) {
+      perr(p, &kw, "a declared media must be POV-Ray media (the AppNote shader's media goes "
+                   "directly in its box)");
+      return;
+    }
+    v.type = VT_MEDIA;
+    v.obj = mi;
+  } else if (is_object_keyword(k)) {
     v.type = VT_OBJECT;
     v.obj = parse_object(p, 0);
   } else if (k == SDR_KW_PIGMENT) {
@@ -1661,6 +1764,128 @@ static void directive_include(sdr_parser_t *p)
   push_file(p, path, text, len);
 }
 
+/* macro -> '#macro' IDENT '(' [IDENT {',' IDENT}] ')' ... '#end'   (the body is kept as text
+ * and read again at each call) */
+static void directive_macro(sdr_parser_t *p, const sdr_token_t *d)
+{
+  macro_t m;
+  const src_file_t *f;
+  size_t start, idx;
+  value_t v;
+  memset(&m, 0, sizeof m);
+  p->no_expand++;
+  if (peek(p)->kind != SDR_TOK_IDENT) {
+    p->no_expand--;
+    perr_here(p, "expected the macro's name");
+    return;
+  }
+  strcpy(m.name, peek(p)->text);
+  consume(p);
+  if (!expect(p, '(')) {
+    p->no_expand--;
+    return;
+  }
+  while (!p->failed && peek(p)->kind != ')') {
+    if (m.nparams == 16) {
+      perr_here(p, "too many macro parameters (max 16)");
+      break;
+    }
+    if (peek(p)->kind != SDR_TOK_IDENT) {
+      perr_here(p, "expected a parameter name");
+      break;
+    }
+    strcpy(m.params[m.nparams++], peek(p)->text);
+    consume(p);
+    if (peek(p)->kind != ')' && !expect(p, ',')) break;
+  }
+  p->no_expand--;
+  if (p->failed) return;
+  /* the ')' is consumed without fetching more: the lexer stands at the body's first character */
+  if (!expect(p, ')')) return;
+  f = &p->files[p->nfiles - 1];
+  start = f->lx.pos;
+  m.line = f->lx.line;
+  m.col = f->lx.col;
+  m.file = f->name;
+  if (skip_block(p, 0, "#macro", d->line) != SDR_DIR_END) return;
+  m.len = p->skip_end - start;
+  m.body = malloc(m.len + 1);
+  if (!m.body) {
+    perr_here(p, "out of memory");
+    return;
+  }
+  memcpy(m.body, p->files[p->nfiles - 1].text + start, m.len);
+  if (grow(p, (void **)&p->macros, &p->capmacros, p->nmacros + 1, sizeof *p->macros) != 0) {
+    free(m.body);
+    return;
+  }
+  idx = p->nmacros;
+  p->macros[p->nmacros++] = m;
+  memset(&v, 0, sizeof v);
+  v.type = VT_MACRO;
+  v.obj = idx;
+  sym_set(p, m.name, 0, &v);
+}
+
+/* call -> MACRO '(' [arg {',' arg}] ')'   (arg: an expression, or any declared identifier):
+ * the body is read in place, as a file of its own whose #local names are the parameters. */
+static void invoke_macro(sdr_parser_t *p, size_t mi, const sdr_token_t *t)
+{
+  value_t args[16];
+  int n = 0, saved = p->rel_ok;
+  const macro_t *m = &p->macros[mi];
+  loc_t at;
+  char *text;
+  src_file_t *f;
+  loc_of(t, p->tok_file, &at);
+  if (p->nfiles > MAX_INCLUDE_DEPTH) {
+    perr(p, &at, "macro calls and #include nested too deeply (max %d)", MAX_INCLUDE_DEPTH);
+    return;
+  }
+  if (!expect(p, '(')) return;
+  p->rel_ok = 1;
+  while (!p->failed && peek(p)->kind != ')') {
+    const sdr_token_t *a = peek(p);
+    const symbol_t *sy = a->kind == SDR_TOK_IDENT ? sym_find(p, a->text) : NULL;
+    if (n == 16 || n == m->nparams) {
+      perr_here(p, "too many arguments to macro '%s' (it takes %d)", m->name, m->nparams);
+      break;
+    }
+    if (sy && sy->val.type != VT_FLOAT && sy->val.type != VT_VECTOR && sy->val.type != VT_COLOR) {
+      args[n++] = sy->val; /* an object, density, media, pigment, finish or macro */
+      consume(p);
+    } else {
+      parse_expr(p, &args[n++]);
+    }
+    if (p->failed || peek(p)->kind == ')') break;
+    if (!expect(p, ',')) break;
+  }
+  p->rel_ok = saved;
+  if (p->failed) return;
+  if (n != m->nparams) {
+    perr(p, &at, "macro '%s' takes %d argument%s, not %d", m->name, m->nparams,
+         m->nparams == 1 ? "" : "s", n);
+    return;
+  }
+  if (!expect(p, ')')) return; /* nothing fetched after it: the body comes next */
+  text = malloc(m->len + 1);
+  if (!text) {
+    perr(p, &at, "out of memory");
+    return;
+  }
+  memcpy(text, m->body, m->len);
+  if (push_file(p, m->file, text, m->len) != 0) return;
+  f = &p->files[p->nfiles - 1];
+  free(f->real); /* a macro body is no file of its own: no #include cycle through it */
+  f->real = NULL;
+  f->lx.line = m->line;
+  f->lx.col = m->col;
+  {
+    int i;
+    for (i = 0; i < n; i++) sym_set(p, p->macros[mi].params[i], p->nfiles - 1, &args[i]);
+  }
+}
+
 static void handle_directive(sdr_parser_t *p, const sdr_token_t *d, const char *file)
 {
   loc_t l;
@@ -1680,8 +1905,12 @@ static void handle_directive(sdr_parser_t *p, const sdr_token_t *d, const char *
     if (!p->failed && peek(p)->kind != ';') perr_here(p, "expected ';' after '#version'");
     consume(p);
     break;
+  case SDR_DIR_MACRO: directive_macro(p, d); break;
   case SDR_DIR_UNDEF:
     /* undef -> '#undef' IDENT */
+    p->no_expand++;
+    peek(p);
+    p->no_expand--;
     if (peek(p)->kind != SDR_TOK_IDENT) {
       perr_here(p, "expected an identifier");
     } else {
@@ -1987,6 +2216,12 @@ static int parse_modifier(sdr_parser_t *p, objctx_t *c)
   case SDR_KW_FINISH: parse_finish_into(p, c->idx); return 1;
   case SDR_KW_TEXTURE: parse_texture(p, c->idx); return 1;
   case SDR_KW_NO_SHADOW: consume(p); p->objs[c->idx].o.no_shadow = 1; return 1;
+  case SDR_KW_OPEN:
+    if (p->objs[c->idx].o.kind != SDR_SHAPE_CYLINDER && p->objs[c->idx].o.kind != SDR_SHAPE_CONE)
+      return 0;
+    consume(p);
+    p->objs[c->idx].o.open = 1;
+    return 1;
   case SDR_KW_HOLLOW: consume(p); p->objs[c->idx].o.hollow = parse_bool_opt(p); return 1;
   case SDR_KW_INTERIOR: parse_interior(p, c); return 1;
   default: return 0;
@@ -1995,31 +2230,59 @@ static int parse_modifier(sdr_parser_t *p, objctx_t *c)
 
 /* box -> 'box' '{' vector [','] vector {modifier} '}'
  * sphere -> 'sphere' '{' vector [','] float {modifier} '}'
- * plane -> 'plane' '{' vector [','] float {modifier} '}' */
+ * plane -> 'plane' '{' vector [','] float {modifier} '}'
+ * cylinder -> 'cylinder' '{' vector [','] vector [','] float ['open'] {modifier} '}'
+ * cone -> 'cone' '{' vector [','] float [','] vector [','] float ['open'] {modifier} '}'
+ * torus -> 'torus' '{' float [','] float ['sturm'] {modifier} '}' */
 static size_t parse_shape(sdr_parser_t *p, int top)
 {
   loc_t kw = here(p), at;
   int k = peek(p)->kind;
   objctx_t c;
   sdr_object_t *o;
-  sdr_vec3_t a;
-  double r = 0.0;
+  sdr_vec3_t a = {0, 0, 0};
+  double r = 0.0, r2 = 0.0;
   sdr_vec3_t b = {0, 0, 0};
   memset(&c, 0, sizeof c);
   c.what = sdr_token_kind_name(k);
   c.top = top;
   c.idx = new_object(p, k == SDR_KW_BOX ? SDR_SHAPE_BOX : k == SDR_KW_SPHERE ? SDR_SHAPE_SPHERE
-                                                                              : SDR_SHAPE_PLANE,
+                        : k == SDR_KW_CYLINDER ? SDR_SHAPE_CYLINDER
+                        : k == SDR_KW_CONE ? SDR_SHAPE_CONE
+                        : k == SDR_KW_TORUS ? SDR_SHAPE_TORUS : SDR_SHAPE_PLANE,
                      kw.line);
   consume(p);
   if (c.idx == NO_INDEX || !begin_block(p, c.what, &kw)) return NO_INDEX;
-  a = parse_vector(p);
-  accept(p, ',');
-  at = here(p);
-  if (k == SDR_KW_BOX)
-    b = parse_vector(p);
-  else
+  if (k == SDR_KW_TORUS) {
+    at = here(p);
     r = parse_float(p);
+    accept(p, ',');
+    if (!p->failed) r2 = parse_float(p);
+    if (!p->failed && !(r > 0.0 && r2 > 0.0)) {
+      perr(p, &at, "the torus radii must be > 0");
+      return NO_INDEX;
+    }
+  } else {
+    a = parse_vector(p);
+    accept(p, ',');
+    at = here(p);
+    if (k == SDR_KW_BOX || k == SDR_KW_CYLINDER) {
+      b = parse_vector(p);
+    } else {
+      r = parse_float(p);
+    }
+    if (!p->failed && k == SDR_KW_CYLINDER) {
+      accept(p, ',');
+      at = here(p);
+      r = r2 = parse_float(p);
+    }
+    if (!p->failed && k == SDR_KW_CONE) {
+      accept(p, ',');
+      b = parse_vector(p);
+      accept(p, ',');
+      if (!p->failed) r2 = parse_float(p);
+    }
+  }
   if (p->failed) return NO_INDEX;
   o = &p->objs[c.idx].o;
   if (k == SDR_KW_BOX) { /* POV swaps the corners per axis as well */
@@ -2036,6 +2299,25 @@ static size_t parse_shape(sdr_parser_t *p, int top)
     }
     o->a = a;
     o->r = r;
+  } else if (k == SDR_KW_CYLINDER || k == SDR_KW_CONE) {
+    if (a.x == b.x && a.y == b.y && a.z == b.z) {
+      perr(p, &kw, "the %s's two end points must differ", c.what);
+      return NO_INDEX;
+    }
+    if (k == SDR_KW_CYLINDER ? !(r > 0.0) : !(r >= 0.0 && r2 >= 0.0 && r + r2 > 0.0)) {
+      perr(p, &at, k == SDR_KW_CYLINDER ? "the cylinder radius must be > 0"
+                                        : "the cone radii must be >= 0 and not both 0");
+      return NO_INDEX;
+    }
+    o->a = a;
+    o->b = b;
+    o->r = r;
+    o->r2 = r2;
+    if (accept(p, SDR_KW_OPEN)) o->open = 1;
+  } else if (k == SDR_KW_TORUS) {
+    o->r = r;
+    o->r2 = r2;
+    accept(p, SDR_KW_STURM); /* POV's more careful root solver: sdray's is the only one */
   } else {
     double len = sqrt(a.x * a.x + a.y * a.y + a.z * a.z);
     if (len == 0.0) {
@@ -2155,36 +2437,55 @@ static size_t parse_csg(sdr_parser_t *p)
   return p->failed ? NO_INDEX : c.idx;
 }
 
-/* object -> box | sphere | plane | csg | instance */
+/* object -> box | sphere | plane | cylinder | cone | torus | csg | instance */
 static size_t parse_object(sdr_parser_t *p, int top)
 {
   int k = peek(p)->kind;
-  if (k == SDR_KW_BOX || k == SDR_KW_SPHERE || k == SDR_KW_PLANE) return parse_shape(p, top);
+  if (k == SDR_KW_BOX || k == SDR_KW_SPHERE || k == SDR_KW_PLANE || k == SDR_KW_CYLINDER ||
+      k == SDR_KW_CONE || k == SDR_KW_TORUS)
+    return parse_shape(p, top);
   return parse_csg(p);
 }
 
 /* ---- media ------------------------------------------------------------------------------ */
 
-/* noise_item -> 'octaves' int | ('freq' | 'frequency') float | ('lacunarity' | 'lambda') float
- *             | ('gain' | 'omega') float | 'smokevary' float | 'use_noise' bool_opt
- * (shared by media and its density block) */
-static int parse_noise_item(sdr_parser_t *p, sdr_media_t *m)
+/* A media { } block is read once into both models, and which one it is decided at its end:
+ * `integrator appnote|physical|pov` says it; without it, a block that uses a keyword only the
+ * AppNote shader has (stepsize, lightscale, `density F`, smokevary, ...) is the AppNote shader
+ * (sdray's scenes before POV-Ray media), and any other block is POV-Ray media with POV-Ray's
+ * meaning and defaults. Keywords only POV-Ray media has (absorption, method, density patterns,
+ * ...) make the AppNote reading an error. */
+
+/* The reading of one media block. */
+typedef struct media_read {
+  sdr_media_t lm;      /* the AppNote / physical reading */
+  sdr_pov_media_t pm;  /* the POV-Ray reading (densities: the store from pm.first_density) */
+  int explicit_int;    /* integrator given */
+  int has_pov, has_appnote;
+  loc_t pov_at, appnote_at;
+  int has_scattering, scat_type;
+  loc_t scat_at, ext_at;
+  double scat_ext;
+  double jitter;
+  int has_jitter;
+  dens_read_t dens[16];
+  int ndens;
+} media_read_t;
+
+static void note_pov(int *has, loc_t *at, const loc_t *l)
 {
-  switch (peek(p)->kind) {
-  case SDR_KW_OCTAVES: consume(p); m->octaves = (int)parse_int(p, "octaves", 1, 16); return 1;
-  case SDR_KW_FREQ: case SDR_KW_FREQUENCY:
-    consume(p);
-    m->freq = parse_positive(p, "freq");
-    return 1;
-  case SDR_KW_LACUNARITY: case SDR_KW_LAMBDA:
-    consume(p);
-    m->lacunarity = parse_positive(p, "lacunarity");
-    return 1;
-  case SDR_KW_GAIN: case SDR_KW_OMEGA: consume(p); m->gain = parse_positive(p, "gain"); return 1;
-  case SDR_KW_SMOKEVARY: consume(p); m->smokevary = parse_nonneg(p, "smokevary"); return 1;
-  case SDR_KW_USE_NOISE: consume(p); m->use_noise = parse_bool_opt(p); return 1;
-  default: return 0;
+  if (!*has) {
+    *has = 1;
+    *at = *l;
   }
+}
+
+static size_t new_density(sdr_parser_t *p)
+{
+  if (grow(p, (void **)&p->pdens, &p->cappdens, p->npdens + 1, sizeof *p->pdens) != 0)
+    return NO_INDEX;
+  sdr_density_init(&p->pdens[p->npdens]);
+  return p->npdens++;
 }
 
 /* The inverse of a transform: swap the two halves. O(1). */
@@ -2198,59 +2499,336 @@ static void xform_invert(sdr_xform_t *t)
   *t = r;
 }
 
-/* density_block -> '{' {noise_item | transform} '}'
- * The transforms move the density pattern as in POV-Ray (`scale 2` makes the noise features
- * twice as large), i.e. they compose a noise -> world map in the order written; the scene
- * keeps its inverse, world -> noise (scene.h). A second density block continues the first. */
-static void parse_density_block(sdr_parser_t *p, sdr_media_t *m, const loc_t *kw)
-{
-  xform_invert(&m->noise_xform); /* back to noise -> world while composing */
-  if (!begin_block(p, "density", kw)) return;
-  while (!p->failed && !end_block(p)) {
-    sdr_xform_t t;
-    if (parse_transform(p, &t, NULL, NULL)) {
-      if (!p->failed) {
-        sdr_xform_then(&m->noise_xform, &t);
-        m->has_noise_xform = 1;
-      }
-    } else if (!parse_noise_item(p, m)) {
-      bad_item(p, "density");
-    }
-  }
-  xform_invert(&m->noise_xform);
-}
-
-/* scattering -> 'scattering' '{' int [','] colour {'eccentricity' float | 'extinction' float}
- * '}'   (type 1 isotropic, 5 Henyey-Greenstein; the colour is the AppNote scatter) */
-static void parse_scattering(sdr_parser_t *p, sdr_media_t *m)
+/* map -> ('color_map' | 'colour_map' | 'density_map') '{' { '[' float [','] colour ']' } '}' */
+static void parse_map(sdr_parser_t *p, sdr_density_t *d)
 {
   loc_t kw = here(p), at;
-  double type;
+  const char *what = sdr_token_kind_name(peek(p)->kind);
   consume(p);
-  if (!begin_block(p, "scattering", &kw)) return;
-  at = here(p);
-  type = parse_float(p);
-  if (p->failed) return;
-  if (type != 1.0 && type != 5.0) {
-    perr(p, &at, "scattering type must be 1 (isotropic) or 5 (Henyey-Greenstein)");
+  d->n_map = 0;
+  if (!begin_block(p, what, &kw)) return;
+  while (!p->failed && !end_block(p)) {
+    loc_t bl = here(p);
+    double v, c[5];
+    if (!expect(p, '[') || !open_block(p, ']', "[", &bl)) return;
+    at = here(p);
+    {
+      int saved = p->rel_ok;
+      p->rel_ok = 0;
+      v = parse_float(p);
+      p->rel_ok = saved;
+    }
+    if (p->failed) return;
+    if (d->n_map > 0 && v < d->map[d->n_map - 1].value) {
+      perr(p, &at, "map entries must be in increasing order");
+      return;
+    }
+    if (d->n_map == SDR_MAX_MAP) {
+      perr(p, &at, "too many map entries (max %d)", SDR_MAX_MAP);
+      return;
+    }
+    accept(p, ',');
+    parse_color5(p, c);
+    if (p->failed) return;
+    d->map[d->n_map].value = v;
+    d->map[d->n_map].color.r = c[0];
+    d->map[d->n_map].color.g = c[1];
+    d->map[d->n_map].color.b = c[2];
+    d->n_map++;
+    if (!p->failed && !end_block(p)) perr_here(p, "expected ']'");
+  }
+  if (!p->failed && d->n_map == 0) perr(p, &kw, "'%s' needs at least one entry", what);
+}
+
+static int is_pattern_keyword(int k)
+{
+  return k == SDR_KW_SPHERICAL || k == SDR_KW_BOXED || k == SDR_KW_CYLINDRICAL ||
+         k == SDR_KW_PLANAR || k == SDR_KW_ONION || k == SDR_KW_GRADIENT || k == SDR_KW_BOZO ||
+         k == SDR_KW_SPOTTED || k == SDR_KW_BUMPS || k == SDR_KW_GRANITE ||
+         k == SDR_KW_WRINKLES || k == SDR_KW_DENTS || k == SDR_KW_DENSITY_FILE;
+}
+
+static size_t read_grid(sdr_parser_t *p, int vdb, const char *file, const char *grid,
+                        const char *emission, const loc_t *at);
+
+/* density_file -> 'density_file' ('df3' STRING | 'vdb' STRING ['grid' STRING]
+ *                 ['emission_grid' STRING] ['unit'])   (paths relative to the scene file) */
+static void parse_density_file(sdr_parser_t *p, sdr_density_t *d)
+{
+  loc_t at = here(p), fl;
+  char file[SDR_LEX_MAX_STRING + 1], grid[SDR_LEX_MAX_STRING + 1] = "density";
+  char emis[SDR_LEX_MAX_STRING + 1] = "";
+  int vdb = 0;
+  consume(p);
+  if (accept(p, SDR_KW_DF3)) {
+    vdb = 0;
+  } else if (peek(p)->kind == SDR_TOK_IDENT && strcmp(peek(p)->text, "vdb") == 0) {
+    consume(p);
+    vdb = 1;
+  } else {
+    perr_here(p, "expected 'df3' or 'vdb' after 'density_file'");
     return;
   }
-  m->phase = type == 1.0 ? SDR_PHASE_ISOTROPIC : SDR_PHASE_HG;
-  accept(p, ',');
-  m->scatter = parse_rgb(p);
-  while (!p->failed && !end_block(p)) {
-    if (accept(p, SDR_KW_ECCENTRICITY)) {
-      at = here(p);
-      m->hg_g = parse_float(p);
-      if (!p->failed && !(m->hg_g > -1.0 && m->hg_g < 1.0))
-        perr(p, &at, "'%s' must be between -1 and 1 (exclusive)", "eccentricity");
-    } else if (accept(p, SDR_KW_EXTINCTION)) {
-      at = here(p);
-      if (parse_float(p) != 1.0 && !p->failed)
-        perr(p, &at, "only 'extinction 1' is supported (the AppNote extinction is 'density')");
-    } else {
-      bad_item(p, "scattering");
+  fl = here(p);
+  if (peek(p)->kind != SDR_TOK_STRING) {
+    perr_here(p, "expected a file name string");
+    return;
+  }
+  strcpy(file, peek(p)->text);
+  consume(p);
+  if (vdb) {
+    for (;;) {
+      const sdr_token_t *t = peek(p);
+      if (t->kind == SDR_TOK_IDENT && strcmp(t->text, "grid") == 0) {
+        consume(p);
+        if (peek(p)->kind != SDR_TOK_STRING) {
+          perr_here(p, "expected a grid name string");
+          return;
+        }
+        strcpy(grid, peek(p)->text);
+        consume(p);
+      } else if (t->kind == SDR_TOK_IDENT && strcmp(t->text, "emission_grid") == 0) {
+        consume(p);
+        if (peek(p)->kind != SDR_TOK_STRING) {
+          perr_here(p, "expected a grid name string");
+          return;
+        }
+        strcpy(emis, peek(p)->text);
+        consume(p);
+      } else if (t->kind == SDR_TOK_IDENT && strcmp(t->text, "unit") == 0) {
+        consume(p);
+        d->unit = 1;
+      } else {
+        break;
+      }
     }
+  }
+  (void)at;
+  d->kind = SDR_PAT_DENSITY_FILE;
+  d->grid = read_grid(p, vdb, file, grid, emis[0] ? emis : NULL, &fl);
+  if (!vdb) d->interpolate = 0; /* POV-Ray's default: no interpolation */
+  else d->interpolate = 1;
+}
+
+/* density_block -> 'density' '{' [IDENT | pattern | colour] {density_item} '}'
+ * pattern -> 'spherical' | 'boxed' | 'cylindrical' | 'planar' | 'onion' | 'gradient' vector
+ *          | 'bozo' | 'spotted' | 'bumps' | 'granite' | 'wrinkles' | 'dents' | 'smoke'
+ *          | density_file
+ * density_item -> map | transform | 'turbulence' vector | 'octaves' int | 'omega' float
+ *   | 'lambda' float | 'frequency' float | 'phase' float | 'noise_generator' int
+ *   | ('ramp_wave' | 'sine_wave' | 'triangle_wave' | 'scallop_wave' | 'cubic_wave')
+ *   | 'poly_wave' [float] | 'interpolate' int
+ *   | 'freq' float | 'lacunarity' float | 'gain' float | 'smokevary' float | 'use_noise' bool
+ * The transforms move the pattern (POV-Ray's pattern transforms; in the AppNote reading, the
+ * noise). Read into the store (dr->idx). */
+static void parse_density_block(sdr_parser_t *p, dens_read_t *dr, const loc_t *kw)
+{
+  sdr_density_t *d;
+  size_t idx;
+  memset(dr, 0, sizeof *dr);
+  idx = new_density(p);
+  if (idx == NO_INDEX) return;
+  dr->idx = idx;
+  if (!begin_block(p, "density", kw)) return;
+  /* the leading item: a declared density, a pattern, or a colour */
+  {
+    const sdr_token_t *t = peek(p);
+    loc_t at = here(p);
+    if (t->kind == SDR_TOK_IDENT && sym_find(p, t->text) &&
+        sym_find(p, t->text)->val.type == VT_DENSITY) {
+      p->pdens[idx] = p->pdens[sym_find(p, t->text)->val.obj];
+      consume(p);
+      note_pov(&dr->has_pov, &dr->pov_at, &at);
+    } else if (t->kind == SDR_TOK_IDENT && strcmp(t->text, "smoke") == 0 &&
+               sym_find(p, t->text) == NULL) {
+      consume(p);
+      p->pdens[idx].kind = SDR_PAT_SMOKE;
+      note_pov(&dr->has_pov, &dr->pov_at, &at);
+    } else if (is_pattern_keyword(t->kind)) {
+      int k = t->kind;
+      d = &p->pdens[idx];
+      note_pov(&dr->has_pov, &dr->pov_at, &at);
+      if (k == SDR_KW_DENSITY_FILE) {
+        parse_density_file(p, d);
+      } else {
+        consume(p);
+        d->kind = k == SDR_KW_SPHERICAL ? SDR_PAT_SPHERICAL
+                : k == SDR_KW_BOXED ? SDR_PAT_BOXED
+                : k == SDR_KW_CYLINDRICAL ? SDR_PAT_CYLINDRICAL
+                : k == SDR_KW_PLANAR ? SDR_PAT_PLANAR
+                : k == SDR_KW_ONION ? SDR_PAT_ONION
+                : k == SDR_KW_GRADIENT ? SDR_PAT_GRADIENT
+                : k == SDR_KW_GRANITE ? SDR_PAT_GRANITE
+                : k == SDR_KW_WRINKLES ? SDR_PAT_WRINKLES
+                : k == SDR_KW_DENTS ? SDR_PAT_DENTS : SDR_PAT_BOZO;
+        if (k == SDR_KW_GRADIENT) d->gradient = parse_vector(p);
+        /* the same noise as bozo, but POV-Ray's grey default map */
+        if (k == SDR_KW_SPOTTED || k == SDR_KW_BUMPS) d->kind = SDR_PAT_SPOTTED;
+      }
+    } else if (starts_expression(p) && t->kind != SDR_TOK_IDENT) {
+      double c[5];
+      parse_color5(p, c);
+      d = &p->pdens[idx];
+      d->kind = SDR_PAT_PLAIN;
+      d->color.r = c[0], d->color.g = c[1], d->color.b = c[2];
+      note_pov(&dr->has_pov, &dr->pov_at, &at);
+    } else if (t->kind == SDR_TOK_IDENT && sym_find(p, t->text) &&
+               (sym_find(p, t->text)->val.type == VT_COLOR ||
+                sym_find(p, t->text)->val.type == VT_FLOAT ||
+                sym_find(p, t->text)->val.type == VT_VECTOR)) {
+      double c[5];
+      parse_color5(p, c);
+      d = &p->pdens[idx];
+      d->kind = SDR_PAT_PLAIN;
+      d->color.r = c[0], d->color.g = c[1], d->color.b = c[2];
+      note_pov(&dr->has_pov, &dr->pov_at, &at);
+    }
+  }
+  while (!p->failed && !end_block(p)) {
+    sdr_xform_t t;
+    int k = peek(p)->kind;
+    loc_t at = here(p);
+    d = &p->pdens[idx];
+    if (parse_transform(p, &t, NULL, NULL)) {
+      if (!p->failed) {
+        sdr_xform_then(&p->pdens[idx].xform, &t);
+        dr->has_xform = 1;
+      }
+      continue;
+    }
+    switch (k) {
+    case SDR_KW_COLOR_MAP: case SDR_KW_COLOUR_MAP: case SDR_KW_DENSITY_MAP:
+      note_pov(&dr->has_pov, &dr->pov_at, &at);
+      parse_map(p, d);
+      break;
+    case SDR_KW_TURBULENCE:
+      consume(p);
+      note_pov(&dr->has_pov, &dr->pov_at, &at);
+      d->turb = parse_vector(p);
+      d->has_turb = 1;
+      break;
+    case SDR_KW_OCTAVES:
+      consume(p);
+      dr->octaves = (int)parse_int(p, "octaves", 1, 16);
+      dr->has_octaves = 1;
+      break;
+    case SDR_KW_OMEGA: case SDR_KW_GAIN:
+      consume(p);
+      dr->omega = parse_positive(p, k == SDR_KW_OMEGA ? "omega" : "gain");
+      dr->has_omega = 1;
+      if (k == SDR_KW_GAIN) note_pov(&dr->has_appnote, &dr->appnote_at, &at);
+      break;
+    case SDR_KW_LAMBDA: case SDR_KW_LACUNARITY:
+      consume(p);
+      dr->lambda = parse_positive(p, k == SDR_KW_LAMBDA ? "lambda" : "lacunarity");
+      dr->has_lambda = 1;
+      if (k == SDR_KW_LACUNARITY) note_pov(&dr->has_appnote, &dr->appnote_at, &at);
+      break;
+    case SDR_KW_FREQUENCY: case SDR_KW_FREQ:
+      consume(p);
+      dr->frequency = parse_float(p);
+      dr->has_frequency = 1;
+      if (k == SDR_KW_FREQ) note_pov(&dr->has_appnote, &dr->appnote_at, &at);
+      break;
+    case SDR_KW_SMOKEVARY:
+      consume(p);
+      dr->smokevary = parse_nonneg(p, "smokevary");
+      dr->has_smokevary = 1;
+      if (d->kind != SDR_PAT_SMOKE) note_pov(&dr->has_appnote, &dr->appnote_at, &at);
+      break;
+    case SDR_KW_USE_NOISE:
+      consume(p);
+      dr->use_noise = parse_bool_opt(p);
+      dr->has_use_noise = 1;
+      note_pov(&dr->has_appnote, &dr->appnote_at, &at);
+      break;
+    case SDR_KW_PHASE:
+      consume(p);
+      note_pov(&dr->has_pov, &dr->pov_at, &at);
+      d->phase = parse_float(p);
+      break;
+    case SDR_KW_NOISE_GENERATOR:
+      consume(p);
+      note_pov(&dr->has_pov, &dr->pov_at, &at);
+      d->noise_generator = (int)parse_int(p, "noise_generator", 1, 3);
+      break;
+    case SDR_KW_RAMP_WAVE: case SDR_KW_SINE_WAVE: case SDR_KW_TRIANGLE_WAVE:
+    case SDR_KW_SCALLOP_WAVE: case SDR_KW_CUBIC_WAVE: case SDR_KW_POLY_WAVE:
+      consume(p);
+      note_pov(&dr->has_pov, &dr->pov_at, &at);
+      d->wave = k == SDR_KW_RAMP_WAVE ? SDR_WAVE_RAMP : k == SDR_KW_SINE_WAVE ? SDR_WAVE_SINE
+              : k == SDR_KW_TRIANGLE_WAVE ? SDR_WAVE_TRIANGLE
+              : k == SDR_KW_SCALLOP_WAVE ? SDR_WAVE_SCALLOP
+              : k == SDR_KW_CUBIC_WAVE ? SDR_WAVE_CUBIC : SDR_WAVE_POLY;
+      if (k == SDR_KW_POLY_WAVE && starts_expression(p))
+        p->pdens[idx].exponent = parse_float(p);
+      break;
+    case SDR_KW_INTERPOLATE:
+      consume(p);
+      note_pov(&dr->has_pov, &dr->pov_at, &at);
+      if (d->kind != SDR_PAT_DENSITY_FILE) {
+        perr(p, &at, "'interpolate' needs a 'density_file' pattern");
+        break;
+      }
+      d->interpolate = (int)parse_int(p, "interpolate", 0, 2);
+      break;
+    default: bad_item(p, "density"); break;
+    }
+  }
+}
+
+/* The density blocks of a media in the POV-Ray reading: octaves, omega and lambda are the
+ * turbulence's (the smoke pattern's fBm for `smoke`), frequency the pattern's. */
+static void density_as_pov(sdr_parser_t *p, const dens_read_t *dr)
+{
+  sdr_density_t *d = &p->pdens[dr->idx];
+  if (d->kind == SDR_PAT_SMOKE) {
+    if (dr->has_octaves) d->octaves = dr->octaves;
+    if (dr->has_lambda) d->lacunarity = dr->lambda;
+    if (dr->has_omega) d->gain = dr->omega;
+    if (dr->has_frequency) d->freq = dr->frequency;
+    if (dr->has_smokevary) d->smokevary = dr->smokevary;
+    return;
+  }
+  if (dr->has_octaves) d->turb_octaves = dr->octaves;
+  if (dr->has_lambda) d->lambda = dr->lambda;
+  if (dr->has_omega) d->omega = dr->omega;
+  if (dr->has_frequency) d->frequency = dr->frequency;
+  if ((d->noise_generator == 1 || d->noise_generator == 2 ||
+       (d->noise_generator == 0 && p->scene->noise_generator != 3)) &&
+      (d->kind == SDR_PAT_BOZO || d->kind == SDR_PAT_SPOTTED || d->kind == SDR_PAT_GRANITE || d->kind == SDR_PAT_WRINKLES ||
+       d->kind == SDR_PAT_DENTS) && !p->warned_noise_gen) {
+    p->warned_noise_gen = 1;
+    fprintf(stderr,
+            "%s: warning: noise_generator 1 and 2 (POV-Ray's default is 2) draw on a table of "
+            "random numbers sdray does not have; sdray's noise patterns use noise_generator 3 "
+            "(POV-Ray's Perlin noise, identical values) instead: write noise_generator 3 to "
+            "match POV-Ray exactly\n",
+            p->files[0].name);
+  }
+}
+
+/* The density blocks of a media in the AppNote reading: the noise parameters and transform. */
+static void density_as_appnote(sdr_parser_t *p, const dens_read_t *dr, sdr_media_t *m)
+{
+  if (dr->has_octaves) m->octaves = dr->octaves;
+  if (dr->has_frequency) {
+    if (!(dr->frequency > 0.0)) {
+      perr(p, &dr->appnote_at, "'freq' must be > 0");
+      return;
+    }
+    m->freq = dr->frequency;
+  }
+  if (dr->has_lambda) m->lacunarity = dr->lambda;
+  if (dr->has_omega) m->gain = dr->omega;
+  if (dr->has_smokevary) m->smokevary = dr->smokevary;
+  if (dr->has_use_noise) m->use_noise = dr->use_noise;
+  if (dr->has_xform) {
+    /* compose the pattern -> world maps in order; the scene keeps world -> noise */
+    xform_invert(&m->noise_xform);
+    sdr_xform_then(&m->noise_xform, &p->pdens[dr->idx].xform);
+    xform_invert(&m->noise_xform);
+    m->has_noise_xform = 1;
   }
 }
 
@@ -2266,110 +2844,449 @@ static void check_rgb_range(sdr_parser_t *p, sdr_rgb_t c, const char *what, doub
   }
 }
 
-/* media -> 'media' '{' {media_item} '}'
- * media_item -> 'density' (float | density_block) | 'stepsize' float | 'lightscale' float
- *   | 'integstart' float | 'integend' float | 'scatter' colour | noise_item
- *   | 'lit_octaves' bool_opt | 'step_invariant' bool_opt | 'jitter' bool_opt | 'seed' int
- *   | 'integrator' ('appnote' | 'physical') | 'albedo' colour
- *   | 'phase' ('isotropic' | 'hg' float) | 'self_shadow' bool_opt | scattering */
-static void parse_media(sdr_parser_t *p)
+/* scattering -> 'scattering' '{' int [','] colour {'eccentricity' float | 'extinction' float}
+ * '}'   (type 1 isotropic, 2 Mie hazy, 3 Mie murky, 4 Rayleigh, 5 Henyey-Greenstein) */
+static void parse_scattering(sdr_parser_t *p, media_read_t *mr)
 {
-  static const char *const integrators[] = {"appnote", "physical"};
-  static const char *const phases[] = {"isotropic", "hg"};
-  sdr_media_t *m = &p->scene->media;
   loc_t kw = here(p), at;
+  double type;
   consume(p);
-  if (!begin_block(p, "media", &kw)) return;
+  if (!begin_block(p, "scattering", &kw)) return;
+  at = here(p);
+  type = parse_float(p);
+  if (p->failed) return;
+  if (type != floor(type) || type < 1.0 || type > 5.0) {
+    perr(p, &at, "scattering type must be 1 (isotropic), 2 (Mie hazy), 3 (Mie murky), "
+                 "4 (Rayleigh) or 5 (Henyey-Greenstein)");
+    return;
+  }
+  mr->has_scattering = 1;
+  mr->scat_at = at;
+  mr->scat_type = (int)type;
+  mr->pm.type = (sdr_scatter_type_t)(int)type;
+  accept(p, ',');
+  {
+    loc_t cl = here(p);
+    mr->pm.scattering = parse_rgb(p);
+    check_rgb_range(p, mr->pm.scattering, "scattering", HUGE_VAL, &cl);
+  }
   while (!p->failed && !end_block(p)) {
-    int k = peek(p)->kind;
-    loc_t il = here(p);
-    if (parse_noise_item(p, m)) continue;
-    if (k == SDR_KW_SCATTERING) {
-      parse_scattering(p, m);
-      continue;
-    }
-    if (k != SDR_KW_DENSITY && k != SDR_KW_STEPSIZE && k != SDR_KW_LIGHTSCALE &&
-        k != SDR_KW_INTEGSTART && k != SDR_KW_INTEGEND && k != SDR_KW_SCATTER &&
-        k != SDR_KW_LIT_OCTAVES && k != SDR_KW_STEP_INVARIANT && k != SDR_KW_JITTER &&
-        k != SDR_KW_SEED && k != SDR_KW_INTEGRATOR && k != SDR_KW_ALBEDO && k != SDR_KW_PHASE &&
-        k != SDR_KW_SELF_SHADOW) {
-      bad_item(p, "media");
-      break;
-    }
-    consume(p);
-    at = here(p);
-    switch (k) {
-    case SDR_KW_DENSITY:
-      if (peek(p)->kind == '{')
-        parse_density_block(p, m, &il);
-      else
-        m->density = parse_nonneg(p, "density");
-      break;
-    case SDR_KW_STEPSIZE: m->stepsize = parse_positive(p, "stepsize"); break;
-    case SDR_KW_LIGHTSCALE: m->lightscale = parse_nonneg(p, "lightscale"); break;
-    case SDR_KW_INTEGSTART: m->integstart = parse_nonneg(p, "integstart"); break;
-    case SDR_KW_INTEGEND: m->integend = parse_positive(p, "integend"); break;
-    case SDR_KW_SCATTER:
-      m->scatter = parse_rgb(p);
-      check_rgb_range(p, m->scatter, "scatter", HUGE_VAL, &at);
-      break;
-    case SDR_KW_LIT_OCTAVES: m->lit_octaves = parse_bool_opt(p); break;
-    case SDR_KW_STEP_INVARIANT: m->step_invariant = parse_bool_opt(p); break;
-    case SDR_KW_JITTER: m->jitter = parse_bool_opt(p); break;
-    case SDR_KW_SEED: m->seed = (unsigned)parse_int(p, "seed", 0, 4294967295.0); break;
-    case SDR_KW_INTEGRATOR:
-      m->integrator = (sdr_integrator_t)parse_name(p, integrators, 2, "'appnote' or 'physical'");
-      break;
-    case SDR_KW_ALBEDO:
-      m->albedo = parse_rgb(p);
-      check_rgb_range(p, m->albedo, "albedo", 1.0, &at);
-      break;
-    case SDR_KW_PHASE:
-      m->phase = (sdr_phase_t)parse_name(p, phases, 2, "'isotropic' or 'hg'");
-      m->hg_g = 0.0;
-      if (!p->failed && m->phase == SDR_PHASE_HG) {
-        at = here(p);
-        m->hg_g = parse_float(p);
-        if (!p->failed && !(m->hg_g > -1.0 && m->hg_g < 1.0))
-          perr(p, &at, "'%s' must be between -1 and 1 (exclusive)", "hg");
+    if (peek(p)->kind == SDR_KW_ECCENTRICITY) {
+      consume(p);
+      at = here(p);
+      if (mr->scat_type != 5) {
+        perr_here(p, "'eccentricity' needs scattering type 5 (Henyey-Greenstein)");
+        return;
       }
-      break;
-    default: m->self_shadow = parse_bool_opt(p); break;
+      mr->pm.eccentricity = parse_float(p);
+      if (!p->failed && !(mr->pm.eccentricity > -1.0 && mr->pm.eccentricity < 1.0))
+        perr(p, &at, "'%s' must be between -1 and 1 (exclusive)", "eccentricity");
+    } else if (accept(p, SDR_KW_EXTINCTION)) {
+      mr->ext_at = here(p);
+      mr->pm.extinction = parse_nonneg(p, "extinction");
+    } else {
+      bad_item(p, "scattering");
     }
   }
-  if (!p->failed && !(m->integend > m->integstart))
-    perr(p, &kw, "'integend' must be greater than 'integstart'");
 }
 
-/* interior -> 'interior' '{' media '}' */
+/* Settle the reading of a media block: the AppNote / physical model into lm, or POV-Ray media
+ * (returns 1). Reports the keywords the chosen model does not have. */
+static int media_decide(sdr_parser_t *p, media_read_t *mr, const loc_t *kw)
+{
+  int i, pov;
+  if (mr->explicit_int)
+    pov = mr->lm.integrator == SDR_INTEGRATOR_POV;
+  else
+    pov = !mr->has_appnote;
+  for (i = 0; i < mr->ndens; i++) {
+    if (pov && mr->dens[i].has_appnote && !mr->explicit_int) pov = 0;
+  }
+  if (!pov) {
+    if (mr->lm.integrator == SDR_INTEGRATOR_POV) mr->lm.integrator = SDR_INTEGRATOR_APPNOTE;
+    if (mr->has_pov) {
+      perr(p, &mr->pov_at, "this is POV-Ray media, but the block also uses the AppNote "
+                           "shader's keywords (from line %d): write 'integrator pov' and drop "
+                           "them, or drop this one",
+           mr->appnote_at.line ? mr->appnote_at.line : kw->line);
+      return 0;
+    }
+    for (i = 0; i < mr->ndens; i++) {
+      if (mr->dens[i].has_pov) {
+        perr(p, &mr->dens[i].pov_at, "density patterns, maps and turbulence need POV-Ray media "
+                                     "(the AppNote shader's density block takes the noise "
+                                     "items only)");
+        return 0;
+      }
+      density_as_appnote(p, &mr->dens[i], &mr->lm);
+    }
+    if (mr->has_scattering) {
+      if (mr->scat_type != 1 && mr->scat_type != 5) {
+        perr(p, &mr->scat_at, "the AppNote shader takes scattering type 1 (isotropic) or 5 "
+                              "(Henyey-Greenstein) only");
+        return 0;
+      }
+      if (mr->pm.extinction != 1.0) {
+        perr(p, &mr->ext_at, "only 'extinction 1' is supported (the AppNote extinction is "
+                             "'density')");
+        return 0;
+      }
+      mr->lm.phase = mr->scat_type == 1 ? SDR_PHASE_ISOTROPIC : SDR_PHASE_HG;
+      mr->lm.hg_g = mr->pm.eccentricity;
+      mr->lm.scatter = mr->pm.scattering;
+    }
+    if (mr->has_jitter) mr->lm.jitter = truth(mr->jitter);
+    if (!p->failed && !(mr->lm.integend > mr->lm.integstart))
+      perr(p, kw, "'integend' must be greater than 'integstart'");
+    return 0;
+  }
+  if (mr->has_appnote) {
+    perr(p, &mr->appnote_at, "this keyword belongs to sdray's AppNote shader, not to POV-Ray "
+                             "media (write 'integrator appnote' to use the shader)");
+    return 0;
+  }
+  for (i = 0; i < mr->ndens; i++) {
+    if (mr->dens[i].has_appnote) {
+      perr(p, &mr->dens[i].appnote_at, "this keyword belongs to sdray's AppNote shader, not to "
+                                       "POV-Ray media (write 'integrator appnote' to use the "
+                                       "shader)");
+      return 0;
+    }
+    density_as_pov(p, &mr->dens[i]);
+  }
+  if (mr->has_jitter) mr->pm.jitter = mr->jitter;
+  mr->pm.n_density = (size_t)mr->ndens;
+  return 1;
+}
+
+/* media -> 'media' '{' [IDENT] {media_item} '}'
+ * media_item (POV-Ray) -> 'absorption' colour | 'emission' colour | scattering
+ *   | 'method' int | 'intervals' int | 'samples' int [',' int] | 'aa_level' int
+ *   | 'aa_threshold' float | 'jitter' float | 'confidence' float | 'variance' float
+ *   | 'ratio' float | density_block | transform | 'stepsize' float (with integrator pov)
+ * media_item (AppNote) -> 'density' float | 'stepsize' float | 'lightscale' float
+ *   | 'integstart' float | 'integend' float | 'scatter' colour | noise_item
+ *   | 'lit_octaves' bool | 'step_invariant' bool | 'jitter' bool | 'seed' int | 'albedo' colour
+ *   | 'phase' ('isotropic' | 'hg' float) | 'self_shadow' bool | scattering | density_block
+ * 'integrator' ('appnote' | 'physical' | 'pov') chooses (see above).
+ * Returns 1 and sets *pov_idx (the media store) for POV-Ray media, 0 for the AppNote reading
+ * (written to the scene), -1 after an error. */
+static int parse_media(sdr_parser_t *p, size_t *pov_idx)
+{
+  static const char *const integrators[] = {"appnote", "physical", "pov"};
+  static const char *const phases[] = {"isotropic", "hg"};
+  media_read_t *mr = calloc(1, sizeof *mr);
+  loc_t kw = here(p), at;
+  size_t first_density = p->npdens;
+  int rc = -1;
+  if (!mr) {
+    perr_here(p, "out of memory");
+    return -1;
+  }
+  mr->lm = p->scene->media;
+  sdr_pov_media_init(&mr->pm);
+  mr->pm.line = kw.line;
+  consume(p);
+  if (!begin_block(p, "media", &kw)) goto done;
+  /* media { M ... }: start from a declared (POV-Ray) media */
+  if (peek(p)->kind == SDR_TOK_IDENT && sym_find(p, peek(p)->text) &&
+      sym_find(p, peek(p)->text)->val.type == VT_MEDIA) {
+    const sdr_pov_media_t *src = &p->pmed[sym_find(p, peek(p)->text)->val.obj];
+    size_t k;
+    at = here(p);
+    mr->pm = *src;
+    mr->pm.line = kw.line;
+    for (k = 0; k < src->n_density && !p->failed; k++) {
+      size_t d = new_density(p);
+      if (d == NO_INDEX) goto done;
+      p->pdens[d] = p->pdens[src->first_density + k];
+      if (mr->ndens < 16) {
+        memset(&mr->dens[mr->ndens], 0, sizeof mr->dens[0]);
+        mr->dens[mr->ndens].idx = d;
+        mr->ndens++;
+      }
+    }
+    mr->explicit_int = 1;
+    mr->lm.integrator = SDR_INTEGRATOR_POV;
+    note_pov(&mr->has_pov, &mr->pov_at, &at);
+    consume(p);
+  }
+  while (!p->failed && !end_block(p)) {
+    int k = peek(p)->kind;
+    sdr_xform_t t;
+    at = here(p);
+    if (parse_transform(p, &t, NULL, NULL)) {
+      /* POV-Ray: a transform in media moves the density blocks read so far */
+      int i;
+      note_pov(&mr->has_pov, &mr->pov_at, &at);
+      for (i = 0; i < mr->ndens && !p->failed; i++)
+        sdr_xform_then(&p->pdens[mr->dens[i].idx].xform, &t);
+      continue;
+    }
+    switch (k) {
+    case SDR_KW_SCATTERING: parse_scattering(p, mr); continue;
+    case SDR_KW_DENSITY:
+      consume(p);
+      if (peek(p)->kind == '{') {
+        if (mr->ndens == 16) {
+          perr(p, &at, "too many density blocks in one media (max 16)");
+          goto done;
+        }
+        parse_density_block(p, &mr->dens[mr->ndens], &at);
+        mr->ndens++;
+      } else {
+        note_pov(&mr->has_appnote, &mr->appnote_at, &at);
+        mr->lm.density = parse_nonneg(p, "density");
+      }
+      continue;
+    case SDR_KW_JITTER:
+      consume(p);
+      mr->has_jitter = 1;
+      mr->jitter = starts_expression(p) ? parse_float(p) : 1.0;
+      continue;
+    case SDR_KW_INTEGRATOR:
+      consume(p);
+      mr->lm.integrator = (sdr_integrator_t)parse_name(p, integrators, 3,
+                                                        "'appnote', 'physical' or 'pov'");
+      mr->explicit_int = 1;
+      continue;
+    case SDR_KW_STEPSIZE:
+      consume(p);
+      if (mr->explicit_int && mr->lm.integrator == SDR_INTEGRATOR_POV) {
+        mr->pm.stepsize = parse_positive(p, "stepsize");
+      } else {
+        note_pov(&mr->has_appnote, &mr->appnote_at, &at);
+        mr->lm.stepsize = parse_positive(p, "stepsize");
+        mr->pm.stepsize = mr->lm.stepsize;
+      }
+      continue;
+    default: break;
+    }
+    /* POV-Ray media items */
+    if (k == SDR_KW_ABSORPTION || k == SDR_KW_EMISSION || k == SDR_KW_METHOD ||
+        k == SDR_KW_INTERVALS || k == SDR_KW_SAMPLES || k == SDR_KW_AA_LEVEL ||
+        k == SDR_KW_AA_THRESHOLD || k == SDR_KW_CONFIDENCE || k == SDR_KW_VARIANCE ||
+        k == SDR_KW_RATIO) {
+      note_pov(&mr->has_pov, &mr->pov_at, &at);
+      consume(p);
+      at = here(p);
+      switch (k) {
+      case SDR_KW_ABSORPTION:
+        mr->pm.absorption = parse_rgb(p);
+        check_rgb_range(p, mr->pm.absorption, "absorption", HUGE_VAL, &at);
+        break;
+      case SDR_KW_EMISSION:
+        mr->pm.emission = parse_rgb(p);
+        check_rgb_range(p, mr->pm.emission, "emission", HUGE_VAL, &at);
+        break;
+      case SDR_KW_METHOD: mr->pm.method = (int)parse_int(p, "method", 1, 3); break;
+      case SDR_KW_INTERVALS: mr->pm.intervals = (int)parse_int(p, "intervals", 1, 1000000); break;
+      case SDR_KW_SAMPLES:
+        mr->pm.min_samples = (int)parse_int(p, "samples", 1, 100000);
+        mr->pm.max_samples = mr->pm.min_samples;
+        if (!p->failed && accept(p, ',')) {
+          loc_t ml = here(p);
+          mr->pm.max_samples = (int)parse_int(p, "samples", 1, 100000);
+          if (!p->failed && mr->pm.max_samples < mr->pm.min_samples)
+            perr(p, &ml, "the maximum number of samples must not be below the minimum");
+        }
+        break;
+      case SDR_KW_AA_LEVEL: mr->pm.aa_level = (int)parse_int(p, "aa_level", 1, 16); break;
+      case SDR_KW_AA_THRESHOLD: mr->pm.aa_threshold = parse_positive(p, "aa_threshold"); break;
+      case SDR_KW_CONFIDENCE:
+        mr->pm.confidence = parse_float(p);
+        if (!p->failed && !(mr->pm.confidence > 0.0 && mr->pm.confidence < 1.0))
+          perr(p, &at, "'confidence' must be between 0 and 1 (exclusive)");
+        break;
+      case SDR_KW_VARIANCE: mr->pm.variance = parse_positive(p, "variance"); break;
+      default:
+        mr->pm.ratio = parse_float(p);
+        if (!p->failed && !(mr->pm.ratio > 0.0 && mr->pm.ratio < 1.0))
+          perr(p, &at, "'ratio' must be between 0 and 1 (exclusive)");
+        break;
+      }
+      continue;
+    }
+    /* AppNote items */
+    if (k == SDR_KW_LIGHTSCALE || k == SDR_KW_INTEGSTART || k == SDR_KW_INTEGEND ||
+        k == SDR_KW_SCATTER || k == SDR_KW_LIT_OCTAVES || k == SDR_KW_STEP_INVARIANT ||
+        k == SDR_KW_SEED || k == SDR_KW_ALBEDO || k == SDR_KW_PHASE || k == SDR_KW_SELF_SHADOW ||
+        k == SDR_KW_OCTAVES || k == SDR_KW_FREQ || k == SDR_KW_FREQUENCY ||
+        k == SDR_KW_LACUNARITY || k == SDR_KW_LAMBDA || k == SDR_KW_GAIN || k == SDR_KW_OMEGA ||
+        k == SDR_KW_SMOKEVARY || k == SDR_KW_USE_NOISE) {
+      sdr_media_t *m = &mr->lm;
+      note_pov(&mr->has_appnote, &mr->appnote_at, &at);
+      consume(p);
+      at = here(p);
+      switch (k) {
+      case SDR_KW_OCTAVES: m->octaves = (int)parse_int(p, "octaves", 1, 16); break;
+      case SDR_KW_FREQ: case SDR_KW_FREQUENCY: m->freq = parse_positive(p, "freq"); break;
+      case SDR_KW_LACUNARITY: case SDR_KW_LAMBDA:
+        m->lacunarity = parse_positive(p, "lacunarity");
+        break;
+      case SDR_KW_GAIN: case SDR_KW_OMEGA: m->gain = parse_positive(p, "gain"); break;
+      case SDR_KW_SMOKEVARY: m->smokevary = parse_nonneg(p, "smokevary"); break;
+      case SDR_KW_USE_NOISE: m->use_noise = parse_bool_opt(p); break;
+      case SDR_KW_LIGHTSCALE: m->lightscale = parse_nonneg(p, "lightscale"); break;
+      case SDR_KW_INTEGSTART: m->integstart = parse_nonneg(p, "integstart"); break;
+      case SDR_KW_INTEGEND: m->integend = parse_positive(p, "integend"); break;
+      case SDR_KW_SCATTER:
+        m->scatter = parse_rgb(p);
+        check_rgb_range(p, m->scatter, "scatter", HUGE_VAL, &at);
+        break;
+      case SDR_KW_LIT_OCTAVES: m->lit_octaves = parse_bool_opt(p); break;
+      case SDR_KW_STEP_INVARIANT: m->step_invariant = parse_bool_opt(p); break;
+      case SDR_KW_SEED: m->seed = (unsigned)parse_int(p, "seed", 0, 4294967295.0); break;
+      case SDR_KW_ALBEDO:
+        m->albedo = parse_rgb(p);
+        check_rgb_range(p, m->albedo, "albedo", 1.0, &at);
+        break;
+      case SDR_KW_PHASE:
+        m->phase = (sdr_phase_t)parse_name(p, phases, 2, "'isotropic' or 'hg'");
+        m->hg_g = 0.0;
+        if (!p->failed && m->phase == SDR_PHASE_HG) {
+          at = here(p);
+          m->hg_g = parse_float(p);
+          if (!p->failed && !(m->hg_g > -1.0 && m->hg_g < 1.0))
+            perr(p, &at, "'%s' must be between -1 and 1 (exclusive)", "hg");
+        }
+        break;
+      default: m->self_shadow = parse_bool_opt(p); break;
+      }
+      continue;
+    }
+    if (k == SDR_TOK_IDENT && strcmp(peek(p)->text, "collect") == 0) {
+      consume(p); /* photons: sdray has none */
+      if (starts_expression(p)) parse_float(p);
+      continue;
+    }
+    bad_item(p, "media");
+  }
+  if (p->failed) goto done;
+  mr->pm.first_density = first_density;
+  rc = media_decide(p, mr, &kw);
+  if (p->failed) {
+    rc = -1;
+    goto done;
+  }
+  if (rc == 1) {
+    if (grow(p, (void **)&p->pmed, &p->cappmed, p->npmed + 1, sizeof *p->pmed) != 0) {
+      rc = -1;
+      goto done;
+    }
+    /* the media's densities are contiguous in the store from first_density; a declared media
+     * copied above and the blocks read here all are */
+    mr->pm.first_density = mr->ndens ? mr->dens[0].idx : p->npdens;
+    p->pmed[p->npmed] = mr->pm;
+    *pov_idx = p->npmed++;
+  } else {
+    p->scene->media = mr->lm;
+    p->npdens = first_density; /* the AppNote reading keeps no density blocks */
+  }
+done:
+  free(mr);
+  return rc;
+}
+
+/* interior -> 'interior' '{' {media | 'ior' float} '}' */
 static void parse_interior(sdr_parser_t *p, objctx_t *c)
 {
   loc_t kw = here(p);
+  pobj_t *po;
   consume(p);
-  if (p->objs[c->idx].o.kind != SDR_SHAPE_BOX) {
-    perr(p, &kw, "media needs a box container");
-    return;
-  }
-  if (!c->top) {
-    perr(p, &kw, "the media box must be a top-level object (not in a CSG or #declare)");
-    return;
-  }
   if (!begin_block(p, "interior", &kw)) return;
   while (!p->failed && !end_block(p)) {
     if (peek(p)->kind == SDR_KW_MEDIA) {
       loc_t ml = here(p);
-      if (p->media_line) {
-        perr(p, &ml, "only one media volume is supported (the first is at line %d)",
-             p->media_line);
-        return;
+      size_t pi = 0;
+      int r = parse_media(p, &pi);
+      if (r < 0) return;
+      po = &p->objs[c->idx];
+      if (r == 0) { /* the AppNote / physical media: one box, as before */
+        if (p->media_line) {
+          perr(p, &ml, "only one media volume is supported (the first is at line %d)",
+               p->media_line);
+          return;
+        }
+        if (p->pov_media_line) {
+          perr(p, &ml, "the AppNote shader and POV-Ray media (line %d) cannot be mixed in one "
+                       "scene", p->pov_media_line);
+          return;
+        }
+        if (po->o.kind != SDR_SHAPE_BOX) {
+          perr(p, &kw, "the AppNote shader's media needs a box container");
+          return;
+        }
+        if (!c->top) {
+          perr(p, &kw, "the media box must be a top-level object (not in a CSG or #declare)");
+          return;
+        }
+        p->media_line = ml.line;
+        c->media = 1;
+      } else {
+        if (p->media_line) {
+          perr(p, &ml, "the AppNote shader (line %d) and POV-Ray media cannot be mixed in one "
+                       "scene", p->media_line);
+          return;
+        }
+        if (!p->pov_media_line) p->pov_media_line = ml.line;
+        if (po->media_n == 0) {
+          po->media_first = pi;
+          po->media_base = po->o.xform;
+          po->media_line = kw.line;
+          po->media_file = kw.file;
+        } else if (po->media_first + po->media_n != pi) {
+          perr(p, &ml, "one interior per object");
+          return;
+        }
+        po->media_n++;
       }
-      p->media_line = ml.line;
-      parse_media(p);
-      c->media = 1;
+    } else if (accept(p, SDR_KW_IOR)) {
+      loc_t at = here(p);
+      double ior = parse_float(p);
+      if (!p->failed && ior != 1.0)
+        perr(p, &at, "refraction is not supported ('ior' must be 1)");
     } else {
       bad_item(p, "interior");
     }
   }
+}
+
+/* The density file grid for a density_file pattern: read it (once per path and grid names),
+ * relative to the directory of the file being read. Returns its index in scene->grids. */
+static size_t read_grid(sdr_parser_t *p, int vdb, const char *file, const char *grid,
+                        const char *emission, const loc_t *at)
+{
+  sdr_scene_t *s = p->scene;
+  char path[4096 + SDR_LEX_MAX_STRING + 2], why[1024];
+  const char *base = p->files[p->nfiles - 1].name, *slash = strrchr(base, '/');
+  sdr_grid_t g;
+  size_t i;
+  if (file[0] != '/' && slash != NULL && (size_t)(slash - base) < 4096)
+    snprintf(path, sizeof path, "%.*s/%s", (int)(slash - base), base, file);
+  else
+    snprintf(path, sizeof path, "%s", file);
+  for (i = 0; i < s->n_grids; i++)
+    if (strcmp(s->grids[i].path, path) == 0 && s->grids[i].vdb == vdb)
+      return i;
+  if (vdb) {
+    if (sdr_vdb_read(path, grid, emission, &g, why, sizeof why) != 0) {
+      perr(p, at, "%s", why);
+      return 0;
+    }
+  } else if (sdr_df3_read(path, &g, why, sizeof why) != 0) {
+    perr(p, at, "%s", why);
+    return 0;
+  }
+  g.vdb = vdb;
+  g.path = dup_str(path);
+  if (!g.path || grow(p, (void **)&s->grids, &p->caps_grids, s->n_grids + 1, sizeof *s->grids)) {
+    sdr_grid_free(&g);
+    if (!p->failed) perr(p, at, "out of memory");
+    return 0;
+  }
+  s->grids[s->n_grids] = g;
+  return s->n_grids++;
 }
 
 /* ---- scene items ------------------------------------------------------------------------ */
@@ -2416,13 +3333,18 @@ static void parse_camera(sdr_parser_t *p)
 }
 
 /* light -> 'light_source' '{' vector [','] colour {light_item} '}'
- * light_item -> 'parallel' | 'point_at' vector | 'shadowless' | 'media_interaction' bool_opt */
+ * light_item -> 'parallel' | 'spotlight' | 'cylinder' | 'point_at' vector | 'radius' float
+ *   | 'falloff' float | 'tightness' float | 'fade_distance' float | 'fade_power' float
+ *   | 'shadowless' | 'media_interaction' bool_opt | 'media_attenuation' bool_opt | transform
+ * (POV-Ray's meaning: radius and falloff are half angles in degrees for spotlights, lengths for
+ * cylinder lights, and only count after 'spotlight' or 'cylinder', as in POV-Ray) */
 static void parse_light(sdr_parser_t *p)
 {
   sdr_light_t l;
-  loc_t kw = here(p), pa;
+  loc_t kw = here(p), pa, at;
   int has_point_at = 0;
   sdr_scene_t *s = p->scene;
+  sdr_xform_t t;
   consume(p);
   memset(&l, 0, sizeof l);
   l.media_interaction = 1;
@@ -2432,27 +3354,74 @@ static void parse_light(sdr_parser_t *p)
   accept(p, ',');
   if (!p->failed) l.color = parse_rgb(p);
   while (!p->failed && !end_block(p)) {
-    switch (peek(p)->kind) {
+    int k = peek(p)->kind;
+    at = here(p);
+    if (parse_transform(p, &t, NULL, NULL)) { /* moves the light and its point_at */
+      if (!p->failed) {
+        l.location = sdr_xform_point(&t, l.location);
+        l.point_at = sdr_xform_point(&t, l.point_at);
+      }
+      continue;
+    }
+    switch (k) {
     case SDR_KW_PARALLEL: consume(p); l.parallel = 1; break;
     case SDR_KW_SHADOWLESS: consume(p); l.shadowless = 1; break;
+    case SDR_KW_SPOTLIGHT:
+      consume(p);
+      l.kind = SDR_LIGHT_SPOT;
+      l.radius = cos(30.0 * 3.14159265358979323846 / 180.0);
+      l.falloff = cos(45.0 * 3.14159265358979323846 / 180.0);
+      l.tightness = 0.0;
+      break;
+    case SDR_KW_CYLINDER:
+      consume(p);
+      l.kind = SDR_LIGHT_CYLINDER;
+      l.radius = 0.75;
+      l.falloff = 1.0;
+      l.tightness = 0.0;
+      l.parallel = 1;
+      break;
     case SDR_KW_POINT_AT:
       pa = here(p);
       consume(p);
       l.point_at = parse_vector(p);
       has_point_at = 1;
       break;
+    case SDR_KW_RADIUS: case SDR_KW_FALLOFF: case SDR_KW_TIGHTNESS: {
+      double v;
+      consume(p);
+      if (l.kind == SDR_LIGHT_POINT) {
+        perr(p, &at, "'%s' needs 'spotlight' or 'cylinder' before it", sdr_token_kind_name(k));
+        return;
+      }
+      v = k == SDR_KW_TIGHTNESS ? parse_nonneg(p, "tightness") : parse_nonneg(p,
+                                                                            sdr_token_kind_name(k));
+      if (k != SDR_KW_TIGHTNESS && l.kind == SDR_LIGHT_SPOT)
+        v = cos(v * 3.14159265358979323846 / 180.0);
+      if (k == SDR_KW_RADIUS) l.radius = v;
+      else if (k == SDR_KW_FALLOFF) l.falloff = v;
+      else l.tightness = v;
+      break;
+    }
+    case SDR_KW_FADE_DISTANCE: consume(p); l.fade_distance = parse_float(p); break;
+    case SDR_KW_FADE_POWER: consume(p); l.fade_power = parse_nonneg(p, "fade_power"); break;
     case SDR_KW_MEDIA_INTERACTION: consume(p); l.media_interaction = parse_bool_opt(p); break;
+    case SDR_KW_MEDIA_ATTENUATION: consume(p); l.media_attenuation = parse_bool_opt(p); break;
     default: bad_item(p, "light_source"); break;
     }
   }
   if (p->failed) return;
-  if (has_point_at && !l.parallel) {
-    perr(p, &pa, "'point_at' needs 'parallel' (spotlights are not supported)");
+  if (has_point_at && !l.parallel && l.kind == SDR_LIGHT_POINT) {
+    perr(p, &pa, "'point_at' needs 'parallel', 'spotlight' or 'cylinder'");
     return;
   }
-  if (l.parallel && l.point_at.x == l.location.x && l.point_at.y == l.location.y &&
-      l.point_at.z == l.location.z) {
-    perr(p, &kw, "a parallel light's 'point_at' equals its location");
+  if ((l.parallel || l.kind != SDR_LIGHT_POINT) && l.point_at.x == l.location.x &&
+      l.point_at.y == l.location.y && l.point_at.z == l.location.z) {
+    perr(p, &kw, "the light's 'point_at' equals its location");
+    return;
+  }
+  if (l.kind == SDR_LIGHT_CYLINDER && !(l.falloff > 0.0)) {
+    perr(p, &kw, "a cylinder light needs 'falloff' > 0");
     return;
   }
   if (grow(p, (void **)&s->lights, &p->lights_cap, s->n_lights + 1, sizeof *s->lights) == 0)
@@ -2475,6 +3444,8 @@ static void parse_global_settings(sdr_parser_t *p)
       parse_positive(p, "assumed_gamma");
     } else if (accept(p, SDR_KW_MAX_TRACE_LEVEL)) {
       parse_int(p, "max_trace_level", 1, 256);
+    } else if (accept(p, SDR_KW_NOISE_GENERATOR)) {
+      p->scene->noise_generator = (int)parse_int(p, "noise_generator", 1, 3);
     } else {
       bad_item(p, "global_settings");
     }
@@ -2503,6 +3474,11 @@ static void parse_render(sdr_parser_t *p)
   if (!begin_block(p, "render", &kw)) return;
   while (!p->failed && !end_block(p)) {
     int k = peek(p)->kind;
+    if (k == SDR_KW_OUTPUT_ALPHA) {
+      consume(p);
+      st->output_alpha = parse_bool_opt(p);
+      continue;
+    }
     if (k != SDR_KW_WIDTH && k != SDR_KW_HEIGHT && k != SDR_KW_RAYS && k != SDR_KW_MODE &&
         k != SDR_KW_PASSES && k != SDR_KW_THRESHOLD && k != SDR_KW_DEPTH &&
         k != SDR_KW_CACHE_MB && k != SDR_KW_THREADS) {
@@ -2613,6 +3589,137 @@ static size_t emit(sdr_parser_t *p, size_t idx, const sdr_material_t *inherited,
   return me;
 }
 
+/* A media container below the top level (in a CSG): the first one, or NO_INDEX. */
+static size_t nested_container(const sdr_parser_t *p, size_t idx, int top)
+{
+  const pobj_t *po = &p->objs[idx];
+  size_t i;
+  if (!top && po->media_n) return idx;
+  for (i = 0; i < po->o.n_children; i++) {
+    size_t r = nested_container(p, p->kids[po->o.first_child + i], 0);
+    if (r != NO_INDEX) return r;
+  }
+  return NO_INDEX;
+}
+
+static void perr_at_line(sdr_parser_t *p, const char *file, int line, const char *fmt, ...)
+{
+  loc_t l;
+  va_list ap;
+  l.file = file ? file : p->files[0].name;
+  l.line = line;
+  l.col = 1;
+  l.near[0] = '\0';
+  va_start(ap, fmt);
+  perr_v(p, &l, fmt, ap);
+  va_end(ap);
+}
+
+/* The containers of POV-Ray media: each top-level object with media gets its own copy of its
+ * media and density blocks, placed by the transforms written after its interior (POV-Ray's
+ * rule); then the bounding box of them all becomes scene->media's box (the domain of the sd-tree
+ * modes). Returns 0, or -1 after an error. */
+static int emit_containers(sdr_parser_t *p)
+{
+  sdr_scene_t *s = p->scene;
+  size_t i, nc = 0, nm = 0, nd = 0;
+  sdr_geom_t *g = NULL;
+  char err[256];
+  for (i = 0; i < p->nroots; i++) {
+    const pobj_t *po = &p->objs[p->roots[i]];
+    size_t k, nested = nested_container(p, p->roots[i], 1);
+    if (nested != NO_INDEX) {
+      perr_at_line(p, p->objs[nested].media_file, p->objs[nested].media_line,
+                   "a media container must be a top-level object (not inside a CSG)");
+      return -1;
+    }
+    if (!po->media_n) continue;
+    nc++;
+    nm += po->media_n;
+    for (k = 0; k < po->media_n; k++) nd += p->pmed[po->media_first + k].n_density;
+  }
+  if (nc == 0) return 0;
+  s->containers = calloc(nc, sizeof *s->containers);
+  s->pov_media = calloc(nm, sizeof *s->pov_media);
+  s->densities = calloc(nd ? nd : 1, sizeof *s->densities);
+  if (!s->containers || !s->pov_media || !s->densities) {
+    perr_at_line(p, NULL, 1, "out of memory");
+    return -1;
+  }
+  for (i = 0; i < p->nroots; i++) {
+    const pobj_t *po = &p->objs[p->roots[i]];
+    sdr_object_t *o = &s->objects[s->roots[i]];
+    sdr_container_t *c;
+    sdr_xform_t after;
+    size_t k, j;
+    if (!po->media_n) continue;
+    if (po->has_pigment && o->mat.transmit != 1.0) {
+      perr_at_line(p, po->media_file, po->media_line,
+                   "a media container must be fully transparent (pigment { rgbt 1 } or none)");
+      return -1;
+    }
+    o->mat.transmit = 1.0; /* the container is not a surface */
+    o->container = (int)s->n_containers + 1;
+    c = &s->containers[s->n_containers++];
+    c->object = s->roots[i];
+    c->first_media = s->n_pov_media;
+    c->n_media = po->media_n;
+    c->hollow = o->hollow;
+    c->no_shadow = o->no_shadow;
+    c->line = po->media_line;
+    if (!o->hollow)
+      fprintf(stderr, "%s:%d: warning: the media container is not hollow: POV-Ray computes no "
+                      "media in it (add 'hollow')\n",
+              po->media_file ? po->media_file : p->files[0].name, po->media_line);
+    /* the transforms after the interior: final object -> world after inverse(at interior) */
+    after = po->media_base;
+    xform_invert(&after);
+    sdr_xform_then(&after, &o->xform);
+    for (k = 0; k < po->media_n; k++) {
+      sdr_pov_media_t *m = &s->pov_media[s->n_pov_media++];
+      *m = p->pmed[po->media_first + k];
+      m->first_density = s->n_densities;
+      for (j = 0; j < p->pmed[po->media_first + k].n_density; j++) {
+        sdr_density_t *d = &s->densities[s->n_densities++];
+        *d = p->pdens[p->pmed[po->media_first + k].first_density + j];
+        sdr_xform_then(&d->xform, &after);
+      }
+    }
+  }
+  /* the domain of the sd-tree: the containers' bounding box */
+  if (sdr_geom_new(s, &g, err, sizeof err) != 0) {
+    perr_at_line(p, NULL, 1, "%s", err);
+    return -1;
+  }
+  {
+    sdr_media_t *m = &s->media;
+    m->integrator = SDR_INTEGRATOR_POV;
+    m->present = 1;
+    m->line = s->containers[0].line;
+    m->box_min.x = m->box_min.y = m->box_min.z = HUGE_VAL;
+    m->box_max.x = m->box_max.y = m->box_max.z = -HUGE_VAL;
+    for (i = 0; i < s->n_containers; i++) {
+      sdr_vec3_t lo, hi;
+      sdr_geom_object_bounds(g, s->containers[i].object, &lo, &hi);
+      if (!(isfinite(lo.x) && isfinite(lo.y) && isfinite(lo.z) && isfinite(hi.x) &&
+            isfinite(hi.y) && isfinite(hi.z))) {
+        sdr_geom_destroy(g);
+        perr_at_line(p, p->objs[p->roots[0]].media_file, s->containers[i].line,
+                     "a media container must be bounded (intersect a plane with a box)");
+        return -1;
+      }
+      if (lo.x < m->box_min.x) m->box_min.x = lo.x;
+      if (lo.y < m->box_min.y) m->box_min.y = lo.y;
+      if (lo.z < m->box_min.z) m->box_min.z = lo.z;
+      if (hi.x > m->box_max.x) m->box_max.x = hi.x;
+      if (hi.y > m->box_max.y) m->box_max.y = hi.y;
+      if (hi.z > m->box_max.z) m->box_max.z = hi.z;
+    }
+  }
+  sdr_geom_destroy(g);
+  return 0;
+}
+
 static int emit_scene(sdr_parser_t *p)
 {
   sdr_scene_t *s = p->scene;
@@ -2641,6 +3748,10 @@ static void parser_free(sdr_parser_t *p)
   free(p->objs);
   free(p->kids);
   free(p->roots);
+  free(p->pmed);
+  free(p->pdens);
+  for (i = 0; i < p->nmacros; i++) free(p->macros[i].body);
+  free(p->macros);
 }
 
 /* Parse text (owned from now on) as the top-level file name. The parser state (tens of KiB)
@@ -2673,6 +3784,7 @@ static int parse_top(const char *name, char *text, size_t len, sdr_scene_t *out,
     if (p->errlen) snprintf(err, errlen, "%s:1:1: error: out of memory", name);
     p->failed = 1;
   }
+  if (!p->failed) emit_containers(p);
   if (!p->failed) {
     out->path = dup_str(name);
     if (out->path == NULL) {

@@ -10,6 +10,7 @@
 #include <unistd.h>
 
 #include "geometry.h"
+#include "povmedia.h"
 #include "raymap.h"
 #include "shade.h"
 
@@ -19,6 +20,7 @@ struct sdr_renderer {
   const sdr_scene_t *s;
   sdr_geom_t *g;
   sdr_shader_t *sh;
+  sdr_pov_t *pov;                 /* POV-Ray media (integrator pov), else NULL */
   sdr_vec3_t eye, dir, right, up; /* POV camera vectors after look_at / angle */
   int width, height;
 };
@@ -99,7 +101,9 @@ int sdr_renderer_new(const sdr_scene_t *s, sdr_renderer_t **out, char *err, size
   r->width = s->settings.width;
   r->height = s->settings.height;
   if (camera_setup(r, err, errlen) != 0 || sdr_geom_new(s, &r->g, err, errlen) != 0 ||
-      sdr_shader_new(s, r->g, &r->sh, err, errlen) != 0) {
+      sdr_shader_new(s, r->g, &r->sh, err, errlen) != 0 ||
+      (s->media.integrator == SDR_INTEGRATOR_POV &&
+       sdr_pov_new(s, r->g, &r->pov, err, errlen) != 0)) {
     sdr_renderer_destroy(r);
     return -1;
   }
@@ -112,6 +116,7 @@ void sdr_renderer_destroy(sdr_renderer_t *r)
   if (!r)
     return;
   sdr_shader_destroy(r->sh);
+  sdr_pov_destroy(r->pov);
   sdr_geom_destroy(r->g);
   free(r);
 }
@@ -154,14 +159,28 @@ int sdr_renderer_surface(const sdr_renderer_t *r, sdr_vec3_t o, sdr_vec3_t dir, 
   lg = mat->ambient * s->ambient_light.g;
   lb = mat->ambient * s->ambient_light.b;
   for (i = 0; i < s->n_lights; i++) {
-    double dist, k;
-    sdr_vec3_t w = sdr_geom_light_dir(r->g, i, p, &dist);
-    k = mat->diffuse * vdot(n, w);
-    if (!(k > 0.0) || sdr_geom_light_blocked(r->g, i, p))
-      continue;
-    lr += k * s->lights[i].color.r;
-    lg += k * s->lights[i].color.g;
-    lb += k * s->lights[i].color.b;
+    double dist, k, a;
+    sdr_vec3_t w;
+    sdr_rgb_t lc;
+    if (r->pov) { /* POV-Ray's lighting: the light dimmed by the container media on its way */
+      if (!sdr_pov_surface_light(r->pov, i, p, o, dir, h.t, &lc, &w))
+        continue;
+      k = mat->diffuse * vdot(n, w);
+      if (!(k > 1e-10))
+        continue;
+    } else {
+      w = sdr_light_ray(&s->lights[i], p, &dist);
+      k = mat->diffuse * vdot(n, w);
+      if (!(k > 0.0) || sdr_geom_light_blocked(r->g, i, p))
+        continue;
+      a = sdr_light_attenuation(&s->lights[i], p, w, dist);
+      lc.r = a * s->lights[i].color.r;
+      lc.g = a * s->lights[i].color.g;
+      lc.b = a * s->lights[i].color.b;
+    }
+    lr += k * lc.r;
+    lg += k * lc.g;
+    lb += k * lc.b;
   }
   color->r = mat->color.r * lr;
   color->g = mat->color.g * lg;
@@ -186,6 +205,15 @@ int sdr_renderer_media_segment(const sdr_renderer_t *r, sdr_vec3_t o, sdr_vec3_t
 
 long sdr_renderer_smoke(const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b, sdr_smoke_t *out)
 {
+  if (r->pov) {
+    sdr_vec3_t d = vsub(b, a);
+    double len = vlen(d);
+    if (!(len > 0.0)) {
+      memset(out, 0, sizeof *out);
+      return 0;
+    }
+    return sdr_pov_ray(r->pov, a, vscale(d, 1.0 / len), 0.0, len, out);
+  }
   return sdr_shader_segment(r->sh, a, b, out);
 }
 
@@ -209,6 +237,7 @@ typedef struct job {
   sdr_image_t *img;
   row_stats_t *rows;
   int k;             /* sub-pixel grid is k x k */
+  int alpha;         /* alpha is coverage (output_alpha) rather than 1 */
   pthread_mutex_t lock;
   int next_row, rows_done, failed;
 } job_t;
@@ -258,7 +287,7 @@ static int render_row(job_t *j, int y)
         acc[2] += sm.color.b + (1.0 - sm.opacity.b) * surf.b;
         cm = (sm.color.r + sm.color.g + sm.color.b) / 3.0;
         om = (sm.opacity.r + sm.opacity.g + sm.opacity.b) / 3.0;
-        acc[3] += hit ? 1.0 : om;
+        acc[3] += hit || !j->alpha ? 1.0 : om;
         if (cm < st->cmin) st->cmin = cm;
         if (cm > st->cmax) st->cmax = cm;
         if (om < st->omin) st->omin = om;
@@ -337,6 +366,7 @@ int sdr_render_with(const sdr_renderer_t *r, const sdr_render_opts_t *o, sdr_ima
   j.o = o;
   j.img = img;
   j.k = k;
+  j.alpha = s->settings.output_alpha;
   j.rows = calloc((size_t)r->height, sizeof *j.rows);
   if (!j.rows) {
     snprintf(err, errlen, "out of memory");

@@ -49,19 +49,22 @@ void sdr_renderer_eye_ray(const sdr_renderer_t *r, double px, double py, sdr_vec
                           sdr_vec3_t *dir);
 
 /* First solid surface along o + t*dir (dir unit), t > 0. Returns 1 and sets *t_hit and *color
- * (diffuse + ambient, shadow tests toward every light), or 0 when nothing is hit (then *color is
- * the scene background and *t_hit is HUGE_VAL). Transparent objects (transmit >= 1, e.g. the
+ * (diffuse + ambient, shadow tests toward every light, spotlight and fade attenuation; with
+ * POV-Ray media the light is also dimmed by the container media on its way, as POV-Ray does), or
+ * 0 when nothing is hit (then *color is the scene background and *t_hit is HUGE_VAL). Transparent objects (transmit >= 1, e.g. the
  * media container) are not surfaces. Cost: O(objects * lights). */
 int sdr_renderer_surface(const sdr_renderer_t *r, sdr_vec3_t o, sdr_vec3_t dir, double *t_hit,
                          sdr_rgb_t *color);
 
-/* The part of o + t*dir, 0 <= t <= t_max, inside the media box. Returns 1 and sets the segment
+/* The part of o + t*dir, 0 <= t <= t_max, inside the media box (with POV-Ray media: the bounding
+ * box of all the containers). Returns 1 and sets the segment
  * endpoints *a (near) and *b (far), or 0 when there is no media or the ray misses it. O(1). */
 int sdr_renderer_media_segment(const sdr_renderer_t *r, sdr_vec3_t o, sdr_vec3_t dir, double t_max,
                                sdr_vec3_t *a, sdr_vec3_t *b);
 
 /* THE SAMPLED FUNCTION: the smoke integral over the segment a -> b (the viewer is at a; light
- * reaching the viewer flows from b to a), with the scene's integrator (AppNote or physical).
+ * reaching the viewer flows from b to a), with the scene's integrator (AppNote, physical, or
+ * POV-Ray's media of every container along the segment, povmedia.h).
  * Deterministic: the same segment gives bit-identical results in any thread; with the media's
  * jitter option the per-ray offset is a hash of the seed and the segment's endpoints.
  * Returns the number of march steps taken (>= 0). Allocates nothing. Cost: O(length / step *
@@ -109,7 +112,9 @@ typedef struct sdr_render_stats {
  * held before, which is not freed; the caller frees it with sdr_image_free, also after a
  * failure, which is safe). Rays per pixel n = k*k are
  * placed on a stratified k x k sub-pixel grid (cell centres) and box-filtered. RGB is linear;
- * alpha is 1 where the pixel's rays hit a surface, else the smoke opacity.
+ * alpha is 1 (opaque, as POV-Ray writes by default), or with the scene's output_alpha: 1 where
+ * the pixel's rays hit a surface, else the smoke opacity (POV-Ray's +UA). One ray per pixel
+ * goes through the pixel's centre, where POV-Ray 3.7 traces without anti-aliasing.
  * Rows are handed to threads one at a time, and each pixel depends only on its own rays, so the
  * image and the statistics are identical for any thread count. progress (if set) is called with
  * the fraction of rows done, non-decreasing, from worker threads but never concurrently.

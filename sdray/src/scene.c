@@ -52,13 +52,14 @@ void sdr_scene_init(sdr_scene_t *s)
   memset(s, 0, sizeof *s);
   s->camera.location = vec3(0, 0, 0);
   s->camera.look_at = vec3(0, 0, 1);
-  s->camera.right = vec3(4.0 / 3.0, 0, 0);
+  s->camera.right = vec3(1.33, 0, 0); /* POV-Ray 3.7: 1.33, not 4/3 */
   s->camera.up = vec3(0, 1, 0);
   s->camera.sky = vec3(0, 1, 0);
   s->camera.direction = vec3(0, 0, 1);
   s->camera.angle = 0.0;
   s->background = grey(0.0);
   s->ambient_light = grey(1.0);
+  s->noise_generator = 2; /* POV-Ray 3.7's default (range-corrected noise) */
   media_init(&s->media);
   s->settings.width = 800;
   s->settings.height = 600;
@@ -69,10 +70,87 @@ void sdr_scene_init(sdr_scene_t *s)
   s->settings.depth = 40;
   s->settings.cache_mb = 0.0;
   s->settings.threads = 0;
+  s->settings.output_alpha = 0;
+}
+
+void sdr_pov_media_init(sdr_pov_media_t *m)
+{
+  memset(m, 0, sizeof *m);
+  m->type = SDR_SCATTER_ISOTROPIC;
+  m->extinction = 1.0;
+  m->method = 3;
+  m->intervals = 1;
+  m->min_samples = m->max_samples = 10;
+  m->aa_level = 3;
+  m->aa_threshold = 0.1;
+  m->confidence = 0.9;
+  m->variance = 1.0 / 128.0;
+  m->ratio = 0.9;
+}
+
+void sdr_density_init(sdr_density_t *d)
+{
+  memset(d, 0, sizeof *d);
+  d->kind = SDR_PAT_PLAIN;
+  d->color = grey(1.0);
+  d->frequency = 1.0;
+  d->exponent = 1.0;
+  sdr_xform_identity(&d->xform);
+  d->turb_octaves = 6;
+  d->omega = 0.5;
+  d->lambda = 2.0;
+  d->octaves = 3;
+  d->freq = 1.0;
+  d->lacunarity = 2.0;
+  d->gain = 0.5;
+  d->smokevary = 1.0;
+}
+
+static int is_grey(sdr_rgb_t c)
+{
+  return c.r == c.g && c.r == c.b;
+}
+
+int sdr_scene_media_is_grey(const sdr_scene_t *s)
+{
+  const sdr_media_t *m = &s->media;
+  size_t i, k;
+  for (i = 0; i < s->n_lights; i++)
+    if (s->lights[i].media_interaction && !is_grey(s->lights[i].color))
+      return 0;
+  if (m->integrator != SDR_INTEGRATOR_POV)
+    return is_grey(m->scatter) && (m->integrator != SDR_INTEGRATOR_PHYSICAL || is_grey(m->albedo));
+  for (i = 0; i < s->n_pov_media; i++) {
+    const sdr_pov_media_t *pm = &s->pov_media[i];
+    if (!is_grey(pm->absorption) || !is_grey(pm->emission) || !is_grey(pm->scattering))
+      return 0;
+    for (k = 0; k < pm->n_density; k++) {
+      const sdr_density_t *d = &s->densities[pm->first_density + k];
+      int j;
+      if (d->kind == SDR_PAT_PLAIN && !is_grey(d->color))
+        return 0;
+      if (d->kind == SDR_PAT_BOZO && d->n_map == 0) /* POV-Ray's coloured default map */
+        return 0;
+      for (j = 0; j < d->n_map; j++)
+        if (!is_grey(d->map[j].color))
+          return 0;
+    }
+  }
+  return 1;
 }
 
 void sdr_scene_free(sdr_scene_t *s)
 {
+  size_t i;
+  for (i = 0; i < s->n_grids; i++) {
+    free(s->grids[i].data);
+    free(s->grids[i].emission);
+    free(s->grids[i].path);
+  }
+  free(s->grids);
+  free(s->containers);
+  free(s->pov_media);
+  free(s->densities);
   free(s->lights);
   free(s->objects);
   free(s->roots);
