@@ -36,3 +36,13 @@ $(BENCH_FIG2_TOOL): bench/fig2/detail.c $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBS
 .PHONY: bench-fig2
 bench-fig2: $(SDRAY) $(BENCH_FIG2_TOOL) $(BENCH_LABEL_TOOL)
 	SDRAY=$(SDRAY) DETAIL=$(BENCH_FIG2_TOOL) LABEL=$(BENCH_LABEL_TOOL) BENCH_SIZE=$(BENCH_SIZE) sh bench/fig2/run.sh
+
+# make bench-pov: sdray's POV-Ray media against POV-Ray 3.7 (bench/pov/run.sh): per scene of
+# scenes/pov/ and the peer warehouse, the mean absolute difference per channel in 8-bit sRGB,
+# the PSNR and both renderers' CPU time; see docs/results.md, "POV-Ray media".
+#   make bench-pov                      200x150
+#   make bench-pov BENCH_SIZE=400x300
+BENCH_IMGDIFF := $(BUILD)/tests/sdray/rel/imgdiff
+.PHONY: bench-pov
+bench-pov: $(SDRAY) $(BENCH_IMGDIFF) | $(BUILD)/.deps-peer
+	SDRAY=$(SDRAY) IMGDIFF=$(BENCH_IMGDIFF) BENCH_SIZE=$(BENCH_SIZE) sh bench/pov/run.sh

@@ -26,7 +26,7 @@ pkgs_for() {
     vtk)      echo "libvtk9-dev xvfb xauth libgl1-mesa-dri" ;;
     memcheck) echo "valgrind" ;;
     fuzz)     echo "clang llvm libclang-rt-14-dev" ;;
-    peer)     echo "povray povray-includes" ;;
+    peer)     echo "povray povray-includes time" ;;
     format)   echo "clang-format" ;;
     docs)     echo "groff-base" ;;
     vdb)      echo "libopenvdb-dev" ;;

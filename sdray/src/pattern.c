@@ -329,9 +329,20 @@ static double raw_value(const sdr_density_t *d, const sdr_scene_t *s, const sdr_
   case SDR_PAT_WRINKLES: return wrinkles(nz, q, noise_gen(d, s));
   case SDR_PAT_DENTS: r = sdr_povnoise(nz, q); return r * r * r;
   case SDR_PAT_SMOKE: {
-    double f = d->freq, v;
+    double f = d->freq, v = 0.0;
     *post = 0;
-    v = sdr_fbm(f * q[0], f * q[1], f * q[2], 0, d->octaves, d->lacunarity, d->gain);
+    if (d->noise_generator == 3) { /* signed POV-Ray noise: 2 f_noise_generator(p, 3) - 1 */
+      double amp = 1.0, l = f, x[3];
+      int i;
+      for (i = 0; i < d->octaves; i++) {
+        x[0] = l * q[0], x[1] = l * q[1], x[2] = l * q[2];
+        v += amp * (2.0 * sdr_povnoise(nz, x) - 1.0);
+        amp *= d->gain;
+        l *= d->lacunarity;
+      }
+    } else {
+      v = sdr_fbm(f * q[0], f * q[1], f * q[2], 0, d->octaves, d->lacunarity, d->gain);
+    }
     return sdr_smoothstep(-1.0, 1.0, d->smokevary * v);
   }
   case SDR_PAT_DENSITY_FILE: {

@@ -164,7 +164,8 @@ typedef enum sdr_pattern_kind {
   SDR_PAT_GRANITE,      /* 6 octaves of |noise| */
   SDR_PAT_WRINKLES,     /* 10 octaves of noise */
   SDR_PAT_DENTS,        /* noise cubed */
-  SDR_PAT_SMOKE,        /* sdray: smoothstep(-1, 1, smokevary * fBm of improved Perlin noise) */
+  SDR_PAT_SMOKE,        /* sdray: smoothstep(-1, 1, smokevary * fBm) of improved Perlin noise, or
+                         * with noise_generator 3 of POV-Ray's (2 f_noise_generator(p, 3) - 1) */
   SDR_PAT_DENSITY_FILE  /* a grid from a df3 or OpenVDB file: scene->grids[grid] */
 } sdr_pattern_kind_t;
 

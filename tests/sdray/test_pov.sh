@@ -1,0 +1,38 @@
+#!/bin/sh
+# test_pov.sh: POV-Ray media as POV-Ray renders them. Each scene of scenes/pov/ is rendered by
+# sdray at 100x75, one ray per pixel, and compared with the image POV-Ray 3.7.0.10 rendered of
+# the same .pov file (tests/sdray/pov/NAME.png, made once with
+#   povray +Iscenes/pov/NAME.pov +Otests/sdray/pov/NAME.png +W100 +H75 -A -D +FN
+# and stored, so that no POV-Ray runs here). The goal of the issue: a mean absolute difference
+# of at most 2/255 per channel in 8-bit sRGB and a PSNR of at least 35 dB on every scene.
+#
+# Run from the repository root as  SDRAY=<binary> IMGDIFF=<imgdiff> TMPDIR=build/tmp sh ...
+set -u
+: "${SDRAY:?set SDRAY to the sdray binary}"
+: "${IMGDIFF:?set IMGDIFF to the imgdiff binary}"
+: "${TMPDIR:=/tmp}"
+mkdir -p "$TMPDIR"
+T=$(mktemp -d "$TMPDIR/test_pov.XXXXXX") || exit 1
+trap 'rm -rf "$T"' EXIT
+. tests/sdray/lib.sh
+
+for ref in tests/sdray/pov/*.png; do
+  b=$(basename "$ref" .png)
+  if ! "$SDRAY" -q -t 2 -s 100x75 -r 1 -m march -o "$T/$b.png" "scenes/pov/$b.sds" 2>"$T/err"; then
+    fail "$b: sdray failed: $(cat "$T/err")"
+    continue
+  fi
+  if ! d=$("$IMGDIFF" "$T/$b.png" "$ref" 2>&1); then
+    fail "$b: $d"
+    continue
+  fi
+  set -- $d
+  echo "$b: mean abs diff R G B $1 $2 $3, PSNR $5 dB, max $6"
+  if awk -v r="$1" -v g="$2" -v b="$3" -v p="$5" \
+       'BEGIN { exit !(r <= 2 && g <= 2 && b <= 2 && p >= 35) }'; then ok; else
+    fail "$b: mean abs diff $1 $2 $3 (max 2 each), PSNR $5 dB (min 35)"
+  fi
+done
+[ "$checks" -ge 6 ] || fail "only $checks scenes compared (want the 6+ of scenes/pov)"
+echo "test_pov: $checks checks, $fails failures"
+[ "$fails" -eq 0 ]
