@@ -1220,3 +1220,19 @@ void sdr_geom_object_bounds(const sdr_geom_t *g, size_t oi, sdr_vec3_t *lo, sdr_
   lo->x = b->lo[0], lo->y = b->lo[1], lo->z = b->lo[2];
   hi->x = b->hi[0], hi->y = b->hi[1], hi->z = b->hi[2];
 }
+
+int sdr_geom_object_inside(const sdr_geom_t *g, size_t oi, sdr_vec3_t p)
+{
+  sdr_vec3_t d = {0.5773502691896258, 0.5773502691896258, 0.5773502691896257};
+  ray_t r;
+  span_list_t l;
+  int k;
+  if (oi >= g->s->n_objects)
+    return 0;
+  ray_init(&r, p, d);
+  eval(g, oi, &r, -HUGE_VAL, HUGE_VAL, &l, 0);
+  for (k = 0; k < l.n; k++)
+    if (l.s[k].t0 < 0.0 && l.s[k].t1 > 0.0)
+      return 1;
+  return 0;
+}

@@ -72,6 +72,10 @@ sdr_vec3_t sdr_geom_light_dir(const sdr_geom_t *g, size_t li, sdr_vec3_t p, doub
 int sdr_geom_object_spans(const sdr_geom_t *g, size_t oi, sdr_vec3_t o, sdr_vec3_t d, double tmin,
                           double tmax, double *t0, double *t1, int max);
 
+/* 1 if point p is inside the solid of root object oi (any root), else 0; points on the boundary
+ * may go either way. O(object). */
+int sdr_geom_object_inside(const sdr_geom_t *g, size_t oi, sdr_vec3_t p);
+
 /* The world-space bounding box of object oi (infinite components for planes). O(1). */
 void sdr_geom_object_bounds(const sdr_geom_t *g, size_t oi, sdr_vec3_t *lo, sdr_vec3_t *hi);
 

@@ -262,6 +262,8 @@ run(const sdr_cli_t *cli)
     sdr_scene_free(&scene);
     return SDR_EXIT_SCENE;
   }
+  if (scene.warnings)
+    fputs(scene.warnings, stderr);
   sdr_cli_apply(cli, &scene.settings);
   if (cli->dump_scene) {
     sdr_scene_print(&scene, stdout);

@@ -133,8 +133,7 @@ typedef struct pobj {
    * as in POV-Ray) */
   size_t media_first, media_n;
   sdr_xform_t media_base;
-  int media_line;
-  const char *media_file;
+  loc_t media_at;     /* the interior keyword, for messages */
 } pobj_t;
 
 /* A #macro: its parameters and a copy of its body (the text up to its #end). */
@@ -220,6 +219,26 @@ static void perr_v(sdr_parser_t *p, const loc_t *at, const char *fmt, va_list ap
              at->near);
   else
     snprintf(p->err, p->errlen, "%s:%d:%d: error: %s", at->file, at->line, at->col, msg);
+}
+
+/* A warning: "file:line: warning: message" appended to the scene's warnings (the parser prints
+ * nothing itself). */
+static void pwarn(sdr_parser_t *p, const char *file, int line, const char *fmt, ...)
+{
+  char msg[600], *w;
+  size_t old = p->scene->warnings ? strlen(p->scene->warnings) : 0, n;
+  va_list ap;
+  va_start(ap, fmt);
+  n = (size_t)snprintf(msg, sizeof msg, "%s:%d: warning: ", file, line);
+  if (n < sizeof msg) vsnprintf(msg + n, sizeof msg - n, fmt, ap);
+  va_end(ap);
+  n = strlen(msg);
+  w = realloc(p->scene->warnings, old + n + 2);
+  if (w == NULL) return; /* a lost warning is no error */
+  memcpy(w + old, msg, n);
+  w[old + n] = '\n';
+  w[old + n + 1] = '\0';
+  p->scene->warnings = w;
 }
 
 static void perr(sdr_parser_t *p, const loc_t *at, const char *fmt, ...)
@@ -2799,12 +2818,10 @@ static void density_as_pov(sdr_parser_t *p, const dens_read_t *dr)
       (d->kind == SDR_PAT_BOZO || d->kind == SDR_PAT_SPOTTED || d->kind == SDR_PAT_GRANITE || d->kind == SDR_PAT_WRINKLES ||
        d->kind == SDR_PAT_DENTS) && !p->warned_noise_gen) {
     p->warned_noise_gen = 1;
-    fprintf(stderr,
-            "%s: warning: noise_generator 1 and 2 (POV-Ray's default is 2) draw on a table of "
-            "random numbers sdray does not have; sdray's noise patterns use noise_generator 3 "
-            "(POV-Ray's Perlin noise, identical values) instead: write noise_generator 3 to "
-            "match POV-Ray exactly\n",
-            p->files[0].name);
+    pwarn(p, dr->pov_at.file, dr->pov_at.line,
+          "noise_generator 1 and 2 (POV-Ray's default is 2) draw on a table of random numbers "
+          "sdray does not have: sdray evaluates this pattern with noise_generator 3 (POV-Ray's "
+          "Perlin noise); write noise_generator 3 for POV-Ray's own values");
   }
 }
 
@@ -2872,12 +2889,12 @@ static void parse_scattering(sdr_parser_t *p, media_read_t *mr)
   }
   while (!p->failed && !end_block(p)) {
     if (peek(p)->kind == SDR_KW_ECCENTRICITY) {
-      consume(p);
-      at = here(p);
       if (mr->scat_type != 5) {
         perr_here(p, "'eccentricity' needs scattering type 5 (Henyey-Greenstein)");
         return;
       }
+      consume(p);
+      at = here(p);
       mr->pm.eccentricity = parse_float(p);
       if (!p->failed && !(mr->pm.eccentricity > -1.0 && mr->pm.eccentricity < 1.0))
         perr(p, &at, "'%s' must be between -1 and 1 (exclusive)", "eccentricity");
@@ -3233,8 +3250,7 @@ static void parse_interior(sdr_parser_t *p, objctx_t *c)
         if (po->media_n == 0) {
           po->media_first = pi;
           po->media_base = po->o.xform;
-          po->media_line = kw.line;
-          po->media_file = kw.file;
+          po->media_at = kw;
         } else if (po->media_first + po->media_n != pi) {
           perr(p, &ml, "one interior per object");
           return;
@@ -3629,8 +3645,8 @@ static int emit_containers(sdr_parser_t *p)
     const pobj_t *po = &p->objs[p->roots[i]];
     size_t k, nested = nested_container(p, p->roots[i], 1);
     if (nested != NO_INDEX) {
-      perr_at_line(p, p->objs[nested].media_file, p->objs[nested].media_line,
-                   "a media container must be a top-level object (not inside a CSG)");
+      perr(p, &p->objs[nested].media_at,
+           "a media container must be a top-level object (not inside a CSG)");
       return -1;
     }
     if (!po->media_n) continue;
@@ -3646,18 +3662,42 @@ static int emit_containers(sdr_parser_t *p)
     perr_at_line(p, NULL, 1, "out of memory");
     return -1;
   }
+  /* the geometry first: the bounds of every root (the containers' included) */
+  if (sdr_geom_new(s, &g, err, sizeof err) != 0) {
+    perr_at_line(p, NULL, 1, "%s", err);
+    return -1;
+  }
+  s->media.integrator = SDR_INTEGRATOR_POV;
+  s->media.present = 1;
+  s->media.box_min.x = s->media.box_min.y = s->media.box_min.z = HUGE_VAL;
+  s->media.box_max.x = s->media.box_max.y = s->media.box_max.z = -HUGE_VAL;
   for (i = 0; i < p->nroots; i++) {
     const pobj_t *po = &p->objs[p->roots[i]];
     sdr_object_t *o = &s->objects[s->roots[i]];
+    sdr_media_t *mb = &s->media;
     sdr_container_t *c;
     sdr_xform_t after;
+    sdr_vec3_t lo, hi;
     size_t k, j;
     if (!po->media_n) continue;
     if (po->has_pigment && o->mat.transmit != 1.0) {
-      perr_at_line(p, po->media_file, po->media_line,
-                   "a media container must be fully transparent (pigment { rgbt 1 } or none)");
-      return -1;
+      perr(p, &po->media_at,
+           "a media container must be fully transparent (pigment { rgbt 1 } or none)");
+      break;
     }
+    /* the domain of the sd-tree: the containers' bounding box */
+    sdr_geom_object_bounds(g, s->roots[i], &lo, &hi);
+    if (!(isfinite(lo.x) && isfinite(lo.y) && isfinite(lo.z) && isfinite(hi.x) &&
+          isfinite(hi.y) && isfinite(hi.z))) {
+      perr(p, &po->media_at, "a media container must be bounded (intersect a plane with a box)");
+      break;
+    }
+    if (lo.x < mb->box_min.x) mb->box_min.x = lo.x;
+    if (lo.y < mb->box_min.y) mb->box_min.y = lo.y;
+    if (lo.z < mb->box_min.z) mb->box_min.z = lo.z;
+    if (hi.x > mb->box_max.x) mb->box_max.x = hi.x;
+    if (hi.y > mb->box_max.y) mb->box_max.y = hi.y;
+    if (hi.z > mb->box_max.z) mb->box_max.z = hi.z;
     o->mat.transmit = 1.0; /* the container is not a surface */
     o->container = (int)s->n_containers + 1;
     c = &s->containers[s->n_containers++];
@@ -3666,11 +3706,11 @@ static int emit_containers(sdr_parser_t *p)
     c->n_media = po->media_n;
     c->hollow = o->hollow;
     c->no_shadow = o->no_shadow;
-    c->line = po->media_line;
+    c->line = po->media_at.line;
+    if (!mb->line) mb->line = c->line;
     if (!o->hollow)
-      fprintf(stderr, "%s:%d: warning: the media container is not hollow: POV-Ray computes no "
-                      "media in it (add 'hollow')\n",
-              po->media_file ? po->media_file : p->files[0].name, po->media_line);
+      pwarn(p, po->media_at.file, po->media_at.line,
+            "the media container is not hollow: POV-Ray computes no media in it (add 'hollow')");
     /* the transforms after the interior: final object -> world after inverse(at interior) */
     after = po->media_base;
     xform_invert(&after);
@@ -3686,38 +3726,19 @@ static int emit_containers(sdr_parser_t *p)
       }
     }
   }
-  /* the domain of the sd-tree: the containers' bounding box */
-  if (sdr_geom_new(s, &g, err, sizeof err) != 0) {
-    perr_at_line(p, NULL, 1, "%s", err);
-    return -1;
-  }
-  {
-    sdr_media_t *m = &s->media;
-    m->integrator = SDR_INTEGRATOR_POV;
-    m->present = 1;
-    m->line = s->containers[0].line;
-    m->box_min.x = m->box_min.y = m->box_min.z = HUGE_VAL;
-    m->box_max.x = m->box_max.y = m->box_max.z = -HUGE_VAL;
-    for (i = 0; i < s->n_containers; i++) {
-      sdr_vec3_t lo, hi;
-      sdr_geom_object_bounds(g, s->containers[i].object, &lo, &hi);
-      if (!(isfinite(lo.x) && isfinite(lo.y) && isfinite(lo.z) && isfinite(hi.x) &&
-            isfinite(hi.y) && isfinite(hi.z))) {
-        sdr_geom_destroy(g);
-        perr_at_line(p, p->objs[p->roots[0]].media_file, s->containers[i].line,
-                     "a media container must be bounded (intersect a plane with a box)");
-        return -1;
-      }
-      if (lo.x < m->box_min.x) m->box_min.x = lo.x;
-      if (lo.y < m->box_min.y) m->box_min.y = lo.y;
-      if (lo.z < m->box_min.z) m->box_min.z = lo.z;
-      if (hi.x > m->box_max.x) m->box_max.x = hi.x;
-      if (hi.y > m->box_max.y) m->box_max.y = hi.y;
-      if (hi.z > m->box_max.z) m->box_max.z = hi.z;
+  /* POV-Ray: a camera inside a solid that is not hollow sees no media at all */
+  for (i = 0; i < p->nroots && !p->failed; i++) {
+    const sdr_object_t *o = &s->objects[s->roots[i]];
+    if (!o->hollow && sdr_geom_object_inside(g, s->roots[i], s->camera.location)) {
+      s->camera_in_solid = o->line;
+      pwarn(p, p->files[0].name, o->line,
+            "the camera is inside this object, which is not hollow: POV-Ray computes no media "
+            "at all then (add 'hollow' to it)");
+      break;
     }
   }
   sdr_geom_destroy(g);
-  return 0;
+  return p->failed ? -1 : 0;
 }
 
 static int emit_scene(sdr_parser_t *p)
@@ -3892,7 +3913,99 @@ static const char *shape_name(sdr_shape_kind_t k)
   case SDR_SHAPE_PLANE: return "plane";
   case SDR_SHAPE_UNION: return "union";
   case SDR_SHAPE_DIFFERENCE: return "difference";
+  case SDR_SHAPE_CYLINDER: return "cylinder";
+  case SDR_SHAPE_CONE: return "cone";
+  case SDR_SHAPE_TORUS: return "torus";
   default: return "intersection";
+  }
+}
+
+static const char *pattern_name(sdr_pattern_kind_t k)
+{
+  static const char *const names[] = {"plain", "spherical", "boxed", "cylindrical", "planar",
+                                      "onion", "gradient", "bozo", "spotted", "granite",
+                                      "wrinkles", "dents", "smoke", "density_file"};
+  return (unsigned)k < sizeof names / sizeof names[0] ? names[k] : "?";
+}
+
+/* The POV-Ray media of the dump: each container, its media blocks and their densities. */
+static void print_pov_media(const sdr_scene_t *s, FILE *f)
+{
+  static const char *const waves[] = {"ramp", "sine", "triangle", "scallop", "cubic", "poly"};
+  size_t i, k, j;
+  int e;
+  if (s->camera_in_solid) fprintf(f, "camera_in_solid line %d\n", s->camera_in_solid);
+  for (i = 0; i < s->n_containers; i++) {
+    const sdr_container_t *c = &s->containers[i];
+    fprintf(f, "container %lu object %lu line %d hollow %d no_shadow %d media %lu\n",
+            (unsigned long)i, (unsigned long)c->object, c->line, c->hollow, c->no_shadow,
+            (unsigned long)c->n_media);
+    for (k = 0; k < c->n_media; k++) {
+      const sdr_pov_media_t *m = &s->pov_media[c->first_media + k];
+      fprintf(f, "  pov_media line %d", m->line);
+      put_rgb(f, "absorption", m->absorption);
+      put_rgb(f, "emission", m->emission);
+      fputs("\n   ", f);
+      fprintf(f, " scattering %d", (int)m->type);
+      put_rgb(f, "color", m->scattering);
+      put_f(f, "eccentricity", m->eccentricity);
+      put_f(f, "extinction", m->extinction);
+      fputs("\n   ", f);
+      fprintf(f, " method %d intervals %d samples %d %d aa_level %d", m->method, m->intervals,
+              m->min_samples, m->max_samples, m->aa_level);
+      put_f(f, "aa_threshold", m->aa_threshold);
+      put_f(f, "jitter", m->jitter);
+      put_f(f, "confidence", m->confidence);
+      put_f(f, "variance", m->variance);
+      put_f(f, "ratio", m->ratio);
+      if (m->stepsize > 0.0) put_f(f, "stepsize", m->stepsize);
+      fprintf(f, " densities %lu\n", (unsigned long)m->n_density);
+      for (j = 0; j < m->n_density; j++) {
+        const sdr_density_t *d = &s->densities[m->first_density + j];
+        fprintf(f, "    density %s", pattern_name(d->kind));
+        if (d->kind == SDR_PAT_PLAIN) put_rgb(f, "color", d->color);
+        if (d->kind == SDR_PAT_GRADIENT) put_v3(f, "vector", d->gradient);
+        if (d->kind == SDR_PAT_DENSITY_FILE)
+          fprintf(f, " grid %lu interpolate %d unit %d", (unsigned long)d->grid, d->interpolate,
+                  d->unit);
+        if (d->kind == SDR_PAT_SMOKE) {
+          fprintf(f, " octaves %d", d->octaves);
+          put_f(f, "freq", d->freq);
+          put_f(f, "lacunarity", d->lacunarity);
+          put_f(f, "gain", d->gain);
+          put_f(f, "smokevary", d->smokevary);
+        }
+        fprintf(f, " noise_generator %d", d->noise_generator);
+        put_f(f, "frequency", d->frequency);
+        put_f(f, "phase", d->phase);
+        fprintf(f, " wave %s", waves[d->wave]);
+        if (d->wave == SDR_WAVE_POLY) put_f(f, "exponent", d->exponent);
+        if (d->has_turb) {
+          put_v3(f, "turbulence", d->turb);
+          fprintf(f, " octaves %d", d->turb_octaves);
+          put_f(f, "omega", d->omega);
+          put_f(f, "lambda", d->lambda);
+        }
+        fputc('\n', f);
+        if (d->n_map > 0) {
+          fputs("      map", f);
+          for (e = 0; e < d->n_map; e++) {
+            fputs(" [", f);
+            put_num(f, d->map[e].value);
+            fputc(' ', f);
+            put_vec(f, d->map[e].color.r, d->map[e].color.g, d->map[e].color.b);
+            fputc(']', f);
+          }
+          fputc('\n', f);
+        }
+        put_xform(f, "      ", "xform", &d->xform);
+      }
+    }
+  }
+  for (i = 0; i < s->n_grids; i++) {
+    const sdr_grid_t *g = &s->grids[i];
+    fprintf(f, "grid %lu %s %dx%dx%d%s\n", (unsigned long)i, g->vdb ? "vdb" : "df3", g->nx,
+            g->ny, g->nz, g->emission ? " emission" : "");
   }
 }
 
@@ -3910,6 +4023,20 @@ static void print_object(const sdr_scene_t *s, size_t idx, int depth, FILE *f)
   case SDR_SHAPE_BOX: put_v3(f, "min", o->a); put_v3(f, "max", o->b); break;
   case SDR_SHAPE_SPHERE: put_v3(f, "center", o->a); put_f(f, "radius", o->r); break;
   case SDR_SHAPE_PLANE: put_v3(f, "normal", o->a); put_f(f, "offset", o->r); break;
+  case SDR_SHAPE_CYLINDER:
+    put_v3(f, "base", o->a);
+    put_v3(f, "cap", o->b);
+    put_f(f, "radius", o->r);
+    if (o->open) fputs(" open", f);
+    break;
+  case SDR_SHAPE_CONE:
+    put_v3(f, "base", o->a);
+    put_f(f, "base_radius", o->r);
+    put_v3(f, "cap", o->b);
+    put_f(f, "cap_radius", o->r2);
+    if (o->open) fputs(" open", f);
+    break;
+  case SDR_SHAPE_TORUS: put_f(f, "major", o->r); put_f(f, "minor", o->r2); break;
   default: fprintf(f, " children %lu", (unsigned long)o->n_children); break;
   }
   fputc('\n', f);
@@ -3918,7 +4045,9 @@ static void print_object(const sdr_scene_t *s, size_t idx, int depth, FILE *f)
   put_f(f, "transmit", o->mat.transmit);
   put_f(f, "ambient", o->mat.ambient);
   put_f(f, "diffuse", o->mat.diffuse);
-  fprintf(f, " no_shadow %d hollow %d\n", o->no_shadow, o->hollow);
+  fprintf(f, " no_shadow %d hollow %d", o->no_shadow, o->hollow);
+  if (o->container) fprintf(f, " container %d", o->container - 1);
+  fputc('\n', f);
   if (o->has_xform) put_xform(f, indent, " xform", &o->xform);
   for (i = 0; i < o->n_children; i++)
     print_object(s, s->children[o->first_child + i], depth + 1, f);
@@ -3958,12 +4087,34 @@ void sdr_scene_print(const sdr_scene_t *s, FILE *f)
     put_rgb(f, "color", l->color);
     fprintf(f, "\n  parallel %d", l->parallel);
     put_v3(f, "point_at", l->point_at);
-    fprintf(f, " shadowless %d media_interaction %d\n", l->shadowless, l->media_interaction);
+    fprintf(f, " shadowless %d media_interaction %d", l->shadowless, l->media_interaction);
+    if (l->media_attenuation) fputs(" media_attenuation 1", f);
+    if (l->kind != SDR_LIGHT_POINT) {
+      int spot = l->kind == SDR_LIGHT_SPOT;
+      fprintf(f, "\n  %s", spot ? "spotlight" : "cylinder");
+      /* spotlights keep the cosines: shown as the angles written */
+      put_f(f, "radius", spot ? acos(l->radius) * (180.0 / 3.14159265358979323846) : l->radius);
+      put_f(f, "falloff", spot ? acos(l->falloff) * (180.0 / 3.14159265358979323846) : l->falloff);
+      put_f(f, "tightness", l->tightness);
+    }
+    if (l->fade_power > 0.0 || l->fade_distance != 0.0) {
+      fputs(l->kind != SDR_LIGHT_POINT ? "" : "\n ", f);
+      put_f(f, "fade_distance", l->fade_distance);
+      put_f(f, "fade_power", l->fade_power);
+    }
+    fputc('\n', f);
   }
   if (m->present) {
     fprintf(f, "media line %d", m->line);
     put_v3(f, "min", m->box_min);
     put_v3(f, "max", m->box_max);
+    if (m->integrator == SDR_INTEGRATOR_POV) {
+      fputs(" integrator pov", f);
+      if (s->noise_generator != 2) fprintf(f, " noise_generator %d", s->noise_generator);
+      fputc('\n', f);
+      print_pov_media(s, f);
+      goto objects;
+    }
     fprintf(f, " integrator %s\n ", m->integrator == SDR_INTEGRATOR_PHYSICAL ? "physical"
                                                                               : "appnote");
     put_f(f, "density", m->density);
@@ -3987,6 +4138,7 @@ void sdr_scene_print(const sdr_scene_t *s, FILE *f)
   } else {
     fputs("media none\n", f);
   }
+objects:
   fprintf(f, "objects %lu roots %lu\n", (unsigned long)s->n_objects, (unsigned long)s->n_roots);
   for (i = 0; i < s->n_roots; i++) print_object(s, s->roots[i], 0, f);
 }

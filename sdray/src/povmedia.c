@@ -41,6 +41,7 @@ struct sdr_pov {
   size_t *mlights, n_mlights;    /* the media-interacting lights */
   cset_t hollow;                 /* containers whose media POV-Ray computes */
   cset_t shadowing;              /* containers that dim shadow rays (not no_shadow) */
+  int disabled;                  /* the camera is inside a solid that is not hollow */
 };
 
 /* ---- deterministic random numbers -------------------------------------------------------- */
@@ -190,6 +191,9 @@ int sdr_pov_new(const sdr_scene_t *s, const sdr_geom_t *g, sdr_pov_t **out, char
   for (i = 0; i < s->n_lights; i++)
     if (s->lights[i].media_interaction)
       pv->mlights[pv->n_mlights++] = i;
+  /* POV-Ray: every camera ray (and its shadow rays) then carries a non-hollow interior, and no
+   * media is computed along it */
+  pv->disabled = s->camera_in_solid != 0;
   for (i = 0; i < s->n_containers; i++) {
     if (s->containers[i].hollow)
       pv->hollow |= (cset_t)1 << i;
@@ -896,7 +900,7 @@ long sdr_pov_ray(const sdr_pov_t *pv, sdr_vec3_t o, sdr_vec3_t d, double t0, dou
   rng_t rng;
   int n, i, c;
   memset(out, 0, sizeof *out);
-  if (!(t1 > t0) || !all)
+  if (!(t1 > t0) || !all || pv->disabled)
     return 0;
   rng_seed(&rng, seed, 7);
   n = crossings(pv, all, o, d, t0, t1, cr, (int)(sizeof cr / sizeof cr[0]) - 1, &set);
@@ -943,7 +947,7 @@ int sdr_pov_surface_light(const sdr_pov_t *pv, size_t li, sdr_vec3_t p, sdr_vec3
     return 1;
   if (sdr_geom_light_blocked(pv->g, li, p))
     return 0;
-  if (pv->shadowing) {
+  if (pv->shadowing && !pv->disabled) {
     cross_t cr[MAX_CONTAINERS * MAX_SPANS * 2];
     cset_t start, set = 0;
     int n, i;

@@ -11,7 +11,9 @@
  * a media sample or a surface is POV-Ray's: spotlight and cylinder falloff, fade_distance and
  * fade_power, shadows of solids, and the media of every container the shadow ray leaves on its
  * way (not the one a light sits inside, as in POV-Ray), except containers marked no_shadow.
- * Phase functions are POV-Ray's (isotropic = 1, not 1/(4 pi)). Where POV-Ray draws random
+ * Phase functions are POV-Ray's (isotropic = 1, not 1/(4 pi)). When the camera is inside a solid
+ * that is not hollow (scene->camera_in_solid), POV-Ray computes no media at all, and neither does
+ * this. Where POV-Ray draws random
  * numbers (method 1, jitter) sdray uses its own deterministic sequence, seeded by the ray, so the
  * result is the same in every run and thread but not POV-Ray's noise.
  *

@@ -148,6 +148,7 @@ void sdr_scene_free(sdr_scene_t *s)
     free(s->grids[i].path);
   }
   free(s->grids);
+  free(s->warnings);
   free(s->containers);
   free(s->pov_media);
   free(s->densities);

@@ -306,6 +306,10 @@ typedef struct sdr_scene {
   sdr_grid_t *grids;
   size_t n_grids;
   int noise_generator;     /* global_settings noise_generator, default 2 (POV-Ray's) */
+  int camera_in_solid;     /* POV-Ray media: the line of a non-hollow object the camera is
+                            * inside, 0 if none; POV-Ray then computes no media at all */
+  char *warnings;          /* the parse's warnings, "file:line: warning: ...\n" each (owned), or
+                            * NULL: the parser prints nothing, its caller shows them */
   sdr_settings_t settings;
   char *path;              /* file the scene came from (owned) */
 } sdr_scene_t;

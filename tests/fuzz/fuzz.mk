@@ -22,7 +22,7 @@ FUZZ_BINS    := $(addprefix $(BUILD)/fuzz/fuzz_,$(FUZZ_NAMES))
 FUZZ_OPTS    := -timeout=10 -rss_limit_mb=1536 -malloc_limit_mb=1024 -print_final_stats=1
 
 # what each target links (object stems under sdray/src and libsd/src)
-FUZZ_OBJS_parser := $(addprefix sdray/,lexer parser scene)
+FUZZ_OBJS_parser := $(addprefix sdray/,lexer parser scene geometry pattern noise) fuzz/vdb_none
 FUZZ_OBJS_cli    := $(addprefix sdray/,cli fileio image scene) libsd/base # base: the SD_DIM tag
 FUZZ_OBJS_dump   := $(addprefix libsd/,$(basename $(notdir $(LIBSD_SRC))))
 FUZZ_LIBS_cli    := -lOpenEXRCore -lpng16 -lz
@@ -39,6 +39,9 @@ $(BUILD)/fuzz/obj/sdray/%.o: sdray/src/%.c tests/fuzz/fuzz.mk | $(BUILD)/.deps-f
 	@mkdir -p $(@D)
 	$(FUZZ_CC) $(FUZZ_CFLAGS) $(DEPFLAGS) $(if $(filter parser,$*),$(FUZZ_PARSER_LIMITS)) -c $< -o $@
 $(BUILD)/fuzz/obj/libsd/%.o: libsd/src/%.c | $(BUILD)/.deps-fuzz
+	@mkdir -p $(@D)
+	$(FUZZ_CC) $(FUZZ_CFLAGS) $(DEPFLAGS) -c $< -o $@
+$(BUILD)/fuzz/obj/fuzz/%.o: tests/fuzz/%.c | $(BUILD)/.deps-fuzz
 	@mkdir -p $(@D)
 	$(FUZZ_CC) $(FUZZ_CFLAGS) $(DEPFLAGS) -c $< -o $@
 $(BUILD)/fuzz/obj/fuzz_%.o: tests/fuzz/fuzz_%.c | $(BUILD)/.deps-fuzz

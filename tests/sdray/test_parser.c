@@ -194,8 +194,8 @@ static const err_case_t err_cases[] = {
      "t.sds:1:34: error: objects must come before the modifiers in 'union' near 'box'"},
     {"union { }", "t.sds:1:9: error: 'union' needs at least one object near '}'"},
     {"camera { box }", "t.sds:1:10: error: keyword not allowed in 'camera' near 'box'"},
-    {"box { 0, 1 interior { media { samples 40 } } }",
-     "t.sds:1:31: error: unknown keyword in 'media' near 'samples'"},
+    {"box { 0, 1 interior { media { photons 40 } } }",
+     "t.sds:1:31: error: unknown keyword in 'media' near 'photons'"},
     {"camera { 5 }", "t.sds:1:10: error: unexpected token in 'camera' near '5'"},
     {"light_source <0, 0, 0>", "t.sds:1:14: error: expected '{' near '<'"},
     {"render { mode fast }",
@@ -276,21 +276,90 @@ static const err_case_t err_cases[] = {
     {"#declare F = 1; box { 0, 1 finish { F } }",
      "t.sds:1:37: error: expected a finish, found a float near 'F'"},
     {"box { 0, 1 finish { ambient -1 } }", "t.sds:1:29: error: 'ambient' must be >= 0 near '-'"},
-    /* media */
-    {"sphere { 0, 1 interior { media { } } }",
-     "t.sds:1:15: error: media needs a box container near 'interior'"},
-    {"union { box { 0, 1 interior { media { } } } }",
+    /* media: the AppNote shader (its keywords, or integrator appnote) */
+    {"sphere { 0, 1 interior { media { stepsize 1 } } }",
+     "t.sds:1:15: error: the AppNote shader's media needs a box container near 'interior'"},
+    {"union { box { 0, 1 interior { media { stepsize 1 } } } }",
      "t.sds:1:20: error: the media box must be a top-level object (not in a CSG or #declare) "
      "near 'interior'"},
-    {"box { 0, 1 interior { media { } } rotate y * 10 }",
-     "t.sds:1:35: error: the media box must stay axis-aligned: no 'rotate' or 'matrix' near "
+    {"box { 0, 1 interior { media { stepsize 1 } } rotate y * 10 }",
+     "t.sds:1:46: error: the media box must stay axis-aligned: no 'rotate' or 'matrix' near "
      "'rotate'"},
-    {"box { 0, 1 pigment { rgb 1 } interior { media { } } }",
+    {"box { 0, 1 pigment { rgb 1 } interior { media { integrator appnote } } }",
      "t.sds:1:1: error: the media box must be fully transparent (pigment { rgbt 1 } or none) "
      "near 'box'"},
-    {"box { 0, 1 interior { media { } } }\nbox { 0, 1 interior { media { } } }",
+    {"box { 0, 1 interior { media { stepsize 1 } } }\nbox { 0, 1 interior { media { stepsize 1 } } }",
      "t.sds:2:23: error: only one media volume is supported (the first is at line 1) near "
      "'media'"},
+    {"box { 0, 1 interior { media { stepsize 1 } } }\nbox { 0, 1 hollow interior { media { } } }",
+     "t.sds:2:30: error: the AppNote shader (line 1) and POV-Ray media cannot be mixed in one "
+     "scene near 'media'"},
+    {"box { 0, 1 hollow interior { media { } } }\nbox { 0, 1 interior { media { stepsize 1 } } }",
+     "t.sds:2:23: error: the AppNote shader and POV-Ray media (line 1) cannot be mixed in one "
+     "scene near 'media'"},
+    {"box { 0, 1 interior { media { stepsize 1 absorption 1 } } }",
+     "t.sds:1:42: error: this is POV-Ray media, but the block also uses the AppNote shader's "
+     "keywords (from line 1): write 'integrator pov' and drop them, or drop this one near "
+     "'absorption'"},
+    {"box { 0, 1 interior { media { stepsize 1 density { bozo } } } }",
+     "t.sds:1:52: error: density patterns, maps and turbulence need POV-Ray media (the AppNote "
+     "shader's density block takes the noise items only) near 'bozo'"},
+    {"box { 0, 1 interior { media { integrator pov lightscale 2 } } }",
+     "t.sds:1:46: error: this keyword belongs to sdray's AppNote shader, not to POV-Ray media "
+     "(write 'integrator appnote' to use the shader) near 'lightscale'"},
+    {"box { 0, 1 interior { media { integrator pov density { smokevary 2 } } } }",
+     "t.sds:1:56: error: this keyword belongs to sdray's AppNote shader, not to POV-Ray media "
+     "(write 'integrator appnote' to use the shader) near 'smokevary'"},
+    {"box { 0, 1 interior { media { density { freq 0 } } } }",
+     "t.sds:1:41: error: 'freq' must be > 0 near 'freq'"},
+    {"box { 0, 1 interior { media { scattering { 2, 1 } stepsize 1 } } }",
+     "t.sds:1:44: error: the AppNote shader takes scattering type 1 (isotropic) or 5 "
+     "(Henyey-Greenstein) only near '2'"},
+    /* POV-Ray media */
+    {"box { 0, 1 interior { media { scattering { 6, 1 } } } }",
+     "t.sds:1:44: error: scattering type must be 1 (isotropic), 2 (Mie hazy), 3 (Mie murky), "
+     "4 (Rayleigh) or 5 (Henyey-Greenstein) near '6'"},
+    {"box { 0, 1 interior { media { scattering { 1, 1 eccentricity 0.5 } } } }",
+     "t.sds:1:49: error: 'eccentricity' needs scattering type 5 (Henyey-Greenstein) near "
+     "'eccentricity'"},
+    {"box { 0, 1 interior { media { samples 10, 5 } } }",
+     "t.sds:1:43: error: the maximum number of samples must not be below the minimum near '5'"},
+    {"box { 0, 1 interior { media { confidence 1 } } }",
+     "t.sds:1:42: error: 'confidence' must be between 0 and 1 (exclusive) near '1'"},
+    {"box { 0, 1 interior { media { ratio 0 } } }",
+     "t.sds:1:37: error: 'ratio' must be between 0 and 1 (exclusive) near '0'"},
+    {"box { 0, 1 interior { media { density { spherical color_map { [0.5 rgb 1] [0.2 rgb 0] } } "
+     "} } }",
+     "t.sds:1:76: error: map entries must be in increasing order near '0.2'"},
+    {"box { 0, 1 interior { media { density { spherical color_map { } } } } }",
+     "t.sds:1:51: error: 'color_map' needs at least one entry near 'color_map'"},
+    {"box { 0, 1 interior { media { density { spherical color_map { [0 rgb 1 } } } } }",
+     "t.sds:1:72: error: expected ']' near '}'"},
+    {"box { 0, 1 interior { media { density { bozo interpolate 1 } } } }",
+     "t.sds:1:46: error: 'interpolate' needs a 'density_file' pattern near 'interpolate'"},
+    {"box { 0, 1 interior { media { density { density_file png \"x\" } } } }",
+     "t.sds:1:54: error: expected 'df3' or 'vdb' after 'density_file' near 'png'"},
+    {"box { 0, 1 interior { media { density { density_file vdb \"x\" grid 1 } } } }",
+     "t.sds:1:67: error: expected a grid name string near '1'"},
+    {"box { 0, 1 interior { media { density { density_file vdb \"x\" emission_grid 1 } } } }",
+     "t.sds:1:76: error: expected a grid name string near '1'"},
+    {"union { box { 0, 1 hollow interior { media { } } } }",
+     "t.sds:1:27: error: a media container must be a top-level object (not inside a CSG) near "
+     "'interior'"},
+    {"box { 0, 1 pigment { rgb 1 } hollow interior { media { } } }",
+     "t.sds:1:37: error: a media container must be fully transparent (pigment { rgbt 1 } or "
+     "none) near 'interior'"},
+    {"plane { y, 0 hollow interior { media { } } }",
+     "t.sds:1:21: error: a media container must be bounded (intersect a plane with a box) near "
+     "'interior'"},
+    {"box { 0, 1 hollow interior { media { } ior 1.5 } }",
+     "t.sds:1:44: error: refraction is not supported ('ior' must be 1) near '1.5'"},
+    {"#declare D = density { smokevary 2 }",
+     "t.sds:1:24: error: a declared density is POV-Ray's: this keyword belongs to sdray's "
+     "AppNote shader near 'smokevary'"},
+    {"#declare M = media { stepsize 1 }",
+     "t.sds:1:14: error: a declared media must be POV-Ray media (the AppNote shader's media "
+     "goes directly in its box) near 'media'"},
     {"box { 0, 1 interior { media { stepsize 0 } } }",
      "t.sds:1:40: error: 'stepsize' must be > 0 near '0'"},
     {"box { 0, 1 interior { media { scatter <1, -1, 1> } } }",
@@ -301,10 +370,7 @@ static const err_case_t err_cases[] = {
      "t.sds:1:40: error: 'hg' must be between -1 and 1 (exclusive) near '1'"},
     {"box { 0, 1 interior { media { integstart 5 integend 2 } } }",
      "t.sds:1:23: error: 'integend' must be greater than 'integstart' near 'media'"},
-    {"box { 0, 1 interior { media { scattering { 2, 1 } } } }",
-     "t.sds:1:44: error: scattering type must be 1 (isotropic) or 5 (Henyey-Greenstein) near "
-     "'2'"},
-    {"box { 0, 1 interior { media { scattering { 1, 1 extinction 0.5 } } } }",
+    {"box { 0, 1 interior { media { scattering { 1, 1 extinction 0.5 } stepsize 1 } } }",
      "t.sds:1:60: error: only 'extinction 1' is supported (the AppNote extinction is "
      "'density') near '0.5'"},
     {"box { 0, 1 interior { media { octaves 2.5 } } }",
@@ -319,10 +385,36 @@ static const err_case_t err_cases[] = {
     {"light_source { 0, rgbt 1 }",
      "t.sds:1:19: error: expected a colour without filter or transmit near 'rgbt'"},
     {"light_source { 0, 1 point_at x }",
-     "t.sds:1:21: error: 'point_at' needs 'parallel' (spotlights are not supported) near "
+     "t.sds:1:21: error: 'point_at' needs 'parallel', 'spotlight' or 'cylinder' near "
      "'point_at'"},
     {"light_source { x, 1 parallel point_at x }",
-     "t.sds:1:1: error: a parallel light's 'point_at' equals its location near 'light_source'"},
+     "t.sds:1:1: error: the light's 'point_at' equals its location near 'light_source'"},
+    {"light_source { 0, 1 spotlight }",
+     "t.sds:1:1: error: the light's 'point_at' equals its location near 'light_source'"},
+    {"light_source { 0, 1 radius 5 }",
+     "t.sds:1:21: error: 'radius' needs 'spotlight' or 'cylinder' before it near 'radius'"},
+    {"light_source { 0, 1 cylinder point_at y falloff 0 }",
+     "t.sds:1:1: error: a cylinder light needs 'falloff' > 0 near 'light_source'"},
+    /* shapes */
+    {"torus { 1, 0 }", "t.sds:1:9: error: the torus radii must be > 0 near '1'"},
+    {"cylinder { 0, 0, 1 }", "t.sds:1:1: error: the cylinder's two end points must differ near "
+                             "'cylinder'"},
+    {"cylinder { 0, y, 0 }", "t.sds:1:18: error: the cylinder radius must be > 0 near '0'"},
+    {"cone { 0, 0, y, 0 }", "t.sds:1:11: error: the cone radii must be >= 0 and not both 0 near "
+                            "'0'"},
+    /* macros */
+    {"#macro 5", "t.sds:1:8: error: expected the macro's name near '5'"},
+    {"#macro M(1) #end", "t.sds:1:10: error: expected a parameter name near '1'"},
+    {"#macro M(A,B,C,D,E,F,G,H,I,J,K,L,M2,N,O,P,Q) #end",
+     "t.sds:1:43: error: too many macro parameters (max 16) near 'Q'"},
+    {"#macro M(A) #end\nM(1, 2)",
+     "t.sds:2:6: error: too many arguments to macro 'M' (it takes 1) near '2'"},
+    {"#macro M(A, B) #end\nM(1)", "t.sds:2:1: error: macro 'M' takes 2 arguments, not 1 near 'M'"},
+    {"#macro M() M() #end\nM()",
+     "t.sds:1:12: error: macro calls and #include nested too deeply (max 16) near 'M'"},
+    {"#declare B = box { 0, 1 hollow interior { media { } } }\n"
+     "box { 0, 1 hollow interior { media { } } }\nobject { B interior { media { } } }",
+     "t.sds:3:23: error: one interior per object near 'media'"},
     {"render { width 0 }", "t.sds:1:16: error: 'width' must be an integer in 1..16384 near '0'"},
     {"render { rays 8 }",
      "t.sds:1:15: error: 'rays' must be a perfect square in 1..1024 (1, 4, 9, 16, ...) near "
@@ -346,6 +438,21 @@ static void test_limits(char generated[][1024], int *ng)
   sdr_scene_t s;
   int i;
   size_t n;
+  /* a colour map of 65 entries, a media of 17 density blocks */
+  strcpy(src, "box { 0, 1 interior { media { density { spherical color_map {");
+  for (i = 0; i < 65; i++) sprintf(src + strlen(src), " [%d rgb 1]", i);
+  strcat(src, " } } } } }");
+  CHECK(parse(src, &s, err, sizeof err) != 0, "long map refused");
+  CHECK(strcmp(err, "t.sds:1:758: error: too many map entries (max 64) near '64'") == 0, err);
+  snprintf(generated[(*ng)++], 1024, "%s", err);
+  strcpy(src, "box { 0, 1 interior { media {");
+  for (i = 0; i < 17; i++) strcat(src, " density { spherical }");
+  strcat(src, " } } }");
+  CHECK(parse(src, &s, err, sizeof err) != 0, "17 density blocks refused");
+  CHECK(strcmp(err, "t.sds:1:383: error: too many density blocks in one media (max 16) near "
+                    "'density'") == 0,
+        err);
+  snprintf(generated[(*ng)++], 1024, "%s", err);
   /* blocks: 65 nested unions */
   src[0] = '\0';
   for (i = 0; i < 65; i++) strcat(src, "union {");
@@ -816,7 +923,7 @@ static void test_structure(void)
   sdr_scene_free(&s);
   /* noise space: `scale 2 translate x` in density{} makes features twice as large and moves
    * them by x, so the world -> noise map takes (2+1, 2, 2) to (1, 1, 1) */
-  src = "box { 0, 1 interior { media { density { scale 2 translate x } } } }";
+  src = "box { 0, 1 interior { media { integrator appnote density { scale 2 translate x } } } }";
   CHECK(parse(src, &s, err, sizeof err) == 0, err);
   {
     sdr_vec3_t w = {3, 2, 2};
