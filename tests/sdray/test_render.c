@@ -48,8 +48,9 @@ static void test_camera(void)
   CHECK_NEAR(deg(acos(d.z)), 42.0, 1e-9, "angle is the horizontal field of view");
   sdr_renderer_eye_ray(r, 400, 0, &o, &d);
   CHECK(d.y > 0, "pixel y = 0 is the top");
-  CHECK_NEAR(d.y / d.z, tan(42.0 * 3.14159265358979323846 / 180) * 0.75, 1e-12,
-             "up / right = 3/4 with square pixels");
+  /* POV-Ray's default right vector is 1.33 x (not 4/3): up / right = 1 / 1.33 */
+  CHECK_NEAR(d.y / d.z, tan(42.0 * 3.14159265358979323846 / 180) / 1.33, 1e-12,
+             "up / right = 1 / 1.33 (POV-Ray's default right)");
   sdr_renderer_destroy(r);
   /* look_at along +x: right becomes -z (sky y, left-handed) */
   s.camera.location = fx_v(0, 0, 0);

@@ -43,7 +43,7 @@ static void test_defaults(void)
   CHECK(s.media.integend == 1000 && s.media.octaves == 3 && s.media.lit_octaves == 1,
         "AppNote defaults 2");
   CHECK(!s.media.present && s.n_lights == 0 && s.n_objects == 0, "empty scene");
-  CHECK(near3(s.camera.right, v3(4.0 / 3.0, 0, 0), 1e-15), "camera right");
+  CHECK(near3(s.camera.right, v3(1.33, 0, 0), 1e-15), "camera right");
   CHECK(near3(s.camera.look_at, v3(0, 0, 1), 0), "camera look_at");
   CHECK(s.ambient_light.r == 1 && s.background.g == 0, "ambient and background");
   /* free on an initialised (empty) scene is allowed and leaves it initialised */
