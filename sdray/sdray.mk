@@ -49,12 +49,18 @@ endif
 
 .PHONY: check-sdray
 SDRAY_TEST_BINS := $(foreach v,rel asan,$(addprefix $(BUILD)/tests/sdray/$(v)/,$(SDRAY_CTESTS)))
-# imgdiff: the 8-bit sRGB image difference of the POV-Ray comparisons (test_pov.sh, bench-pov)
-SDRAY_TEST_TOOLS := $(foreach v,rel asan,$(BUILD)/tests/sdray/$(v)/imgdiff)
+# imgdiff: the 8-bit sRGB image difference of the POV-Ray comparisons (test_pov.sh, bench-pov);
+# gen_grids: density files of known fields (C++ and OpenVDB, like sdray/src/vdb.cpp)
+GEN_GRIDS := $(BUILD)/tests/sdray/gen_grids
+$(GEN_GRIDS): tests/sdray/gen_grids.cpp $(BUILD)/sdray/rel/libsdr.a | $(BUILD)/.deps-vdb
+	@mkdir -p $(@D)
+	$(CXX) $(SDRAY_CXXFLAGS) -O2 $< $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBS) -o $@
+SDRAY_TEST_TOOLS := $(foreach v,rel asan,$(BUILD)/tests/sdray/$(v)/imgdiff) $(GEN_GRIDS)
 check-sdray: $(SDRAY_TEST_BINS) $(SDRAY_TEST_TOOLS) $(if $(wildcard sdray/src/main.c),$(SDRAY) $(BUILD)/sdray/asan/sdray)
 	@fail=0; for v in rel asan; do \
 	  for t in $(SDRAY_CTESTS); do $(RUNTEST) sdray/$$v/$$t $(BUILD)/tests/sdray/$$v/$$t || fail=1; done; \
-	  for t in $(SDRAY_SHTESTS); do SDRAY=$(BUILD)/sdray/$$v/sdray IMGDIFF=$(BUILD)/tests/sdray/$$v/imgdiff TMPDIR=$(BUILD)/tmp \
+	  for t in $(SDRAY_SHTESTS); do SDRAY=$(BUILD)/sdray/$$v/sdray IMGDIFF=$(BUILD)/tests/sdray/$$v/imgdiff \
+	    GEN_GRIDS=$(GEN_GRIDS) TMPDIR=$(BUILD)/tmp \
 	    $(RUNTEST) sdray/$$v/$$t sh tests/sdray/$$t || fail=1; done; done; exit $$fail
 ifneq ($(SDRAY_CTESTS)$(SDRAY_SHTESTS),)
 CHECK_TARGETS += check-sdray

@@ -3680,9 +3680,16 @@ static int emit_containers(sdr_parser_t *p)
     sdr_vec3_t lo, hi;
     size_t k, j;
     if (!po->media_n) continue;
-    if (po->has_pigment && o->mat.transmit != 1.0) {
+    if (!po->has_pigment) {
+      /* POV-Ray's default pigment is opaque black: the media cannot be seen */
+      pwarn(p, po->media_at.file, po->media_at.line,
+            "the media container has no pigment: POV-Ray renders it opaque black (its default "
+            "pigment), hiding the media; add pigment { rgbt 1 }");
+      continue;
+    }
+    if (o->mat.transmit != 1.0) {
       perr(p, &po->media_at,
-           "a media container must be fully transparent (pigment { rgbt 1 } or none)");
+           "a media container must be fully transparent (pigment { rgbt 1 })");
       break;
     }
     /* the domain of the sd-tree: the containers' bounding box */
@@ -3726,6 +3733,7 @@ static int emit_containers(sdr_parser_t *p)
       }
     }
   }
+  if (s->n_containers == 0) s->media.present = 0;
   /* POV-Ray: a camera inside a solid that is not hollow sees no media at all */
   for (i = 0; i < p->nroots && !p->failed; i++) {
     const sdr_object_t *o = &s->objects[s->roots[i]];

@@ -194,7 +194,7 @@ static double df3_value(const sdr_grid_t *g, int interp, const double p[3])
 {
   const size_t sx = (size_t)g->nx, sy = (size_t)g->ny, sz = (size_t)g->nz;
   double ex = p[0], ey = p[1], ez = p[2];
-#define V(x, y, z) ((double)g->data[((z) * sy + (y)) * sx + (x)])
+#define V(x, y, z) ((double)g->raw[((z) * sy + (y)) * sx + (x)] / g->raw_max)
   if (!(ex >= 0.0 && ex < 1.0 && ey >= 0.0 && ey < 1.0 && ez >= 0.0 && ez < 1.0) || !sx || !sy ||
       !sz)
     return 0.0;
@@ -238,7 +238,10 @@ static double df3_value(const sdr_grid_t *g, int interp, const double p[3])
     }
     for (i = 0; i < 4; i++)
       t2[0][i] = intp3((float)yy, t2[i][0], t2[i][1], t2[i][2], t2[i][3]);
-    return intp3((float)xx, t2[0][0], t2[0][1], t2[0][2], t2[0][3]);
+    {
+      double v = intp3((float)xx, t2[0][0], t2[0][1], t2[0][2], t2[0][3]);
+      return v < 0.0 ? 0.0 : v; /* the cubic overshoots below 0: POV-Ray clips it */
+    }
   }
   }
 #undef V
@@ -497,6 +500,7 @@ int sdr_density_support(const sdr_density_t *d, const sdr_scene_t *s, sdr_vec3_t
 void sdr_grid_free(sdr_grid_t *g)
 {
   free(g->data);
+  free(g->raw);
   free(g->emission);
   free(g->path);
   memset(g, 0, sizeof *g);
@@ -548,8 +552,8 @@ int sdr_df3_read(const char *path, sdr_grid_t *g, char *err, size_t errlen)
     return -1;
   }
   buf = malloc(bytes ? bytes : 1);
-  g->data = malloc(n * sizeof *g->data);
-  if (!buf || !g->data) {
+  g->raw = malloc(n * sizeof *g->raw);
+  if (!buf || !g->raw) {
     snprintf(err, errlen, "%s: out of memory for %lu voxels", path, (unsigned long)n);
     free(buf);
     fclose(f);
@@ -564,15 +568,15 @@ int sdr_df3_read(const char *path, sdr_grid_t *g, char *err, size_t errlen)
     return -1;
   }
   fclose(f);
+  g->raw_max = bytes == n ? 255.0 : bytes == 2 * n ? 65535.0 : 4294967295.0;
   for (i = 0; i < n; i++) {
     if (bytes == n)
-      g->data[i] = (float)(buf[i] / 255.0);
+      g->raw[i] = buf[i];
     else if (bytes == 2 * n)
-      g->data[i] = (float)(((buf[2 * i] << 8) | buf[2 * i + 1]) / 65535.0);
+      g->raw[i] = ((unsigned)buf[2 * i] << 8) | buf[2 * i + 1];
     else
-      g->data[i] = (float)((((uint32_t)buf[4 * i] << 24) | ((uint32_t)buf[4 * i + 1] << 16) |
-                            ((uint32_t)buf[4 * i + 2] << 8) | buf[4 * i + 3]) /
-                           4294967295.0);
+      g->raw[i] = ((uint32_t)buf[4 * i] << 24) | ((uint32_t)buf[4 * i + 1] << 16) |
+                  ((uint32_t)buf[4 * i + 2] << 8) | buf[4 * i + 3];
   }
   free(buf);
   return 0;

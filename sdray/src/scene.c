@@ -144,6 +144,7 @@ void sdr_scene_free(sdr_scene_t *s)
   size_t i;
   for (i = 0; i < s->n_grids; i++) {
     free(s->grids[i].data);
+    free(s->grids[i].raw);
     free(s->grids[i].emission);
     free(s->grids[i].path);
   }

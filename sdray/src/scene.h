@@ -251,7 +251,10 @@ typedef struct sdr_container {
 /* A density grid read from a file (df3 or OpenVDB), dense, x fastest. */
 typedef struct sdr_grid {
   int nx, ny, nz;
-  float *data;              /* nx * ny * nz values (owned) */
+  float *data;              /* VDB: nx * ny * nz values (owned) */
+  unsigned *raw;            /* df3: the file's nx * ny * nz integers (owned), value raw / raw_max
+                             * as POV-Ray computes it */
+  double raw_max;           /* 255, 65535 or 4294967295 */
   float *emission;          /* optional second grid of the same size (VDB), or NULL (owned) */
   int vdb;                  /* 1: OpenVDB (world placement below), 0: df3 (unit cube) */
   /* VDB: index (i, j, k) of data[0] and the index -> world map of the grid's transform */

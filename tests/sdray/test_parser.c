@@ -347,10 +347,10 @@ static const err_case_t err_cases[] = {
      "t.sds:1:27: error: a media container must be a top-level object (not inside a CSG) near "
      "'interior'"},
     {"box { 0, 1 pigment { rgb 1 } hollow interior { media { } } }",
-     "t.sds:1:37: error: a media container must be fully transparent (pigment { rgbt 1 } or "
-     "none) near 'interior'"},
-    {"plane { y, 0 hollow interior { media { } } }",
-     "t.sds:1:21: error: a media container must be bounded (intersect a plane with a box) near "
+     "t.sds:1:37: error: a media container must be fully transparent (pigment { rgbt 1 }) near "
+     "'interior'"},
+    {"plane { y, 0 pigment { rgbt 1 } hollow interior { media { } } }",
+     "t.sds:1:40: error: a media container must be bounded (intersect a plane with a box) near "
      "'interior'"},
     {"box { 0, 1 hollow interior { media { } ior 1.5 } }",
      "t.sds:1:44: error: refraction is not supported ('ior' must be 1) near '1.5'"},
