@@ -56,6 +56,17 @@ $(GEN_GRIDS): tests/sdray/gen_grids.cpp $(BUILD)/sdray/rel/libsdr.a | $(BUILD)/.
 	@mkdir -p $(@D)
 	$(CXX) $(SDRAY_CXXFLAGS) -O2 $< $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBS) -o $@
 SDRAY_TEST_TOOLS := $(foreach v,rel asan,$(BUILD)/tests/sdray/$(v)/imgdiff) $(GEN_GRIDS)
+
+# scenes/vdb-smoke.sds reads this grid (a path relative to the scene, so it needs BUILD=build):
+# sdray's procedural smoke sampled on 256^3 voxels, generated rather than committed (55 MB)
+SCENE_VDB := $(BUILD)/scenes/smoke256.vdb
+$(SCENE_VDB): $(GEN_GRIDS)
+	@mkdir -p $(@D)
+	$(GEN_GRIDS) smoke 256 $@.tmp.vdb --box -2,0,-2,2,3,2 --frequency 0.6 --octaves 4 --smokevary 1
+	mv -f $@.tmp.vdb $@
+ifneq ($(wildcard sdray/src/main.c),)
+ALL_TARGETS += $(SCENE_VDB)
+endif
 check-sdray: $(SDRAY_TEST_BINS) $(SDRAY_TEST_TOOLS) $(if $(wildcard sdray/src/main.c),$(SDRAY) $(BUILD)/sdray/asan/sdray)
 	@fail=0; for v in rel asan; do \
 	  for t in $(SDRAY_CTESTS); do $(RUNTEST) sdray/$$v/$$t $(BUILD)/tests/sdray/$$v/$$t || fail=1; done; \

@@ -9,6 +9,7 @@
 #include <string.h>
 
 #include "noise.h"
+#include "povmedia.h"
 
 #define PI 3.14159265358979323846
 
@@ -122,6 +123,18 @@ double sdr_shader_field(const sdr_shader_t *sh, sdr_vec3_t p, int lit)
   return field_q(sh, q, lit);
 }
 
+/* The share of light L's colour that reaches p: the spotlight or cylinder falloff and the fade
+ * (POV-Ray's meaning, as on surfaces); 1 at once for a plain point light, the common case. */
+static double light_gain(const sdr_light_t *L, sdr_vec3_t p)
+{
+  double dist;
+  sdr_vec3_t w;
+  if (L->kind == SDR_LIGHT_POINT && !(L->fade_power > 0.0))
+    return 1.0;
+  w = sdr_light_ray(L, p, &dist);
+  return sdr_light_attenuation(L, p, w, dist);
+}
+
 /* The AppNote's li: sum of the colours of the unblocked media-interacting lights. */
 static void light_at(const sdr_shader_t *sh, sdr_vec3_t p, double li[3])
 {
@@ -129,11 +142,15 @@ static void light_at(const sdr_shader_t *sh, sdr_vec3_t p, double li[3])
   li[0] = li[1] = li[2] = 0.0;
   for (i = 0; i < sh->n_lights; i++) {
     size_t l = sh->lights[i];
+    const sdr_light_t *L = &sh->s->lights[l];
+    double a;
     if (sh->g && sdr_geom_light_blocked(sh->g, l, p))
       continue;
-    li[0] += sh->s->lights[l].color.r;
-    li[1] += sh->s->lights[l].color.g;
-    li[2] += sh->s->lights[l].color.b;
+    if (!((a = light_gain(L, p)) > 0.0))
+      continue;
+    li[0] += a * L->color.r;
+    li[1] += a * L->color.g;
+    li[2] += a * L->color.b;
   }
 }
 
@@ -320,12 +337,14 @@ static long march_physical(const sdr_shader_t *sh, sdr_vec3_t a, const double D[
       p.x = x[0], p.y = x[1], p.z = x[2];
       for (l = 0; l < sh->n_lights; l++) {
         const sdr_light_t *L = &s->lights[sh->lights[l]];
-        double dist, ph, Tl[3] = {1, 1, 1};
+        double dist, ph, a, Tl[3] = {1, 1, 1};
         sdr_vec3_t w;
         if (sh->g && sdr_geom_light_blocked(sh->g, sh->lights[l], p))
           continue;
+        if (!((a = light_gain(L, p)) > 0.0))
+          continue;
         w = sdr_geom_light_dir(sh->g, sh->lights[l], p, &dist);
-        ph = phase(m, w.x * D[0] + w.y * D[1] + w.z * D[2]);
+        ph = a * phase(m, w.x * D[0] + w.y * D[1] + w.z * D[2]);
         if (m->self_shadow)
           light_transmittance(sh, p, w, dist, Tl);
         S[0] += ph * L->color.r * Tl[0];

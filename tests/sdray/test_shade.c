@@ -2,7 +2,7 @@
  * the AppNote #20 loop (docs/sdray.md): homogeneous smoke under constant light (opacity
  * 1 - exp(-tau), the colour sum in closed form, both colour rules, RGB scatter), noise and
  * shadows, jitter, and the physical integrator (Beer-Lambert, phase functions, self-shadowing,
- * step-size invariance). */
+ * step-size invariance), spotlight and fade attenuation of the light term. */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -206,6 +206,39 @@ static void test_appnote_noise_shadow(void)
   teardown(&f);
 }
 
+/* Spotlights and fading lights light the smoke with POV-Ray's attenuation in every integrator:
+ * full inside the cone's radius, none outside its falloff, 2 / (1 + (d / fd)^fp) with fade. */
+static void test_light_attenuation(void)
+{
+  fixture_t f;
+  sdr_light_t *l;
+  double in, edge, out, dist = 1000.0 - 5.0;
+  setup(&f, fx_c(1, 1, 1));
+  l = &f.s.lights[0];
+  l->parallel = 0;
+  l->location = fx_v(50, 1000, 50);
+  l->kind = SDR_LIGHT_SPOT;
+  l->point_at = fx_v(50, 0, 50);
+  l->radius = cos(10.0 * PI / 180.0);
+  l->falloff = cos(20.0 * PI / 180.0);
+  l->tightness = 0.0;
+  prepare(&f);
+  in = sdr_shader_light(f.sh, fx_v(50, 5, 50)).r;
+  /* 15 degrees off the axis: between radius and falloff, partly lit */
+  edge = sdr_shader_light(f.sh, fx_v(50 + dist * tan(15.0 * PI / 180.0), 5, 50)).r;
+  out = sdr_shader_light(f.sh, fx_v(50 + dist * tan(25.0 * PI / 180.0), 5, 50)).r;
+  CHECK_NEAR(in, 1.0, 1e-12, "on the spotlight's axis: full light");
+  CHECK(edge > 0.05 && edge < 0.95, "between radius and falloff: partial light %g", edge);
+  CHECK_NEAR(out, 0.0, 0, "outside the falloff: no light");
+  l->kind = SDR_LIGHT_POINT;
+  l->fade_distance = 100.0;
+  l->fade_power = 2.0;
+  prepare(&f);
+  CHECK_NEAR(sdr_shader_light(f.sh, fx_v(50, 5, 50)).r,
+             2.0 / (1.0 + (dist / 100.0) * (dist / 100.0)), 1e-12, "fade_distance, fade_power");
+  teardown(&f);
+}
+
 static void test_jitter(void)
 {
   fixture_t f;
@@ -336,6 +369,7 @@ int main(void)
 {
   test_appnote_homogeneous();
   test_appnote_noise_shadow();
+  test_light_attenuation();
   test_jitter();
   test_physical();
   test_edges();
