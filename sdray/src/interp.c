@@ -100,24 +100,6 @@ void sdr_interp_opts_from_settings(sdr_interp_opts_t *o, const sdr_settings_t *s
   o->cache_bytes = s->cache_mb > 0.0 ? (size_t)(s->cache_mb * 1048576.0) : 0;
 }
 
-/* Grey smoke (equal channels everywhere) needs 2 channels; anything coloured 6. */
-static int smoke_is_grey(const sdr_scene_t *s)
-{
-  const sdr_media_t *m = &s->media;
-  size_t i;
-  if (m->scatter.r != m->scatter.g || m->scatter.r != m->scatter.b)
-    return 0;
-  if (m->integrator == SDR_INTEGRATOR_PHYSICAL &&
-      (m->albedo.r != m->albedo.g || m->albedo.r != m->albedo.b))
-    return 0;
-  for (i = 0; i < s->n_lights; i++) {
-    const sdr_rgb_t *c = &s->lights[i].color;
-    if (s->lights[i].media_interaction && (c->r != c->g || c->r != c->b))
-      return 0;
-  }
-  return 1;
-}
-
 static tls_t *get_tls(sdr_interp_t *ip)
 {
   tls_t *t = pthread_getspecific(ip->key);
@@ -618,7 +600,7 @@ int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_inte
     snprintf(err, errlen, "the media box is empty or not finite");
     return -1;
   }
-  ip->channels = smoke_is_grey(s) ? 2 : 6;
+  ip->channels = sdr_scene_media_is_grey(s) ? 2 : 6; /* grey smoke needs 2 channels */
   /* the guard is a minimum leaf size only under the max distance (see tree_params) */
   ip->guard = o->min_extent > 0.0 && o->distance == SD_DISTANCE_MAX ? 4 : 0;
   ip->tol = 1e-7 * dist3(s->media.box_min, s->media.box_max);

@@ -3,22 +3,33 @@
 # sdray at 100x75, one ray per pixel, and compared with the image POV-Ray 3.7.0.10 rendered of
 # the same .pov file (tests/sdray/pov/NAME.png, made once with
 #   povray +Iscenes/pov/NAME.pov +Otests/sdray/pov/NAME.png +W100 +H75 -A -D +FN
-# and stored, so that no POV-Ray runs here). The goal of the issue: a mean absolute difference
+# and stored, so that no POV-Ray runs here); df3.png is bench/pov/df3.pov, rendered with the
+# density files GEN_GRIDS writes, as bench/pov/run.sh makes them (+L naming their folder). The goal of the issue: a mean absolute difference
 # of at most 2/255 per channel in 8-bit sRGB and a PSNR of at least 35 dB on every scene.
 #
-# Run from the repository root as  SDRAY=<binary> IMGDIFF=<imgdiff> TMPDIR=build/tmp sh ...
+# Run from the repository root as
+#   SDRAY=<binary> IMGDIFF=<imgdiff> GEN_GRIDS=<gen_grids> TMPDIR=build/tmp sh ...
 set -u
 : "${SDRAY:?set SDRAY to the sdray binary}"
 : "${IMGDIFF:?set IMGDIFF to the imgdiff binary}"
+: "${GEN_GRIDS:?set GEN_GRIDS to the gen_grids binary}"
 : "${TMPDIR:=/tmp}"
 mkdir -p "$TMPDIR"
 T=$(mktemp -d "$TMPDIR/test_pov.XXXXXX") || exit 1
 trap 'rm -rf "$T"' EXIT
 . tests/sdray/lib.sh
 
+# the density files of df3.pov, next to it
+mkdir -p "$T/df3"
+cp bench/pov/df3.pov bench/pov/df3.sds "$T/df3/"
+"$GEN_GRIDS" smoke 48 "$T/df3/df3-smoke.df3" --frequency 4 || fail "gen_grids failed"
+"$GEN_GRIDS" sphere 32 "$T/df3/df3-sphere.df3" || fail "gen_grids failed"
+
 for ref in tests/sdray/pov/*.png; do
   b=$(basename "$ref" .png)
-  if ! "$SDRAY" -q -t 2 -s 100x75 -r 1 -m march -o "$T/$b.png" "scenes/pov/$b.sds" 2>"$T/err"; then
+  sds=scenes/pov/$b.sds
+  [ "$b" = df3 ] && sds=$T/df3/df3.sds
+  if ! "$SDRAY" -q -t 2 -s 100x75 -r 1 -m march -o "$T/$b.png" "$sds" 2>"$T/err"; then
     fail "$b: sdray failed: $(cat "$T/err")"
     continue
   fi
@@ -33,6 +44,6 @@ for ref in tests/sdray/pov/*.png; do
     fail "$b: mean abs diff $1 $2 $3 (max 2 each), PSNR $5 dB (min 35)"
   fi
 done
-[ "$checks" -ge 6 ] || fail "only $checks scenes compared (want the 6+ of scenes/pov)"
+[ "$checks" -ge 7 ] || fail "only $checks scenes compared (want scenes/pov's 6+ and df3)"
 echo "test_pov: $checks checks, $fails failures"
 [ "$fails" -eq 0 ]
