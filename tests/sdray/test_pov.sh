@@ -44,6 +44,22 @@ for ref in tests/sdray/pov/*.png; do
     fail "$b: mean abs diff $1 $2 $3 (max 2 each), PSNR $5 dB (min 35)"
   fi
 done
-[ "$checks" -ge 7 ] || fail "only $checks scenes compared (want scenes/pov's 6+ and df3)"
+# rendering by interpolation on POV-Ray media: several containers of several shapes (rotated,
+# overlapping, coloured) and density files are held to the same goal against POV-Ray
+for b in containers df3; do
+  sds=scenes/pov/$b.sds
+  [ "$b" = df3 ] && sds=$T/df3/df3.sds
+  if ! "$SDRAY" -q -t 2 -s 100x75 -r 1 -m on_demand -o "$T/$b-od.png" "$sds" 2>"$T/err"; then
+    fail "$b: sdray --mode on_demand failed: $(cat "$T/err")"
+    continue
+  fi
+  set -- $("$IMGDIFF" "$T/$b-od.png" "tests/sdray/pov/$b.png" 2>&1)
+  echo "$b, on_demand: mean abs diff R G B $1 $2 $3, PSNR $5 dB, max $6"
+  if awk -v r="$1" -v g="$2" -v b="$3" -v p="$5" \
+       'BEGIN { exit !(r <= 2 && g <= 2 && b <= 2 && p >= 35) }'; then ok; else
+    fail "$b, on_demand: mean abs diff $1 $2 $3 (max 2 each), PSNR $5 dB (min 35)"
+  fi
+done
+[ "$checks" -ge 9 ] || fail "only $checks checks (want scenes/pov's 6+, df3 and two on_demand)"
 echo "test_pov: $checks checks, $fails failures"
 [ "$fails" -eq 0 ]
