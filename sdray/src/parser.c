@@ -3274,7 +3274,7 @@ static size_t read_grid(sdr_parser_t *p, int vdb, const char *file, const char *
                         const char *emission, const loc_t *at)
 {
   sdr_scene_t *s = p->scene;
-  char path[4096 + SDR_LEX_MAX_STRING + 2], why[1024];
+  char path[4096 + SDR_LEX_MAX_STRING + 2], names[2 * SDR_LEX_MAX_STRING + 4], why[1024];
   const char *base = p->files[p->nfiles - 1].name, *slash = strrchr(base, '/');
   sdr_grid_t g;
   size_t i;
@@ -3282,8 +3282,10 @@ static size_t read_grid(sdr_parser_t *p, int vdb, const char *file, const char *
     snprintf(path, sizeof path, "%.*s/%s", (int)(slash - base), base, file);
   else
     snprintf(path, sizeof path, "%s", file);
+  snprintf(names, sizeof names, "%s\n%s", vdb && grid ? grid : "", vdb && emission ? emission : "");
   for (i = 0; i < s->n_grids; i++)
-    if (strcmp(s->grids[i].path, path) == 0 && s->grids[i].vdb == vdb)
+    if (strcmp(s->grids[i].path, path) == 0 && strcmp(s->grids[i].names, names) == 0 &&
+        s->grids[i].vdb == vdb)
       return i;
   if (vdb) {
     if (sdr_vdb_read(path, grid, emission, &g, why, sizeof why) != 0) {
@@ -3296,7 +3298,8 @@ static size_t read_grid(sdr_parser_t *p, int vdb, const char *file, const char *
   }
   g.vdb = vdb;
   g.path = dup_str(path);
-  if (!g.path || grow(p, (void **)&s->grids, &p->caps_grids, s->n_grids + 1, sizeof *s->grids)) {
+  g.names = dup_str(names);
+  if (!g.path || !g.names || grow(p, (void **)&s->grids, &p->caps_grids, s->n_grids + 1, sizeof *s->grids)) {
     sdr_grid_free(&g);
     if (!p->failed) perr(p, at, "out of memory");
     return 0;

@@ -503,6 +503,7 @@ void sdr_grid_free(sdr_grid_t *g)
   free(g->raw);
   free(g->emission);
   free(g->path);
+  free(g->names);
   memset(g, 0, sizeof *g);
 }
 

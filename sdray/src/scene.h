@@ -261,6 +261,8 @@ typedef struct sdr_grid {
   int i0, j0, k0;
   sdr_xform_t index_to_world;
   char *path;               /* the file (owned), for messages */
+  char *names;              /* VDB: "grid\nemission grid" it was read for (owned); with path,
+                             * the key that shares one read between density blocks */
 } sdr_grid_t;
 
 typedef enum sdr_mode {

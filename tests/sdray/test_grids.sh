@@ -139,6 +139,26 @@ if render emi && render emi0; then
   fi
 fi
 
+# two grids of one file in one scene: each density block gets the grid it names (the file is
+# read once per grid), the same image as with two copies of the file
+cp "$T/emi.vdb" "$T/emi2.vdb"
+cat >"$T/twogrids.sds" <<EOF
+render { width 40 height 30 rays 1 }
+camera { location <0, 0, -6> look_at 0 angle 50 }
+box { -0.98, 0.98 translate -x hollow pigment { rgbt 1 }
+  interior { media { emission 1 density { density_file vdb "emi.vdb" translate -x } } } }
+box { -0.98, 0.98 translate x hollow pigment { rgbt 1 }
+  interior { media { emission 1
+    density { density_file vdb "emi.vdb" grid "temperature" translate x } } } }
+EOF
+sed 's|"emi.vdb" grid|"emi2.vdb" grid|' "$T/twogrids.sds" >"$T/twofiles.sds"
+if render twogrids && render twofiles; then
+  diff_img twogrids twofiles
+  if [ "$mad" = 0.0000 ]; then ok; else
+    fail "two grids of one file: differs from two files (mean abs diff $mad)"
+  fi
+fi
+
 # --- bad files -----------------------------------------------------------------------------------
 gen sphere 16 "$T/vec.vdb" --vec3
 gen sphere 16 "$T/small.df3"
