@@ -41,6 +41,8 @@ struct sdr_pov {
   size_t *mlights, n_mlights;    /* the media-interacting lights */
   cset_t hollow;                 /* containers whose media POV-Ray computes */
   cset_t shadowing;              /* containers that dim shadow rays (not no_shadow) */
+  cset_t bounded;                /* containers whose media is zero outside sup_lo..sup_hi */
+  double sup_lo[MAX_CONTAINERS][3], sup_hi[MAX_CONTAINERS][3];
   int disabled;                  /* the camera is inside a solid that is not hollow */
 };
 
@@ -134,6 +136,82 @@ static double chdtri(double df, double y)
 
 /* ---- preparation ------------------------------------------------------------------------- */
 
+/* The box outside which all of container c's media is zero (every media has a density of
+ * bounded support, an OpenVDB grid: the intersection of its densities' boxes; the container:
+ * the union over its media). Returns 0 when some media reaches everywhere. */
+static int container_support(const sdr_scene_t *s, const sdr_container_t *c, double lo[3],
+                             double hi[3])
+{
+  size_t k, j;
+  int a;
+  for (a = 0; a < 3; a++)
+    lo[a] = HUGE_VAL, hi[a] = -HUGE_VAL;
+  for (k = 0; k < c->n_media; k++) {
+    const sdr_pov_media_t *m = &s->pov_media[c->first_media + k];
+    double ml[3] = {-HUGE_VAL, -HUGE_VAL, -HUGE_VAL}, mh[3] = {HUGE_VAL, HUGE_VAL, HUGE_VAL};
+    int bounded = 0;
+    for (j = 0; j < m->n_density; j++) {
+      sdr_vec3_t l, h;
+      if (!sdr_density_support(&s->densities[m->first_density + j], s, &l, &h))
+        continue;
+      bounded = 1;
+      if (l.x > ml[0]) ml[0] = l.x;
+      if (l.y > ml[1]) ml[1] = l.y;
+      if (l.z > ml[2]) ml[2] = l.z;
+      if (h.x < mh[0]) mh[0] = h.x;
+      if (h.y < mh[1]) mh[1] = h.y;
+      if (h.z < mh[2]) mh[2] = h.z;
+    }
+    if (!bounded)
+      return 0;
+    for (a = 0; a < 3; a++) {
+      if (ml[a] < lo[a]) lo[a] = ml[a];
+      if (mh[a] > hi[a]) hi[a] = mh[a];
+    }
+  }
+  return c->n_media > 0;
+}
+
+/* Clip the piece o + t*d, *t0 <= t <= *t1, of the containers in set to the box outside which
+ * their media is zero (density files' active voxels), when they all have one. Returns 0 when
+ * nothing is left. POV-Ray has no such files; for them this only moves the samples to where
+ * the density is. */
+static int clip_support(const sdr_pov_t *pv, cset_t set, const double o[3], const double d[3],
+                        double *t0, double *t1)
+{
+  double lo[3] = {HUGE_VAL, HUGE_VAL, HUGE_VAL}, hi[3] = {-HUGE_VAL, -HUGE_VAL, -HUGE_VAL};
+  double a = *t0, b = *t1;
+  size_t i;
+  int k;
+  if (!set || (set & ~pv->bounded))
+    return 1;
+  for (i = 0; i < pv->s->n_containers && i < MAX_CONTAINERS; i++) {
+    if (!((set >> i) & 1u))
+      continue;
+    for (k = 0; k < 3; k++) {
+      if (pv->sup_lo[i][k] < lo[k]) lo[k] = pv->sup_lo[i][k];
+      if (pv->sup_hi[i][k] > hi[k]) hi[k] = pv->sup_hi[i][k];
+    }
+  }
+  for (k = 0; k < 3; k++) {
+    if (d[k] != 0.0) {
+      double u = (lo[k] - o[k]) / d[k], v = (hi[k] - o[k]) / d[k];
+      if (u > v) {
+        double w = u;
+        u = v, v = w;
+      }
+      if (u > a) a = u;
+      if (v < b) b = v;
+    } else if (o[k] < lo[k] || o[k] > hi[k]) {
+      return 0;
+    }
+  }
+  if (!(b > a))
+    return 0;
+  *t0 = a, *t1 = b;
+  return 1;
+}
+
 int sdr_pov_new(const sdr_scene_t *s, const sdr_geom_t *g, sdr_pov_t **out, char *err,
                 size_t errlen)
 {
@@ -199,6 +277,8 @@ int sdr_pov_new(const sdr_scene_t *s, const sdr_geom_t *g, sdr_pov_t **out, char
       pv->hollow |= (cset_t)1 << i;
     if (!s->containers[i].no_shadow)
       pv->shadowing |= (cset_t)1 << i;
+    if (i < MAX_CONTAINERS && container_support(s, &s->containers[i], pv->sup_lo[i], pv->sup_hi[i]))
+      pv->bounded |= (cset_t)1 << i;
   }
   *out = pv;
   return 0;
@@ -871,11 +951,12 @@ static double shadow_transmit(const sdr_pov_t *pv, sdr_vec3_t p, sdr_vec3_t w, d
   set &= pv->shadowing;
   for (i = 0; i < n; i++) {
     piece_t pc;
-    if (piece_setup(&pc, pv, set)) {
+    double a = start, b = cr[i].t, po[3] = {p.x, p.y, p.z}, pd[3] = {w.x, w.y, w.z};
+    if (piece_setup(&pc, pv, set) && clip_support(pv, set, po, pd, &a, &b)) {
       double Te[3], O[3];
-      pc.o[0] = p.x + start * w.x, pc.o[1] = p.y + start * w.y, pc.o[2] = p.z + start * w.z;
+      pc.o[0] = p.x + a * w.x, pc.o[1] = p.y + a * w.y, pc.o[2] = p.z + a * w.z;
       pc.d[0] = w.x, pc.d[1] = w.y, pc.d[2] = w.z;
-      pc.depth = cr[i].t - start;
+      pc.depth = b - a;
       pc.shadow = 1;
       pc.rng = rng;
       piece_media(&pc, Te, O);
@@ -908,11 +989,12 @@ long sdr_pov_ray(const sdr_pov_t *pv, sdr_vec3_t o, sdr_vec3_t d, double t0, dou
   cr[n].c = -1;
   for (i = 0; i <= n; i++) {
     piece_t pc;
-    if (cr[i].t > start && piece_setup(&pc, pv, set)) {
+    double a = start, b = cr[i].t, ro[3] = {o.x, o.y, o.z}, rd[3] = {d.x, d.y, d.z};
+    if (cr[i].t > start && piece_setup(&pc, pv, set) && clip_support(pv, set, ro, rd, &a, &b)) {
       double Te[3], Od[3];
-      pc.o[0] = o.x + start * d.x, pc.o[1] = o.y + start * d.y, pc.o[2] = o.z + start * d.z;
+      pc.o[0] = o.x + a * d.x, pc.o[1] = o.y + a * d.y, pc.o[2] = o.z + a * d.z;
       pc.d[0] = d.x, pc.d[1] = d.y, pc.d[2] = d.z;
-      pc.depth = cr[i].t - start;
+      pc.depth = b - a;
       pc.shadow = 0;
       pc.rng = &rng;
       piece_media(&pc, Te, Od);

@@ -6,9 +6,9 @@
 # smoke sampled on voxel grids. A render of a sampled field must match the render of the
 # procedural field within the interpolation error, and that error must shrink as the grid gets
 # finer (a grid that is read wrongly, placed wrongly or sampled without interpolation does not
-# converge). A linear ramp is reproduced exactly by trilinear interpolation. Missing files and
-# grids, a vector grid, truncated and corrupt files give an error naming the file, a non-zero
-# exit and no output file. Rendering by interpolation works on a file's smoke.
+# converge). A linear ramp is reproduced exactly by trilinear interpolation; the grid's active
+# box clips the march. Missing files and grids, a vector grid, truncated and corrupt files give
+# an error naming the file, a non-zero exit and no output file. Rendering by interpolation works on a file's smoke.
 #
 # Run from the repository root as
 #   SDRAY=<binary> IMGDIFF=<imgdiff> GEN_GRIDS=<gen_grids> TMPDIR=build/tmp sh tests/sdray/...
@@ -28,7 +28,8 @@ gen() {
   fi
 }
 
-# scene NAME DENSITY: a lit scattering box (the paths are relative to the scene file, in $T)
+# scene NAME DENSITY [HALF]: a lit scattering box -HALF..HALF (default 0.98; the paths are
+# relative to the scene file, in $T)
 scene() {
   cat >"$T/$1.sds" <<EOF
 global_settings { assumed_gamma 1.0 }
@@ -36,7 +37,7 @@ render { width 80 height 60 rays 1 }
 camera { location <0, 0.5, -5> look_at 0 angle 40 }
 background { rgb 0.1 }
 light_source { <3, 5, -4> color rgb 1.5 }
-box { -0.98, 0.98 hollow pigment { rgbt 1 }
+box { -${3:-0.98}, ${3:-0.98} hollow pigment { rgbt 1 }
   interior { media { scattering { 1, 2 } absorption 0.5 samples 30
     density { $2 } } } }
 EOF
@@ -108,6 +109,12 @@ box { -0.85, 0.85 hollow pigment { rgbt 1 }
 EOF
 sed 's|density_file vdb "ramp.vdb"|gradient x scale 2 translate -x|' "$T/rampv.sds" >"$T/rampp.sds"
 render rampv && render rampp && near rampv rampp 0.02 60
+
+# the active voxels' box clips the march: a container far larger than the grid samples only the
+# grid's box, so it renders as the container that fits the grid (not with samples spread thin)
+scene clipfit 'density_file vdb "sph48.vdb"'
+scene clipbig 'density_file vdb "sph48.vdb"' 3.5
+render clipfit && render clipbig && near clipbig clipfit 0.3 45
 
 # the error shrinks with the grid's resolution
 converges() {
