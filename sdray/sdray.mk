@@ -67,7 +67,8 @@ $(SCENE_VDB): $(GEN_GRIDS)
 ifneq ($(wildcard sdray/src/main.c),)
 ALL_TARGETS += $(SCENE_VDB)
 endif
-check-sdray: $(SDRAY_TEST_BINS) $(SDRAY_TEST_TOOLS) $(if $(wildcard sdray/src/main.c),$(SDRAY) $(BUILD)/sdray/asan/sdray)
+# (test_render renders every scenes/*.sds, vdb-smoke.sds too)
+check-sdray: $(SDRAY_TEST_BINS) $(SDRAY_TEST_TOOLS) $(SCENE_VDB) $(if $(wildcard sdray/src/main.c),$(SDRAY) $(BUILD)/sdray/asan/sdray)
 	@fail=0; for v in rel asan; do \
 	  for t in $(SDRAY_CTESTS); do $(RUNTEST) sdray/$$v/$$t $(BUILD)/tests/sdray/$$v/$$t || fail=1; done; \
 	  for t in $(SDRAY_SHTESTS); do SDRAY=$(BUILD)/sdray/$$v/sdray IMGDIFF=$(BUILD)/tests/sdray/$$v/imgdiff \

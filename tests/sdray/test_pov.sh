@@ -60,6 +60,20 @@ for b in containers df3; do
     fail "$b, on_demand: mean abs diff $1 $2 $3 (max 2 each), PSNR $5 dB (min 35)"
   fi
 done
-[ "$checks" -ge 9 ] || fail "only $checks checks (want scenes/pov's 6+, df3 and two on_demand)"
+# more containers than a ray's container set holds: a clear error, no output
+{
+  echo 'camera { location <0, 0, -20> look_at 0 }'
+  echo '#for (I, 0, 64)'
+  echo 'sphere { <I * 0.2 - 6, 0, 0>, 0.3 hollow pigment { rgbt 1 } interior { media { emission 0.1 } } }'
+  echo '#end'
+} >"$T/many.sds"
+if "$SDRAY" -q -s 20x15 -o "$T/many.png" "$T/many.sds" 2>"$T/err"; then
+  fail "65 media containers: accepted"
+elif ! grep -q "too many media containers (65, max 64)" "$T/err" || [ -e "$T/many.png" ]; then
+  fail "65 media containers: $(cat "$T/err")"
+else
+  ok
+fi
+[ "$checks" -ge 10 ] || fail "only $checks checks (want scenes/pov's 6+, df3, two on_demand, the limit)"
 echo "test_pov: $checks checks, $fails failures"
 [ "$fails" -eq 0 ]
