@@ -712,6 +712,15 @@ static void normalize3(double v[3])
 
 #define GRID_N 128
 
+/* floor((x - lo) / cell) as an int, clamped to [-1, n] (x finite, perhaps far outside) */
+static int cell_index(double x, double lo, double cell, int n)
+{
+  double f = floor((x - lo) / cell);
+  if (!(f > -1.0))
+    return -1;
+  return f < (double)n ? (int)f : n;
+}
+
 /* The light buffer of a parallel light (see light_data_t); 0, or -1 when out of memory. A scene
  * with more than 64 objects gets none (every query then tests every object). */
 static int light_grid_build(sdr_geom_t *g, light_data_t *ld)
@@ -788,14 +797,14 @@ static int light_grid_build(sdr_geom_t *g, light_data_t *ld)
   }
   /* cell (a, b) covers [lo + a cell, lo + (a+1) cell]; rounding outward keeps it conservative */
   for (i = 0; i < s->n_objects; i++) {
-    int a0 = (int)floor((rect[i][0] - lo_u) / cell) - 1;
-    int a1 = (int)floor((rect[i][1] - lo_u) / cell) + 1;
-    int b0 = (int)floor((rect[i][2] - lo_v) / cell) - 1;
-    int b1 = (int)floor((rect[i][3] - lo_v) / cell) + 1;
-    if ((ld->outside >> i) & 1u) {
-      a0 = b0 = 0;
-      a1 = ld->nu - 1;
-      b1 = ld->nv - 1;
+    int a0 = 0, a1 = ld->nu - 1, b0 = 0, b1 = ld->nv - 1;
+    /* an unbounded object (its rectangle is not finite) covers every cell, conservatively */
+    if (!((ld->outside >> i) & 1u) && isfinite(rect[i][0]) && isfinite(rect[i][1]) &&
+        isfinite(rect[i][2]) && isfinite(rect[i][3])) {
+      a0 = cell_index(rect[i][0], lo_u, cell, ld->nu) - 1;
+      a1 = cell_index(rect[i][1], lo_u, cell, ld->nu) + 1;
+      b0 = cell_index(rect[i][2], lo_v, cell, ld->nv) - 1;
+      b1 = cell_index(rect[i][3], lo_v, cell, ld->nv) + 1;
     }
     if (a0 < 0) a0 = 0;
     if (b0 < 0) b0 = 0;

@@ -5,8 +5,6 @@
  */
 #include "scene.h"
 
-#include "pattern.h"
-
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -144,8 +142,13 @@ int sdr_scene_media_is_grey(const sdr_scene_t *s)
 void sdr_scene_free(sdr_scene_t *s)
 {
   size_t i;
-  for (i = 0; i < s->n_grids; i++)
-    sdr_grid_free(&s->grids[i]);
+  for (i = 0; i < s->n_grids; i++) { /* sdr_grid_free's work, without linking pattern.c */
+    free(s->grids[i].data);
+    free(s->grids[i].raw);
+    free(s->grids[i].emission);
+    free(s->grids[i].path);
+    free(s->grids[i].names);
+  }
   free(s->grids);
   free(s->warnings);
   free(s->containers);
