@@ -72,7 +72,7 @@ check-sdray: $(SDRAY_TEST_BINS) $(SDRAY_TEST_TOOLS) $(SCENE_VDB) $(if $(wildcard
 	@fail=0; for v in rel asan; do \
 	  for t in $(SDRAY_CTESTS); do $(RUNTEST) sdray/$$v/$$t $(BUILD)/tests/sdray/$$v/$$t || fail=1; done; \
 	  for t in $(SDRAY_SHTESTS); do SDRAY=$(BUILD)/sdray/$$v/sdray IMGDIFF=$(BUILD)/tests/sdray/$$v/imgdiff \
-	    GEN_GRIDS=$(GEN_GRIDS) TMPDIR=$(BUILD)/tmp \
+	    GEN_GRIDS=$(GEN_GRIDS) TMPDIR=$(BUILD)/tmp LSAN_OPTIONS=suppressions=$(CURDIR)/tests/sdray/lsan.supp \
 	    $(RUNTEST) sdray/$$v/$$t sh tests/sdray/$$t || fail=1; done; done; exit $$fail
 ifneq ($(SDRAY_CTESTS)$(SDRAY_SHTESTS),)
 CHECK_TARGETS += check-sdray

@@ -6,9 +6,10 @@
 #include <cstdlib>
 #include <cstring>
 #include <exception>
+#include <fstream>
 #include <string>
 
-#include <openvdb/io/File.h>
+#include <openvdb/io/Stream.h>
 #include <openvdb/openvdb.h>
 
 namespace {
@@ -22,25 +23,30 @@ void fail(char *err, std::size_t errlen, const char *path, const std::string &wh
 }
 
 // The names of the grids of a file, for "no grid named X (the file has: a, b)".
-std::string grid_names(openvdb::io::File &f)
+std::string grid_names(const openvdb::GridPtrVec &grids)
 {
   std::string s;
-  for (auto it = f.beginName(); it != f.endName(); ++it) {
+  for (const auto &g : grids) {
     if (!s.empty()) s += ", ";
-    s += "'" + it.gridName() + "'";
+    s += "'" + g->getName() + "'";
   }
   return s.empty() ? "no grids" : s;
 }
 
-openvdb::FloatGrid::Ptr float_grid(openvdb::io::File &f, const char *path, const char *name,
-                                   char *err, std::size_t errlen)
+openvdb::FloatGrid::Ptr float_grid(const openvdb::GridPtrVec &grids, const char *path,
+                                   const char *name, char *err, std::size_t errlen)
 {
-  if (!f.hasGrid(name)) {
+  openvdb::GridBase::Ptr base;
+  for (const auto &g : grids)
+    if (g->getName() == name) {
+      base = g;
+      break;
+    }
+  if (!base) {
     fail(err, errlen, path, std::string("no grid named '") + name + "' (the file has " +
-                                grid_names(f) + ")");
+                                grid_names(grids) + ")");
     return nullptr;
   }
-  openvdb::GridBase::Ptr base = f.readGrid(name);
   if (!base->isType<openvdb::FloatGrid>()) {
     fail(err, errlen, path, std::string("grid '") + name + "' holds " + base->valueType() +
                                 " values, not float: a density must be a float grid");
@@ -60,26 +66,33 @@ extern "C" int sdr_vdb_read(const char *path, const char *grid, const char *emis
                             sdr_grid_t *g, char *err, std::size_t errlen)
 {
   std::memset(g, 0, sizeof *g);
-  std::FILE *probe = std::fopen(path, "rb");
-  if (!probe) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) {
     fail(err, errlen, path, std::string("cannot open the VDB file: ") + std::strerror(errno));
     return -1;
   }
-  std::fclose(probe);
+  // Every read past the end throws at once: OpenVDB would otherwise go on with the sizes it
+  // failed to read (of a truncated file) and ask for absurd allocations.
+  in.exceptions(std::ios::failbit | std::ios::badbit);
   try {
     openvdb::initialize();
-    openvdb::io::File f(path);
+    openvdb::GridPtrVecPtr grids;
     try {
-      f.open(false);
+      openvdb::io::Stream st(in, false);
+      grids = st.getGrids();
     } catch (const openvdb::IoError &) {
       fail(err, errlen, path, "not a VDB file (or its header is damaged)");
       return -1;
+    } catch (const std::ios_base::failure &) {
+      fail(err, errlen, path, "corrupt or truncated VDB file (it ends too soon)");
+      return -1;
     }
-    openvdb::FloatGrid::Ptr d = float_grid(f, path, grid, err, errlen);
+    if (!grids) grids = std::make_shared<openvdb::GridPtrVec>();
+    openvdb::FloatGrid::Ptr d = float_grid(*grids, path, grid, err, errlen);
     if (!d) return -1;
     openvdb::FloatGrid::Ptr e;
     if (emission) {
-      e = float_grid(f, path, emission, err, errlen);
+      e = float_grid(*grids, path, emission, err, errlen);
       if (!e) return -1;
       if (e->transform() != d->transform()) {
         fail(err, errlen, path, std::string("grids '") + grid + "' and '" + emission +
@@ -87,7 +100,6 @@ extern "C" int sdr_vdb_read(const char *path, const char *grid, const char *emis
         return -1;
       }
     }
-    f.close();
     const openvdb::CoordBBox bb = d->evalActiveVoxelBoundingBox();
     if (bb.empty()) {
       fail(err, errlen, path, std::string("grid '") + grid + "' has no active voxels");

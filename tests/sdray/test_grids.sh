@@ -205,6 +205,21 @@ for frac in 1 5 20 40 60 80 95 99; do
   bad "cut$frac" "density_file vdb \"cut$frac.vdb\"" "cut$frac.vdb: "
 done
 
+# bytes overwritten inside a VDB file: an error naming the file and no output, or (where the
+# damage hits plain voxel values) a render; never a crash
+for frac in 2 50; do
+  cp "$T/sph48.vdb" "$T/dmg$frac.vdb"
+  printf '\377\377\377\377\377\377\377\377\377\377\377\377\377\377\377\377' |
+    dd of="$T/dmg$frac.vdb" bs=1 seek=$((size * frac / 100)) conv=notrunc 2>/dev/null
+  scene "dmg$frac" "density_file vdb \"dmg$frac.vdb\""
+  rm -f "$T/dmg$frac.png"
+  "$SDRAY" -q -s 20x15 -o "$T/dmg$frac.png" "$T/dmg$frac.sds" 2>"$T/err"
+  rc=$?
+  if [ $rc -eq 0 ] && [ -s "$T/dmg$frac.png" ] && [ ! -s "$T/err" ]; then ok
+  elif [ $rc -eq 3 ] && grep -q "dmg$frac.vdb: " "$T/err" && [ ! -e "$T/dmg$frac.png" ]; then ok
+  else fail "damaged VDB file ($frac%): exit $rc: $(head -c 300 "$T/err")"; fi
+done
+
 # --- rendering by interpolation on a file's smoke ------------------------------------------------
 cat >"$T/od.sds" <<EOF
 render { width 48 height 36 rays 1 }
