@@ -38,13 +38,14 @@ bench-fig2: $(SDRAY) $(BENCH_FIG2_TOOL) $(BENCH_LABEL_TOOL)
 	SDRAY=$(SDRAY) DETAIL=$(BENCH_FIG2_TOOL) LABEL=$(BENCH_LABEL_TOOL) BENCH_SIZE=$(BENCH_SIZE) sh bench/fig2/run.sh
 
 # make bench-pov: sdray's POV-Ray media against POV-Ray 3.7 (bench/pov/run.sh): per scene of
-# scenes/pov/, bench/pov/df3.pov and (PEER=...) the peer warehouse, the mean absolute difference per channel in 8-bit sRGB,
-# the PSNR and both renderers' CPU time; see docs/results.md, "POV-Ray media".
+# scenes/pov/, bench/pov/df3.pov and the peer warehouse, the mean absolute difference per
+# channel in 8-bit sRGB, the PSNR and both renderers' CPU time; see docs/results.md, "POV-Ray
+# media".
 #   make bench-pov                      200x150
 #   make bench-pov BENCH_SIZE=400x300
-#   make bench-pov PEER=/path/to/warehouse-peer.pov   adds the peer warehouse
+#   make bench-pov PEER=                without the peer warehouse (the slowest POV-Ray render)
 BENCH_IMGDIFF := $(BUILD)/tests/sdray/rel/imgdiff
 .PHONY: bench-pov
 bench-pov: $(SDRAY) $(BENCH_IMGDIFF) $(GEN_GRIDS) | $(BUILD)/.deps-peer
 	SDRAY=$(SDRAY) IMGDIFF=$(BENCH_IMGDIFF) GEN_GRIDS=$(GEN_GRIDS) BENCH_SIZE=$(BENCH_SIZE) \
-	  PEER=$(PEER) sh bench/pov/run.sh
+	  $(if $(filter command line,$(origin PEER)),PEER=$(PEER)) sh bench/pov/run.sh

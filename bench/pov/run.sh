@@ -2,7 +2,7 @@
 # bench/pov/run.sh: sdray --mode march against POV-Ray 3.7 on the POV-Ray media scenes of
 # scenes/pov/ (each NAME.pov rendered by povray, its NAME.sds -- the same file plus sdray's
 # render settings -- by sdray), on bench/pov/df3.pov (density files, generated here by
-# gen_grids) and, when given, on the peer warehouse (POV-Ray: the peer .pov, sdray:
+# gen_grids) and on the peer warehouse (POV-Ray: bench/peer/warehouse-peer.pov, sdray:
 # scenes/warehouse-peer.sds). The same eye rays: one per pixel through its centre (POV-Ray -A).
 # Prints one table row per scene: the mean absolute difference per channel in 8-bit sRGB
 # levels, the PSNR, the largest difference, and the CPU time (user + system) of each renderer,
@@ -13,8 +13,7 @@
 #              GEN_GRIDS  the density file generator (make bench-pov sets it)
 #              BENCH_SIZE  default 200x150
 #              POVRAY   default povray
-#              PEER     the peer warehouse-peer.pov (not part of the repository; its row is
-#                       skipped when PEER is unset)
+#              PEER     the peer scene, default bench/peer/warehouse-peer.pov (PEER= skips it)
 #              OUT      where the images go, default build/bench/pov
 # The machine may be shared: the load average is printed first; CPU times are what counts.
 set -eu
@@ -23,7 +22,7 @@ IMGDIFF=${IMGDIFF:?set IMGDIFF to the imgdiff binary}
 GEN_GRIDS=${GEN_GRIDS:?set GEN_GRIDS to the gen_grids binary}
 SIZE=${BENCH_SIZE:-200x150}
 POVRAY=${POVRAY:-povray}
-PEER=${PEER:-}
+PEER=${PEER-bench/peer/warehouse-peer.pov}
 OUT=${OUT:-build/bench/pov}
 W=${SIZE%x*}
 H=${SIZE#*x}

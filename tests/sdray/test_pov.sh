@@ -1,11 +1,12 @@
 #!/bin/sh
 # test_pov.sh: POV-Ray media as POV-Ray renders them. Each scene of scenes/pov/ is rendered by
 # sdray at 100x75, one ray per pixel, and compared with the image POV-Ray 3.7.0.10 rendered of
-# the same .pov file (tests/sdray/pov/NAME.png, made once with
-#   povray +Iscenes/pov/NAME.pov +Otests/sdray/pov/NAME.png +W100 +H75 -A -D +FN
-# and stored, so that no POV-Ray runs here); df3.png is bench/pov/df3.pov, rendered with the
-# density files GEN_GRIDS writes, as bench/pov/run.sh makes them (+L naming their folder). The goal of the issue: a mean absolute difference
-# of at most 2/255 per channel in 8-bit sRGB and a PSNR of at least 35 dB on every scene.
+# the same .pov file, stored in tests/sdray/pov/ under the scene's name so that no POV-Ray runs
+# here (made once with  povray +Iscenes/pov/NAME.pov +W100 +H75 -A -D +FN  and the output
+# option +O naming that file); df3.png is bench/pov/df3.pov, rendered with the density files
+# GEN_GRIDS writes, as bench/pov/run.sh makes them (+L naming their folder). The goal: a mean
+# absolute difference of at most 2/255 per channel in 8-bit sRGB and a PSNR of at least 35 dB on
+# every scene.
 #
 # Run from the repository root as
 #   SDRAY=<binary> IMGDIFF=<imgdiff> GEN_GRIDS=<gen_grids> TMPDIR=build/tmp sh ...
