@@ -53,3 +53,16 @@ $(BENCH_COMPARE_TOOL): bench/scenes/compare.c $(BUILD)/sdray/rel/libsdr.a $(SDRA
 bench-scenes: $(SDRAY) $(BENCH_COMPARE_TOOL)
 	SDRAY=$(SDRAY) COMPARE=$(BENCH_COMPARE_TOOL) BENCH_SIZE=$(BENCH_SIZE) BENCH_RAYS=$(BENCH_RAYS) \
 	  sh bench/scenes/run.sh
+
+# make bench-pov: sdray's POV-Ray media against POV-Ray 3.7 (bench/pov/run.sh): per scene of
+# scenes/pov/, bench/pov/df3.pov and the peer warehouse, the mean absolute difference per
+# channel in 8-bit sRGB, the PSNR and both renderers' CPU time; see docs/results.md, "POV-Ray
+# media".
+#   make bench-pov                      200x150
+#   make bench-pov BENCH_SIZE=400x300
+#   make bench-pov PEER=                without the peer warehouse (the slowest POV-Ray render)
+BENCH_IMGDIFF := $(BUILD)/tests/sdray/rel/imgdiff
+.PHONY: bench-pov
+bench-pov: $(SDRAY) $(BENCH_IMGDIFF) $(GEN_GRIDS) | $(BUILD)/.deps-peer
+	SDRAY=$(SDRAY) IMGDIFF=$(BENCH_IMGDIFF) GEN_GRIDS=$(GEN_GRIDS) BENCH_SIZE=$(BENCH_SIZE) \
+	  $(if $(filter command line,$(origin PEER)),PEER=$(PEER)) sh bench/pov/run.sh

@@ -5,9 +5,13 @@
 # tests/sdray/test_*.sh (shell tests, given SDRAY=<binary>), built normally and under ASan.
 
 SDRAY_SRC     := $(filter-out sdray/src/main.c,$(wildcard sdray/src/*.c))
+SDRAY_CXXSRC  := $(wildcard sdray/src/*.cpp)
 SDRAY_CTESTS  := $(basename $(notdir $(wildcard tests/sdray/test_*.c)))
 SDRAY_SHTESTS := $(notdir $(wildcard tests/sdray/test_*.sh))
-SDRAY_LIBS    := -lOpenEXRCore -lpng16 -lz -lm -lpthread
+# OpenVDB (tools/deps.sh group "vdb") for the density files; vdb.cpp is the only C++ in sdray, so
+# the C link adds the C++ runtime
+SDRAY_LIBS    := -lOpenEXRCore -lpng16 -lopenvdb -ltbb -lImath -lstdc++ -lz -lm -lpthread
+SDRAY_CXXFLAGS := $(CXXSTD) -Isdray/src
 SDRAY_CFLAGS  := $(CSTD) $(CPPFLAGS_COMMON) -Isdray/src -Ilibsd/include \
                  -DSD_VERSION_STRING='"$(SD_VERSION)"' -DSD_DIM=4
 
@@ -20,7 +24,11 @@ define sdray_variant
 $(BUILD)/sdray/$(1)/%.o: sdray/src/%.c | $(BUILD)/.deps-build $(BUILD)/.deps-image
 	@mkdir -p $$(@D)
 	$$(CC) $$(SDRAY_CFLAGS) $$(SDRAY_VFLAGS_$(1)) $$(DEPFLAGS) -c $$< -o $$@
-$(BUILD)/sdray/$(1)/libsdr.a: $(patsubst sdray/src/%.c,$(BUILD)/sdray/$(1)/%.o,$(SDRAY_SRC))
+$(BUILD)/sdray/$(1)/%.o: sdray/src/%.cpp | $(BUILD)/.deps-build $(BUILD)/.deps-vdb
+	@mkdir -p $$(@D)
+	$$(CXX) $$(SDRAY_CXXFLAGS) $$(SDRAY_VFLAGS_$(1)) $$(DEPFLAGS) -c $$< -o $$@
+$(BUILD)/sdray/$(1)/libsdr.a: $(patsubst sdray/src/%.c,$(BUILD)/sdray/$(1)/%.o,$(SDRAY_SRC)) \
+                              $(patsubst sdray/src/%.cpp,$(BUILD)/sdray/$(1)/%.o,$(SDRAY_CXXSRC))
 	@rm -f $$@
 	$$(AR) rcs $$@ $$^
 $(BUILD)/sdray/$(1)/sdray: $(BUILD)/sdray/$(1)/main.o $(BUILD)/sdray/$(1)/libsdr.a $(SDRAY_LIBSD_$(1))
@@ -41,10 +49,30 @@ endif
 
 .PHONY: check-sdray
 SDRAY_TEST_BINS := $(foreach v,rel asan,$(addprefix $(BUILD)/tests/sdray/$(v)/,$(SDRAY_CTESTS)))
-check-sdray: $(SDRAY_TEST_BINS) $(if $(wildcard sdray/src/main.c),$(SDRAY) $(BUILD)/sdray/asan/sdray)
+# imgdiff: the 8-bit sRGB image difference of the POV-Ray comparisons (test_pov.sh, bench-pov);
+# gen_grids: density files of known fields (C++ and OpenVDB, like sdray/src/vdb.cpp)
+GEN_GRIDS := $(BUILD)/tests/sdray/gen_grids
+$(GEN_GRIDS): tests/sdray/gen_grids.cpp $(BUILD)/sdray/rel/libsdr.a | $(BUILD)/.deps-vdb
+	@mkdir -p $(@D)
+	$(CXX) $(SDRAY_CXXFLAGS) -O2 $< $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBS) -o $@
+SDRAY_TEST_TOOLS := $(foreach v,rel asan,$(BUILD)/tests/sdray/$(v)/imgdiff) $(GEN_GRIDS)
+
+# scenes/vdb-smoke.sds reads this grid (a path relative to the scene, so it needs BUILD=build):
+# sdray's procedural smoke sampled on 256^3 voxels, generated rather than committed (55 MB)
+SCENE_VDB := $(BUILD)/scenes/smoke256.vdb
+$(SCENE_VDB): $(GEN_GRIDS)
+	@mkdir -p $(@D)
+	$(GEN_GRIDS) smoke 256 $@.tmp.vdb --box -2,0,-2,2,3,2 --frequency 0.6 --octaves 4 --smokevary 1
+	mv -f $@.tmp.vdb $@
+ifneq ($(wildcard sdray/src/main.c),)
+ALL_TARGETS += $(SCENE_VDB)
+endif
+# (test_render renders every scenes/*.sds, vdb-smoke.sds too)
+check-sdray: $(SDRAY_TEST_BINS) $(SDRAY_TEST_TOOLS) $(SCENE_VDB) $(if $(wildcard sdray/src/main.c),$(SDRAY) $(BUILD)/sdray/asan/sdray)
 	@fail=0; for v in rel asan; do \
 	  for t in $(SDRAY_CTESTS); do $(RUNTEST) sdray/$$v/$$t $(BUILD)/tests/sdray/$$v/$$t || fail=1; done; \
-	  for t in $(SDRAY_SHTESTS); do SDRAY=$(BUILD)/sdray/$$v/sdray TMPDIR=$(BUILD)/tmp \
+	  for t in $(SDRAY_SHTESTS); do SDRAY=$(BUILD)/sdray/$$v/sdray IMGDIFF=$(BUILD)/tests/sdray/$$v/imgdiff \
+	    GEN_GRIDS=$(GEN_GRIDS) TMPDIR=$(BUILD)/tmp LSAN_OPTIONS=suppressions=$(CURDIR)/tests/sdray/lsan.supp \
 	    $(RUNTEST) sdray/$$v/$$t sh tests/sdray/$$t || fail=1; done; done; exit $$fail
 ifneq ($(SDRAY_CTESTS)$(SDRAY_SHTESTS),)
 CHECK_TARGETS += check-sdray
