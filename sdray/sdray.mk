@@ -25,6 +25,15 @@ $(BUILD)/sdray/$(1)/libsdr.a: $(patsubst sdray/src/%.c,$(BUILD)/sdray/$(1)/%.o,$
 	$$(AR) rcs $$@ $$^
 $(BUILD)/sdray/$(1)/sdray: $(BUILD)/sdray/$(1)/main.o $(BUILD)/sdray/$(1)/libsdr.a $(SDRAY_LIBSD_$(1))
 	$$(CC) $$(SDRAY_VFLAGS_$(1)) $$^ $(SDRAY_LIBS) -o $$@
+$(BUILD)/sdray/$(1)/bin/%.o: sdray/bin/%.c | $(BUILD)/.deps-build $(BUILD)/.deps-image
+	@mkdir -p $$(@D)
+	$$(CC) $$(SDRAY_CFLAGS) $$(SDRAY_VFLAGS_$(1)) $$(DEPFLAGS) -c $$< -o $$@
+$(BUILD)/sdray/$(1)/sdray-merge: $(BUILD)/sdray/$(1)/bin/merge.o $(BUILD)/sdray/$(1)/libsdr.a $(SDRAY_LIBSD_$(1))
+	$$(CC) $$(SDRAY_VFLAGS_$(1)) $$^ $(SDRAY_LIBS) -o $$@
+$(BUILD)/tests/sdray/$(1)/tools/%: tests/sdray/tools/%.c $(BUILD)/sdray/$(1)/libsdr.a $(SDRAY_LIBSD_$(1))
+	@mkdir -p $$(@D)
+	$$(CC) $$(SDRAY_CFLAGS) $$(SDRAY_VFLAGS_$(1)) $$(DEPFLAGS) $$< $(BUILD)/sdray/$(1)/libsdr.a \
+	  $(SDRAY_LIBSD_$(1)) $(SDRAY_LIBS) -o $$@
 $(BUILD)/tests/sdray/$(1)/%: tests/sdray/%.c $(BUILD)/sdray/$(1)/libsdr.a $(SDRAY_LIBSD_$(1))
 	@mkdir -p $$(@D)
 	$$(CC) $$(SDRAY_CFLAGS) $$(SDRAY_VFLAGS_$(1)) $$(DEPFLAGS) -Itests/sdray $$< $(BUILD)/sdray/$(1)/libsdr.a \
@@ -38,13 +47,21 @@ $(SDRAY): $(BUILD)/sdray/rel/sdray
 ifneq ($(wildcard sdray/src/main.c),)
 ALL_TARGETS += $(SDRAY)
 endif
+# sdray-merge: crops into one picture (sdray/bin/merge.c)
+SDRAY_MERGE := $(BUILD)/bin/sdray-merge
+$(SDRAY_MERGE): $(BUILD)/sdray/rel/sdray-merge
+	@mkdir -p $(@D); cp $< $@.tmp && mv -f $@.tmp $@
+ALL_TARGETS += $(SDRAY_MERGE)
 
 .PHONY: check-sdray
 SDRAY_TEST_BINS := $(foreach v,rel asan,$(addprefix $(BUILD)/tests/sdray/$(v)/,$(SDRAY_CTESTS)))
-check-sdray: $(SDRAY_TEST_BINS) $(if $(wildcard sdray/src/main.c),$(SDRAY) $(BUILD)/sdray/asan/sdray)
+check-sdray: $(SDRAY_TEST_BINS) $(if $(wildcard sdray/src/main.c),$(SDRAY) $(BUILD)/sdray/asan/sdray) \
+             $(BUILD)/sdray/rel/sdray-merge $(BUILD)/sdray/asan/sdray-merge \
+             $(BUILD)/tests/sdray/rel/tools/imgdiff
 	@fail=0; for v in rel asan; do \
 	  for t in $(SDRAY_CTESTS); do $(RUNTEST) sdray/$$v/$$t $(BUILD)/tests/sdray/$$v/$$t || fail=1; done; \
-	  for t in $(SDRAY_SHTESTS); do SDRAY=$(BUILD)/sdray/$$v/sdray TMPDIR=$(BUILD)/tmp \
+	  for t in $(SDRAY_SHTESTS); do SDRAY=$(BUILD)/sdray/$$v/sdray SDRAY_MERGE=$(BUILD)/sdray/$$v/sdray-merge \
+	    IMGDIFF=$(BUILD)/tests/sdray/rel/tools/imgdiff TMPDIR=$(BUILD)/tmp \
 	    $(RUNTEST) sdray/$$v/$$t sh tests/sdray/$$t || fail=1; done; done; exit $$fail
 ifneq ($(SDRAY_CTESTS)$(SDRAY_SHTESTS),)
 CHECK_TARGETS += check-sdray
@@ -57,12 +74,13 @@ render: all
 	$(SDRAY) $(RENDER_FLAGS) -o warehouse.png scenes/warehouse.sds
 
 .PHONY: install-sdray uninstall-sdray
-install-sdray: $(SDRAY)
+install-sdray: $(SDRAY) $(SDRAY_MERGE)
 	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PREFIX)/share/man/man1
-	install -m 755 $(SDRAY) $(DESTDIR)$(PREFIX)/bin/
+	install -m 755 $(SDRAY) $(SDRAY_MERGE) $(DESTDIR)$(PREFIX)/bin/
 	if [ -f docs/man/sdray.1 ]; then install -m 644 docs/man/sdray.1 $(DESTDIR)$(PREFIX)/share/man/man1/; fi
 uninstall-sdray:
-	rm -f $(DESTDIR)$(PREFIX)/bin/sdray $(DESTDIR)$(PREFIX)/share/man/man1/sdray.1
+	rm -f $(DESTDIR)$(PREFIX)/bin/sdray $(DESTDIR)$(PREFIX)/bin/sdray-merge \
+	  $(DESTDIR)$(PREFIX)/share/man/man1/sdray.1
 ifneq ($(wildcard sdray/src/main.c),)
 INSTALL_TARGETS += install-sdray
 UNINSTALL_TARGETS += uninstall-sdray

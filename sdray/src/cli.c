@@ -296,6 +296,108 @@ opt_look_step(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t 
   return parse_vec3(opt, val, c->look_step, err, errlen);
 }
 
+/* n comma-separated finite numbers into v[] (within [lo, hi]) */
+static int
+parse_list(const char *opt, const char *val, int n, double lo, double hi, double *v,
+           const char *form, char *err, size_t errlen)
+{
+  const char *p = val;
+  int k;
+  for (k = 0; k < n; k++) {
+    char part[64];
+    const char *e = k < n - 1 ? strchr(p, ',') : p + strlen(p);
+    size_t len;
+    if (e == NULL || (len = (size_t)(e - p)) == 0 || len >= sizeof part ||
+        (k == n - 1 && strchr(p, ',') != NULL)) {
+      sdr_set_err(err, errlen, "%s: expected %s, got '%s'", opt, form, val);
+      return -1;
+    }
+    memcpy(part, p, len);
+    part[len] = '\0';
+    if (parse_double(opt, part, lo, 0, hi, &v[k], err, errlen) != 0)
+      return -1;
+    p = e + 1;
+  }
+  return 0;
+}
+
+static int
+opt_region(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  double v[4];
+  int k;
+  if (parse_list(opt, val, 4, 0, SDR_CLI_MAX_SIDE, v, "X0,Y0,X1,Y1 in pixels (e.g. 0,0,400,300)",
+                 err, errlen) != 0)
+    return -1;
+  for (k = 0; k < 4; k++) {
+    if (v[k] != floor(v[k])) {
+      sdr_set_err(err, errlen, "%s: pixel bounds are integers, got '%s' (fractions: "
+                               "--region-frac)", opt, val);
+      return -1;
+    }
+    c->region[k] = (int)v[k];
+  }
+  if (c->region[0] >= c->region[2] || c->region[1] >= c->region[3]) {
+    sdr_set_err(err, errlen, "%s: the region %s is empty (X0 < X1 and Y0 < Y1: X1, Y1 are "
+                             "excluded)", opt, val);
+    return -1;
+  }
+  c->has_region = 1;
+  return 0;
+}
+
+static int
+opt_region_frac(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  if (parse_list(opt, val, 4, 0.0, 1.0, c->region_frac, "X0,Y0,X1,Y1 in [0,1] (e.g. 0,0,0.5,0.5)",
+                 err, errlen) != 0)
+    return -1;
+  if (!(c->region_frac[0] < c->region_frac[2]) || !(c->region_frac[1] < c->region_frac[3])) {
+    sdr_set_err(err, errlen, "%s: the region %s is empty (X0 < X1 and Y0 < Y1)", opt, val);
+    return -1;
+  }
+  c->has_region_frac = 1;
+  return 0;
+}
+
+/* --frames N (frames 1 to N) or A-B (frames A to B of the sequence) */
+static int
+opt_frames(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
+{
+  const char *dash = strchr(val, '-');
+  char a[32];
+  size_t n;
+  if (dash == NULL) {
+    if (parse_int(opt, val, 1, SDR_CLI_MAX_FRAMES, &c->frames, err, errlen) != 0)
+      return -1;
+    c->frame_first = 1;
+    c->frame_last = c->frames;
+    c->has_frames = 1;
+    return 0;
+  }
+  if ((n = (size_t)(dash - val)) == 0 || n >= sizeof a || dash[1] == '\0') {
+    sdr_set_err(err, errlen, "%s: expected N or FIRST-LAST (e.g. 1-24), got '%s'", opt, val);
+    return -1;
+  }
+  memcpy(a, val, n);
+  a[n] = '\0';
+  if (parse_int(opt, a, 0, SDR_CLI_MAX_FRAME, &c->frame_first, err, errlen) != 0 ||
+      parse_int(opt, dash + 1, 0, SDR_CLI_MAX_FRAME, &c->frame_last, err, errlen) != 0)
+    return -1;
+  if (c->frame_last < c->frame_first) {
+    sdr_set_err(err, errlen, "%s: the last frame comes before the first in '%s'", opt, val);
+    return -1;
+  }
+  if (c->frame_last - c->frame_first >= SDR_CLI_MAX_FRAMES) {
+    sdr_set_err(err, errlen, "%s: '%s' is more than %d frames in one run", opt, val,
+                SDR_CLI_MAX_FRAMES);
+    return -1;
+  }
+  c->frames = c->frame_last - c->frame_first + 1;
+  c->has_frames = 1;
+  return 0;
+}
+
 static int
 opt_distance(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
 {
@@ -418,10 +520,30 @@ static const opt_def_t options[] = {
   {"dump", 0, ARG_REQUIRED, "FILE", CUSTOM(opt_dump_tree),
    "sd-tree modes: write the busiest tree with per-leaf errors (--compare), and FILE.pixels "
    "(which leaf answered each pixel), for sdinspect"},
-  {"frames", 0, ARG_REQUIRED, "N", INT(frames, 1, SDR_CLI_MAX_FRAMES),
-   "a camera path of N frames (OUT-0000.ext, ...), the sd-tree kept across frames"},
+  {"region", 0, ARG_REQUIRED, "X0,Y0,X1,Y1", CUSTOM(opt_region),
+   "render only the pixels X0 <= x < X1, Y0 <= y < Y1 (0,0 is the top left): EXR keeps the "
+   "whole image as its display window, PNG holds the crop; sdray-merge assembles crops"},
+  {"region-frac", 0, ARG_REQUIRED, "X0,Y0,X1,Y1", CUSTOM(opt_region_frac),
+   "the same in fractions of the width and height, as POV-Ray's +SC +SR +EC +ER (pixel "
+   "floor(f*size))"},
+  {"frames", 0, ARG_REQUIRED, "N|A-B", CUSTOM(opt_frames),
+   "render frames A to B of an animation (N: 1 to N), re-reading the scene at each frame's "
+   "clock; images OUT<frame>.ext as POV-Ray names them; the sd-tree kept across frames"},
+  {"initial-frame", 0, ARG_REQUIRED, "N", INT(initial_frame, 0, SDR_CLI_MAX_FRAME),
+   "the first frame of the whole sequence (default 1; POV-Ray's Initial_Frame)"},
+  {"final-frame", 0, ARG_REQUIRED, "N", INT(final_frame, 0, SDR_CLI_MAX_FRAME),
+   "the last frame of the whole sequence (default: the last of --frames)"},
+  {"initial-clock", 0, ARG_REQUIRED, "X", REAL(initial_clock, -1e9, 0, 1e9),
+   "the clock at the initial frame (default 0)"},
+  {"final-clock", 0, ARG_REQUIRED, "X", REAL(final_clock, -1e9, 0, 1e9),
+   "the clock at the final frame (default 1)"},
+  {"cyclic", 0, ARG_NONE, NULL, FLAG(cyclic),
+   "a cyclic animation: the final clock is one frame after the final frame (POV-Ray's +KC)"},
+  {"clock", 0, ARG_REQUIRED, "X", REAL(clock, -1e9, 0, 1e9),
+   "render one still image with the scene's clock at X (POV-Ray's +K)"},
   {"camera-step", 0, ARG_REQUIRED, "DX,DY,DZ", CUSTOM(opt_camera_step),
-   "with --frames: move the camera location and look_at by this much per frame"},
+   "with --frames: move the camera location and look_at by this much per frame after the "
+   "initial one"},
   {"look-step", 0, ARG_REQUIRED, "DX,DY,DZ", CUSTOM(opt_look_step),
    "with --frames: move look_at alone by this much per frame (a pan: the same eye point)"},
   {"quiet", 'q', ARG_NONE, NULL, FLAG(quiet), "no progress bar"},
@@ -539,6 +661,49 @@ parse_option(int argc, char *const argv[], int *i, sdr_cli_t *c, char *err, size
 }
 
 int
+sdr_cli_check_animation(const sdr_cli_t *c, char *err, size_t errlen)
+{
+  int seq = c->has_initial_frame || c->has_final_frame || c->has_initial_clock ||
+            c->has_final_clock || c->cyclic;
+  int first = c->has_initial_frame ? c->initial_frame : 1;
+  int last = c->has_final_frame ? c->final_frame : c->has_frames ? c->frame_last : first;
+  if (c->has_region && c->has_region_frac) {
+    sdr_set_err(err, errlen, "--region and --region-frac contradict each other");
+    return -1;
+  }
+  if (c->has_clock && (c->has_frames || seq)) {
+    sdr_set_err(err, errlen, "--clock renders one still image: it does not go with --frames, "
+                             "--initial-frame, --final-frame, --initial-clock, --final-clock, "
+                             "--cyclic");
+    return -1;
+  }
+  if ((c->has_camera_step || c->has_look_step) && !c->has_frames) {
+    sdr_set_err(err, errlen, "--camera-step and --look-step move the camera per frame: give "
+                             "--frames");
+    return -1;
+  }
+  if (seq && !c->has_frames) {
+    sdr_set_err(err, errlen, "the sequence options (--initial-frame, --final-frame, "
+                             "--initial-clock, --final-clock, --cyclic) need --frames");
+    return -1;
+  }
+  if (!c->has_frames)
+    return 0;
+  if (!c->has_initial_frame && c->frame_first < first)
+    first = c->frame_first; /* --frames 0-9 alone: the sequence is 0-9 */
+  if (last < first) {
+    sdr_set_err(err, errlen, "the final frame %d comes before the initial frame %d", last, first);
+    return -1;
+  }
+  if (c->frame_first < first || c->frame_last > last) {
+    sdr_set_err(err, errlen, "--frames %d-%d is not inside the sequence %d-%d (--initial-frame, "
+                             "--final-frame)", c->frame_first, c->frame_last, first, last);
+    return -1;
+  }
+  return 0;
+}
+
+int
 sdr_cli_parse(int argc, char *const argv[], sdr_cli_t *c, char *err, size_t errlen)
 {
   int i, only_files = 0;
@@ -570,6 +735,8 @@ sdr_cli_parse(int argc, char *const argv[], sdr_cli_t *c, char *err, size_t errl
     sdr_set_err(err, errlen, "--quiet and --progress contradict each other");
     return SDR_EXIT_USAGE;
   }
+  if (sdr_cli_check_animation(c, err, errlen) != 0)
+    return SDR_EXIT_USAGE;
   return SDR_EXIT_OK;
 }
 

@@ -32,7 +32,8 @@ typedef enum sdr_exit {
 #define SDR_CLI_MAX_THREADS 1024  /* --threads (0 = all cores) */
 #define SDR_CLI_MAX_DEPTH 51      /* --depth (as the scene file) */
 #define SDR_CLI_MAX_PASSES 3      /* --passes */
-#define SDR_CLI_MAX_FRAMES 10000  /* --frames */
+#define SDR_CLI_MAX_FRAMES 10000  /* --frames: frames in one run */
+#define SDR_CLI_MAX_FRAME 99999999 /* --frames, --initial-frame, --final-frame: frame numbers */
 
 /* The parsed command line. Strings point into argv (borrowed: argv must outlive it). For every
  * scene setting there is a has_* flag: only given options override the scene. */
@@ -57,7 +58,7 @@ typedef struct sdr_cli {
   const char *save_tree;       /* --save-tree PREFIX: files PREFIX.<class> */
   const char *load_tree;       /* --load-tree PREFIX */
   const char *dump_tree;       /* --dump FILE: the busiest tree and FILE.pixels, for sdinspect */
-  int has_frames, frames;      /* --frames N: a camera path of N images reusing the trees */
+  int has_frames, frames;      /* --frames N or A-B: how many frames (B - A + 1), see below */
   int has_camera_step;         /* --camera-step DX,DY,DZ: camera (and look_at) move per frame */
   double camera_step[3];
   int has_look_step;           /* --look-step DX,DY,DZ: look_at alone moves per frame (a pan) */
@@ -74,6 +75,20 @@ typedef struct sdr_cli {
   const char *stats_path;      /* --stats=FILE; NULL = stderr */
   int dump_scene;              /* --dump-scene */
   int help, version;           /* --help / --version: print and exit, nothing else checked */
+
+  /* crops, frames and the animation clock (job.h) */
+  int has_region;              /* --region X0,Y0,X1,Y1: pixels x0 <= x < x1, y0 <= y < y1 */
+  int region[4];
+  int has_region_frac;         /* --region-frac X0,Y0,X1,Y1: the same in fractions of the size */
+  double region_frac[4];
+  int frame_first, frame_last; /* --frames A-B (N means 1-N); valid when has_frames */
+  int has_initial_frame, initial_frame; /* --initial-frame, --final-frame: the whole sequence */
+  int has_final_frame, final_frame;
+  int has_initial_clock, has_final_clock;
+  double initial_clock, final_clock;    /* --initial-clock, --final-clock (default 0 and 1) */
+  int cyclic;                  /* --cyclic: the last frame is not the final clock */
+  int has_clock;               /* --clock X: a still image at this clock */
+  double clock;
 } sdr_cli_t;
 
 /* Parse argv[1..argc-1] into *cli (fully overwritten). Returns SDR_EXIT_OK, or SDR_EXIT_USAGE
@@ -83,6 +98,11 @@ typedef struct sdr_cli {
  * format, options that contradict each other (--bit-depth with EXR output, --quiet with
  * --progress). The output name's extension is checked by sdr_cli_write_opts. O(argc). */
 int sdr_cli_parse(int argc, char *const argv[], sdr_cli_t *cli, char *err, size_t errlen);
+
+/* The checks of the animation and crop options among themselves (sdr_cli_parse runs them):
+ * --clock against the frame options, --frames inside the sequence, --region against
+ * --region-frac, --camera-step without --frames. Returns 0, or -1 with a message. O(1). */
+int sdr_cli_check_animation(const sdr_cli_t *cli, char *err, size_t errlen);
 
 /* Overwrite the scene settings the command line gave (width, height, rays, threads, mode and
  * the sd-tree parameters). O(1). */

@@ -73,6 +73,7 @@ image_is_valid(const sdr_image_t *img, char *err, size_t errlen)
 void
 sdr_write_opts_init(sdr_write_opts_t *o)
 {
+  memset(o, 0, sizeof *o);
   o->format = SDR_FORMAT_EXR;
   o->png_bit_depth = 8;
   o->png_alpha = 1;
@@ -332,6 +333,8 @@ encode_exr(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffer_t *o
   exr_result_t rc;
   int part = 0, lpc = 0, y, c, have_enc = 0;
   const int w = img->width, h = img->height;
+  const int x0 = opts->full_width > 0 ? opts->crop_x0 : 0;
+  const int y0 = opts->full_width > 0 ? opts->crop_y0 : 0;
 
   if ((unsigned)opts->exr_compression >= N_EXR_COMPRESSIONS) {
     sdr_set_err(err, errlen, "unknown EXR compression %d", (int)opts->exr_compression);
@@ -353,8 +356,20 @@ encode_exr(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffer_t *o
       ctx, part, w, h, exr_compression_codes[opts->exr_compression]);
   for (c = 0; c < 4 && rc == EXR_ERR_SUCCESS; c++)
     rc = exr_add_channel(ctx, part, chan[c], EXR_PIXEL_HALF, EXR_PERCEPTUALLY_LINEAR, 1, 1);
+  if (rc == EXR_ERR_SUCCESS && opts->full_width > 0) {
+    exr_attr_box2i_t disp, data;
+    disp.min.x = 0, disp.min.y = 0;
+    disp.max.x = opts->full_width - 1, disp.max.y = opts->full_height - 1;
+    data.min.x = x0, data.min.y = y0;
+    data.max.x = x0 + w - 1, data.max.y = y0 + h - 1;
+    rc = (exr_result_t)exr_set_display_window(ctx, part, &disp);
+    if (rc == EXR_ERR_SUCCESS)
+      rc = (exr_result_t)exr_set_data_window(ctx, part, &data);
+  }
   if (rc == EXR_ERR_SUCCESS && opts->comment != NULL)
     rc = exr_attr_set_string(ctx, part, "comments", opts->comment);
+  if (rc == EXR_ERR_SUCCESS && opts->job != NULL)
+    rc = exr_attr_set_string(ctx, part, "sdrayJob", opts->job);
   if (rc == EXR_ERR_SUCCESS)
     rc = exr_write_header(ctx);
   if (rc == EXR_ERR_SUCCESS)
@@ -362,7 +377,8 @@ encode_exr(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffer_t *o
   if (rc == EXR_ERR_SUCCESS && lpc < 1)
     rc = EXR_ERR_INVALID_ARGUMENT;
 
-  for (y = 0; y < h && rc == EXR_ERR_SUCCESS; y += lpc) {
+  /* chunks are numbered in data window coordinates */
+  for (y = y0; y < y0 + h && rc == EXR_ERR_SUCCESS; y += lpc) {
     exr_chunk_info_t ci;
     rc = exr_write_scanline_chunk_info(ctx, part, y, &ci);
     if (rc != EXR_ERR_SUCCESS)
@@ -385,7 +401,7 @@ encode_exr(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffer_t *o
       ch->user_pixel_stride = 4 * (int32_t)sizeof(float);
       ch->user_line_stride = w * 4 * (int32_t)sizeof(float);
       ch->encode_from_ptr =
-        (const uint8_t *)(img->rgba + ((size_t)ci.start_y * (size_t)w) * 4 + (size_t)comp);
+        (const uint8_t *)(img->rgba + ((size_t)(ci.start_y - y0) * (size_t)w) * 4 + (size_t)comp);
     }
     if (rc != EXR_ERR_SUCCESS)
       break;
@@ -430,6 +446,8 @@ typedef struct png_job {
   png_structp png;
   png_infop info;
   char msg[256];              /* libpng's first error message */
+  char display[32];           /* writing a crop: "WxH" of the picture */
+  sdr_image_info_t *info_out; /* reading: what the file says of its place (may be NULL) */
 } png_job_t;
 
 static void
@@ -489,15 +507,30 @@ png_write_guarded(png_job_t *j)
                nch == 4 ? PNG_COLOR_TYPE_RGB_ALPHA : PNG_COLOR_TYPE_RGB, PNG_INTERLACE_NONE,
                PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
   png_set_sRGB(j->png, j->info, PNG_sRGB_INTENT_PERCEPTUAL);
-  if (j->opts->comment != NULL) {
-    png_text text;
-    memset(&text, 0, sizeof text);
-    text.compression = PNG_TEXT_COMPRESSION_NONE;
-    text.key = (png_charp) "Comment";
-    text.text = (png_charp)j->opts->comment;
-    text.text_length = strlen(j->opts->comment);
-    png_set_text(j->png, j->info, &text, 1);
+  {
+    png_text text[3];
+    int nt = 0;
+    const char *keys[3] = {"Comment", "sdray:display", "sdray:job"};
+    const char *vals[3];
+    int i;
+    vals[0] = j->opts->comment;
+    vals[1] = j->opts->full_width > 0 ? j->display : NULL;
+    vals[2] = j->opts->job;
+    for (i = 0; i < 3; i++) {
+      if (vals[i] == NULL)
+        continue;
+      memset(&text[nt], 0, sizeof text[nt]);
+      text[nt].compression = PNG_TEXT_COMPRESSION_NONE;
+      text[nt].key = (png_charp)keys[i];
+      text[nt].text = (png_charp)vals[i];
+      text[nt].text_length = strlen(vals[i]);
+      nt++;
+    }
+    if (nt > 0)
+      png_set_text(j->png, j->info, text, nt);
   }
+  if (j->opts->full_width > 0)
+    png_set_oFFs(j->png, j->info, j->opts->crop_x0, j->opts->crop_y0, PNG_OFFSET_PIXEL);
   png_write_info(j->png, j->info);
   for (y = 0; y < h; y++) {
     const float *src = img->rgba + (size_t)y * (size_t)w * 4;
@@ -533,6 +566,7 @@ encode_png(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffer_t *o
   j.out = out;
   j.src = img;
   j.opts = opts;
+  snprintf(j.display, sizeof j.display, "%dx%d", opts->full_width, opts->full_height);
   j.row = malloc((size_t)img->width * 4 * 2);
   if (j.row != NULL)
     j.png = png_create_write_struct(PNG_LIBPNG_VER_STRING, &j, png_on_error, png_on_warning);
@@ -618,8 +652,8 @@ slurp(const char *path, sdr_buffer_t *b, char *err, size_t errlen)
 }
 
 static int
-decode_exr(const char *path, const sdr_buffer_t *file, sdr_image_t *img, char *err,
-           size_t errlen)
+decode_exr(const char *path, const sdr_buffer_t *file, sdr_image_t *img, sdr_image_info_t *info,
+           char *err, size_t errlen)
 {
   exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
   exr_context_t ctx = NULL;
@@ -668,6 +702,8 @@ decode_exr(const char *path, const sdr_buffer_t *file, sdr_image_t *img, char *e
         snprintf(what, sizeof what, "channel %s is sub-sampled", e->name.str);
       else if (e->pixel_type != EXR_PIXEL_HALF && e->pixel_type != EXR_PIXEL_FLOAT)
         snprintf(what, sizeof what, "channel %s is not half or float", e->name.str);
+      else if (info != NULL && e->pixel_type == EXR_PIXEL_FLOAT)
+        info->bit_depth = 32;
       found[comp] = 1;
     }
     if (!what[0] && !(found[0] && found[1] && found[2]))
@@ -680,6 +716,26 @@ decode_exr(const char *path, const sdr_buffer_t *file, sdr_image_t *img, char *e
       snprintf(what, sizeof what, "unsupported data window size");
     else if (sdr_image_init(img, (int)w64, (int)h64, err, errlen) != 0)
       snprintf(what, sizeof what, "%s", err != NULL && errlen ? err : "out of memory");
+  }
+  if (rc == EXR_ERR_SUCCESS && !what[0] && info != NULL) {
+    exr_attr_box2i_t disp;
+    const char *job = NULL;
+    int32_t jlen = 0;
+    rc = exr_get_display_window(ctx, 0, &disp);
+    if (rc == EXR_ERR_SUCCESS) {
+      int64_t fw = (int64_t)disp.max.x - disp.min.x + 1, fh = (int64_t)disp.max.y - disp.min.y + 1;
+      if (fw < 1 || fh < 1 || fw > MAX_SIDE || fh > MAX_SIDE) {
+        snprintf(what, sizeof what, "unsupported display window size");
+      } else {
+        info->full_width = (int)fw, info->full_height = (int)fh;
+        info->x0 = (int)((int64_t)dw.min.x - disp.min.x);
+        info->y0 = (int)((int64_t)dw.min.y - disp.min.y);
+        info->has_position = 1;
+      }
+    }
+    if (rc == EXR_ERR_SUCCESS && exr_attr_get_string(ctx, 0, "sdrayJob", &jlen, &job) ==
+                                     EXR_ERR_SUCCESS && job != NULL)
+      snprintf(info->job, sizeof info->job, "%.*s", (int)jlen, job);
   }
   if (rc == EXR_ERR_SUCCESS && !what[0])
     rc = exr_get_scanlines_per_chunk(ctx, 0, &lpc);
@@ -765,6 +821,33 @@ decode_exr(const char *path, const sdr_buffer_t *file, sdr_image_t *img, char *e
   return 0;
 }
 
+/* What a PNG says of its place in a picture (sdray's crops), into j->info_out. */
+static void
+png_read_place(png_job_t *j, int w, int h)
+{
+  sdr_image_info_t *in = j->info_out;
+  png_textp text = NULL;
+  png_int_32 ox, oy;
+  int unit, n, i;
+  in->full_width = w, in->full_height = h;
+  if (png_get_oFFs(j->png, j->info, &ox, &oy, &unit) && unit == PNG_OFFSET_PIXEL) {
+    in->x0 = (int)ox, in->y0 = (int)oy;
+    in->has_position = 1;
+  }
+  n = png_get_text(j->png, j->info, &text, NULL);
+  for (i = 0; i < n; i++) {
+    if (strcmp(text[i].key, "sdray:job") == 0) {
+      snprintf(in->job, sizeof in->job, "%s", text[i].text);
+    } else if (strcmp(text[i].key, "sdray:display") == 0) {
+      int fw, fh;
+      char tail;
+      if (sscanf(text[i].text, "%dx%d%c", &fw, &fh, &tail) == 2 && fw > 0 && fh > 0 &&
+          fw <= MAX_SIDE && fh <= MAX_SIDE)
+        in->full_width = fw, in->full_height = fh;
+    }
+  }
+}
+
 /* Every libpng read call, filling j->dst and j->raw; -1 when libpng reported an error. */
 static int
 png_read_guarded(png_job_t *j)
@@ -804,13 +887,15 @@ png_read_guarded(png_job_t *j)
   for (y = 0; y < h; y++)
     j->rows[y] = j->raw + (size_t)y * rowbytes;
   png_read_image(j->png, j->rows);
-  png_read_end(j->png, NULL);
+  png_read_end(j->png, j->info);
+  if (j->info_out != NULL)
+    png_read_place(j, (int)w, (int)h);
   return 0;
 }
 
 static int
 decode_png(const char *path, const sdr_buffer_t *file, sdr_image_t *img, int *bit_depth,
-           char *err, size_t errlen)
+           sdr_image_info_t *info, char *err, size_t errlen)
 {
   png_job_t j;
   int rc;
@@ -825,6 +910,7 @@ decode_png(const char *path, const sdr_buffer_t *file, sdr_image_t *img, int *bi
   j.in = file->data;
   j.in_size = file->size;
   j.dst = img;
+  j.info_out = info;
   j.png = png_create_read_struct(PNG_LIBPNG_VER_STRING, &j, png_on_error, png_on_warning);
   if (j.png != NULL)
     j.info = png_create_info_struct(j.png);
@@ -853,10 +939,10 @@ decode_png(const char *path, const sdr_buffer_t *file, sdr_image_t *img, int *bi
   return rc;
 }
 
-/* Read path and decode it as want (-1: whichever its first bytes say). */
+/* Read path and decode it as want (-1: whichever its first bytes say); info may be NULL. */
 static int
-read_image(const char *path, int want, sdr_image_t *img, int *bit_depth, char *err,
-           size_t errlen)
+read_image(const char *path, int want, sdr_image_t *img, int *bit_depth, sdr_image_info_t *info,
+           char *err, size_t errlen)
 {
   static const unsigned char exr_magic[4] = {0x76, 0x2f, 0x31, 0x01};
   sdr_buffer_t file;
@@ -867,10 +953,16 @@ read_image(const char *path, int want, sdr_image_t *img, int *bit_depth, char *e
     return -1;
   is_exr = file.size >= 4 && memcmp(file.data, exr_magic, 4) == 0;
   is_png = file.size >= 8 && png_sig_cmp(file.data, 0, 8) == 0;
+  if (info != NULL) {
+    memset(info, 0, sizeof *info);
+    info->format = is_exr ? SDR_FORMAT_EXR : SDR_FORMAT_PNG;
+    info->bit_depth = 16;
+  }
   if (want == SDR_FORMAT_EXR || (want < 0 && is_exr)) {
-    rc = decode_exr(path, &file, img, err, errlen);
+    rc = decode_exr(path, &file, img, info, err, errlen);
   } else if (want == SDR_FORMAT_PNG || (want < 0 && is_png)) {
-    rc = decode_png(path, &file, img, bit_depth, err, errlen);
+    rc = decode_png(path, &file, img, info != NULL ? &info->bit_depth : bit_depth, info, err,
+                    errlen);
   } else {
     sdr_set_err(err, errlen, "%s: neither an EXR nor a PNG file", path);
     rc = -1;
@@ -882,18 +974,49 @@ read_image(const char *path, int want, sdr_image_t *img, int *bit_depth, char *e
 int
 sdr_image_read_exr(const char *path, sdr_image_t *img, char *err, size_t errlen)
 {
-  return read_image(path, SDR_FORMAT_EXR, img, NULL, err, errlen);
+  return read_image(path, SDR_FORMAT_EXR, img, NULL, NULL, err, errlen);
 }
 
 int
 sdr_image_read_png(const char *path, sdr_image_t *img, int *bit_depth, char *err,
                    size_t errlen)
 {
-  return read_image(path, SDR_FORMAT_PNG, img, bit_depth, err, errlen);
+  return read_image(path, SDR_FORMAT_PNG, img, bit_depth, NULL, err, errlen);
 }
 
 int
 sdr_image_read(const char *path, sdr_image_t *img, char *err, size_t errlen)
 {
-  return read_image(path, -1, img, NULL, err, errlen);
+  return read_image(path, -1, img, NULL, NULL, err, errlen);
+}
+
+void
+sdr_image_errors(const sdr_image_t *img, const sdr_image_t *ref, int ox, int oy, double out[4])
+{
+  double csum = 0.0, cmax = 0.0, asum = 0.0, amax = 0.0;
+  size_t n = (size_t)img->width * (size_t)img->height;
+  int x, y;
+  for (y = 0; y < img->height; y++)
+    for (x = 0; x < img->width; x++) {
+      const float *p = img->rgba + 4 * ((size_t)y * img->width + x);
+      const float *q = ref->rgba + 4 * ((size_t)(y + oy) * ref->width + (x + ox));
+      double c = fabs((p[0] + p[1] + p[2]) / 3.0 - (q[0] + q[1] + q[2]) / 3.0);
+      double a = fabs((double)p[3] - q[3]);
+      csum += c;
+      asum += a;
+      if (c > cmax) cmax = c;
+      if (a > amax) amax = a;
+    }
+  out[0] = n ? csum / n : 0.0, out[1] = cmax, out[2] = n ? asum / n : 0.0, out[3] = amax;
+}
+
+int
+sdr_image_read_info(const char *path, sdr_image_t *img, sdr_image_info_t *info, char *err,
+                    size_t errlen)
+{
+  if (read_image(path, -1, img, NULL, info, err, errlen) != 0)
+    return -1;
+  info->is_crop = info->x0 != 0 || info->y0 != 0 || info->full_width != img->width ||
+                  info->full_height != img->height;
+  return 0;
 }

@@ -63,6 +63,16 @@ typedef struct sdr_write_opts {
   sdr_exr_compression_t exr_compression; /* default SDR_EXR_ZIP */
   const char *comment; /* optional text stored in the file (EXR "comments" attribute, PNG tEXt
                         * "Comment"); NULL = none (default). Not owned; must outlive the call. */
+  /* A crop (full_width > 0): the image is the part crop_x0 <= x < crop_x0 + width,
+   * crop_y0 <= y < crop_y0 + height of a full_width x full_height picture. EXR stores the
+   * picture as its display window and the crop as its data window, as compositors expect; PNG
+   * stores the crop's pixels, its position in an oFFs chunk (pixels) and the picture's size in a
+   * tEXt "sdray:display" ("WxH"). Default 0: the image is the whole picture. */
+  int crop_x0, crop_y0, full_width, full_height;
+  /* optional identity of what was rendered, but for the crop (scene, size, mode, frame...):
+   * EXR attribute "sdrayJob", PNG tEXt "sdray:job"; sdray-merge assembles only crops whose
+   * identities are equal. NULL = none (default). Not owned. */
+  const char *job;
 } sdr_write_opts_t;
 
 /* Set every field of *o to its default (above). O(1). */
@@ -131,6 +141,31 @@ int sdr_image_read_png(const char *path, sdr_image_t *img, int *bit_depth, char 
 
 /* Read an EXR or a PNG, recognised by its first bytes (not its name). As the readers above. */
 int sdr_image_read(const char *path, sdr_image_t *img, char *err, size_t errlen);
+
+/* What a file says about itself beyond its pixels. */
+typedef struct sdr_image_info {
+  sdr_image_format_t format;
+  int bit_depth;               /* PNG: 8 or 16; EXR: 16 (half) or 32 (float: some channel) */
+  int full_width, full_height; /* the whole picture: the EXR display window; for PNG the
+                                * "sdray:display" text (the image's size without it) */
+  int x0, y0;                  /* the image's top-left pixel in the picture (the EXR data
+                                * window against the display window; PNG oFFs in pixels) */
+  int is_crop;                 /* the image is not the whole picture */
+  int has_position;            /* EXR always; PNG only with an oFFs chunk in pixels */
+  char job[512];               /* "sdrayJob" / "sdray:job", "" when absent (truncated) */
+} sdr_image_info_t;
+
+/* sdr_image_read, and what the file says of its place in a picture (*info, fully written). A
+ * data window outside the display window is accepted (EXR allows it); the caller judges.
+ * O(pixels). */
+int sdr_image_read_info(const char *path, sdr_image_t *img, sdr_image_info_t *info, char *err,
+                        size_t errlen);
+
+/* The per-pixel error of img against the pixels of ref from (ox, oy) on (img must fit inside
+ * ref there: the caller checks): out[0], out[1] the mean and largest absolute difference of the
+ * pixels' mean RGB, out[2], out[3] those of alpha. O(pixels of img). */
+void sdr_image_errors(const sdr_image_t *img, const sdr_image_t *ref, int ox, int oy,
+                      double out[4]);
 
 /* ---- colour ----------------------------------------------------------------------------- */
 

@@ -27,6 +27,7 @@ typedef struct tls {
   sd_kdtree_cursor_t kcur[SDR_RAYMAP_CLASSES];
   long long rays, interpolated, marched_depth, marched_not_final, marched_eye_inside;
   long long marched_clipped, hanging, compared;
+  long long memo_hits;                  /* samples answered from the memo (compatible) */
   double sample_seconds, query_seconds, march_seconds, compare_seconds;
   int untimed;                          /* queries since the last timed one */
   double ec_sum, ec_max, eo_sum, eo_max;
@@ -61,6 +62,12 @@ struct sdr_interp {
   int phase, passes;
   double seconds, refine_seconds;
   sdr_pixmap_t pixmap;                 /* the last render's pixels (o.record_pixels) */
+  /* Compatible mode: every frame's mesh is refined from the roots for that frame's rays (so a
+   * frame never depends on the frames before it), and the samples of earlier frames' trees and
+   * of loaded trees are kept here, by lattice key, to answer the sampling callback. */
+  sd_verts_t *memo[SDR_RAYMAP_CLASSES];
+  const sdr_renderer_t *refined_for;   /* compatible: the renderer whose whole image the trees
+                                        * were refined for; its crops skip the refine passes */
   pthread_mutex_t lock;                /* idx[] creation, the tls list, leaf_err */
   pthread_key_t key;
   tls_t *tls_list;
@@ -142,6 +149,25 @@ static tls_t *get_tls(sdr_interp_t *ip)
   return t;
 }
 
+/* The memo's values for domain point x of class cls, or NULL. x is a lattice point mapped to the
+ * domain as libsd maps it (lo + q / (SD_N / (hi - lo))); a point that does not map back exactly
+ * is not looked up (it is sampled). Read-only during a render: safe from any thread. */
+static const float *memo_find(const sdr_interp_t *ip, int cls, const double x[SD_DIM])
+{
+  sd_coord_t q[SD_DIM];
+  int k;
+  if (!ip->memo[cls])
+    return NULL;
+  for (k = 0; k < SD_DIM; k++) {
+    double lo = ip->map.dom_lo[cls][k], scale = (double)SD_N / (ip->map.dom_hi[cls][k] - lo);
+    double v = floor((x[k] - lo) * scale + 0.5);
+    if (!(v >= 0.0 && v <= (double)SD_N) || lo + v / scale != x[k])
+      return NULL;
+    q[k] = (sd_coord_t)v;
+  }
+  return sd_verts_find(ip->memo[cls], sd_vertex_key(q));
+}
+
 /* The sampled function: the smoke over the whole segment of line x inside the box. */
 static int sample_line(void *user, const double x[SD_DIM], float *out)
 {
@@ -151,8 +177,14 @@ static int sample_line(void *user, const double x[SD_DIM], float *out)
   sdr_smoke_t sm;
   double t0 = now_seconds();
   tls_t *t = get_tls(ip);
+  const float *kept;
   if (!t)
     return -1;
+  if ((kept = memo_find(ip, c->cls, x)) != NULL) {
+    memcpy(out, kept, (size_t)(ip->channels + ip->guard) * sizeof *out);
+    t->memo_hits++;
+    return 0;
+  }
   memset(&sm, 0, sizeof sm);
   if (sdr_raymap_segment(&ip->map, c->cls, x, &a, &b))
     sdr_renderer_smoke(ip->r, a, b, &sm);
@@ -649,6 +681,7 @@ void sdr_interp_destroy(sdr_interp_t *ip)
     return;
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
     index_destroy(&ip->idx[c]);
+    sd_verts_destroy(ip->memo[c]);
     free(ip->leaf_err[c].keys);
     free(ip->leaf_err[c].err);
   }
@@ -747,7 +780,7 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
   ip->refine_seconds = 0.0;
   if (ip->o.mode == SDR_MODE_ON_DEMAND || ip->o.index == SDR_INDEX_KDTREE)
     refine_passes = ip->o.passes - 1; /* the kd-tree's none is its on-demand (interp.h) */
-  else if (ip->o.mode == SDR_MODE_COMPATIBLE)
+  else if (ip->o.mode == SDR_MODE_COMPATIBLE && ip->refined_for != r)
     refine_passes = ip->o.max_refine_passes;
   ip->phase = PHASE_REFINE;
   for (pass = 0; pass < refine_passes; pass++) {
@@ -756,6 +789,11 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
     int trees0, trees1, rc;
     uint64_t b0 = total_bisections(ip, &trees0), b1;
     rp.progress = NULL; /* the bar shows the final pass */
+    /* The conforming mesh depends on every ray of the image (the closure of one ray's
+     * bisections reaches its neighbours'), so a crop in compatible mode refines for the whole
+     * image: its pixels are then those of the whole render. */
+    if (ip->o.mode == SDR_MODE_COMPATIBLE && ip->o.index == SDR_INDEX_SDTREE)
+      memset(rp.region, 0, sizeof rp.region);
     rc = sdr_render_with(r, &rp, &scratch, &tmp_st, err, errlen);
     sdr_image_free(&scratch);
     ip->passes++;
@@ -766,6 +804,8 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
     if (ip->o.mode == SDR_MODE_COMPATIBLE && b1 == b0 && trees1 == trees0)
       break;
   }
+  if (ip->o.mode == SDR_MODE_COMPATIBLE)
+    ip->refined_for = r;
   ip->refine_seconds = now_seconds() - t0;
   ip->phase = PHASE_FINAL; /* the counters go on: sampling time covers every pass */
   if (sdr_render_with(r, &ro, img, st, err, errlen) != 0)
@@ -812,7 +852,13 @@ void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st)
     st->cracks.cracked_answers += cs.cracked_answers;
   }
   st->new_samples = st->samples - ip->samples_at_start;
+  for (c = 0; c < SDR_RAYMAP_CLASSES; c++)
+    if (ip->memo[c]) {
+      st->memo_vertices += sd_verts_count(ip->memo[c]);
+      st->memo_bytes += sd_verts_bytes(ip->memo[c]);
+    }
   for (t = ip->tls_list; t; t = t->next) {
+    st->reused_samples += (uint64_t)t->memo_hits;
     st->rays += t->rays;
     st->interpolated += t->interpolated;
     st->marched_depth += t->marched_depth;
@@ -830,6 +876,52 @@ void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st)
     if (t->eo_max > st->err_opacity_max) st->err_opacity_max = t->eo_max;
     st->compare_seconds += t->compare_seconds;
   }
+  st->new_samples -= st->reused_samples < st->new_samples ? st->reused_samples : st->new_samples;
+}
+
+/* Compatible mode: move the samples of every tree into the memo and drop the trees, so that the
+ * next render refines its mesh from the roots (answering samples from the memo). 0, or -1 out of
+ * memory (nothing lost: the trees that were not moved yet are kept). */
+static int trees_to_memo(sdr_interp_t *ip)
+{
+  int c;
+  for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
+    const sd_verts_t *v;
+    size_t cur = 0;
+    sd_key_t key;
+    const float *vals;
+    int k = ip->channels + ip->guard;
+    if (!ip->idx[c].sd)
+      continue;
+    v = sd_tree_verts(ip->idx[c].sd);
+    if (!ip->memo[c] && sd_verts_new(k, sd_verts_count(v), NULL, &ip->memo[c]) != SD_OK)
+      return -1;
+    if (sd_verts_reserve(ip->memo[c], sd_verts_count(v)) != SD_OK)
+      return -1;
+    while ((vals = sd_verts_next(v, &cur, &key)) != NULL) {
+      float *dst;
+      int created;
+      if (sd_verts_insert(ip->memo[c], key, &dst, &created) != SD_OK)
+        return -1;
+      if (created)
+        memcpy(dst, vals, (size_t)k * sizeof *dst);
+    }
+    index_destroy(&ip->idx[c]);
+  }
+  reset_counters(ip, 0);
+  return 0;
+}
+
+int sdr_interp_new_frame(sdr_interp_t *ip, char *err, size_t errlen)
+{
+  ip->refined_for = NULL;
+  if (ip->o.mode != SDR_MODE_COMPATIBLE || ip->o.index != SDR_INDEX_SDTREE)
+    return 0;
+  if (trees_to_memo(ip) != 0) {
+    snprintf(err, errlen, "out of memory for the samples kept across frames");
+    return -1;
+  }
+  return 0;
 }
 
 const sd_tree_t *sdr_interp_tree(const sdr_interp_t *ip, int cls)
@@ -933,6 +1025,10 @@ int sdr_interp_load(sdr_interp_t *ip, const char *prefix, char *err, size_t errl
     n++;
   }
   reset_counters(ip, 0);
+  /* compatible: the loaded trees supply samples, the mesh is refined for the image (so the
+   * image is that of a render from scratch, whatever trees were loaded) */
+  if (sdr_interp_new_frame(ip, err, errlen) != 0)
+    return -1;
   return n;
 }
 

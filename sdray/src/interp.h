@@ -98,6 +98,10 @@ int sdr_interp_eye_inside(const sdr_interp_t *ip, const sdr_renderer_t *r);
  * (img initialised by the call; the caller frees it), with the mode's passes; o->smoke is
  * ignored (replaced). The trees persist across calls (a camera path reuses them); the
  * per-render counters restart. st->seconds covers all passes. Returns 0 or -1 with a message.
+ * With o->region (a crop, render.h) the on-demand passes cover the crop alone; the compatible
+ * refine passes cover the whole image of r, and only the first time r is rendered (until
+ * sdr_interp_new_frame), so the crops of one frame refine once and each crop's pixels are those
+ * of the whole render.
  * Cost: the samples of new vertices plus per pass one tree descent per ray. */
 int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_render_opts_t *o,
                       sdr_image_t *img, sdr_render_stats_t *st, char *err, size_t errlen);
@@ -135,10 +139,23 @@ typedef struct sdr_interp_stats {
   long long compared;
   double err_color_sum, err_color_max, err_opacity_sum, err_opacity_max;
   double compare_seconds;              /* time of the compare marches (summed over threads) */
+  /* compatible mode: samples answered from the memo (earlier frames' and loaded trees' samples;
+   * not counted in new_samples), and the memo's size */
+  uint64_t reused_samples, memo_vertices;
+  size_t memo_bytes;
 } sdr_interp_stats_t;
 
 /* Fill *st. O(nodes) (crack statistics). */
 void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st);
+
+/* Say that the next render is another frame (another renderer, perhaps at the same address).
+ * On-demand and none keep the trees as they are (a frame then depends on the frames before it,
+ * by design). Compatible mode moves the trees' samples into a memo kept by ip and drops the
+ * trees: every frame's conforming mesh is refined from the roots for that frame's rays, with
+ * samples answered from the memo where they exist, so a frame's image is the same whatever
+ * frames were rendered before it (or whatever trees were loaded), and only samples of new lines
+ * are taken. Returns 0, or -1 with a message (out of memory). O(vertices). */
+int sdr_interp_new_frame(sdr_interp_t *ip, char *err, size_t errlen);
 
 /* Write the trees to files "<prefix>.<class>" (class px nx py ny pz nz, only trees that exist)
  * with sd_tree_dump (the sd-tree only: with the kd-tree, -1 and a message: it has no file
@@ -148,7 +165,9 @@ void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st);
 int sdr_interp_save(const sdr_interp_t *ip, const char *prefix, char *err, size_t errlen);
 
 /* Load the trees "<prefix>.<class>" that exist (made by sdr_interp_save for the same smoke and
- * media box: this is not checkable and is the caller's promise), replacing trees held. Returns
+ * media box: this is not checkable and is the caller's promise), replacing trees held. In
+ * compatible mode their samples go to the memo (see sdr_interp_new_frame): the next render
+ * takes no sample the files hold and refines its mesh for its own rays. Returns
  * the number of trees loaded (0 if no file exists), or -1 with a message (also for the kd-tree). */
 int sdr_interp_load(sdr_interp_t *ip, const char *prefix, char *err, size_t errlen);
 

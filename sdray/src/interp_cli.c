@@ -15,8 +15,7 @@ int sdr_print_reference(const sdr_cli_t *cli, const sdr_image_t *img, double out
                         size_t errlen)
 {
   sdr_image_t ref = {0, 0, NULL};
-  double csum = 0.0, cmax = 0.0, asum = 0.0, amax = 0.0;
-  size_t i, n;
+  double e[4];
   if (sdr_image_read(cli->reference, &ref, err, errlen) != 0) {
     sdr_image_free(&ref);
     return -1;
@@ -27,25 +26,20 @@ int sdr_print_reference(const sdr_cli_t *cli, const sdr_image_t *img, double out
     sdr_image_free(&ref);
     return -1;
   }
-  n = (size_t)img->width * img->height;
-  for (i = 0; i < n; i++) {
-    const float *p = img->rgba + 4 * i, *q = ref.rgba + 4 * i;
-    double c = fabs((p[0] + p[1] + p[2]) / 3.0 - (q[0] + q[1] + q[2]) / 3.0);
-    double a = fabs((double)p[3] - q[3]);
-    csum += c;
-    asum += a;
-    if (c > cmax) cmax = c;
-    if (a > amax) amax = a;
-  }
+  sdr_image_errors(img, &ref, 0, 0, e);
   sdr_image_free(&ref);
+  sdr_print_errors(cli->reference, e);
+  if (out)
+    memcpy(out, e, sizeof e);
+  return 0;
+}
+
+void sdr_print_errors(const char *reference, const double e[4])
+{
   fprintf(stderr,
           "sdray: against %s (per pixel): colour error avg %.6f max %.6f, alpha error avg %.6f "
           "max %.6f\n",
-          cli->reference, csum / n, cmax, asum / n, amax);
-  if (out) {
-    out[0] = csum / n, out[1] = cmax, out[2] = asum / n, out[3] = amax;
-  }
-  return 0;
+          reference, e[0], e[1], e[2], e[3]);
 }
 
 /* FILE.ext -> FILE-0007.ext for frame 7 of several. */
@@ -70,8 +64,7 @@ static void json_num(FILE *f, const char *name, double v, int comma)
     fprintf(f, "    \"%s\": null%s\n", name, comma ? "," : "");
 }
 
-/* The "interp" object (without a trailing newline) of one frame. */
-static void interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_stats_t *st,
+void sdr_interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_stats_t *st,
                         const sdr_render_stats_t *rs, int frame, long peak_rss_kb,
                         const double *ref)
 {
@@ -102,6 +95,7 @@ static void interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_st
           (unsigned long long)st->samples, (unsigned long long)st->new_samples,
           (unsigned long long)st->resamples);
   fprintf(f, "    \"discarded_samples\": %llu,\n", (unsigned long long)st->discarded_samples);
+  fprintf(f, "    \"reused_samples\": %llu,\n", (unsigned long long)st->reused_samples);
   fprintf(f, "    \"nodes\": %llu,\n    \"leaves\": %llu,\n    \"final_leaves\": %llu,\n",
           (unsigned long long)st->nodes, (unsigned long long)st->leaves,
           (unsigned long long)st->final_leaves);
@@ -154,10 +148,48 @@ static void interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_st
   fputs("  }", f);
 }
 
-static long peak_rss(void)
+long sdr_peak_rss_kb(void)
 {
   struct rusage ru;
   return getrusage(RUSAGE_SELF, &ru) == 0 ? ru.ru_maxrss : -1;
+}
+
+int sdr_interp_opts_from_cli(const sdr_cli_t *cli, const sdr_scene_t *s, sdr_interp_opts_t *io,
+                             char *err, size_t errlen)
+{
+  sdr_interp_opts_init(io);
+  sdr_interp_opts_from_settings(io, &s->settings);
+  if (cli->has_weight_color)
+    io->weight_color = cli->weight_color;
+  if (cli->has_weight_opacity)
+    io->weight_opacity = cli->weight_opacity;
+  if (cli->has_distance)
+    io->distance = (sd_distance_t)cli->distance;
+  io->compare = cli->compare;
+  io->index = cli->index;
+  if (io->index == SDR_INDEX_KDTREE) {
+    /* usage errors (exit 2) before anything is rendered or written; the mode may come from the
+     * scene file, hence here and not in the option parser */
+    const char *bad = io->mode == SDR_MODE_COMPATIBLE
+                          ? "mode compatible does not apply: a kd-tree cannot be made "
+                            "conforming (use --mode on_demand or none)"
+                      : io->cache_bytes > 0 ? "--cache-mb (or the scene's cache_mb) does not "
+                                             "apply: the kd-tree has no LRU cache (the sd-tree "
+                                             "only)"
+                      : cli->dump_tree     ? "--dump does not apply: there is no kd-tree dump "
+                                             "format (the sd-tree only)"
+                      : cli->save_tree     ? "--save-tree does not apply: there is no kd-tree "
+                                             "file format (the sd-tree only)"
+                      : cli->load_tree     ? "--load-tree does not apply: there is no kd-tree "
+                                             "file format (the sd-tree only)"
+                                           : NULL;
+    if (bad) {
+      snprintf(err, errlen, "--index kdtree: %s", bad);
+      return -1;
+    }
+  }
+  io->record_pixels = cli->dump_tree != NULL; /* the camera view of sdinspect */
+  return 0;
 }
 
 int sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_opts_t *wo,
@@ -176,38 +208,10 @@ int sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_o
 
   memset(&last_st, 0, sizeof last_st);
   *json = NULL;
-  sdr_interp_opts_init(&io);
-  sdr_interp_opts_from_settings(&io, &s->settings);
-  if (cli->has_weight_color)
-    io.weight_color = cli->weight_color;
-  if (cli->has_weight_opacity)
-    io.weight_opacity = cli->weight_opacity;
-  if (cli->has_distance)
-    io.distance = (sd_distance_t)cli->distance;
-  io.compare = cli->compare;
-  io.index = cli->index;
-  if (io.index == SDR_INDEX_KDTREE) {
-    /* usage errors (exit 2) before anything is rendered or written; the mode may come from the
-     * scene file, hence here and not in the option parser */
-    const char *bad = io.mode == SDR_MODE_COMPATIBLE
-                          ? "mode compatible does not apply: a kd-tree cannot be made "
-                            "conforming (use --mode on_demand or none)"
-                      : io.cache_bytes > 0 ? "--cache-mb (or the scene's cache_mb) does not "
-                                             "apply: the kd-tree has no LRU cache (the sd-tree "
-                                             "only)"
-                      : cli->dump_tree     ? "--dump does not apply: there is no kd-tree dump "
-                                             "format (the sd-tree only)"
-                      : cli->save_tree     ? "--save-tree does not apply: there is no kd-tree "
-                                             "file format (the sd-tree only)"
-                      : cli->load_tree     ? "--load-tree does not apply: there is no kd-tree "
-                                             "file format (the sd-tree only)"
-                                           : NULL;
-    if (bad) {
-      fprintf(stderr, "sdray: error: --index kdtree: %s\n", bad);
-      return SDR_EXIT_USAGE;
-    }
+  if (sdr_interp_opts_from_cli(cli, s, &io, err, sizeof err) != 0) {
+    fprintf(stderr, "sdray: error: %s\n", err);
+    return SDR_EXIT_USAGE;
   }
-  io.record_pixels = cli->dump_tree != NULL; /* the camera view of sdinspect */
   if (sdr_renderer_new(s, &r0, err, sizeof err) != 0 ||
       sdr_interp_new(r0, &io, &ip, err, sizeof err) != 0) {
     fprintf(stderr, "%s: error: %s\n", cli->scene_path, err);
@@ -306,7 +310,7 @@ int sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_o
       fprintf(stderr, "sdray: frame %d: %.3f s, %llu new samples, %lld of %lld rays interpolated\n",
               f, st.seconds, (unsigned long long)ist.new_samples, ist.interpolated, ist.rays);
     fputs(f == 0 ? "" : ", ", fj);
-    interp_json(fj, &io, &ist, &st, f, peak_rss(), ref);
+    sdr_interp_json(fj, &io, &ist, &st, f, sdr_peak_rss_kb(), ref);
   }
   if (fclose(fj) != 0) {
     fj = NULL;

@@ -9,6 +9,7 @@
 
 #include "cli.h"
 #include "image.h"
+#include "interp.h"
 #include "render.h"
 #include "scene.h"
 
@@ -31,6 +32,24 @@ int sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_o
  * Returns 0, or -1 with a message (unreadable file, other size). O(pixels). */
 int sdr_print_reference(const sdr_cli_t *cli, const sdr_image_t *img, double out[4], char *err,
                         size_t errlen);
+
+/* The line --reference prints (to stderr) for the errors e of sdr_image_errors. */
+void sdr_print_errors(const char *reference, const double e[4]);
+
+/* The interpolation options the command line and the scene's settings ask for (weights,
+ * distance, index, compare, pixel recording over sdr_interp_opts_from_settings). Returns 0, or
+ * -1 with a usage message (the kd-tree with an option it cannot honour). O(1). */
+int sdr_interp_opts_from_cli(const sdr_cli_t *cli, const sdr_scene_t *s, sdr_interp_opts_t *io,
+                             char *err, size_t errlen);
+
+/* Write the "interp" object of --stats for one render (no trailing newline) to f: the options o,
+ * the statistics st and rs of the render, its frame number, the process's peak RSS and, when ref
+ * is not NULL, the four --reference errors. */
+void sdr_interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_stats_t *st,
+                     const sdr_render_stats_t *rs, int frame, long peak_rss_kb, const double *ref);
+
+/* The process's peak resident set in KiB (getrusage), or -1. */
+long sdr_peak_rss_kb(void);
 
 #ifdef __cplusplus
 }

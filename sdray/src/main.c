@@ -17,6 +17,8 @@
 #include "cli.h"
 #include "interp_cli.h"
 #include "image.h"
+#include "job.h"
+#include "json.h"
 #include "parser.h"
 #include "render.h"
 #include "scene.h"
@@ -88,6 +90,19 @@ progress_update(void *user, double fraction)
   fflush(p->fp);
 }
 
+/* The bar on stderr, unless --quiet or (without --progress) stderr is no terminal. */
+static void
+progress_setup(const sdr_cli_t *cli, sdr_render_opts_t *ro, progress_t *p)
+{
+  p->fp = stderr;
+  p->t0 = now_seconds();
+  p->shown = -1;
+  if (!cli->quiet && (cli->progress || isatty(STDERR_FILENO))) {
+    ro->progress = progress_update;
+    ro->user = p;
+  }
+}
+
 static void
 progress_end(progress_t *p)
 {
@@ -97,43 +112,10 @@ progress_end(progress_t *p)
 
 /* ---- stats -------------------------------------------------------------------------------- */
 
-static void
-json_string(FILE *f, const char *s)
-{
-  fputc('"', f);
-  for (; *s; s++) {
-    unsigned char ch = (unsigned char)*s;
-    if (ch == '"' || ch == '\\')
-      fprintf(f, "\\%c", ch);
-    else if (ch < 0x20)
-      fprintf(f, "\\u%04x", ch);
-    else
-      fputc(ch, f);
-  }
-  fputc('"', f);
-}
-
-/* JSON has no NaN or infinity. */
-static void
-json_number(FILE *f, double v)
-{
-  if (isfinite(v))
-    fprintf(f, "%.9g", v);
-  else
-    fputs("null", f);
-}
-
-static void
-json_range(FILE *f, const char *name, double lo, double hi, double mean, int last)
-{
-  fprintf(f, "  \"%s\": {\"min\": ", name);
-  json_number(f, lo);
-  fputs(", \"max\": ", f);
-  json_number(f, hi);
-  fputs(", \"mean\": ", f);
-  json_number(f, mean);
-  fputs(last ? "}\n" : "},\n", f);
-}
+/* The writers of json.h under the names this file has always used. */
+static void json_string(FILE *f, const char *s) { sdr_json_string(f, s); }
+static void json_number(FILE *f, double v) { sdr_json_number(f, v); }
+#define json_range sdr_json_range
 
 /* The --stats summary as one JSON object, with member "interp": extra when extra is not NULL.
  * Returns a malloc'd string, or NULL (out of memory). */
@@ -241,8 +223,9 @@ run(const sdr_cli_t *cli)
                          "(sdray scene.sds > out.exr) or use -o FILE");
     if (to_stdout && cli->stats_path != NULL && strcmp(cli->stats_path, "-") == 0)
       return usage_error("--stats=- and the image both on stdout: give -o FILE or --stats");
-    if (cli->frames > 1 && to_stdout)
-      return usage_error("--frames needs -o FILE (the frames are FILE-0000.ext, ...)");
+    if (cli->has_frames && to_stdout)
+      return usage_error("--frames needs -o FILE (the frames are FILE01.ext, FILE02.ext, ... as "
+                         "POV-Ray names them)");
     /* fail before the render, not after it, when an output cannot be created: the image, the
      * stats, the dump and its pixel map, the saved trees (all in one directory: PREFIX.px) */
     if (sdr_file_check_writable(out, err, sizeof err) != 0 ||
@@ -256,6 +239,11 @@ run(const sdr_cli_t *cli)
     }
   }
 
+  if (sdr_job_wanted(cli)) { /* frames, a clock, a crop: job.h */
+    sdr_render_opts_init(&ro);
+    progress_setup(cli, &ro, &prog);
+    return sdr_run_job(cli, cli->dump_scene ? NULL : &wo, &ro);
+  }
   sdr_scene_init(&scene); /* so that freeing is safe whatever the loader did */
   if (sdr_scene_load(cli->scene_path, &scene, err, sizeof err) != 0) {
     fprintf(stderr, "%s\n", err); /* already "file:line:col: error: ..." */
@@ -284,13 +272,7 @@ run(const sdr_cli_t *cli)
     long n = sysconf(_SC_NPROCESSORS_ONLN);
     ro.threads = n >= 1 && n <= SDR_CLI_MAX_THREADS ? (int)n : 1;
   }
-  prog.fp = stderr;
-  prog.t0 = now_seconds();
-  prog.shown = -1;
-  if (!cli->quiet && (cli->progress || isatty(STDERR_FILENO))) {
-    ro.progress = progress_update;
-    ro.user = &prog;
-  }
+  progress_setup(cli, &ro, &prog);
   memset(&st, 0, sizeof st);
   if (render == NULL) { /* the sd-tree modes write their own image(s) */
     rc = sdr_run_interp(cli, &scene, &wo, &ro, &st, &interp_json);

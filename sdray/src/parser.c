@@ -1340,6 +1340,8 @@ static void bad_item(sdr_parser_t *p, const char *what)
 
 /* condition -> '(' expr ')'   (the ')' is consumed without looking further, so that a
  * directive right after it is not run before the #if or #while has decided) */
+static int clock_name_refused(sdr_parser_t *p, const char *name);
+
 static int parse_condition(sdr_parser_t *p, const char *what)
 {
   loc_t at = here(p);
@@ -1479,6 +1481,7 @@ static void directive_for(sdr_parser_t *p, const sdr_token_t *d)
     perr_here(p, "expected an identifier");
     return;
   }
+  if (clock_name_refused(p, peek(p)->text)) return;
   strcpy(name, peek(p)->text);
   consume(p);
   if (!expect(p, ',')) return;
@@ -1573,6 +1576,45 @@ static void directive_end(sdr_parser_t *p, const sdr_token_t *d, int kind)
 static void parse_pigment_block(sdr_parser_t *p, double color[5]);
 static void parse_finish_block(sdr_parser_t *p, double fin[2]);
 
+/* ---- the animation clock ---------------------------------------------------------------- */
+
+/* POV-Ray's animation identifiers, predefined (read-only) floats. */
+static const char *const clock_names[] = {"clock",       "clock_delta",   "clock_on",
+                                          "frame_number", "initial_clock", "final_clock",
+                                          "initial_frame", "final_frame"};
+#define N_CLOCK_NAMES (sizeof clock_names / sizeof clock_names[0])
+
+void sdr_anim_init(sdr_anim_t *a)
+{
+  memset(a, 0, sizeof *a);
+}
+
+static void define_clock(sdr_parser_t *p, const sdr_anim_t *a)
+{
+  const double vals[N_CLOCK_NAMES] = {a->clock,         a->clock_delta,   a->clock_on ? 1.0 : 0.0,
+                                      a->frame_number,  a->initial_clock, a->final_clock,
+                                      a->initial_frame, a->final_frame};
+  size_t i;
+  for (i = 0; i < N_CLOCK_NAMES; i++) {
+    value_t v;
+    set_float(&v, vals[i]);
+    sym_set(p, clock_names[i], 0, &v);
+  }
+}
+
+/* The clock's names cannot be declared, undefined or used as loop variables (as in POV-Ray,
+ * where they are keywords): 1 (and an error) when name is one. */
+static int clock_name_refused(sdr_parser_t *p, const char *name)
+{
+  size_t i;
+  for (i = 0; i < N_CLOCK_NAMES; i++)
+    if (strcmp(name, clock_names[i]) == 0) {
+      perr_here(p, "'%s' is set by the animation (--clock, --frames) and cannot be changed", name);
+      return 1;
+    }
+  return 0;
+}
+
 /* declare -> ('#declare' | '#local') IDENT '=' (expr ';' | object [';'] | pigment [';']
  *            | finish [';']) */
 static void directive_declare(sdr_parser_t *p, int local)
@@ -1584,6 +1626,7 @@ static void directive_declare(sdr_parser_t *p, int local)
     perr_here(p, "expected an identifier");
     return;
   }
+  if (clock_name_refused(p, peek(p)->text)) return;
   strcpy(name, peek(p)->text);
   consume(p);
   if (!expect(p, '=')) return;
@@ -1684,7 +1727,7 @@ static void handle_directive(sdr_parser_t *p, const sdr_token_t *d, const char *
     /* undef -> '#undef' IDENT */
     if (peek(p)->kind != SDR_TOK_IDENT) {
       perr_here(p, "expected an identifier");
-    } else {
+    } else if (!clock_name_refused(p, peek(p)->text)) {
       symbol_t *s = sym_find(p, peek(p)->text);
       if (s == NULL) {
         perr_here(p, "undeclared identifier");
@@ -2645,12 +2688,17 @@ static void parser_free(sdr_parser_t *p)
 
 /* Parse text (owned from now on) as the top-level file name. The parser state (tens of KiB)
  * is on the heap, not on the caller's stack. */
-static int parse_top(const char *name, char *text, size_t len, sdr_scene_t *out, char *err,
-                     size_t errlen)
+static int parse_top(const char *name, char *text, size_t len, const sdr_anim_t *anim,
+                     sdr_scene_t *out, char *err, size_t errlen)
 {
   sdr_parser_t *p = calloc(1, sizeof *p);
+  sdr_anim_t still;
   int rc = 0;
   sdr_scene_init(out);
+  if (anim == NULL) {
+    sdr_anim_init(&still);
+    anim = &still;
+  }
   if (p == NULL || sym_init(p) != 0) {
     free(p);
     free(text);
@@ -2668,6 +2716,7 @@ static int parse_top(const char *name, char *text, size_t len, sdr_scene_t *out,
     return -1;
   }
   p->tok_file = p->files[0].name;
+  define_clock(p, anim);
   parse_scene(p);
   if (!p->failed && emit_scene(p) != 0) {
     if (p->errlen) snprintf(err, errlen, "%s:1:1: error: out of memory", name);
@@ -2691,6 +2740,18 @@ static int parse_top(const char *name, char *text, size_t len, sdr_scene_t *out,
 
 int sdr_scene_load(const char *path, sdr_scene_t *out, char *err, size_t errlen)
 {
+  return sdr_scene_load_anim(path, NULL, out, err, errlen);
+}
+
+int sdr_scene_parse(const char *name, const char *text, size_t len, sdr_scene_t *out, char *err,
+                    size_t errlen)
+{
+  return sdr_scene_parse_anim(name, text, len, NULL, out, err, errlen);
+}
+
+int sdr_scene_load_anim(const char *path, const sdr_anim_t *anim, sdr_scene_t *out, char *err,
+                        size_t errlen)
+{
   char *text = NULL, why[512];
   size_t len = 0;
   if (read_file(path, &text, &len, why, sizeof why) != 0) {
@@ -2698,11 +2759,11 @@ int sdr_scene_load(const char *path, sdr_scene_t *out, char *err, size_t errlen)
     if (err && errlen) snprintf(err, errlen, "%s:1:1: error: %s", path, why);
     return -1;
   }
-  return parse_top(path, text, len, out, err, errlen);
+  return parse_top(path, text, len, anim, out, err, errlen);
 }
 
-int sdr_scene_parse(const char *name, const char *text, size_t len, sdr_scene_t *out, char *err,
-                    size_t errlen)
+int sdr_scene_parse_anim(const char *name, const char *text, size_t len, const sdr_anim_t *anim,
+                         sdr_scene_t *out, char *err, size_t errlen)
 {
   char *copy;
   if (len > (size_t)MAX_FILE_SIZE) {
@@ -2718,7 +2779,7 @@ int sdr_scene_parse(const char *name, const char *text, size_t len, sdr_scene_t 
     return -1;
   }
   if (len) memcpy(copy, text, len);
-  return parse_top(name, copy, len, out, err, errlen);
+  return parse_top(name, copy, len, anim, out, err, errlen);
 }
 
 /* ---- the dump --------------------------------------------------------------------------- */

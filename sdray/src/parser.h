@@ -29,6 +29,27 @@ int sdr_scene_load(const char *path, sdr_scene_t *out, char *err, size_t errlen)
 int sdr_scene_parse(const char *name, const char *text, size_t len, sdr_scene_t *out, char *err,
                     size_t errlen);
 
+/* POV-Ray's animation clock, which the scene reads as the read-only floats clock, clock_delta,
+ * clock_on, frame_number, initial_clock, final_clock, initial_frame and final_frame. */
+typedef struct sdr_anim {
+  double clock;          /* the frame's time */
+  double clock_delta;    /* the time between frames (0 for a still image) */
+  double initial_clock, final_clock;
+  int frame_number;      /* the frame rendered (0 for a still image) */
+  int initial_frame, final_frame; /* the whole sequence (0, 0 for a still image) */
+  int clock_on;          /* 1 while rendering an animation */
+} sdr_anim_t;
+
+/* All zero: a still image, as POV-Ray without animation options (--clock sets clock alone). */
+void sdr_anim_init(sdr_anim_t *a);
+
+/* sdr_scene_load and sdr_scene_parse with the animation clock anim (NULL = sdr_anim_init's).
+ * Declaring, #undef-ing or looping over one of the clock's names is a scene error. */
+int sdr_scene_load_anim(const char *path, const sdr_anim_t *anim, sdr_scene_t *out, char *err,
+                        size_t errlen);
+int sdr_scene_parse_anim(const char *name, const char *text, size_t len, const sdr_anim_t *anim,
+                         sdr_scene_t *out, char *err, size_t errlen);
+
 /* Print a canonical, deterministic text dump of the scene (for golden tests and
  * `sdray --dump-scene`): every field the renderer reads, numbers with 10 significant digits,
  * objects as a tree in parse order. Writes to f only; O(size of the scene). */

@@ -209,6 +209,8 @@ typedef struct job {
   sdr_image_t *img;
   row_stats_t *rows;
   int k;             /* sub-pixel grid is k x k */
+  int box[4];        /* the pixels rendered: x0 <= x < x1, y0 <= y < y1 (sdr_render_region) */
+  int rows_total;    /* y1 - y0 */
   pthread_mutex_t lock;
   int next_row, rows_done, failed;
 } job_t;
@@ -220,21 +222,22 @@ static long march_default(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr
   return sdr_renderer_smoke(r, a, b, out);
 }
 
-/* Render row y; returns 0 or -1 when the smoke function failed. */
-static int render_row(job_t *j, int y)
+/* Render row i of the box (image row box[1] + i); returns 0 or -1 when the smoke function
+ * failed. */
+static int render_row(job_t *j, int i)
 {
   const sdr_renderer_t *r = j->r;
   sdr_smoke_fn fn = j->o->smoke ? j->o->smoke : march_default;
-  row_stats_t *st = &j->rows[y];
-  int k = j->k, x, sx, sy;
+  row_stats_t *st = &j->rows[i];
+  int k = j->k, x, sx, sy, y = j->box[1] + i, w = j->box[2] - j->box[0];
   double inv_n = 1.0 / (k * k);
   st->steps = 0;
   st->cmin = st->omin = HUGE_VAL;
   st->cmax = st->omax = -HUGE_VAL;
   st->csum = st->osum = 0.0;
-  for (x = 0; x < r->width; x++) {
+  for (x = j->box[0]; x < j->box[2]; x++) {
     double acc[4] = {0, 0, 0, 0};
-    float *px = j->img->rgba + 4 * ((size_t)y * r->width + x);
+    float *px = j->img->rgba + 4 * ((size_t)i * w + (x - j->box[0]));
     for (sy = 0; sy < k; sy++)
       for (sx = 0; sx < k; sx++) {
         sdr_vec3_t o, d, a, b;
@@ -280,16 +283,16 @@ static void *worker(void *arg)
   for (;;) {
     int y, rc;
     pthread_mutex_lock(&j->lock);
-    y = j->failed ? j->r->height : j->next_row++;
+    y = j->failed ? j->rows_total : j->next_row++;
     pthread_mutex_unlock(&j->lock);
-    if (y >= j->r->height)
+    if (y >= j->rows_total)
       break;
     rc = render_row(j, y);
     pthread_mutex_lock(&j->lock);
     if (rc != 0)
       j->failed = 1;
     else if (j->o->progress)
-      j->o->progress(j->o->user, (double)++j->rows_done / j->r->height);
+      j->o->progress(j->o->user, (double)++j->rows_done / j->rows_total);
     pthread_mutex_unlock(&j->lock);
   }
   return NULL;
@@ -302,6 +305,25 @@ static double now_seconds(void)
   return ts.tv_sec + 1e-9 * ts.tv_nsec;
 }
 
+int sdr_render_region(const sdr_render_opts_t *o, int width, int height, int box[4], char *err,
+                      size_t errlen)
+{
+  const int *g = o ? o->region : NULL;
+  if (!g || (g[0] == 0 && g[1] == 0 && g[2] == 0 && g[3] == 0)) {
+    box[0] = 0, box[1] = 0, box[2] = width, box[3] = height;
+    return 0;
+  }
+  if (g[0] < 0 || g[1] < 0 || g[2] > width || g[3] > height || g[0] >= g[2] || g[1] >= g[3]) {
+    snprintf(err, errlen,
+             "the region %d,%d,%d,%d is empty or not inside the %dx%d image (x0 < x1 <= width, "
+             "y0 < y1 <= height)",
+             g[0], g[1], g[2], g[3], width, height);
+    return -1;
+  }
+  memcpy(box, g, 4 * sizeof *box);
+  return 0;
+}
+
 int sdr_render_with(const sdr_renderer_t *r, const sdr_render_opts_t *o, sdr_image_t *img,
                     sdr_render_stats_t *st, char *err, size_t errlen)
 {
@@ -310,7 +332,7 @@ int sdr_render_with(const sdr_renderer_t *r, const sdr_render_opts_t *o, sdr_ima
   pthread_t tid[MAX_THREADS];
   job_t j;
   int n = s->settings.rays_per_pixel, k = (int)floor(sqrt((double)n) + 0.5);
-  int threads, started = 0, i, rc = 0;
+  int threads, started = 0, i, rc = 0, box[4];
   double t_start = now_seconds();
   memset(img, 0, sizeof *img); /* safe to free whatever happens below */
   if (!o) {
@@ -321,7 +343,9 @@ int sdr_render_with(const sdr_renderer_t *r, const sdr_render_opts_t *o, sdr_ima
     snprintf(err, errlen, "rays per pixel must be a perfect square (1, 4, 9, ...), not %d", n);
     return -1;
   }
-  if (sdr_image_init(img, r->width, r->height, err, errlen) != 0)
+  if (sdr_render_region(o, r->width, r->height, box, err, errlen) != 0)
+    return -1;
+  if (sdr_image_init(img, box[2] - box[0], box[3] - box[1], err, errlen) != 0)
     return -1;
   threads = o->threads > 0 ? o->threads : s->settings.threads;
   if (threads <= 0) {
@@ -330,14 +354,16 @@ int sdr_render_with(const sdr_renderer_t *r, const sdr_render_opts_t *o, sdr_ima
   }
   if (threads > MAX_THREADS)
     threads = MAX_THREADS;
-  if (threads > r->height)
-    threads = r->height;
   memset(&j, 0, sizeof j);
+  memcpy(j.box, box, sizeof j.box);
+  j.rows_total = box[3] - box[1];
+  if (threads > j.rows_total)
+    threads = j.rows_total;
   j.r = r;
   j.o = o;
   j.img = img;
   j.k = k;
-  j.rows = calloc((size_t)r->height, sizeof *j.rows);
+  j.rows = calloc((size_t)j.rows_total, sizeof *j.rows);
   if (!j.rows) {
     snprintf(err, errlen, "out of memory");
     return -1;
@@ -361,14 +387,14 @@ int sdr_render_with(const sdr_renderer_t *r, const sdr_render_opts_t *o, sdr_ima
     snprintf(err, errlen, "the smoke function failed");
     rc = -1;
   } else if (st) {
-    long long nr = (long long)r->width * r->height * n;
+    long long nr = (long long)img->width * img->height * n;
     double csum = 0.0, osum = 0.0;
     memset(st, 0, sizeof *st);
     st->threads = 1 + started;
     st->rays = nr;
     st->color_min = st->opacity_min = HUGE_VAL;
     st->color_max = st->opacity_max = -HUGE_VAL;
-    for (i = 0; i < r->height; i++) {
+    for (i = 0; i < j.rows_total; i++) {
       const row_stats_t *w = &j.rows[i];
       st->steps += w->steps;
       if (w->cmin < st->color_min) st->color_min = w->cmin;

@@ -89,6 +89,12 @@ typedef struct sdr_render_opts {
    * index 0..n-1 among the pixel's n rays (row-major on the sub-pixel grid), so that the smoke
    * function can tell which pixel it serves (sdray's pixel map). */
   void (*ray_begin)(void *user, int x, int y, int ray);
+  /* Optional crop: render only the pixels x0 <= x < x1, y0 <= y < y1 of the scene's image
+   * ({x0, y0, x1, y1}; all four 0 = the whole image). The image then has the crop's size, its
+   * pixel (0, 0) being the image's (x0, y0); every pixel is computed exactly as in the whole
+   * image (the same eye rays), so a crop of the march is bit-identical to the same pixels of the
+   * whole render. ray_begin still gets whole-image coordinates. */
+  int region[4];
 } sdr_render_opts_t;
 
 /* Set every option to its default (0 / NULL). Call first, then set fields (forward-compatible). */
@@ -105,8 +111,8 @@ typedef struct sdr_render_stats {
   double opacity_min, opacity_max, opacity_mean;
 } sdr_render_stats_t;
 
-/* Render scene s into img (initialised by the call to the scene's width x height, whatever it
- * held before, which is not freed; the caller frees it with sdr_image_free, also after a
+/* Render scene s into img (initialised by the call to the scene's width x height, or the size
+ * of o->region, whatever it held before, which is not freed; the caller frees it with sdr_image_free, also after a
  * failure, which is safe). Rays per pixel n = k*k are
  * placed on a stratified k x k sub-pixel grid (cell centres) and box-filtered. RGB is linear;
  * alpha is 1 where the pixel's rays hit a surface, else the smoke opacity.
@@ -121,6 +127,12 @@ int sdr_render(const sdr_scene_t *s, const sdr_render_opts_t *o, sdr_image_t *im
 /* Like sdr_render with an already prepared renderer (e.g. one shared with an sd-tree). */
 int sdr_render_with(const sdr_renderer_t *r, const sdr_render_opts_t *o, sdr_image_t *img,
                     sdr_render_stats_t *st, char *err, size_t errlen);
+
+/* The crop o->region means for a width x height image, into box {x0, y0, x1, y1}: the whole
+ * image when the region is all zero. Returns 0, or -1 with a message when the region is empty
+ * or not inside the image. O(1). */
+int sdr_render_region(const sdr_render_opts_t *o, int width, int height, int box[4], char *err,
+                      size_t errlen);
 
 #ifdef __cplusplus
 }

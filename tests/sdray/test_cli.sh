@@ -133,7 +133,7 @@ usage "--format exr contradicts the output name '$T/x.png'" --format exr -o "$T/
 usage "--bit-depth/--png16 apply to PNG output only (the output is EXR)" --png16 -o "$T/x.exr" $SMALL
 usage "--exr-compression applies to EXR output only (the output is PNG)" \
   --exr-compression none -o "$T/x.png" $SMALL
-usage "--frames needs -o FILE (the frames are FILE-0000.ext, ...)" --frames 2 --mode compatible $SMALL
+usage "--frames needs -o FILE (the frames are FILE01.ext, FILE02.ext, ... as POV-Ray names them)" --frames 2 --mode compatible $SMALL
 usage "--stats=- and the image both on stdout: give -o FILE or --stats" --stats=- $SMALL
 no_files "$T/o" "usage errors"
 if [ "$(ls -A "$T")" = "$(printf 'log\no')" ]; then ok; else

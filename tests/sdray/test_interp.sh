@@ -74,9 +74,9 @@ run --mode on-demand --save-tree "$T/missing/t" -o "$T/bad.exr"
 [ "$rc" -eq 1 ] && grep -q "missing/t.px: cannot create" "$T/err" && [ ! -e "$T/bad.exr" ] ||
   fail "--save-tree into a missing directory: exit $rc: $(cat "$T/err")"
 
-# a camera path: frames named OUT-0000.exr ...
+# a camera path: frames named as POV-Ray names them, OUT1.exr, OUT2.exr
 run --mode on-demand --frames 2 --look-step 0.2,0,0 --stats="$T/frames.json" -o "$T/f.exr"
-[ "$rc" -eq 0 ] && [ -s "$T/f-0000.exr" ] && [ -s "$T/f-0001.exr" ] && [ ! -e "$T/f.exr" ] ||
+[ "$rc" -eq 0 ] && [ -s "$T/f1.exr" ] && [ -s "$T/f2.exr" ] && [ ! -e "$T/f.exr" ] ||
   fail "--frames: exit $rc, files $(ls "$T")"
 grep -q '"interp": \[{' "$T/frames.json" || fail "--frames: stats are not one object per frame"
 
