@@ -37,7 +37,7 @@ $(BUILD)/.deps-$(1):
 	@sh $(DEPS) $(1)
 	@touch $$@
 endef
-$(foreach g,build image oracle vtk memcheck fuzz peer format docs,$(eval $(call need,$(g))))
+$(foreach g,build image oracle vtk memcheck fuzz peer format docs mpi,$(eval $(call need,$(g))))
 
 ALL_TARGETS   :=
 CHECK_TARGETS :=

@@ -47,6 +47,26 @@ $(SDRAY): $(BUILD)/sdray/rel/sdray
 ifneq ($(wildcard sdray/src/main.c),)
 ALL_TARGETS += $(SDRAY)
 endif
+# sdray-mpi: one render across MPI ranks (sdray/bin/mpi.c), built with Open MPI's mpicc. `make`
+# builds it when mpicc is there; `make check` installs Open MPI (tools/deps.sh mpi) and tests it.
+MPICC ?= mpicc
+SDRAY_MPI := $(BUILD)/bin/sdray-mpi
+$(BUILD)/sdray/mpi/mpi.o: sdray/bin/mpi.c $(SDRAY_HDR) $(LIBSD_HDR) | $(BUILD)/.deps-build $(BUILD)/.deps-image $(BUILD)/.deps-mpi
+	@mkdir -p $(@D)
+	$(MPICC) $(SDRAY_CFLAGS) $(SDRAY_VFLAGS_rel) -c $< -o $@
+$(BUILD)/sdray/mpi/sdray-mpi: $(BUILD)/sdray/mpi/mpi.o $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel)
+	$(MPICC) $(SDRAY_VFLAGS_rel) $^ $(SDRAY_LIBS) -o $@
+$(SDRAY_MPI): $(BUILD)/sdray/mpi/sdray-mpi
+	@mkdir -p $(@D); cp $< $@.tmp && mv -f $@.tmp $@
+ifneq ($(shell command -v $(MPICC) 2>/dev/null),)
+ALL_TARGETS += $(SDRAY_MPI)
+endif
+.PHONY: check-mpi
+check-mpi: $(SDRAY_MPI) $(SDRAY) $(BUILD)/tests/sdray/rel/tools/imgdiff | $(BUILD)/.deps-mpi
+	@SDRAY=$(SDRAY) SDRAY_MPI=$(SDRAY_MPI) IMGDIFF=$(BUILD)/tests/sdray/rel/tools/imgdiff \
+	  TMPDIR=$(BUILD)/tmp $(RUNTEST) mpi/test_mpi sh tests/mpi/test_mpi.sh
+CHECK_TARGETS += check-mpi
+
 # sdray-merge: crops into one picture (sdray/bin/merge.c)
 SDRAY_MERGE := $(BUILD)/bin/sdray-merge
 $(SDRAY_MERGE): $(BUILD)/sdray/rel/sdray-merge

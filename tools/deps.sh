@@ -15,6 +15,7 @@
 #   peer     POV-Ray 3.7, the peer renderer of the benchmarks
 #   format   clang-format 14, for make format and the format check
 #   docs     groff, to check that the manual pages format
+#   mpi      Open MPI (mpicc, mpirun), for sdray-mpi
 set -eu
 
 pkgs_for() {
@@ -28,6 +29,7 @@ pkgs_for() {
     peer)     echo "povray povray-includes" ;;
     format)   echo "clang-format" ;;
     docs)     echo "groff-base" ;;
+    mpi)      echo "libopenmpi-dev openmpi-bin" ;;
     *) echo "tools/deps.sh: error: unknown group '$1'" >&2; exit 2 ;;
   esac
 }

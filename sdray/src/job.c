@@ -110,7 +110,7 @@ int sdr_job_wanted(const sdr_cli_t *c)
 
 struct sdr_job {
   const sdr_cli_t *cli;
-  int warn;
+  int warn, no_trees;
   sdr_sequence_t seq;
   int frame, kept;
   sdr_scene_t *scene;           /* the current frame (owned) */
@@ -118,7 +118,8 @@ struct sdr_job {
   sdr_scene_t *smoke_scene;     /* the scene the trees sample (owned; may be the current one) */
   sdr_renderer_t *smoke_r;
   sdr_interp_t *ip;             /* NULL in march mode */
-  sdr_interp_opts_t io;
+  sdr_interp_opts_t io;         /* the interpolation options of the current frame */
+  int has_io;                   /* the current frame is in an interpolation mode */
   int loaded;                   /* --load-tree done */
   int warned_media, warned_restart;
 };
@@ -142,7 +143,7 @@ static void smoke_release(sdr_job_t *j)
   j->smoke_r = NULL;
 }
 
-int sdr_job_new(const sdr_cli_t *cli, int warn, sdr_job_t **out, char *msg, size_t n)
+int sdr_job_new(const sdr_cli_t *cli, unsigned flags, sdr_job_t **out, char *msg, size_t n)
 {
   sdr_job_t *j = calloc(1, sizeof *j);
   *out = NULL;
@@ -151,7 +152,8 @@ int sdr_job_new(const sdr_cli_t *cli, int warn, sdr_job_t **out, char *msg, size
     return SDR_EXIT_FAILURE;
   }
   j->cli = cli;
-  j->warn = warn;
+  j->warn = (flags & SDR_JOB_WARN) != 0;
+  j->no_trees = (flags & SDR_JOB_NO_TREES) != 0;
   sdr_sequence_from_cli(cli, &j->seq);
   j->frame = -1;
   *out = j;
@@ -194,7 +196,7 @@ const sdr_interp_t *sdr_job_interp(const sdr_job_t *j)
 
 const sdr_interp_opts_t *sdr_job_interp_opts(const sdr_job_t *j)
 {
-  return j->ip ? &j->io : NULL;
+  return j->has_io ? &j->io : NULL;
 }
 
 /* The scene as the sampled function sees it: its canonical print without the camera, the image
@@ -297,6 +299,11 @@ static int frame_trees(sdr_job_t *j, char *msg, size_t n)
     snprintf(msg, n, "sdray: error: %.900s", err);
     return SDR_EXIT_USAGE;
   }
+  if (j->no_trees) {
+    j->io = io;
+    j->has_io = 1;
+    return SDR_EXIT_OK;
+  }
   if (j->ip && same_interp_opts(&io, &j->io) && same_smoke(j->smoke_scene, j->scene)) {
     j->kept = 1;
     if (sdr_interp_new_frame(j->ip, err, sizeof err) != 0) {
@@ -312,6 +319,7 @@ static int frame_trees(sdr_job_t *j, char *msg, size_t n)
     j->warned_restart = 1;
   smoke_release(j);
   j->io = io;
+  j->has_io = 1;
   j->smoke_scene = j->scene;
   j->smoke_r = j->r;
   if (sdr_interp_new(j->r, &io, &j->ip, err, sizeof err) != 0) {
@@ -355,12 +363,13 @@ int sdr_job_frame(sdr_job_t *j, int f, char *msg, size_t n)
   j->r = r;
   j->frame = f;
   j->kept = 0;
+  j->has_io = 0;
   if (s->settings.mode == SDR_MODE_MARCH) {
     smoke_release(j);
     return SDR_EXIT_OK;
   }
   rc = frame_trees(j, msg, n);
-  if (rc == SDR_EXIT_OK && j->warn && sdr_interp_eye_inside(j->ip, j->r))
+  if (rc == SDR_EXIT_OK && j->ip && j->warn && sdr_interp_eye_inside(j->ip, j->r))
     fprintf(stderr,
             "sdray: warning: %sthe eye <%g, %g, %g> is inside the media box: the sd-tree "
             "holds whole-segment integrals, so every ray is marched\n",
@@ -384,6 +393,10 @@ int sdr_job_render(sdr_job_t *j, const int box[4], const sdr_render_opts_t *ro, 
     memcpy(o.region, box, sizeof o.region);
   else
     memset(o.region, 0, sizeof o.region);
+  if (j->has_io && !j->ip) {
+    snprintf(msg, n, "sdray: error: this job reads scenes only (no trees)");
+    return SDR_EXIT_FAILURE;
+  }
   if (j->ip)
     rc = sdr_interp_render(j->ip, j->r, &o, img, st, err, sizeof err);
   else
@@ -404,7 +417,7 @@ void sdr_job_identity(const sdr_job_t *j, char *buf, size_t n)
                    j->cli->scene_path, s->width, s->height, s->rays_per_pixel,
                    sdr_mode_name(s->mode));
   k = w > 0 ? (size_t)w : 0;
-  if (j->ip && k < n) {
+  if (j->has_io && k < n) {
     const sdr_interp_opts_t *o = &j->io;
     w = snprintf(buf + k, n - k,
                  "; index %s; threshold %.17g; depth %d; passes %d; distance %s; weights %.17g "
@@ -473,18 +486,17 @@ int sdr_job_finish(sdr_job_t *j, char *msg, size_t n)
 
 /* ---- the run of sdray --------------------------------------------------------------------- */
 
-/* --reference against crop box of the first frame: the reference is the whole image (cropped
- * here) or the crop itself. One line on stderr; out[4] as sdr_print_reference. */
-static int reference_errors(const char *path, const sdr_image_t *img, const int box[4],
-                            int width, int height, double out[4], char *msg, size_t n)
+int sdr_job_reference(const sdr_job_t *j, const char *path, const sdr_image_t *img,
+                      const int box[4], double out[4], char *msg, size_t n)
 {
+  const int width = j->scene->settings.width, height = j->scene->settings.height;
   sdr_image_t ref = {0, 0, NULL};
   char err[ERRLEN];
   int ox, oy;
   if (sdr_image_read(path, &ref, err, sizeof err) != 0) {
     snprintf(msg, n, "sdray: error: %.900s", err);
     sdr_image_free(&ref);
-    return -1;
+    return SDR_EXIT_FAILURE;
   }
   if (ref.width == img->width && ref.height == img->height) {
     ox = oy = 0;
@@ -494,12 +506,12 @@ static int reference_errors(const char *path, const sdr_image_t *img, const int 
     snprintf(msg, n, "sdray: error: %s: the reference is %dx%d, the render %dx%d (a crop of "
                      "%dx%d)", path, ref.width, ref.height, img->width, img->height, width, height);
     sdr_image_free(&ref);
-    return -1;
+    return SDR_EXIT_FAILURE;
   }
   sdr_image_errors(img, &ref, ox, oy, out);
   sdr_image_free(&ref);
   sdr_print_errors(path, out);
-  return 0;
+  return SDR_EXIT_OK;
 }
 
 /* The statistics of several renders (frames, crops) summed. */
@@ -540,17 +552,7 @@ static char *job_json(const sdr_cli_t *c, const sdr_job_t *j, const sdr_write_op
   FILE *f = open_memstream(&text, &len);
   if (!f)
     return NULL;
-  fputs("{\n  \"sdray\": ", f);
-  sdr_json_string(f, SD_VERSION_STRING);
-  fputs(",\n  \"scene\": ", f);
-  sdr_json_string(f, c->scene_path);
-  fputs(",\n  \"output\": ", f);
-  sdr_json_string(f, c->output ? c->output : "-");
-  fprintf(f, ",\n  \"format\": \"%s\",\n", sdr_image_format_name(wo->format));
-  if (wo->format == SDR_FORMAT_PNG)
-    fprintf(f, "  \"bit_depth\": %d,\n", wo->png_bit_depth);
-  fprintf(f, "  \"mode\": \"%s\",\n", sdr_mode_name(s->mode));
-  fprintf(f, "  \"width\": %d,\n  \"height\": %d,\n", s->width, s->height);
+  sdr_job_stats_head(f, c, NULL, wo, s);
   fprintf(f, "  \"region\": [%d, %d, %d, %d],\n", box[0], box[1], box[2], box[3]);
   fprintf(f, "  \"samples_per_pixel\": %d,\n", s->rays_per_pixel);
   fprintf(f, "  \"threads\": %d,\n", t->threads);
@@ -576,6 +578,44 @@ static char *job_json(const sdr_cli_t *c, const sdr_job_t *j, const sdr_write_op
     return NULL;
   }
   return text;
+}
+
+void sdr_job_stats_head(FILE *f, const sdr_cli_t *c, const char *program,
+                        const sdr_write_opts_t *wo, const sdr_settings_t *s)
+{
+  fputs("{\n  \"sdray\": ", f);
+  sdr_json_string(f, SD_VERSION_STRING);
+  if (program) {
+    fputs(",\n  \"program\": ", f);
+    sdr_json_string(f, program);
+  }
+  fputs(",\n  \"scene\": ", f);
+  sdr_json_string(f, c->scene_path);
+  fputs(",\n  \"output\": ", f);
+  sdr_json_string(f, c->output ? c->output : "-");
+  fprintf(f, ",\n  \"format\": \"%s\",\n", sdr_image_format_name(wo->format));
+  if (wo->format == SDR_FORMAT_PNG)
+    fprintf(f, "  \"bit_depth\": %d,\n", wo->png_bit_depth);
+  fprintf(f, "  \"mode\": \"%s\",\n", sdr_mode_name(s->mode));
+  fprintf(f, "  \"width\": %d,\n  \"height\": %d,\n", s->width, s->height);
+}
+
+int sdr_job_stats_emit(const sdr_cli_t *c, const char *json, const char *prefix)
+{
+  char err[ERRLEN];
+  if (!json) {
+    fprintf(stderr, "%s: error: out of memory for the statistics\n", prefix);
+    return SDR_EXIT_FAILURE;
+  }
+  if (!c->stats_path) {
+    fputs(json, stderr);
+    return SDR_EXIT_OK;
+  }
+  if (sdr_file_write_atomic(c->stats_path, json, strlen(json), err, sizeof err) != 0) {
+    fprintf(stderr, "%s: error: %s\n", prefix, err);
+    return SDR_EXIT_FAILURE;
+  }
+  return SDR_EXIT_OK;
 }
 
 /* One frame's entry of "frame_stats". */
@@ -623,7 +663,7 @@ int sdr_run_job(const sdr_cli_t *c, const sdr_write_opts_t *wo, const sdr_render
   int rc, f, box[4] = {0, 0, 0, 0}, nframes = 0;
 
   memset(&tot, 0, sizeof tot);
-  rc = sdr_job_new(c, 1, &j, msg, sizeof msg);
+  rc = sdr_job_new(c, SDR_JOB_WARN, &j, msg, sizeof msg);
   if (rc != SDR_EXIT_OK) {
     fprintf(stderr, "%s\n", msg);
     return rc;
@@ -668,9 +708,7 @@ int sdr_run_job(const sdr_cli_t *c, const sdr_write_opts_t *wo, const sdr_render
     if (rc == SDR_EXIT_OK)
       rc = sdr_job_write(j, &img, box, wo, path, msg, sizeof msg);
     if (rc == SDR_EXIT_OK && c->reference && f == j->seq.first) {
-      if (reference_errors(c->reference, &img, box, s->width, s->height, refv, msg,
-                           sizeof msg) != 0)
-        rc = SDR_EXIT_FAILURE;
+      rc = sdr_job_reference(j, c->reference, &img, box, refv, msg, sizeof msg);
       ref = refv;
     }
     sdr_image_free(&img);
@@ -705,23 +743,13 @@ int sdr_run_job(const sdr_cli_t *c, const sdr_write_opts_t *wo, const sdr_render
   }
   ff = fi = NULL;
   if (c->stats) {
-    char err[ERRLEN];
     char *json = job_json(c, j, wo, box, &tot, nframes, fjson, ijson);
-    if (!json) {
-      snprintf(msg, sizeof msg, "sdray: error: out of memory for the statistics");
-      rc = SDR_EXIT_FAILURE;
-    } else if (c->stats_path) {
-      if (sdr_file_write_atomic(c->stats_path, json, strlen(json), err, sizeof err) != 0) {
-        snprintf(msg, sizeof msg, "sdray: error: %.900s", err);
-        rc = SDR_EXIT_FAILURE;
-      }
-    } else {
-      fputs(json, stderr);
-    }
+    rc = sdr_job_stats_emit(c, json, "sdray");
     free(json);
+    msg[0] = '\0'; /* printed */
   }
 done:
-  if (rc != SDR_EXIT_OK)
+  if (rc != SDR_EXIT_OK && msg[0])
     fprintf(stderr, "%s\n", msg);
   if (ff)
     fclose(ff);

@@ -70,10 +70,15 @@ int sdr_job_wanted(const sdr_cli_t *cli);
 
 typedef struct sdr_job sdr_job_t;
 
-/* A job for the command line cli (borrowed: it must outlive the job). warn: print warnings (no
- * media, the eye in the media box, trees started again) to stderr. Returns SDR_EXIT_OK with
- * *out, or an exit code with msg. Loads nothing yet. */
-int sdr_job_new(const sdr_cli_t *cli, int warn, sdr_job_t **out, char *msg, size_t n);
+enum {
+  SDR_JOB_WARN = 1,    /* print warnings (no media, the eye in the media box, trees started
+                        * again) to stderr */
+  SDR_JOB_NO_TREES = 2 /* read the frames' scenes only (names, identities, writing): no trees */
+};
+
+/* A job for the command line cli (borrowed: it must outlive the job), flags SDR_JOB_*.
+ * Returns SDR_EXIT_OK with *out, or an exit code with msg. Loads nothing yet. */
+int sdr_job_new(const sdr_cli_t *cli, unsigned flags, sdr_job_t **out, char *msg, size_t n);
 
 /* Free everything. NULL is a no-op. */
 void sdr_job_destroy(sdr_job_t *j);
@@ -113,8 +118,23 @@ int sdr_job_write(const sdr_job_t *j, const sdr_image_t *img, const int box[4],
 const sdr_interp_t *sdr_job_interp(const sdr_job_t *j);
 const sdr_interp_opts_t *sdr_job_interp_opts(const sdr_job_t *j);
 
+/* --reference FILE for crop box of the current frame's image img: the reference is the whole
+ * image (its crop is compared) or the crop itself. Prints the errors line on stderr and gives
+ * them in out (as sdr_print_reference). Returns an exit code. */
+int sdr_job_reference(const sdr_job_t *j, const char *path, const sdr_image_t *img,
+                      const int box[4], double out[4], char *msg, size_t n);
+
 /* After the last frame: --save-tree and --dump of the trees held. Returns an exit code. */
 int sdr_job_finish(sdr_job_t *j, char *msg, size_t n);
+
+/* The opening members of a --stats object: "{", the version, program (NULL: none), scene,
+ * output, format (and PNG bit depth), mode, width and height of settings s. */
+void sdr_job_stats_head(FILE *f, const sdr_cli_t *cli, const char *program,
+                        const sdr_write_opts_t *wo, const sdr_settings_t *s);
+
+/* Hand a --stats text to --stats=FILE (atomically) or stderr; a failure is printed with prefix
+ * ("sdray", "sdray-mpi"). NULL json is out of memory. Returns an exit code. */
+int sdr_job_stats_emit(const sdr_cli_t *cli, const char *json, const char *prefix);
 
 /* The whole run of sdray for a command line that sdr_job_wanted: every frame, its image,
  * --reference (against the first frame; a reference of the whole image is cropped), the trees

@@ -112,7 +112,23 @@ static void test_golden(void)
     snprintf(out_path, sizeof out_path, "%s/%.*s.out", GOLDEN_DIR, (int)(n - 4), e->d_name);
     snprintf(err_path, sizeof err_path, "%s/%.*s.err", GOLDEN_DIR, (int)(n - 4), e->d_name);
     count++;
-    rc = sdr_scene_load(path, &s, err, sizeof err);
+    {
+      /* NAME.anim beside it: the animation clock to parse with (clock, clock_delta, clock_on,
+       * frame_number, initial_clock, final_clock, initial_frame, final_frame) */
+      char anim_path[512], *at;
+      sdr_anim_t an;
+      snprintf(anim_path, sizeof anim_path, "%s/%.*s.anim", GOLDEN_DIR, (int)(n - 4), e->d_name);
+      sdr_anim_init(&an);
+      at = read_all(anim_path, NULL);
+      if (at != NULL) {
+        int k = sscanf(at, "%lf %lf %d %d %lf %lf %d %d", &an.clock, &an.clock_delta, &an.clock_on,
+                       &an.frame_number, &an.initial_clock, &an.final_clock, &an.initial_frame,
+                       &an.final_frame);
+        CHECK(k == 8, anim_path);
+        free(at);
+      }
+      rc = sdr_scene_load_anim(path, &an, &s, err, sizeof err);
+    }
     want_out = read_all(out_path, NULL);
     want_err = read_all(err_path, NULL);
     if (regen) {
@@ -335,6 +351,13 @@ static const err_case_t err_cases[] = {
     {"render { rays 4e137 }",
      "t.sds:1:15: error: 'rays' must be a perfect square in 1..1024 (1, 4, 9, 16, ...) near "
      "'4e137'"},
+    /* the animation clock is read-only */
+    {"#local frame_number = 2;", "t.sds:1:8: error: 'frame_number' is set by the animation "
+                                 "(--clock, --frames) and cannot be changed near 'frame_number'"},
+    {"#undef clock_delta", "t.sds:1:8: error: 'clock_delta' is set by the animation (--clock, "
+                           "--frames) and cannot be changed near 'clock_delta'"},
+    {"#for (clock, 1, 2) #end", "t.sds:1:7: error: 'clock' is set by the animation (--clock, "
+                                "--frames) and cannot be changed near 'clock'"},
 };
 
 #define N_ERR_CASES (sizeof err_cases / sizeof err_cases[0])
@@ -884,9 +907,45 @@ static void test_keywords(void)
   CHECK(sdr_keyword_lookup("box", 2) == SDR_TOK_IDENT, "counted spelling");
 }
 
+/* POV-Ray's animation identifiers: all 0 for a still image, the values given otherwise. */
+static void test_clock(void)
+{
+  static const char *const names[] = {"clock",        "clock_delta",   "clock_on",
+                                      "frame_number", "initial_clock", "final_clock",
+                                      "initial_frame", "final_frame"};
+  const double want[] = {0.375, 0.125, 1, 4, 0.25, 1.25, 2, 10};
+  sdr_anim_t a;
+  size_t i;
+  for (i = 0; i < sizeof names / sizeof names[0]; i++) {
+    char src[256], err[1024];
+    sdr_scene_t s;
+    CHECK(eval(names[i]) == 0.0, names[i]); /* a still image */
+    sdr_anim_init(&a);
+    a.clock = 0.375, a.clock_delta = 0.125, a.clock_on = 1, a.frame_number = 4;
+    a.initial_clock = 0.25, a.final_clock = 1.25, a.initial_frame = 2, a.final_frame = 10;
+    snprintf(src, sizeof src, "camera { location <%s, 0, 0> look_at <0, 0, 1> }", names[i]);
+    CHECK(sdr_scene_parse_anim("t.sds", src, strlen(src), &a, &s, err, sizeof err) == 0, err);
+    CHECK(s.camera.location.x == want[i], names[i]);
+    sdr_scene_free(&s);
+  }
+  /* in expressions and directives, like any float */
+  sdr_anim_init(&a);
+  a.clock = 0.5, a.clock_on = 1, a.frame_number = 3;
+  {
+    const char *src = "#declare N = 0;\n#while (N < frame_number) #declare N = N + 1; #end\n"
+                      "camera { location <N * 2 + (clock_on ? clock : 7), 0, 0> look_at z }";
+    char err[1024];
+    sdr_scene_t s;
+    CHECK(sdr_scene_parse_anim("t.sds", src, strlen(src), &a, &s, err, sizeof err) == 0, err);
+    CHECK(s.camera.location.x == 6.5, "the clock in a #while and a ?:");
+    sdr_scene_free(&s);
+  }
+}
+
 int main(void)
 {
   test_keywords();
+  test_clock();
   test_expressions();
   test_directives();
   test_structure();

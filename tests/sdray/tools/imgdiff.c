@@ -53,8 +53,9 @@ int main(int argc, char **argv)
       }
       differing += differs;
     }
-  printf("max_abs_diff %.9g differing_pixels %ld pixels %ld\n", dmax, differing,
-         (long)b.width * b.height);
+  printf("max_abs_diff %.9g differing_pixels %ld pixels %ld part %dx%d+%d+%d of %dx%d\n", dmax,
+         differing, (long)b.width * b.height, b.width, b.height, ib.x0, ib.y0, ib.full_width,
+         ib.full_height);
   sdr_image_free(&a);
   sdr_image_free(&b);
   return dmax <= tol ? 0 : 1;
