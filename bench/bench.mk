@@ -36,3 +36,16 @@ $(BENCH_FIG2_TOOL): bench/fig2/detail.c $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBS
 .PHONY: bench-fig2
 bench-fig2: $(SDRAY) $(BENCH_FIG2_TOOL) $(BENCH_LABEL_TOOL)
 	SDRAY=$(SDRAY) DETAIL=$(BENCH_FIG2_TOOL) LABEL=$(BENCH_LABEL_TOOL) BENCH_SIZE=$(BENCH_SIZE) sh bench/fig2/run.sh
+
+# make bench-farm: crops, ranks and frame ranges (bench/farm/run.sh): sdray-mpi with 1 and 2
+# ranks, the price of one tree per tile (1, 4, 16, 64 tiles, and 16 tiles after a shared coarse
+# pass), frame ranges of a 24-frame pan and dolly against the whole sequence; see
+# docs/results.md, "Beyond one machine". The march alone is ~100 s of CPU at the default size.
+#   make bench-farm                                       800x600x9, frames 160x120x1 (48x36)
+#   make bench-farm FARM_SIZE=400x300 FARM_RAYS=4         a quicker run
+#   make bench-farm FRAME_SIZE=96x72 SKIP=1,2             the frame table alone, smaller
+.PHONY: bench-farm
+bench-farm: $(SDRAY) $(SDRAY_MERGE) $(SDRAY_MPI) $(BUILD)/tests/sdray/rel/tools/imgdiff
+	SDRAY=$(SDRAY) SDRAY_MPI=$(SDRAY_MPI) SDRAY_MERGE=$(SDRAY_MERGE) \
+	  IMGDIFF=$(BUILD)/tests/sdray/rel/tools/imgdiff FARM_SIZE=$(FARM_SIZE) FARM_RAYS=$(FARM_RAYS) \
+	  FRAME_SIZE=$(FRAME_SIZE) CFRAME_SIZE=$(CFRAME_SIZE) SKIP=$(SKIP) sh bench/farm/run.sh

@@ -62,9 +62,11 @@ ifneq ($(shell command -v $(MPICC) 2>/dev/null),)
 ALL_TARGETS += $(SDRAY_MPI)
 endif
 .PHONY: check-mpi
-check-mpi: $(SDRAY_MPI) $(SDRAY) $(BUILD)/tests/sdray/rel/tools/imgdiff | $(BUILD)/.deps-mpi
-	@SDRAY=$(SDRAY) SDRAY_MPI=$(SDRAY_MPI) IMGDIFF=$(BUILD)/tests/sdray/rel/tools/imgdiff \
-	  TMPDIR=$(BUILD)/tmp $(RUNTEST) mpi/test_mpi sh tests/mpi/test_mpi.sh
+check-mpi: $(SDRAY_MPI) $(SDRAY) $(SDRAY_MERGE) $(BUILD)/tests/sdray/rel/tools/imgdiff | $(BUILD)/.deps-mpi
+	@fail=0; for t in test_mpi test_slurm; do \
+	  SDRAY=$(SDRAY) SDRAY_MPI=$(SDRAY_MPI) SDRAY_MERGE=$(SDRAY_MERGE) \
+	  IMGDIFF=$(BUILD)/tests/sdray/rel/tools/imgdiff TMPDIR=$(BUILD)/tmp \
+	  $(RUNTEST) mpi/$$t sh tests/mpi/$$t.sh || fail=1; done; exit $$fail
 CHECK_TARGETS += check-mpi
 
 # sdray-merge: crops into one picture (sdray/bin/merge.c)

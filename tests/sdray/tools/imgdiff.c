@@ -3,8 +3,9 @@
  *   imgdiff [--tol X] WHOLE PART
  *
  * PART may be a crop (its EXR data window or PNG oFFs says where it lies): its pixels are
- * compared with the same pixels of WHOLE. Prints "max_abs_diff D differing_pixels N pixels P"
- * and exits 0 when every channel of every pixel differs by at most X (default 0: bit-identical
+ * compared with the same pixels of WHOLE. Prints "max_abs_diff D mean_abs_diff M
+ * differing_pixels N pixels P part WxH+X+Y of FWxFH" (the largest and the mean difference of a
+ * channel, PART's size, place and picture) and exits 0 when every channel of every pixel differs by at most X (default 0: bit-identical
  * values), 1 otherwise, 2 on an error (unreadable file, a crop outside WHOLE).
  */
 #include <math.h>
@@ -19,7 +20,7 @@ int main(int argc, char **argv)
   sdr_image_t a = {0, 0, NULL}, b = {0, 0, NULL};
   sdr_image_info_t ia, ib;
   char err[1024];
-  double tol = 0.0, dmax = 0.0;
+  double tol = 0.0, dmax = 0.0, dsum = 0.0;
   long differing = 0;
   int x, y, c, i = 1;
   if (argc > 2 && strcmp(argv[1], "--tol") == 0) {
@@ -47,15 +48,17 @@ int main(int argc, char **argv)
       int differs = 0;
       for (c = 0; c < 4; c++) {
         double d = fabs((double)p[c] - q[c]);
+        dsum += d;
         if (d > dmax)
           dmax = d;
         differs |= p[c] != q[c];
       }
       differing += differs;
     }
-  printf("max_abs_diff %.9g differing_pixels %ld pixels %ld part %dx%d+%d+%d of %dx%d\n", dmax,
-         differing, (long)b.width * b.height, b.width, b.height, ib.x0, ib.y0, ib.full_width,
-         ib.full_height);
+  printf("max_abs_diff %.9g mean_abs_diff %.9g differing_pixels %ld pixels %ld part %dx%d+%d+%d "
+         "of %dx%d\n",
+         dmax, dsum / (4.0 * b.width * b.height), differing, (long)b.width * b.height, b.width,
+         b.height, ib.x0, ib.y0, ib.full_width, ib.full_height);
   sdr_image_free(&a);
   sdr_image_free(&b);
   return dmax <= tol ? 0 : 1;
