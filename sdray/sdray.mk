@@ -99,9 +99,11 @@ render: all
 install-sdray: $(SDRAY) $(SDRAY_MERGE)
 	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PREFIX)/share/man/man1
 	install -m 755 $(SDRAY) $(SDRAY_MERGE) $(DESTDIR)$(PREFIX)/bin/
+	if [ -x $(SDRAY_MPI) ]; then install -m 755 $(SDRAY_MPI) $(DESTDIR)$(PREFIX)/bin/; fi
 	if [ -f docs/man/sdray.1 ]; then install -m 644 docs/man/sdray.1 $(DESTDIR)$(PREFIX)/share/man/man1/; fi
 uninstall-sdray:
 	rm -f $(DESTDIR)$(PREFIX)/bin/sdray $(DESTDIR)$(PREFIX)/bin/sdray-merge \
+	  $(DESTDIR)$(PREFIX)/bin/sdray-mpi \
 	  $(DESTDIR)$(PREFIX)/share/man/man1/sdray.1
 ifneq ($(wildcard sdray/src/main.c),)
 INSTALL_TARGETS += install-sdray

@@ -54,13 +54,13 @@ if out=$("$IMGDIFF" --tol 0.03 "$T/od.exr" "$T/od-2.exr" 2>&1); then ok; else
   fail "on-demand, 2 ranks, beyond 2 x threshold: $out"; fi
 
 # frames across ranks, named as sdray names them, equal to sdray's frames; a crop of each
-$MPIRUN -np 2 "$SDRAY_MPI" -q -t 1 --tile 12x6 --frames 1-3 -r 1 -o "$T/f.exr" "$ANIM" \
+$MPIRUN -np 2 "$SDRAY_MPI" -q -t 1 -m march --tile 12x6 --frames 1-3 -r 1 -o "$T/f.exr" "$ANIM" \
   >"$T/log" 2>&1 || fail "frames: $(cat "$T/log")"
-"$SDRAY" -q -t 1 --frames 1-3 -r 1 -o "$T/g.exr" "$ANIM" || fail "frames: sdray"
+"$SDRAY" -q -t 1 -m march --frames 1-3 -r 1 -o "$T/g.exr" "$ANIM" || fail "frames: sdray"
 for f in 1 2 3; do same "$T/g$f.exr" "$T/f$f.exr" "frame $f, 2 ranks against sdray"; done
-$MPIRUN -np 2 "$SDRAY_MPI" -q -t 1 --tile 5x5 --region 3,2,20,15 -r 1 -o "$T/crop.exr" \
+$MPIRUN -np 2 "$SDRAY_MPI" -q -t 1 -m march --tile 5x5 --region 3,2,20,15 -r 1 -o "$T/crop.exr" \
   "$ANIM" >"$T/log" 2>&1 || fail "--region: $(cat "$T/log")"
-"$SDRAY" -q -t 1 -r 1 -o "$T/whole.exr" "$ANIM" || fail "sdray whole"
+"$SDRAY" -q -t 1 -m march -r 1 -o "$T/whole.exr" "$ANIM" || fail "sdray whole"
 same "$T/whole.exr" "$T/crop.exr" "a --region across 2 ranks"
 
 # a failure on a rank: the job ends with the rank's message, nothing written
@@ -75,7 +75,7 @@ rc=$?
 
 # a rank killed mid-render: mpirun ends the job, no image, no temporary file
 mkdir "$T/kill"
-$MPIRUN -np 2 "$SDRAY_MPI" -q -t 1 -s 800x600 -r 16 -o "$T/kill/out.exr" "$SMALL" \
+$MPIRUN -np 2 "$SDRAY_MPI" -q -t 1 -m march -s 800x600 -r 16 -o "$T/kill/out.exr" "$SMALL" \
   >"$T/kill.log" 2>&1 &
 job=$!
 victim=""

@@ -22,19 +22,19 @@ same() {
 }
 
 # frames 1-7 in ranges of 3: tasks 0, 1, 2 (frames 1-3, 4-6, 7), task 3 has nothing to do
-"$SDRAY" -q -t 1 --frames 1-7 -o "$T/ref.exr" "$ANIM" || fail "sdray --frames 1-7"
+"$SDRAY" -q -t 1 -m march --frames 1-7 -o "$T/ref.exr" "$ANIM" || fail "sdray --frames 1-7"
 for k in 0 1 2 3; do
   SLURM_ARRAY_TASK_ID=$k SCENE=$ANIM OUT=$T/frames/a.exr FIRST=1 LAST=7 PER=3 \
-    sh tools/slurm/frames.sbatch >"$T/log" 2>&1 || fail "frames.sbatch task $k: $(cat "$T/log")"
+    sh tools/slurm/frames.sbatch -m march >"$T/log" 2>&1 || fail "frames.sbatch task $k: $(cat "$T/log")"
 done
 grep -q "task 3: no frames left" "$T/log" && ok || fail "frames.sbatch task 3: $(cat "$T/log")"
 for f in 1 2 3 4 5 6 7; do same "$T/ref$f.exr" "$T/frames/a$f.exr" "frames.sbatch frame $f"; done
 [ -s "$T/frames/a.exr.4-6.json" ] && ok || fail "frames.sbatch: no statistics"
 
 # a 3 x 3 grid of crops, then the merge
-"$SDRAY" -q -t 1 -s 30x20 -o "$T/whole.exr" "$ANIM" || fail "sdray whole"
+"$SDRAY" -q -t 1 -m march -s 30x20 -o "$T/whole.exr" "$ANIM" || fail "sdray whole"
 for k in 0 1 2 3 4 5 6 7 8; do
-  SLURM_ARRAY_TASK_ID=$k SCENE=$ANIM OUT=$T/t.exr GRID=3 sh tools/slurm/tiles.sbatch -s 30x20 \
+  SLURM_ARRAY_TASK_ID=$k SCENE=$ANIM OUT=$T/t.exr GRID=3 sh tools/slurm/tiles.sbatch -m march -s 30x20 \
     >"$T/log" 2>&1 || fail "tiles.sbatch task $k: $(cat "$T/log")"
 done
 OUT=$T/t.exr GRID=3 MERGE=1 sh tools/slurm/tiles.sbatch >"$T/log" 2>&1 ||
@@ -43,7 +43,7 @@ same "$T/whole.exr" "$T/t.exr" "tiles.sbatch: the merged image"
 
 # sdray-mpi through the script, mpirun standing in for srun
 SRUN="mpirun --allow-run-as-root --oversubscribe -np 2" SCENE=$ANIM OUT=$T/m.exr \
-  sh tools/slurm/mpi.sbatch -q -s 30x20 >"$T/log" 2>&1 || fail "mpi.sbatch: $(cat "$T/log")"
+  sh tools/slurm/mpi.sbatch -q -m march -s 30x20 >"$T/log" 2>&1 || fail "mpi.sbatch: $(cat "$T/log")"
 same "$T/whole.exr" "$T/m.exr" "mpi.sbatch: the image"
 grep -q '"ranks": 2' "$T/m.exr.json" && ok || fail "mpi.sbatch: statistics"
 

@@ -26,7 +26,7 @@ ANIM=tests/sdray/farm/anim.sds
 DRIFT=tests/sdray/farm/drift.sds
 # march at 40x30, 4 rays; compatible smaller and with a coarse threshold: the compatible closure
 # of the small scene is costly (and the ASan build runs this too)
-R="-q -s 40x30 -r 4 -t 2"
+R="-q -s 40x30 -r 4 -t 2 -m march"
 C="-q -s 24x18 -r 1 -t 2 --threshold 0.15"
 
 # same WHOLE PART: PART's pixels equal WHOLE's (bit-identical values)
@@ -119,10 +119,10 @@ refused "a gap" "the crops leave a gap: 437 of the 40x30 picture's pixels are in
 "$SDRAY" $R --region 10,5,30,20 -o "$T/mid.exr" "$SMALL" || fail "middle crop"
 refused "an overlap" "overlap (at pixel 10,5 of the picture)" \
   "$T/march-c0.exr" "$T/march-c1.exr" "$T/march-c2.exr" "$T/mid.exr"
-"$SDRAY" -q -s 40x30 -r 1 -t 2 --region 17,11,40,30 -o "$T/r1.exr" "$SMALL" || fail "1-ray crop"
+"$SDRAY" -q -s 40x30 -r 1 -t 2 -m march --region 17,11,40,30 -o "$T/r1.exr" "$SMALL" || fail "1-ray crop"
 refused "another render" "do not belong together: they were rendered differently" \
   "$T/march-c0.exr" "$T/march-c1.exr" "$T/r1.exr"
-"$SDRAY" -q -s 41x30 -r 4 -t 2 --region 17,11,41,30 -o "$T/wide.exr" "$SMALL" || fail "wide crop"
+"$SDRAY" -q -s 41x30 -r 4 -t 2 -m march --region 17,11,41,30 -o "$T/wide.exr" "$SMALL" || fail "wide crop"
 refused "another size" "crops of pictures of different sizes" \
   "$T/march-c0.exr" "$T/march-c1.exr" "$T/wide.exr"
 refused "EXR and PNG" "one is EXR, the other PNG" "$T/march-c0.exr" "$T/p1.png"
@@ -137,7 +137,7 @@ rc=$?
 
 # ---- frames and the clock -----------------------------------------------------------------
 # POV-Ray's names: the frame number padded to the digits of the final frame
-"$SDRAY" -q -t 2 --frames 1-3 --final-frame 12 --stats="$T/names.json" -o "$T/n.png" "$ANIM" ||
+"$SDRAY" -q -t 2 -m march --frames 1-3 --final-frame 12 --stats="$T/names.json" -o "$T/n.png" "$ANIM" ||
   fail "--frames 1-3 --final-frame 12"
 [ -s "$T/n01.png" ] && [ -s "$T/n02.png" ] && [ -s "$T/n03.png" ] && [ ! -e "$T/n.png" ] && ok ||
   fail "frame names: $(ls "$T" | grep '^n')"
