@@ -6,6 +6,7 @@
  * /dev/full, a closed pipe, a directory as target) must fail cleanly and leave no file behind.
  */
 #include "image.h"
+#include "merge.h"
 
 #include <dirent.h>
 #include <errno.h>
@@ -572,6 +573,84 @@ test_read_errors(ctx_t *c)
   sdr_image_free(&img);
 }
 
+/* Crops: the EXR windows and the PNG place are read back; crops of every compression and depth
+ * merge into the picture they were cut from; sdr_merge_files refuses gaps, overlaps and crops
+ * that do not belong together. */
+static void
+test_crops(ctx_t *c)
+{
+  sdr_image_t img, part, back;
+  sdr_image_info_t info;
+  sdr_write_opts_t o;
+  char paths[4][4200];
+  const char *list[4];
+  const int boxes[4][4] = {{0, 0, 20, 10}, {20, 0, 37, 10}, {0, 10, 37, 23}, {5, 3, 25, 12}};
+  int f, k, y;
+  make_test_image(&img);
+  for (f = 0; f < 2; f++) {
+    const char *ext = f == 0 ? "exr" : "png";
+    for (k = 0; k < 4; k++) {
+      const int *b = boxes[k];
+      char name[32];
+      CHECK(sdr_image_init(&part, b[2] - b[0], b[3] - b[1], c->err, sizeof c->err) == 0, "%s",
+            c->err);
+      for (y = b[1]; y < b[3]; y++)
+        memcpy(part.rgba + 4 * (size_t)(y - b[1]) * part.width,
+               img.rgba + 4 * ((size_t)y * img.width + b[0]), 4 * sizeof(float) * part.width);
+      sdr_write_opts_init(&o);
+      o.format = f == 0 ? SDR_FORMAT_EXR : SDR_FORMAT_PNG;
+      o.crop_x0 = b[0], o.crop_y0 = b[1], o.full_width = img.width, o.full_height = img.height;
+      o.job = "the test picture";
+      snprintf(name, sizeof name, "crop%d.%s", k, ext);
+      path_in(c, name, paths[k], sizeof paths[k]);
+      list[k] = paths[k];
+      CHECK(sdr_image_write(&part, &o, paths[k], c->err, sizeof c->err) == 0, "%s", c->err);
+      CHECK(sdr_image_read_info(paths[k], &back, &info, c->err, sizeof c->err) == 0, "%s",
+            c->err);
+      CHECK(back.width == part.width && back.height == part.height && info.x0 == b[0] &&
+              info.y0 == b[1] && info.full_width == img.width &&
+              info.full_height == img.height && info.is_crop && info.has_position &&
+              strcmp(info.job, "the test picture") == 0,
+            "%s: %dx%d at %d,%d of %dx%d, job '%s'", paths[k], back.width, back.height, info.x0,
+            info.y0, info.full_width, info.full_height, info.job);
+      sdr_image_free(&back);
+      sdr_image_free(&part);
+    }
+    CHECK(sdr_merge_files(list, 3, &back, &info, c->err, sizeof c->err) == 0, "%s", c->err);
+    CHECK(back.width == img.width && back.height == img.height && !info.is_crop, "merged size");
+    if (f == 0) {
+      size_t i;
+      for (i = 0; i < (size_t)img.width * img.height * 4; i++)
+        CHECK(half_close(back.rgba[i], img.rgba[i]), "merged sample %zu", i);
+    }
+    sdr_image_free(&back);
+    CHECK(sdr_merge_files(list, 2, &back, NULL, c->err, sizeof c->err) == -1 &&
+            strstr(c->err, "the crops leave a gap: 481 of the 37x23 picture's pixels") != NULL &&
+            back.rgba == NULL, "gap: %s", c->err);
+    CHECK(sdr_merge_files(list, 4, &back, NULL, c->err, sizeof c->err) == -1 &&
+            strstr(c->err, "overlap (at pixel 5,3 of the picture)") != NULL, "overlap: %s",
+          c->err);
+    for (k = 0; k < 4; k++)
+      unlink(paths[k]);
+  }
+  /* a whole image is no crop; another identity does not merge */
+  sdr_write_opts_init(&o);
+  path_in(c, "whole.exr", paths[0], sizeof paths[0]);
+  CHECK(sdr_image_write(&img, &o, paths[0], c->err, sizeof c->err) == 0, "%s", c->err);
+  CHECK(sdr_image_read_info(paths[0], &back, &info, c->err, sizeof c->err) == 0 && !info.is_crop &&
+          info.job[0] == '\0', "whole image info");
+  sdr_image_free(&back);
+  o.job = "another";
+  path_in(c, "other.exr", paths[1], sizeof paths[1]);
+  CHECK(sdr_image_write(&img, &o, paths[1], c->err, sizeof c->err) == 0, "%s", c->err);
+  list[0] = paths[0], list[1] = paths[1];
+  CHECK(sdr_merge_files(list, 2, &back, NULL, c->err, sizeof c->err) == -1 &&
+          strstr(c->err, "do not belong together") != NULL, "identity: %s", c->err);
+  unlink(paths[0]);
+  unlink(paths[1]);
+  sdr_image_free(&img);
+}
+
 int
 main(void)
 {
@@ -590,6 +669,7 @@ main(void)
   test_stream_identity(&c);
   test_write_errors(&c);
   test_read_errors(&c);
+  test_crops(&c);
 
   CHECK(count_entries(&c) == 0, "scratch directory not empty at the end");
   CHECK(rmdir(c.dir) == 0, "rmdir %s", c.dir);

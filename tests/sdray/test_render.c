@@ -226,6 +226,51 @@ static void test_threads_identical(void)
   sdr_scene_free(&s);
 }
 
+/* A crop (opts.region) is the same pixels as the whole render, ray for ray; empty crops and
+ * crops leaving the image are refused. */
+static void test_region(void)
+{
+  static const int boxes[][4] = {{0, 0, 40, 30}, {7, 3, 29, 17}, {39, 29, 40, 30}, {0, 12, 40, 13}};
+  static const int bad[][4] = {{0, 0, 41, 30}, {5, 5, 5, 9}, {-1, 0, 10, 10}, {3, 4, 2, 9}};
+  sdr_scene_t s;
+  sdr_image_t whole = {0, 0, NULL}, part = {0, 0, NULL};
+  sdr_render_stats_t st;
+  sdr_render_opts_t o;
+  char err[256];
+  size_t i;
+  int y;
+  fx_warehouse(&s);
+  s.settings.width = 40;
+  s.settings.height = 30;
+  s.settings.rays_per_pixel = 4;
+  sdr_render_opts_init(&o);
+  o.threads = 2;
+  render_ok(&s, &o, &whole, NULL);
+  for (i = 0; i < sizeof boxes / sizeof boxes[0]; i++) {
+    const int *b = boxes[i];
+    memcpy(o.region, b, sizeof o.region);
+    render_ok(&s, &o, &part, &st);
+    CHECK(part.width == b[2] - b[0] && part.height == b[3] - b[1], "crop size %dx%d", part.width,
+          part.height);
+    CHECK(st.rays == (long long)part.width * part.height * 4, "crop rays %lld", st.rays);
+    for (y = 0; y < part.height; y++)
+      CHECK(memcmp(part.rgba + 4 * (size_t)y * part.width,
+                   whole.rgba + 4 * ((size_t)(y + b[1]) * whole.width + b[0]),
+                   sizeof(float) * 4 * part.width) == 0,
+            "crop %d,%d,%d,%d row %d: the whole render's pixels", b[0], b[1], b[2], b[3], y);
+    sdr_image_free(&part);
+  }
+  for (i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+    memcpy(o.region, bad[i], sizeof o.region);
+    CHECK(sdr_render(&s, &o, &part, NULL, err, sizeof err) != 0 &&
+              strstr(err, "is empty or not inside the 40x30 image") != NULL,
+          "bad crop %zu: %s", i, err);
+    sdr_image_free(&part);
+  }
+  sdr_image_free(&whole);
+  sdr_scene_free(&s);
+}
+
 /* Every scene in scenes/ parses and renders (tiny) to finite pixels with visible smoke. */
 static void test_scenes(void)
 {
@@ -273,6 +318,7 @@ int main(void)
   test_compositing();
   test_plugin_and_progress();
   test_threads_identical();
+  test_region();
   test_scenes();
   printf("test_render: ok\n");
   return 0;
