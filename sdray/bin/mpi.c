@@ -34,7 +34,7 @@
 #define ERRLEN 1024
 #define MAX_TILE 4096
 
-enum { TAG_WORK = 1, TAG_STOP = 2, TAG_RESULT = 3, TAG_PIXELS = 4, TAG_ERROR = 5 };
+enum { TAG_WORK = 1, TAG_STOP = 2, TAG_RESULT = 3, TAG_PIXELS = 4, TAG_ERROR = 5, TAG_FINAL = 6 };
 
 /* One piece of work: a crop of a frame. */
 typedef struct unit {
@@ -46,8 +46,11 @@ typedef struct unit {
 enum {
   R_UNIT, R_SECONDS, R_RAYS, R_STEPS, R_CMIN, R_CMAX, R_CSUM, R_OMIN, R_OMAX, R_OSUM, R_THREADS,
   R_NEW_SAMPLES, R_REUSED, R_INTERPOLATED, R_MEETING, R_M_DEPTH, R_M_NOT_FINAL, R_M_EYE,
-  R_M_CLIPPED, R_HANGING, R_SAMPLES_HELD, R_TREE_PEAK, R_CPU, R_COUNT
+  R_M_CLIPPED, R_HANGING, R_CPU, R_COUNT
 };
+
+/* What a rank reports when it is told to stop: its trees as they are, and its CPU time. */
+enum { F_SAMPLES_HELD, F_TREE_PEAK, F_CPU, F_COUNT };
 
 static double now_seconds(void)
 {
@@ -197,16 +200,34 @@ static int farm_take(farm_t *fm, int rank, const double *res, const float *px)
   fm->threads = (int)res[R_THREADS];
   pr->tiles++;
   pr->busy += res[R_SECONDS];
-  pr->cpu = res[R_CPU]; /* cumulative */
+  pr->cpu = res[R_CPU]; /* cumulative; the final report replaces it */
   pr->rays += res[R_RAYS];
   pr->new_samples += res[R_NEW_SAMPLES];
   pr->reused += res[R_REUSED];
   pr->interpolated += res[R_INTERPOLATED];
   pr->meeting += res[R_MEETING];
-  pr->samples_held = res[R_SAMPLES_HELD];
-  if (res[R_TREE_PEAK] > pr->tree_peak)
-    pr->tree_peak = res[R_TREE_PEAK];
   return 0;
+}
+
+/* A rank's final report (F_*), of job j (NULL: none). */
+static void final_report(const sdr_job_t *j, double fin[F_COUNT])
+{
+  memset(fin, 0, F_COUNT * sizeof *fin);
+  if (j && sdr_job_interp(j)) {
+    sdr_interp_stats_t is;
+    sdr_interp_stats(sdr_job_interp(j), &is); /* O(nodes): once per rank */
+    fin[F_SAMPLES_HELD] = (double)is.samples;
+    fin[F_TREE_PEAK] = (double)is.peak_bytes;
+  }
+  fin[F_CPU] = cpu_seconds();
+}
+
+static void farm_final(farm_t *fm, int rank, const double fin[F_COUNT])
+{
+  per_rank_t *pr = &fm->rank[rank];
+  pr->samples_held = fin[F_SAMPLES_HELD];
+  pr->tree_peak = fin[F_TREE_PEAK];
+  pr->cpu = fin[F_CPU];
 }
 
 /* The next unit to hand out, or -1 (the lock held). */
@@ -242,7 +263,7 @@ static int render_unit(sdr_job_t *j, const unit_t *u, int index, const sdr_rende
   res[R_THREADS] = st.threads;
   if (sdr_job_interp(j)) {
     sdr_interp_stats_t is;
-    sdr_interp_stats(sdr_job_interp(j), &is);
+    sdr_interp_counters(sdr_job_interp(j), &is); /* O(threads): every tile */
     res[R_NEW_SAMPLES] = (double)is.new_samples;
     res[R_REUSED] = (double)is.reused_samples;
     res[R_INTERPOLATED] = (double)is.interpolated;
@@ -252,8 +273,6 @@ static int render_unit(sdr_job_t *j, const unit_t *u, int index, const sdr_rende
     res[R_M_EYE] = (double)is.marched_eye_inside;
     res[R_M_CLIPPED] = (double)is.marched_clipped;
     res[R_HANGING] = (double)is.hanging_answers;
-    res[R_SAMPLES_HELD] = (double)is.samples;
-    res[R_TREE_PEAK] = (double)is.peak_bytes;
   }
   res[R_CPU] = cpu_seconds();
   return SDR_EXIT_OK;
@@ -276,8 +295,12 @@ static int worker(const sdr_cli_t *cli, int rank)
     double res[R_COUNT];
     if (rc == SDR_EXIT_OK) {
       MPI_Recv(w, 6, MPI_INT, 0, MPI_ANY_TAG, MPI_COMM_WORLD, &ms);
-      if (ms.MPI_TAG == TAG_STOP)
+      if (ms.MPI_TAG == TAG_STOP) {
+        double fin[F_COUNT];
+        final_report(j, fin);
+        MPI_Send(fin, F_COUNT, MPI_DOUBLE, 0, TAG_FINAL, MPI_COMM_WORLD);
         break;
+      }
       u.frame = w[1];
       memcpy(u.box, w + 2, sizeof u.box);
       rc = render_unit(j, &u, w[0], &ro, &img, res, msg, sizeof msg);
@@ -333,6 +356,10 @@ static void *local_renderer(void *arg)
   if (rc != SDR_EXIT_OK) {
     fm->local_failed = rc;
     snprintf(fm->local_msg, sizeof fm->local_msg, "%s", msg);
+  } else {
+    double fin[F_COUNT];
+    final_report(j, fin);
+    farm_final(fm, 0, fin);
   }
   fm->local_done = 1;
   pthread_mutex_unlock(&fm->lock);
@@ -565,6 +592,7 @@ static int master(const sdr_cli_t *cli, const mpi_opts_t *mo, int ranks, sdr_wri
   pthread_t tid;
   double t0 = now_seconds();
   int rc, r, active = 0, next_write = 0, shown = -1, show;
+  long nap_us = 100;
   float *px = NULL;
   size_t px_cap = 0;
   memset(&fm, 0, sizeof fm);
@@ -577,10 +605,10 @@ static int master(const sdr_cli_t *cli, const mpi_opts_t *mo, int ranks, sdr_wri
   fm.rank = calloc((size_t)ranks, sizeof *fm.rank);
   if (!fm.rank || pthread_mutex_init(&fm.lock, NULL) != 0)
     fail_job(0, SDR_EXIT_FAILURE, "sdray: error: out of memory");
+  /* active: the ranks whose final report has not come (a stopped rank sends one) */
   for (r = 1; r < ranks; r++) {
-    int u = farm_next(&fm);
-    send_unit(&fm, r, u);
-    active += u >= 0;
+    send_unit(&fm, r, farm_next(&fm));
+    active++;
   }
   if (pthread_create(&tid, NULL, local_renderer, &fm) != 0)
     fail_job(0, SDR_EXIT_FAILURE, "sdray: error: cannot create the rendering thread");
@@ -597,16 +625,23 @@ static int master(const sdr_cli_t *cli, const mpi_opts_t *mo, int ranks, sdr_wri
       break;
     MPI_Iprobe(MPI_ANY_SOURCE, MPI_ANY_TAG, MPI_COMM_WORLD, &flag, &ms);
     if (!flag) {
-      struct timespec ts = {0, 500000}; /* 0.5 ms: answers quickly, costs no CPU to speak of */
+      /* idle: sleep 0.1 ms, doubling to 4 ms while nothing comes (a rank waits at most that
+       * for its next tile, and this thread costs rank 0 next to no CPU) */
+      struct timespec ts;
       write_frames(&fm, plan, wo, &next_write);
       if (show) {
         pthread_mutex_lock(&fm.lock);
         progress(&fm, t0, &shown);
         pthread_mutex_unlock(&fm.lock);
       }
+      ts.tv_sec = 0;
+      ts.tv_nsec = 1000L * nap_us;
       nanosleep(&ts, NULL);
+      if (nap_us < 4000)
+        nap_us *= 2;
       continue;
     }
+    nap_us = 100;
     if (ms.MPI_TAG == TAG_ERROR) {
       char text[ERRLEN + 64];
       MPI_Recv(text, (int)sizeof text, MPI_CHAR, ms.MPI_SOURCE, TAG_ERROR, MPI_COMM_WORLD,
@@ -640,7 +675,14 @@ static int master(const sdr_cli_t *cli, const mpi_opts_t *mo, int ranks, sdr_wri
       if (rc != 0)
         fail_job(0, SDR_EXIT_FAILURE, "sdray: error: out of memory for a frame");
       send_unit(&fm, ms.MPI_SOURCE, u_next);
-      active -= u_next < 0;
+    } else if (ms.MPI_TAG == TAG_FINAL) {
+      double fin[F_COUNT];
+      MPI_Recv(fin, F_COUNT, MPI_DOUBLE, ms.MPI_SOURCE, TAG_FINAL, MPI_COMM_WORLD,
+               MPI_STATUS_IGNORE);
+      pthread_mutex_lock(&fm.lock);
+      farm_final(&fm, ms.MPI_SOURCE, fin);
+      pthread_mutex_unlock(&fm.lock);
+      active--;
     } else {
       fail_job(ms.MPI_SOURCE, SDR_EXIT_FAILURE, "an unexpected message");
     }

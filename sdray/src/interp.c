@@ -28,6 +28,7 @@ typedef struct tls {
   long long rays, interpolated, marched_depth, marched_not_final, marched_eye_inside;
   long long marched_clipped, hanging, compared;
   long long memo_hits;                  /* samples answered from the memo (compatible) */
+  long long sampled;                    /* samples taken (the smoke marched for a line) */
   double sample_seconds, query_seconds, march_seconds, compare_seconds;
   int untimed;                          /* queries since the last timed one */
   double ec_sum, ec_max, eo_sum, eo_max;
@@ -58,7 +59,6 @@ struct sdr_interp {
   index_t idx[SDR_RAYMAP_CLASSES];
   class_ctx_t ctx[SDR_RAYMAP_CLASSES];
   leaf_err_t leaf_err[SDR_RAYMAP_CLASSES];
-  uint64_t samples_at_start;           /* vertex samples held when this render began */
   int phase, passes;
   double seconds, refine_seconds;
   sdr_pixmap_t pixmap;                 /* the last render's pixels (o.record_pixels) */
@@ -202,6 +202,7 @@ static int sample_line(void *user, const double x[SD_DIM], float *out)
                                       (ip->map.dom_hi[c->cls][k] - ip->map.dom_lo[c->cls][k]));
   }
   t->sample_seconds += now_seconds() - t0;
+  t->sampled++;
   return 0;
 }
 
@@ -718,18 +719,6 @@ static uint64_t total_bisections(const sdr_interp_t *ip, int *trees)
   return b;
 }
 
-static uint64_t total_samples(const sdr_interp_t *ip)
-{
-  uint64_t n = 0;
-  int c;
-  for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
-    idx_stats_t st;
-    if (index_stats(ip, c, &st, NULL))
-      n += st.samples;
-  }
-  return n;
-}
-
 /* Zero the per-thread counters. The thread-local tree pointers go stale when trees are replaced
  * (load: keep_trees 0); the cursors are reset in any case (a cheap miss at the next query). */
 static void reset_counters(sdr_interp_t *ip, int keep_trees)
@@ -775,7 +764,6 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
       ip->pixmap.flags |= SDR_PIXMAP_ERRORS;
   }
   reset_counters(ip, 1);
-  ip->samples_at_start = total_samples(ip);
   ip->passes = 0;
   ip->refine_seconds = 0.0;
   if (ip->o.mode == SDR_MODE_ON_DEMAND || ip->o.index == SDR_INDEX_KDTREE)
@@ -786,8 +774,9 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
   for (pass = 0; pass < refine_passes; pass++) {
     sdr_image_t scratch = {0, 0, NULL};
     sdr_render_opts_t rp = ro;
-    int trees0, trees1, rc;
-    uint64_t b0 = total_bisections(ip, &trees0), b1;
+    int compat = ip->o.mode == SDR_MODE_COMPATIBLE, trees0 = 0, trees1 = 0, rc;
+    /* O(nodes): only compatible mode needs it (many crops of one frame render many passes) */
+    uint64_t b0 = compat ? total_bisections(ip, &trees0) : 0, b1;
     rp.progress = NULL; /* the bar shows the final pass */
     /* The conforming mesh depends on every ray of the image (the closure of one ray's
      * bisections reaches its neighbours'), so a crop in compatible mode refines for the whole
@@ -799,9 +788,9 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
     ip->passes++;
     if (rc != 0)
       return -1;
-    b1 = total_bisections(ip, &trees1);
+    b1 = compat ? total_bisections(ip, &trees1) : 0;
     /* compatible: stable when a pass neither bisected nor made a tree */
-    if (ip->o.mode == SDR_MODE_COMPATIBLE && b1 == b0 && trees1 == trees0)
+    if (compat && b1 == b0 && trees1 == trees0)
       break;
   }
   if (ip->o.mode == SDR_MODE_COMPATIBLE)
@@ -851,7 +840,6 @@ void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st)
     st->cracks.answered += cs.answered;
     st->cracks.cracked_answers += cs.cracked_answers;
   }
-  st->new_samples = st->samples - ip->samples_at_start;
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++)
     if (ip->memo[c]) {
       st->memo_vertices += sd_verts_count(ip->memo[c]);
@@ -859,6 +847,7 @@ void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st)
     }
   for (t = ip->tls_list; t; t = t->next) {
     st->reused_samples += (uint64_t)t->memo_hits;
+    st->new_samples += (uint64_t)t->sampled; /* the callback's calls: every vertex sample */
     st->rays += t->rays;
     st->interpolated += t->interpolated;
     st->marched_depth += t->marched_depth;
@@ -876,7 +865,28 @@ void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st)
     if (t->eo_max > st->err_opacity_max) st->err_opacity_max = t->eo_max;
     st->compare_seconds += t->compare_seconds;
   }
-  st->new_samples -= st->reused_samples < st->new_samples ? st->reused_samples : st->new_samples;
+}
+
+void sdr_interp_counters(const sdr_interp_t *ip, sdr_interp_stats_t *st)
+{
+  const tls_t *t;
+  memset(st, 0, sizeof *st);
+  st->index = ip->o.index;
+  st->channels = ip->channels;
+  st->passes = ip->passes;
+  st->seconds = ip->seconds;
+  st->refine_seconds = ip->refine_seconds;
+  for (t = ip->tls_list; t; t = t->next) {
+    st->new_samples += (uint64_t)t->sampled;
+    st->reused_samples += (uint64_t)t->memo_hits;
+    st->rays += t->rays;
+    st->interpolated += t->interpolated;
+    st->marched_depth += t->marched_depth;
+    st->marched_not_final += t->marched_not_final;
+    st->marched_eye_inside += t->marched_eye_inside;
+    st->marched_clipped += t->marched_clipped;
+    st->hanging_answers += t->hanging;
+  }
 }
 
 /* Compatible mode: move the samples of every tree into the memo and drop the trees, so that the

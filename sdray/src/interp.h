@@ -148,6 +148,11 @@ typedef struct sdr_interp_stats {
 /* Fill *st. O(nodes) (crack statistics). */
 void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st);
 
+/* Only the last render's counters of *st (index, channels, passes, seconds, rays and their
+ * accounting, new and reused samples; the rest zero), in O(threads): for a caller that renders
+ * many crops with one interpolator and reports each. */
+void sdr_interp_counters(const sdr_interp_t *ip, sdr_interp_stats_t *st);
+
 /* Say that the next render is another frame (another renderer, perhaps at the same address).
  * On-demand and none keep the trees as they are (a frame then depends on the frames before it,
  * by design). Compatible mode moves the trees' samples into a memo kept by ip and drops the
