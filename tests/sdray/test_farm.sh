@@ -103,6 +103,14 @@ for r in 0,0,20,30 20,0,40,30; do
     fail "on-demand crop $r beyond the bound 2 x 0.015: $out"; fi
 done
 
+# the kd-tree: a ray's final cell depends on that cell's corners alone, so crops are exact too
+# shellcheck disable=SC2086
+"$SDRAY" $R -m on-demand --index kdtree -o "$T/kd.exr" "$SMALL" &&
+  # shellcheck disable=SC2086
+  "$SDRAY" $R -m on-demand --index kdtree --region 13,7,40,22 -o "$T/kd-c.exr" "$SMALL" ||
+  fail "kd-tree renders"
+same "$T/kd.exr" "$T/kd-c.exr" "a kd-tree crop against the whole kd-tree render"
+
 # ---- sdray-merge refuses ------------------------------------------------------------------
 refused() { # refused WHAT PATTERN CROPS...
   what=$1 pat=$2
