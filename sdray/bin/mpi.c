@@ -147,7 +147,10 @@ typedef struct farm {
   const sdr_cli_t *cli;
   int ranks;
   unit_t *units;
-  int n_units, next_unit;
+  int n_units, per_frame;   /* every frame has per_frame units, frame by frame in units[] */
+  int *lo, *hi;             /* [frame * ranks + rank]: the units of a frame's band of rows that
+                             * rank owns and has not taken yet, lo <= u < hi */
+  int frame_lo;             /* the first frame with units left */
   int first_frame, nframes;
   int box[4];               /* the frames' box (the --region, or the whole image) */
   frame_buf_t *frames;
@@ -230,10 +233,24 @@ static void farm_final(farm_t *fm, int rank, const double fin[F_COUNT])
   pr->cpu = fin[F_CPU];
 }
 
-/* The next unit to hand out, or -1 (the lock held). */
-static int farm_next(farm_t *fm)
+/* The next unit for rank r, or -1 (the lock held). Every frame's tiles are cut into one band of
+ * rows per rank, so that a rank's tree serves one part of the image (its lines mostly), as the
+ * tiles of a farm do; a rank whose band is done takes the last tile of the band with most left
+ * (the other end from its owner's), so the work stays dynamic. Frames go in order. */
+static int farm_next(farm_t *fm, int r)
 {
-  return fm->next_unit < fm->n_units ? fm->next_unit++ : -1;
+  for (; fm->frame_lo < fm->nframes; fm->frame_lo++) {
+    int *lo = fm->lo + (size_t)fm->frame_lo * fm->ranks, *hi = fm->hi + (size_t)fm->frame_lo * fm->ranks;
+    int best = -1, c;
+    if (lo[r] < hi[r])
+      return lo[r]++;
+    for (c = 0; c < fm->ranks; c++)
+      if (hi[c] > lo[c] && (best < 0 || hi[c] - lo[c] > hi[best] - lo[best]))
+        best = c;
+    if (best >= 0)
+      return --hi[best];
+  }
+  return -1;
 }
 
 /* ---- rendering a unit (every rank) --------------------------------------------------------- */
@@ -339,7 +356,7 @@ static void *local_renderer(void *arg)
     double res[R_COUNT];
     int u;
     pthread_mutex_lock(&fm->lock);
-    u = farm_next(fm);
+    u = farm_next(fm, 0);
     pthread_mutex_unlock(&fm->lock);
     if (u < 0)
       break;
@@ -516,14 +533,22 @@ static int plan_units(farm_t *fm, sdr_job_t *plan, const mpi_opts_t *mo, char *m
   per = ((fm->box[2] - fm->box[0] + mo->tile_w - 1) / mo->tile_w) *
         ((fm->box[3] - fm->box[1] + mo->tile_h - 1) / mo->tile_h);
   fm->n_units = per * fm->nframes;
+  fm->per_frame = per;
   fm->units = calloc((size_t)fm->n_units, sizeof *fm->units);
   fm->frames = calloc((size_t)fm->nframes, sizeof *fm->frames);
-  if (!fm->units || !fm->frames) {
+  fm->lo = calloc((size_t)fm->nframes * fm->ranks, sizeof *fm->lo);
+  fm->hi = calloc((size_t)fm->nframes * fm->ranks, sizeof *fm->hi);
+  if (!fm->units || !fm->frames || !fm->lo || !fm->hi) {
     snprintf(msg, n, "sdray-mpi: error: out of memory");
     return SDR_EXIT_FAILURE;
   }
   for (f = q->first; f <= q->last; f++) {
+    int r;
     fm->frames[f - q->first].tiles = per;
+    for (r = 0; r < fm->ranks; r++) {
+      fm->lo[(size_t)(f - q->first) * fm->ranks + r] = k + (int)((long)per * r / fm->ranks);
+      fm->hi[(size_t)(f - q->first) * fm->ranks + r] = k + (int)((long)per * (r + 1) / fm->ranks);
+    }
     for (y = fm->box[1]; y < fm->box[3]; y += mo->tile_h)
       for (x = fm->box[0]; x < fm->box[2]; x += mo->tile_w) {
         unit_t *u = &fm->units[k++];
@@ -607,7 +632,7 @@ static int master(const sdr_cli_t *cli, const mpi_opts_t *mo, int ranks, sdr_wri
     fail_job(0, SDR_EXIT_FAILURE, "sdray: error: out of memory");
   /* active: the ranks whose final report has not come (a stopped rank sends one) */
   for (r = 1; r < ranks; r++) {
-    send_unit(&fm, r, farm_next(&fm));
+    send_unit(&fm, r, farm_next(&fm, r));
     active++;
   }
   if (pthread_create(&tid, NULL, local_renderer, &fm) != 0)
@@ -670,7 +695,7 @@ static int master(const sdr_cli_t *cli, const mpi_opts_t *mo, int ranks, sdr_wri
                MPI_STATUS_IGNORE);
       pthread_mutex_lock(&fm.lock);
       rc = farm_take(&fm, ms.MPI_SOURCE, res, px);
-      u_next = farm_next(&fm);
+      u_next = farm_next(&fm, ms.MPI_SOURCE);
       pthread_mutex_unlock(&fm.lock);
       if (rc != 0)
         fail_job(0, SDR_EXIT_FAILURE, "sdray: error: out of memory for a frame");
@@ -705,6 +730,8 @@ static int master(const sdr_cli_t *cli, const mpi_opts_t *mo, int ranks, sdr_wri
   free(px);
   free(fm.units);
   free(fm.frames);
+  free(fm.lo);
+  free(fm.hi);
   free(fm.rank);
   pthread_mutex_destroy(&fm.lock);
   sdr_job_destroy(plan);
