@@ -51,9 +51,9 @@ endif
 # builds it when mpicc is there; `make check` installs Open MPI (tools/deps.sh mpi) and tests it.
 MPICC ?= mpicc
 SDRAY_MPI := $(BUILD)/bin/sdray-mpi
-$(BUILD)/sdray/mpi/mpi.o: sdray/bin/mpi.c $(SDRAY_HDR) $(LIBSD_HDR) | $(BUILD)/.deps-build $(BUILD)/.deps-image $(BUILD)/.deps-mpi
+$(BUILD)/sdray/mpi/mpi.o: sdray/bin/mpi.c | $(BUILD)/.deps-build $(BUILD)/.deps-image $(BUILD)/.deps-mpi
 	@mkdir -p $(@D)
-	$(MPICC) $(SDRAY_CFLAGS) $(SDRAY_VFLAGS_rel) -c $< -o $@
+	$(MPICC) $(SDRAY_CFLAGS) $(SDRAY_VFLAGS_rel) $(DEPFLAGS) -c $< -o $@
 $(BUILD)/sdray/mpi/sdray-mpi: $(BUILD)/sdray/mpi/mpi.o $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel)
 	$(MPICC) $(SDRAY_VFLAGS_rel) $^ $(SDRAY_LIBS) -o $@
 $(SDRAY_MPI): $(BUILD)/sdray/mpi/sdray-mpi

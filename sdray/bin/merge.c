@@ -13,7 +13,8 @@
 
 #define ERRLEN 1024
 
-static void usage(FILE *fp)
+static void
+usage(FILE *fp)
 {
   fputs("usage: sdray-merge [options] -o OUT CROP...\n"
         "\n"
@@ -37,7 +38,8 @@ static void usage(FILE *fp)
         fp);
 }
 
-static int usage_error(const char *fmt, const char *arg)
+static int
+usage_error(const char *fmt, const char *arg)
 {
   fputs("sdray-merge: error: ", stderr);
   fprintf(stderr, fmt, arg);
@@ -45,7 +47,8 @@ static int usage_error(const char *fmt, const char *arg)
   return SDR_EXIT_USAGE;
 }
 
-int main(int argc, char **argv)
+int
+main(int argc, char **argv)
 {
   const char *out = NULL, *format = NULL, *comp = NULL, *depth = NULL;
   const char **inputs = calloc((size_t)argc + 1, sizeof *inputs);

@@ -44,22 +44,43 @@ typedef struct unit {
 
 /* What a rank reports with each tile, as doubles (one MPI message). */
 enum {
-  R_UNIT, R_SECONDS, R_RAYS, R_STEPS, R_CMIN, R_CMAX, R_CSUM, R_OMIN, R_OMAX, R_OSUM, R_THREADS,
-  R_NEW_SAMPLES, R_REUSED, R_INTERPOLATED, R_MEETING, R_M_DEPTH, R_M_NOT_FINAL, R_M_EYE,
-  R_M_CLIPPED, R_HANGING, R_CPU, R_COUNT
+  R_UNIT,
+  R_SECONDS,
+  R_RAYS,
+  R_STEPS,
+  R_CMIN,
+  R_CMAX,
+  R_CSUM,
+  R_OMIN,
+  R_OMAX,
+  R_OSUM,
+  R_THREADS,
+  R_NEW_SAMPLES,
+  R_REUSED,
+  R_INTERPOLATED,
+  R_MEETING,
+  R_M_DEPTH,
+  R_M_NOT_FINAL,
+  R_M_EYE,
+  R_M_CLIPPED,
+  R_HANGING,
+  R_CPU,
+  R_COUNT
 };
 
 /* What a rank reports when it is told to stop: its trees as they are, and its CPU time. */
 enum { F_SAMPLES_HELD, F_TREE_PEAK, F_CPU, F_COUNT };
 
-static double now_seconds(void)
+static double
+now_seconds(void)
 {
   struct timespec ts;
   clock_gettime(CLOCK_MONOTONIC, &ts);
   return (double)ts.tv_sec + 1e-9 * ts.tv_nsec;
 }
 
-static double cpu_seconds(void)
+static double
+cpu_seconds(void)
 {
   struct rusage ru;
   if (getrusage(RUSAGE_SELF, &ru) != 0)
@@ -75,7 +96,8 @@ typedef struct mpi_opts {
 } mpi_opts_t;
 
 /* Take sdray-mpi's own options out of argv (kept in order), so that the rest is sdray's. */
-static int take_own_options(int *argc, char **argv, mpi_opts_t *mo, char *err, size_t n)
+static int
+take_own_options(int *argc, char **argv, mpi_opts_t *mo, char *err, size_t n)
 {
   int i, k = 1;
   mo->tile_w = mo->tile_h = 64;
@@ -102,8 +124,8 @@ static int take_own_options(int *argc, char **argv, mpi_opts_t *mo, char *err, s
       char tail;
       if (sscanf(v, "%dx%d%c", &mo->tile_w, &mo->tile_h, &tail) != 2 || mo->tile_w < 1 ||
           mo->tile_h < 1 || mo->tile_w > MAX_TILE || mo->tile_h > MAX_TILE) {
-        snprintf(err, n, "--tile: expected WxH with sides 1 to %d (e.g. 64x64), got '%s'",
-                 MAX_TILE, v);
+        snprintf(err, n, "--tile: expected WxH with sides 1 to %d (e.g. 64x64), got '%s'", MAX_TILE,
+                 v);
         return -1;
       }
     }
@@ -113,7 +135,8 @@ static int take_own_options(int *argc, char **argv, mpi_opts_t *mo, char *err, s
   return 0;
 }
 
-static void usage(FILE *fp)
+static void
+usage(FILE *fp)
 {
   fputs("usage: mpirun [-np N] sdray-mpi [--tile WxH] [sdray options] scene.sds\n"
         "\n"
@@ -147,15 +170,15 @@ typedef struct farm {
   const sdr_cli_t *cli;
   int ranks;
   unit_t *units;
-  int n_units, per_frame;   /* every frame has per_frame units, frame by frame in units[] */
-  int *lo, *hi;             /* [frame * ranks + rank]: the units of a frame's band of rows that
+  int n_units, per_frame; /* every frame has per_frame units, frame by frame in units[] */
+  int *lo, *hi;           /* [frame * ranks + rank]: the units of a frame's band of rows that
                              * rank owns and has not taken yet, lo <= u < hi */
-  int frame_lo;             /* the first frame with units left */
+  int frame_lo;           /* the first frame with units left */
   int first_frame, nframes;
-  int box[4];               /* the frames' box (the --region, or the whole image) */
+  int box[4]; /* the frames' box (the --region, or the whole image) */
   frame_buf_t *frames;
   per_rank_t *rank;
-  double res_sum[R_COUNT];  /* sums over tiles */
+  double res_sum[R_COUNT]; /* sums over tiles */
   double cmin, cmax, omin, omax;
   long results;
   int threads;
@@ -166,18 +189,19 @@ typedef struct farm {
 } farm_t;
 
 /* Make frame f's buffer (the lock held). 0 or -1. */
-static int frame_alloc(farm_t *fm, int f)
+static int
+frame_alloc(farm_t *fm, int f)
 {
   frame_buf_t *b = &fm->frames[f - fm->first_frame];
   char err[256];
   if (b->img.rgba)
     return 0;
-  return sdr_image_init(&b->img, fm->box[2] - fm->box[0], fm->box[3] - fm->box[1], err,
-                        sizeof err);
+  return sdr_image_init(&b->img, fm->box[2] - fm->box[0], fm->box[3] - fm->box[1], err, sizeof err);
 }
 
 /* Paste a tile's pixels and count its results (the lock held). */
-static int farm_take(farm_t *fm, int rank, const double *res, const float *px)
+static int
+farm_take(farm_t *fm, int rank, const double *res, const float *px)
 {
   const unit_t *u = &fm->units[(int)res[R_UNIT]];
   frame_buf_t *b = &fm->frames[u->frame - fm->first_frame];
@@ -196,10 +220,14 @@ static int farm_take(farm_t *fm, int rank, const double *res, const float *px)
     fm->cmin = res[R_CMIN], fm->cmax = res[R_CMAX];
     fm->omin = res[R_OMIN], fm->omax = res[R_OMAX];
   }
-  if (res[R_CMIN] < fm->cmin) fm->cmin = res[R_CMIN];
-  if (res[R_CMAX] > fm->cmax) fm->cmax = res[R_CMAX];
-  if (res[R_OMIN] < fm->omin) fm->omin = res[R_OMIN];
-  if (res[R_OMAX] > fm->omax) fm->omax = res[R_OMAX];
+  if (res[R_CMIN] < fm->cmin)
+    fm->cmin = res[R_CMIN];
+  if (res[R_CMAX] > fm->cmax)
+    fm->cmax = res[R_CMAX];
+  if (res[R_OMIN] < fm->omin)
+    fm->omin = res[R_OMIN];
+  if (res[R_OMAX] > fm->omax)
+    fm->omax = res[R_OMAX];
   fm->threads = (int)res[R_THREADS];
   pr->tiles++;
   pr->busy += res[R_SECONDS];
@@ -213,7 +241,8 @@ static int farm_take(farm_t *fm, int rank, const double *res, const float *px)
 }
 
 /* A rank's final report (F_*), of job j (NULL: none). */
-static void final_report(const sdr_job_t *j, double fin[F_COUNT])
+static void
+final_report(const sdr_job_t *j, double fin[F_COUNT])
 {
   memset(fin, 0, F_COUNT * sizeof *fin);
   if (j && sdr_job_interp(j)) {
@@ -225,7 +254,8 @@ static void final_report(const sdr_job_t *j, double fin[F_COUNT])
   fin[F_CPU] = cpu_seconds();
 }
 
-static void farm_final(farm_t *fm, int rank, const double fin[F_COUNT])
+static void
+farm_final(farm_t *fm, int rank, const double fin[F_COUNT])
 {
   per_rank_t *pr = &fm->rank[rank];
   pr->samples_held = fin[F_SAMPLES_HELD];
@@ -237,10 +267,12 @@ static void farm_final(farm_t *fm, int rank, const double fin[F_COUNT])
  * rows per rank, so that a rank's tree serves one part of the image (its lines mostly), as the
  * tiles of a farm do; a rank whose band is done takes the last tile of the band with most left
  * (the other end from its owner's), so the work stays dynamic. Frames go in order. */
-static int farm_next(farm_t *fm, int r)
+static int
+farm_next(farm_t *fm, int r)
 {
   for (; fm->frame_lo < fm->nframes; fm->frame_lo++) {
-    int *lo = fm->lo + (size_t)fm->frame_lo * fm->ranks, *hi = fm->hi + (size_t)fm->frame_lo * fm->ranks;
+    int *lo = fm->lo + (size_t)fm->frame_lo * fm->ranks,
+        *hi = fm->hi + (size_t)fm->frame_lo * fm->ranks;
     int best = -1, c;
     if (lo[r] < hi[r])
       return lo[r]++;
@@ -257,8 +289,9 @@ static int farm_next(farm_t *fm, int r)
 
 /* Render unit u with job j (moving it to u's frame when needed): the pixels in *img, the report
  * in res. Returns an exit code with msg. */
-static int render_unit(sdr_job_t *j, const unit_t *u, int index, const sdr_render_opts_t *ro,
-                       sdr_image_t *img, double res[R_COUNT], char *msg, size_t n)
+static int
+render_unit(sdr_job_t *j, const unit_t *u, int index, const sdr_render_opts_t *ro, sdr_image_t *img,
+            double res[R_COUNT], char *msg, size_t n)
 {
   sdr_render_stats_t st;
   int rc;
@@ -297,7 +330,8 @@ static int render_unit(sdr_job_t *j, const unit_t *u, int index, const sdr_rende
 
 /* ---- workers (ranks 1..) ------------------------------------------------------------------ */
 
-static int worker(const sdr_cli_t *cli, int rank)
+static int
+worker(const sdr_cli_t *cli, int rank)
 {
   sdr_job_t *j = NULL;
   sdr_render_opts_t ro;
@@ -343,7 +377,8 @@ static int worker(const sdr_cli_t *cli, int rank)
 
 /* ---- rank 0 -------------------------------------------------------------------------------- */
 
-static void *local_renderer(void *arg)
+static void *
+local_renderer(void *arg)
 {
   farm_t *fm = arg;
   sdr_job_t *j = NULL;
@@ -385,7 +420,8 @@ static void *local_renderer(void *arg)
 }
 
 /* End the whole job: the message of the rank that failed, exit code rc everywhere. */
-static void fail_job(int rank, int rc, const char *msg)
+static void
+fail_job(int rank, int rc, const char *msg)
 {
   /* the rank's message may carry its own prefix: one is enough */
   if (strncmp(msg, "sdray: error: ", 14) == 0)
@@ -399,7 +435,8 @@ static void fail_job(int rank, int rc, const char *msg)
 }
 
 /* Hand unit u (or the stop, u < 0) to rank r. */
-static void send_unit(const farm_t *fm, int r, int u)
+static void
+send_unit(const farm_t *fm, int r, int u)
 {
   int w[6] = {u, 0, 0, 0, 0, 0};
   if (u >= 0) {
@@ -409,7 +446,8 @@ static void send_unit(const farm_t *fm, int r, int u)
   MPI_Send(w, 6, MPI_INT, r, u >= 0 ? TAG_WORK : TAG_STOP, MPI_COMM_WORLD);
 }
 
-static void progress(const farm_t *fm, double t0, int *shown)
+static void
+progress(const farm_t *fm, double t0, int *shown)
 {
   double frac = fm->n_units ? (double)fm->results / fm->n_units : 1.0, el = now_seconds() - t0;
   int pct = (int)(frac * 100.0);
@@ -420,14 +458,14 @@ static void progress(const farm_t *fm, double t0, int *shown)
     fprintf(stderr, "\rsdray-mpi: %3d%%  %ld of %d tiles, %d ranks, %.1f s, about %.0f s left ",
             pct, fm->results, fm->n_units, fm->ranks, el, el / frac * (1.0 - frac));
   else
-    fprintf(stderr, "\rsdray-mpi: %3d%%  %ld of %d tiles, %d ranks, %.1f s                 ",
-            pct, fm->results, fm->n_units, fm->ranks, el);
+    fprintf(stderr, "\rsdray-mpi: %3d%%  %ld of %d tiles, %d ranks, %.1f s                 ", pct,
+            fm->results, fm->n_units, fm->ranks, el);
   fflush(stderr);
 }
 
 /* The --stats object of the whole job. */
-static char *farm_json(const farm_t *fm, const sdr_job_t *plan, const sdr_write_opts_t *wo,
-                       double wall)
+static char *
+farm_json(const farm_t *fm, const sdr_job_t *plan, const sdr_write_opts_t *wo, double wall)
 {
   const sdr_cli_t *c = fm->cli;
   const sdr_scene_t *s = sdr_job_scene(plan);
@@ -439,8 +477,7 @@ static char *farm_json(const farm_t *fm, const sdr_job_t *plan, const sdr_write_
   if (!f)
     return NULL;
   sdr_job_stats_head(f, c, "sdray-mpi", wo, &s->settings);
-  fprintf(f, "  \"region\": [%d, %d, %d, %d],\n", fm->box[0], fm->box[1], fm->box[2],
-          fm->box[3]);
+  fprintf(f, "  \"region\": [%d, %d, %d, %d],\n", fm->box[0], fm->box[1], fm->box[2], fm->box[3]);
   fprintf(f, "  \"samples_per_pixel\": %d,\n", s->settings.rays_per_pixel);
   fprintf(f, "  \"ranks\": %d,\n  \"threads\": %d,\n", fm->ranks, fm->threads);
   fprintf(f, "  \"frames\": %d,\n  \"tiles\": %d,\n", fm->nframes, fm->n_units);
@@ -450,23 +487,24 @@ static char *farm_json(const farm_t *fm, const sdr_job_t *plan, const sdr_write_
   sdr_json_number(f, t[R_SECONDS]);
   fprintf(f, ",\n  \"rays\": %.0f,\n  \"steps\": %.0f,\n", t[R_RAYS], t[R_STEPS]);
   sdr_json_range(f, "color", fm->cmin, fm->cmax, t[R_RAYS] > 0 ? t[R_CSUM] / t[R_RAYS] : 0.0, 0);
-  sdr_json_range(f, "opacity", fm->omin, fm->omax, t[R_RAYS] > 0 ? t[R_OSUM] / t[R_RAYS] : 0.0,
-                 0);
+  sdr_json_range(f, "opacity", fm->omin, fm->omax, t[R_RAYS] > 0 ? t[R_OSUM] / t[R_RAYS] : 0.0, 0);
   if (sdr_job_interp_opts(plan)) {
-    fprintf(f, "  \"interp\": {\"new_samples\": %.0f, \"reused_samples\": %.0f, "
-               "\"rays_meeting_box\": %.0f, \"interpolated\": %.0f, \"marched_depth\": %.0f, "
-               "\"marched_not_final\": %.0f, \"marched_eye_inside\": %.0f, "
-               "\"marched_clipped\": %.0f, \"hanging_answers\": %.0f},\n",
+    fprintf(f,
+            "  \"interp\": {\"new_samples\": %.0f, \"reused_samples\": %.0f, "
+            "\"rays_meeting_box\": %.0f, \"interpolated\": %.0f, \"marched_depth\": %.0f, "
+            "\"marched_not_final\": %.0f, \"marched_eye_inside\": %.0f, "
+            "\"marched_clipped\": %.0f, \"hanging_answers\": %.0f},\n",
             t[R_NEW_SAMPLES], t[R_REUSED], t[R_MEETING], t[R_INTERPOLATED], t[R_M_DEPTH],
             t[R_M_NOT_FINAL], t[R_M_EYE], t[R_M_CLIPPED], t[R_HANGING]);
   }
   fputs("  \"per_rank\": [", f);
   for (r = 0; r < fm->ranks; r++) {
     const per_rank_t *p = &fm->rank[r];
-    fprintf(f, "%s\n    {\"rank\": %d, \"tiles\": %ld, \"busy_seconds\": %.6f, "
-               "\"cpu_seconds\": %.3f, \"rays\": %.0f, \"new_samples\": %.0f, "
-               "\"reused_samples\": %.0f, \"interpolated\": %.0f, \"samples_held\": %.0f, "
-               "\"tree_peak_bytes\": %.0f}",
+    fprintf(f,
+            "%s\n    {\"rank\": %d, \"tiles\": %ld, \"busy_seconds\": %.6f, "
+            "\"cpu_seconds\": %.3f, \"rays\": %.0f, \"new_samples\": %.0f, "
+            "\"reused_samples\": %.0f, \"interpolated\": %.0f, \"samples_held\": %.0f, "
+            "\"tree_peak_bytes\": %.0f}",
             r ? "," : "", r, p->tiles, p->busy, p->cpu, p->rays, p->new_samples, p->reused,
             p->interpolated, p->samples_held, p->tree_peak);
   }
@@ -479,14 +517,17 @@ static char *farm_json(const farm_t *fm, const sdr_job_t *plan, const sdr_write_
 }
 
 /* Everything sdray checks before it renders (rank 0): 0, or an exit code with msg. */
-static int preflight(const sdr_cli_t *c, sdr_write_opts_t *wo, char *msg, size_t n)
+static int
+preflight(const sdr_cli_t *c, sdr_write_opts_t *wo, char *msg, size_t n)
 {
   const char *out = c->output ? c->output : "-";
   char err[ERRLEN];
   int to_stdout = strcmp(out, "-") == 0;
   if (c->dump_tree || c->save_tree) {
-    snprintf(msg, n, "sdray-mpi: error: %s does not apply: every rank has trees of its own "
-                     "(use sdray)", c->dump_tree ? "--dump" : "--save-tree");
+    snprintf(msg, n,
+             "sdray-mpi: error: %s does not apply: every rank has trees of its own "
+             "(use sdray)",
+             c->dump_tree ? "--dump" : "--save-tree");
     return SDR_EXIT_USAGE;
   }
   if (c->dump_scene) {
@@ -498,8 +539,9 @@ static int preflight(const sdr_cli_t *c, sdr_write_opts_t *wo, char *msg, size_t
     return SDR_EXIT_USAGE;
   }
   if (to_stdout && isatty(STDOUT_FILENO)) {
-    snprintf(msg, n, "sdray-mpi: error: refusing to write a binary image to a terminal: give "
-                     "-o FILE");
+    snprintf(msg, n,
+             "sdray-mpi: error: refusing to write a binary image to a terminal: give "
+             "-o FILE");
     return SDR_EXIT_USAGE;
   }
   if (to_stdout && c->has_frames) {
@@ -515,7 +557,8 @@ static int preflight(const sdr_cli_t *c, sdr_write_opts_t *wo, char *msg, size_t
 }
 
 /* The units: every frame's box in tiles, row by row; the frames' box in fm->box. */
-static int plan_units(farm_t *fm, sdr_job_t *plan, const mpi_opts_t *mo, char *msg, size_t n)
+static int
+plan_units(farm_t *fm, sdr_job_t *plan, const mpi_opts_t *mo, char *msg, size_t n)
 {
   const sdr_sequence_t *q = sdr_job_sequence(plan);
   char err[ERRLEN];
@@ -563,7 +606,8 @@ static int plan_units(farm_t *fm, sdr_job_t *plan, const mpi_opts_t *mo, char *m
 }
 
 /* Write every complete frame not written yet, in order (the main thread). */
-static void write_frames(farm_t *fm, sdr_job_t *plan, const sdr_write_opts_t *wo, int *next)
+static void
+write_frames(farm_t *fm, sdr_job_t *plan, const sdr_write_opts_t *wo, int *next)
 {
   const sdr_cli_t *c = fm->cli;
   char msg[ERRLEN], path[4096];
@@ -579,9 +623,8 @@ static void write_frames(farm_t *fm, sdr_job_t *plan, const sdr_write_opts_t *wo
       return;
     /* complete: no thread touches it any more */
     rc = sdr_job_frame_number(plan) == f ? SDR_EXIT_OK : sdr_job_frame(plan, f, msg, sizeof msg);
-    if (rc == SDR_EXIT_OK &&
-        sdr_frame_path(path, sizeof path, c->output ? c->output : "-",
-                       sdr_job_sequence(plan), f) != 0) {
+    if (rc == SDR_EXIT_OK && sdr_frame_path(path, sizeof path, c->output ? c->output : "-",
+                                            sdr_job_sequence(plan), f) != 0) {
       snprintf(msg, sizeof msg, "sdray-mpi: error: file name too long");
       rc = SDR_EXIT_FAILURE;
     }
@@ -609,7 +652,8 @@ static void write_frames(farm_t *fm, sdr_job_t *plan, const sdr_write_opts_t *wo
   }
 }
 
-static int master(const sdr_cli_t *cli, const mpi_opts_t *mo, int ranks, sdr_write_opts_t *wo)
+static int
+master(const sdr_cli_t *cli, const mpi_opts_t *mo, int ranks, sdr_write_opts_t *wo)
 {
   farm_t fm;
   sdr_job_t *plan = NULL;
@@ -738,7 +782,8 @@ static int master(const sdr_cli_t *cli, const mpi_opts_t *mo, int ranks, sdr_wri
   return rc;
 }
 
-int main(int argc, char **argv)
+int
+main(int argc, char **argv)
 {
   sdr_cli_t cli;
   sdr_write_opts_t wo;

@@ -11,6 +11,9 @@
 #include <string.h>
 #include <time.h>
 
+/* the vertex table (libsd's extended API): the memo of compatible mode's samples */
+#include <sd/sd_verts.h>
+
 /* One class's index: the sd-tree or the kd-tree (which one is the interp's o.index); NULL
  * until made. */
 typedef struct index {

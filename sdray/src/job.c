@@ -15,7 +15,8 @@
 
 /* ---- the sequence ------------------------------------------------------------------------ */
 
-void sdr_sequence_from_cli(const sdr_cli_t *c, sdr_sequence_t *q)
+void
+sdr_sequence_from_cli(const sdr_cli_t *c, sdr_sequence_t *q)
 {
   memset(q, 0, sizeof *q);
   q->final_clock = 1.0;
@@ -36,7 +37,8 @@ void sdr_sequence_from_cli(const sdr_cli_t *c, sdr_sequence_t *q)
   q->cyclic = c->cyclic;
 }
 
-void sdr_sequence_anim(const sdr_sequence_t *q, int f, sdr_anim_t *a)
+void
+sdr_sequence_anim(const sdr_sequence_t *q, int f, sdr_anim_t *a)
 {
   int span;
   sdr_anim_init(a);
@@ -52,11 +54,12 @@ void sdr_sequence_anim(const sdr_sequence_t *q, int f, sdr_anim_t *a)
   a->initial_clock = q->initial_clock;
   a->final_clock = q->final_clock;
   a->clock_delta = span > 0 ? (q->final_clock - q->initial_clock) / span : 0.0;
-  a->clock = span > 0 ? q->initial_clock + (f - q->initial_frame) * a->clock_delta
-                      : q->initial_clock;
+  a->clock =
+      span > 0 ? q->initial_clock + (f - q->initial_frame) * a->clock_delta : q->initial_clock;
 }
 
-int sdr_frame_path(char *buf, size_t n, const char *out, const sdr_sequence_t *q, int f)
+int
+sdr_frame_path(char *buf, size_t n, const char *out, const sdr_sequence_t *q, int f)
 {
   const char *dot = strrchr(out, '.'), *slash = strrchr(out, '/');
   int digits = 1, k, v;
@@ -74,13 +77,14 @@ int sdr_frame_path(char *buf, size_t n, const char *out, const sdr_sequence_t *q
 }
 
 /* floor(f * side) with a little slack for fractions that are not exact in binary */
-static int frac_pixel(double f, int side)
+static int
+frac_pixel(double f, int side)
 {
   return (int)floor(f * side + 1e-9);
 }
 
-int sdr_region_resolve(const sdr_cli_t *c, int width, int height, int box[4], char *err,
-                       size_t errlen)
+int
+sdr_region_resolve(const sdr_cli_t *c, int width, int height, int box[4], char *err, size_t errlen)
 {
   sdr_render_opts_t o;
   sdr_render_opts_init(&o);
@@ -101,7 +105,8 @@ int sdr_region_resolve(const sdr_cli_t *c, int width, int height, int box[4], ch
   return sdr_render_region(&o, width, height, box, err, errlen);
 }
 
-int sdr_job_wanted(const sdr_cli_t *c)
+int
+sdr_job_wanted(const sdr_cli_t *c)
 {
   return c->has_frames || c->has_clock || c->has_region || c->has_region_frac;
 }
@@ -113,18 +118,19 @@ struct sdr_job {
   int warn, no_trees;
   sdr_sequence_t seq;
   int frame, kept;
-  sdr_scene_t *scene;           /* the current frame (owned) */
+  sdr_scene_t *scene; /* the current frame (owned) */
   sdr_renderer_t *r;
-  sdr_scene_t *smoke_scene;     /* the scene the trees sample (owned; may be the current one) */
+  sdr_scene_t *smoke_scene; /* the scene the trees sample (owned; may be the current one) */
   sdr_renderer_t *smoke_r;
-  sdr_interp_t *ip;             /* NULL in march mode */
-  sdr_interp_opts_t io;         /* the interpolation options of the current frame */
-  int has_io;                   /* the current frame is in an interpolation mode */
-  int loaded;                   /* --load-tree done */
+  sdr_interp_t *ip;     /* NULL in march mode */
+  sdr_interp_opts_t io; /* the interpolation options of the current frame */
+  int has_io;           /* the current frame is in an interpolation mode */
+  int loaded;           /* --load-tree done */
   int warned_media, warned_restart;
 };
 
-static void scene_release(sdr_scene_t *s, sdr_renderer_t *r)
+static void
+scene_release(sdr_scene_t *s, sdr_renderer_t *r)
 {
   sdr_renderer_destroy(r);
   if (s) {
@@ -133,7 +139,8 @@ static void scene_release(sdr_scene_t *s, sdr_renderer_t *r)
   }
 }
 
-static void smoke_release(sdr_job_t *j)
+static void
+smoke_release(sdr_job_t *j)
 {
   sdr_interp_destroy(j->ip);
   j->ip = NULL;
@@ -143,7 +150,8 @@ static void smoke_release(sdr_job_t *j)
   j->smoke_r = NULL;
 }
 
-int sdr_job_new(const sdr_cli_t *cli, unsigned flags, sdr_job_t **out, char *msg, size_t n)
+int
+sdr_job_new(const sdr_cli_t *cli, unsigned flags, sdr_job_t **out, char *msg, size_t n)
 {
   sdr_job_t *j = calloc(1, sizeof *j);
   *out = NULL;
@@ -160,7 +168,8 @@ int sdr_job_new(const sdr_cli_t *cli, unsigned flags, sdr_job_t **out, char *msg
   return SDR_EXIT_OK;
 }
 
-void sdr_job_destroy(sdr_job_t *j)
+void
+sdr_job_destroy(sdr_job_t *j)
 {
   if (!j)
     return;
@@ -169,32 +178,38 @@ void sdr_job_destroy(sdr_job_t *j)
   free(j);
 }
 
-const sdr_sequence_t *sdr_job_sequence(const sdr_job_t *j)
+const sdr_sequence_t *
+sdr_job_sequence(const sdr_job_t *j)
 {
   return &j->seq;
 }
 
-const sdr_scene_t *sdr_job_scene(const sdr_job_t *j)
+const sdr_scene_t *
+sdr_job_scene(const sdr_job_t *j)
 {
   return j->scene;
 }
 
-int sdr_job_frame_number(const sdr_job_t *j)
+int
+sdr_job_frame_number(const sdr_job_t *j)
 {
   return j->frame;
 }
 
-int sdr_job_trees_kept(const sdr_job_t *j)
+int
+sdr_job_trees_kept(const sdr_job_t *j)
 {
   return j->kept;
 }
 
-const sdr_interp_t *sdr_job_interp(const sdr_job_t *j)
+const sdr_interp_t *
+sdr_job_interp(const sdr_job_t *j)
 {
   return j->ip;
 }
 
-const sdr_interp_opts_t *sdr_job_interp_opts(const sdr_job_t *j)
+const sdr_interp_opts_t *
+sdr_job_interp_opts(const sdr_job_t *j)
 {
   return j->has_io ? &j->io : NULL;
 }
@@ -202,7 +217,8 @@ const sdr_interp_opts_t *sdr_job_interp_opts(const sdr_job_t *j)
 /* The scene as the sampled function sees it: its canonical print without the camera, the image
  * settings and what only surfaces use (background, ambient light). Two scenes with the same text
  * have the same smoke to 10 significant digits. malloc'd, or NULL. */
-static char *smoke_text(const sdr_scene_t *s)
+static char *
+smoke_text(const sdr_scene_t *s)
 {
   sdr_scene_t t = *s; /* shallow: only read */
   sdr_scene_t d;
@@ -226,7 +242,8 @@ static char *smoke_text(const sdr_scene_t *s)
   return text;
 }
 
-static int same_smoke(const sdr_scene_t *a, const sdr_scene_t *b)
+static int
+same_smoke(const sdr_scene_t *a, const sdr_scene_t *b)
 {
   char *ta = smoke_text(a), *tb = smoke_text(b);
   int same = ta && tb && strcmp(ta, tb) == 0;
@@ -236,18 +253,20 @@ static int same_smoke(const sdr_scene_t *a, const sdr_scene_t *b)
 }
 
 /* The options that shape the trees are the same. */
-static int same_interp_opts(const sdr_interp_opts_t *a, const sdr_interp_opts_t *b)
+static int
+same_interp_opts(const sdr_interp_opts_t *a, const sdr_interp_opts_t *b)
 {
   return a->index == b->index && a->mode == b->mode && a->passes == b->passes &&
-         a->threshold == b->threshold && a->depth == b->depth &&
-         a->cache_bytes == b->cache_bytes && a->distance == b->distance &&
-         a->weight_color == b->weight_color && a->weight_opacity == b->weight_opacity &&
-         a->compare == b->compare && a->max_refine_passes == b->max_refine_passes &&
-         a->min_extent == b->min_extent && a->record_pixels == b->record_pixels;
+         a->threshold == b->threshold && a->depth == b->depth && a->cache_bytes == b->cache_bytes &&
+         a->distance == b->distance && a->weight_color == b->weight_color &&
+         a->weight_opacity == b->weight_opacity && a->compare == b->compare &&
+         a->max_refine_passes == b->max_refine_passes && a->min_extent == b->min_extent &&
+         a->record_pixels == b->record_pixels;
 }
 
 /* Frame f's scene: parsed at its clock, the command line applied, the camera stepped. */
-static int load_frame_scene(sdr_job_t *j, int f, sdr_scene_t **out, char *msg, size_t n)
+static int
+load_frame_scene(sdr_job_t *j, int f, sdr_scene_t **out, char *msg, size_t n)
 {
   const sdr_cli_t *c = j->cli;
   sdr_anim_t a;
@@ -278,8 +297,9 @@ static int load_frame_scene(sdr_job_t *j, int f, sdr_scene_t **out, char *msg, s
   if (s->settings.mode != SDR_MODE_MARCH && !s->media.present) {
     /* nothing to interpolate: the march of every ray is exact and costs nothing */
     if (j->warn && !j->warned_media)
-      fprintf(stderr, "%s: warning: mode %s: the scene has no media, so there is nothing to "
-                      "interpolate; rendering as march\n",
+      fprintf(stderr,
+              "%s: warning: mode %s: the scene has no media, so there is nothing to "
+              "interpolate; rendering as march\n",
               c->scene_path, sdr_mode_name(s->settings.mode));
     j->warned_media = 1;
     s->settings.mode = SDR_MODE_MARCH;
@@ -290,7 +310,8 @@ static int load_frame_scene(sdr_job_t *j, int f, sdr_scene_t **out, char *msg, s
 
 /* The trees for the current frame: kept when the smoke and the options are those of the trees
  * held, else made again (loading --load-tree the first time). */
-static int frame_trees(sdr_job_t *j, char *msg, size_t n)
+static int
+frame_trees(sdr_job_t *j, char *msg, size_t n)
 {
   const sdr_cli_t *c = j->cli;
   sdr_interp_opts_t io;
@@ -313,8 +334,10 @@ static int frame_trees(sdr_job_t *j, char *msg, size_t n)
     return SDR_EXIT_OK;
   }
   if (j->ip && j->warn && !j->warned_restart && !c->quiet)
-    fprintf(stderr, "sdray: frame %d: the smoke, the lights or the solids moved: the trees "
-                    "start again (and at every such frame)\n", j->frame);
+    fprintf(stderr,
+            "sdray: frame %d: the smoke, the lights or the solids moved: the trees "
+            "start again (and at every such frame)\n",
+            j->frame);
   if (j->ip)
     j->warned_restart = 1;
   smoke_release(j);
@@ -344,7 +367,8 @@ static int frame_trees(sdr_job_t *j, char *msg, size_t n)
   return SDR_EXIT_OK;
 }
 
-int sdr_job_frame(sdr_job_t *j, int f, char *msg, size_t n)
+int
+sdr_job_frame(sdr_job_t *j, int f, char *msg, size_t n)
 {
   sdr_scene_t *s;
   sdr_renderer_t *r;
@@ -378,8 +402,9 @@ int sdr_job_frame(sdr_job_t *j, int f, char *msg, size_t n)
   return rc;
 }
 
-int sdr_job_render(sdr_job_t *j, const int box[4], const sdr_render_opts_t *ro, sdr_image_t *img,
-                   sdr_render_stats_t *st, char *msg, size_t n)
+int
+sdr_job_render(sdr_job_t *j, const int box[4], const sdr_render_opts_t *ro, sdr_image_t *img,
+               sdr_render_stats_t *st, char *msg, size_t n)
 {
   sdr_render_opts_t o;
   char err[ERRLEN];
@@ -408,14 +433,15 @@ int sdr_job_render(sdr_job_t *j, const int box[4], const sdr_render_opts_t *ro, 
   return SDR_EXIT_OK;
 }
 
-void sdr_job_identity(const sdr_job_t *j, char *buf, size_t n)
+void
+sdr_job_identity(const sdr_job_t *j, char *buf, size_t n)
 {
   const sdr_settings_t *s = &j->scene->settings;
   const char *dist[] = {"max", "euclidean", "sum"};
   size_t k;
-  int w = snprintf(buf, n, "sdray %s; scene %s; size %dx%d; rays %d; mode %s", SD_VERSION_STRING,
-                   j->cli->scene_path, s->width, s->height, s->rays_per_pixel,
-                   sdr_mode_name(s->mode));
+  int w =
+      snprintf(buf, n, "sdray %s; scene %s; size %dx%d; rays %d; mode %s", SD_VERSION_STRING,
+               j->cli->scene_path, s->width, s->height, s->rays_per_pixel, sdr_mode_name(s->mode));
   k = w > 0 ? (size_t)w : 0;
   if (j->has_io && k < n) {
     const sdr_interp_opts_t *o = &j->io;
@@ -434,15 +460,16 @@ void sdr_job_identity(const sdr_job_t *j, char *buf, size_t n)
   }
 }
 
-int sdr_job_write(const sdr_job_t *j, const sdr_image_t *img, const int box[4],
-                  const sdr_write_opts_t *wo, const char *path, char *msg, size_t n)
+int
+sdr_job_write(const sdr_job_t *j, const sdr_image_t *img, const int box[4],
+              const sdr_write_opts_t *wo, const char *path, char *msg, size_t n)
 {
   const sdr_settings_t *s = &j->scene->settings;
   sdr_write_opts_t w = *wo;
   char comment[512], id[1024], err[ERRLEN];
-  int k = snprintf(comment, sizeof comment, "sdray %s, %s, mode %s, %d rays per pixel",
-                   SD_VERSION_STRING, j->cli->scene_path, sdr_mode_name(s->mode),
-                   s->rays_per_pixel);
+  int k =
+      snprintf(comment, sizeof comment, "sdray %s, %s, mode %s, %d rays per pixel",
+               SD_VERSION_STRING, j->cli->scene_path, sdr_mode_name(s->mode), s->rays_per_pixel);
   if (j->seq.animated && k > 0 && (size_t)k < sizeof comment)
     snprintf(comment + k, sizeof comment - (size_t)k, ", frame %d", j->frame);
   sdr_job_identity(j, id, sizeof id);
@@ -461,7 +488,8 @@ int sdr_job_write(const sdr_job_t *j, const sdr_image_t *img, const int box[4],
   return SDR_EXIT_OK;
 }
 
-int sdr_job_finish(sdr_job_t *j, char *msg, size_t n)
+int
+sdr_job_finish(sdr_job_t *j, char *msg, size_t n)
 {
   const sdr_cli_t *c = j->cli;
   char err[ERRLEN];
@@ -486,8 +514,9 @@ int sdr_job_finish(sdr_job_t *j, char *msg, size_t n)
 
 /* ---- the run of sdray --------------------------------------------------------------------- */
 
-int sdr_job_reference(const sdr_job_t *j, const char *path, const sdr_image_t *img,
-                      const int box[4], double out[4], char *msg, size_t n)
+int
+sdr_job_reference(const sdr_job_t *j, const char *path, const sdr_image_t *img, const int box[4],
+                  double out[4], char *msg, size_t n)
 {
   const int width = j->scene->settings.width, height = j->scene->settings.height;
   sdr_image_t ref = {0, 0, NULL};
@@ -503,8 +532,10 @@ int sdr_job_reference(const sdr_job_t *j, const char *path, const sdr_image_t *i
   } else if (ref.width == width && ref.height == height) {
     ox = box[0], oy = box[1];
   } else {
-    snprintf(msg, n, "sdray: error: %s: the reference is %dx%d, the render %dx%d (a crop of "
-                     "%dx%d)", path, ref.width, ref.height, img->width, img->height, width, height);
+    snprintf(msg, n,
+             "sdray: error: %s: the reference is %dx%d, the render %dx%d (a crop of "
+             "%dx%d)",
+             path, ref.width, ref.height, img->width, img->height, width, height);
     sdr_image_free(&ref);
     return SDR_EXIT_FAILURE;
   }
@@ -522,7 +553,8 @@ typedef struct job_totals {
   double cmin, cmax, csum, omin, omax, osum;
 } job_totals_t;
 
-static void totals_add(job_totals_t *t, const sdr_render_stats_t *st)
+static void
+totals_add(job_totals_t *t, const sdr_render_stats_t *st)
 {
   if (t->renders++ == 0) {
     t->cmin = st->color_min, t->cmax = st->color_max;
@@ -532,19 +564,23 @@ static void totals_add(job_totals_t *t, const sdr_render_stats_t *st)
   t->seconds += st->seconds;
   t->rays += st->rays;
   t->steps += st->steps;
-  if (st->color_min < t->cmin) t->cmin = st->color_min;
-  if (st->color_max > t->cmax) t->cmax = st->color_max;
-  if (st->opacity_min < t->omin) t->omin = st->opacity_min;
-  if (st->opacity_max > t->omax) t->omax = st->opacity_max;
+  if (st->color_min < t->cmin)
+    t->cmin = st->color_min;
+  if (st->color_max > t->cmax)
+    t->cmax = st->color_max;
+  if (st->opacity_min < t->omin)
+    t->omin = st->opacity_min;
+  if (st->opacity_max > t->omax)
+    t->omax = st->opacity_max;
   t->csum += st->color_mean * (double)st->rays;
   t->osum += st->opacity_mean * (double)st->rays;
 }
 
 /* The --stats object: the job's totals, one entry per frame, the interp objects (one, or an
  * array of one per frame). frames_json and interp_json are comma-separated lists. */
-static char *job_json(const sdr_cli_t *c, const sdr_job_t *j, const sdr_write_opts_t *wo,
-                      const int box[4], const job_totals_t *t, int nframes,
-                      const char *frames_json, const char *interp_json)
+static char *
+job_json(const sdr_cli_t *c, const sdr_job_t *j, const sdr_write_opts_t *wo, const int box[4],
+         const job_totals_t *t, int nframes, const char *frames_json, const char *interp_json)
 {
   const sdr_settings_t *s = &j->scene->settings;
   char *text = NULL;
@@ -566,8 +602,7 @@ static char *job_json(const sdr_cli_t *c, const sdr_job_t *j, const sdr_write_op
   sdr_json_number(f, t->rays > 0 ? t->seconds / (double)t->rays : 0.0);
   fputs(",\n", f);
   sdr_json_range(f, "color", t->cmin, t->cmax, t->rays > 0 ? t->csum / (double)t->rays : 0.0, 0);
-  sdr_json_range(f, "opacity", t->omin, t->omax, t->rays > 0 ? t->osum / (double)t->rays : 0.0,
-                 0);
+  sdr_json_range(f, "opacity", t->omin, t->omax, t->rays > 0 ? t->osum / (double)t->rays : 0.0, 0);
   fprintf(f, "  \"frame_stats\": [%s]", frames_json);
   if (interp_json && interp_json[0])
     fprintf(f, ",\n  \"interp\": %s%s%s", nframes > 1 ? "[" : "", interp_json,
@@ -580,8 +615,9 @@ static char *job_json(const sdr_cli_t *c, const sdr_job_t *j, const sdr_write_op
   return text;
 }
 
-void sdr_job_stats_head(FILE *f, const sdr_cli_t *c, const char *program,
-                        const sdr_write_opts_t *wo, const sdr_settings_t *s)
+void
+sdr_job_stats_head(FILE *f, const sdr_cli_t *c, const char *program, const sdr_write_opts_t *wo,
+                   const sdr_settings_t *s)
 {
   fputs("{\n  \"sdray\": ", f);
   sdr_json_string(f, SD_VERSION_STRING);
@@ -600,7 +636,8 @@ void sdr_job_stats_head(FILE *f, const sdr_cli_t *c, const char *program,
   fprintf(f, "  \"width\": %d,\n  \"height\": %d,\n", s->width, s->height);
 }
 
-int sdr_job_stats_emit(const sdr_cli_t *c, const char *json, const char *prefix)
+int
+sdr_job_stats_emit(const sdr_cli_t *c, const char *json, const char *prefix)
 {
   char err[ERRLEN];
   if (!json) {
@@ -619,7 +656,8 @@ int sdr_job_stats_emit(const sdr_cli_t *c, const char *json, const char *prefix)
 }
 
 /* One frame's entry of "frame_stats". */
-static void frame_json(FILE *f, const sdr_job_t *j, const char *path, const sdr_render_stats_t *st)
+static void
+frame_json(FILE *f, const sdr_job_t *j, const char *path, const sdr_render_stats_t *st)
 {
   sdr_anim_t a;
   sdr_sequence_anim(&j->seq, j->frame, &a);
@@ -633,7 +671,8 @@ static void frame_json(FILE *f, const sdr_job_t *j, const char *path, const sdr_
           j->kept ? "true" : "false");
 }
 
-static int dump_first_scene(sdr_job_t *j)
+static int
+dump_first_scene(sdr_job_t *j)
 {
   char msg[ERRLEN];
   int rc = sdr_job_frame(j, j->seq.first, msg, sizeof msg);
@@ -651,7 +690,8 @@ static int dump_first_scene(sdr_job_t *j)
   return SDR_EXIT_OK;
 }
 
-int sdr_run_job(const sdr_cli_t *c, const sdr_write_opts_t *wo, const sdr_render_opts_t *ro)
+int
+sdr_run_job(const sdr_cli_t *c, const sdr_write_opts_t *wo, const sdr_render_opts_t *ro)
 {
   char msg[ERRLEN], path[4096];
   const char *out = c->output ? c->output : "-";
@@ -723,8 +763,9 @@ int sdr_run_job(const sdr_cli_t *c, const sdr_write_opts_t *wo, const sdr_render
       fputs(nframes ? ", " : "", fi);
       sdr_interp_json(fi, &j->io, &ist, &st, f, sdr_peak_rss_kb(), ref);
       if (!c->quiet && j->seq.last > j->seq.first)
-        fprintf(stderr, "sdray: frame %d: %.3f s, %llu new samples (%llu reused), %lld of %lld "
-                        "rays interpolated%s\n",
+        fprintf(stderr,
+                "sdray: frame %d: %.3f s, %llu new samples (%llu reused), %lld of %lld "
+                "rays interpolated%s\n",
                 f, st.seconds, (unsigned long long)ist.new_samples,
                 (unsigned long long)ist.reused_samples, ist.interpolated, ist.rays,
                 j->kept ? "" : ", new trees");

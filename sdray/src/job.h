@@ -39,7 +39,7 @@ typedef struct sdr_sequence {
   int initial_frame, final_frame; /* the whole sequence */
   double initial_clock, final_clock;
   int cyclic;
-  int has_clock;                  /* --clock X: one still image at that clock */
+  int has_clock; /* --clock X: one still image at that clock */
   double clock;
 } sdr_sequence_t;
 

@@ -3,7 +3,8 @@
 
 #include <math.h>
 
-void sdr_json_string(FILE *f, const char *s)
+void
+sdr_json_string(FILE *f, const char *s)
 {
   fputc('"', f);
   for (; *s; s++) {
@@ -18,7 +19,8 @@ void sdr_json_string(FILE *f, const char *s)
   fputc('"', f);
 }
 
-void sdr_json_number(FILE *f, double v)
+void
+sdr_json_number(FILE *f, double v)
 {
   if (isfinite(v))
     fprintf(f, "%.9g", v);
@@ -26,7 +28,8 @@ void sdr_json_number(FILE *f, double v)
     fputs("null", f);
 }
 
-void sdr_json_range(FILE *f, const char *name, double lo, double hi, double mean, int last)
+void
+sdr_json_range(FILE *f, const char *name, double lo, double hi, double mean, int last)
 {
   fprintf(f, "  \"%s\": {\"min\": ", name);
   sdr_json_number(f, lo);

@@ -7,7 +7,8 @@
 #include <string.h>
 
 /* The first difference between two crops' headers that forbids assembling them, or NULL. */
-static const char *header_mismatch(const sdr_image_info_t *a, const sdr_image_info_t *b)
+static const char *
+header_mismatch(const sdr_image_info_t *a, const sdr_image_info_t *b)
 {
   if (a->format != b->format)
     return "one is EXR, the other PNG";
@@ -21,8 +22,9 @@ static const char *header_mismatch(const sdr_image_info_t *a, const sdr_image_in
   return NULL;
 }
 
-int sdr_merge_files(const char *const *paths, int n, sdr_image_t *out, sdr_image_info_t *info,
-                    char *err, size_t errlen)
+int
+sdr_merge_files(const char *const *paths, int n, sdr_image_t *out, sdr_image_info_t *info,
+                char *err, size_t errlen)
 {
   sdr_image_info_t first, in;
   int32_t *owner = NULL; /* per pixel: 1 + the file that covers it, 0 = none yet */
@@ -41,8 +43,10 @@ int sdr_merge_files(const char *const *paths, int n, sdr_image_t *out, sdr_image
     if (sdr_image_read_info(paths[i], &img, &in, err, errlen) != 0)
       goto fail;
     if (in.format == SDR_FORMAT_PNG && !in.has_position) {
-      snprintf(err, errlen, "%s: a PNG without its position in the picture (no oFFs chunk): not "
-                            "a crop written by sdray --region", paths[i]);
+      snprintf(err, errlen,
+               "%s: a PNG without its position in the picture (no oFFs chunk): not "
+               "a crop written by sdray --region",
+               paths[i]);
       sdr_image_free(&img);
       goto fail;
     }
@@ -55,8 +59,7 @@ int sdr_merge_files(const char *const *paths, int n, sdr_image_t *out, sdr_image
       np = (size_t)in.full_width * (size_t)in.full_height;
       owner = calloc(np, sizeof *owner);
       if (!owner) {
-        snprintf(err, errlen, "out of memory for a %dx%d picture", in.full_width,
-                 in.full_height);
+        snprintf(err, errlen, "out of memory for a %dx%d picture", in.full_width, in.full_height);
         sdr_image_free(&img);
         goto fail;
       }
@@ -67,9 +70,8 @@ int sdr_merge_files(const char *const *paths, int n, sdr_image_t *out, sdr_image
     }
     if (in.x0 < 0 || in.y0 < 0 || (int64_t)in.x0 + img.width > in.full_width ||
         (int64_t)in.y0 + img.height > in.full_height) {
-      snprintf(err, errlen, "%s: the crop %d,%d,%d,%d reaches outside the %dx%d picture",
-               paths[i], in.x0, in.y0, in.x0 + img.width, in.y0 + img.height, in.full_width,
-               in.full_height);
+      snprintf(err, errlen, "%s: the crop %d,%d,%d,%d reaches outside the %dx%d picture", paths[i],
+               in.x0, in.y0, in.x0 + img.width, in.y0 + img.height, in.full_width, in.full_height);
       sdr_image_free(&img);
       goto fail;
     }
@@ -91,8 +93,9 @@ int sdr_merge_files(const char *const *paths, int n, sdr_image_t *out, sdr_image
     if (owner[p] == 0 && gaps++ == 0)
       gap_at = p;
   if (gaps > 0) {
-    snprintf(err, errlen, "the crops leave a gap: %lu of the %dx%d picture's pixels are in no "
-                          "crop, the first at %d,%d",
+    snprintf(err, errlen,
+             "the crops leave a gap: %lu of the %dx%d picture's pixels are in no "
+             "crop, the first at %d,%d",
              (unsigned long)gaps, first.full_width, first.full_height,
              (int)(gap_at % (size_t)first.full_width), (int)(gap_at / (size_t)first.full_width));
     goto fail;

@@ -15,7 +15,8 @@
 
 #include "image.h"
 
-int main(int argc, char **argv)
+int
+main(int argc, char **argv)
 {
   sdr_image_t a = {0, 0, NULL}, b = {0, 0, NULL};
   sdr_image_info_t ia, ib;
@@ -37,8 +38,8 @@ int main(int argc, char **argv)
     return 2;
   }
   if (ib.x0 < 0 || ib.y0 < 0 || ib.x0 + b.width > a.width || ib.y0 + b.height > a.height) {
-    fprintf(stderr, "imgdiff: %s (%dx%d at %d,%d) is not inside %s (%dx%d)\n", argv[i + 1],
-            b.width, b.height, ib.x0, ib.y0, argv[i], a.width, a.height);
+    fprintf(stderr, "imgdiff: %s (%dx%d at %d,%d) is not inside %s (%dx%d)\n", argv[i + 1], b.width,
+            b.height, ib.x0, ib.y0, argv[i], a.width, a.height);
     return 2;
   }
   for (y = 0; y < b.height; y++)
