@@ -66,3 +66,16 @@ BENCH_IMGDIFF := $(BUILD)/tests/sdray/rel/imgdiff
 bench-pov: $(SDRAY) $(BENCH_IMGDIFF) $(GEN_GRIDS) | $(BUILD)/.deps-peer
 	SDRAY=$(SDRAY) IMGDIFF=$(BENCH_IMGDIFF) GEN_GRIDS=$(GEN_GRIDS) BENCH_SIZE=$(BENCH_SIZE) \
 	  $(if $(filter command line,$(origin PEER)),PEER=$(PEER)) sh bench/pov/run.sh
+
+# make bench-farm: crops, ranks and frame ranges (bench/farm/run.sh): sdray-mpi with 1 and 2
+# ranks, the price of one tree per tile (1, 4, 16, 64 tiles, and 16 tiles after a shared coarse
+# pass), frame ranges of a 24-frame pan and dolly against the whole sequence; see
+# docs/results.md, "Beyond one machine". The march alone is ~100 s of CPU at the default size.
+#   make bench-farm                                       800x600x9, frames 160x120x1 (48x36)
+#   make bench-farm FARM_SIZE=400x300 FARM_RAYS=4         a quicker run
+#   make bench-farm FRAME_SIZE=96x72 SKIP=1,2             the frame table alone, smaller
+.PHONY: bench-farm
+bench-farm: $(SDRAY) $(SDRAY_MERGE) $(SDRAY_MPI) $(BUILD)/tests/sdray/rel/tools/cropdiff
+	SDRAY=$(SDRAY) SDRAY_MPI=$(SDRAY_MPI) SDRAY_MERGE=$(SDRAY_MERGE) \
+	  CROPDIFF=$(BUILD)/tests/sdray/rel/tools/cropdiff FARM_SIZE=$(FARM_SIZE) FARM_RAYS=$(FARM_RAYS) \
+	  FRAME_SIZE=$(FRAME_SIZE) CFRAME_SIZE=$(CFRAME_SIZE) SKIP=$(SKIP) sh bench/farm/run.sh

@@ -16,6 +16,7 @@
 #   format   clang-format 14, for make format and the format check
 #   docs     groff, to check that the manual pages format
 #   vdb      OpenVDB (C++), for sdray's density files
+#   mpi      Open MPI (mpicc, mpirun), for sdray-mpi
 set -eu
 
 pkgs_for() {
@@ -30,6 +31,7 @@ pkgs_for() {
     format)   echo "clang-format" ;;
     docs)     echo "groff-base" ;;
     vdb)      echo "libopenvdb-dev" ;;
+    mpi)      echo "libopenmpi-dev openmpi-bin" ;;
     *) echo "tools/deps.sh: error: unknown group '$1'" >&2; exit 2 ;;
   esac
 }
