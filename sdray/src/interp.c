@@ -260,7 +260,7 @@ static int sample_line(void *user, const double x[SD_DIM], float *out)
     return -1;
   }
   if ((kept = memo_find(ip, c->cls, x)) != NULL) {
-    memcpy(out, kept, (size_t)(ip->channels + ip->guard) * sizeof *out);
+    memcpy(out, kept, (size_t)(ip->guard_at + ip->guard) * sizeof *out);
     t->memo_hits++;
     return 0;
   }
@@ -1467,7 +1467,7 @@ static int trees_to_memo(sdr_interp_t *ip)
     size_t cur = 0;
     sd_key_t key;
     const float *vals;
-    int k = ip->channels + ip->guard;
+    int k = ip->guard_at + ip->guard; /* every channel of a sample: smoke, surface, guard */
     if (!ip->idx[c].sd)
       continue;
     v = sd_tree_verts(ip->idx[c].sd);

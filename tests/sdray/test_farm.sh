@@ -163,12 +163,13 @@ rc=$?
 [ $? -eq 2 ] && grep -q "is not inside the sequence 1-6" "$T/err" && ok || fail "range outside: $(cat "$T/err")"
 
 # a range's frames are those of the whole sequence (march, compatible: the trees of a range do
-# not change what a frame looks like)
+# not change what a frame looks like). The camera moves: samples carry over between frames only
+# in the box's line space (the default one is anchored at the eye, which moves)
 for m in march compatible; do
-  "$SDRAY" -q -t 2 -r 1 --threshold 0.15 -m $m --frames 1-6 --stats="$T/$m-all.json" \
+  "$SDRAY" -q -t 2 -r 1 --threshold 0.15 --line-space box -m $m --frames 1-6 --stats="$T/$m-all.json" \
     -o "$T/$m-all.exr" "$ANIM" || fail "$m: frames 1-6"
   for range in 1-2 3-5 6-6; do
-    "$SDRAY" -q -t 2 -r 1 --threshold 0.15 -m $m --frames $range --final-frame 6 \
+    "$SDRAY" -q -t 2 -r 1 --threshold 0.15 --line-space box -m $m --frames $range --final-frame 6 \
       -o "$T/$m-$range-.exr" "$ANIM" || fail "$m: frames $range"
   done
   for f in 1 2; do same "$T/$m-all$f.exr" "$T/$m-1-2-$f.exr" "$m: frame $f of 1-2"; done
@@ -193,9 +194,9 @@ esac
 
 # --save-tree at the end of one range, --load-tree at the start of the next: the compatible
 # frames stay those of the whole sequence, the loaded samples are reused
-"$SDRAY" -q -t 2 -r 1 --threshold 0.15 -m compatible --frames 1-3 --final-frame 6 \
+"$SDRAY" -q -t 2 -r 1 --threshold 0.15 --line-space box -m compatible --frames 1-3 --final-frame 6 \
   --save-tree "$T/tree" -o "$T/s.exr" "$ANIM" || fail "save-tree range"
-"$SDRAY" -q -t 2 -r 1 --threshold 0.15 -m compatible --frames 4-6 --final-frame 6 \
+"$SDRAY" -q -t 2 -r 1 --threshold 0.15 --line-space box -m compatible --frames 4-6 --final-frame 6 \
   --load-tree "$T/tree" --stats="$T/load.json" -o "$T/l.exr" "$ANIM" || fail "load-tree range"
 for f in 4 5 6; do same "$T/compatible-all$f.exr" "$T/l$f.exr" "compatible frame $f after --load-tree"; done
 set -- $(jsonall reused_samples "$T/load.json")

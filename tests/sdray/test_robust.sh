@@ -156,7 +156,7 @@ run --mode on_demand --size 16x12 --load-tree "$T/s/bad" -o "$T/o/x.png" $SMALL
 expect 1 "class 4: a truncated tree" "$T/s/bad.pz: truncated"
 # out of memory in compatible mode, unbounded (not under ASan: its shadow needs the address space)
 if [ $asan = 0 ]; then
-  (ulimit -v 150000; timeout 300 "$SDRAY" -q -t 1 --mode compatible --cache-mb 0 --size 16x12 \
+  (ulimit -v 150000; timeout 300 "$SDRAY" -q -t 1 --paper --mode compatible --cache-mb 0 --size 16x12 \
     -o "$T/o/x.png" $SMALL >"$L/out" 2>"$L/err" </dev/null)
   rc=$?
   expect 1 "class 4: out of memory" "of class +Z"
@@ -243,11 +243,12 @@ expect 1 "class 8: --save-tree under ulimit -f" "File too large"
 nothing_new "class 8: the trees' temporaries"
 
 # ---- 10: a cache budget never stalls compatible mode -----------------------------------------
-# (work, not time: bisections and samples with a 1 MiB budget against none; not under ASan)
+# (work, not time: bisections and samples with a 1 MiB budget against none; not under ASan).
+# The published method (--paper): the default economy needs no budget on so small an image
 if [ $asan = 0 ]; then
-  run -t 1 --mode compatible --cache-mb 0 --size 8x6 --stats="$T/s/c0.json" -o "$T/o/c0.png" $SMALL
+  run -t 1 --paper --mode compatible --cache-mb 0 --size 8x6 --stats="$T/s/c0.json" -o "$T/o/c0.png" $SMALL
   rc0=$rc
-  run -t 1 --mode compatible --cache-mb 1 --size 8x6 --stats="$T/s/c1.json" -o "$T/o/c1.png" $SMALL
+  run -t 1 --paper --mode compatible --cache-mb 1 --size 8x6 --stats="$T/s/c1.json" -o "$T/o/c1.png" $SMALL
   if [ $rc0 -eq 0 ] && [ $rc -eq 0 ] && awk -v b0="$(json bisections "$T/s/c0.json")" \
        -v b1="$(json bisections "$T/s/c1.json")" -v s0="$(json new_samples "$T/s/c0.json")" \
        -v s1="$(json new_samples "$T/s/c1.json")" 'BEGIN { exit !(b1 <= 10 * b0 && s1 <= 10 * s0) }'
@@ -259,12 +260,16 @@ if [ $asan = 0 ]; then
 fi
 
 # ---- 11: options that do nothing: refused or warned in mode march ----------------------------
-for opt in "--dump $T/o/d.dump" "--save-tree $T/o/s" "--load-tree $T/o/s" "--frames 2" \
-           "--camera-step 0,0,1"; do
+for opt in "--dump $T/o/d.dump" "--save-tree $T/o/s" "--load-tree $T/o/s"; do
   # shellcheck disable=SC2086
   run --mode march --size 16x12 $opt -o "$T/o/x.png" $SMALL
   expect 2 "class 11: $opt in march" "needs an interpolating mode"
 done
+# (frames are rendered in march too, by the animation clock; a camera step needs frames)
+run --mode march --size 16x12 --camera-step 0,0,1 -o "$T/o/x.png" $SMALL
+expect 2 "class 11: --camera-step without --frames" "give --frames"
+run --mode march --size 16x12 --frames 2 --dump "$T/o/d.dump" -o "$T/o/x.png" $SMALL
+expect 2 "class 11: --dump with --frames in march" "needs an interpolating mode"
 run --mode march --size 16x12 --threshold 0.1 --depth 20 --compare -o "$T/o/x.png" $SMALL
 expect 0 "class 11: tuning options in march" "warning: --threshold --depth --compare: no effect"
 rm -f "$T/o/x.png"
