@@ -53,6 +53,13 @@ $(BENCH_COMPARE_TOOL): bench/scenes/compare.c $(BUILD)/sdray/rel/libsdr.a $(SDRA
 bench-scenes: $(SDRAY) $(BENCH_COMPARE_TOOL)
 	SDRAY=$(SDRAY) COMPARE=$(BENCH_COMPARE_TOOL) BENCH_SIZE=$(BENCH_SIZE) BENCH_RAYS=$(BENCH_RAYS) \
 	  sh bench/scenes/run.sh
+# the benchmark itself on a tiny image: its table is whole and every ray is accounted for
+.PHONY: check-bench-scenes
+check-bench-scenes: $(SDRAY) $(BENCH_COMPARE_TOOL)
+	@mkdir -p $(BUILD)/tmp
+	@SDRAY=$(SDRAY) COMPARE=$(BENCH_COMPARE_TOOL) TMPDIR=$(BUILD)/tmp \
+	  $(RUNTEST) bench/scenes sh tests/bench/test_bench_scenes.sh
+CHECK_TARGETS += check-bench-scenes
 
 # make bench-pov: sdray's POV-Ray media against POV-Ray 3.7 (bench/pov/run.sh): per scene of
 # scenes/pov/, bench/pov/df3.pov and the peer warehouse, the mean absolute difference per
