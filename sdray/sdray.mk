@@ -55,6 +55,13 @@ $(SDRAY): $(BUILD)/sdray/rel/sdray
 ifneq ($(wildcard sdray/src/main.c),)
 ALL_TARGETS += $(SDRAY)
 endif
+# sdray-merge: crops into one picture (sdray/bin/merge.c)
+SDRAY_MERGE := $(BUILD)/bin/sdray-merge
+$(SDRAY_MERGE): $(BUILD)/sdray/rel/sdray-merge
+	@mkdir -p $(@D); cp $< $@.tmp && mv -f $@.tmp $@
+ALL_TARGETS += $(SDRAY_MERGE)
+
+# (defined before the rules that name it: prerequisites expand when read)
 # sdray-mpi: one render across MPI ranks (sdray/bin/mpi.c), built with Open MPI's mpicc. `make`
 # builds it when mpicc is there; `make check` installs Open MPI (tools/deps.sh mpi) and tests it.
 MPICC ?= mpicc
@@ -76,12 +83,6 @@ check-mpi: $(SDRAY_MPI) $(SDRAY) $(SDRAY_MERGE) $(BUILD)/tests/sdray/rel/tools/c
 	  CROPDIFF=$(BUILD)/tests/sdray/rel/tools/cropdiff TMPDIR=$(BUILD)/tmp \
 	  $(RUNTEST) mpi/$$t sh tests/mpi/$$t.sh || fail=1; done; exit $$fail
 CHECK_TARGETS += check-mpi
-
-# sdray-merge: crops into one picture (sdray/bin/merge.c)
-SDRAY_MERGE := $(BUILD)/bin/sdray-merge
-$(SDRAY_MERGE): $(BUILD)/sdray/rel/sdray-merge
-	@mkdir -p $(@D); cp $< $@.tmp && mv -f $@.tmp $@
-ALL_TARGETS += $(SDRAY_MERGE)
 
 .PHONY: check-sdray
 SDRAY_TEST_BINS := $(foreach v,rel asan,$(addprefix $(BUILD)/tests/sdray/$(v)/,$(SDRAY_CTESTS)))
