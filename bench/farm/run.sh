@@ -21,7 +21,9 @@
 #              PRE_SIZE    the coarse pass of table 2, default a quarter of FARM_SIZE per side,
 #                          1 ray per pixel
 #              TUNE        on-demand options, default "--depth 44 --weight-color 0.5
-#                          --weight-opacity 0.5" (as bench-paper's tuned rows)
+#                          --weight-opacity 0.5" (as bench-paper's tuned rows); the sd-tree
+#                          rows render the published method (--paper: threshold 0.015, the
+#                          box's line space, so that trees carry over when the eye moves)
 #              OUT         default build/bench/farm
 #              SKIP=1,2,3  tables to leave out
 # Times: wall seconds from --stats; CPU = user + sys of the process tree (/usr/bin/time). The
@@ -47,7 +49,7 @@ SKIP=${SKIP:-}
 SCENE=scenes/warehouse.sds
 W=${SIZE%x*} H=${SIZE#*x}
 PRE=${PRE_SIZE:-$((W / 4))x$((H / 4))}
-OD="--mode on-demand --passes 1 $TUNE"
+OD="--paper --mode on-demand --passes 1 $TUNE"
 export OMPI_MCA_btl_vader_single_copy_mechanism=none
 MPIRUN="mpirun --allow-run-as-root --oversubscribe"
 mkdir -p "$OUT"
@@ -178,7 +180,7 @@ if ! skip 3; then
     esac
     for m in compatible on-demand; do
       case $m in
-        compatible) mo="--mode compatible $TUNE" fs=$CFSIZE ;;
+        compatible) mo="--paper --mode compatible $TUNE" fs=$CFSIZE ;;
         *) mo=$OD fs=$FSIZE ;;
       esac
       for len in $FRAMES 4 1; do
