@@ -16,7 +16,8 @@ LIBSD_VFLAGS_d3   := -DSD_DIM=3 $(OPT) -DSD_ENABLE_ASSERT
 LIBSD_VFLAGS_d2   := -DSD_DIM=2 $(OPT) -DSD_ENABLE_ASSERT
 LIBSD_VFLAGS_asan := -DSD_DIM=4 -O1 -g $(SAN) -DSD_ENABLE_ASSERT
 LIBSD_VFLAGS_t4   := -DSD_DIM=4 $(OPT) -DSD_ENABLE_ASSERT
-LIBSD_VARIANTS    := d4 d3 d2 asan t4
+LIBSD_VFLAGS_tsan := -DSD_DIM=4 -O1 -g -fsanitize=thread -DSD_ENABLE_ASSERT
+LIBSD_VARIANTS    := d4 d3 d2 asan t4 tsan
 
 define libsd_variant
 $(BUILD)/libsd/$(1)/%.o: libsd/src/%.c | $(BUILD)/.deps-build
@@ -51,6 +52,17 @@ check-libsd: $(LIBSD_TEST_BINS)
 	@fail=0; for v in d2 d3 t4 asan; do for t in $(LIBSD_TESTS); do \
 	  $(RUNTEST) libsd/$$v/$$t $(BUILD)/tests/libsd/$$v/$$t || fail=1; done; done; exit $$fail
 CHECK_TARGETS += check-libsd
+
+# ThreadSanitizer over the tests that run many threads on one tree (4D). TSAN_OPTIONS makes a
+# report fail the test (exit code 66) and keeps the report in the log.
+LIBSD_TSAN_TESTS := test_threads test_kdtree
+LIBSD_TSAN_BINS  := $(addprefix $(BUILD)/tests/libsd/tsan/,$(LIBSD_TSAN_TESTS))
+.PHONY: check-libsd-tsan
+check-libsd-tsan: $(LIBSD_TSAN_BINS)
+	@fail=0; for t in $(LIBSD_TSAN_TESTS); do \
+	  TSAN_OPTIONS="halt_on_error=1 exitcode=66 second_deadlock_stack=1" \
+	    $(RUNTEST) libsd/tsan/$$t $(BUILD)/tests/libsd/tsan/$$t || fail=1; done; exit $$fail
+CHECK_TARGETS += check-libsd-tsan
 
 # valgrind memcheck over every libsd test: the 2D builds (the code is dimension-generic and 2D runs
 # in seconds under valgrind), and the 4D table test.

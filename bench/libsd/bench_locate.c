@@ -168,21 +168,22 @@ main(int argc, char **argv)
     }
   }
   /* vertex values are float: the interpolation error above is the float rounding of the values */
-  printf("\n| store | count | bytes held | bytes per entry | load factor |\n|---|---|---|---|---|\n");
+  printf("\n| store (slot + 1 control byte) | count | bytes held | bytes per entry | load factor |\n|---|---|---|---|---|\n");
+  /* a slot is 24 bytes (a node) or 16 (a vertex, 2 channels), and one control byte */
   printf("| nodes (24-byte slots) | %zu | %zu | %.1f | %.2f |\n", nn, sd_nodes_bytes(nodes),
-         (double)sd_nodes_bytes(nodes) / nn, nn * 24.0 / sd_nodes_bytes(nodes));
+         (double)sd_nodes_bytes(nodes) / nn, nn * 25.0 / sd_nodes_bytes(nodes));
   printf("| vertices, 2 float channels (16-byte slots) | %zu | %zu | %.1f | %.2f |\n", nv,
          sd_verts_bytes(verts), (double)sd_verts_bytes(verts) / nv,
-         nv * 16.0 / sd_verts_bytes(verts));
+         nv * 17.0 / sd_verts_bytes(verts));
   /* the same stores sized exactly for their contents (what a loaded dump or a pruned tree has) */
   sd_nodes_t *n2;
   sd_verts_t *v2;
   sd_nodes_new(nn, NULL, &n2);
   sd_verts_new(2, nv, NULL, &v2);
   printf("| nodes, table sized for them | %zu | %zu | %.1f | %.2f |\n", nn, sd_nodes_bytes(n2),
-         (double)sd_nodes_bytes(n2) / nn, nn * 24.0 / sd_nodes_bytes(n2));
+         (double)sd_nodes_bytes(n2) / nn, nn * 25.0 / sd_nodes_bytes(n2));
   printf("| vertices, table sized for them | %zu | %zu | %.1f | %.2f |\n", nv, sd_verts_bytes(v2),
-         (double)sd_verts_bytes(v2) / nv, nv * 16.0 / sd_verts_bytes(v2));
+         (double)sd_verts_bytes(v2) / nv, nv * 17.0 / sd_verts_bytes(v2));
   sd_nodes_destroy(n2);
   sd_verts_destroy(v2);
   sd_nodes_destroy(nodes);

@@ -171,6 +171,7 @@ sd_tree_dump(const sd_tree_t *t, const char *path, sd_node_aux_fn aux, void *use
              size_t errlen)
 {
   const sd_tree_params_t *p = &t->p;
+  sd__tree_settle(t); /* the counters and counts of every thread's stripe */
   const size_t nn = sd_nodes_count(t->nodes), nv = sd_verts_count(t->verts);
   sd_key_t *nk = sd__alloc(&t->alloc, (nn + 1) * sizeof *nk);
   sd_key_t *vk = sd__alloc(&t->alloc, (nv + 1) * sizeof *vk);

@@ -10,6 +10,14 @@ struct sd_nodes {
   sd__table_t tab;
 };
 
+/* Whether n is refined. The tree's bisections set the flag with release order while other
+ * threads look: the acquire makes the children it promises visible. */
+static int
+refined(const sd_node_t *n)
+{
+  return (__atomic_load_n(&n->flags, __ATOMIC_ACQUIRE) & SD_NODE_REFINED) != 0;
+}
+
 sd_status_t
 sd_nodes_new(size_t capacity, const sd_allocator_t *alloc, sd_nodes_t **out)
 {
@@ -23,6 +31,11 @@ sd_nodes_new(size_t capacity, const sd_allocator_t *alloc, sd_nodes_t **out)
     sd__free(a, t, sizeof *t);
     return st;
   }
+  /* a slot claimed without a lock (the tree's bisections) starts as a new node: e(S) unknown */
+  sd_node_t empty;
+  memset(&empty, 0, sizeof empty);
+  empty.error = -1.0f;
+  sd__table_set_empty(&t->tab, (const unsigned char *)&empty + sizeof empty.key);
   *out = t;
   return SD_OK;
 }
@@ -46,7 +59,7 @@ sd_nodes_count(const sd_nodes_t *t)
 size_t
 sd_nodes_bytes(const sd_nodes_t *t)
 {
-  return sizeof *t + t->tab.cap * t->tab.stride;
+  return sizeof *t + sd__table_bytes(&t->tab);
 }
 
 sd_node_t *
@@ -136,7 +149,7 @@ int
 sd_nodes_is_leaf(const sd_nodes_t *t, const sd_simplex_t *s)
 {
   const sd_node_t *n = sd_nodes_find(t, sd_simplex_key(s));
-  return n && !(n->flags & SD_NODE_REFINED);
+  return n && !refined(n);
 }
 
 sd_node_t *
@@ -146,7 +159,7 @@ sd_nodes_locate(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *leaf,
   sd_simplex_t s;
   sd_simplex_locate_root(p, &s, lambda);
   sd_node_t *n = sd_nodes_find(t, sd_simplex_key(&s));
-  while (n && (n->flags & SD_NODE_REFINED) && s.level < SD_MAX_LEVEL) {
+  while (n && refined(n) && s.level < SD_MAX_LEVEL) {
     sd_simplex_descend(&s, lambda);
     n = sd_nodes_find(t, sd_simplex_key(&s));
   }
@@ -165,7 +178,7 @@ sd_nodes_locate_fast(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *
   sd_simplex_locate_root(p, &path[0], lam[0]);
   sd_node_t *found = sd_nodes_find(t, sd_simplex_key(&path[0]));
   int lo = 0, hi = -1;
-  if (found && (found->flags & SD_NODE_REFINED)) {
+  if (found && refined(found)) {
     /* gallop: probe every 8 levels until a level is missing, then bisect [lo, hi) */
     for (int step = 8;;) {
       int target = lo + step > SD_MAX_LEVEL ? SD_MAX_LEVEL : lo + step;
@@ -183,7 +196,7 @@ sd_nodes_locate_fast(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *
       }
       lo = target;
       found = n;
-      if (!(n->flags & SD_NODE_REFINED))
+      if (!refined(n))
         break;
     }
     while (hi - lo > 1) {
@@ -195,7 +208,7 @@ sd_nodes_locate_fast(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *
       }
       lo = mid;
       found = n;
-      if (!(n->flags & SD_NODE_REFINED))
+      if (!refined(n))
         break;
     }
   }
@@ -215,7 +228,7 @@ sd_nodes_locate_hint(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *
       inside &= lambda[i] >= 0.0;
     if (inside) {
       sd_node_t *n = sd_nodes_find(t, sd_simplex_key(leaf));
-      if (n && !(n->flags & SD_NODE_REFINED))
+      if (n && !refined(n))
         return n;
     }
   }
@@ -231,7 +244,7 @@ sd_nodes_leaf_neighbor(const sd_nodes_t *t, const sd_simplex_t *s, int i, sd_sim
     return 0;
   const sd_node_t *n = sd_nodes_find(t, sd_simplex_key(&nb));
   if (n) {
-    if (!(n->flags & SD_NODE_REFINED)) {
+    if (!refined(n)) {
       *out = nb;
       return 1;
     }
@@ -263,9 +276,11 @@ sd_nodes_leaf_neighbor(const sd_nodes_t *t, const sd_simplex_t *s, int i, sd_sim
 /* Maubach's closure as a star walk (docs/algorithms.md §7.2): collect the star of s's refinement
  * edge by crossing the facets that contain it, stepping only out of members that exist; a
  * missing member's parent is a coarser leaf, bisected first (recursively, so the members found
- * so far stay leaves); then bisect every member that is still a leaf, after the caller's hook. */
+ * so far stay leaves); then hand the members that are still leaves to split. Safe beside other
+ * threads that split too (the sd-tree's closures): a parent found refined means its children,
+ * the member looked for among them, have just appeared. */
 static sd_status_t
-compat_bisect(sd_nodes_t *t, const sd_simplex_t *s, sd_star_fn hook, void *user, int depth)
+closure(sd_nodes_t *t, const sd_simplex_t *s, sd__star_split_fn split, void *user, int depth)
 {
   sd_simplex_t star[SD__STAR_MAX];
   int n = 0;
@@ -276,37 +291,58 @@ compat_bisect(sd_nodes_t *t, const sd_simplex_t *s, sd_star_fn hook, void *user,
   for (int m = 0; m < n; m++) {
     for (int i = 1; i <= SD_DIM; i++) {
       sd_simplex_t y;
-      if (i == k || !sd_simplex_neighbor(&star[m], i, &y, NULL) || sd__in_list(star, (size_t)n, &y))
+      if (i == k || !sd_simplex_neighbor(&star[m], i, &y, NULL) ||
+          sd__in_list(star, (size_t)n, &y))
         continue;
       if (!sd_nodes_find(t, sd_simplex_key(&y))) {
         sd_simplex_t par;
         sd_simplex_parent(&y, &par);
-        if (!sd_nodes_is_leaf(t, &par))
+        if (sd_nodes_is_leaf(t, &par)) {
+          sd_status_t st = closure(t, &par, split, user, depth + 1);
+          if (st != SD_OK)
+            return st;
+        } else if (!sd_nodes_find(t, sd_simplex_key(&y))) {
           return SD_ERR_FORMAT; /* Maubach: the missing member's parent is a leaf */
-        sd_status_t st = compat_bisect(t, &par, hook, user, depth + 1);
-        if (st != SD_OK)
-          return st;
+        }
       }
       if (n == SD__STAR_MAX)
         return SD_ERR_FORMAT;
       star[n++] = y;
     }
   }
-  /* Members already refined exist only in a mesh that lost conformity (a failed step): skip. */
+  /* Members already refined exist only in a mesh that lost conformity (a failed step), or
+   * because another thread's closure got there first: skip. */
   int todo = 0;
   for (int m = 0; m < n; m++)
     if (sd_nodes_is_leaf(t, &star[m]))
       star[todo++] = star[m];
-  if (todo == 0)
-    return SD_OK;
-  /* Reserve for the whole star and ask the hook before the first bisection: the members share
-   * one new vertex, so a star is split completely or not at all, and a failure leaves only whole
-   * stars split, a conforming mesh (a half-split star has hanging vertices). */
-  sd_status_t st = sd_nodes_reserve(t, 2 * (size_t)todo);
-  if (st == SD_OK && hook)
-    st = hook(user, star, todo);
-  for (int m = 0; m < todo && st == SD_OK; m++)
-    st = sd_nodes_bisect(t, &star[m]);
+  return todo ? split(user, star, todo) : SD_OK;
+}
+
+sd_status_t
+sd__nodes_closure(sd_nodes_t *t, const sd_simplex_t *s, sd__star_split_fn split, void *user)
+{
+  return closure(t, s, split, user, 0);
+}
+
+typedef struct {
+  sd_nodes_t *t;
+  sd_star_fn hook;
+  void *user;
+} serial_ctx_t;
+
+/* Reserve for the whole star and ask the hook before the first bisection: the members share one
+ * new vertex, so a star is split completely or not at all, and a failure leaves only whole stars
+ * split, a conforming mesh (a half-split star has hanging vertices). */
+static sd_status_t
+split_serial(void *user, const sd_simplex_t *star, int n)
+{
+  serial_ctx_t *c = user;
+  sd_status_t st = sd_nodes_reserve(c->t, 2 * (size_t)n);
+  if (st == SD_OK && c->hook)
+    st = c->hook(c->user, star, n);
+  for (int m = 0; m < n && st == SD_OK; m++)
+    st = sd_nodes_bisect(c->t, &star[m]);
   return st;
 }
 
@@ -317,7 +353,8 @@ sd_nodes_bisect_compatible(sd_nodes_t *t, const sd_simplex_t *s, sd_star_fn hook
     return SD_ERR_INVALID_ARGUMENT;
   if (s->level >= SD_MAX_LEVEL)
     return SD_ERR_LIMIT;
-  return compat_bisect(t, s, hook, user, 0);
+  serial_ctx_t c = {t, hook, user};
+  return closure(t, s, split_serial, &c, 0);
 }
 
 sd__table_t *

@@ -135,6 +135,7 @@ int
 sd__waiters_init(sd__waiters_t *w)
 {
   w->gen = 0;
+  w->sleepers = 0;
   if (pthread_mutex_init(&w->mu, NULL) != 0)
     return 1;
   if (pthread_cond_init(&w->cv, NULL) != 0) {
@@ -155,7 +156,7 @@ uint64_t
 sd__waiters_gen(sd__waiters_t *w)
 {
   pthread_mutex_lock(&w->mu);
-  const uint64_t g = w->gen;
+  const uint64_t g = __atomic_load_n(&w->gen, __ATOMIC_SEQ_CST);
   pthread_mutex_unlock(&w->mu);
   return g;
 }
@@ -164,7 +165,7 @@ void
 sd__waiters_wake(sd__waiters_t *w)
 {
   pthread_mutex_lock(&w->mu);
-  w->gen++;
+  __atomic_fetch_add(&w->gen, 1, __ATOMIC_SEQ_CST);
   pthread_cond_broadcast(&w->cv);
   pthread_mutex_unlock(&w->mu);
 }
@@ -173,7 +174,7 @@ void
 sd__waiters_sleep(sd__waiters_t *w, uint64_t gen)
 {
   pthread_mutex_lock(&w->mu);
-  if (w->gen == gen) {
+  if (__atomic_load_n(&w->gen, __ATOMIC_SEQ_CST) == gen) {
     struct timespec ts;
     clock_gettime(CLOCK_REALTIME, &ts);
     ts.tv_nsec += 2000000;
@@ -184,4 +185,26 @@ sd__waiters_sleep(sd__waiters_t *w, uint64_t gen)
     pthread_cond_timedwait(&w->cv, &w->mu, &ts);
   }
   pthread_mutex_unlock(&w->mu);
+}
+
+uint64_t
+sd__waiters_prepare(sd__waiters_t *w)
+{
+  __atomic_fetch_add(&w->sleepers, 1, __ATOMIC_SEQ_CST);
+  return __atomic_load_n(&w->gen, __ATOMIC_SEQ_CST);
+}
+
+void
+sd__waiters_finish(sd__waiters_t *w, uint64_t gen, int sleep)
+{
+  if (sleep)
+    sd__waiters_sleep(w, gen);
+  __atomic_fetch_sub(&w->sleepers, 1, __ATOMIC_SEQ_CST);
+}
+
+void
+sd__waiters_wake_sleepers(sd__waiters_t *w)
+{
+  if (__atomic_load_n(&w->sleepers, __ATOMIC_SEQ_CST))
+    sd__waiters_wake(w);
 }

@@ -55,7 +55,8 @@ sd__is_pending(const float *v)
 typedef struct {
   pthread_mutex_t mu;
   pthread_cond_t cv;
-  uint64_t gen;
+  uint64_t gen;      /* atomic */
+  uint32_t sleepers; /* atomic: threads between sd__waiters_prepare and sd__waiters_finish */
 } sd__waiters_t;
 
 /* 0 on success. */
@@ -67,5 +68,14 @@ uint64_t sd__waiters_gen(sd__waiters_t *w);
 void sd__waiters_wake(sd__waiters_t *w);
 /* Sleep until the generation differs from gen; the 2 ms timeout only guards a lost wake-up. */
 void sd__waiters_sleep(sd__waiters_t *w, uint64_t gen);
+
+/* The lock-free protocol (the sd-tree, where values are published without a common lock):
+ * a waiter calls prepare (counts itself a sleeper, returns the generation), looks at the
+ * values again with sequentially consistent loads, then calls finish (sleeps if they were still
+ * pending and the generation has not moved). A publisher stores its values sequentially
+ * consistent, then calls wake_sleepers, which costs one load when nobody sleeps. */
+uint64_t sd__waiters_prepare(sd__waiters_t *w);
+void sd__waiters_finish(sd__waiters_t *w, uint64_t gen, int sleep);
+void sd__waiters_wake_sleepers(sd__waiters_t *w);
 
 #endif

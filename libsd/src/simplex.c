@@ -322,11 +322,13 @@ sd_key_t
 sd_simplex_key(const sd_simplex_t *s)
 {
   const sd_coord_t h = sd_simplex_cube_size(s);
+  /* (2 t + h sd) / (2 h), the cube's index, as a shift: h is a power of 2 and the numerator is
+   * positive (t >= h where the path walks down an axis) */
+  const int shift = SD_COORD_BITS - s->level / SD_DIM + 1;
   sd_key_t m = 0;
   for (int j = 0; j < SD_DIM; j++) {
     int ax = iabs8(s->a[j]) - 1;
-    int sd = s->a[j] > 0 ? 1 : -1;
-    sd_key_t mj = (sd_key_t)((2 * s->t[ax] + h * sd) / (2 * h));
+    sd_key_t mj = (sd_key_t)((2 * s->t[ax] + (s->a[j] > 0 ? h : -h)) >> shift);
     m |= mj << (ax * SD_KEY_QBITS_RAW);
   }
   return ((sd_key_t)s->level << (SD_SIG_BITS + SD_DIM * SD_KEY_QBITS_RAW)) |

@@ -19,6 +19,13 @@ sd__in_list(const sd_simplex_t *list, size_t n, const sd_simplex_t *s)
   return 0;
 }
 
+/* Maubach's closure of leaf s (sd_nodes_bisect_compatible's walk), handing each star to split,
+ * coarsest first: split(user, star, n) bisects star[0..n-1], leaves that share their refinement
+ * edge, or returns why not (which stops the walk and is returned). */
+typedef sd_status_t (*sd__star_split_fn)(void *user, const sd_simplex_t *star, int n);
+sd_status_t sd__nodes_closure(sd_nodes_t *t, const sd_simplex_t *s, sd__star_split_fn split,
+                              void *user);
+
 sd__table_t *sd__nodes_table(sd_nodes_t *t);
 const sd__table_t *sd__nodes_ctable(const sd_nodes_t *t);
 sd__table_t *sd__verts_table(sd_verts_t *t);

@@ -1,12 +1,31 @@
 /* tree.c: the adaptive sd-tree: sampling, termination, the three refinement modes, queries,
  * the LRU cache, statistics and invariant checks (paper §2.3-§3.2, docs/algorithms.md §7).
  *
- * Concurrency (see sd_tree.h): one rwlock per tree. A query first locates its leaf under the
- * read lock; if the leaf is final (and, on demand, needs no split) it answers there. Otherwise it
- * takes the write lock and refines. New vertices are inserted *pending* (channel 0 is NaN) by the
- * thread that bisects; that thread samples them with no lock held and stores the values under the
- * write lock again. Any other thread that needs a pending vertex's value waits for it. Final
- * leaves never have pending vertices, so the read-only path never waits.
+ * Concurrency (see sd_tree.h and docs/libsd.md, "Threads"). Threads that work in different
+ * parts of the domain never wait for each other:
+ * - Lookups take no lock. A slot, once it holds a key, stays where it is until an exclusive
+ *   section (table growth, pruning), so node and vertex pointers stay valid in between; the
+ *   tables' claims insert a key with one compare-and-swap into an empty slot that already holds
+ *   the new entry's payload (a node with e(S) unknown, a vertex pending: channel 0 NaN).
+ * - A query holds the gate shared (a reader count on its own stripe) while it changes the
+ *   structure, and never while sampling. Growth and pruning take the gate exclusive: every other
+ *   thread waits for that section, and only for it.
+ * - A bisection claims the node it splits (SD_NODE_PENDING, set and cleared with atomic
+ *   operations on the node's flags), claims the children and the midpoint in the tables, and
+ *   publishes the split by setting SD_NODE_REFINED with release order; a reader that sees the
+ *   flag sees the children. A thread that finds the node claimed waits for that one bisection,
+ *   which never waits for anything itself. A compatible closure claims the nodes of its stars one
+ *   at a time; two closures that meet finish each other's stars.
+ * - A new vertex is inserted pending by the thread whose claim created it; that thread samples
+ *   it with no lock held and publishes the values (channel 0 last, release); another thread that
+ *   needs it sleeps until then. So each vertex is sampled exactly once. Final leaves never have
+ *   pending vertices, so answering from a final leaf never waits.
+ * - Table slots are reserved per stripe in blocks; counters and the LRU clock live on stripes;
+ *   so what every query writes is a cache line of its own thread.
+ * - Region counters: inserting a vertex bumps, before and after the key appears, one counter per
+ *   cube around it at a few cube levels; a cursor remembers the counter of a cube holding its
+ *   leaf, so it knows in one load that no vertex can have appeared on the leaf's edges since its
+ *   hanging test (which the on-demand mode must otherwise repeat).
  */
 
 #include "sd/sd_tree.h"
@@ -20,17 +39,18 @@
 #include "params.h"
 #include "tree_internal.h"
 
-#define ATOMIC_ADD(p, v) __atomic_fetch_add((p), (v), __ATOMIC_RELAXED)
-#define ATOMIC_LOAD(p) __atomic_load_n((p), __ATOMIC_RELAXED)
-#define ATOMIC_STORE(p, v) __atomic_store_n((p), (v), __ATOMIC_RELAXED)
+#define LOAD(p) __atomic_load_n((p), __ATOMIC_RELAXED)
+#define STORE(p, v) __atomic_store_n((p), (v), __ATOMIC_RELAXED)
+#define ADD(p, v) __atomic_fetch_add((p), (v), __ATOMIC_RELAXED)
 
-/* Structural headroom reserved before each refinement step, so the tables do not grow in the
- * middle of one: 2048 nodes (a compatible closure rarely adds more), or 1/64 of a cache budget's
- * worth when that is smaller. A closure larger than the headroom grows a table past the budget
- * until the next step prunes: that is the budget's stated constant. */
+/* How many table slots a stripe may hold in reserve at most (t->room_nodes: 2048 nodes, or
+ * 1/64 of a cache budget's worth when that is smaller), and the headroom a growth adds. */
 #define ROOM_NODES_MAX 2048
 #define ROOM_NODES(t) ((t)->room_nodes)
 #define ROOM_VERTS(t) ((t)->room_nodes / 4)
+
+/* A compatible closure needs a growth before it can go on (internal status). */
+#define NEED_ROOM ((sd_status_t)100)
 
 /* Keys of the pending vertices one query owns: it samples them with no lock held. */
 typedef struct {
@@ -38,6 +58,11 @@ typedef struct {
   size_t n, cap;
   sd_key_t inline_keys[64];
 } owned_t;
+
+/* Table slots reserved for one step: what is left of them. */
+typedef struct {
+  int64_t nodes, verts;
+} room_t;
 
 void
 sd_tree_params_init(sd_tree_params_t *p)
@@ -60,11 +85,19 @@ sd_tree_params_init(sd_tree_params_t *p)
 
 /* ---- small helpers --------------------------------------------------------------------- */
 
+/* What the cache budget counts: the slot arrays and the tree's header. */
 static size_t
-tree_bytes(const sd_tree_t *t)
+budget_bytes(const sd_tree_t *t)
 {
   return sizeof *t + sd_nodes_bytes(t->nodes) + sd_verts_bytes(t->verts) +
          (t->aux ? sd_verts_bytes(t->aux) : 0);
+}
+
+/* Everything the tree holds: also its fixed per-thread stripes and region counters. */
+static size_t
+tree_bytes(const sd_tree_t *t)
+{
+  return budget_bytes(t) + t->gate.block_bytes + SD__REGIONS * sizeof *t->regions;
 }
 
 static void
@@ -93,6 +126,186 @@ distance(const sd_tree_t *t, const float *a, const float *b)
   return sd__params_distance(&t->p, a, b);
 }
 
+static int
+timed(const sd_tree_t *t)
+{
+  return t->gate.timed;
+}
+
+/* ---- node and vertex fields that other threads change -------------------------------------- */
+
+static uint32_t
+node_flags(const sd_node_t *n)
+{
+  return __atomic_load_n(&n->flags, __ATOMIC_ACQUIRE);
+}
+
+static float
+node_error(const sd_node_t *n)
+{
+  float e;
+  __atomic_load(&n->error, &e, __ATOMIC_RELAXED);
+  return e;
+}
+
+static void
+set_error(sd_node_t *n, float e)
+{
+  __atomic_store(&n->error, &e, __ATOMIC_RELAXED);
+}
+
+/* Set bits on a node that is still a leaf; 0 if it was bisected meanwhile. */
+static int
+flags_set_leaf(sd_node_t *n, uint32_t bits)
+{
+  uint32_t f = __atomic_load_n(&n->flags, __ATOMIC_RELAXED);
+  do {
+    if (f & SD_NODE_REFINED)
+      return 0;
+  } while (!__atomic_compare_exchange_n(&n->flags, &f, f | bits, 1, __ATOMIC_RELAXED,
+                                        __ATOMIC_RELAXED));
+  return 1;
+}
+
+static void
+flags_clear(sd_node_t *n, uint32_t bits)
+{
+  __atomic_fetch_and(&n->flags, ~bits, __ATOMIC_RELAXED);
+}
+
+/* A vertex being sampled by the thread that inserted it (channel 0 NaN). The load pairs with
+ * the store that publishes the values: once it reads a value, the others are there. Sequentially
+ * consistent for the sleep protocol (wait_for_others); on x86 that is a plain load. */
+static int
+pending(const float *v)
+{
+  float f;
+  __atomic_load(v, &f, __ATOMIC_SEQ_CST);
+  return f != f;
+}
+
+/* ---- stripes: per-thread counters, clock and reserved slots ---------------------------------- */
+
+static sd__stripe_t *
+stripe_of(sd_tree_t *t, sd_tree_cursor_t *c)
+{
+  if (!c)
+    return sd__gate_thread_stripe(&t->gate);
+  if (c->tree != t) {
+    /* a cursor meeting this tree: it takes a stripe, and remembers nothing yet */
+    sd_tree_cursor_init(c);
+    c->tree = t;
+    c->stripe = sd__gate_take_stripe(&t->gate);
+  }
+  return t->gate.stripe[c->stripe];
+}
+
+/* The LRU clock: one tick per query. Each stripe takes blocks of 64 ticks from the tree's clock,
+ * so one thread's stamps are exact and several threads' are ordered to within a block each. */
+static uint32_t
+tick(sd_tree_t *t, sd__stripe_t *s)
+{
+  const uint32_t k = ADD(&s->tick, 1);
+  if ((k & 63) == 0)
+    STORE(&s->base, ADD(&t->clock, 64u));
+  return LOAD(&s->base) + (k & 63) + 1;
+}
+
+/* ---- region counters --------------------------------------------------------------------- */
+
+/* The cube levels watched (cube side SD_N >> j). A leaf at level l lies in one closed cube of
+ * each level j <= l / SD_DIM (every SD_DIM levels the simplices tile the cubes of half the
+ * side); it uses the finest watched one. */
+static const int region_levels[] = {1, 3, 6};
+#define REGION_LEVELS ((int)(sizeof region_levels / sizeof region_levels[0]))
+#define REGION_BEGIN ((uint64_t)1 << 32)
+
+static size_t
+region_index(int j, const sd_coord_t cube[SD_DIM])
+{
+  /* cube indices have at most 15 bits: pack them with the level, then one multiplicative hash */
+  uint64_t h = (uint64_t)j;
+  for (int a = 0; a < SD_DIM; a++)
+    h = h << 15 | (uint64_t)(uint32_t)cube[a];
+  return (size_t)((h * 0x9e3779b97f4a7c15ULL) >> 53) & (SD__REGIONS - 1);
+}
+
+/* The counter watching leaf s (-1 for the coarsest leaves, and in compatible mode, which has no
+ * hanging vertices to watch). */
+static int
+region_of(const sd_tree_t *t, const sd_simplex_t *s)
+{
+  if (t->p.mode == SD_REFINE_COMPATIBLE)
+    return -1;
+  const int q = s->level / SD_DIM;
+  int j = -1;
+  for (int i = 0; i < REGION_LEVELS; i++)
+    if (region_levels[i] <= q)
+      j = region_levels[i];
+  if (j < 0)
+    return -1;
+  /* the lower corner of s's level-q cube: x_0, less a side on the axes the path walks down */
+  const sd_coord_t h = sd_simplex_cube_size(s);
+  sd_coord_t cube[SD_DIM];
+  for (int a = 0; a < SD_DIM; a++)
+    cube[a] = s->t[a];
+  for (int i = 0; i < SD_DIM; i++)
+    if (s->a[i] < 0)
+      cube[-s->a[i] - 1] -= h;
+  for (int a = 0; a < SD_DIM; a++)
+    cube[a] >>= SD_COORD_BITS - j;
+  return (int)region_index(j, cube);
+}
+
+static uint64_t
+region_read(const sd_tree_t *t, int r)
+{
+  return __atomic_load_n(&t->regions[r], __ATOMIC_SEQ_CST);
+}
+
+/* Bump the counters of every watched cube whose closure holds point z (a cube side divides a
+ * coordinate: both cubes on that axis), by `by` (REGION_BEGIN before the vertex's key appears,
+ * 1 after). Returns how many of the bumps hit counter `watch`. */
+static int
+region_bump(sd_tree_t *t, const sd_coord_t z[SD_DIM], uint64_t by, int watch)
+{
+  int hits = 0;
+  for (int i = 0; i < REGION_LEVELS; i++) {
+    const int j = region_levels[i], sh = SD_COORD_BITS - j;
+    sd_coord_t lo[SD_DIM];
+    int two = 0; /* axes on which z lies on a cube boundary inside the domain */
+    for (int a = 0; a < SD_DIM; a++) {
+      lo[a] = z[a] >> sh;
+      if ((z[a] & ((1 << sh) - 1)) == 0 && z[a] > 0) {
+        lo[a]--; /* the cube below; and above too, unless z is on the domain's upper face */
+        if (z[a] < SD_N)
+          two |= 1 << a;
+      }
+    }
+    /* the subsets of `two`: each boundary axis takes the lower or the upper cube */
+    for (int m = two;; m = (m - 1) & two) {
+      sd_coord_t cube[SD_DIM];
+      for (int a = 0; a < SD_DIM; a++)
+        cube[a] = lo[a] + ((m >> a) & 1);
+      const int r = (int)region_index(j, cube);
+      __atomic_fetch_add(&t->regions[r], by, __ATOMIC_SEQ_CST);
+      hits += r == watch;
+      if (m == 0)
+        break;
+    }
+  }
+  return hits;
+}
+
+/* A counter value read before a hanging test is usable only if no insertion was under way. */
+static int
+region_quiet(uint64_t v)
+{
+  return (v >> 32) == (v & 0xffffffffu);
+}
+
+/* ---- vertices ------------------------------------------------------------------------------ */
+
 /* The values of s's vertices. Returns 1 if all are stored and sampled, 0 if one is pending, -1
  * if one is missing (a broken tree). */
 static int
@@ -105,7 +318,7 @@ vertex_values(const sd_tree_t *t, const sd_simplex_t *s, const float *vals[SD_CO
     vals[i] = sd_verts_find(t->verts, sd_vertex_key(v[i]));
     if (!vals[i])
       return -1;
-    if (sd__is_pending(vals[i]))
+    if (pending(vals[i]))
       ok = 0;
   }
   return ok;
@@ -134,20 +347,6 @@ owned_free(sd_tree_t *t, owned_t *o)
 {
   if (o->keys != o->inline_keys)
     sd__free(&t->alloc, o->keys, o->cap * sizeof *o->keys);
-}
-
-/* The write lock; every holder may move slots, so cursors' cached pointers die here. */
-static void
-wrlock(sd_tree_t *t)
-{
-  sd__rwlock_wrlock(&t->lock);
-  t->epoch++;
-}
-
-static void
-rdlock(sd_tree_t *t)
-{
-  sd__rwlock_rdlock(&t->lock);
 }
 
 /* Sample one lattice point into out; 0 on success. Non-finite samples are a callback failure. */
@@ -204,98 +403,238 @@ must_split_facet(const sd_tree_t *t, const sd_simplex_t *s)
     if (!sd_simplex_neighbor(s, i, &nb, &j))
       continue;
     const sd_node_t *n = sd_nodes_find(t->nodes, sd_simplex_key(&nb));
-    if (!n || !(n->flags & SD_NODE_REFINED))
+    if (!n || !(node_flags(n) & SD_NODE_REFINED))
       continue;
     if (j != 0 && j != k)
       return 1;
     sd_simplex_t c;
     sd_simplex_child(&nb, j == 0 ? 1 : 0, &c);
     const sd_node_t *cn = sd_nodes_find(t->nodes, sd_simplex_key(&c));
-    if (cn && (cn->flags & SD_NODE_REFINED))
+    if (cn && (node_flags(cn) & SD_NODE_REFINED))
       return 1;
   }
   return 0;
 }
 
+/* Known clean: no edge of the leaf has a mesh vertex at its midpoint (see query). */
+#define CLEAN_ALL (-2)
+
 /* Does on-demand refinement have to split leaf s before it answers? clean >= 0 says that every
  * edge of s not at vertex `clean` is known to have no mesh vertex at its midpoint (s is a child
- * just made from a parent that passed this test, and only the new vertex was added since). */
+ * just made from a parent that passed this test, and only the new vertex was added since);
+ * CLEAN_ALL that no edge has one. */
 static int
 must_split(const sd_tree_t *t, const sd_simplex_t *s, int clean)
 {
   if (t->p.mode != SD_REFINE_ON_DEMAND || s->level >= SD_MAX_LEVEL)
     return 0;
-  return t->p.ondemand_test == SD_ONDEMAND_FACET ? must_split_facet(t, s) : hanging_at(t, s, clean);
+  if (t->p.ondemand_test == SD_ONDEMAND_FACET)
+    return must_split_facet(t, s);
+  return clean == CLEAN_ALL ? 0 : hanging_at(t, s, clean);
+}
+
+/* ---- reserved table slots ------------------------------------------------------------------ */
+
+/* Move `want` slots (at least `need`) from the tree's pool to a stripe's; 0 if the pool has fewer
+ * than `need`: the table must grow first. */
+static int
+take_room(int64_t *pool, int64_t *mine, int64_t need, int64_t want)
+{
+  int64_t p = __atomic_load_n(pool, __ATOMIC_RELAXED);
+  for (;;) {
+    if (p < need)
+      return 0;
+    const int64_t got = p < want ? p : want;
+    if (__atomic_compare_exchange_n(pool, &p, p - got, 1, __ATOMIC_RELAXED, __ATOMIC_RELAXED)) {
+      __atomic_fetch_add(mine, got, __ATOMIC_RELAXED);
+      return 1;
+    }
+  }
+}
+
+/* Take n slots from a stripe's reserve, refilling it from the pool. */
+static int
+take_slots(int64_t *pool, int64_t *mine, int64_t n, int64_t block)
+{
+  for (;;) {
+    int64_t have = __atomic_load_n(mine, __ATOMIC_RELAXED);
+    if (have >= n) {
+      if (__atomic_compare_exchange_n(mine, &have, have - n, 1, __ATOMIC_RELAXED,
+                                      __ATOMIC_RELAXED))
+        return 1;
+      continue;
+    }
+    if (!take_room(pool, mine, n - (have > 0 ? have : 0), n + block))
+      return 0;
+  }
+}
+
+/* Reserve room->nodes node slots and room->verts vertex slots for one step (every claim that
+ * creates a key consumes one). 0 when a table must grow first (nothing is taken then). */
+static int
+reserve(sd_tree_t *t, sd__stripe_t *sp, const room_t *room)
+{
+  const int64_t block = (int64_t)ROOM_NODES(t) / 16 + 2;
+  if (!take_slots(&t->room_nodes_left, &sp->room_nodes, room->nodes, block))
+    return 0;
+  if (!take_slots(&t->room_verts_left, &sp->room_verts, room->verts, block / 4 + 1)) {
+    ADD(&sp->room_nodes, room->nodes);
+    return 0;
+  }
+  return 1;
+}
+
+/* Give back what a step did not use. */
+static void
+unreserve(sd__stripe_t *sp, const room_t *left)
+{
+  ADD(&sp->room_nodes, left->nodes);
+  ADD(&sp->room_verts, left->verts);
 }
 
 /* ---- bisection ------------------------------------------------------------------------- */
 
-/* Bisect stored leaf s; its new midpoint (if new) is inserted pending and owned by the caller. */
-static sd_status_t
-bisect_one(sd_tree_t *t, const sd_simplex_t *s, owned_t *own)
+/* Claim leaf n for bisection: 1 when this thread may bisect it, 0 when it is (or, after a
+ * wait for the thread that claimed it, has been) bisected. */
+static int
+claim_node(const sd_tree_t *t, sd__stripe_t *sp, sd_node_t *n)
 {
+  unsigned spins = 0;
+  uint64_t t0 = 0;
+  int got = 0;
+  for (;;) {
+    uint32_t f = __atomic_load_n(&n->flags, __ATOMIC_ACQUIRE);
+    if (f & SD_NODE_REFINED)
+      break;
+    if (!(f & SD_NODE_PENDING)) {
+      if (__atomic_compare_exchange_n(&n->flags, &f, f | SD_NODE_PENDING, 1, __ATOMIC_ACQ_REL,
+                                      __ATOMIC_ACQUIRE)) {
+        got = 1;
+        break;
+      }
+      continue;
+    }
+    /* another thread is bisecting it: that takes a microsecond and waits for nothing */
+    if (!t0 && timed(t)) {
+      t0 = sd__now_ns();
+      ADD(&sp->lock.claim_waits, 1);
+    }
+    sd__relax(&spins);
+  }
+  if (t0)
+    ADD(&sp->lock.claim_wait_ns, sd__now_ns() - t0);
+  return got;
+}
+
+/* Insert vertex z (key zk) if new, bumping the region counters around it before and after its
+ * key appears (not in compatible mode: nobody watches them). Returns 1 if this call created it
+ * (pending); *hits: how many bumps fell on counter `watch`. */
+static int
+claim_vertex(sd_tree_t *t, const sd_coord_t z[SD_DIM], sd_key_t zk, int watch, int *hits)
+{
+  float *vals;
+  if (sd_verts_find(t->verts, zk))
+    return 0;
+  const int watched = t->p.mode != SD_REFINE_COMPATIBLE;
+  if (watched)
+    region_bump(t, z, REGION_BEGIN, watch);
+  const int created = sd__table_claim(sd__verts_table(t->verts), zk, (void **)&vals);
+  if (watched) {
+    const int h = region_bump(t, z, 1, watch);
+    if (hits)
+      *hits += h;
+  }
+  return created;
+}
+
+/* Bisect stored leaf s (node n): claim it, claim both children and the midpoint, then publish
+ * the split. The midpoint, if this call created it, is pending and owned by the caller. room
+ * must hold 2 node slots and 1 vertex slot. Returns SD_OK also when another thread bisected s
+ * meanwhile. *made (may be NULL) is set to 1 if the midpoint is new; *hits counts the region
+ * bumps on counter `watch`. */
+static sd_status_t
+bisect_one(sd_tree_t *t, sd__stripe_t *sp, const sd_simplex_t *s, sd_node_t *n, owned_t *own,
+           room_t *room, uint32_t now, int watch, int *made, int *hits)
+{
+  if (made)
+    *made = 0;
+  if (s->level >= SD_MAX_LEVEL)
+    return SD_ERR_LIMIT;
+  if (!owned_reserve(t, own))
+    return SD_ERR_OUT_OF_MEMORY;
+  if (!claim_node(t, sp, n))
+    return SD_OK;
   sd_coord_t z[SD_DIM];
   sd_simplex_split_vertex(s, z);
   const sd_key_t zk = sd_vertex_key(z);
-  /* reserve everything first, so nothing fails once the first change is made */
-  /* an existing midpoint (the star's other members) needs no vertex slot and no owned key */
-  const int have = sd_verts_find(t->verts, zk) != NULL;
-  sd_status_t st = have ? SD_OK : sd_verts_reserve(t->verts, 1);
-  if (st == SD_OK)
-    st = sd_nodes_reserve(t->nodes, 2);
-  if (st == SD_OK && !have && !owned_reserve(t, own))
-    st = SD_ERR_OUT_OF_MEMORY;
-  if (st != SD_OK)
-    return st;
-  float *vals;
-  int created;
-  st = sd_verts_insert(t->verts, zk, &vals, &created);
-  if (st != SD_OK)
-    return st;
-  if (created) {
-    vals[0] = NAN;
+  if (claim_vertex(t, z, zk, watch, hits)) {
     own->keys[own->n++] = zk;
+    room->verts--;
+    ADD(&sp->made_verts, 1);
+    if (made)
+      *made = 1;
   }
-  st = sd_nodes_bisect(t->nodes, s);
-  if (st != SD_OK)
-    return st;
-  t->bisections++;
+  for (int c = 0; c < 2; c++) {
+    sd_simplex_t ch;
+    void *slot;
+    sd_simplex_child(s, c, &ch);
+    if (sd__table_claim(sd__nodes_table(t->nodes), sd_simplex_key(&ch), &slot)) {
+      room->nodes--;
+      ADD(&sp->made_nodes, 1);
+      /* as new as the query that made it: a prune meanwhile (this query may have to wait for
+       * a growth in the middle of a closure) must not undo the closure it is part of */
+      STORE(&((sd_node_t *)slot)->stamp, now);
+    }
+  }
+  /* publish: a reader that sees REFINED (acquire) finds both children */
+  uint32_t f = __atomic_load_n(&n->flags, __ATOMIC_RELAXED);
+  while (!__atomic_compare_exchange_n(
+      &n->flags, &f,
+      (f | SD_NODE_REFINED) & ~(uint32_t)(SD_NODE_PENDING | SD_NODE_FINAL | SD_NODE_DEPTH_STOP), 1,
+      __ATOMIC_RELEASE, __ATOMIC_RELAXED))
+    ;
+  ADD(&sp->bisections, 1);
   return SD_OK;
 }
 
-/* Compatible bisection of leaf s (sd_nodes_bisect_compatible): before each star of the
- * closure is bisected, its one new vertex is inserted pending, owned by this query. */
-typedef struct star_ctx {
+/* Split one star of a compatible closure (sd__nodes_closure): reserve for the whole star before
+ * its first bisection, so that a star is split completely or not at all (the members share one
+ * new vertex) and running out of room leaves only whole stars split, a conforming mesh; then
+ * bisect every member, each claimed in turn. Threads closing overlapping stars skip the members
+ * already bisected (or wait for the one being bisected), so each finishes the other's star.
+ * NEED_ROOM when the tables must grow first. */
+typedef struct {
   sd_tree_t *t;
+  sd__stripe_t *sp;
   owned_t *own;
+  uint32_t now;
 } star_ctx_t;
 
 static sd_status_t
-star_vertex(void *user, const sd_simplex_t *star, int n)
+split_star(void *user, const sd_simplex_t *star, int n)
 {
   star_ctx_t *c = user;
-  sd_coord_t z[SD_DIM];
-  sd_simplex_split_vertex(&star[0], z);
-  const sd_key_t zk = sd_vertex_key(z);
-  if (!sd_verts_find(c->t->verts, zk)) {
-    float *vals;
-    if (!owned_reserve(c->t, c->own))
-      return SD_ERR_OUT_OF_MEMORY;
-    sd_status_t st = sd_verts_insert(c->t->verts, zk, &vals, NULL);
-    if (st != SD_OK)
-      return st;
-    vals[0] = NAN;
-    c->own->keys[c->own->n++] = zk;
+  room_t room = {2 * (int64_t)n, 1};
+  if (!reserve(c->t, c->sp, &room))
+    return NEED_ROOM;
+  sd_status_t st = SD_OK;
+  for (int m = 0; m < n && st == SD_OK; m++) {
+    sd_node_t *xn = sd_nodes_find(c->t->nodes, sd_simplex_key(&star[m]));
+    if (!xn)
+      st = SD_ERR_FORMAT;
+    else if (!(node_flags(xn) & SD_NODE_REFINED))
+      st = bisect_one(c->t, c->sp, &star[m], xn, c->own, &room, c->now, -1, NULL, NULL);
   }
-  c->t->bisections += (uint64_t)n;
-  return SD_OK;
+  unreserve(c->sp, &room);
+  return st;
 }
 
+/* Compatible bisection of leaf s (docs/algorithms.md §7.2), beside other threads. */
 static sd_status_t
-compat_bisect(sd_tree_t *t, const sd_simplex_t *s, owned_t *own)
+compat_bisect(sd_tree_t *t, sd__stripe_t *sp, const sd_simplex_t *s, owned_t *own, uint32_t now)
 {
-  star_ctx_t c = {t, own};
-  return sd_nodes_bisect_compatible(t->nodes, s, star_vertex, &c);
+  star_ctx_t c = {t, sp, own, now};
+  return sd__nodes_closure(t->nodes, s, split_star, &c);
 }
 
 /* ---- the LRU cache ---------------------------------------------------------------------- */
@@ -306,12 +645,19 @@ key_level(sd_key_t key)
   return (int)(key >> (SD_SIG_BITS + SD_DIM * SD_KEY_QBITS_RAW));
 }
 
-/* Collapse refined node n (at code pc) whose children are both leaves older than T. */
+/* Collapse refined node n (at code pc) whose children are both leaves older than T. Not while
+ * its midpoint is pending: the thread sampling it is still refining there, and the vertex would
+ * outlive the pair, a hanging vertex of the leaf left. */
 static int
 children_prunable(const sd_tree_t *t, const sd_simplex_t *pc, uint32_t T, uint32_t *newest)
 {
   const sd_node_t *pn = sd_nodes_find(t->nodes, sd_simplex_key(pc));
   if (!pn || !(pn->flags & SD_NODE_REFINED))
+    return 0;
+  sd_coord_t z[SD_DIM];
+  sd_simplex_split_vertex(pc, z);
+  const float *zv = sd_verts_find(t->verts, sd_vertex_key(z));
+  if (zv && sd__is_pending(zv))
     return 0;
   for (int c = 0; c < 2; c++) {
     sd_simplex_t ch;
@@ -515,7 +861,7 @@ prune(sd_tree_t *t, uint32_t now)
     leaves++;
   }
   t->prunes++;
-  double keep = (double)target / (double)tree_bytes(t);
+  double keep = (double)target / (double)budget_bytes(t);
   uint32_t prev_T = 0;
   for (int attempt = 0; attempt < 12 && keep < 1.0; attempt++, keep *= 0.5) {
     /* the stamp above which about `keep` of the leaves lie */
@@ -540,31 +886,112 @@ prune(sd_tree_t *t, uint32_t now)
     /* shrink, leaving room to grow back without an immediate rehash */
     sd__table_fit(sd__nodes_table(t->nodes), 4 * ROOM_NODES(t));
     sd__table_fit(sd__verts_table(t->verts), 4 * ROOM_VERTS(t));
-    if (tree_bytes(t) <= target || b == 256)
+    if (budget_bytes(t) <= target || b == 256)
       break;
   }
   /* Hysteresis: if the budget cannot be met (too small for what the queries need), do not prune
    * again until the tree has grown by a quarter: pruning every step would thrash. */
-  t->prune_floor = tree_bytes(t) + tree_bytes(t) / 4;
+  t->prune_floor = budget_bytes(t) + budget_bytes(t) / 4;
 }
 
-/* Make room for one refinement step: prune first if the growth it may cause breaks the budget.
- * The budget counts the slot arrays as they stand; while a table grows, its old array is held
+
+/* ---- settling the stripes, and exclusive sections ------------------------------------------- */
+
+/* Fold every stripe's counters and claimed slots into the tree and its tables, take back the
+ * stripes' reserved slots, and refill the pools (no query running: an exclusive section, or a
+ * call that must not overlap queries). */
+static void
+settle(sd_tree_t *t)
+{
+  size_t made_nodes = 0, made_verts = 0;
+  for (int i = 0; i < SD__STRIPES; i++) {
+    sd__stripe_t *s = t->gate.stripe[i];
+    t->queries += s->queries;
+    t->interpolated += s->interpolated;
+    t->depth_answers += s->depth_answers;
+    t->hanging_answers += s->hanging_answers;
+    t->cursor_hits += s->cursor_hits;
+    t->samples += s->samples;
+    t->vertex_samples += s->vertex_samples;
+    t->bisections += s->bisections;
+    s->queries = s->interpolated = s->depth_answers = s->hanging_answers = s->cursor_hits = 0;
+    s->samples = s->vertex_samples = s->bisections = 0;
+    made_nodes += s->made_nodes;
+    made_verts += s->made_verts;
+    s->made_nodes = s->made_verts = 0;
+    s->room_nodes = s->room_verts = 0;
+  }
+  sd__table_t *nt = sd__nodes_table(t->nodes), *vt = sd__verts_table(t->verts);
+  sd__table_add_count(nt, made_nodes);
+  sd__table_add_count(vt, made_verts);
+  t->room_nodes_left = (int64_t)nt->limit - (int64_t)nt->count;
+  t->room_verts_left = (int64_t)vt->limit - (int64_t)vt->count;
+}
+
+void
+sd__tree_settle(const sd_tree_t *t)
+{
+  settle((sd_tree_t *)t); /* the tree is never const itself: only the callers' view of it */
+}
+
+/* The headroom an exclusive section leaves: ROOM, and enough for the largest step there is (a
+ * star of the compatible closure) even with a small budget's ROOM. */
+#define GROW_NODES(t) (ROOM_NODES(t) + 2 * SD__STAR_MAX)
+#define GROW_VERTS(t) (ROOM_VERTS(t) + 2)
+
+/* What the budget would count once the tables have that headroom (exclusive: the counts are
+ * exact after settle). */
+static size_t
+budget_after_room(const sd_tree_t *t)
+{
+  const sd__table_t *nt = sd__nodes_ctable(t->nodes), *vt = sd__verts_ctable(t->verts);
+  return budget_bytes(t) - sd__table_bytes(nt) - sd__table_bytes(vt) +
+         sd__table_bytes_after(nt, GROW_NODES(t)) + sd__table_bytes_after(vt, GROW_VERTS(t));
+}
+
+/* Is the cache budget in danger (under the gate, cheap)? When the tree is over it already, or
+ * the tables could not take ROOM more slots without growing; and the tree is not below the size
+ * the last prune left it at (hysteresis). The exclusive section decides exactly, and leaves this
+ * false (make_room). */
+static int
+budget_due(const sd_tree_t *t)
+{
+  if (!t->p.cache_bytes || budget_bytes(t) < t->prune_floor)
+    return 0;
+  return budget_bytes(t) > t->p.cache_bytes ||
+         LOAD(&t->room_nodes_left) < (int64_t)ROOM_NODES(t) ||
+         LOAD(&t->room_verts_left) < (int64_t)ROOM_VERTS(t);
+}
+
+/* Make room for a refinement step (called without the gate): in an exclusive section, prune if
+ * the tables, grown to take ROOM more slots, would break the budget, then grow them so that they
+ * can. The budget counts the slot arrays as they stand; while a table grows, its old array is held
  * until the rehash is done (a transient the budget does not count; see docs/libsd.md). */
 static sd_status_t
-ensure_room(sd_tree_t *t, uint32_t now)
+make_room(sd_tree_t *t, sd__stripe_t *sp, uint32_t now)
 {
-  if (t->p.cache_bytes) {
-    size_t after = sizeof *t + sd__table_bytes_after(sd__nodes_ctable(t->nodes), ROOM_NODES(t)) +
-                   sd__table_bytes_after(sd__verts_ctable(t->verts), ROOM_VERTS(t)) +
-                   (t->aux ? sd_verts_bytes(t->aux) : 0);
-    if (after > t->p.cache_bytes && tree_bytes(t) >= t->prune_floor)
-      prune(t, now);
-  }
-  sd_status_t st = sd_nodes_reserve(t->nodes, ROOM_NODES(t));
+  sd__gate_lock(&t->gate, sp);
+  settle(t);
+  const sd__table_t *nt = sd__nodes_ctable(t->nodes), *vt = sd__verts_ctable(t->verts);
+  const size_t before_n = nt->cap, before_v = vt->cap;
+  const uint64_t prunes = t->prunes;
+  if (t->p.cache_bytes && budget_after_room(t) > t->p.cache_bytes &&
+      budget_bytes(t) >= t->prune_floor)
+    prune(t, now);
+  /* the threads that wait for this section take chunks of the rehash */
+  sd_status_t st = sd__table_reserve_shared(sd__nodes_table(t->nodes), GROW_NODES(t), &t->gate);
   if (st == SD_OK)
-    st = sd_verts_reserve(t->verts, ROOM_VERTS(t));
+    st = sd__table_reserve_shared(sd__verts_table(t->verts), GROW_VERTS(t), &t->gate);
+  t->room_nodes_left = (int64_t)nt->limit - (int64_t)nt->count;
+  t->room_verts_left = (int64_t)vt->limit - (int64_t)vt->count;
+  if (t->prunes != prunes || nt->cap != before_n || vt->cap != before_v)
+    t->gen++; /* slots moved: cursors must look again */
+  /* whatever happened, the next step must not come back here for the budget at once (the tree
+   * may be over a budget too small for what the queries need: then it grows by a quarter first) */
+  if (st == SD_OK && budget_due(t))
+    t->prune_floor = budget_bytes(t) + budget_bytes(t) / 4 + 1;
   note_peak(t);
+  sd__gate_unlock(&t->gate, sp);
   return st;
 }
 
@@ -597,24 +1024,30 @@ sd__tree_alloc(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t err
     t->room_nodes = p->cache_bytes / (64 * sizeof(sd_node_t));
   if (t->room_nodes < 64)
     t->room_nodes = 64;
-  /* writers preferred: a stream of read-locked queries from other threads would starve the
-   * thread that must refine */
-  if (sd__rwlock_init(&t->lock) != 0) {
+  if (sd__gate_init(&t->gate, &t->alloc, p->lock_stats != 0) != 0) {
     sd__free(a, t, sizeof *t);
-    return sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "cannot create the tree's lock");
+    return sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "cannot create the tree's locks");
   }
   if (sd__waiters_init(&t->waiters) != 0) {
-    pthread_rwlock_destroy(&t->lock);
+    sd__gate_destroy(&t->gate, &t->alloc);
     sd__free(a, t, sizeof *t);
-    return sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "cannot create the tree's lock");
+    return sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "cannot create the tree's locks");
   }
-  st = sd_nodes_new(256, &t->alloc, &t->nodes);
+  t->regions = sd__alloc(&t->alloc, SD__REGIONS * sizeof *t->regions);
+  if (t->regions)
+    memset(t->regions, 0, SD__REGIONS * sizeof *t->regions);
+  st = t->regions ? sd_nodes_new(256, &t->alloc, &t->nodes) : SD_ERR_OUT_OF_MEMORY;
   if (st == SD_OK)
     st = sd_verts_new(p->channels, 256, &t->alloc, &t->verts);
   if (st != SD_OK) {
     sd_tree_destroy(t);
     return sd__fail(err, errlen, st, "out of memory while creating the tree");
   }
+  /* a claimed vertex slot starts pending: channel 0 NaN */
+  float empty[SD_MAX_CHANNELS + 2] = {0};
+  empty[0] = NAN;
+  sd__table_set_empty(sd__verts_table(t->verts), empty);
+  settle(t);
   *out = t;
   return SD_OK;
 }
@@ -649,6 +1082,7 @@ sd_tree_new(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t errlen
     return sd__fail(err, errlen, st, "%s while creating the tree",
                     st == SD_ERR_CALLBACK ? "the sampling callback failed" : sd_status_string(st));
   }
+  settle(t);
   note_peak(t);
   *out = t;
   return SD_OK;
@@ -663,8 +1097,10 @@ sd_tree_destroy(sd_tree_t *t)
   sd_nodes_destroy(t->nodes);
   sd_verts_destroy(t->verts);
   sd_verts_destroy(t->aux);
+  if (t->regions)
+    sd__free(&a, t->regions, SD__REGIONS * sizeof *t->regions);
   sd__waiters_destroy(&t->waiters);
-  pthread_rwlock_destroy(&t->lock);
+  sd__gate_destroy(&t->gate, &a);
   sd__free(&a, t, sizeof *t);
 }
 
@@ -672,11 +1108,11 @@ sd_tree_destroy(sd_tree_t *t)
 
 /* Answer from leaf s (its vertices sampled): interpolate, count, stamp. */
 static void
-answer(sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const double lambda[SD_CORNERS],
-       const float *vals[SD_CORNERS], unsigned flags, uint32_t now, int hanging,
-       sd_query_result_t *res)
+answer(const sd_tree_t *t, sd__stripe_t *sp, sd_node_t *n, const sd_simplex_t *s,
+       const double lambda[SD_CORNERS], const float *vals[SD_CORNERS], unsigned flags,
+       uint32_t now, int hanging, sd_query_result_t *res)
 {
-  ATOMIC_STORE(&n->stamp, now);
+  STORE(&n->stamp, now);
   if (!res)
     return;
   res->leaf = *s;
@@ -692,41 +1128,47 @@ answer(sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const double lambda[SD
       acc += lambda[i] * (double)vals[i][c];
     res->values[c] = acc;
   }
-  uint32_t f = ATOMIC_LOAD(&n->flags);
+  uint32_t f = node_flags(n);
   if (f & SD_NODE_DEPTH_STOP) {
     res->answer = SD_ANSWER_DEPTH_STOP;
-    ATOMIC_ADD(&t->depth_answers, 1);
+    ADD(&sp->depth_answers, 1);
   } else {
     res->answer = (f & SD_NODE_FINAL) ? SD_ANSWER_INTERPOLATED : SD_ANSWER_NOT_FINAL;
-    ATOMIC_ADD(&t->interpolated, 1);
+    ADD(&sp->interpolated, 1);
   }
-  if (n->queries != UINT32_MAX)
-    ATOMIC_ADD(&n->queries, 1);
+  if (LOAD(&n->queries) != UINT32_MAX)
+    ADD(&n->queries, 1);
   /* hanging < 0: not known yet (the exact test costs 10 lookups; compatible meshes have none) */
   if (hanging < 0)
     hanging = t->p.mode != SD_REFINE_COMPATIBLE && sd_tree_has_hanging_vertex(t, s);
   if (hanging) {
     res->hanging = 1;
-    ATOMIC_ADD(&t->hanging_answers, 1);
+    ADD(&sp->hanging_answers, 1);
   }
 }
 
 /* What the refinement loop does next at a leaf. */
-enum { STEP_ANSWER, STEP_SPLIT, STEP_SAMPLE_BARY };
+enum { STEP_ANSWER, STEP_SPLIT, STEP_SAMPLE_BARY, STEP_RELOCATE };
 
-/* Evaluate leaf s (write lock held, vertices sampled) and decide. Sets the final flags. */
+/* Evaluate leaf s (vertices sampled) and decide; sets the final flags. Several threads may
+ * decide the same leaf at once: they compute the same e(S) and flags. STEP_RELOCATE: another
+ * thread bisected s meanwhile. */
 static int
-decide(sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const float *vals[SD_CORNERS], int clean,
-       int *forced)
+decide(const sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const float *vals[SD_CORNERS],
+       int clean, int *forced)
 {
   *forced = must_split(t, s, clean);
   if (*forced) {
-    n->flags &= ~(uint32_t)(SD_NODE_FINAL | SD_NODE_DEPTH_STOP | SD_NODE_RES_STOP);
+    flags_clear(n, SD_NODE_FINAL | SD_NODE_DEPTH_STOP | SD_NODE_RES_STOP);
     return STEP_SPLIT;
   }
-  if (n->flags & SD_NODE_FINAL)
+  const uint32_t f = node_flags(n);
+  if (f & SD_NODE_REFINED)
+    return STEP_RELOCATE;
+  if (f & SD_NODE_FINAL)
     return STEP_ANSWER;
-  if (n->error < 0.0f) {
+  float err = node_error(n);
+  if (err < 0.0f) {
     if (t->p.error_measure == SD_ERROR_BARYCENTER)
       return STEP_SAMPLE_BARY;
     double e = 0.0;
@@ -736,21 +1178,18 @@ decide(sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const float *vals[SD_C
         if (d > e)
           e = d;
       }
-    n->error = (float)e;
+    err = (float)e;
+    set_error(n, err);
   }
   const int at_depth = s->level >= t->p.max_depth || s->level >= SD_MAX_LEVEL;
   if (s->level < t->p.min_depth && !at_depth)
     return STEP_SPLIT;
-  if ((double)n->error <= t->p.threshold) {
-    n->flags |= SD_NODE_FINAL;
-    return STEP_ANSWER;
-  }
-  if (at_depth) {
-    n->flags |= SD_NODE_FINAL | SD_NODE_DEPTH_STOP;
-    return STEP_ANSWER;
-  }
-  int res_stop = 0;
-  if (t->p.min_cell > 0.0 || t->p.resolution) {
+  uint32_t stop = 0;
+  if ((double)err <= t->p.threshold) {
+    stop = SD_NODE_FINAL;
+  } else if (at_depth) {
+    stop = SD_NODE_FINAL | SD_NODE_DEPTH_STOP;
+  } else if (t->p.min_cell > 0.0 || t->p.resolution) {
     sd_coord_t v[SD_CORNERS][SD_DIM];
     double dv[SD_CORNERS][SD_DIM];
     sd_simplex_vertices(s, v);
@@ -760,6 +1199,7 @@ decide(sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const float *vals[SD_C
         pv[j] = (double)v[i][j];
       sd_tree_to_domain(t, pv, dv[i]);
     }
+    int res_stop = 0;
     if (t->p.min_cell > 0.0) {
       const int k = sd_simplex_tag(s);
       double len2 = 0.0;
@@ -769,24 +1209,24 @@ decide(sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const float *vals[SD_C
     }
     if (!res_stop && t->p.resolution)
       res_stop = t->p.resolution(t->p.resolution_user, s, (const double(*)[SD_DIM])dv) != 0;
+    if (res_stop)
+      stop = SD_NODE_FINAL | SD_NODE_RES_STOP;
   }
-  if (res_stop) {
-    n->flags |= SD_NODE_FINAL | SD_NODE_RES_STOP;
-    return STEP_ANSWER;
-  }
-  return STEP_SPLIT;
+  if (!stop)
+    return STEP_SPLIT;
+  return flags_set_leaf(n, stop) ? STEP_ANSWER : STEP_RELOCATE;
 }
 
-/* Sample the owned pending vertices with no lock held, then store them under the write lock
- * (which the caller holds again on return). */
 static void
 wake_waiters(sd_tree_t *t)
 {
-  sd__waiters_wake(&t->waiters);
+  sd__waiters_wake_sleepers(&t->waiters);
 }
 
+/* Sample the owned pending vertices with no lock held, then publish them under the gate
+ * (called, and returning, without the gate). */
 static sd_status_t
-sample_owned(sd_tree_t *t, owned_t *own)
+sample_owned(sd_tree_t *t, sd__stripe_t *sp, owned_t *own)
 {
   const int K = t->p.channels;
   float local[64 * 4];
@@ -799,7 +1239,6 @@ sample_owned(sd_tree_t *t, owned_t *own)
   int failed = 0;
   for (size_t i0 = 0; i0 < own->n && !failed; i0 += chunk) {
     const size_t i1 = own->n - i0 < chunk ? own->n : i0 + chunk;
-    pthread_rwlock_unlock(&t->lock);
     for (size_t i = i0; i < i1 && !failed; i++) {
       sd_coord_t x[SD_DIM];
       double p[SD_DIM];
@@ -808,19 +1247,24 @@ sample_owned(sd_tree_t *t, owned_t *own)
         p[j] = (double)x[j];
       failed = sample_at(t, p, b + (i - i0) * (size_t)K);
     }
-    wrlock(t);
     if (failed)
       break;
+    const uint64_t entered = sd__gate_enter(&t->gate, sp);
     for (size_t i = i0; i < i1; i++) {
       float *v = sd_verts_find(t->verts, own->keys[i]);
-      if (v)
-        memcpy(v, b + (i - i0) * (size_t)K, (size_t)K * sizeof *v);
+      if (!v)
+        continue;
+      const float *src = b + (i - i0) * (size_t)K;
+      if (K > 1)
+        memcpy(v + 1, src + 1, (size_t)(K - 1) * sizeof *v);
+      __atomic_store(&v[0], &src[0], __ATOMIC_SEQ_CST); /* the value that ends "pending" */
     }
-    t->samples += i1 - i0;
-    t->vertex_samples += i1 - i0;
+    ADD(&sp->samples, i1 - i0);
+    ADD(&sp->vertex_samples, i1 - i0);
+    sd__gate_leave(&t->gate, sp, entered);
   }
   if (failed)
-    t->failed = SD_ERR_CALLBACK;
+    __atomic_store_n(&t->failed, SD_ERR_CALLBACK, __ATOMIC_RELAXED);
   wake_waiters(t);
   if (buf)
     sd__free(&t->alloc, buf, need * sizeof *buf);
@@ -828,9 +1272,10 @@ sample_owned(sd_tree_t *t, owned_t *own)
   return failed ? SD_ERR_CALLBACK : SD_OK;
 }
 
-/* The barycentre sample of leaf s for the SD_ERROR_BARYCENTER measure (no lock held). */
+/* The barycentre sample of leaf s for the SD_ERROR_BARYCENTER measure (called, and returning,
+ * without the gate). */
 static sd_status_t
-measure_barycenter(sd_tree_t *t, const sd_simplex_t *s)
+measure_barycenter(sd_tree_t *t, sd__stripe_t *sp, const sd_simplex_t *s)
 {
   sd_coord_t v[SD_CORNERS][SD_DIM];
   double b[SD_DIM] = {0};
@@ -839,42 +1284,48 @@ measure_barycenter(sd_tree_t *t, const sd_simplex_t *s)
   for (int i = 0; i < SD_CORNERS; i++)
     for (int j = 0; j < SD_DIM; j++)
       b[j] += (double)v[i][j] / SD_CORNERS;
-  pthread_rwlock_unlock(&t->lock);
-  int failed = sample_at(t, b, fb);
-  wrlock(t);
-  if (failed) {
-    t->failed = SD_ERR_CALLBACK;
+  if (sample_at(t, b, fb)) {
+    __atomic_store_n(&t->failed, SD_ERR_CALLBACK, __ATOMIC_RELAXED);
     return SD_ERR_CALLBACK;
   }
-  t->samples++;
+  const uint64_t entered = sd__gate_enter(&t->gate, sp);
+  ADD(&sp->samples, 1);
   sd_node_t *n = sd_nodes_find(t->nodes, sd_simplex_key(s));
   const float *vals[SD_CORNERS];
-  if (!n || (n->flags & SD_NODE_REFINED) || n->error >= 0.0f || vertex_values(t, s, vals) != 1)
-    return SD_OK; /* changed meanwhile: the loop looks again */
-  float fi[SD_MAX_CHANNELS];
-  for (int c = 0; c < t->p.channels; c++) {
-    double acc = 0.0;
-    for (int i = 0; i < SD_CORNERS; i++)
-      acc += (double)vals[i][c] / SD_CORNERS;
-    fi[c] = (float)acc;
-  }
-  n->error = (float)distance(t, fb, fi);
+  if (n && !(node_flags(n) & SD_NODE_REFINED) && node_error(n) < 0.0f &&
+      vertex_values(t, s, vals) == 1) {
+    float fi[SD_MAX_CHANNELS];
+    for (int c = 0; c < t->p.channels; c++) {
+      double acc = 0.0;
+      for (int i = 0; i < SD_CORNERS; i++)
+        acc += (double)vals[i][c] / SD_CORNERS;
+      fi[c] = (float)acc;
+    }
+    set_error(n, (float)distance(t, fb, fi));
+  } /* else changed meanwhile: the loop looks again */
+  sd__gate_leave(&t->gate, sp, entered);
   return SD_OK;
 }
 
-/* Wait for another thread's samples (a vertex we need is pending): sleep until some pending
- * vertices get their values, then take the lock again and look again. The timeout only guards
- * against a lost wake-up; correctness does not depend on it. */
-static void
-wait_for_others(sd_tree_t *t, int write)
+/* Wait for another thread's samples: a vertex of s is pending. Called under the gate (entered
+ * at `entered`), which it leaves while it sleeps; returns the new entry time. The sleeper count
+ * goes up first and the vertices are looked at again: a sampler publishes its values, then wakes
+ * the waiters only if it sees a sleeper (all sequentially consistent), so one of the two sees
+ * the other. The timeout only guards against a lost wake-up; correctness does not depend on it. */
+static uint64_t
+wait_for_others(sd_tree_t *t, sd__stripe_t *sp, const sd_simplex_t *s, uint64_t entered)
 {
-  const uint64_t gen = sd__waiters_gen(&t->waiters);
-  pthread_rwlock_unlock(&t->lock);
-  sd__waiters_sleep(&t->waiters, gen);
-  if (write)
-    wrlock(t);
-  else
-    rdlock(t);
+  const uint64_t t0 = timed(t) ? sd__now_ns() : 0;
+  const uint64_t gen = sd__waiters_prepare(&t->waiters);
+  const float *vals[SD_CORNERS];
+  const int still = vertex_values(t, s, vals) == 0;
+  sd__gate_leave(&t->gate, sp, entered);
+  sd__waiters_finish(&t->waiters, gen, still);
+  if (t0) {
+    ADD(&sp->lock.sample_waits, 1);
+    ADD(&sp->lock.sample_wait_ns, sd__now_ns() - t0);
+  }
+  return sd__gate_enter(&t->gate, sp);
 }
 
 /* p's leaf from a simplex s that contains p (lambda: p's barycentrics in s), stored or not: if
@@ -891,11 +1342,11 @@ locate_from(const sd_tree_t *t, const double p[SD_DIM], sd_simplex_t *s,
     if ((n = sd_nodes_find(t->nodes, sd_simplex_key(s))) != NULL)
       sd_simplex_barycentric(s, p, lambda);
   }
-  while (n && (ATOMIC_LOAD(&n->flags) & SD_NODE_REFINED) && s->level < SD_MAX_LEVEL) {
+  while (n && (node_flags(n) & SD_NODE_REFINED) && s->level < SD_MAX_LEVEL) {
     sd_simplex_descend(s, lambda);
     n = sd_nodes_find(t->nodes, sd_simplex_key(s));
   }
-  return n && !(ATOMIC_LOAD(&n->flags) & SD_NODE_REFINED) ? n : NULL;
+  return n && !(node_flags(n) & SD_NODE_REFINED) ? n : NULL;
 }
 
 static int
@@ -945,14 +1396,16 @@ locate_near(const sd_tree_t *t, const sd_tree_cursor_t *c, const double p[SD_DIM
   return sd_nodes_locate_fast(t->nodes, p, s, lambda);
 }
 
-/* Fill cursor c with leaf s (node n, vertex values vals) that just answered, lock held: valid
- * until the next write. hanging: the answer's hanging flag, -1 when it was not computed. */
+/* Fill cursor c with leaf s (node n, vertex values vals) that just answered, under the gate:
+ * valid until the next exclusive section. hanging: the answer's hanging flag, -1 when it was
+ * not computed; (region, seen): the counter watching s and its value before that hanging status
+ * was established (region -1: none). */
 static void
 remember(const sd_tree_t *t, sd_tree_cursor_t *c, sd_node_t *n, const sd_simplex_t *s,
-         const float *vals[SD_CORNERS], int hanging)
+         const float *vals[SD_CORNERS], int hanging, int region, uint64_t seen)
 {
-  const uint32_t f = ATOMIC_LOAD(&n->flags);
-  c->epoch = t->epoch;
+  const uint32_t f = node_flags(n);
+  c->epoch = LOAD(&t->gen);
   c->leaf = *s;
   c->node = n;
   memcpy(c->vals, vals, sizeof c->vals);
@@ -961,38 +1414,51 @@ remember(const sd_tree_t *t, sd_tree_cursor_t *c, sd_node_t *n, const sd_simplex
                                        : SD_ANSWER_NOT_FINAL;
   c->hanging = hanging >= 0 ? hanging
                : t->p.mode != SD_REFINE_COMPATIBLE && sd_tree_has_hanging_vertex(t, s);
+  c->region = region >= 0 && region_quiet(seen) ? region : -1;
+  c->region_seen = seen;
 }
 
-/* sd_tree_query, with cursor c (may be NULL) as the locate hint and filled with the answering
- * leaf (or reset, level -1, when the query fails). */
+/* The counter watching leaf s and its value now, read before a hanging test of s. */
+static void
+watch(const sd_tree_t *t, const sd_simplex_t *s, int *region, uint64_t *seen)
+{
+  *region = region_of(t, s);
+  *seen = *region >= 0 ? region_read(t, *region) : 0;
+}
+
+/* sd_tree_query on stripe sp, with cursor c (may be NULL) as the locate hint and filled with the
+ * answering leaf (or reset, level -1, when the query fails). */
 static sd_status_t
-query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_result_t *res,
-      sd_tree_cursor_t *c)
+query(sd_tree_t *t, sd__stripe_t *sp, const double x[SD_DIM], unsigned flags,
+      sd_query_result_t *res, sd_tree_cursor_t *c)
 {
   double p[SD_DIM], lambda[SD_CORNERS];
   sd_tree_from_domain(t, x, p);
-  const uint32_t now = ATOMIC_ADD(&t->clock, 1) + 1;
-  ATOMIC_ADD(&t->queries, 1);
   sd_simplex_t s;
-  sd_node_t *n;
+  sd_node_t *n = NULL;
   const float *vals[SD_CORNERS];
   sd_status_t st = SD_OK;
+  int region = -1;
+  uint64_t seen = 0;
 
-  /* fast path: the leaf is already final (or we only interpolate) */
-  rdlock(t);
+  /* fast path: the leaf is already final (or we only interpolate). The stripe's counters are
+   * written under the gate only: an exclusive section folds them into the tree. */
+  uint64_t entered = sd__gate_enter(&t->gate, sp);
+  uint32_t now = tick(t, sp);
+  ADD(&sp->queries, 1);
   for (;;) {
-    if (t->failed) {
-      st = t->failed;
+    if ((st = LOAD(&t->failed)) != SD_OK)
       break;
-    }
     n = locate_near(t, c, p, &s, lambda);
     if (!n) {
       st = SD_ERR_FORMAT;
       break;
     }
+    if (c)
+      watch(t, &s, &region, &seen);
     int hanging = -1;
     if (flags & SD_QUERY_REFINE) {
-      if (!(ATOMIC_LOAD(&n->flags) & SD_NODE_FINAL))
+      if (!(node_flags(n) & SD_NODE_FINAL))
         break;
       if (t->p.mode == SD_REFINE_ON_DEMAND) {
         if (must_split(t, &s, -1))
@@ -1007,58 +1473,67 @@ query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_result_t *r
       break;
     }
     if (have == 0) {
-      wait_for_others(t, 0);
+      entered = wait_for_others(t, sp, &s, entered);
       continue;
     }
-    answer(t, n, &s, lambda, vals, flags, now, hanging, res);
+    /* the barycentrics straight from the leaf's code, as a cursor hit computes them: an answer
+     * then depends on the leaf and the point only, not on the path that found the leaf */
+    sd_simplex_barycentric(&s, p, lambda);
+    answer(t, sp, n, &s, lambda, vals, flags, now, hanging, res);
     if (c)
-      remember(t, c, n, &s, vals, res && res->answer != SD_ANSWER_NONE ? res->hanging : hanging);
-    pthread_rwlock_unlock(&t->lock);
+      remember(t, c, n, &s, vals, res && res->answer != SD_ANSWER_NONE ? res->hanging : hanging,
+               region, seen);
+    sd__gate_leave(&t->gate, sp, entered);
     return SD_OK;
   }
-  const uint64_t seen = t->epoch; /* the tree as the read pass located s in it */
-  pthread_rwlock_unlock(&t->lock);
-  if (st != SD_OK)
+  if (st != SD_OK) {
+    sd__gate_leave(&t->gate, sp, entered);
     return st;
+  }
 
-  /* refinement, under the write lock */
+  /* refinement: still under the gate, from the leaf just found */
   owned_t own;
   own.keys = own.inline_keys;
   own.n = 0;
   own.cap = sizeof own.inline_keys / sizeof own.inline_keys[0];
-  wrlock(t);
-  /* 0: s and lambda are already p's leaf: nobody wrote since the read pass found it (our own
-   * wrlock is the one epoch step), or we just bisected and descended */
-  int relocate = t->epoch != seen + 1;
-  int clean = -1;   /* >= 0: only s's edges at this vertex need the on-demand test */
+  uint64_t gen = LOAD(&t->gen);
+  int clean = -1; /* >= 0 or CLEAN_ALL: what is known of s's edges (must_split) */
   for (;;) {
-    if (t->failed) {
-      st = t->failed;
+    if ((st = LOAD(&t->failed)) != SD_OK)
       break;
-    }
-    n = relocate ? NULL : sd_nodes_find(t->nodes, sd_simplex_key(&s));
-    if (!n || (n->flags & SD_NODE_REFINED)) {
-      n = sd_nodes_locate_fast(t->nodes, p, &s, lambda);
+    /* after the gate was left: an exclusive section may have moved or removed nodes */
+    if (LOAD(&t->gen) != gen) {
+      gen = LOAD(&t->gen);
+      n = NULL;
       clean = -1;
     }
-    relocate = 1;
+    if (!n || (node_flags(n) & SD_NODE_REFINED)) {
+      n = locate_from(t, p, &s, lambda);
+      if (!n)
+        n = sd_nodes_locate_fast(t->nodes, p, &s, lambda);
+      clean = -1;
+    }
     if (!n) {
       st = SD_ERR_FORMAT;
       break;
     }
-    n->stamp = now; /* the leaf in use is the newest: a prune keeps it */
+    STORE(&n->stamp, now); /* the leaf in use is the newest: a prune keeps it */
     int have = vertex_values(t, &s, vals);
     if (have < 0) {
       st = SD_ERR_FORMAT;
       break;
     }
     if (have == 0) {
-      wait_for_others(t, 1);
+      entered = wait_for_others(t, sp, &s, entered);
       continue;
     }
+    if (clean == -1)
+      watch(t, &s, &region, &seen); /* else the parent's counter, which holds s too */
     int forced;
-    int step = decide(t, n, &s, vals, clean, &forced);
+    const int step = decide(t, n, &s, vals, clean, &forced);
     clean = -1;
+    if (step == STEP_RELOCATE)
+      continue;
     if (step == STEP_ANSWER) {
       /* on-demand with the exact test: decide just found no hanging vertex (else it splits) */
       const int hanging = t->p.mode == SD_REFINE_ON_DEMAND &&
@@ -1066,48 +1541,81 @@ query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_result_t *r
                                   s.level < SD_MAX_LEVEL
                               ? 0
                               : -1;
-      answer(t, n, &s, lambda, vals, flags, now, hanging, res);
+      sd_simplex_barycentric(&s, p, lambda); /* as above */
+      answer(t, sp, n, &s, lambda, vals, flags, now, hanging, res);
       if (c)
-        remember(t, c, n, &s, vals, res && res->answer != SD_ANSWER_NONE ? res->hanging : hanging);
+        remember(t, c, n, &s, vals, res && res->answer != SD_ANSWER_NONE ? res->hanging : hanging,
+                 region, seen);
       break;
     }
     if (step == STEP_SAMPLE_BARY) {
-      st = measure_barycenter(t, &s);
+      sd__gate_leave(&t->gate, sp, entered);
+      st = measure_barycenter(t, sp, &s);
+      entered = sd__gate_enter(&t->gate, sp);
       if (st != SD_OK)
         break;
       continue;
     }
-    st = ensure_room(t, now);
+    /* split: reserve the slots first (a growth needs every thread out of the gate) */
+    int made = 0, hits = 0;
+    if (budget_due(t)) {
+      st = NEED_ROOM;
+    } else if (t->p.mode == SD_REFINE_COMPATIBLE) {
+      st = compat_bisect(t, sp, &s, &own, now);
+    } else {
+      room_t room = {2, 1};
+      if (!reserve(t, sp, &room)) {
+        st = NEED_ROOM;
+      } else {
+        st = bisect_one(t, sp, &s, n, &own, &room, now, region, &made, &hits);
+        unreserve(sp, &room);
+      }
+    }
+    const int k = sd_simplex_tag(&s); /* the new vertex's position in both children */
+    if (st == NEED_ROOM || own.n) {
+      sd__gate_leave(&t->gate, sp, entered);
+      sd_status_t sst = own.n ? sample_owned(t, sp, &own) : SD_OK;
+      if (st == NEED_ROOM && sst == SD_OK)
+        st = make_room(t, sp, now) == SD_OK ? NEED_ROOM : SD_ERR_OUT_OF_MEMORY;
+      if (sst != SD_OK)
+        st = sst;
+      entered = sd__gate_enter(&t->gate, sp);
+    }
+    if (st == NEED_ROOM) {
+      now = tick(t, sp); /* newer than the prune's cut, if there was one */
+      continue;          /* the tables have grown: the same step again */
+    }
     if (st != SD_OK)
       break;
-    /* the prune may have moved slots; find the leaf again before splitting it */
-    if (!sd_nodes_find(t->nodes, sd_simplex_key(&s)))
-      continue;
-    st = t->p.mode == SD_REFINE_COMPATIBLE ? compat_bisect(t, &s, &own)
-                                           : bisect_one(t, &s, &own);
-    const uint64_t epoch = t->epoch;
-    if (st == SD_OK && own.n)
-      st = sample_owned(t, &own);
-    note_peak(t);
-    if (st != SD_OK)
-      break;
-    /* nobody else held the write lock meanwhile: the tree is as we left it, so the next leaf
-     * is a child of s, one step down instead of a walk from the root */
-    if (t->epoch <= epoch + 1 && s.level < SD_MAX_LEVEL) {
-      const int k = sd_simplex_tag(&s); /* the new vertex's position in both children */
+    /* The next leaf is the child of s holding p, one step down instead of a search (unless an
+     * exclusive section ran meanwhile). On demand, if s passed the hanging test, its children
+     * inherit what is known: the edges not at the new vertex are clean; and if this bisection
+     * created the vertex, so are the edges at it (no simplex had it as a vertex, so none can
+     * have split an edge at it). Unless another thread inserted a vertex near s meanwhile: the
+     * region counter of s tells, once our own bumps are accounted for. */
+    if (LOAD(&t->gen) == gen && s.level < SD_MAX_LEVEL) {
       sd_simplex_descend(&s, lambda);
-      relocate = 0;
-      if (!forced && t->p.mode == SD_REFINE_ON_DEMAND)
-        clean = k;
+      n = sd_nodes_find(t->nodes, sd_simplex_key(&s));
+      const uint64_t ours = (uint64_t)hits * (REGION_BEGIN + 1);
+      if (!forced && t->p.mode == SD_REFINE_ON_DEMAND && region >= 0 &&
+          region_read(t, region) == seen + ours) {
+        clean = made ? CLEAN_ALL : k; /* and s's counter keeps watching the child */
+        seen += ours;
+      }
+    } else {
+      n = NULL;
     }
   }
+  sd__gate_leave(&t->gate, sp, entered);
   /* a step that ran out of memory may have split whole stars first: sample their new vertices,
    * so that none is left pending and the tree stays usable */
   if (own.n && st == SD_ERR_OUT_OF_MEMORY)
-    (void)sample_owned(t, &own);
-  if (own.n && st != SD_OK)
-    t->failed = t->failed ? t->failed : st; /* pending vertices nobody will sample */
-  pthread_rwlock_unlock(&t->lock);
+    (void)sample_owned(t, sp, &own);
+  if (own.n && st != SD_OK) {
+    /* pending vertices nobody will sample */
+    sd_status_t none = SD_OK;
+    __atomic_compare_exchange_n(&t->failed, &none, st, 0, __ATOMIC_RELAXED, __ATOMIC_RELAXED);
+  }
   owned_free(t, &own);
   return st;
 }
@@ -1118,14 +1626,14 @@ sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_query_res
   for (int j = 0; j < SD_DIM; j++)
     if (x[j] != x[j])
       return SD_ERR_INVALID_ARGUMENT;
-  return query(t, x, flags, res, NULL);
+  return query(t, stripe_of(t, NULL), x, flags, res, NULL);
 }
-
 /* ---- statistics, cracks, checks --------------------------------------------------------- */
 
 void
 sd_tree_stats(const sd_tree_t *t, sd_tree_stats_t *st)
 {
+  sd__tree_settle(t);
   memset(st, 0, sizeof *st);
   st->samples = t->samples;
   st->vertex_samples = t->vertex_samples;
@@ -1188,6 +1696,7 @@ sd_tree_cracks(const sd_tree_t *t, sd_crack_stats_t *cs)
 sd_status_t
 sd_tree_check(const sd_tree_t *t, char *err, size_t errlen)
 {
+  sd__tree_settle(t);
   size_t cur = 0;
   const sd_node_t *n;
   uint64_t roots = 0;
@@ -1266,12 +1775,14 @@ sd_tree_vertex(const sd_tree_t *t, const sd_coord_t x[SD_DIM])
 const sd_nodes_t *
 sd_tree_nodes(const sd_tree_t *t)
 {
+  sd__tree_settle(t); /* so that its count is exact */
   return t->nodes;
 }
 
 const sd_verts_t *
 sd_tree_verts(const sd_tree_t *t)
 {
+  sd__tree_settle(t);
   return t->verts;
 }
 
@@ -1288,6 +1799,36 @@ sd_tree_node_aux(const sd_tree_t *t, sd_key_t key)
   return v ? v[0] : NAN;
 }
 
+
+static void
+add_lock_stats(sd_tree_lock_stats_t *a, const sd_tree_lock_stats_t *b)
+{
+  a->shared += b->shared;
+  a->shared_waits += b->shared_waits;
+  a->shared_wait_ns += b->shared_wait_ns;
+  a->work_ns += b->work_ns;
+  a->exclusive += b->exclusive;
+  a->exclusive_wait_ns += b->exclusive_wait_ns;
+  a->exclusive_hold_ns += b->exclusive_hold_ns;
+  a->claim_waits += b->claim_waits;
+  a->claim_wait_ns += b->claim_wait_ns;
+  a->sample_waits += b->sample_waits;
+  a->sample_wait_ns += b->sample_wait_ns;
+}
+
+void
+sd_tree_lock_stats(const sd_tree_t *t, const sd_tree_cursor_t *c, sd_tree_lock_stats_t *out)
+{
+  memset(out, 0, sizeof *out);
+  if (c) {
+    if (c->tree == t)
+      add_lock_stats(out, &t->gate.stripe[c->stripe]->lock);
+    return;
+  }
+  for (int i = 0; i < SD__STRIPES; i++)
+    add_lock_stats(out, &t->gate.stripe[i]->lock);
+}
+
 /* ---- coherent queries ---------------------------------------------------------------------- */
 
 void
@@ -1295,6 +1836,36 @@ sd_tree_cursor_init(sd_tree_cursor_t *c)
 {
   memset(c, 0, sizeof *c);
   c->leaf.level = -1;
+  c->region = -1;
+}
+
+/* Is the cursor's leaf still what it was when it answered, as far as a query with these flags
+ * cares? Under the gate, with the cursor's epoch current (its pointers valid). Sets *answer to
+ * how it answers now. */
+static int
+cursor_valid(const sd_tree_t *t, const sd_tree_cursor_t *c, unsigned flags, int *answer)
+{
+  const uint32_t f = node_flags((const sd_node_t *)c->node);
+  if (f & SD_NODE_REFINED)
+    return 0; /* split since (a compatible closure, or a forced split) */
+  *answer = (f & SD_NODE_DEPTH_STOP) ? SD_ANSWER_DEPTH_STOP
+            : (f & SD_NODE_FINAL)    ? SD_ANSWER_INTERPOLATED
+                                     : SD_ANSWER_NOT_FINAL;
+  if ((flags & SD_QUERY_REFINE) && *answer == SD_ANSWER_NOT_FINAL)
+    return 0;
+  if (t->p.mode == SD_REFINE_COMPATIBLE)
+    return 1;
+  /* the hanging status still holds if no vertex can have appeared on the leaf's edges */
+  if (c->region < 0 || region_read(t, c->region) != c->region_seen)
+    return 0;
+  if ((flags & SD_QUERY_REFINE) && t->p.mode == SD_REFINE_ON_DEMAND) {
+    if (c->hanging)
+      return 0;
+    /* the paper's test looks at neighbours' nodes, which the counters do not watch */
+    if (t->p.ondemand_test == SD_ONDEMAND_FACET && must_split_facet(t, &c->leaf))
+      return 0;
+  }
+  return 1;
 }
 
 sd_status_t
@@ -1304,32 +1875,31 @@ sd_tree_query_cursor(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_tr
   for (int j = 0; j < SD_DIM; j++)
     if (x[j] != x[j])
       return SD_ERR_INVALID_ARGUMENT;
+  sd__stripe_t *sp = stripe_of(t, c);
   double p[SD_DIM], lambda[SD_CORNERS];
   sd_tree_from_domain(t, x, p);
-  rdlock(t);
-  /* the same leaf, and nothing changed since it answered: answer from the cached values */
-  if (!t->failed && c->leaf.level >= 0 && c->epoch == t->epoch &&
-      (!(flags & SD_QUERY_REFINE) || c->answer != SD_ANSWER_NOT_FINAL)) {
+  const uint64_t entered = sd__gate_enter(&t->gate, sp);
+  /* the same leaf, and nothing it depends on changed since it answered: answer from the cache */
+  int ans;
+  if (!LOAD(&t->failed) && c->leaf.level >= 0 && c->epoch == LOAD(&t->gen) &&
+      cursor_valid(t, c, flags, &ans)) {
     sd_simplex_barycentric(&c->leaf, p, lambda);
-    int inside = 1;
-    for (int i = 0; i < SD_CORNERS; i++)
-      inside &= lambda[i] >= 0.0;
-    if (inside) {
-      const uint32_t now = ATOMIC_ADD(&t->clock, 1) + 1;
-      ATOMIC_ADD(&t->queries, 1);
-      ATOMIC_ADD(&t->cursor_hits, 1);
-      answer(t, c->node, &c->leaf, lambda, c->vals, flags, now, c->hanging, res);
-      pthread_rwlock_unlock(&t->lock);
+    if (all_nonnegative(lambda)) {
+      const uint32_t now = tick(t, sp);
+      ADD(&sp->queries, 1);
+      ADD(&sp->cursor_hits, 1);
+      answer(t, sp, c->node, &c->leaf, lambda, c->vals, flags, now, c->hanging, res);
+      sd__gate_leave(&t->gate, sp, entered);
       return SD_OK;
     }
   }
-  pthread_rwlock_unlock(&t->lock);
+  sd__gate_leave(&t->gate, sp, entered);
   /* the full query, from the cursor's leaf, which it then remembers (refine-only queries too:
    * a build pass is as coherent) */
   sd_query_result_t local;
   if (!res)
     res = &local;
-  sd_status_t st = query(t, x, flags, res, c);
+  sd_status_t st = query(t, sp, x, flags, res, c);
   if (st != SD_OK)
     c->leaf.level = -1;
   return st;

@@ -6,7 +6,13 @@
 
 #include "sd/sd_tree.h"
 
+#include "gate.h"
 #include "params.h"
+
+/* Region counters (tree.c): a vertex inserted at a point bumps the counters of the cubes around
+ * it at a few cube levels, so a cursor can tell in one load whether its leaf may have gained a
+ * hanging vertex. */
+#define SD__REGIONS 2048
 
 struct sd_tree {
   sd_tree_params_t p;
@@ -14,26 +20,34 @@ struct sd_tree {
   sd_nodes_t *nodes;
   sd_verts_t *verts;
   sd_verts_t *aux; /* per-node aux floats from a loaded dump, or NULL */
-  pthread_rwlock_t lock;
+  sd__gate_t gate;
   double scale[SD_DIM]; /* lattice units per domain unit */
-  uint32_t clock;       /* LRU clock, one tick per query (atomic) */
-  sd_status_t failed;   /* sticky: set when a callback failed (under the write lock) */
-  /* counters changed under the write lock */
-  uint64_t samples, vertex_samples, bisections, prunes, pruned_nodes, pruned_vertices;
+  uint32_t clock;       /* the LRU clock: stripes take blocks of 64 ticks from it (atomic) */
+  sd_status_t failed;   /* sticky: set when a callback failed (atomic) */
+  /* counters folded in from the stripes by sd__tree_settle, and read from dumps */
+  uint64_t samples, vertex_samples, bisections, queries, interpolated, depth_answers,
+      hanging_answers, cursor_hits;
+  uint64_t prunes, pruned_nodes, pruned_vertices; /* exclusive sections only */
   size_t peak_bytes;
   size_t prune_floor; /* no prune below this size (set by the last prune) */
-  size_t room_nodes;  /* headroom reserved before each refinement step */
-  uint64_t epoch;     /* bumped whenever the write lock is taken: invalidates cursors */
-  /* waiting for another thread's samples: a generation count bumped (and broadcast) whenever
-   * pending vertices get their values, so waiters sleep instead of spinning on the rwlock */
-  sd__waiters_t waiters; /* threads waiting for another thread's samples */
-  /* counters changed under the read lock (atomic) */
-  uint64_t queries, interpolated, depth_answers, hanging_answers, cursor_hits;
+  size_t room_nodes;  /* how many slots a stripe reserves at a time, at most */
+  uint64_t gen;       /* bumped by every exclusive section: slots may have moved (cursors) */
+  /* slots the stripes may still reserve before a table must grow (atomic; exact in exclusive
+   * sections, where sd__tree_settle returns the stripes' reservations) */
+  int64_t room_nodes_left, room_verts_left;
+  /* threads waiting for another thread's samples: a generation count bumped (and broadcast)
+   * whenever pending vertices get their values */
+  sd__waiters_t waiters;
+  uint64_t *regions; /* SD__REGIONS counters: begun << 32 | ended (atomic) */
 };
 
 /* Allocate a tree for p without sampling anything and without roots (the loader fills it).
  * On failure returns a status and leaves *out NULL. */
 sd_status_t sd__tree_alloc(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t errlen);
+
+/* Fold the stripes' counters and claimed slots into the tree and its tables (no query may run):
+ * afterwards the counters above and the tables' counts are exact. */
+void sd__tree_settle(const sd_tree_t *t);
 
 /* Parse and validate the bytes of a dump (path is only used in messages). For sd_tree_load and for
  * tests that damage dumps in memory. */

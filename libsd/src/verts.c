@@ -74,7 +74,7 @@ sd_verts_count(const sd_verts_t *t)
 size_t
 sd_verts_bytes(const sd_verts_t *t)
 {
-  return sizeof *t + t->tab.cap * t->tab.stride;
+  return sizeof *t + sd__table_bytes(&t->tab);
 }
 
 float *

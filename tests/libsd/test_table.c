@@ -629,15 +629,17 @@ test_vertex_keys(void)
   sd_nodes_destroy(NULL);
   CHECK(c.live == 0, "leak");
   /* slots are the key and the channels padded to 8 bytes: 16 bytes for 2 channels (the
-   * memory goal is 24 bytes a vertex), 24 for 4, 32 for 6; the header is the rest */
+   * memory goal is 24 bytes a vertex), 24 for 4, 32 for 6, plus one control byte each (cap of
+   * them: the difference between two sizes over 8); the header is the rest */
   size_t b[3];
   for (int m = 0; m < 3; m++) {
     CHECK(sd_verts_new(2 + 2 * m, 1000, &a, &v) == SD_OK, "new");
     b[m] = sd_verts_bytes(v);
     sd_verts_destroy(v);
   }
-  CHECK(b[2] - b[1] == b[1] - b[0] && b[0] > 2 * (b[1] - b[0]) &&
-        b[0] - 2 * (b[1] - b[0]) < 256, "slot sizes: %zu %zu %zu bytes", b[0], b[1], b[2]);
+  const size_t d = b[1] - b[0];
+  CHECK(b[2] - b[1] == d && d % 8 == 0 && b[0] > 2 * d + d / 8 && b[0] - 2 * d - d / 8 < 256,
+        "slot sizes: %zu %zu %zu bytes", b[0], b[1], b[2]);
   CHECK(sd_verts_new(2, 0, &a, &v) == SD_OK, "new");
   sd_verts_destroy(v);
 }

@@ -555,7 +555,7 @@ test_cursor(void)
       CHECK(sd_tree_query(a, x, flags, &ra) == SD_OK, "query");
       CHECK(sd_tree_query_cursor(b, x, flags, &cur, &rb) == SD_OK, "cursor query");
       CHECK(ra.answer == rb.answer &&
-                (ra.answer == SD_ANSWER_NONE || fabs(ra.values[0] - rb.values[0]) <= 1e-12) &&
+                (ra.answer == SD_ANSWER_NONE || ra.values[0] == rb.values[0]) &&
                 ra.hanging == rb.hanging && sd_simplex_equal(&ra.leaf, &rb.leaf),
             "mode %d query %d: cursor answered %g (%d), plain %g (%d)", mode, q, rb.values[0],
             (int)rb.answer, ra.values[0], (int)ra.answer);

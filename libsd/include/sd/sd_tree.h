@@ -11,12 +11,15 @@
  * the tree.
  *
  * Threads: every sd_tree_query* call may run concurrently from any number of threads on one
- * tree. The tree holds a reader-writer lock: queries whose leaf is already final take only the
- * read lock (in parallel); structural changes take the write lock; the sampling callback is always
- * called with no lock held, so expensive samples run in parallel. A vertex is sampled exactly once
- * even under concurrency: the thread that creates it owns its sample, others wait for it. The
- * sampling callback must therefore be thread-safe when queries run on several threads. Stats,
- * dump, load, check and destroy must not overlap queries.
+ * tree, and threads working in different parts of the domain do not wait for each other: lookups
+ * take no lock, a bisection claims only the node it splits (and the table slots of its children
+ * and midpoint, one atomic swap each), a compatible closure claims the nodes of the stars it
+ * splits one at a time. Only growing a table and pruning stop the other threads, for as long as
+ * the rehash or the prune takes. The sampling callback (and the resolution predicate) is called
+ * with no lock held, from any thread, so it must be thread-safe. A vertex is sampled exactly once
+ * even under concurrency: the thread that creates it owns its sample, others wait for it. Stats,
+ * cracks, check, dump, load, the lock timings, the node and vertex iteration and destroy must not
+ * overlap queries.
  */
 #ifndef SD_TREE_H
 #define SD_TREE_H
@@ -91,6 +94,8 @@ typedef struct sd_tree_params {
   size_t cache_bytes;               /**< memory budget of nodes + vertices; 0 = unbounded */
   double prune_fraction;            /**< prune to this fraction of the budget, default 0.5 */
   const sd_allocator_t *alloc;      /**< NULL = libc; copied, must stay valid */
+  int lock_stats;                   /**< time every lock wait and hold (sd_tree_lock_stats);
+                                         costs two clock reads per section; 0 (default) = off */
 } sd_tree_params_t;
 
 /** Fill p with the defaults above (channels 0 and sample NULL: the caller must set them). */
@@ -141,12 +146,17 @@ SD_API sd_status_t sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned 
  *  while the tree has not changed costs O(d) arithmetic and no lookups. One cursor per thread;
  *  initialise with sd_tree_cursor_init. Holds no resources. */
 typedef struct sd_tree_cursor {
-  uint64_t epoch;                /**< the tree's change count when the cache was filled */
+  uint64_t epoch;                /**< the tree's generation (moved by growth and pruning) when
+                                      the cache was filled */
   sd_simplex_t leaf;             /**< the last leaf (level -1: none) */
   const float *vals[SD_CORNERS]; /**< its vertex values (valid while epoch matches) */
   void *node;                    /**< its node */
-  int answer;                    /**< how that leaf answers (sd_answer_t) */
-  int hanging;                   /**< whether it has a hanging vertex */
+  int answer;                    /**< how that leaf answered (sd_answer_t) */
+  int hanging;                   /**< whether it had a hanging vertex */
+  int region;                    /**< the region counter watching the leaf's edges (-1: none) */
+  uint64_t region_seen;          /**< that counter when the hanging test ran */
+  const void *tree;              /**< the tree the cursor last queried */
+  int stripe;                    /**< its per-thread state in that tree */
 } sd_tree_cursor_t;
 
 /** Reset a cursor to "no leaf remembered" (also makes it safe to use with another tree). */
@@ -188,6 +198,30 @@ typedef struct sd_crack_stats {
   uint64_t answered, cracked_answers;
 } sd_crack_stats_t;
 SD_API void sd_tree_cracks(const sd_tree_t *t, sd_crack_stats_t *cs);
+
+/** Lock timings (all zero unless the tree was made with params.lock_stats set). Queries hold a
+ *  gate shared while they change the structure (never while sampling); growing a table or
+ *  pruning holds it exclusive and so stops every other thread. Waits for a node another thread is
+ *  bisecting, and for a vertex another thread is sampling, are counted apart. */
+typedef struct sd_tree_lock_stats {
+  uint64_t shared;            /**< shared sections entered (structural work of queries) */
+  uint64_t shared_waits;      /**< entries that had to wait for an exclusive section */
+  uint64_t shared_wait_ns;    /**< time those waits took */
+  uint64_t work_ns;           /**< time inside shared sections (runs in parallel) */
+  uint64_t exclusive;         /**< exclusive sections: table growth and prunes */
+  uint64_t exclusive_wait_ns; /**< time waiting for the other threads to leave their sections */
+  uint64_t exclusive_hold_ns; /**< time inside exclusive sections (every other thread waits) */
+  uint64_t claim_waits;       /**< a node being bisected by another thread was in the way */
+  uint64_t claim_wait_ns;     /**< time those waits took */
+  uint64_t sample_waits;      /**< a vertex another thread was sampling was needed */
+  uint64_t sample_wait_ns;    /**< time those waits took */
+} sd_tree_lock_stats_t;
+
+/** The lock timings of the thread that used cursor c (its own stripe of the tree: exact while
+ *  at most 64 cursors query the tree), or with c NULL the sum over all threads. Must not overlap
+ *  queries. O(1) for a cursor, O(64) for the sum. */
+SD_API void sd_tree_lock_stats(const sd_tree_t *t, const sd_tree_cursor_t *c,
+                               sd_tree_lock_stats_t *out);
 
 /** Check the tree's invariants: closure under parent, both children of every refined node, every
  *  leaf's vertices stored, final leaves meeting the termination rule, and in compatible mode a
