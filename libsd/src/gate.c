@@ -215,8 +215,7 @@ void
 sd__gate_unlock(sd__gate_t *g, sd__stripe_t *s)
 {
   if (g->timed)
-    __atomic_fetch_add(&s->lock.exclusive_hold_ns, sd__now_ns() - g->locked_at,
-                       __ATOMIC_RELAXED);
+    __atomic_fetch_add(&s->lock.exclusive_hold_ns, sd__now_ns() - g->locked_at, __ATOMIC_RELAXED);
   pthread_mutex_lock(&g->mu);
   __atomic_store_n(&g->writer, 0, __ATOMIC_SEQ_CST);
   pthread_cond_broadcast(&g->cv);

@@ -52,9 +52,9 @@ typedef struct sd__gate {
   pthread_mutex_t wmu; /* one exclusive section at a time */
   pthread_mutex_t mu;  /* readers sleep on cv while an exclusive section runs */
   pthread_cond_t cv;
-  uint32_t next;       /* the stripe the next cursor takes */
-  uint64_t locked_at;  /* when the running exclusive section began (timed) */
-  void *block;         /* the allocation holding the stripes */
+  uint32_t next;      /* the stripe the next cursor takes */
+  uint64_t locked_at; /* when the running exclusive section began (timed) */
+  void *block;        /* the allocation holding the stripes */
   size_t block_bytes;
   sd__stripe_t *stripe[SD__STRIPES];
 } sd__gate_t;

@@ -291,8 +291,7 @@ closure(sd_nodes_t *t, const sd_simplex_t *s, sd__star_split_fn split, void *use
   for (int m = 0; m < n; m++) {
     for (int i = 1; i <= SD_DIM; i++) {
       sd_simplex_t y;
-      if (i == k || !sd_simplex_neighbor(&star[m], i, &y, NULL) ||
-          sd__in_list(star, (size_t)n, &y))
+      if (i == k || !sd_simplex_neighbor(&star[m], i, &y, NULL) || sd__in_list(star, (size_t)n, &y))
         continue;
       if (!sd_nodes_find(t, sd_simplex_key(&y))) {
         sd_simplex_t par;

@@ -17,8 +17,8 @@ typedef struct sd__table {
   unsigned char *ctrl;  /* cap control bytes (after the slots, in the same block) */
   size_t stride;
   size_t cap;
-  size_t count;  /* keys stored (claims by the tree are added in batches: sd__table_add_count) */
-  size_t limit;  /* most keys before the table must grow (the load limit times cap) */
+  size_t count; /* keys stored (claims by the tree are added in batches: sd__table_add_count) */
+  size_t limit; /* most keys before the table must grow (the load limit times cap) */
   /* what an empty slot holds after its key: a claimed slot starts with this payload */
   unsigned char empty[SD_TABLE_SLOT_MAX];
   sd_allocator_t alloc;
