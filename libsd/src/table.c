@@ -146,6 +146,14 @@ sd__table_find(const sd__table_t *t, sd_key_t key)
   }
 }
 
+void
+sd__table_prefetch(const sd__table_t *t, sd_key_t key)
+{
+  const size_t home = home_of(sd__mix64(key), t->cap);
+  __builtin_prefetch(&t->ctrl[home]);
+  __builtin_prefetch(key_at(t, home));
+}
+
 int
 sd__table_claim(sd__table_t *t, sd_key_t key, void **slot)
 {

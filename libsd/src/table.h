@@ -29,6 +29,9 @@ sd_status_t sd__table_init(sd__table_t *t, size_t stride, size_t capacity,
 void sd__table_free(sd__table_t *t);
 /* The slot with this key, or NULL. Safe beside concurrent claims. */
 void *sd__table_find(const sd__table_t *t, sd_key_t key);
+/* Start fetching the lines a find of key will read: several lookups then wait for their cache
+ * misses together instead of one after the other. */
+void sd__table_prefetch(const sd__table_t *t, sd_key_t key);
 /* Find or insert (growing as needed), then zero a new slot's payload. Exclusive. */
 sd_status_t sd__table_insert(sd__table_t *t, sd_key_t key, void **slot, int *created);
 int sd__table_remove(sd__table_t *t, sd_key_t key);

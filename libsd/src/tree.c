@@ -312,10 +312,15 @@ static int
 vertex_values(const sd_tree_t *t, const sd_simplex_t *s, const float *vals[SD_CORNERS])
 {
   sd_coord_t v[SD_CORNERS][SD_DIM];
+  sd_key_t keys[SD_CORNERS];
   sd_simplex_vertices(s, v);
+  for (int i = 0; i < SD_CORNERS; i++) {
+    keys[i] = sd_vertex_key(v[i]);
+    sd__table_prefetch(sd__verts_ctable(t->verts), keys[i]); /* the 5 misses at once */
+  }
   int ok = 1;
   for (int i = 0; i < SD_CORNERS; i++) {
-    vals[i] = sd_verts_find(t->verts, sd_vertex_key(v[i]));
+    vals[i] = sd_verts_find(t->verts, keys[i]);
     if (!vals[i])
       return -1;
     if (pending(vals[i]))

@@ -121,12 +121,17 @@ sd_verts_interpolate(const sd_verts_t *t, const sd_simplex_t *s, const double la
                      double *out)
 {
   sd_coord_t v[SD_CORNERS][SD_DIM];
+  sd_key_t keys[SD_CORNERS];
   sd_simplex_vertices(s, v);
+  for (int i = 0; i < SD_CORNERS; i++) {
+    keys[i] = sd_vertex_key(v[i]);
+    sd__table_prefetch(&t->tab, keys[i]); /* the 5 cache misses together */
+  }
   const int K = t->channels;
   for (int c = 0; c < K; c++)
     out[c] = 0.0;
   for (int i = 0; i < SD_CORNERS; i++) {
-    const float *f = sd_verts_find(t, sd_vertex_key(v[i]));
+    const float *f = sd_verts_find(t, keys[i]);
     if (!f)
       return SD_ERR_NOT_FOUND;
     for (int c = 0; c < K; c++)
