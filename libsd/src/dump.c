@@ -406,6 +406,7 @@ sd__tree_load_bytes(const unsigned char *data, size_t size, const char *path, co
     }
     prev = key;
   }
+  t->filter_stale = 1; /* the vertices went in by the public insert */
   st = sd_tree_check(t, why, sizeof why);
   if (st != SD_OK) {
     sd_tree_destroy(t);

@@ -85,12 +85,22 @@ sd_tree_params_init(sd_tree_params_t *p)
 
 /* ---- small helpers --------------------------------------------------------------------- */
 
-/* What the cache budget counts: the slot arrays and the tree's header. */
+/* The vertex filter's words for a vertex table of cap slots: 16 bits a slot, a power of 2. */
+static size_t
+filter_words_for(size_t cap)
+{
+  size_t w = 64;
+  while (w < cap / 4)
+    w *= 2;
+  return w;
+}
+
+/* What the cache budget counts: the slot arrays (with the vertex filter) and the header. */
 static size_t
 budget_bytes(const sd_tree_t *t)
 {
   return sizeof *t + sd_nodes_bytes(t->nodes) + sd_verts_bytes(t->verts) +
-         (t->aux ? sd_verts_bytes(t->aux) : 0);
+         t->filter_words * sizeof *t->filter + (t->aux ? sd_verts_bytes(t->aux) : 0);
 }
 
 /* Everything the tree holds: also its fixed per-thread stripes and region counters. */
@@ -304,16 +314,75 @@ region_quiet(uint64_t v)
   return (v >> 32) == (v & 0xffffffffu);
 }
 
+/* ---- the vertex filter -------------------------------------------------------------------- */
+
+/* Bits independent of the table's hash (which places the key): the word from the low bits, the
+ * two bit positions from the top twelve. */
+static uint64_t
+filter_hash(sd_key_t k)
+{
+  return sd__mix64(k ^ 0x5bd1e9955bd1e995ULL);
+}
+
+static uint64_t
+filter_mask(uint64_t h)
+{
+  return ((uint64_t)1 << (h >> 52 & 63)) | ((uint64_t)1 << (h >> 58));
+}
+
+/* 0 if key is surely not a vertex; 1 if it may be (look it up). An inserter sets the bits
+ * before its key appears (release), so a key a lookup could have seen has its bits set. */
+static int
+filter_maybe(const sd_tree_t *t, sd_key_t k)
+{
+  if (!t->filter)
+    return 1;
+  const uint64_t h = filter_hash(k), m = filter_mask(h);
+  return (__atomic_load_n(&t->filter[h & (t->filter_words - 1)], __ATOMIC_ACQUIRE) & m) == m;
+}
+
+static void
+filter_add(sd_tree_t *t, sd_key_t k)
+{
+  if (!t->filter)
+    return;
+  const uint64_t h = filter_hash(k);
+  __atomic_fetch_or(&t->filter[h & (t->filter_words - 1)], filter_mask(h), __ATOMIC_RELEASE);
+}
+
+/* Size the filter for the vertex table and fill it with every key (exclusive, or no query
+ * running). Without memory the tree goes on without it. */
+static void
+filter_rebuild(sd_tree_t *t)
+{
+  const sd__table_t *vt = sd__verts_ctable(t->verts);
+  const size_t words = filter_words_for(vt->cap);
+  if (words != t->filter_words) {
+    if (t->filter)
+      sd__free(&t->alloc, t->filter, t->filter_words * sizeof *t->filter);
+    t->filter = sd__alloc(&t->alloc, words * sizeof *t->filter);
+    t->filter_words = t->filter ? words : 0;
+  }
+  t->filter_cap = vt->cap;
+  t->filter_stale = 0;
+  if (!t->filter)
+    return;
+  memset(t->filter, 0, words * sizeof *t->filter);
+  size_t cur = 0;
+  sd_key_t k;
+  while (sd_verts_next(t->verts, &cur, &k) != NULL)
+    filter_add(t, k);
+}
+
 /* ---- vertices ------------------------------------------------------------------------------ */
 
 /* The values of s's vertices. Returns 1 if all are stored and sampled, 0 if one is pending, -1
  * if one is missing (a broken tree). */
 static int
-vertex_values(const sd_tree_t *t, const sd_simplex_t *s, const float *vals[SD_CORNERS])
+vertex_values_at(const sd_tree_t *t, const sd_coord_t v[SD_CORNERS][SD_DIM],
+                 const float *vals[SD_CORNERS])
 {
-  sd_coord_t v[SD_CORNERS][SD_DIM];
   sd_key_t keys[SD_CORNERS];
-  sd_simplex_vertices(s, v);
   for (int i = 0; i < SD_CORNERS; i++) {
     keys[i] = sd_vertex_key(v[i]);
     sd__table_prefetch(sd__verts_ctable(t->verts), keys[i]); /* the 5 misses at once */
@@ -327,6 +396,14 @@ vertex_values(const sd_tree_t *t, const sd_simplex_t *s, const float *vals[SD_CO
       ok = 0;
   }
   return ok;
+}
+
+static int
+vertex_values(const sd_tree_t *t, const sd_simplex_t *s, const float *vals[SD_CORNERS])
+{
+  sd_coord_t v[SD_CORNERS][SD_DIM];
+  sd_simplex_vertices(s, v);
+  return vertex_values_at(t, (const sd_coord_t(*)[SD_DIM])v, vals);
 }
 
 /* Room for one more key; 0 when out of memory. */
@@ -368,10 +445,8 @@ sample_at(const sd_tree_t *t, const double p[SD_DIM], float *out)
 /* The exact test of docs/algorithms.md §7.3: an edge midpoint of s is a mesh vertex. With only >= 0,
  * just the edges at vertex `only` (the others are known clean). */
 static int
-hanging_at(const sd_tree_t *t, const sd_simplex_t *s, int only)
+hanging_at(const sd_tree_t *t, const sd_coord_t v[SD_CORNERS][SD_DIM], int only)
 {
-  sd_coord_t v[SD_CORNERS][SD_DIM];
-  sd_simplex_vertices(s, v);
   for (int a = 0; a < SD_CORNERS; a++) {
     for (int b = a + 1; b < SD_CORNERS; b++) {
       if (only >= 0 && a != only && b != only)
@@ -383,7 +458,10 @@ hanging_at(const sd_tree_t *t, const sd_simplex_t *s, int only)
         odd |= sum & 1;
         m[j] = sum >> 1;
       }
-      if (!odd && sd_verts_find(t->verts, sd_vertex_key(m)))
+      if (odd)
+        continue;
+      const sd_key_t mk = sd_vertex_key(m);
+      if (filter_maybe(t, mk) && sd_verts_find(t->verts, mk))
         return 1;
     }
   }
@@ -393,7 +471,9 @@ hanging_at(const sd_tree_t *t, const sd_simplex_t *s, int only)
 int
 sd_tree_has_hanging_vertex(const sd_tree_t *t, const sd_simplex_t *s)
 {
-  return hanging_at(t, s, -1);
+  sd_coord_t v[SD_CORNERS][SD_DIM];
+  sd_simplex_vertices(s, v);
+  return hanging_at(t, (const sd_coord_t(*)[SD_DIM])v, -1);
 }
 
 /* The paper's test from codes (docs/algorithms.md §7.3 must_split_codes): a facet neighbour was
@@ -424,18 +504,19 @@ must_split_facet(const sd_tree_t *t, const sd_simplex_t *s)
 /* Known clean: no edge of the leaf has a mesh vertex at its midpoint (see query). */
 #define CLEAN_ALL (-2)
 
-/* Does on-demand refinement have to split leaf s before it answers? clean >= 0 says that every
+/* Does on-demand refinement have to split leaf s (vertices v) before it answers? clean >= 0 says that every
  * edge of s not at vertex `clean` is known to have no mesh vertex at its midpoint (s is a child
  * just made from a parent that passed this test, and only the new vertex was added since);
  * CLEAN_ALL that no edge has one. */
 static int
-must_split(const sd_tree_t *t, const sd_simplex_t *s, int clean)
+must_split(const sd_tree_t *t, const sd_simplex_t *s, const sd_coord_t v[SD_CORNERS][SD_DIM],
+           int clean)
 {
   if (t->p.mode != SD_REFINE_ON_DEMAND || s->level >= SD_MAX_LEVEL)
     return 0;
   if (t->p.ondemand_test == SD_ONDEMAND_FACET)
     return must_split_facet(t, s);
-  return clean == CLEAN_ALL ? 0 : hanging_at(t, s, clean);
+  return clean == CLEAN_ALL ? 0 : hanging_at(t, v, clean);
 }
 
 /* ---- reserved table slots ------------------------------------------------------------------ */
@@ -538,11 +619,12 @@ static int
 claim_vertex(sd_tree_t *t, const sd_coord_t z[SD_DIM], sd_key_t zk, int watch, int *hits)
 {
   float *vals;
-  if (sd_verts_find(t->verts, zk))
+  if (filter_maybe(t, zk) && sd_verts_find(t->verts, zk))
     return 0;
   const int watched = t->p.mode != SD_REFINE_COMPATIBLE;
   if (watched)
     region_bump(t, z, REGION_BEGIN, watch);
+  filter_add(t, zk); /* before the key appears */
   const int created = sd__table_claim(sd__verts_table(t->verts), zk, (void **)&vals);
   if (watched) {
     const int h = region_bump(t, z, 1, watch);
@@ -929,6 +1011,8 @@ settle(sd_tree_t *t)
   sd__table_t *nt = sd__nodes_table(t->nodes), *vt = sd__verts_table(t->verts);
   sd__table_add_count(nt, made_nodes);
   sd__table_add_count(vt, made_verts);
+  if (t->filter_stale || t->filter_cap != vt->cap)
+    filter_rebuild(t);
   t->room_nodes_left = (int64_t)nt->limit - (int64_t)nt->count;
   t->room_verts_left = (int64_t)vt->limit - (int64_t)vt->count;
 }
@@ -950,8 +1034,10 @@ static size_t
 budget_after_room(const sd_tree_t *t)
 {
   const sd__table_t *nt = sd__nodes_ctable(t->nodes), *vt = sd__verts_ctable(t->verts);
-  return budget_bytes(t) - sd__table_bytes(nt) - sd__table_bytes(vt) +
-         sd__table_bytes_after(nt, GROW_NODES(t)) + sd__table_bytes_after(vt, GROW_VERTS(t));
+  const size_t vbytes = sd__table_bytes_after(vt, GROW_VERTS(t));
+  return budget_bytes(t) - sd__table_bytes(nt) - sd__table_bytes(vt) -
+         t->filter_words * sizeof *t->filter + sd__table_bytes_after(nt, GROW_NODES(t)) + vbytes +
+         filter_words_for(vbytes / (vt->stride + 1)) * sizeof *t->filter;
 }
 
 /* Is the cache budget in danger (under the gate, cheap)? When the tree is over it already, or
@@ -989,6 +1075,8 @@ make_room(sd_tree_t *t, sd__stripe_t *sp, uint32_t now)
     st = sd__table_reserve_shared(sd__verts_table(t->verts), GROW_VERTS(t), &t->gate);
   t->room_nodes_left = (int64_t)nt->limit - (int64_t)nt->count;
   t->room_verts_left = (int64_t)vt->limit - (int64_t)vt->count;
+  if (t->filter_cap != vt->cap)
+    filter_rebuild(t); /* still exclusive: no test looks at it now */
   if (t->prunes != prunes || nt->cap != before_n || vt->cap != before_v)
     t->gen++; /* slots moved: cursors must look again */
   /* whatever happened, the next step must not come back here for the budget at once (the tree
@@ -1038,6 +1126,7 @@ sd__tree_alloc(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t err
     sd__free(a, t, sizeof *t);
     return sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "cannot create the tree's locks");
   }
+  t->filter_stale = 1; /* the corners or a dump's vertices go in by the public inserts */
   t->regions = sd__alloc(&t->alloc, SD__REGIONS * sizeof *t->regions);
   if (t->regions)
     memset(t->regions, 0, SD__REGIONS * sizeof *t->regions);
@@ -1052,6 +1141,11 @@ sd__tree_alloc(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t err
   float empty[SD_MAX_CHANNELS + 2] = {0};
   empty[0] = NAN;
   sd__table_set_empty(sd__verts_table(t->verts), empty);
+  filter_rebuild(t); /* later, without memory, a rebuild goes on without it; not at creation */
+  if (!t->filter) {
+    sd_tree_destroy(t);
+    return sd__fail(err, errlen, SD_ERR_OUT_OF_MEMORY, "out of memory while creating the tree");
+  }
   settle(t);
   *out = t;
   return SD_OK;
@@ -1087,6 +1181,7 @@ sd_tree_new(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t errlen
     return sd__fail(err, errlen, st, "%s while creating the tree",
                     st == SD_ERR_CALLBACK ? "the sampling callback failed" : sd_status_string(st));
   }
+  t->filter_stale = 1; /* the corners went in by the public insert */
   settle(t);
   note_peak(t);
   *out = t;
@@ -1104,6 +1199,8 @@ sd_tree_destroy(sd_tree_t *t)
   sd_verts_destroy(t->aux);
   if (t->regions)
     sd__free(&a, t->regions, SD__REGIONS * sizeof *t->regions);
+  if (t->filter)
+    sd__free(&a, t->filter, t->filter_words * sizeof *t->filter);
   sd__waiters_destroy(&t->waiters);
   sd__gate_destroy(&t->gate, &a);
   sd__free(&a, t, sizeof *t);
@@ -1159,10 +1256,11 @@ enum { STEP_ANSWER, STEP_SPLIT, STEP_SAMPLE_BARY, STEP_RELOCATE };
  * decide the same leaf at once: they compute the same e(S) and flags. STEP_RELOCATE: another
  * thread bisected s meanwhile. */
 static int
-decide(const sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const float *vals[SD_CORNERS],
-       int clean, int *forced)
+decide(const sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s,
+       const sd_coord_t v[SD_CORNERS][SD_DIM], const float *vals[SD_CORNERS], int clean,
+       int *forced)
 {
-  *forced = must_split(t, s, clean);
+  *forced = must_split(t, s, v, clean);
   if (*forced) {
     flags_clear(n, SD_NODE_FINAL | SD_NODE_DEPTH_STOP | SD_NODE_RES_STOP);
     return STEP_SPLIT;
@@ -1195,9 +1293,7 @@ decide(const sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s, const float *val
   } else if (at_depth) {
     stop = SD_NODE_FINAL | SD_NODE_DEPTH_STOP;
   } else if (t->p.min_cell > 0.0 || t->p.resolution) {
-    sd_coord_t v[SD_CORNERS][SD_DIM];
     double dv[SD_CORNERS][SD_DIM];
-    sd_simplex_vertices(s, v);
     for (int i = 0; i < SD_CORNERS; i++) {
       double pv[SD_DIM];
       for (int j = 0; j < SD_DIM; j++)
@@ -1462,17 +1558,19 @@ query(sd_tree_t *t, sd__stripe_t *sp, const double x[SD_DIM], unsigned flags,
     if (c)
       watch(t, &s, &region, &seen);
     int hanging = -1;
+    sd_coord_t v[SD_CORNERS][SD_DIM];
+    sd_simplex_vertices(&s, v);
     if (flags & SD_QUERY_REFINE) {
       if (!(node_flags(n) & SD_NODE_FINAL))
         break;
       if (t->p.mode == SD_REFINE_ON_DEMAND) {
-        if (must_split(t, &s, -1))
+        if (must_split(t, &s, (const sd_coord_t(*)[SD_DIM])v, -1))
           break;
         if (t->p.ondemand_test == SD_ONDEMAND_VERTEX_HASH && s.level < SD_MAX_LEVEL)
           hanging = 0; /* the same test just said so (it is skipped at the deepest level) */
       }
     }
-    int have = vertex_values(t, &s, vals);
+    int have = vertex_values_at(t, (const sd_coord_t(*)[SD_DIM])v, vals);
     if (have < 0) {
       st = SD_ERR_FORMAT;
       break;
@@ -1523,7 +1621,9 @@ query(sd_tree_t *t, sd__stripe_t *sp, const double x[SD_DIM], unsigned flags,
       break;
     }
     STORE(&n->stamp, now); /* the leaf in use is the newest: a prune keeps it */
-    int have = vertex_values(t, &s, vals);
+    sd_coord_t v[SD_CORNERS][SD_DIM];
+    sd_simplex_vertices(&s, v);
+    int have = vertex_values_at(t, (const sd_coord_t(*)[SD_DIM])v, vals);
     if (have < 0) {
       st = SD_ERR_FORMAT;
       break;
@@ -1535,7 +1635,7 @@ query(sd_tree_t *t, sd__stripe_t *sp, const double x[SD_DIM], unsigned flags,
     if (clean == -1)
       watch(t, &s, &region, &seen); /* else the parent's counter, which holds s too */
     int forced;
-    const int step = decide(t, n, &s, vals, clean, &forced);
+    const int step = decide(t, n, &s, (const sd_coord_t(*)[SD_DIM])v, vals, clean, &forced);
     clean = -1;
     if (step == STEP_RELOCATE)
       continue;

@@ -39,6 +39,14 @@ struct sd_tree {
    * whenever pending vertices get their values */
   sd__waiters_t waiters;
   uint64_t *regions; /* SD__REGIONS counters: begun << 32 | ended (atomic) */
+  /* a filter of the vertex keys (2 bits set per key, in one word; 16 bits per vertex slot), so
+   * that the on-demand test's midpoints, mostly not vertices, are told absent from one load;
+   * rebuilt in exclusive sections when the vertex table's capacity changes, and whenever
+   * vertices were inserted by other paths (creation, loading): filter_stale. NULL when there was
+   * no memory for it (then every midpoint is looked up). */
+  uint64_t *filter;
+  size_t filter_words, filter_cap;
+  int filter_stale;
 };
 
 /* Allocate a tree for p without sampling anything and without roots (the loader fills it).

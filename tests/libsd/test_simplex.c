@@ -286,9 +286,32 @@ check_validity_exact(const enode_t *lev, size_t n, int level)
   free(k);
 }
 
+/* The signed-permutation rank against a direct Lehmer code, for every signed permutation: the
+ * rank is a bijection onto 0..SD_SIGNED_PERMS-1 and sd_sigperm_unrank inverts it. */
+static void
+test_sigperm_rank(void)
+{
+  for (int sig = 0; sig < SD_SIGNED_PERMS; sig++) {
+    int8_t a[SD_DIM];
+    sd_sigperm_unrank(sig, a);
+    int lehmer = 0, neg = 0;
+    for (int i = 0; i < SD_DIM; i++) {
+      int smaller = 0;
+      for (int j = i + 1; j < SD_DIM; j++)
+        smaller += abs(a[j]) < abs(a[i]);
+      lehmer = lehmer * (SD_DIM - i) + smaller;
+      neg |= (a[i] < 0) << i;
+    }
+    CHECK(sd_sigperm_rank(a) == sig && (lehmer << SD_DIM | neg) == sig,
+          "signed permutation %d: rank %d, Lehmer code %d", sig, sd_sigperm_rank(a),
+          lehmer << SD_DIM | neg);
+  }
+}
+
 int
 main(void)
 {
+  test_sigperm_rank();
   size_t n = SD_ROOTS;
   enode_t *lev = malloc(n * sizeof *lev);
   CHECK(lev != NULL, "out of memory");
