@@ -1358,7 +1358,8 @@ sample_owned(sd_tree_t *t, sd__stripe_t *sp, owned_t *own)
       const float *src = b + (i - i0) * (size_t)K;
       if (K > 1)
         memcpy(v + 1, src + 1, (size_t)(K - 1) * sizeof *v);
-      __atomic_store(&v[0], &src[0], __ATOMIC_SEQ_CST); /* the value that ends "pending" */
+      float first = src[0];
+      __atomic_store(&v[0], &first, __ATOMIC_SEQ_CST); /* the value that ends "pending" */
     }
     ADD(&sp->samples, i1 - i0);
     ADD(&sp->vertex_samples, i1 - i0);

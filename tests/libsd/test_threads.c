@@ -90,10 +90,12 @@ sample_fn(void *user, const double x[SD_DIM], float *out)
   s->overlap += s->busy[i] > 0; /* another thread is sampling the same point right now */
   s->busy[i]++;
   pthread_mutex_unlock(&s->mu);
-  volatile double acc = 0.0;
+  double acc = 0.0;
   for (int r = 0; r < s->spin; r++)
     acc += sin(r * 1e-3);
   eval(x, out);
+  if (acc < -1e300) /* never: only keeps the busy loop */
+    out[0] = 0.0f;
   pthread_mutex_lock(&s->mu);
   s->busy[i]--;
   pthread_mutex_unlock(&s->mu);
