@@ -156,6 +156,7 @@ typedef struct {
   double err_mean, err_max;
   int passes;
   sd_tree_lock_stats_t total; /* over all threads */
+  uint64_t leaves, answering; /* leaves, and those that answered a query of the last pass */
 } result_t;
 
 static result_t
@@ -207,6 +208,13 @@ run(sd_refine_mode_t mode, int passes, int threads, int w, int h, int iters, int
   sd_tree_stats(t, &r.st);
   sd_tree_cracks(t, &r.cs);
   sd_tree_lock_stats(t, NULL, &r.total);
+  size_t cur = 0;
+  const sd_node_t *nd;
+  while ((nd = sd_tree_next_node(t, &cur)) != NULL)
+    if (!(nd->flags & SD_NODE_REFINED)) {
+      r.leaves++;
+      r.answering += nd->queries > 0;
+    }
   long checked = 0;
   double err_sum = 0.0;
   for (int j = 0; j < h; j++)
@@ -318,6 +326,7 @@ main(int argc, char **argv)
               {SD_REFINE_NONE, 1, "none"}};
   enum { ROWS = sizeof rows / sizeof rows[0] };
   double t1[ROWS] = {0}, c1[ROWS] = {0};
+  uint64_t leaves[ROWS] = {0}, answering[ROWS] = {0};
   static const int counts[] = {1, 2, 4, 8};
   for (int k = 0; k < ROWS; k++) {
     if (only && strcmp(only, rows[k].name) != 0)
@@ -329,6 +338,8 @@ main(int argc, char **argv)
       if (threads == 1) {
         t1[k] = r.seconds;
         c1[k] = r.cpu;
+        leaves[k] = r.leaves;
+        answering[k] = r.answering;
       }
       printf("| %s%s | %d | %d | %llu | %llu | %.2f | %.2f | %.0f | %.3f (%.0f%%) | %.2f | %.1fx | "
              "%.2fx | %.2f | %.5f | %.4f | %.3f | %.3f |\n",
@@ -341,6 +352,17 @@ main(int argc, char **argv)
              r.cs.answered ? 100.0 * r.cs.cracked_answers / r.cs.answered : 0.0);
     }
   }
+  /* how much of each tree the image's queries use: the rest is there for conformity (the
+   * compatible closure) or was split before the last pass */
+  printf("\n");
+  for (int k = 0; k < ROWS; k++)
+    if (leaves[k])
+      printf("%s%s, 1 thread: %llu leaves, %llu of them (%.1f%%) answered a query of the last "
+             "pass\n",
+             rows[k].name,
+             rows[k].mode == SD_REFINE_ON_DEMAND && rows[k].passes == 2 ? ", 2 passes" : "",
+             (unsigned long long)leaves[k], (unsigned long long)answering[k],
+             100.0 * (double)answering[k] / (double)leaves[k]);
   if (!locks)
     return 0;
   load_average(load, sizeof load);
