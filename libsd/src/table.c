@@ -6,8 +6,8 @@
  * its 7 bits match, so a lookup that misses costs about one cache line even at load 0.8, and one
  * that hits a second line, the slot's. A key, once in a slot, stays there until an exclusive
  * removal or rehash: that is what lets lookups run with no lock beside threads that insert
- * (sd__table_claim: a compare-and-swap of the control byte from empty to claimed, the key, then
- * the hash bits with release order, into a slot whose payload was prepared when it was emptied),
+ * (sd__table_claim: a compare-and-swap of the control byte from empty to claimed, the key and the
+ * prepared payload, then the hash bits with release order; an empty slot's bytes are never read),
  * and what keeps slot pointers valid between exclusive operations. Removal shifts the rest of the
  * run back (Knuth's algorithm R), so there are no tombstones and a pruned table is as fast as a
  * fresh one. The home slot is a multiply-shift of the mixed key over any capacity, which lets the
@@ -56,25 +56,11 @@ block_bytes(size_t cap, size_t stride)
   return cap * (stride + 1);
 }
 
-/* Make slot i empty: the key word, then the prepared payload. */
-static void
-clear_slot(const sd__table_t *t, unsigned char *slot)
-{
-  const sd_key_t none = SD_KEY_NONE;
-  memcpy(slot, &none, sizeof none);
-  memcpy(slot + sizeof none, t->empty, t->stride - sizeof none);
-}
-
-/* An empty array of cap slots and its control bytes (one block: slots, then control). */
+/* An empty array of cap slots: only the control bytes say so (an empty slot's bytes are never
+ * read), which keeps a growth to writing what it moves. */
 static void
 fill_empty(const sd__table_t *t, unsigned char *block, size_t cap)
 {
-  clear_slot(t, block);
-  for (size_t done = 1; done < cap;) {
-    const size_t n = done < cap - done ? done : cap - done;
-    memcpy(block + done * t->stride, block, n * t->stride);
-    done += n;
-  }
   memset(block + cap * t->stride, CTRL_EMPTY, cap);
 }
 
@@ -120,9 +106,6 @@ void
 sd__table_set_empty(sd__table_t *t, const void *payload)
 {
   memcpy(t->empty, payload, t->stride - sizeof(sd_key_t));
-  for (size_t i = 0; i < t->cap; i++)
-    if (t->ctrl[i] == CTRL_EMPTY)
-      clear_slot(t, t->slots + i * t->stride);
 }
 
 void *
@@ -164,7 +147,9 @@ sd__table_claim(sd__table_t *t, sd_key_t key, void **slot)
     if (c == CTRL_EMPTY) {
       if (__atomic_compare_exchange_n(&t->ctrl[i], &c, (unsigned char)CTRL_BUSY, 0,
                                       __ATOMIC_ACQUIRE, __ATOMIC_ACQUIRE)) {
+        /* the slot is ours: key and payload, then the tag that shows them (release) */
         __atomic_store_n(key_at(t, i), key, __ATOMIC_RELAXED);
+        memcpy((unsigned char *)key_at(t, i) + sizeof key, t->empty, t->stride - sizeof key);
         __atomic_store_n(&t->ctrl[i], tag, __ATOMIC_RELEASE);
         *slot = key_at(t, i);
         return 1;
@@ -278,12 +263,6 @@ rehash_run(sd__job_t *job)
     if (c >= r->fill_chunks)
       break;
     const size_t i0 = c * CHUNK, n = r->cap - i0 < CHUNK ? r->cap - i0 : CHUNK;
-    clear_slot(r->t, r->block + i0 * stride);
-    for (size_t done = 1; done < n;) {
-      const size_t m = done < n - done ? done : n - done;
-      memcpy(r->block + (i0 + done) * stride, r->block + i0 * stride, m * stride);
-      done += m;
-    }
     memset(r->block + r->cap * stride + i0, CTRL_EMPTY, n);
     __atomic_fetch_add(&r->fill_done, 1, __ATOMIC_RELEASE);
   }
@@ -431,7 +410,6 @@ sd__table_remove(sd__table_t *t, sd_key_t key)
     t->ctrl[hole] = t->ctrl[j];
     hole = j;
   }
-  clear_slot(t, t->slots + hole * t->stride);
   t->ctrl[hole] = CTRL_EMPTY;
   t->count--;
   return 1;

@@ -52,10 +52,16 @@ size_t sd__table_bytes(const sd__table_t *t);
 /* Slot index of a slot pointer returned by find/insert/next. */
 size_t sd__table_index(const sd__table_t *t, const void *slot);
 
-/* Set the payload that empty slots hold (stride - 8 bytes after the key), and refill the empty
- * slots with it. Exclusive. The tree's vertex table starts its slots pending (channel 0 NaN), so
- * that claiming a slot is one atomic step. */
+/* Set the payload a claimed slot starts with (stride - 8 bytes after the key). Exclusive. The
+ * tree's vertex table starts its vertices pending (channel 0 NaN). */
 void sd__table_set_empty(sd__table_t *t, const void *payload);
+
+/* 1 if slot i holds a key (only the control byte says: an empty slot's bytes are garbage). */
+static inline int
+sd__table_used(const sd__table_t *t, size_t i)
+{
+  return !(t->ctrl[i] & 0x80);
+}
 
 /* Claim key without taking a lock: returns 1 and the new slot (holding the empty payload) if
  * this call inserted it, 0 and the existing slot if it was there (possibly inserted a moment ago

@@ -882,10 +882,12 @@ sweep_vertices(sd_tree_t *t)
       }
       /* collect, then remove: removal shifts slots, so it cannot run inside the walk */
       for (size_t i = w0; i < w1; i++) {
+        if (!sd__table_used(vt, i))
+          continue;
         sd_key_t key;
         memcpy(&key, vt->slots + i * vt->stride, sizeof key);
         const float *f = (const float *)(vt->slots + i * vt->stride + sizeof key);
-        if (key == SD_KEY_NONE || (bits[(i - w0) / 64] >> ((i - w0) % 64) & 1) ||
+        if ((bits[(i - w0) / 64] >> ((i - w0) % 64) & 1) ||
             sd__is_pending(f))
           continue;
         if (nkill == cap) {

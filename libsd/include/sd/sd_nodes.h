@@ -10,8 +10,9 @@
  * An open-addressing hash table keyed by node key (sd_simplex_key). A hierarchy is a set of
  * nodes closed under parent: the 24 roots (in 4D) and, for every bisected node, both children.
  * Nothing points anywhere: parent, children and neighbours are computed from codes and looked up
- * here. Linear probing with backward-shift deletion (no tombstones), so pruning keeps lookups
- * fast. Capacity grows by half when the load passes 0.8 and need not be a power of two.
+ * here. Linear probing over one control byte per slot (7 bits of the hash: a miss reads about one
+ * cache line), with backward-shift deletion (no tombstones), so pruning keeps lookups fast.
+ * Capacity grows by half when the load passes 0.8 and need not be a power of two.
  *
  * Threads: lookups may run concurrently with each other; any insert or remove needs exclusive
  * access (the caller's lock). Pointers to slots stay valid until the next insert or remove.

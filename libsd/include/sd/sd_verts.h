@@ -5,8 +5,8 @@
  *
  * An open-addressing hash table keyed by a vertex's integer lattice coordinates (16 bits per
  * axis packed in 64 bits), each slot holding the key and the vertex's K float channels inline:
- * 8 + 4K bytes a slot (16 bytes for K = 2). Linear probing, backward-shift deletion, growth by
- * half past load 0.8. Same threading rule as the node table: concurrent lookups are safe, any
+ * 8 + 4K bytes a slot (16 bytes for K = 2) and a control byte. Linear probing over the control
+ * bytes, backward-shift deletion, growth by half past load 0.8. Same threading rule as the node table: concurrent lookups are safe, any
  * change needs exclusive access. Value pointers stay valid until the next insert or remove.
  */
 #ifndef SD_VERTS_H
