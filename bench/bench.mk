@@ -53,3 +53,29 @@ $(BENCH_COMPARE_TOOL): bench/scenes/compare.c $(BUILD)/sdray/rel/libsdr.a $(SDRA
 bench-scenes: $(SDRAY) $(BENCH_COMPARE_TOOL)
 	SDRAY=$(SDRAY) COMPARE=$(BENCH_COMPARE_TOOL) BENCH_SIZE=$(BENCH_SIZE) BENCH_RAYS=$(BENCH_RAYS) \
 	  sh bench/scenes/run.sh
+
+# make bench-pov: sdray's POV-Ray media against POV-Ray 3.7 (bench/pov/run.sh): per scene of
+# scenes/pov/, bench/pov/df3.pov and the peer warehouse, the mean absolute difference per
+# channel in 8-bit sRGB, the PSNR and both renderers' CPU time; see docs/results.md, "POV-Ray
+# media".
+#   make bench-pov                      200x150
+#   make bench-pov BENCH_SIZE=400x300
+#   make bench-pov PEER=                without the peer warehouse (the slowest POV-Ray render)
+BENCH_IMGDIFF := $(BUILD)/tests/sdray/rel/imgdiff
+.PHONY: bench-pov
+bench-pov: $(SDRAY) $(BENCH_IMGDIFF) $(GEN_GRIDS) | $(BUILD)/.deps-peer
+	SDRAY=$(SDRAY) IMGDIFF=$(BENCH_IMGDIFF) GEN_GRIDS=$(GEN_GRIDS) BENCH_SIZE=$(BENCH_SIZE) \
+	  $(if $(filter command line,$(origin PEER)),PEER=$(PEER)) sh bench/pov/run.sh
+
+# make bench-farm: crops, ranks and frame ranges (bench/farm/run.sh): sdray-mpi with 1 and 2
+# ranks, the price of one tree per tile (1, 4, 16, 64 tiles, and 16 tiles after a shared coarse
+# pass), frame ranges of a 24-frame pan and dolly against the whole sequence; see
+# docs/results.md, "Beyond one machine". The march alone is ~100 s of CPU at the default size.
+#   make bench-farm                                       800x600x9, frames 160x120x1 (48x36)
+#   make bench-farm FARM_SIZE=400x300 FARM_RAYS=4         a quicker run
+#   make bench-farm FRAME_SIZE=96x72 SKIP=1,2             the frame table alone, smaller
+.PHONY: bench-farm
+bench-farm: $(SDRAY) $(SDRAY_MERGE) $(SDRAY_MPI) $(BUILD)/tests/sdray/rel/tools/cropdiff
+	SDRAY=$(SDRAY) SDRAY_MPI=$(SDRAY_MPI) SDRAY_MERGE=$(SDRAY_MERGE) \
+	  CROPDIFF=$(BUILD)/tests/sdray/rel/tools/cropdiff FARM_SIZE=$(FARM_SIZE) FARM_RAYS=$(FARM_RAYS) \
+	  FRAME_SIZE=$(FRAME_SIZE) CFRAME_SIZE=$(CFRAME_SIZE) SKIP=$(SKIP) sh bench/farm/run.sh

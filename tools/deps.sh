@@ -15,6 +15,8 @@
 #   peer     POV-Ray 3.7, the peer renderer of the benchmarks
 #   format   clang-format 14, for make format and the format check
 #   docs     groff, to check that the manual pages format
+#   vdb      OpenVDB (C++), for sdray's density files
+#   mpi      Open MPI (mpicc, mpirun), for sdray-mpi
 set -eu
 
 pkgs_for() {
@@ -25,9 +27,11 @@ pkgs_for() {
     vtk)      echo "libvtk9-dev xvfb xauth libgl1-mesa-dri" ;;
     memcheck) echo "valgrind" ;;
     fuzz)     echo "clang llvm libclang-rt-14-dev" ;;
-    peer)     echo "povray povray-includes" ;;
+    peer)     echo "povray povray-includes time" ;;
     format)   echo "clang-format" ;;
     docs)     echo "groff-base" ;;
+    vdb)      echo "libopenvdb-dev" ;;
+    mpi)      echo "libopenmpi-dev openmpi-bin" ;;
     *) echo "tools/deps.sh: error: unknown group '$1'" >&2; exit 2 ;;
   esac
 }

@@ -75,6 +75,7 @@ image_is_valid(const sdr_image_t *img, char *err, size_t errlen)
 void
 sdr_write_opts_init(sdr_write_opts_t *o)
 {
+  memset(o, 0, sizeof *o);
   o->format = SDR_FORMAT_EXR;
   o->png_bit_depth = 8;
   o->png_alpha = 1;
@@ -347,6 +348,8 @@ encode_exr(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffer_t *o
   exr_result_t rc;
   int part = 0, lpc = 0, y, c, have_enc = 0;
   const int w = img->width, h = img->height;
+  const int x0 = opts->full_width > 0 ? opts->crop_x0 : 0;
+  const int y0 = opts->full_width > 0 ? opts->crop_y0 : 0;
 
   if ((unsigned)opts->exr_compression >= N_EXR_COMPRESSIONS) {
     sdr_set_err(err, errlen, "unknown EXR compression %d", (int)opts->exr_compression);
@@ -368,8 +371,20 @@ encode_exr(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffer_t *o
       ctx, part, w, h, exr_compression_codes[opts->exr_compression]);
   for (c = 0; c < 4 && rc == EXR_ERR_SUCCESS; c++)
     rc = exr_add_channel(ctx, part, chan[c], EXR_PIXEL_HALF, EXR_PERCEPTUALLY_LINEAR, 1, 1);
+  if (rc == EXR_ERR_SUCCESS && opts->full_width > 0) {
+    exr_attr_box2i_t disp, data;
+    disp.min.x = 0, disp.min.y = 0;
+    disp.max.x = opts->full_width - 1, disp.max.y = opts->full_height - 1;
+    data.min.x = x0, data.min.y = y0;
+    data.max.x = x0 + w - 1, data.max.y = y0 + h - 1;
+    rc = (exr_result_t)exr_set_display_window(ctx, part, &disp);
+    if (rc == EXR_ERR_SUCCESS)
+      rc = (exr_result_t)exr_set_data_window(ctx, part, &data);
+  }
   if (rc == EXR_ERR_SUCCESS && opts->comment != NULL)
     rc = exr_attr_set_string(ctx, part, "comments", opts->comment);
+  if (rc == EXR_ERR_SUCCESS && opts->job != NULL)
+    rc = exr_attr_set_string(ctx, part, "sdrayJob", opts->job);
   if (rc == EXR_ERR_SUCCESS)
     rc = exr_write_header(ctx);
   if (rc == EXR_ERR_SUCCESS)
@@ -377,7 +392,8 @@ encode_exr(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffer_t *o
   if (rc == EXR_ERR_SUCCESS && lpc < 1)
     rc = EXR_ERR_INVALID_ARGUMENT;
 
-  for (y = 0; y < h && rc == EXR_ERR_SUCCESS; y += lpc) {
+  /* chunks are numbered in data window coordinates */
+  for (y = y0; y < y0 + h && rc == EXR_ERR_SUCCESS; y += lpc) {
     exr_chunk_info_t ci;
     rc = exr_write_scanline_chunk_info(ctx, part, y, &ci);
     if (rc != EXR_ERR_SUCCESS)
@@ -400,7 +416,7 @@ encode_exr(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffer_t *o
       ch->user_pixel_stride = 4 * (int32_t)sizeof(float);
       ch->user_line_stride = w * 4 * (int32_t)sizeof(float);
       ch->encode_from_ptr =
-        (const uint8_t *)(img->rgba + ((size_t)ci.start_y * (size_t)w) * 4 + (size_t)comp);
+        (const uint8_t *)(img->rgba + ((size_t)(ci.start_y - y0) * (size_t)w) * 4 + (size_t)comp);
     }
     if (rc != EXR_ERR_SUCCESS)
       break;
@@ -447,6 +463,8 @@ typedef struct png_job {
   png_structp png;
   png_infop info;
   char msg[256];              /* libpng's first error message */
+  char display[32];           /* writing a crop: "WxH" of the picture */
+  sdr_image_info_t *info_out; /* reading: what the file says of its place (may be NULL) */
 } png_job_t;
 
 static void
@@ -518,15 +536,30 @@ png_write_guarded(png_job_t *j)
                nch == 4 ? PNG_COLOR_TYPE_RGB_ALPHA : PNG_COLOR_TYPE_RGB, PNG_INTERLACE_NONE,
                PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
   png_set_sRGB(j->png, j->info, PNG_sRGB_INTENT_PERCEPTUAL);
-  if (j->opts->comment != NULL) {
-    png_text text;
-    memset(&text, 0, sizeof text);
-    text.compression = PNG_TEXT_COMPRESSION_NONE;
-    text.key = (png_charp) "Comment";
-    text.text = (png_charp)j->opts->comment;
-    text.text_length = strlen(j->opts->comment);
-    png_set_text(j->png, j->info, &text, 1);
+  {
+    png_text text[3];
+    int nt = 0;
+    const char *keys[3] = {"Comment", "sdray:display", "sdray:job"};
+    const char *vals[3];
+    int i;
+    vals[0] = j->opts->comment;
+    vals[1] = j->opts->full_width > 0 ? j->display : NULL;
+    vals[2] = j->opts->job;
+    for (i = 0; i < 3; i++) {
+      if (vals[i] == NULL)
+        continue;
+      memset(&text[nt], 0, sizeof text[nt]);
+      text[nt].compression = PNG_TEXT_COMPRESSION_NONE;
+      text[nt].key = (png_charp)keys[i];
+      text[nt].text = (png_charp)vals[i];
+      text[nt].text_length = strlen(vals[i]);
+      nt++;
+    }
+    if (nt > 0)
+      png_set_text(j->png, j->info, text, nt);
   }
+  if (j->opts->full_width > 0)
+    png_set_oFFs(j->png, j->info, j->opts->crop_x0, j->opts->crop_y0, PNG_OFFSET_PIXEL);
   png_write_info(j->png, j->info);
   for (y = 0; y < h; y++) {
     const float *src = img->rgba + (size_t)y * (size_t)w * 4;
@@ -562,6 +595,7 @@ encode_png(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffer_t *o
   j.out = out;
   j.src = img;
   j.opts = opts;
+  snprintf(j.display, sizeof j.display, "%dx%d", opts->full_width, opts->full_height);
   j.row = malloc((size_t)img->width * 4 * 2);
   if (j.row != NULL)
     j.png = png_create_write_struct(PNG_LIBPNG_VER_STRING, &j, png_on_error, png_on_warning);
@@ -644,7 +678,8 @@ typedef struct img_src {
 } img_src_t;
 
 static int
-decode_exr(const char *path, const img_src_t *file, sdr_image_t *img, char *err, size_t errlen)
+decode_exr(const char *path, const img_src_t *file, sdr_image_t *img, sdr_image_info_t *info,
+           char *err, size_t errlen)
 {
   exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
   exr_context_t ctx = NULL;
@@ -694,6 +729,8 @@ decode_exr(const char *path, const img_src_t *file, sdr_image_t *img, char *err,
         snprintf(what, sizeof what, "channel %s is sub-sampled", e->name.str);
       else if (e->pixel_type != EXR_PIXEL_HALF && e->pixel_type != EXR_PIXEL_FLOAT)
         snprintf(what, sizeof what, "channel %s is not half or float", e->name.str);
+      else if (info != NULL && e->pixel_type == EXR_PIXEL_FLOAT)
+        info->bit_depth = 32;
       found[comp] = 1;
     }
     if (!what[0] && !(found[0] && found[1] && found[2]))
@@ -709,6 +746,26 @@ decode_exr(const char *path, const img_src_t *file, sdr_image_t *img, char *err,
                (long long)h64, file->expect_w, file->expect_h);
     else if (sdr_image_init(img, (int)w64, (int)h64, err, errlen) != 0)
       snprintf(what, sizeof what, "%s", err != NULL && errlen ? err : "out of memory");
+  }
+  if (rc == EXR_ERR_SUCCESS && !what[0] && info != NULL) {
+    exr_attr_box2i_t disp;
+    const char *job = NULL;
+    int32_t jlen = 0;
+    rc = exr_get_display_window(ctx, 0, &disp);
+    if (rc == EXR_ERR_SUCCESS) {
+      int64_t fw = (int64_t)disp.max.x - disp.min.x + 1, fh = (int64_t)disp.max.y - disp.min.y + 1;
+      if (fw < 1 || fh < 1 || fw > MAX_SIDE || fh > MAX_SIDE) {
+        snprintf(what, sizeof what, "unsupported display window size");
+      } else {
+        info->full_width = (int)fw, info->full_height = (int)fh;
+        info->x0 = (int)((int64_t)dw.min.x - disp.min.x);
+        info->y0 = (int)((int64_t)dw.min.y - disp.min.y);
+        info->has_position = 1;
+      }
+    }
+    if (rc == EXR_ERR_SUCCESS && exr_attr_get_string(ctx, 0, "sdrayJob", &jlen, &job) ==
+                                     EXR_ERR_SUCCESS && job != NULL)
+      snprintf(info->job, sizeof info->job, "%.*s", (int)jlen, job);
   }
   if (rc == EXR_ERR_SUCCESS && !what[0])
     rc = exr_get_scanlines_per_chunk(ctx, 0, &lpc);
@@ -794,6 +851,33 @@ decode_exr(const char *path, const img_src_t *file, sdr_image_t *img, char *err,
   return 0;
 }
 
+/* What a PNG says of its place in a picture (sdray's crops), into j->info_out. */
+static void
+png_read_place(png_job_t *j, int w, int h)
+{
+  sdr_image_info_t *in = j->info_out;
+  png_textp text = NULL;
+  png_int_32 ox, oy;
+  int unit, n, i;
+  in->full_width = w, in->full_height = h;
+  if (png_get_oFFs(j->png, j->info, &ox, &oy, &unit) && unit == PNG_OFFSET_PIXEL) {
+    in->x0 = (int)ox, in->y0 = (int)oy;
+    in->has_position = 1;
+  }
+  n = png_get_text(j->png, j->info, &text, NULL);
+  for (i = 0; i < n; i++) {
+    if (strcmp(text[i].key, "sdray:job") == 0) {
+      snprintf(in->job, sizeof in->job, "%s", text[i].text);
+    } else if (strcmp(text[i].key, "sdray:display") == 0) {
+      int fw, fh;
+      char tail;
+      if (sscanf(text[i].text, "%dx%d%c", &fw, &fh, &tail) == 2 && fw > 0 && fh > 0 &&
+          fw <= MAX_SIDE && fh <= MAX_SIDE)
+        in->full_width = fw, in->full_height = fh;
+    }
+  }
+}
+
 /* Every libpng read call, filling j->dst and j->raw; -1 when libpng reported an error. */
 static int
 png_read_guarded(png_job_t *j)
@@ -838,13 +922,15 @@ png_read_guarded(png_job_t *j)
   for (y = 0; y < h; y++)
     j->rows[y] = j->raw + (size_t)y * rowbytes;
   png_read_image(j->png, j->rows);
-  png_read_end(j->png, NULL);
+  png_read_end(j->png, j->info);
+  if (j->info_out != NULL)
+    png_read_place(j, (int)w, (int)h);
   return 0;
 }
 
 static int
 decode_png(const char *path, const img_src_t *file, const unsigned char *sig, sdr_image_t *img,
-           int *bit_depth, char *err, size_t errlen)
+           int *bit_depth, sdr_image_info_t *info, char *err, size_t errlen)
 {
   png_job_t j;
   int rc;
@@ -862,6 +948,7 @@ decode_png(const char *path, const img_src_t *file, const unsigned char *sig, sd
   j.expect_w = file->expect_w;
   j.expect_h = file->expect_h;
   j.dst = img;
+  j.info_out = info;
   j.png = png_create_read_struct(PNG_LIBPNG_VER_STRING, &j, png_on_error, png_on_warning);
   if (j.png != NULL)
     j.info = png_create_info_struct(j.png);
@@ -894,10 +981,10 @@ decode_png(const char *path, const img_src_t *file, const unsigned char *sig, sd
 #define MAX_STDIN_BYTES ((size_t)MAX_PIXELS * 16 + ((size_t)64 << 20))
 
 /* Read path and decode it as want (-1: whichever its first bytes say); expect_w x expect_h is
- * the size required (0: any), checked from the header before the pixels are allocated. */
+ * the size required (0: any), checked from the header before the pixels are allocated; info may be NULL. */
 static int
 read_image(const char *path, int want, int expect_w, int expect_h, sdr_image_t *img,
-           int *bit_depth, char *err, size_t errlen)
+           int *bit_depth, sdr_image_info_t *info, char *err, size_t errlen)
 {
   static const unsigned char exr_magic[4] = {0x76, 0x2f, 0x31, 0x01};
   unsigned char *mem = NULL, sig[8] = {0};
@@ -928,10 +1015,16 @@ read_image(const char *path, int want, int expect_w, int expect_h, sdr_image_t *
   }
   is_exr = file.size >= 4 && memcmp(sig, exr_magic, 4) == 0;
   is_png = file.size >= 8 && png_sig_cmp(sig, 0, 8) == 0;
+  if (info != NULL) {
+    memset(info, 0, sizeof *info);
+    info->format = is_exr ? SDR_FORMAT_EXR : SDR_FORMAT_PNG;
+    info->bit_depth = 16;
+  }
   if (want == SDR_FORMAT_EXR || (want < 0 && is_exr)) {
-    rc = decode_exr(path, &file, img, err, errlen);
+    rc = decode_exr(path, &file, img, info, err, errlen);
   } else if (want == SDR_FORMAT_PNG || (want < 0 && is_png)) {
-    rc = decode_png(path, &file, sig, img, bit_depth, err, errlen);
+    rc = decode_png(path, &file, sig, img, info != NULL ? &info->bit_depth : bit_depth, info, err,
+                    errlen);
   } else {
     sdr_set_err(err, errlen, "%s: neither an EXR nor a PNG file", path);
     rc = -1;
@@ -945,20 +1038,20 @@ read_image(const char *path, int want, int expect_w, int expect_h, sdr_image_t *
 int
 sdr_image_read_exr(const char *path, sdr_image_t *img, char *err, size_t errlen)
 {
-  return read_image(path, SDR_FORMAT_EXR, 0, 0, img, NULL, err, errlen);
+  return read_image(path, SDR_FORMAT_EXR, 0, 0, img, NULL, NULL, err, errlen);
 }
 
 int
 sdr_image_read_png(const char *path, sdr_image_t *img, int *bit_depth, char *err,
                    size_t errlen)
 {
-  return read_image(path, SDR_FORMAT_PNG, 0, 0, img, bit_depth, err, errlen);
+  return read_image(path, SDR_FORMAT_PNG, 0, 0, img, bit_depth, NULL, err, errlen);
 }
 
 int
 sdr_image_read(const char *path, sdr_image_t *img, char *err, size_t errlen)
 {
-  return read_image(path, -1, 0, 0, img, NULL, err, errlen);
+  return read_image(path, -1, 0, 0, img, NULL, NULL, err, errlen);
 }
 
 int
@@ -971,5 +1064,36 @@ sdr_image_read_sized(const char *path, int width, int height, sdr_image_t *img, 
     sdr_set_err(err, errlen, "%s: bad expected size %dx%d", path, width, height);
     return -1;
   }
-  return read_image(path, -1, width, height, img, NULL, err, errlen);
+  return read_image(path, -1, width, height, img, NULL, NULL, err, errlen);
+}
+
+void
+sdr_image_errors(const sdr_image_t *img, const sdr_image_t *ref, int ox, int oy, double out[4])
+{
+  double csum = 0.0, cmax = 0.0, asum = 0.0, amax = 0.0;
+  size_t n = (size_t)img->width * (size_t)img->height;
+  int x, y;
+  for (y = 0; y < img->height; y++)
+    for (x = 0; x < img->width; x++) {
+      const float *p = img->rgba + 4 * ((size_t)y * img->width + x);
+      const float *q = ref->rgba + 4 * ((size_t)(y + oy) * ref->width + (x + ox));
+      double c = fabs((p[0] + p[1] + p[2]) / 3.0 - (q[0] + q[1] + q[2]) / 3.0);
+      double a = fabs((double)p[3] - q[3]);
+      csum += c;
+      asum += a;
+      if (c > cmax) cmax = c;
+      if (a > amax) amax = a;
+    }
+  out[0] = n ? csum / n : 0.0, out[1] = cmax, out[2] = n ? asum / n : 0.0, out[3] = amax;
+}
+
+int
+sdr_image_read_info(const char *path, sdr_image_t *img, sdr_image_info_t *info, char *err,
+                    size_t errlen)
+{
+  if (read_image(path, -1, 0, 0, img, NULL, info, err, errlen) != 0)
+    return -1;
+  info->is_crop = info->x0 != 0 || info->y0 != 0 || info->full_width != img->width ||
+                  info->full_height != img->height;
+  return 0;
 }

@@ -18,6 +18,9 @@
 #include <sys/stat.h>
 #include <time.h>
 
+/* the vertex table (libsd's extended API): the memo of compatible mode's samples */
+#include <sd/sd_verts.h>
+
 /* One class's index: the sd-tree or the kd-tree (which one is the interp's o.index); NULL
  * until made. */
 typedef struct index {
@@ -34,6 +37,8 @@ typedef struct tls {
   sd_kdtree_cursor_t kcur[SDR_RAYMAP_CLASSES];
   long long rays, interpolated, marched_depth, marched_not_final, marched_eye_inside;
   long long marched_clipped, marched_resolution, hanging, compared;
+  long long memo_hits;                  /* samples answered from the memo (compatible) */
+  long long sampled;                    /* samples taken (the smoke marched for a line) */
   double sample_seconds, query_seconds, march_seconds, compare_seconds;
   uint64_t samples_taken;               /* sample_line calls on this thread (the budgets) */
   int untimed;                          /* queries since the last timed one */
@@ -97,10 +102,16 @@ struct sdr_interp {
   index_t idx[SDR_RAYMAP_CLASSES];
   class_ctx_t ctx[SDR_RAYMAP_CLASSES];
   leaf_err_t leaf_err[SDR_RAYMAP_CLASSES];
-  uint64_t samples_at_start;           /* vertex samples held when this render began */
   int phase, passes;
   double seconds, refine_seconds;
   sdr_pixmap_t pixmap;                 /* the last render's pixels (o.record_pixels) */
+  /* Compatible mode: every frame's mesh is refined from the roots for that frame's rays (so a
+   * frame never depends on the frames before it), and the samples of earlier frames' trees and
+   * of loaded trees are kept here, by lattice key, to answer the sampling callback. */
+  sd_verts_t *memo[SDR_RAYMAP_CLASSES];
+  sdr_raymap_t memo_map[SDR_RAYMAP_CLASSES]; /* the line space of the memo's samples */
+  const sdr_renderer_t *refined_for;   /* compatible: the renderer whose whole image the trees
+                                        * were refined for; its crops skip the refine passes */
   pthread_mutex_t lock;                /* idx[] creation, the tls list, leaf_err */
   pthread_key_t key;
   tls_t *tls_list;
@@ -188,24 +199,6 @@ void sdr_interp_opts_from_settings(sdr_interp_opts_t *o, const sdr_settings_t *s
     o->cache_bytes = (size_t)SDR_COMPATIBLE_DEFAULT_MB << 20;
 }
 
-/* Grey smoke (equal channels everywhere) needs 2 channels; anything coloured 6. */
-static int smoke_is_grey(const sdr_scene_t *s)
-{
-  const sdr_media_t *m = &s->media;
-  size_t i;
-  if (m->scatter.r != m->scatter.g || m->scatter.r != m->scatter.b)
-    return 0;
-  if (m->integrator == SDR_INTEGRATOR_PHYSICAL &&
-      (m->albedo.r != m->albedo.g || m->albedo.r != m->albedo.b))
-    return 0;
-  for (i = 0; i < s->n_lights; i++) {
-    const sdr_rgb_t *c = &s->lights[i].color;
-    if (s->lights[i].media_interaction && (c->r != c->g || c->r != c->b))
-      return 0;
-  }
-  return 1;
-}
-
 static tls_t *get_tls(sdr_interp_t *ip)
 {
   tls_t *t = pthread_getspecific(ip->key);
@@ -230,6 +223,27 @@ static tls_t *get_tls(sdr_interp_t *ip)
   return t;
 }
 
+/* The memo's values for domain point x of class cls, or NULL. x is a lattice point mapped to the
+ * domain as libsd maps it (lo + q / (SD_N / (hi - lo))); a point that does not map back exactly
+ * is not looked up (it is sampled). Read-only during a render: safe from any thread. */
+static const float *memo_find(const sdr_interp_t *ip, int cls, const double x[SD_DIM])
+{
+  const sdr_raymap_t *m = &ip->memo_map[cls];
+  sd_coord_t q[SD_DIM];
+  int k;
+  /* the same four numbers name another line when the view moved the line space (eye planes) */
+  if (!ip->memo[cls] || memcmp(m, &ip->map[cls], sizeof *m) != 0)
+    return NULL;
+  for (k = 0; k < SD_DIM; k++) {
+    double lo = m->dom_lo[cls][k], scale = (double)SD_N / (m->dom_hi[cls][k] - lo);
+    double v = floor((x[k] - lo) * scale + 0.5);
+    if (!(v >= 0.0 && v <= (double)SD_N) || lo + v / scale != x[k])
+      return NULL;
+    q[k] = (sd_coord_t)v;
+  }
+  return sd_verts_find(ip->memo[cls], sd_vertex_key(q));
+}
+
 /* The sampled function: the smoke over the whole segment of line x inside the box. */
 static int sample_line(void *user, const double x[SD_DIM], float *out)
 {
@@ -240,9 +254,15 @@ static int sample_line(void *user, const double x[SD_DIM], float *out)
   sdr_rgb_t surf;
   double t0 = now_seconds();
   tls_t *t = get_tls(ip);
+  const float *kept;
   if (!t) {
     note_failure(ip, "out of memory for a render thread's counters");
     return -1;
+  }
+  if ((kept = memo_find(ip, c->cls, x)) != NULL) {
+    memcpy(out, kept, (size_t)(ip->guard_at + ip->guard) * sizeof *out);
+    t->memo_hits++;
+    return 0;
   }
   memset(&sm, 0, sizeof sm);
   surf = sdr_renderer_scene(ip->r)->background;
@@ -284,6 +304,7 @@ static int sample_line(void *user, const double x[SD_DIM], float *out)
   }
   t->sample_seconds += now_seconds() - t0;
   t->samples_taken++;
+  t->sampled++;
   return 0;
 }
 
@@ -1007,7 +1028,7 @@ int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_inte
     ip->map[c] = ip->full;
     ip->map_ok[c] = 1;
   }
-  ip->channels = smoke_is_grey(s) ? 2 : 6;
+  ip->channels = sdr_scene_media_is_grey(s) ? 2 : 6; /* grey smoke needs 2 channels */
   ip->surf = ip->channels;
   ip->guard_at = ip->surf + 3;
   /* the guard is a minimum leaf size only under a max distance (see tree_params) */
@@ -1065,6 +1086,7 @@ void sdr_interp_destroy(sdr_interp_t *ip)
     return;
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
     index_destroy(&ip->idx[c]);
+    sd_verts_destroy(ip->memo[c]);
     free(ip->leaf_err[c].keys);
     free(ip->leaf_err[c].err);
     free(ip->ctx[c].regions);
@@ -1251,18 +1273,6 @@ static uint64_t total_bisections(const sdr_interp_t *ip, int *trees, uint64_t *p
   return b;
 }
 
-static uint64_t total_samples(const sdr_interp_t *ip)
-{
-  uint64_t n = 0;
-  int c;
-  for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
-    idx_stats_t st;
-    if (index_stats(ip, c, &st, NULL))
-      n += st.samples;
-  }
-  return n;
-}
-
 /* Zero the per-thread counters. The thread-local tree pointers go stale when trees are replaced
  * (load: keep_trees 0); the cursors are reset in any case (a cheap miss at the next query). */
 static void reset_counters(sdr_interp_t *ip, int keep_trees)
@@ -1316,33 +1326,40 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
       ip->pixmap.flags |= SDR_PIXMAP_ERRORS;
   }
   sdr_interp_set_view(ip, r);
-  ip->samples_at_start = total_samples(ip);
   ip->passes = 0;
   ip->refine_seconds = 0.0;
   if (ip->o.mode == SDR_MODE_ON_DEMAND || ip->o.index == SDR_INDEX_KDTREE)
     refine_passes = ip->o.passes - 1; /* the kd-tree's none is its on-demand (interp.h) */
-  else if (ip->o.mode == SDR_MODE_COMPATIBLE)
+  else if (ip->o.mode == SDR_MODE_COMPATIBLE && ip->refined_for != r)
     refine_passes = ip->o.max_refine_passes;
   ip->phase = PHASE_REFINE;
   for (pass = 0; pass < refine_passes; pass++) {
     sdr_image_t scratch = {0, 0, NULL};
     sdr_render_opts_t rp = ro;
-    int trees0, trees1, rc;
-    uint64_t p0, p1, b0 = total_bisections(ip, &trees0, &p0), b1;
+    int compat = ip->o.mode == SDR_MODE_COMPATIBLE, trees0 = 0, trees1 = 0, rc;
+    /* O(nodes): only compatible mode needs it (many crops of one frame render many passes) */
+    uint64_t p0 = 0, p1 = 0, b0 = compat ? total_bisections(ip, &trees0, &p0) : 0, b1;
     rp.progress = NULL; /* the bar shows the final pass */
+    /* The conforming mesh depends on every ray of the image (the closure of one ray's
+     * bisections reaches its neighbours'), so a crop in compatible mode refines for the whole
+     * image: its pixels are then those of the whole render. */
+    if (ip->o.mode == SDR_MODE_COMPATIBLE && ip->o.index == SDR_INDEX_SDTREE)
+      memset(rp.region, 0, sizeof rp.region);
     rc = sdr_render_with(r, &rp, &scratch, &tmp_st, err, errlen);
     sdr_image_free(&scratch);
     ip->passes++;
     if (rc != 0)
       return -1;
-    b1 = total_bisections(ip, &trees1, &p1);
+    b1 = compat ? total_bisections(ip, &trees1, &p1) : 0;
     /* compatible: stable when a pass neither bisected nor made a tree. A pass that had to prune
      * (the cache budget) is the last one: the trees cannot hold what the rays need, so another
      * pass would only prune and redo the same refinement (16 times over); the final pass marches
      * the rays whose leaves are not final instead */
-    if (ip->o.mode == SDR_MODE_COMPATIBLE && ((b1 == b0 && trees1 == trees0) || p1 != p0))
+    if (compat && ((b1 == b0 && trees1 == trees0) || p1 != p0))
       break;
   }
+  if (ip->o.mode == SDR_MODE_COMPATIBLE)
+    ip->refined_for = r;
   ip->refine_seconds = now_seconds() - t0;
   ip->phase = PHASE_FINAL; /* the counters go on: sampling time covers every pass */
   if (sdr_render_with(r, &ro, img, st, err, errlen) != 0)
@@ -1388,8 +1405,14 @@ void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st)
     st->cracks.answered += cs.answered;
     st->cracks.cracked_answers += cs.cracked_answers;
   }
-  st->new_samples = st->samples - ip->samples_at_start;
+  for (c = 0; c < SDR_RAYMAP_CLASSES; c++)
+    if (ip->memo[c]) {
+      st->memo_vertices += sd_verts_count(ip->memo[c]);
+      st->memo_bytes += sd_verts_bytes(ip->memo[c]);
+    }
   for (t = ip->tls_list; t; t = t->next) {
+    st->reused_samples += (uint64_t)t->memo_hits;
+    st->new_samples += (uint64_t)t->sampled; /* the callback's calls: every vertex sample */
     st->rays += t->rays;
     st->interpolated += t->interpolated;
     st->marched_depth += t->marched_depth;
@@ -1408,6 +1431,79 @@ void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st)
     if (t->eo_max > st->err_opacity_max) st->err_opacity_max = t->eo_max;
     st->compare_seconds += t->compare_seconds;
   }
+}
+
+void sdr_interp_counters(const sdr_interp_t *ip, sdr_interp_stats_t *st)
+{
+  const tls_t *t;
+  memset(st, 0, sizeof *st);
+  st->index = ip->o.index;
+  st->channels = ip->channels;
+  st->passes = ip->passes;
+  st->seconds = ip->seconds;
+  st->refine_seconds = ip->refine_seconds;
+  for (t = ip->tls_list; t; t = t->next) {
+    st->new_samples += (uint64_t)t->sampled;
+    st->reused_samples += (uint64_t)t->memo_hits;
+    st->rays += t->rays;
+    st->interpolated += t->interpolated;
+    st->marched_depth += t->marched_depth;
+    st->marched_not_final += t->marched_not_final;
+    st->marched_eye_inside += t->marched_eye_inside;
+    st->marched_clipped += t->marched_clipped;
+    st->marched_resolution += t->marched_resolution;
+    st->hanging_answers += t->hanging;
+  }
+}
+
+/* Compatible mode: move the samples of every tree into the memo and drop the trees, so that the
+ * next render refines its mesh from the roots (answering samples from the memo). 0, or -1 out of
+ * memory (nothing lost: the trees that were not moved yet are kept). */
+static int trees_to_memo(sdr_interp_t *ip)
+{
+  int c;
+  for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
+    const sd_verts_t *v;
+    size_t cur = 0;
+    sd_key_t key;
+    const float *vals;
+    int k = ip->guard_at + ip->guard; /* every channel of a sample: smoke, surface, guard */
+    if (!ip->idx[c].sd)
+      continue;
+    v = sd_tree_verts(ip->idx[c].sd);
+    if (ip->memo[c] && memcmp(&ip->memo_map[c], &ip->map[c], sizeof ip->map[c]) != 0) {
+      sd_verts_destroy(ip->memo[c]); /* samples of another line space: of no use now */
+      ip->memo[c] = NULL;
+    }
+    ip->memo_map[c] = ip->map[c];
+    if (!ip->memo[c] && sd_verts_new(k, sd_verts_count(v), NULL, &ip->memo[c]) != SD_OK)
+      return -1;
+    if (sd_verts_reserve(ip->memo[c], sd_verts_count(v)) != SD_OK)
+      return -1;
+    while ((vals = sd_verts_next(v, &cur, &key)) != NULL) {
+      float *dst;
+      int created;
+      if (sd_verts_insert(ip->memo[c], key, &dst, &created) != SD_OK)
+        return -1;
+      if (created)
+        memcpy(dst, vals, (size_t)k * sizeof *dst);
+    }
+    index_destroy(&ip->idx[c]);
+  }
+  reset_counters(ip, 0);
+  return 0;
+}
+
+int sdr_interp_new_frame(sdr_interp_t *ip, char *err, size_t errlen)
+{
+  ip->refined_for = NULL;
+  if (ip->o.mode != SDR_MODE_COMPATIBLE || ip->o.index != SDR_INDEX_SDTREE)
+    return 0;
+  if (trees_to_memo(ip) != 0) {
+    snprintf(err, errlen, "out of memory for the samples kept across frames");
+    return -1;
+  }
+  return 0;
 }
 
 const sd_tree_t *sdr_interp_tree(const sdr_interp_t *ip, int cls)
@@ -1591,6 +1687,10 @@ int sdr_interp_load(sdr_interp_t *ip, const char *prefix, char *err, size_t errl
     n++;
   }
   reset_counters(ip, 0);
+  /* compatible: the loaded trees supply samples, the mesh is refined for the image (so the
+   * image is that of a render from scratch, whatever trees were loaded) */
+  if (sdr_interp_new_frame(ip, err, errlen) != 0)
+    return -1;
   return n;
 }
 

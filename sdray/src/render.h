@@ -55,19 +55,22 @@ void sdr_renderer_camera(const sdr_renderer_t *r, sdr_vec3_t *eye, sdr_vec3_t *d
                          sdr_vec3_t *right, sdr_vec3_t *up);
 
 /* First solid surface along o + t*dir (dir unit), t > 0. Returns 1 and sets *t_hit and *color
- * (diffuse + ambient, shadow tests toward every light), or 0 when nothing is hit (then *color is
- * the scene background and *t_hit is HUGE_VAL). Transparent objects (transmit >= 1, e.g. the
+ * (diffuse + ambient, shadow tests toward every light, spotlight and fade attenuation; with
+ * POV-Ray media the light is also dimmed by the container media on its way, as POV-Ray does), or
+ * 0 when nothing is hit (then *color is the scene background and *t_hit is HUGE_VAL). Transparent objects (transmit >= 1, e.g. the
  * media container) are not surfaces. Cost: O(objects * lights). */
 int sdr_renderer_surface(const sdr_renderer_t *r, sdr_vec3_t o, sdr_vec3_t dir, double *t_hit,
                          sdr_rgb_t *color);
 
-/* The part of o + t*dir, 0 <= t <= t_max, inside the media box. Returns 1 and sets the segment
+/* The part of o + t*dir, 0 <= t <= t_max, inside the media box (with POV-Ray media: the bounding
+ * box of all the containers). Returns 1 and sets the segment
  * endpoints *a (near) and *b (far), or 0 when there is no media or the ray misses it. O(1). */
 int sdr_renderer_media_segment(const sdr_renderer_t *r, sdr_vec3_t o, sdr_vec3_t dir, double t_max,
                                sdr_vec3_t *a, sdr_vec3_t *b);
 
 /* THE SAMPLED FUNCTION: the smoke integral over the segment a -> b (the viewer is at a; light
- * reaching the viewer flows from b to a), with the scene's integrator (AppNote or physical).
+ * reaching the viewer flows from b to a), with the scene's integrator (AppNote, physical, or
+ * POV-Ray's media of every container along the segment, povmedia.h).
  * Deterministic: the same segment gives bit-identical results in any thread; with the media's
  * jitter option the per-ray offset is a hash of the seed and the segment's endpoints.
  * Returns the number of march steps taken (>= 0). Allocates nothing. Cost: O(length / step *
@@ -99,6 +102,13 @@ typedef struct sdr_render_opts {
    * err (the render's message then carries the smoke function's own: a libsd failure with the
    * tree and reason, say), instead of a generic "the smoke function failed". */
   void (*smoke_error)(void *user, char *err, size_t errlen);
+
+  /* Optional crop: render only the pixels x0 <= x < x1, y0 <= y < y1 of the scene's image
+   * ({x0, y0, x1, y1}; all four 0 = the whole image). The image then has the crop's size, its
+   * pixel (0, 0) being the image's (x0, y0); every pixel is computed exactly as in the whole
+   * image (the same eye rays), so a crop of the march is bit-identical to the same pixels of the
+   * whole render. ray_begin still gets whole-image coordinates. */
+  int region[4];
 } sdr_render_opts_t;
 
 /* Set every option to its default (0 / NULL). Call first, then set fields (forward-compatible). */
@@ -115,11 +125,13 @@ typedef struct sdr_render_stats {
   double opacity_min, opacity_max, opacity_mean;
 } sdr_render_stats_t;
 
-/* Render scene s into img (initialised by the call to the scene's width x height, whatever it
- * held before, which is not freed; the caller frees it with sdr_image_free, also after a
+/* Render scene s into img (initialised by the call to the scene's width x height, or the size
+ * of o->region, whatever it held before, which is not freed; the caller frees it with sdr_image_free, also after a
  * failure, which is safe). Rays per pixel n = k*k are
  * placed on a stratified k x k sub-pixel grid (cell centres) and box-filtered. RGB is linear;
- * alpha is 1 where the pixel's rays hit a surface, else the smoke opacity.
+ * alpha is 1 (opaque, as POV-Ray writes by default), or with the scene's output_alpha: 1 where
+ * the pixel's rays hit a surface, else the smoke opacity (POV-Ray's +UA). One ray per pixel
+ * goes through the pixel's centre, where POV-Ray 3.7 traces without anti-aliasing.
  * Rows are handed to threads one at a time, and each pixel depends only on its own rays, so the
  * image and the statistics are identical for any thread count. progress (if set) is called with
  * the fraction of rows done, non-decreasing, from worker threads but never concurrently.
@@ -132,6 +144,12 @@ int sdr_render(const sdr_scene_t *s, const sdr_render_opts_t *o, sdr_image_t *im
 /* Like sdr_render with an already prepared renderer (e.g. one shared with an sd-tree). */
 int sdr_render_with(const sdr_renderer_t *r, const sdr_render_opts_t *o, sdr_image_t *img,
                     sdr_render_stats_t *st, char *err, size_t errlen);
+
+/* The crop o->region means for a width x height image, into box {x0, y0, x1, y1}: the whole
+ * image when the region is all zero. Returns 0, or -1 with a message when the region is empty
+ * or not inside the image. O(1). */
+int sdr_render_region(const sdr_render_opts_t *o, int width, int height, int box[4], char *err,
+                      size_t errlen);
 
 #ifdef __cplusplus
 }

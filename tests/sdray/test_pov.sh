@@ -1,0 +1,80 @@
+#!/bin/sh
+# test_pov.sh: POV-Ray media as POV-Ray renders them. Each scene of scenes/pov/ is rendered by
+# sdray at 100x75, one ray per pixel, and compared with the image POV-Ray 3.7.0.10 rendered of
+# the same .pov file, stored in tests/sdray/pov/ under the scene's name so that no POV-Ray runs
+# here (made once with  povray +Iscenes/pov/NAME.pov +W100 +H75 -A -D +FN  and the output
+# option +O naming that file); df3.png is bench/pov/df3.pov, rendered with the density files
+# GEN_GRIDS writes, as bench/pov/run.sh makes them (+L naming their folder). The goal: a mean
+# absolute difference of at most 2/255 per channel in 8-bit sRGB and a PSNR of at least 35 dB on
+# every scene.
+#
+# Run from the repository root as
+#   SDRAY=<binary> IMGDIFF=<imgdiff> GEN_GRIDS=<gen_grids> TMPDIR=build/tmp sh ...
+set -u
+: "${SDRAY:?set SDRAY to the sdray binary}"
+: "${IMGDIFF:?set IMGDIFF to the imgdiff binary}"
+: "${GEN_GRIDS:?set GEN_GRIDS to the gen_grids binary}"
+: "${TMPDIR:=/tmp}"
+mkdir -p "$TMPDIR"
+T=$(mktemp -d "$TMPDIR/test_pov.XXXXXX") || exit 1
+trap 'rm -rf "$T"' EXIT
+. tests/sdray/lib.sh
+
+# the density files of df3.pov, next to it
+mkdir -p "$T/df3"
+cp bench/pov/df3.pov bench/pov/df3.sds "$T/df3/"
+"$GEN_GRIDS" smoke 48 "$T/df3/df3-smoke.df3" --frequency 4 || fail "gen_grids failed"
+"$GEN_GRIDS" sphere 32 "$T/df3/df3-sphere.df3" || fail "gen_grids failed"
+
+for ref in tests/sdray/pov/*.png; do
+  b=$(basename "$ref" .png)
+  sds=scenes/pov/$b.sds
+  [ "$b" = df3 ] && sds=$T/df3/df3.sds
+  if ! "$SDRAY" -q -t 2 -s 100x75 -r 1 -m march -o "$T/$b.png" "$sds" 2>"$T/err"; then
+    fail "$b: sdray failed: $(cat "$T/err")"
+    continue
+  fi
+  if ! d=$("$IMGDIFF" "$T/$b.png" "$ref" 2>&1); then
+    fail "$b: $d"
+    continue
+  fi
+  set -- $d
+  echo "$b: mean abs diff R G B $1 $2 $3, PSNR $5 dB, max $6"
+  if awk -v r="$1" -v g="$2" -v b="$3" -v p="$5" \
+       'BEGIN { exit !(r <= 2 && g <= 2 && b <= 2 && p >= 35) }'; then ok; else
+    fail "$b: mean abs diff $1 $2 $3 (max 2 each), PSNR $5 dB (min 35)"
+  fi
+done
+# rendering by interpolation on POV-Ray media: several containers of several shapes (rotated,
+# overlapping, coloured) and density files are held to the same goal against POV-Ray
+for b in containers df3; do
+  sds=scenes/pov/$b.sds
+  [ "$b" = df3 ] && sds=$T/df3/df3.sds
+  if ! "$SDRAY" -q -t 2 -s 100x75 -r 1 -m on_demand -o "$T/$b-od.png" "$sds" 2>"$T/err"; then
+    fail "$b: sdray --mode on_demand failed: $(cat "$T/err")"
+    continue
+  fi
+  set -- $("$IMGDIFF" "$T/$b-od.png" "tests/sdray/pov/$b.png" 2>&1)
+  echo "$b, on_demand: mean abs diff R G B $1 $2 $3, PSNR $5 dB, max $6"
+  if awk -v r="$1" -v g="$2" -v b="$3" -v p="$5" \
+       'BEGIN { exit !(r <= 2 && g <= 2 && b <= 2 && p >= 35) }'; then ok; else
+    fail "$b, on_demand: mean abs diff $1 $2 $3 (max 2 each), PSNR $5 dB (min 35)"
+  fi
+done
+# more containers than a ray's container set holds: a clear error, no output
+{
+  echo 'camera { location <0, 0, -20> look_at 0 }'
+  echo '#for (I, 0, 64)'
+  echo 'sphere { <I * 0.2 - 6, 0, 0>, 0.3 hollow pigment { rgbt 1 } interior { media { emission 0.1 } } }'
+  echo '#end'
+} >"$T/many.sds"
+if "$SDRAY" -q -s 20x15 -o "$T/many.png" "$T/many.sds" 2>"$T/err"; then
+  fail "65 media containers: accepted"
+elif ! grep -q "too many media containers (65, max 64)" "$T/err" || [ -e "$T/many.png" ]; then
+  fail "65 media containers: $(cat "$T/err")"
+else
+  ok
+fi
+[ "$checks" -ge 10 ] || fail "only $checks checks (want scenes/pov's 6+, df3, two on_demand, the limit)"
+echo "test_pov: $checks checks, $fails failures"
+[ "$fails" -eq 0 ]
