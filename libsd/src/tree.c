@@ -33,9 +33,9 @@
  * them). A query that needs an orphan takes it over with one compare-and-swap of channel 0
  * (ORPHAN_BITS -> NaN: pending, owned by the winner, whom the others wait for) and samples it
  * again; it fails only if its own samples do. The next refining query also takes over every
- * orphan of the tree's list (orphan_mu guards the list; a sampler adds to it only after a
- * failure, so the mutex is never on the path of a query that works). So a failed callback fails
- * the queries that needed it, never the tree.
+ * orphan of the tree's list (orphan_mu guards the list; only a failed sample adds to it and only
+ * a query that finds it non-empty takes it, so while no sample fails no query touches the mutex).
+ * So a failed callback fails the queries that needed it, never the tree.
  *
  * Re-entry. A query from inside the tree's own sampling callback could wait for ever (for the
  * sample its own thread is taking, or at the gate for an exclusive section that waits for a
@@ -296,6 +296,10 @@ stripe_of(sd_tree_t *t, sd_tree_cursor_t *c)
     sd_tree_cursor_init(c);
     c->tree = t;
     c->stripe = sd__gate_take_stripe(&t->gate);
+    /* a fresh block of the LRU clock: the stripe's may be from long ago (its last cursor), and
+     * stamps that old would make this cursor's leaves look unused, and cap a prune's cut there */
+    sd__stripe_t *s = t->gate.stripe[c->stripe];
+    STORE(&s->base, ADD(&t->clock, 64u));
   }
   return t->gate.stripe[c->stripe];
 }
@@ -1167,8 +1171,11 @@ make_room(sd_tree_t *t, sd__stripe_t *sp, uint32_t now)
   const sd__table_t *nt = sd__nodes_ctable(t->nodes), *vt = sd__verts_ctable(t->verts);
   const size_t before_n = nt->cap, before_v = vt->cap;
   const uint64_t prunes = t->prunes;
-  if (t->p.cache_bytes && budget_after_room(t) > t->p.cache_bytes &&
-      budget_bytes(t) >= t->prune_floor)
+  /* the floor against the size the growth would give: the tables' capacity, which the budget
+   * counts, changes only here, so against their size now a tree over the budget would never
+   * reach the floor set after its last growth, and never prune again */
+  const size_t after = budget_after_room(t);
+  if (t->p.cache_bytes && after > t->p.cache_bytes && after >= t->prune_floor)
     prune(t, now);
   /* the threads that wait for this section take chunks of the rehash */
   sd_status_t st = sd__table_reserve_shared(sd__nodes_table(t->nodes), GROW_NODES(t), &t->gate);

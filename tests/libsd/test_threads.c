@@ -173,6 +173,7 @@ typedef struct {
   long failed, hanging;  /* failed queries; on-demand refine answers from a hanging leaf */
   long answers;
   sd_tree_cursor_t cur;  /* the cursor of an even thread */
+  sd_status_t why;       /* the status of the last failed query */
 } job_t;
 
 static void *
@@ -197,6 +198,7 @@ worker(void *arg)
                                   : sd_tree_query(j->t, j->pts[q], j->flags, &r);
       if (st != SD_OK) {
         j->failed++;
+        j->why = st;
         continue;
       }
       if (!(j->flags & SD_QUERY_INTERPOLATE))
@@ -235,11 +237,14 @@ pass(sd_tree_t *t, const double (*pts)[SD_DIM], int n, int threads, unsigned fla
   }
   run_threads(threads, worker, jobs, sizeof jobs[0]);
   long hanging = 0, failed = 0;
+  sd_status_t why = SD_OK;
   for (int i = 0; i < threads; i++) {
     hanging += jobs[i].hanging;
     failed += jobs[i].failed;
+    why = jobs[i].failed ? jobs[i].why : why;
   }
-  CHECK(failed == 0, "%ld queries failed with %d threads", failed, threads);
+  CHECK(failed == 0, "%ld queries failed with %d threads (%s)", failed, threads,
+        sd_status_string(why));
   /* each cursor's lock timings are its own thread's: a part of the whole */
   sd_tree_lock_stats_t all, mine;
   sd_tree_lock_stats(t, NULL, &all);

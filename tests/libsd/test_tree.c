@@ -521,6 +521,29 @@ test_cache(void)
            mode == SD_REFINE_COMPATIBLE ? "compatible" : "on-demand", pp.cache_bytes,
            st.peak_bytes, (unsigned long long)st.prunes);
     sd_tree_destroy(t);
+    if (mode == SD_REFINE_COMPATIBLE && full.nodes > 4000) {
+      /* a budget far below what the conforming closure needs: the tree grows past it, but keeps
+       * pruning whenever it has grown by a quarter since the last prune, so it stays well below
+       * the unbounded size (a tree that stopped pruning would reach it) */
+      pp.cache_bytes = full.bytes / 20;
+      rng0 = rng;
+      CHECK(sd_tree_new(&pp, &t, NULL, 0) == SD_OK, "new");
+      s.tree = t;
+      for (int q = 0; q < nqm; q++) {
+        double x[SD_DIM];
+        random_point(&rng0, x);
+        CHECK(sd_tree_query(t, x, SD_QUERY_REFINE, NULL) == SD_OK, "q");
+      }
+      check_tree(t, "pruned far below its closure");
+      sd_tree_stats(t, &st);
+      CHECK(st.prunes >= 3 && st.peak_bytes < full.bytes / 2,
+            "budget %zu: %llu prunes, peak %zu bytes, unbounded %zu", pp.cache_bytes,
+            (unsigned long long)st.prunes, st.peak_bytes, full.bytes);
+      printf("cache, compatible, budget %zu (a twentieth): peak %zu of the unbounded %zu bytes, "
+             "%llu prunes\n",
+             pp.cache_bytes, st.peak_bytes, full.bytes, (unsigned long long)st.prunes);
+      sd_tree_destroy(t);
+    }
     sampler_free(&s);
   }
 }
