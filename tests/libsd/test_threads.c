@@ -233,7 +233,7 @@ pass(sd_tree_t *t, const double (*pts)[SD_DIM], int n, int threads, unsigned fla
   job_t jobs[MAX_THREADS];
   for (int i = 0; i < threads; i++) {
     memset(&jobs[i], 0, sizeof jobs[i]);
-    jobs[i] = (job_t){t, pts, n, i, threads, shared, flags, ondemand, out, 0, 0, 0, jobs[i].cur};
+    jobs[i] = (job_t){t, pts, n, i, threads, shared, flags, ondemand, out, 0, 0, 0, jobs[i].cur, SD_OK};
   }
   run_threads(threads, worker, jobs, sizeof jobs[0]);
   long hanging = 0, failed = 0;
