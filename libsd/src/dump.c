@@ -295,6 +295,7 @@ sd__tree_dump_bytes(const sd_tree_t *t, const char *path, sd_node_aux_fn aux, vo
   *out = NULL;
   *out_n = *out_cap = 0;
   const sd_tree_params_t *p = &t->p;
+  sd__tree_settle(t); /* the counters and counts of every thread's stripe */
   const size_t nn = sd_nodes_count(t->nodes), nv = sd_verts_count(t->verts);
   sd_key_t *nk = sd__alloc(&t->alloc, (nn + 1) * sizeof *nk);
   sd_key_t *vk = sd__alloc(&t->alloc, (nv + 1) * sizeof *vk);
@@ -570,6 +571,7 @@ sd__tree_load_bytes(const unsigned char *data, size_t size, const char *path, co
     }
     prev = key;
   }
+  t->filter_stale = 1; /* the vertices went in by the public insert */
   st = sd_tree_check(t, why, sizeof why);
   if (st != SD_OK) {
     sd_tree_destroy(t);

@@ -10,6 +10,14 @@ struct sd_nodes {
   sd__table_t tab;
 };
 
+/* Whether n is refined. The tree's bisections set the flag with release order while other
+ * threads look: the acquire makes the children it promises visible. */
+static int
+refined(const sd_node_t *n)
+{
+  return (__atomic_load_n(&n->flags, __ATOMIC_ACQUIRE) & SD_NODE_REFINED) != 0;
+}
+
 sd_status_t
 sd_nodes_new(size_t capacity, const sd_allocator_t *alloc, sd_nodes_t **out)
 {
@@ -27,6 +35,11 @@ sd_nodes_new(size_t capacity, const sd_allocator_t *alloc, sd_nodes_t **out)
     sd__free(a, t, sizeof *t);
     return st;
   }
+  /* a slot claimed without a lock (the tree's bisections) starts as a new node: e(S) unknown */
+  sd_node_t empty;
+  memset(&empty, 0, sizeof empty);
+  empty.error = -1.0f;
+  sd__table_set_empty(&t->tab, (const unsigned char *)&empty + sizeof empty.key);
   *out = t;
   return SD_OK;
 }
@@ -54,7 +67,7 @@ sd_nodes_bytes(const sd_nodes_t *t)
 {
   if (!t)
     return 0;
-  return sizeof *t + t->tab.cap * t->tab.stride;
+  return sizeof *t + sd__table_bytes(&t->tab);
 }
 
 sd_node_t *
@@ -127,8 +140,10 @@ sd_nodes_add_roots(sd_nodes_t *t)
   return SD_OK;
 }
 
-sd_status_t
-sd__nodes_bisect_stamped(sd_nodes_t *t, const sd_simplex_t *s, uint32_t stamp)
+/* sd_nodes_bisect for a code the caller made (valid by construction, not checked again), the
+ * children stamped with the LRU clock value stamp. */
+static sd_status_t
+bisect_stamped(sd_nodes_t *t, const sd_simplex_t *s, uint32_t stamp)
 {
   const sd_key_t key = sd_simplex_key(s);
   sd_node_t *n = sd_nodes_find(t, key);
@@ -159,7 +174,7 @@ sd_nodes_bisect(sd_nodes_t *t, const sd_simplex_t *s)
   /* an invalid code can share a valid one's key (a root's, say): check the code itself */
   if (!t || !s || !sd_simplex_is_valid(s))
     return SD_ERR_INVALID_ARGUMENT;
-  return sd__nodes_bisect_stamped(t, s, 0);
+  return bisect_stamped(t, s, 0);
 }
 
 int
@@ -168,7 +183,7 @@ sd_nodes_is_leaf(const sd_nodes_t *t, const sd_simplex_t *s)
   if (!t || !s || !sd_simplex_is_valid(s))
     return 0;
   const sd_node_t *n = sd_nodes_find(t, sd_simplex_key(s));
-  return n && !(n->flags & SD_NODE_REFINED);
+  return n && !refined(n);
 }
 
 sd_node_t *
@@ -180,7 +195,7 @@ sd_nodes_locate(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *leaf,
   sd_simplex_t s;
   sd_simplex_locate_root(p, &s, lambda);
   sd_node_t *n = sd_nodes_find(t, sd_simplex_key(&s));
-  while (n && (n->flags & SD_NODE_REFINED) && s.level < SD_MAX_LEVEL) {
+  while (n && refined(n) && s.level < SD_MAX_LEVEL) {
     sd_simplex_descend(&s, lambda);
     n = sd_nodes_find(t, sd_simplex_key(&s));
   }
@@ -201,7 +216,7 @@ sd_nodes_locate_fast(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *
   sd_simplex_locate_root(p, &path[0], lam[0]);
   sd_node_t *found = sd_nodes_find(t, sd_simplex_key(&path[0]));
   int lo = 0, hi = -1;
-  if (found && (found->flags & SD_NODE_REFINED)) {
+  if (found && refined(found)) {
     /* gallop: probe every 8 levels until a level is missing, then bisect [lo, hi) */
     for (int step = 8;;) {
       int target = lo + step > SD_MAX_LEVEL ? SD_MAX_LEVEL : lo + step;
@@ -219,7 +234,7 @@ sd_nodes_locate_fast(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *
       }
       lo = target;
       found = n;
-      if (!(n->flags & SD_NODE_REFINED))
+      if (!refined(n))
         break;
     }
     while (hi - lo > 1) {
@@ -231,7 +246,7 @@ sd_nodes_locate_fast(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *
       }
       lo = mid;
       found = n;
-      if (!(n->flags & SD_NODE_REFINED))
+      if (!refined(n))
         break;
     }
   }
@@ -253,7 +268,7 @@ sd_nodes_locate_hint(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *
       inside &= lambda[i] >= 0.0;
     if (inside) {
       sd_node_t *n = sd_nodes_find(t, sd_simplex_key(leaf));
-      if (n && !(n->flags & SD_NODE_REFINED))
+      if (n && !refined(n))
         return n;
     }
   }
@@ -301,7 +316,7 @@ sd_nodes_leaf_neighbor(const sd_nodes_t *t, const sd_simplex_t *s, int i, sd_sim
       sd_simplex_parent(&nb, &nb);
       n = sd_nodes_find(t, sd_simplex_key(&nb));
     }
-    if ((n->flags & SD_NODE_REFINED) || !has_facet_of(&nb, s, i))
+    if (refined(n) || !has_facet_of(&nb, s, i))
       return -1;
     *out = nb;
     return 1;
@@ -310,7 +325,7 @@ sd_nodes_leaf_neighbor(const sd_nodes_t *t, const sd_simplex_t *s, int i, sd_sim
    * that drops nb's non-shared vertex, which must be an end of the refinement edge) until a
    * leaf; if a bisection splits the facet, no leaf across has it whole. In a conforming mesh the
    * descent is at most one level. */
-  while (n->flags & SD_NODE_REFINED) {
+  while (refined(n)) {
     if (nb.level >= SD_MAX_LEVEL)
       return -1;
     sd_simplex_t ch[2];
@@ -330,21 +345,22 @@ sd_nodes_leaf_neighbor(const sd_nodes_t *t, const sd_simplex_t *s, int i, sd_sim
 
 /* ---- compatible refinement ---------------------------------------------------------------- */
 
-/* Maubach's closure as a star walk (docs/algorithms.md §7.2): collect the star of s's refinement
- * edge by crossing the facets that contain it, stepping only out of members that exist; a
- * missing member's parent is a coarser leaf, bisected first (recursively, so the members found
- * so far stay leaves); then bisect every member that is still a leaf, after the caller's hook. */
 /* is_leaf for codes this file computed (valid by construction: no check again) */
 static int
 leaf_unchecked(const sd_nodes_t *t, const sd_simplex_t *s)
 {
   const sd_node_t *n = sd_nodes_find(t, sd_simplex_key(s));
-  return n && !(n->flags & SD_NODE_REFINED);
+  return n && !refined(n);
 }
 
+/* Maubach's closure as a star walk (docs/algorithms.md §7.2): collect the star of s's refinement
+ * edge by crossing the facets that contain it, stepping only out of members that exist; a
+ * missing member's parent is a coarser leaf, bisected first (recursively, so the members found
+ * so far stay leaves); then hand the members that are still leaves to split. Safe beside other
+ * threads that split too (the sd-tree's closures): a parent found refined means its children,
+ * the member looked for among them, have just appeared. */
 static sd_status_t
-compat_bisect(sd_nodes_t *t, const sd_simplex_t *s, sd_star_fn hook, void *user, int depth,
-              uint32_t stamp)
+closure(sd_nodes_t *t, const sd_simplex_t *s, sd__star_split_fn split, void *user, int depth)
 {
   sd_simplex_t star[SD__STAR_MAX];
   int n = 0;
@@ -360,44 +376,53 @@ compat_bisect(sd_nodes_t *t, const sd_simplex_t *s, sd_star_fn hook, void *user,
       if (!sd_nodes_find(t, sd_simplex_key(&y))) {
         sd_simplex_t par;
         sd_simplex_parent(&y, &par);
-        if (!leaf_unchecked(t, &par))
+        if (leaf_unchecked(t, &par)) {
+          sd_status_t st = closure(t, &par, split, user, depth + 1);
+          if (st != SD_OK)
+            return st;
+        } else if (!sd_nodes_find(t, sd_simplex_key(&y))) {
           return SD_ERR_FORMAT; /* Maubach: the missing member's parent is a leaf */
-        sd_status_t st = compat_bisect(t, &par, hook, user, depth + 1, stamp);
-        if (st != SD_OK)
-          return st;
+        }
       }
       if (n == SD__STAR_MAX)
         return SD_ERR_FORMAT;
       star[n++] = y;
     }
   }
-  /* Members already refined exist only in a mesh that lost conformity (a failed step): skip. */
+  /* Members already refined exist only in a mesh that lost conformity (a failed step), or
+   * because another thread's closure got there first: skip. */
   int todo = 0;
   for (int m = 0; m < n; m++)
     if (leaf_unchecked(t, &star[m]))
       star[todo++] = star[m];
-  if (todo == 0)
-    return SD_OK;
-  /* Reserve for the whole star and ask the hook before the first bisection: the members share
-   * one new vertex, so a star is split completely or not at all, and a failure leaves only whole
-   * stars split, a conforming mesh (a half-split star has hanging vertices). */
-  sd_status_t st = sd_nodes_reserve(t, 2 * (size_t)todo);
-  if (st == SD_OK && hook)
-    st = hook(user, star, todo);
-  for (int m = 0; m < todo && st == SD_OK; m++)
-    st = sd__nodes_bisect_stamped(t, &star[m], stamp);
-  return st;
+  return todo ? split(user, star, todo) : SD_OK;
 }
 
 sd_status_t
-sd__nodes_bisect_compatible_stamped(sd_nodes_t *t, const sd_simplex_t *s, sd_star_fn hook,
-                                    void *user, uint32_t stamp)
+sd__nodes_closure(sd_nodes_t *t, const sd_simplex_t *s, sd__star_split_fn split, void *user)
 {
-  if (!leaf_unchecked(t, s))
-    return SD_ERR_INVALID_ARGUMENT;
-  if (s->level >= SD_MAX_LEVEL)
-    return SD_ERR_LIMIT;
-  return compat_bisect(t, s, hook, user, 0, stamp);
+  return closure(t, s, split, user, 0);
+}
+
+typedef struct {
+  sd_nodes_t *t;
+  sd_star_fn hook;
+  void *user;
+} serial_ctx_t;
+
+/* Reserve for the whole star and ask the hook before the first bisection: the members share one
+ * new vertex, so a star is split completely or not at all, and a failure leaves only whole stars
+ * split, a conforming mesh (a half-split star has hanging vertices). */
+static sd_status_t
+split_serial(void *user, const sd_simplex_t *star, int n)
+{
+  serial_ctx_t *c = user;
+  sd_status_t st = sd_nodes_reserve(c->t, 2 * (size_t)n);
+  if (st == SD_OK && c->hook)
+    st = c->hook(c->user, star, n);
+  for (int m = 0; m < n && st == SD_OK; m++)
+    st = bisect_stamped(c->t, &star[m], 0); /* codes the walk made: valid */
+  return st;
 }
 
 sd_status_t
@@ -405,7 +430,12 @@ sd_nodes_bisect_compatible(sd_nodes_t *t, const sd_simplex_t *s, sd_star_fn hook
 {
   if (!t || !s || !sd_simplex_is_valid(s))
     return SD_ERR_INVALID_ARGUMENT;
-  return sd__nodes_bisect_compatible_stamped(t, s, hook, user, 0);
+  if (!leaf_unchecked(t, s))
+    return SD_ERR_INVALID_ARGUMENT;
+  if (s->level >= SD_MAX_LEVEL)
+    return SD_ERR_LIMIT;
+  serial_ctx_t c = {t, hook, user};
+  return closure(t, s, split_serial, &c, 0);
 }
 
 sd__table_t *

@@ -356,13 +356,15 @@ sd_simplex_key(const sd_simplex_t *s)
   if (!s || s->level < 0 || s->level > SD_MAX_LEVEL)
     return SD_KEY_NONE; /* no node has it: lookups find nothing */
   const sd_coord_t h = cube_of(s);
+  /* (2 t + h sd) / (2 h), the cube's index, as a shift: h is a power of 2 and the numerator is
+   * positive (t >= h where the path walks down an axis) */
+  const int shift = SD_COORD_BITS - s->level / SD_DIM + 1;
   sd_key_t m = 0;
   for (int j = 0; j < SD_DIM; j++) {
     int ax = iabs8(s->a[j]) - 1;
     if (ax < 0 || ax >= SD_DIM)
       return SD_KEY_NONE; /* not a signed permutation */
-    int sd = s->a[j] > 0 ? 1 : -1;
-    sd_key_t mj = (sd_key_t)((2 * s->t[ax] + h * sd) / (2 * h));
+    sd_key_t mj = (sd_key_t)((2 * s->t[ax] + (s->a[j] > 0 ? h : -h)) >> shift);
     m |= mj << (ax * SD_KEY_QBITS_RAW);
   }
   return ((sd_key_t)s->level << (SD_SIG_BITS + SD_DIM * SD_KEY_QBITS_RAW)) |

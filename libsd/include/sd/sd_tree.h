@@ -11,19 +11,30 @@
  * the tree.
  *
  * Threads: every sd_tree_query* call may run concurrently from any number of threads on one
- * tree. The tree holds a reader-writer lock: queries whose leaf is already final take only the
- * read lock (in parallel); structural changes take the write lock; the sampling callback is always
- * called with no lock held, so expensive samples run in parallel. A vertex is sampled exactly once
- * even under concurrency: the thread that creates it owns its sample, others wait for it. The
- * sampling callback must therefore be thread-safe when queries run on several threads. Stats,
- * dump, load, check and destroy must not overlap queries. The sampling callback must not query
- * its own tree: such a query is refused with SD_ERR_INVALID_ARGUMENT (it could wait for ever for
- * the sample its own thread is taking).
+ * tree, and threads working in different parts of the domain do not wait for each other: lookups
+ * take no lock, a bisection claims only the node it splits (and the table slots of its children
+ * and midpoint, one atomic swap each), a compatible closure claims the nodes of the stars it
+ * splits one at a time. Only growing a table and pruning stop the other threads, for as long as
+ * the rehash or the prune takes. The sampling callback is called with no lock held, from any
+ * thread, so it must be thread-safe; the resolution predicate and a distance_fn are called in the
+ * middle of a query's structural work and must be thread-safe too. A vertex is sampled exactly
+ * once even under concurrency: the thread that creates it owns its sample, others wait for it.
+ * Stats, cracks, check, dump, load, the lock timings, the node and vertex iteration and destroy
+ * must not overlap queries. The sampling callback must not query its own tree: such a query is
+ * refused with SD_ERR_INVALID_ARGUMENT (it could wait for ever for the sample its own thread is
+ * taking, or for a growth that waits for its own thread). The tree recognizes such a call
+ * without thread-local or global state: a thread that samples registers itself (its thread id,
+ * in a record on its own stack) on the tree's per-thread stripe its id hashes to, and every
+ * query looks at its own stripe's count of samplers first (one load of a line its thread owns),
+ * and at the records only when that count is not zero.
  *
  * Failures: a failed sample fails the query that needed it (SD_ERR_CALLBACK), not the tree: the
- * vertices whose samples failed stay unsampled, no leaf using them answers or becomes final, and
- * the next query that needs one samples it again. Running out of memory likewise leaves a valid,
- * usable tree.
+ * vertices whose samples failed stay unsampled ("orphans", owned by no thread), no leaf using
+ * them answers or becomes final, and the next query that needs one takes it over (one atomic
+ * swap of its first channel, so exactly one thread samples it again while the others wait) and
+ * samples it again; the next refining query anywhere also retries every orphan the tree knows
+ * of (a short list under a mutex of its own, which only failures and retries take). Running out
+ * of memory likewise leaves a valid, usable tree.
  */
 #ifndef SD_TREE_H
 #define SD_TREE_H
@@ -84,8 +95,8 @@ typedef int (*sd_sample_fn)(void *user, const double x[SD_DIM], float *out);
  *  the SD_RESOLUTION_* values (any other non-zero value means SD_RESOLUTION_INTERPOLATE).
  *  SD_RESOLUTION_INTERPOLATE applies only when e(S) exceeds the threshold (else the leaf is
  *  final as usual); SD_RESOLUTION_DIRECT and SD_RESOLUTION_SPLIT apply whatever e(S). Called
- *  with the tree's write lock held: it must be thread-safe and must not call back into the
- *  tree. */
+ *  from any querying thread, in the middle of its structural work (the tree's gate held
+ *  shared, see "Threads"): it must be thread-safe and must not call back into the tree. */
 typedef int (*sd_resolution_fn)(void *user, const sd_simplex_t *s,
                                 const double vertices[SD_CORNERS][SD_DIM], double error);
 
@@ -102,8 +113,8 @@ enum {
 
 /** Optional distance between two samples a and b (channels floats each), replacing the
  *  built-in weighted one (then weights and distance are ignored). It must be >= 0, symmetric,
- *  deterministic and thread-safe; it is called with a lock held and must not call back into
- *  the tree. Not stored in dumps: give it again to sd_tree_load. */
+ *  deterministic and thread-safe; it is called from any querying thread with the tree's gate
+ *  held shared and must not call back into the tree. Not stored in dumps: give it again to sd_tree_load. */
 typedef double (*sd_distance_fn)(void *user, const float *a, const float *b, int channels);
 
 typedef struct sd_tree_params {
@@ -135,6 +146,8 @@ typedef struct sd_tree_params {
   size_t cache_bytes;               /**< memory budget of nodes + vertices; 0 = unbounded */
   double prune_fraction;            /**< prune to this fraction of the budget, default 0.5 */
   const sd_allocator_t *alloc;      /**< NULL = libc; copied, must stay valid */
+  int lock_stats;                   /**< time every lock wait and hold (sd_tree_lock_stats);
+                                         costs two clock reads per section; 0 (default) = off */
 } sd_tree_params_t;
 
 /** Fill p with the defaults above (channels 0 and sample NULL: the caller must set them). */
@@ -198,12 +211,17 @@ SD_API sd_status_t sd_tree_query(sd_tree_t *t, const double x[SD_DIM], unsigned 
  *  while the tree has not changed costs O(d) arithmetic and no lookups. One cursor per thread;
  *  initialise with sd_tree_cursor_init. Holds no resources. */
 typedef struct sd_tree_cursor {
-  uint64_t epoch;                /**< the tree's change count when the cache was filled */
+  uint64_t epoch;                /**< the tree's generation (moved by growth and pruning) when
+                                      the cache was filled */
   sd_simplex_t leaf;             /**< the last leaf (level -1: none) */
   const float *vals[SD_CORNERS]; /**< its vertex values (valid while epoch matches) */
   void *node;                    /**< its node */
-  int answer;                    /**< how that leaf answers (sd_answer_t) */
-  int hanging;                   /**< whether it has a hanging vertex */
+  int answer;                    /**< how that leaf answered (sd_answer_t) */
+  int hanging;                   /**< whether it had a hanging vertex */
+  int region;                    /**< the region counter watching the leaf's edges (-1: none) */
+  uint64_t region_seen;          /**< that counter when the hanging test ran */
+  const void *tree;              /**< the tree the cursor last queried */
+  int stripe;                    /**< its per-thread state in that tree */
 } sd_tree_cursor_t;
 
 /** Reset a cursor to "no leaf remembered" (also makes it safe to use with another tree). */
@@ -246,6 +264,30 @@ typedef struct sd_crack_stats {
   uint64_t answered, cracked_answers;
 } sd_crack_stats_t;
 SD_API void sd_tree_cracks(const sd_tree_t *t, sd_crack_stats_t *cs);
+
+/** Lock timings (all zero unless the tree was made with params.lock_stats set). Queries hold a
+ *  gate shared while they change the structure (never while sampling); growing a table or
+ *  pruning holds it exclusive and so stops every other thread. Waits for a node another thread is
+ *  bisecting, and for a vertex another thread is sampling, are counted apart. */
+typedef struct sd_tree_lock_stats {
+  uint64_t shared;            /**< shared sections entered (structural work of queries) */
+  uint64_t shared_waits;      /**< entries that had to wait for an exclusive section */
+  uint64_t shared_wait_ns;    /**< time those waits took */
+  uint64_t work_ns;           /**< time inside shared sections (runs in parallel) */
+  uint64_t exclusive;         /**< exclusive sections: table growth and prunes */
+  uint64_t exclusive_wait_ns; /**< time waiting for the other threads to leave their sections */
+  uint64_t exclusive_hold_ns; /**< time inside exclusive sections (every other thread waits) */
+  uint64_t claim_waits;       /**< a node being bisected by another thread was in the way */
+  uint64_t claim_wait_ns;     /**< time those waits took */
+  uint64_t sample_waits;      /**< a vertex another thread was sampling was needed */
+  uint64_t sample_wait_ns;    /**< time those waits took */
+} sd_tree_lock_stats_t;
+
+/** The lock timings of the thread that used cursor c (its own stripe of the tree: exact while
+ *  at most 64 cursors query the tree), or with c NULL the sum over all threads. Must not overlap
+ *  queries. O(1) for a cursor, O(64) for the sum. */
+SD_API void sd_tree_lock_stats(const sd_tree_t *t, const sd_tree_cursor_t *c,
+                               sd_tree_lock_stats_t *out);
 
 /** Check the tree's invariants: closure under parent, both children of every refined node, every
  *  leaf's vertices stored, final leaves meeting the termination rule, and in compatible mode a
