@@ -275,6 +275,14 @@ stored_error(double e)
   return e < (double)FLT_MAX ? (float)e : FLT_MAX;
 }
 
+/* A final leaf at the depth or the caller's resolution limit: its queries are evaluated
+ * directly (SD_ANSWER_DEPTH_STOP, SD_ANSWER_RES_STOP), never interpolated. */
+static int
+answers_directly(uint32_t flags)
+{
+  return (flags & (SD_NODE_FINAL | SD_NODE_DEPTH_STOP)) == (SD_NODE_FINAL | SD_NODE_DEPTH_STOP);
+}
+
 /* How a leaf with flags f answers. */
 static sd_answer_t
 answer_of(uint32_t f)
@@ -1357,8 +1365,11 @@ answer(const sd_tree_t *t, sd__stripe_t *sp, sd_node_t *n, const sd_simplex_t *s
     ADD(&sp->interpolated, 1);
   if (LOAD(&n->queries) != UINT32_MAX)
     ADD(&n->queries, 1);
-  /* hanging < 0: not known yet (the exact test costs 10 lookups; compatible meshes have none) */
-  if (hanging < 0)
+  /* hanging < 0: not known yet (the exact test costs 10 lookups; compatible meshes have none);
+   * a direct answer interpolates nothing, so no vertex of it can crack */
+  if (answers_directly(f))
+    hanging = 0;
+  else if (hanging < 0)
     hanging = t->p.mode != SD_REFINE_COMPATIBLE && leaf_hanging(t, s);
   if (hanging) {
     res->hanging = 1;
@@ -1414,7 +1425,9 @@ decide(const sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s,
        const sd_coord_t v[SD_CORNERS][SD_DIM], const float *vals[SD_CORNERS], int clean,
        int *forced)
 {
-  *forced = must_split(t, s, v, clean);
+  /* a leaf answered directly (the depth or the caller's resolution limit) interpolates nothing:
+   * a hanging vertex on it makes no crack, and splitting it would only take samples */
+  *forced = !answers_directly(node_flags(n)) && must_split(t, s, v, clean);
   if (*forced) {
     flags_clear(n, SD_NODE_FINAL | SD_NODE_DEPTH_STOP | SD_NODE_RES_STOP);
     return STEP_SPLIT;
@@ -1831,7 +1844,7 @@ query(sd_tree_t *t, sd__stripe_t *sp, const double x[SD_DIM], unsigned flags,
     if (flags & SD_QUERY_REFINE) {
       if (!(node_flags(n) & SD_NODE_FINAL))
         break;
-      if (t->p.mode == SD_REFINE_ON_DEMAND) {
+      if (t->p.mode == SD_REFINE_ON_DEMAND && !answers_directly(node_flags(n))) {
         if (must_split(t, &s, (const sd_coord_t(*)[SD_DIM])v, -1))
           break;
         if (t->p.ondemand_test == SD_ONDEMAND_VERTEX_HASH && s.level < SD_MAX_LEVEL)
@@ -2082,7 +2095,7 @@ sd_tree_cracks(const sd_tree_t *t, sd_crack_stats_t *cs)
       continue;
     int cracked = 0;
     if (!(n->flags & SD_NODE_REFINED)) {
-      cracked = leaf_hanging(t, &s);
+      cracked = !answers_directly(n->flags) && leaf_hanging(t, &s);
       if (n->flags & SD_NODE_FINAL) {
         cs->final_leaves++;
         cs->cracked_leaves += (uint64_t)cracked;
@@ -2300,7 +2313,7 @@ cursor_valid(const sd_tree_t *t, const sd_tree_cursor_t *c, unsigned flags, int 
   /* the hanging status still holds if no vertex can have appeared on the leaf's edges */
   if (c->region < 0 || region_read(t, c->region) != c->region_seen)
     return 0;
-  if ((flags & SD_QUERY_REFINE) && t->p.mode == SD_REFINE_ON_DEMAND) {
+  if ((flags & SD_QUERY_REFINE) && t->p.mode == SD_REFINE_ON_DEMAND && !answers_directly(f)) {
     if (c->hanging)
       return 0;
     /* the paper's test looks at neighbours' nodes, which the counters do not watch */

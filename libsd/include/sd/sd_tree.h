@@ -188,7 +188,7 @@ typedef struct sd_query_result {
   double values[SD_MAX_CHANNELS]; /**< the interpolated channels (see answer) */
   sd_simplex_t leaf;              /**< the leaf that answered */
   double lambda[SD_CORNERS];      /**< the point's barycentrics in it */
-  int hanging;                    /**< the leaf had a hanging vertex when it answered */
+  int hanging; /**< the leaf had a hanging vertex when it answered (never for a direct answer) */
 } sd_query_result_t;
 
 /** Query the point x (domain coordinates, clamped into the domain box). flags is a combination
@@ -242,7 +242,7 @@ typedef struct sd_tree_stats {
   uint64_t nodes, leaves, final_leaves, depth_stopped;
   uint64_t vertices;
   uint64_t queries, interpolated, depth_answers;
-  uint64_t hanging_answers; /**< answers given by a leaf with a hanging vertex at that moment */
+  uint64_t hanging_answers; /**< interpolated answers of a leaf with a hanging vertex then */
   uint64_t cursor_hits;     /**< queries a cursor answered from its cached leaf */
   uint64_t prunes, pruned_nodes, pruned_vertices;
   uint64_t bisections;
@@ -258,7 +258,9 @@ SD_API void sd_tree_stats(const sd_tree_t *t, sd_tree_stats_t *st);
 /** Crack statistics as in the paper's Table 1, on the tree as it is now. A final leaf is cracked
  *  when a mesh vertex lies on its closure that is not one of its vertices (the exact vertex-hash
  *  test). A query counts as answered by a cracked leaf when its leaf is cracked now or has been
- *  bisected since it answered (then its answer disagrees with the finer mesh). O(nodes). */
+ *  bisected since it answered (then its answer disagrees with the finer mesh). A leaf whose
+ *  queries are evaluated directly (the depth or the resolution limit) interpolates nothing and is
+ *  never cracked: on demand it is not split for a hanging vertex either. O(nodes). */
 typedef struct sd_crack_stats {
   uint64_t final_leaves, cracked_leaves;
   uint64_t answered, cracked_answers;
