@@ -1198,13 +1198,13 @@ static int set_boxes(sdr_interp_t *ip, const sdr_renderer_t *r)
 /* The region level of class c for the current footprints: a node's share of the class's eye
  * rays halves about every two levels (its cross-section with the 2D sheet of eye rays halves with
  * every two halvings of its volume), so the level where a node holds SDR_REGION_RAYS rays is
- * about 2 log2(rays in a root that holds rays / SDR_REGION_RAYS). The budgets restart. */
+ * about 2 log2(rays in a root / SDR_REGION_RAYS). The budgets restart. */
 static void set_regions(sdr_interp_t *ip, int c)
 {
   class_ctx_t *x = &ip->ctx[c];
   sd_simplex_t root;
   double rays = 0.0;
-  int r, holding = 0;
+  int r;
   free(x->regions);
   x->regions = NULL;
   x->cap = x->n = 0;
@@ -1220,15 +1220,10 @@ static void set_regions(sdr_interp_t *ip, int c)
     sd_simplex_vertices(&root, q);
     for (k = 0; k < SD_CORNERS; k++)
       lattice_to_line(ip, c, q[k], v[k]);
-    {
-      const double n = sdr_footprint_rays(&ip->fp[c], (const double(*)[4])v);
-      rays += n;
-      holding += n > 0.0;
-    }
+    rays += sdr_footprint_rays(&ip->fp[c], (const double(*)[4])v);
   }
-  /* the average over the roots the sheet crosses (from the eye it crosses a few of the 24) */
-  if (holding > 0 && rays / holding > SDR_REGION_RAYS)
-    x->region_level = (int)floor(2.0 * log2(rays / holding / SDR_REGION_RAYS) + 0.5);
+  if (rays / SD_ROOTS > SDR_REGION_RAYS)
+    x->region_level = (int)floor(2.0 * log2(rays / SD_ROOTS / SDR_REGION_RAYS) + 0.5);
   else
     x->region_level = 0;
 }
