@@ -15,6 +15,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 #include <sys/stat.h>
 #include <time.h>
 
@@ -196,7 +197,19 @@ void sdr_interp_opts_from_settings(sdr_interp_opts_t *o, const sdr_settings_t *s
   /* a conforming tree can need gigabytes where the smoke has sharp edges (every closure reaches
    * the depth constraint): compatible mode is bounded unless a budget (0 too) was given */
   if (!s->cache_mb_set && s->mode == SDR_MODE_COMPATIBLE)
-    o->cache_bytes = (size_t)SDR_COMPATIBLE_DEFAULT_MB << 20;
+    o->cache_bytes = sdr_compatible_default_bytes();
+}
+
+size_t sdr_compatible_default_bytes(void)
+{
+  const long pages = sysconf(_SC_PHYS_PAGES), page = sysconf(_SC_PAGESIZE);
+  double b = pages > 0 && page > 0 ? (double)pages * (double)page / SDR_COMPATIBLE_MEMORY_SHARE
+                                   : (double)SDR_COMPATIBLE_MIN_MB * 1048576.0;
+  if (b < (double)SDR_COMPATIBLE_MIN_MB * 1048576.0)
+    b = (double)SDR_COMPATIBLE_MIN_MB * 1048576.0;
+  if (b > (double)SDR_COMPATIBLE_MAX_MB * 1048576.0)
+    b = (double)SDR_COMPATIBLE_MAX_MB * 1048576.0;
+  return (size_t)b;
 }
 
 static tls_t *get_tls(sdr_interp_t *ip)

@@ -112,13 +112,20 @@ typedef struct sdr_interp_opts {
  * 1/16. */
 void sdr_interp_opts_init(sdr_interp_opts_t *o);
 
-/* The cache budget of each tree in mode compatible when none is given, in MiB: a 96x72 render of
- * a small scene stays under 200 MB. */
-#define SDR_COMPATIBLE_DEFAULT_MB 16
+/* The cache budget of each tree in mode compatible when none is given: a share of the machine's
+ * memory (1 / SDR_COMPATIBLE_MEMORY_SHARE per tree), within [MIN, MAX] MiB. A conforming tree can
+ * need gigabytes where the smoke has sharp edges; a budget far below what the image needs makes
+ * compatible mode march most rays, so the default is generous but bounded. */
+#define SDR_COMPATIBLE_MEMORY_SHARE 8
+#define SDR_COMPATIBLE_MIN_MB 256
+#define SDR_COMPATIBLE_MAX_MB 4096
+
+/* The default compatible budget of one tree in bytes on this machine (see above). */
+size_t sdr_compatible_default_bytes(void);
 
 /* The options of a scene's render settings (mode, passes, tolerance, threshold, min_rays,
  * depth, weights, cache_mb) over the defaults; mode compatible without a cache_mb (scene or
- * command line) gets SDR_COMPATIBLE_DEFAULT_MB. */
+ * command line) gets sdr_compatible_default_bytes(). */
 void sdr_interp_opts_from_settings(sdr_interp_opts_t *o, const sdr_settings_t *s);
 
 typedef struct sdr_interp sdr_interp_t;
