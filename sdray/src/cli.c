@@ -546,7 +546,7 @@ static const opt_def_t options[] = {
    "expert: sd-tree depth constraint (1-51, default 48)"},
   {"cache-mb", 0, ARG_REQUIRED, "X", REAL(cache_mb, 0.0, 0, 1e9),
    "sd-tree cache budget of each tree in MiB (0 = unbounded, the default; mode compatible: "
-   "an eighth of the machine's memory, 256 to 4096, unless given)"},
+   "1.5 KiB per eye ray, 16 to 4096 and at most an eighth of the memory, unless given)"},
   {"passes", 0, ARG_REQUIRED, "N", INT(passes, 1, SDR_CLI_MAX_PASSES),
    "on-demand passes (1-3)"},
   {"weight-color", 0, ARG_REQUIRED, "X", REAL(weight_color, 0.0, 0, 1e6),

@@ -197,18 +197,20 @@ void sdr_interp_opts_from_settings(sdr_interp_opts_t *o, const sdr_settings_t *s
   /* a conforming tree can need gigabytes where the smoke has sharp edges (every closure reaches
    * the depth constraint): compatible mode is bounded unless a budget (0 too) was given */
   if (!s->cache_mb_set && s->mode == SDR_MODE_COMPATIBLE)
-    o->cache_bytes = sdr_compatible_default_bytes();
+    o->cache_bytes = sdr_compatible_default_bytes((double)s->width * s->height * s->rays_per_pixel);
 }
 
-size_t sdr_compatible_default_bytes(void)
+size_t sdr_compatible_default_bytes(double rays)
 {
   const long pages = sysconf(_SC_PHYS_PAGES), page = sysconf(_SC_PAGESIZE);
-  double b = pages > 0 && page > 0 ? (double)pages * (double)page / SDR_COMPATIBLE_MEMORY_SHARE
-                                   : (double)SDR_COMPATIBLE_MIN_MB * 1048576.0;
-  if (b < (double)SDR_COMPATIBLE_MIN_MB * 1048576.0)
-    b = (double)SDR_COMPATIBLE_MIN_MB * 1048576.0;
-  if (b > (double)SDR_COMPATIBLE_MAX_MB * 1048576.0)
-    b = (double)SDR_COMPATIBLE_MAX_MB * 1048576.0;
+  const double mib = 1048576.0;
+  double b = rays * SDR_COMPATIBLE_BYTES_PER_RAY, cap = SDR_COMPATIBLE_MAX_MB * mib;
+  if (pages > 0 && page > 0 && (double)pages * (double)page / SDR_COMPATIBLE_MEMORY_SHARE < cap)
+    cap = (double)pages * (double)page / SDR_COMPATIBLE_MEMORY_SHARE;
+  if (!(b <= cap))
+    b = cap;
+  if (b < SDR_COMPATIBLE_MIN_MB * mib)
+    b = SDR_COMPATIBLE_MIN_MB * mib;
   return (size_t)b;
 }
 

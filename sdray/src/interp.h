@@ -112,16 +112,19 @@ typedef struct sdr_interp_opts {
  * 1/16. */
 void sdr_interp_opts_init(sdr_interp_opts_t *o);
 
-/* The cache budget of each tree in mode compatible when none is given: a share of the machine's
- * memory (1 / SDR_COMPATIBLE_MEMORY_SHARE per tree), within [MIN, MAX] MiB. A conforming tree can
- * need gigabytes where the smoke has sharp edges; a budget far below what the image needs makes
- * compatible mode march most rays, so the default is generous but bounded. */
+/* The cache budget of each tree in mode compatible when none is given: BYTES_PER_RAY for each
+ * eye ray of the image (the converged conforming trees of the bench scenes hold 0.1-0.6 samples
+ * and under 1 KiB a ray), at least MIN_MB, at most MAX_MB and 1 / MEMORY_SHARE of the machine's
+ * memory. A conforming tree can need gigabytes where the smoke has sharp edges, which the bound
+ * prevents (a 96x72 render at 9 rays a pixel: 91 MiB a tree); a budget far below what the image
+ * needs makes compatible mode march most of its rays (16 MiB: 95% of a 400x300 barn's). */
+#define SDR_COMPATIBLE_BYTES_PER_RAY 1536.0
 #define SDR_COMPATIBLE_MEMORY_SHARE 8
-#define SDR_COMPATIBLE_MIN_MB 256
-#define SDR_COMPATIBLE_MAX_MB 4096
+#define SDR_COMPATIBLE_MIN_MB 16.0
+#define SDR_COMPATIBLE_MAX_MB 4096.0
 
-/* The default compatible budget of one tree in bytes on this machine (see above). */
-size_t sdr_compatible_default_bytes(void);
+/* The default compatible budget of one tree in bytes, for an image of `rays` eye rays. */
+size_t sdr_compatible_default_bytes(double rays);
 
 /* The options of a scene's render settings (mode, passes, tolerance, threshold, min_rays,
  * depth, weights, cache_mb) over the defaults; mode compatible without a cache_mb (scene or
