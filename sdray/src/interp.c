@@ -480,7 +480,7 @@ static void charge(sdr_interp_t *ip, int cls, const sd_simplex_t *leaf, uint64_t
  *    values agreeing proves little): where the smoke is too fine to interpolate, refinement would go on to the
  *    resolution limit and its samples would be lost; the budget bounds that loss to a few
  *    percent of the march, while a coherent region finishes far below it.
- * Runs under the tree's write lock. */
+ * Called by libsd from any thread (the regions have their own lock). */
 static int resolution_stop(void *user, const sd_simplex_t *s, const double v[SD_CORNERS][SD_DIM],
                            double error)
 {
