@@ -353,14 +353,51 @@ leaf_unchecked(const sd_nodes_t *t, const sd_simplex_t *s)
   return n && !refined(n);
 }
 
+static sd_status_t closure(sd_nodes_t *t, const sd_simplex_t *s, sd__star_split_fn split,
+                           void *user, int shared, int depth);
+
+/* Make the missing star member y exist beside other threads that split too (the sd-tree's
+ * closures): bisect its nearest stored ancestor, a leaf, by a closure of its own, until y is
+ * there. Serially that ancestor is y's parent (Maubach). Beside others it may be coarser: a star
+ * is bisected one member at a time, so while another thread is part way through a coarse star,
+ * a member it has bisected (whose children later closures may have bisected in turn) can lie
+ * next to one it has not reached yet; this closure then finishes that star, as two closures
+ * that meet do. An ancestor found refined was bisected since the lookups: its children are
+ * there now (a bisection stores them before the flag), so the next round starts lower. Each
+ * round goes a level down, so at most y's level rounds. */
+static sd_status_t
+make_member(sd_nodes_t *t, const sd_simplex_t *y, sd__star_split_fn split, void *user, int depth)
+{
+  for (int round = 0; round <= y->level; round++) {
+    if (sd_nodes_find(t, sd_simplex_key(y)))
+      return SD_OK;
+    sd_simplex_t a = *y;
+    const sd_node_t *an = NULL;
+    while (!an && a.level > 0) {
+      sd_simplex_parent(&a, &a);
+      an = sd_nodes_find(t, sd_simplex_key(&a));
+    }
+    if (!an)
+      return SD_ERR_FORMAT; /* no stored root: not a hierarchy */
+    if (!refined(an)) {
+      const sd_status_t st = closure(t, &a, split, user, 1, depth + 1);
+      if (st != SD_OK)
+        return st;
+    }
+  }
+  return sd_nodes_find(t, sd_simplex_key(y)) ? SD_OK : SD_ERR_FORMAT;
+}
+
 /* Maubach's closure as a star walk (docs/algorithms.md §7.2): collect the star of s's refinement
  * edge by crossing the facets that contain it, stepping only out of members that exist; a
  * missing member's parent is a coarser leaf, bisected first (recursively, so the members found
- * so far stay leaves); then hand the members that are still leaves to split. Safe beside other
- * threads that split too (the sd-tree's closures): a parent found refined means its children,
- * the member looked for among them, have just appeared. */
+ * so far stay leaves); then hand the members that are still leaves to split. shared: other
+ * threads split too (the sd-tree's closures), so a missing member's nearest stored ancestor may
+ * be coarser than its parent for a moment (make_member); serially that is a hierarchy that does
+ * not conform around s. */
 static sd_status_t
-closure(sd_nodes_t *t, const sd_simplex_t *s, sd__star_split_fn split, void *user, int depth)
+closure(sd_nodes_t *t, const sd_simplex_t *s, sd__star_split_fn split, void *user, int shared,
+        int depth)
 {
   sd_simplex_t star[SD__STAR_MAX];
   int n = 0;
@@ -373,16 +410,18 @@ closure(sd_nodes_t *t, const sd_simplex_t *s, sd__star_split_fn split, void *use
       sd_simplex_t y;
       if (i == k || !sd_simplex_neighbor(&star[m], i, &y, NULL) || sd__in_list(star, (size_t)n, &y))
         continue;
-      if (!sd_nodes_find(t, sd_simplex_key(&y))) {
+      if (shared) {
+        const sd_status_t st = make_member(t, &y, split, user, depth);
+        if (st != SD_OK)
+          return st;
+      } else if (!sd_nodes_find(t, sd_simplex_key(&y))) {
         sd_simplex_t par;
         sd_simplex_parent(&y, &par);
-        if (leaf_unchecked(t, &par)) {
-          sd_status_t st = closure(t, &par, split, user, depth + 1);
-          if (st != SD_OK)
-            return st;
-        } else if (!sd_nodes_find(t, sd_simplex_key(&y))) {
+        if (!leaf_unchecked(t, &par))
           return SD_ERR_FORMAT; /* Maubach: the missing member's parent is a leaf */
-        }
+        const sd_status_t st = closure(t, &par, split, user, 0, depth + 1);
+        if (st != SD_OK)
+          return st;
       }
       if (n == SD__STAR_MAX)
         return SD_ERR_FORMAT;
@@ -401,7 +440,7 @@ closure(sd_nodes_t *t, const sd_simplex_t *s, sd__star_split_fn split, void *use
 sd_status_t
 sd__nodes_closure(sd_nodes_t *t, const sd_simplex_t *s, sd__star_split_fn split, void *user)
 {
-  return closure(t, s, split, user, 0);
+  return closure(t, s, split, user, 1, 0);
 }
 
 typedef struct {
@@ -435,7 +474,7 @@ sd_nodes_bisect_compatible(sd_nodes_t *t, const sd_simplex_t *s, sd_star_fn hook
   if (s->level >= SD_MAX_LEVEL)
     return SD_ERR_LIMIT;
   serial_ctx_t c = {t, hook, user};
-  return closure(t, s, split_serial, &c, 0);
+  return closure(t, s, split_serial, &c, 0, 0);
 }
 
 sd__table_t *

@@ -21,7 +21,9 @@ sd__in_list(const sd_simplex_t *list, size_t n, const sd_simplex_t *s)
 
 /* Maubach's closure of leaf s (sd_nodes_bisect_compatible's walk), handing each star to split,
  * coarsest first: split(user, star, n) bisects star[0..n-1], leaves that share their refinement
- * edge, or returns why not (which stops the walk and is returned). */
+ * edge, or returns why not (which stops the walk and is returned). For closures beside other
+ * threads' (split claims each node): a missing star member may sit below a coarser leaf than its
+ * parent while another closure is part way through a star, which this walk then finishes. */
 typedef sd_status_t (*sd__star_split_fn)(void *user, const sd_simplex_t *star, int n);
 sd_status_t sd__nodes_closure(sd_nodes_t *t, const sd_simplex_t *s, sd__star_split_fn split,
                               void *user);

@@ -15,7 +15,8 @@
  *   publishes the split by setting SD_NODE_REFINED with release order; a reader that sees the
  *   flag sees the children. A thread that finds the node claimed waits for that one bisection,
  *   which never waits for anything itself. A compatible closure claims the nodes of its stars one
- *   at a time; two closures that meet finish each other's stars.
+ *   at a time; two closures that meet finish each other's stars (also a coarse star another
+ *   closure is part way through: nodes.c, make_member).
  * - A new vertex is inserted pending by the thread whose claim created it; that thread samples
  *   it with no lock held and publishes the values (channel 0 last, release); another thread that
  *   needs it sleeps until then. So each vertex is sampled exactly once. Final leaves never have
