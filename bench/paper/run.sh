@@ -117,7 +117,9 @@ row "on-demand, two-pass" od2 --mode on-demand --passes 2 $TUNE
 row "on-demand, three-pass" od3 --mode on-demand --passes 3 $TUNE
 # shellcheck disable=SC2086
 row "none (no compatibility)" none --mode none $TUNE
-row "on-demand, one-pass, paper's parameters (weights 1, depth 40)" od1-paper --mode on-demand
+row "on-demand, one-pass, paper's parameters (weights 1, depth 40)" od1-paper --paper --mode on-demand
+# sdray's own defaults (display tolerance, resolution limit, budget, line space from the eye)
+row "on-demand, one-pass, sdray's defaults (no option)" od1-default --mode on-demand
 echo
 OD1_SECS=$(cpu od1)
 OD1_PEAK=$(json tree_peak_bytes "$OUT/od1.json")
@@ -155,25 +157,28 @@ echo
 # ---- 2 threads --------------------------------------------------------------------------------
 echo "### The same at 2 threads (the trees shared by the threads)"
 echo
-echo "| algorithm | wall s, $THREADS thread(s) | wall s, 2 threads | CPU s, 2 threads | speed-up (wall), $THREADS | speed-up (wall), 2 | speed-up (CPU), 2 | load |"
-echo "|---|---|---|---|---|---|---|---|"
+echo "| algorithm | wall s, $THREADS thread(s) | wall s, 2 threads | CPU s, 2 threads | speed-up (wall), $THREADS | speed-up (wall), 2 | speed-up (CPU), 2 | wall $THREADS / wall 2 | CPU 2 / CPU $THREADS | load |"
+echo "|---|---|---|---|---|---|---|---|---|---|"
 render march-t2 2 --mode march
 T2_MARCH=$(json seconds "$OUT/march-t2.json")
 C2_MARCH=$(cpu march-t2)
-printf "| ray marching | %.2f | %.2f | %.2f | 1 | 1 | 1 | %s |\n" "$W_MARCH" "$T2_MARCH" "$C2_MARCH" "$LOAD_BEFORE"
+printf "| ray marching | %.2f | %.2f | %.2f | 1 | 1 | 1 | %.2f | %.2f | %s |\n" "$W_MARCH" "$T2_MARCH" "$C2_MARCH" \
+  "$(calc "%.2f" "$W_MARCH / $T2_MARCH")" "$(calc "%.2f" "$C2_MARCH / $(cpu march)")" "$LOAD_BEFORE"
 T2_JSON=""
-for n in compatible od1 od2; do
+for n in compatible od1 od2 od3; do
   case $n in
     compatible) a="--mode compatible" ;;
     od1) a="--mode on-demand --passes 1" ;;
     od2) a="--mode on-demand --passes 2" ;;
+    od3) a="--mode on-demand --passes 3" ;;
   esac
   # shellcheck disable=SC2086
   render "$n-t2" 2 $a $TUNE
   s1=$(json seconds "$OUT/$n.json"); s2=$(json seconds "$OUT/$n-t2.json"); c2=$(cpu "$n-t2")
-  printf "| %s | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %s |\n" "$n" "$s1" "$s2" "$c2" \
+  printf "| %s | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %s |\n" "$n" "$s1" "$s2" "$c2" \
     "$(calc "%.2f" "$W_MARCH / $s1")" "$(calc "%.2f" "$T2_MARCH / $s2")" \
-    "$(calc "%.2f" "$C2_MARCH / $c2")" "$LOAD_BEFORE"
+    "$(calc "%.2f" "$C2_MARCH / $c2")" "$(calc "%.2f" "$s1 / $s2")" \
+    "$(calc "%.2f" "$c2 / $(cpu "$n")")" "$LOAD_BEFORE"
   T2_JSON="$T2_JSON${T2_JSON:+, }{\"name\": \"$n\", \"wall_1\": $s1, \"wall_2\": $s2, \"cpu_2\": $c2, \"speedup_wall_1\": $(calc "%.3f" "$W_MARCH / $s1"), \"speedup_wall_2\": $(calc "%.3f" "$T2_MARCH / $s2")}"
 done
 echo
