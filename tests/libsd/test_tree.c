@@ -835,6 +835,39 @@ test_resolution(void)
   CHECK(direct > 50 && interp > 50, "both answers: %ld direct, %ld interpolated", direct, interp);
   CHECK(pr.max_error_seen == 0.0, "the predicate got e(S) of a constant: %g", pr.max_error_seen);
   check_tree(t, "resolution stops");
+  /* a leaf answered directly is not split for a hanging vertex (its queries interpolate
+   * nothing): refine the rest two levels further, so that the direct leaves on the border get
+   * midpoints on their edges, and ask the first points again */
+  pr.min_level += 2;
+  rng = 99;
+  for (int q = 0; q < 500; q++) {
+    double x[SD_DIM];
+    sd_query_result_t r;
+    random_point(&rng, x);
+    CHECK(sd_tree_query(t, x, SD_QUERY_REFINE | SD_QUERY_INTERPOLATE, &r) == SD_OK, "query");
+  }
+  {
+    long cracked_direct = 0;
+    rng = 11;
+    for (int q = 0; q < 500; q++) {
+      double x[SD_DIM];
+      sd_query_result_t a, b;
+      random_point(&rng, x);
+      CHECK(sd_tree_query(t, x, SD_QUERY_INTERPOLATE, &a) == SD_OK, "plain");
+      if (a.answer != SD_ANSWER_RES_STOP || !sd_tree_has_hanging_vertex(t, &a.leaf))
+        continue;
+      cracked_direct++;
+      CHECK(sd_tree_query(t, x, SD_QUERY_REFINE | SD_QUERY_INTERPOLATE, &b) == SD_OK, "refine");
+      CHECK(b.answer == SD_ANSWER_RES_STOP && sd_simplex_key(&b.leaf) == sd_simplex_key(&a.leaf),
+            "a direct leaf with a hanging vertex answers unsplit (answer %d, level %d -> %d)",
+            (int)b.answer, a.leaf.level, b.leaf.level);
+      CHECK(b.hanging == 0, "a direct answer reports no hanging vertex");
+    }
+    /* (in 2D the leaves at these levels are wide, so the border's neighbours are direct too) */
+    CHECK(SD_DIM < 3 || cracked_direct > 0, "some direct leaf has a hanging vertex (%ld)",
+          cracked_direct);
+  }
+  check_tree(t, "direct leaves unsplit");
   /* the cursor's cached answer agrees with the plain query */
   {
     sd_tree_cursor_t c;
