@@ -39,9 +39,8 @@ typedef struct tls {
   long long rays, interpolated, marched_depth, marched_not_final, marched_eye_inside;
   long long marched_clipped, marched_resolution, hanging, compared;
   long long memo_hits;                  /* samples answered from the memo (compatible) */
-  long long sampled;                    /* samples taken (the smoke marched for a line) */
+  uint64_t sampled;                     /* samples taken (the smoke marched for a line) */
   double sample_seconds, query_seconds, march_seconds, compare_seconds;
-  uint64_t samples_taken;               /* sample_line calls on this thread (the budgets) */
   int untimed;                          /* queries since the last timed one */
   double ec_sum, ec_max, eo_sum, eo_max;
   int px, py, pray;                     /* the pixel and ray being rendered (ray_begin) */
@@ -318,7 +317,6 @@ static int sample_line(void *user, const double x[SD_DIM], float *out)
           (float)((x[k] - m->dom_lo[c->cls][k]) / (m->dom_hi[c->cls][k] - m->dom_lo[c->cls][k]));
   }
   t->sample_seconds += now_seconds() - t0;
-  t->samples_taken++;
   t->sampled++;
   return 0;
 }
@@ -899,13 +897,13 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
     if (!(tr = get_index(ip, t, cls)))
       return -1;
     {
-      const uint64_t before = t->samples_taken;
+      const uint64_t before = t->sampled;
       st = index_query(t, tr, cls, x, SD_QUERY_REFINE, &res);
       if (st != SD_OK) {
         query_failed(ip, tr, cls, st);
         return -1;
       }
-      charge(ip, cls, &res.leaf, t->samples_taken - before);
+      charge(ip, cls, &res.leaf, t->sampled - before);
       return 0;
     }
   }
@@ -933,7 +931,7 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
     q0 = now_seconds();
     s0 = t->sample_seconds;
   }
-  taken = t->samples_taken;
+  taken = t->sampled;
   st = index_query(t, tr, cls, x,
                    ip->o.mode == SDR_MODE_COMPATIBLE ? SD_QUERY_INTERPOLATE
                                                      : SD_QUERY_REFINE | SD_QUERY_INTERPOLATE,
@@ -942,7 +940,7 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
     query_failed(ip, tr, cls, st);
     return -1;
   }
-  charge(ip, cls, &res.leaf, t->samples_taken - taken);
+  charge(ip, cls, &res.leaf, t->sampled - taken);
   if (timed)
     t->query_seconds +=
         QUERY_TIMING_STRIDE * ((now_seconds() - q0) - (t->sample_seconds - s0));
@@ -1381,6 +1379,21 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
   return 0;
 }
 
+/* Add thread t's per-ray counters and sample counts into *st (both stats calls). */
+static void add_ray_counters(const tls_t *t, sdr_interp_stats_t *st)
+{
+  st->reused_samples += (uint64_t)t->memo_hits;
+  st->new_samples += (uint64_t)t->sampled; /* the callback's calls: every vertex sample */
+  st->rays += t->rays;
+  st->interpolated += t->interpolated;
+  st->marched_depth += t->marched_depth;
+  st->marched_not_final += t->marched_not_final;
+  st->marched_eye_inside += t->marched_eye_inside;
+  st->marched_clipped += t->marched_clipped;
+  st->marched_resolution += t->marched_resolution;
+  st->hanging_answers += t->hanging;
+}
+
 void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st)
 {
   const tls_t *t;
@@ -1421,16 +1434,7 @@ void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st)
       st->memo_bytes += sd_verts_bytes(ip->memo[c]);
     }
   for (t = ip->tls_list; t; t = t->next) {
-    st->reused_samples += (uint64_t)t->memo_hits;
-    st->new_samples += (uint64_t)t->sampled; /* the callback's calls: every vertex sample */
-    st->rays += t->rays;
-    st->interpolated += t->interpolated;
-    st->marched_depth += t->marched_depth;
-    st->marched_not_final += t->marched_not_final;
-    st->marched_eye_inside += t->marched_eye_inside;
-    st->marched_clipped += t->marched_clipped;
-    st->marched_resolution += t->marched_resolution;
-    st->hanging_answers += t->hanging;
+    add_ray_counters(t, st);
     st->sample_seconds += t->sample_seconds;
     st->query_seconds += t->query_seconds;
     st->march_seconds += t->march_seconds;
@@ -1452,18 +1456,8 @@ void sdr_interp_counters(const sdr_interp_t *ip, sdr_interp_stats_t *st)
   st->passes = ip->passes;
   st->seconds = ip->seconds;
   st->refine_seconds = ip->refine_seconds;
-  for (t = ip->tls_list; t; t = t->next) {
-    st->new_samples += (uint64_t)t->sampled;
-    st->reused_samples += (uint64_t)t->memo_hits;
-    st->rays += t->rays;
-    st->interpolated += t->interpolated;
-    st->marched_depth += t->marched_depth;
-    st->marched_not_final += t->marched_not_final;
-    st->marched_eye_inside += t->marched_eye_inside;
-    st->marched_clipped += t->marched_clipped;
-    st->marched_resolution += t->marched_resolution;
-    st->hanging_answers += t->hanging;
-  }
+  for (t = ip->tls_list; t; t = t->next)
+    add_ray_counters(t, st);
 }
 
 /* Compatible mode: move the samples of every tree into the memo and drop the trees, so that the
