@@ -23,6 +23,7 @@
 typedef struct dir3 {
   double d[3], inv[3];
   int zero[3];
+  int neg[3]; /* d[k] < 0: the slab is entered through its max side (no swap in the test) */
 } dir3_t;
 
 /* One piece of a ray inside a solid, t0 < t1; f0/f1 name the surface at each end as
@@ -39,14 +40,15 @@ typedef struct span_list {
 
 typedef struct ray {
   double o[3];
-  dir3_t w;            /* world-space direction */
+  const dir3_t *w;     /* world-space direction: wbuf, or a parallel light's own (not copied) */
+  dir3_t wbuf;
   const dir3_t *dirs;  /* per object: object-space direction, or NULL (compute) */
   uint64_t live;       /* with a light grid: bit i = object i may meet this ray; else ~0 */
   int masked;          /* live is meaningful (the scene has at most 64 objects) */
 } ray_t;
 
 typedef struct bbox {
-  double lo[3], hi[3];
+  double c[2][3]; /* the min corner, then the max corner */
 } bbox_t;
 
 typedef struct light_data {
@@ -81,6 +83,7 @@ static void dir_prepare(dir3_t *p, const double d[3])
   for (k = 0; k < 3; k++) {
     p->d[k] = d[k];
     p->zero[k] = d[k] == 0.0;
+    p->neg[k] = d[k] < 0.0;
     p->inv[k] = p->zero[k] ? 0.0 : 1.0 / d[k];
   }
 }
@@ -105,25 +108,23 @@ static void to_object_dir(const sdr_object_t *ob, const double d[3], double out[
              ob->xform.inv_m[k][2] * d[2];
 }
 
-/* Clip [*t0, *t1] by the slab lo <= o + t d <= hi on every axis; 0 if it becomes empty. */
-static int clip_slabs(const double o[3], const dir3_t *d, const double lo[3], const double hi[3],
-                      double *t0, double *t1, int *ax0, int *ax1)
+/* Clip [*t0, *t1] by the slab box[0] <= o + t d <= box[1] (box[0] <= box[1]) on every axis; 0 if
+ * it becomes empty. The side a slab is entered through comes from the sign of d, which makes
+ * the same two values as computing both and ordering them, without the unpredictable branch
+ * (this is the shadow rays' innermost test). */
+static inline int clip_slabs(const double o[3], const dir3_t *d, const double box[2][3], double *t0,
+                      double *t1, int *ax0, int *ax1)
 {
   int k;
   for (k = 0; k < 3; k++) {
     double a, b;
     if (d->zero[k]) {
-      if (o[k] < lo[k] || o[k] > hi[k])
+      if (o[k] < box[0][k] || o[k] > box[1][k])
         return 0;
       continue;
     }
-    a = (lo[k] - o[k]) * d->inv[k];
-    b = (hi[k] - o[k]) * d->inv[k];
-    if (a > b) {
-      double t = a;
-      a = b;
-      b = t;
-    }
+    a = (box[d->neg[k]][k] - o[k]) * d->inv[k];
+    b = (box[1 - d->neg[k]][k] - o[k]) * d->inv[k];
     if (a > *t0) {
       *t0 = a;
       *ax0 = k;
@@ -141,7 +142,7 @@ static int clip_slabs(const double o[3], const dir3_t *d, const double lo[3], co
 static int bbox_hit(const bbox_t *b, const ray_t *r, double tmin, double tmax)
 {
   int a0 = -1, a1 = -1;
-  return clip_slabs(r->o, &r->w, b->lo, b->hi, &tmin, &tmax, &a0, &a1);
+  return clip_slabs(r->o, r->w, b->c, &tmin, &tmax, &a0, &a1);
 }
 
 /* Real roots of t^2 * A + 2 B t + C = 0 in *t0 <= *t1; 0 when none (or A == 0). */
@@ -364,25 +365,29 @@ static void eval_prim(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmi
   out->n = 0;
   to_object_point(ob, r->o, o);
   if (!ob->has_xform)
-    d = &r->w;
+    d = r->w;
   else if (r->dirs)
     d = &r->dirs[oi];
   else {
-    to_object_dir(ob, r->w.d, dbuf);
+    to_object_dir(ob, r->w->d, dbuf);
     dir_prepare(&local, dbuf);
     d = &local;
   }
   if (ob->kind == SDR_SHAPE_BOX) {
-    double t0 = -HUGE_VAL, t1 = HUGE_VAL;
-    int a0 = 0, a1 = 0;
-    if (!clip_slabs(o, d, g->corner[oi][0], g->corner[oi][1], &t0, &t1, &a0, &a1))
+    /* The commonest primitive, clipped to the window by the slab test itself: an end stays on
+     * the window (no surface) unless a slab moves it strictly inside, which is what the general
+     * clip below decides, and a ray missing the window is rejected at the first slab. */
+    double t0 = tmin, t1 = tmax;
+    int a0 = -1, a1 = -1;
+    if (!clip_slabs(o, d, (const double(*)[3])g->corner[oi], &t0, &t1, &a0, &a1))
       return;
     /* the face an end lies on: axis * 2, + 1 for the max side */
-    out->s[0].f0 = id + a0 * 2 + (d->d[a0] < 0.0);
-    out->s[0].f1 = id + a1 * 2 + (d->d[a1] > 0.0);
+    out->s[0].f0 = a0 < 0 ? FACE_NONE : id + a0 * 2 + (d->d[a0] < 0.0);
+    out->s[0].f1 = a1 < 0 ? FACE_NONE : id + a1 * 2 + (d->d[a1] > 0.0);
     out->s[0].t0 = t0;
     out->s[0].t1 = t1;
     out->n = 1;
+    return;
   } else if (ob->kind == SDR_SHAPE_SPHERE) {
     double oc[3] = {o[0] - ob->a.x, o[1] - ob->a.y, o[2] - ob->a.z};
     double A = d->d[0] * d->d[0] + d->d[1] * d->d[1] + d->d[2] * d->d[2];
@@ -577,8 +582,8 @@ static void bbox_empty(bbox_t *b)
 {
   int k;
   for (k = 0; k < 3; k++) {
-    b->lo[k] = HUGE_VAL;
-    b->hi[k] = -HUGE_VAL;
+    b->c[0][k] = HUGE_VAL;
+    b->c[1][k] = -HUGE_VAL;
   }
 }
 
@@ -586,10 +591,10 @@ static void bbox_add(bbox_t *b, const double p[3])
 {
   int k;
   for (k = 0; k < 3; k++) {
-    if (p[k] < b->lo[k])
-      b->lo[k] = p[k];
-    if (p[k] > b->hi[k])
-      b->hi[k] = p[k];
+    if (p[k] < b->c[0][k])
+      b->c[0][k] = p[k];
+    if (p[k] > b->c[1][k])
+      b->c[1][k] = p[k];
   }
 }
 
@@ -640,8 +645,8 @@ static int prepare_bounds(sdr_geom_t *g, size_t oi, int depth, char *err, size_t
   }
   if (ob->kind == SDR_SHAPE_PLANE) {
     for (k = 0; k < 3; k++) {
-      b->lo[k] = -HUGE_VAL;
-      b->hi[k] = HUGE_VAL;
+      b->c[0][k] = -HUGE_VAL;
+      b->c[1][k] = HUGE_VAL;
     }
     return 0;
   }
@@ -685,15 +690,15 @@ static int prepare_bounds(sdr_geom_t *g, size_t oi, int depth, char *err, size_t
     cb = &g->box[ci];
     for (k = 0; k < 3; k++) {
       if (ob->kind == SDR_SHAPE_UNION || c == 0) {
-        if (cb->lo[k] < b->lo[k])
-          b->lo[k] = cb->lo[k];
-        if (cb->hi[k] > b->hi[k])
-          b->hi[k] = cb->hi[k];
+        if (cb->c[0][k] < b->c[0][k])
+          b->c[0][k] = cb->c[0][k];
+        if (cb->c[1][k] > b->c[1][k])
+          b->c[1][k] = cb->c[1][k];
       } else if (ob->kind == SDR_SHAPE_INTERSECTION) {
-        if (cb->lo[k] > b->lo[k])
-          b->lo[k] = cb->lo[k];
-        if (cb->hi[k] < b->hi[k])
-          b->hi[k] = cb->hi[k];
+        if (cb->c[0][k] > b->c[0][k])
+          b->c[0][k] = cb->c[0][k];
+        if (cb->c[1][k] < b->c[1][k])
+          b->c[1][k] = cb->c[1][k];
       }
     }
   }
@@ -756,7 +761,7 @@ static int light_grid_build(sdr_geom_t *g, light_data_t *ld)
     double r4[4] = {HUGE_VAL, -HUGE_VAL, HUGE_VAL, -HUGE_VAL};
     int c, finite = 1;
     for (k = 0; k < 3; k++)
-      if (!(bb->lo[k] > -HUGE_VAL && bb->hi[k] < HUGE_VAL && bb->lo[k] <= bb->hi[k]))
+      if (!(bb->c[0][k] > -HUGE_VAL && bb->c[1][k] < HUGE_VAL && bb->c[0][k] <= bb->c[1][k]))
         finite = 0;
     if (!finite) { /* unbounded (planes) or never prepared: always live */
       ld->outside |= (uint64_t)1 << i;
@@ -764,8 +769,8 @@ static int light_grid_build(sdr_geom_t *g, light_data_t *ld)
       r4[1] = r4[3] = HUGE_VAL;
     } else {
       for (c = 0; c < 8; c++) {
-        double p[3] = {(c & 1) ? bb->hi[0] : bb->lo[0], (c & 2) ? bb->hi[1] : bb->lo[1],
-                       (c & 4) ? bb->hi[2] : bb->lo[2]};
+        double p[3] = {(c & 1) ? bb->c[1][0] : bb->c[0][0], (c & 2) ? bb->c[1][1] : bb->c[0][1],
+                       (c & 4) ? bb->c[1][2] : bb->c[0][2]};
         double pu = p[0] * ld->u[0] + p[1] * ld->u[1] + p[2] * ld->u[2];
         double pv = p[0] * ld->v[0] + p[1] * ld->v[1] + p[2] * ld->v[2];
         if (pu < r4[0]) r4[0] = pu;
@@ -932,7 +937,8 @@ static void ray_init(ray_t *r, sdr_vec3_t o, sdr_vec3_t d)
 {
   double dd[3] = {d.x, d.y, d.z};
   r->o[0] = o.x, r->o[1] = o.y, r->o[2] = o.z;
-  dir_prepare(&r->w, dd);
+  dir_prepare(&r->wbuf, dd);
+  r->w = &r->wbuf;
   r->dirs = NULL;
   r->live = ~(uint64_t)0;
   r->masked = 0;
@@ -954,7 +960,7 @@ static sdr_vec3_t face_normal(const sdr_geom_t *g, long f, const ray_t *r, doubl
   if (face < 6) {
     n[face / 2] = 1.0;
   } else if (face == FACE_SPHERE || face == FACE_SIDE || face == FACE_TORUS) {
-    double p[3] = {r->o[0] + t * r->w.d[0], r->o[1] + t * r->w.d[1], r->o[2] + t * r->w.d[2]};
+    double p[3] = {r->o[0] + t * r->w->d[0], r->o[1] + t * r->w->d[1], r->o[2] + t * r->w->d[2]};
     double q[3];
     to_object_point(ob, p, q);
     if (face == FACE_SPHERE) {
@@ -1133,9 +1139,10 @@ static double self_eps(const double p[3])
   return 1e-7 * (1.0 + m);
 }
 
-int sdr_geom_light_blocked(const sdr_geom_t *g, size_t li, sdr_vec3_t p)
+int sdr_geom_light_blocked(const sdr_geom_t *g, size_t li, const sdr_vec3_t *pp)
 {
   const sdr_light_t *L = &g->s->lights[li];
+  const sdr_vec3_t p = *pp;
   ray_t r;
   double eps;
   r.o[0] = p.x, r.o[1] = p.y, r.o[2] = p.z;
@@ -1148,7 +1155,7 @@ int sdr_geom_light_blocked(const sdr_geom_t *g, size_t li, sdr_vec3_t p)
                   (L->location.z - p.z) * ld->toward[2];
     if (tmax <= eps)
       return 0;
-    r.w = ld->w;
+    r.w = &ld->w;
     r.dirs = ld->dirs;
     r.live = light_live(ld, r.o);
     r.masked = ld->grid != NULL;
@@ -1158,7 +1165,8 @@ int sdr_geom_light_blocked(const sdr_geom_t *g, size_t li, sdr_vec3_t p)
     double len = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
     if (len <= eps)
       return 0;
-    dir_prepare(&r.w, d);
+    dir_prepare(&r.wbuf, d);
+    r.w = &r.wbuf;
     r.dirs = NULL;
     r.live = ~(uint64_t)0;
     r.masked = 0;
@@ -1226,8 +1234,8 @@ int sdr_geom_object_spans(const sdr_geom_t *g, size_t oi, sdr_vec3_t o, sdr_vec3
 void sdr_geom_object_bounds(const sdr_geom_t *g, size_t oi, sdr_vec3_t *lo, sdr_vec3_t *hi)
 {
   const bbox_t *b = &g->box[oi];
-  lo->x = b->lo[0], lo->y = b->lo[1], lo->z = b->lo[2];
-  hi->x = b->hi[0], hi->y = b->hi[1], hi->z = b->hi[2];
+  lo->x = b->c[0][0], lo->y = b->c[0][1], lo->z = b->c[0][2];
+  hi->x = b->c[1][0], hi->y = b->c[1][1], hi->z = b->c[1][2];
 }
 
 int sdr_geom_object_inside(const sdr_geom_t *g, size_t oi, sdr_vec3_t p)

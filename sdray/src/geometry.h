@@ -60,8 +60,9 @@ int sdr_geom_occluded(const sdr_geom_t *g, sdr_vec3_t o, sdr_vec3_t d, double tm
  * light). Parallel lights use the precomputed directions; as in POV-Ray, only solids between p
  * and the plane through the light's location perpendicular to its direction cast shadows.
  * Self-intersection is avoided by starting the shadow ray a tiny relative distance from p.
- * Cost: O(objects), the cheapest query here. */
-int sdr_geom_light_blocked(const sdr_geom_t *g, size_t li, sdr_vec3_t p);
+ * Cost: O(objects), the cheapest query here; p is passed by address because this is the march's
+ * innermost call (a 24-byte struct by value goes through the stack, and its copy stalls). */
+int sdr_geom_light_blocked(const sdr_geom_t *g, size_t li, const sdr_vec3_t *p);
 
 /* Unit direction from p toward light li and the distance to it (HUGE_VAL for parallel lights). */
 sdr_vec3_t sdr_geom_light_dir(const sdr_geom_t *g, size_t li, sdr_vec3_t p, double *dist);

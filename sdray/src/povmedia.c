@@ -430,7 +430,7 @@ static int light_at(const piece_t *pc, size_t li, sdr_vec3_t h, double col[3], s
     return 0;
   if (L->shadowless)
     return 1;
-  if (sdr_geom_light_blocked(pv->g, li, h))
+  if (sdr_geom_light_blocked(pv->g, li, &h))
     return 0;
   shadow_transmit(pv, h, *w, dist, pc->set, pc->rng, T);
   col[0] *= T[0], col[1] *= T[1], col[2] *= T[2];
@@ -1027,7 +1027,7 @@ int sdr_pov_surface_light(const sdr_pov_t *pv, size_t li, sdr_vec3_t p, sdr_vec3
     return 0;
   if (L->shadowless)
     return 1;
-  if (sdr_geom_light_blocked(pv->g, li, p))
+  if (sdr_geom_light_blocked(pv->g, li, &p))
     return 0;
   if (pv->shadowing && !pv->disabled) {
     cross_t cr[MAX_CONTAINERS * MAX_SPANS * 2];

@@ -184,7 +184,7 @@ int sdr_renderer_surface(const sdr_renderer_t *r, sdr_vec3_t o, sdr_vec3_t dir, 
     } else {
       w = sdr_light_ray(&s->lights[i], p, &dist);
       k = mat->diffuse * vdot(n, w);
-      if (!(k > 0.0) || sdr_geom_light_blocked(r->g, i, p))
+      if (!(k > 0.0) || sdr_geom_light_blocked(r->g, i, &p))
         continue;
       a = sdr_light_attenuation(&s->lights[i], p, w, dist);
       lc.r = a * s->lights[i].color.r;

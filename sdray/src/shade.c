@@ -125,18 +125,18 @@ double sdr_shader_field(const sdr_shader_t *sh, sdr_vec3_t p, int lit)
 
 /* The share of light L's colour that reaches p: the spotlight or cylinder falloff and the fade
  * (POV-Ray's meaning, as on surfaces); 1 at once for a plain point light, the common case. */
-static double light_gain(const sdr_light_t *L, sdr_vec3_t p)
+static double light_gain(const sdr_light_t *L, const sdr_vec3_t *p)
 {
   double dist;
   sdr_vec3_t w;
   if (L->kind == SDR_LIGHT_POINT && !(L->fade_power > 0.0))
     return 1.0;
-  w = sdr_light_ray(L, p, &dist);
-  return sdr_light_attenuation(L, p, w, dist);
+  w = sdr_light_ray(L, *p, &dist);
+  return sdr_light_attenuation(L, *p, w, dist);
 }
 
 /* The AppNote's li: sum of the colours of the unblocked media-interacting lights. */
-static void light_at(const sdr_shader_t *sh, sdr_vec3_t p, double li[3])
+static void light_at(const sdr_shader_t *sh, const sdr_vec3_t *p, double li[3])
 {
   size_t i;
   li[0] = li[1] = li[2] = 0.0;
@@ -158,7 +158,7 @@ sdr_rgb_t sdr_shader_light(const sdr_shader_t *sh, sdr_vec3_t p)
 {
   double li[3];
   sdr_rgb_t c;
-  light_at(sh, p, li);
+  light_at(sh, &p, li);
   c.r = li[0], c.g = li[1], c.b = li[2];
   return c;
 }
@@ -215,7 +215,7 @@ static long march_appnote(const sdr_shader_t *sh, sdr_vec3_t a, const double D[3
       p.x = pa[0] + d * D[0];
       p.y = pa[1] + d * D[1];
       p.z = pa[2] + d * D[2];
-      light_at(sh, p, li);
+      light_at(sh, &p, li);
       if (m->use_noise) {
         double q[3] = {qa[0] + d * qD[0], qa[1] + d * qD[1], qa[2] + d * qD[2]};
         dtau = half_density * field_q(sh, q, all_octaves || li[0] + li[1] + li[2] > 0.01);
@@ -339,9 +339,9 @@ static long march_physical(const sdr_shader_t *sh, sdr_vec3_t a, const double D[
         const sdr_light_t *L = &s->lights[sh->lights[l]];
         double dist, ph, a, Tl[3] = {1, 1, 1};
         sdr_vec3_t w;
-        if (sh->g && sdr_geom_light_blocked(sh->g, sh->lights[l], p))
+        if (sh->g && sdr_geom_light_blocked(sh->g, sh->lights[l], &p))
           continue;
-        if (!((a = light_gain(L, p)) > 0.0))
+        if (!((a = light_gain(L, &p)) > 0.0))
           continue;
         w = sdr_geom_light_dir(sh->g, sh->lights[l], p, &dist);
         ph = a * phase(m, w.x * D[0] + w.y * D[1] + w.z * D[2]);

@@ -203,7 +203,7 @@ static void test_warehouse_windows(void)
   for (i = 0; i < 40000; i++) {
     sdr_vec3_t p = fx_v(-59.99 + 119.98 * next_u(&seed), 0.01 + 49.98 * next_u(&seed),
                         -5.99 + 105.98 * next_u(&seed));
-    int want = warehouse_lit(w, p), got = sdr_geom_light_blocked(g, 0, p) ? 0 : 1;
+    int want = warehouse_lit(w, p), got = sdr_geom_light_blocked(g, 0, &p) ? 0 : 1;
     if (want < 0)
       continue;
     CHECK(got == want, "sun at (%.6f, %.6f, %.6f): lit %d, expected %d", p.x, p.y, p.z, got,
@@ -216,7 +216,10 @@ static void test_warehouse_windows(void)
   CHECK(lit > n / 50 && lit < n / 2, "a plausible sunlit fraction: %d of %d", lit, n);
   CHECK(sdr_geom_inside(g, fx_v(-61, 10, 50)) && !sdr_geom_inside(g, fx_v(-61, 30, 58)),
         "wall solid, window open");
-  CHECK(sdr_geom_light_blocked(g, 1, fx_v(0, 10, 50)) == 0, "shadowless light never blocked");
+  {
+    sdr_vec3_t q = fx_v(0, 10, 50);
+    CHECK(sdr_geom_light_blocked(g, 1, &q) == 0, "shadowless light never blocked");
+  }
   /* out through the middle of a window: nothing is hit; beside it: the wall's inner face */
   CHECK(!sdr_geom_intersect(g, fx_v(0, 33, 58), fx_v(-1, 0, 0), 0, HUGE_VAL, &h), "window");
   CHECK(sdr_geom_intersect(g, fx_v(0, 10, 58), fx_v(-1, 0, 0), 0, HUGE_VAL, &h), "wall");
@@ -280,7 +283,7 @@ static void test_shadow_paths_agree(void)
     int fast, general;
     if (sdr_geom_inside(g, p))
       continue;
-    fast = sdr_geom_light_blocked(g, 0, p);
+    fast = sdr_geom_light_blocked(g, 0, &p);
     general = sdr_geom_intersect(g, p, w, 1e-6, HUGE_VAL, &h);
     CHECK(fast == general, "point (%.6f, %.6f, %.6f): light buffer %d, intersection %d", p.x, p.y,
           p.z, fast, general);
