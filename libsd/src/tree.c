@@ -31,8 +31,8 @@
  * Failures. A sample that fails leaves its vertices *orphaned*: channel 0 holds a NaN with the
  * payload ORPHAN_BITS instead of the plain NaN of a vertex being sampled, so that no leaf using
  * them answers or becomes final, nobody waits for them, and a prune may drop them (nobody owns
- * them). A query that needs an orphan takes it over with one compare-and-swap of channel 0
- * (ORPHAN_BITS -> NaN: pending, owned by the winner, whom the others wait for) and samples it
+ * them). A query that needs an orphan takes it over by turning channel 0 from ORPHAN_BITS to
+ * NaN under orphan_mu (pending, owned by the winner, whom the others wait for) and samples it
  * again; it fails only if its own samples do. The next refining query also takes over every
  * orphan of the tree's list (orphan_mu guards the list; only a failed sample adds to it and only
  * a query that finds it non-empty takes it, so while no sample fails no query touches the mutex).
@@ -250,12 +250,24 @@ is_orphan(const float *v)
 }
 
 /* Take orphan v over: 1 when this thread won it (it is pending again, this thread's to sample).
- * The generic compare-and-swap compares bytes, so NaN payloads compare exactly. */
+ * Takeovers are serialised by orphan_mu (they happen only after a failed sample, so the lock
+ * costs the common path nothing): a thread that comes second sees the winner's pending value
+ * and writes nothing. A compare-and-swap would be as correct, but ThreadSanitizer counts a
+ * failed one as a write, which then races with every reader of the sample the winner publishes
+ * (reported as a race, never seen as a wrong value). Only the vertex's owner turns it from
+ * pending to orphaned, and only a takeover turns it back, so the test and the store under the
+ * lock cannot interleave with another change. */
 static int
-adopt_orphan(float *v)
+adopt_orphan(sd_tree_t *t, float *v)
 {
-  float want = orphan_value(), mine = NAN;
-  return __atomic_compare_exchange(v, &want, &mine, 0, __ATOMIC_SEQ_CST, __ATOMIC_SEQ_CST);
+  pthread_mutex_lock(&t->orphan_mu);
+  const int won = is_orphan(v);
+  if (won) {
+    float mine = NAN;
+    __atomic_store(v, &mine, __ATOMIC_SEQ_CST);
+  }
+  pthread_mutex_unlock(&t->orphan_mu);
+  return won;
 }
 
 /* 1 if one of the values is an orphaned vertex's. */
@@ -1604,7 +1616,7 @@ adopt_orphans(sd_tree_t *t, const sd_coord_t v[SD_CORNERS][SD_DIM],
 {
   size_t n = 0;
   for (int i = 0; i < SD_CORNERS; i++)
-    if (is_orphan(vals[i]) && owned_reserve(t, own) && adopt_orphan((float *)vals[i])) {
+    if (is_orphan(vals[i]) && owned_reserve(t, own) && adopt_orphan(t, (float *)vals[i])) {
       own->keys[own->n++] = sd_vertex_key(v[i]);
       n++;
     }
@@ -1638,7 +1650,7 @@ retry_orphans(sd_tree_t *t, sd__stripe_t *sp)
       continue; /* sampled since by a query that needed it, or pruned */
     if (!owned_reserve(t, &own))
       break; /* out of memory: the rest wait for the next query */
-    if (adopt_orphan(f))
+    if (adopt_orphan(t, f))
       own.keys[own.n++] = keys[i];
   }
   sd__gate_leave(&t->gate, sp, entered);

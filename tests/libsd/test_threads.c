@@ -614,16 +614,7 @@ main(void)
     }
     snapshot_free(&base);
   }
-#if defined(__SANITIZE_THREAD__)
-  /* Known defect, open: under ThreadSanitizer some runs report a race in the
-   * failure path (a thread reads a vertex that another thread is taking over as an orphan), which
-   * suggests that a sampled vertex can be marked orphaned; docs/libsd.md, "Known defects". The
-   * failure checks run in every other build. */
-  (void)test_failures;
-  printf("test_failures: not run under ThreadSanitizer (a known race, docs/libsd.md)\n");
-#else
   test_failures((const double(*)[SD_DIM])pts, n);
-#endif
   free(pts);
   printf("test_threads (d=%d): %ld checks: ok\n", SD_DIM, sd_test_checks);
   return 0;
