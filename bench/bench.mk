@@ -53,6 +53,12 @@ $(BENCH_COMPARE_TOOL): bench/scenes/compare.c $(BUILD)/sdray/rel/libsdr.a $(SDRA
 bench-scenes: $(SDRAY) $(BENCH_COMPARE_TOOL)
 	SDRAY=$(SDRAY) COMPARE=$(BENCH_COMPARE_TOOL) BENCH_SIZE=$(BENCH_SIZE) BENCH_RAYS=$(BENCH_RAYS) \
 	  sh bench/scenes/run.sh
+# make bench-heldout: the same on scenes/heldout/*.sds, written after the defaults were chosen
+# and never used to choose them (docs/results.md, "Held-out scenes")
+.PHONY: bench-heldout
+bench-heldout: $(SDRAY) $(BENCH_COMPARE_TOOL)
+	SDRAY=$(SDRAY) COMPARE=$(BENCH_COMPARE_TOOL) BENCH_SIZE=$(BENCH_SIZE) BENCH_RAYS=$(BENCH_RAYS) \
+	  SCENES="$(wildcard scenes/heldout/*.sds)" OUT=$(BUILD)/bench/heldout sh bench/scenes/run.sh
 # the benchmark itself on a tiny image: its table is whole and every ray is accounted for
 .PHONY: check-bench-scenes
 check-bench-scenes: $(SDRAY) $(BENCH_COMPARE_TOOL)

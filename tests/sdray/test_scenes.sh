@@ -1,5 +1,5 @@
 #!/bin/sh
-# test_scenes.sh: make bench-scenes in miniature: every scene of scenes/bench/ and scenes/
+# test_scenes.sh: make bench-scenes in miniature: every scene of scenes/bench/, scenes/heldout/ and scenes/
 # renders by the march and by interpolation with the default settings (and in compatible mode),
 # every ray that meets the media is accounted for with its reason (interpolated, marched at the
 # resolution limit, for the eye, at the depth constraint, not final, clipped), the samples stay
@@ -26,7 +26,7 @@ json() {
   echo "${v:-missing}"
 }
 
-for scene in scenes/bench/*.sds scenes/*.sds; do
+for scene in scenes/bench/*.sds scenes/heldout/*.sds scenes/*.sds; do
   name=$(basename "$scene" .sds)
   "$SDRAY" -q -s 32x24 -r 1 -t 2 -m march -o "$T/$name-m.exr" "$scene" 2>"$T/err" ||
     { fail "$name: march: $(cat "$T/err")"; continue; }
