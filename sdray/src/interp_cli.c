@@ -138,8 +138,13 @@ void sdr_interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_stats
   json_num(f, "refine_seconds", st->refine_seconds, 1);
   json_num(f, "sample_seconds", st->sample_seconds, 1);
   json_num(f, "locate_interpolate_seconds", st->query_seconds, 1);
-  json_num(f, "locate_interpolate_us_per_ray",
-           st->interpolated ? 1e6 * st->query_seconds / st->interpolated : 0.0, 1);
+  {
+    /* every ray that queried a tree pays the locate, the marched ones too */
+    const long long queried =
+        st->interpolated + st->marched_resolution + st->marched_depth + st->marched_not_final;
+    json_num(f, "locate_interpolate_us_per_ray", queried ? 1e6 * st->query_seconds / queried : 0.0,
+             1);
+  }
   json_num(f, "march_seconds", st->march_seconds, 1);
   json_num(f, "sample_us", st->new_samples ? 1e6 * st->sample_seconds / st->new_samples : 0.0,
            1);
