@@ -598,6 +598,121 @@ test_cursor(void)
   }
 }
 
+/* ---- every answer against a plain recomputation, leaf by leaf --------------------------- */
+
+/* A hanging vertex of s by brute force: a stored vertex at the midpoint of one of its edges,
+ * looked up one by one through the public vertex lookup (no filter, no prefetch, no cursor). */
+static int
+brute_hanging(const sd_tree_t *t, const sd_simplex_t *s)
+{
+  sd_coord_t v[SD_CORNERS][SD_DIM];
+  sd_simplex_vertices(s, v);
+  for (int i = 0; i < SD_CORNERS; i++)
+    for (int k = i + 1; k < SD_CORNERS; k++) {
+      sd_coord_t m[SD_DIM];
+      int lattice = 1;
+      for (int j = 0; j < SD_DIM; j++) {
+        const long sum = (long)v[i][j] + (long)v[k][j];
+        lattice &= sum % 2 == 0;
+        m[j] = (sd_coord_t)(sum / 2);
+      }
+      if (lattice && sd_tree_vertex(t, m))
+        return 1;
+    }
+  return 0;
+}
+
+/* The fast paths of a query (the 5 vertex slots fetched together, the vertex filter that answers
+ * the on-demand test's absent midpoints, the cursor's cached leaf and its region counter) against
+ * what they stand for: after every query, the answering leaf is recomputed from its code (it
+ * holds the point; its vertices are stored; the answer is the barycentric mix of their stored
+ * values to 1e-12) and, on demand, its edge midpoints are looked up one by one (no hanging
+ * vertex). A step function keeps the refinement uneven, so neighbours differ in level. */
+static void
+test_answers_oracle(void)
+{
+  for (int mode = 0; mode < 3; mode++) {
+    for (int use_cursor = 0; use_cursor < 2; use_cursor++) {
+      sampler_t smp;
+      sampler_init(&smp, F_STEP, 1 << 20);
+      const sd_refine_mode_t m = mode == 2 ? SD_REFINE_NONE
+                                 : mode    ? SD_REFINE_ON_DEMAND
+                                           : SD_REFINE_COMPATIBLE;
+      sd_tree_t *t = make_tree(&smp, m, 0.05, 3 * SD_DIM + 4);
+      sd_tree_cursor_t cur;
+      sd_tree_cursor_init(&cur);
+      uint64_t rng = 97 + (uint64_t)use_cursor;
+      double x[SD_DIM];
+      random_point(&rng, x);
+      long checked = 0;
+      double worst = 0.0;
+      for (int q = 0; q < 3000; q++) {
+        if (q % 50 == 0)
+          random_point(&rng, x); /* runs of coherent points, as a row of pixels */
+        for (int j = 0; j < SD_DIM; j++) {
+          x[j] += 0.01 * (test_uniform(&rng) - 0.5);
+          x[j] = x[j] < -1 ? -1 : x[j] > 1 ? 1 : x[j];
+        }
+        sd_query_result_t r;
+        const unsigned flags = SD_QUERY_REFINE | SD_QUERY_INTERPOLATE;
+        CHECK((use_cursor ? sd_tree_query_cursor(t, x, flags, &cur, &r)
+                          : sd_tree_query(t, x, flags, &r)) == SD_OK,
+              "query");
+        if (r.answer != SD_ANSWER_INTERPOLATED)
+          continue;
+        double p[SD_DIM], lambda[SD_CORNERS];
+        sd_coord_t v[SD_CORNERS][SD_DIM];
+        sd_tree_from_domain(t, x, p);
+        sd_simplex_barycentric(&r.leaf, p, lambda);
+        sd_simplex_vertices(&r.leaf, v);
+        for (int i = 0; i < SD_CORNERS; i++)
+          CHECK(lambda[i] >= -1e-12, "query %d: the answering leaf does not hold the point", q);
+        for (int c = 0; c < 2; c++) {
+          double want = 0.0;
+          for (int i = 0; i < SD_CORNERS; i++) {
+            const float *val = sd_tree_vertex(t, (const sd_coord_t *)v[i]);
+            CHECK(val != NULL, "query %d: a vertex of the answering leaf is not stored", q);
+            if (val)
+              want += lambda[i] * val[c];
+          }
+          const double d = fabs(r.values[c] - want);
+          worst = d > worst ? d : worst;
+          CHECK(d <= 1e-12 * (1.0 + fabs(want)),
+                "query %d, channel %d: answered %.17g, leaf mix %.17g", q, c, r.values[c], want);
+        }
+        if (m == SD_REFINE_ON_DEMAND) {
+          CHECK(!brute_hanging(t, &r.leaf),
+                "query %d: on-demand answer from a leaf with a hanging vertex", q);
+          CHECK(!r.hanging, "query %d: reported hanging", q);
+        }
+        checked++;
+      }
+      CHECK(checked > 1000, "only %ld interpolated answers checked", checked);
+      /* the brute-force test is not vacuous: it finds the on-demand mesh's hanging vertices on
+       * the leaves no query has used since a neighbour was split (and in mode none), and none
+       * in compatible mode */
+      long hanging_leaves = 0;
+      size_t it = 0;
+      const sd_node_t *n;
+      while ((n = sd_tree_next_node(t, &it)) != NULL) {
+        sd_simplex_t leaf;
+        if (!(n->flags & SD_NODE_REFINED) && sd_simplex_from_key(n->key, &leaf) &&
+            brute_hanging(t, &leaf))
+          hanging_leaves++;
+      }
+      CHECK(m == SD_REFINE_COMPATIBLE ? hanging_leaves == 0 : hanging_leaves > 0,
+            "%ld leaves with a hanging vertex found by brute force", hanging_leaves);
+      printf("oracle, %s%s: %ld answers recomputed leaf by leaf, largest difference %.1e; %ld "
+             "leaves of the mesh with a hanging vertex\n",
+             mode == 2 ? "none" : mode ? "on-demand" : "compatible", use_cursor ? ", cursor" : "",
+             checked, worst,
+             hanging_leaves);
+      sd_tree_destroy(t);
+      sampler_free(&smp);
+    }
+  }
+}
+
 /* ---- callback failure -------------------------------------------------------------------- */
 
 static void
@@ -1085,6 +1200,7 @@ main(void)
   RUN(test_modes());
   RUN(test_cache());
   RUN(test_cursor());
+  RUN(test_answers_oracle());
   RUN(test_callback_failure());
   RUN(test_threads());
   RUN(test_resolution());
