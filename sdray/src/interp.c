@@ -6,6 +6,8 @@
 #include "cli.h"
 #include "fileio.h"
 #include "pixmap.h"
+#include "geometry.h"
+#include "raymap.h"
 
 #include <math.h>
 #include <pthread.h>
@@ -74,6 +76,9 @@ typedef struct class_ctx {
 
 enum { PHASE_REFINE = 0, PHASE_FINAL = 1 };
 
+/* At most this many container groups: POV-Ray media have at most 64 containers (povmedia.h). */
+#define SDR_MAX_GROUPS 64
+
 /* Samples of the display curve (display_step): 8-bit sRGB steps of linear values in [0, 1]. */
 #define DISPLAY_TABLE 4096
 
@@ -118,6 +123,12 @@ struct sdr_interp {
   pthread_mutex_t fail_lock;           /* fail, fail_msg */
   int fail;                            /* a smoke query failed: fail_msg says why (the first) */
   char fail_msg[512];
+  /* POV-Ray media in containers whose bounding boxes do not meet: each group of containers
+   * (those whose boxes meet, transitively) has a line space of its own over its own box, and
+   * this interpolator only hands each ray's pieces to them (see groups_smoke); its own trees
+   * stay unused. n_groups is 0 for one domain (this one). */
+  int n_groups;
+  struct sdr_interp **group;
 };
 
 /* Keep the first failure's message for the render's error (render.h's smoke_error). */
@@ -142,6 +153,12 @@ static void note_failure(sdr_interp_t *ip, const char *fmt, ...)
 static void interp_smoke_error(void *user, char *err, size_t errlen)
 {
   sdr_interp_t *ip = user;
+  int g;
+  for (g = 0; g < ip->n_groups; g++)
+    if (ip->group[g]->fail) {
+      interp_smoke_error(ip->group[g], err, errlen);
+      return;
+    }
   pthread_mutex_lock(&ip->fail_lock);
   snprintf(err, errlen, "%s", ip->fail ? ip->fail_msg : "the interpolating smoke function failed");
   pthread_mutex_unlock(&ip->fail_lock);
@@ -866,9 +883,83 @@ static void note_ray(sdr_interp_t *ip, const tls_t *t, sdr_ray_kind_t kind, int 
 static void interp_ray_begin(void *user, int x, int y, int ray)
 {
   sdr_interp_t *ip = user;
-  tls_t *t = get_tls(ip);
+  tls_t *t;
+  int g;
+  for (g = 0; g < ip->n_groups; g++)
+    interp_ray_begin(ip->group[g], x, y, ray);
+  if (ip->n_groups)
+    return;
+  t = get_tls(ip);
   if (t)
     t->px = x, t->py = y, t->pray = ray;
+}
+
+static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b,
+                         sdr_smoke_t *out);
+
+/* Several container groups: the segment a -> b (in the box of all of them) is cut where it
+ * enters and leaves each group's box; each piece is answered by its group's interpolator, and
+ * the pieces are composited front to back as the integrator composites its own (colour +=
+ * transmittance x colour, transmittance x= 1 - opacity, per channel): the boxes do not meet, so
+ * no medium spans two pieces and the composite is the segment's smoke. A ray meeting no group's
+ * box (it passes between them) is counted by the first group as one that meets no media. */
+static long groups_smoke(sdr_interp_t *ip, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b,
+                         sdr_smoke_t *out)
+{
+  const double o[3] = {a.x, a.y, a.z}, d[3] = {b.x - a.x, b.y - a.y, b.z - a.z};
+  double t0[SDR_MAX_GROUPS], t1[SDR_MAX_GROUPS], T[3] = {1, 1, 1};
+  int order[SDR_MAX_GROUPS], n = 0, g, i;
+  long steps = 0;
+  memset(out, 0, sizeof *out);
+  for (g = 0; g < ip->n_groups; g++) {
+    const sdr_raymap_t *m = &ip->group[g]->full;
+    double u0 = 0.0, u1 = 1.0;
+    if (!sdr_box_clip(m->lo, m->hi, o, d, &u0, &u1) || !(u1 > u0))
+      continue;
+    for (i = n; i > 0 && t0[i - 1] > u0; i--) { /* by entry: the boxes do not overlap */
+      t0[i] = t0[i - 1], t1[i] = t1[i - 1], order[i] = order[i - 1];
+    }
+    t0[i] = u0, t1[i] = u1, order[i] = g;
+    n++;
+  }
+  if (n == 0) { /* between the groups' boxes: no media */
+    sdr_interp_t *g0 = ip->group[0];
+    tls_t *t;
+    if (ip->phase == PHASE_REFINE)
+      return 0;
+    t = get_tls(g0);
+    if (!t) {
+      note_failure(g0, "out of memory for a render thread's counters");
+      return -1;
+    }
+    t->rays++;
+    note_ray(g0, t, SDR_RAY_NO_MEDIA, -1, NULL, NAN, NAN);
+    return 0;
+  }
+  for (i = 0; i < n; i++) {
+    sdr_smoke_t sm;
+    /* the segment's own ends where a piece keeps them: they tell the eye inside a box, or a
+     * surface cutting the segment, from a piece that crosses a whole box */
+    sdr_vec3_t pa = a, pb = b;
+    if (t0[i] > 0.0)
+      pa.x = a.x + t0[i] * d[0], pa.y = a.y + t0[i] * d[1], pa.z = a.z + t0[i] * d[2];
+    if (t1[i] < 1.0)
+      pb.x = a.x + t1[i] * d[0], pb.y = a.y + t1[i] * d[1], pb.z = a.z + t1[i] * d[2];
+    long k = interp_smoke(ip->group[order[i]], r, pa, pb, &sm);
+    if (k < 0)
+      return -1;
+    steps += k;
+    out->color.r += T[0] * sm.color.r;
+    out->color.g += T[1] * sm.color.g;
+    out->color.b += T[2] * sm.color.b;
+    T[0] *= 1.0 - sm.opacity.r;
+    T[1] *= 1.0 - sm.opacity.g;
+    T[2] *= 1.0 - sm.opacity.b;
+  }
+  out->opacity.r = 1.0 - T[0];
+  out->opacity.g = 1.0 - T[1];
+  out->opacity.b = 1.0 - T[2];
+  return steps;
 }
 
 /* The smoke function plugged into the renderer (render.h). */
@@ -876,7 +967,7 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
                          sdr_smoke_t *out)
 {
   sdr_interp_t *ip = user;
-  tls_t *t = get_tls(ip);
+  tls_t *t = ip->n_groups ? NULL : get_tls(ip);
   const index_t *tr;
   idx_answer_t res;
   double x[4], q0 = 0.0, s0 = 0.0, ec = NAN, eo = NAN;
@@ -885,6 +976,8 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
   int cls, kind, interpolated = 0;
   long n = 0;
   sd_status_t st;
+  if (ip->n_groups)
+    return groups_smoke(ip, r, a, b, out);
   if (!t) {
     note_failure(ip, "out of memory for a render thread's counters");
     return -1;
@@ -986,17 +1079,15 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
   return n;
 }
 
-int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_interp_t **out,
-                   char *err, size_t errlen)
+/* An interpolator over the lines through the box lo..hi (the media's, or one container
+ * group's). */
+static int interp_new_box(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_vec3_t lo,
+                          sdr_vec3_t hi, sdr_interp_t **out, char *err, size_t errlen)
 {
   const sdr_scene_t *s = sdr_renderer_scene(r);
   sdr_interp_t *ip;
   int c;
   *out = NULL;
-  if (!s->media.present) {
-    snprintf(err, errlen, "the scene has no media: nothing to interpolate (use mode march)");
-    return -1;
-  }
   if (o->mode != SDR_MODE_COMPATIBLE && o->mode != SDR_MODE_ON_DEMAND && o->mode != SDR_MODE_NONE) {
     snprintf(err, errlen, "interpolation needs mode compatible, on_demand or none");
     return -1;
@@ -1032,7 +1123,7 @@ int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_inte
   }
   ip->r = r;
   ip->o = *o;
-  if (sdr_raymap_init(&ip->full, s->media.box_min, s->media.box_max) != 0) {
+  if (sdr_raymap_init(&ip->full, lo, hi) != 0) {
     free(ip);
     snprintf(err, errlen, "the media box is empty or not finite");
     return -1;
@@ -1050,7 +1141,7 @@ int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_inte
                   ? 4
                   : 0;
   ip->guard_weight = tree_threshold(ip) / (o->min_extent > 0.0 ? o->min_extent : 1.0);
-  ip->tol = 1e-7 * dist3(s->media.box_min, s->media.box_max);
+  ip->tol = 1e-7 * dist3(lo, hi);
   ip->budget = o->mode == SDR_MODE_COMPATIBLE ? 0.0 : o->budget;
   display_init(ip);
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
@@ -1091,12 +1182,95 @@ int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_inte
   return 0;
 }
 
+/* The container groups of POV-Ray media: containers whose world bounding boxes meet (touching
+ * counts), transitively, share a group; each group's box is the union of its containers'. With
+ * one group (or the AppNote shader's one box) ip keeps its one domain. 0, or -1 with a message. */
+static int make_groups(sdr_interp_t *ip, char *err, size_t errlen)
+{
+  const sdr_scene_t *s = sdr_renderer_scene(ip->r);
+  const sdr_geom_t *geo = sdr_renderer_geom(ip->r);
+  sdr_vec3_t lo[SDR_MAX_GROUPS], hi[SDR_MAX_GROUPS];
+  int parent[SDR_MAX_GROUPS], root_group[SDR_MAX_GROUPS], n = (int)s->n_containers, i, j, g = 0;
+  if (s->media.integrator != SDR_INTEGRATOR_POV || n < 2 || n > SDR_MAX_GROUPS || !geo)
+    return 0;
+  for (i = 0; i < n; i++) {
+    sdr_geom_object_bounds(geo, s->containers[i].object, &lo[i], &hi[i]);
+    parent[i] = i;
+  }
+  for (i = 0; i < n; i++)
+    for (j = i + 1; j < n; j++)
+      if (lo[i].x <= hi[j].x && lo[j].x <= hi[i].x && lo[i].y <= hi[j].y && lo[j].y <= hi[i].y &&
+          lo[i].z <= hi[j].z && lo[j].z <= hi[i].z) {
+        int a = i, b = j;
+        while (parent[a] != a)
+          a = parent[a];
+        while (parent[b] != b)
+          b = parent[b];
+        if (a != b)
+          parent[b > a ? b : a] = b > a ? a : b; /* the lower index is the root: a stable order */
+      }
+  for (i = 0; i < n; i++)
+    root_group[i] = -1;
+  for (i = 0; i < n; i++) {
+    int a = i;
+    while (parent[a] != a)
+      a = parent[a];
+    if (root_group[a] < 0)
+      root_group[a] = g++;
+  }
+  if (g < 2)
+    return 0;
+  ip->group = calloc((size_t)g, sizeof *ip->group);
+  if (!ip->group) {
+    snprintf(err, errlen, "out of memory");
+    return -1;
+  }
+  ip->n_groups = g;
+  for (j = 0; j < g; j++) {
+    sdr_vec3_t glo = {HUGE_VAL, HUGE_VAL, HUGE_VAL}, ghi = {-HUGE_VAL, -HUGE_VAL, -HUGE_VAL};
+    for (i = 0; i < n; i++) {
+      int a = i;
+      while (parent[a] != a)
+        a = parent[a];
+      if (root_group[a] != j)
+        continue;
+      glo.x = fmin(glo.x, lo[i].x), glo.y = fmin(glo.y, lo[i].y), glo.z = fmin(glo.z, lo[i].z);
+      ghi.x = fmax(ghi.x, hi[i].x), ghi.y = fmax(ghi.y, hi[i].y), ghi.z = fmax(ghi.z, hi[i].z);
+    }
+    if (interp_new_box(ip->r, &ip->o, glo, ghi, &ip->group[j], err, errlen) != 0)
+      return -1;
+  }
+  return 0;
+}
+
+int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_interp_t **out,
+                   char *err, size_t errlen)
+{
+  const sdr_scene_t *s = sdr_renderer_scene(r);
+  *out = NULL;
+  if (!s->media.present) {
+    snprintf(err, errlen, "the scene has no media: nothing to interpolate (use mode march)");
+    return -1;
+  }
+  if (interp_new_box(r, o, s->media.box_min, s->media.box_max, out, err, errlen) != 0)
+    return -1;
+  if (make_groups(*out, err, errlen) != 0) {
+    sdr_interp_destroy(*out);
+    *out = NULL;
+    return -1;
+  }
+  return 0;
+}
+
 void sdr_interp_destroy(sdr_interp_t *ip)
 {
   int c;
   tls_t *t;
   if (!ip)
     return;
+  for (c = 0; c < ip->n_groups; c++)
+    sdr_interp_destroy(ip->group[c]);
+  free(ip->group);
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
     index_destroy(&ip->idx[c]);
     sd_verts_destroy(ip->memo[c]);
@@ -1118,7 +1292,7 @@ void sdr_interp_destroy(sdr_interp_t *ip)
 
 const sdr_interp_opts_t *sdr_interp_opts(const sdr_interp_t *ip)
 {
-  return &ip->o;
+  return ip->n_groups ? sdr_interp_opts(ip->group[0]) : &ip->o;
 }
 
 int sdr_interp_eye_inside(const sdr_interp_t *ip, const sdr_renderer_t *r)
@@ -1270,6 +1444,16 @@ static uint64_t total_bisections(const sdr_interp_t *ip, int *trees, uint64_t *p
   int c;
   *trees = 0;
   *prunes = 0;
+  if (ip->n_groups) {
+    for (c = 0; c < ip->n_groups; c++) {
+      int tg;
+      uint64_t pg;
+      b += total_bisections(ip->group[c], &tg, &pg);
+      *trees += tg;
+      *prunes += pg;
+    }
+    return b;
+  }
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
     idx_stats_t st;
     if (index_stats(ip, c, &st, NULL)) {
@@ -1304,8 +1488,43 @@ static void reset_counters(sdr_interp_t *ip, int keep_trees)
 
 void sdr_interp_set_view(sdr_interp_t *ip, const sdr_renderer_t *r)
 {
+  int g;
+  for (g = 0; g < ip->n_groups; g++)
+    sdr_interp_set_view(ip->group[g], r);
+  if (ip->n_groups)
+    return;
   reset_counters(ip, !set_boxes(ip, r));
   set_camera(ip, r);
+}
+
+/* The phase of ip and its groups' (interp_smoke reads each one's own). */
+static void set_phase(sdr_interp_t *ip, int phase)
+{
+  int g;
+  ip->phase = phase;
+  for (g = 0; g < ip->n_groups; g++)
+    set_phase(ip->group[g], phase);
+}
+
+/* A new render: no failure yet, and (opts.record_pixels) an empty pixel map of the image, for
+ * ip and its groups. 0, or -1 with a message. */
+static int render_begin(sdr_interp_t *ip, const sdr_renderer_t *r, char *err, size_t errlen)
+{
+  int g;
+  ip->fail = 0;
+  if (ip->o.record_pixels) {
+    const sdr_settings_t *set = &sdr_renderer_scene(r)->settings;
+    sdr_pixmap_free(&ip->pixmap);
+    if (sdr_pixmap_init(&ip->pixmap, (uint32_t)set->width, (uint32_t)set->height,
+                        (uint32_t)set->rays_per_pixel, err, errlen) != 0)
+      return -1;
+    if (ip->o.compare)
+      ip->pixmap.flags |= SDR_PIXMAP_ERRORS;
+  }
+  for (g = 0; g < ip->n_groups; g++)
+    if (render_begin(ip->group[g], r, err, errlen) != 0)
+      return -1;
+  return 0;
 }
 
 int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_render_opts_t *o,
@@ -1322,17 +1541,9 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
   ro.smoke = interp_smoke;
   ro.smoke_user = ip;
   ro.smoke_error = interp_smoke_error;
-  ip->fail = 0;
   ro.ray_begin = ip->o.record_pixels ? interp_ray_begin : NULL;
-  if (ip->o.record_pixels) {
-    const sdr_settings_t *set = &sdr_renderer_scene(r)->settings;
-    sdr_pixmap_free(&ip->pixmap);
-    if (sdr_pixmap_init(&ip->pixmap, (uint32_t)set->width, (uint32_t)set->height,
-                        (uint32_t)set->rays_per_pixel, err, errlen) != 0)
-      return -1;
-    if (ip->o.compare)
-      ip->pixmap.flags |= SDR_PIXMAP_ERRORS;
-  }
+  if (render_begin(ip, r, err, errlen) != 0)
+    return -1;
   sdr_interp_set_view(ip, r);
   ip->passes = 0;
   ip->refine_seconds = 0.0;
@@ -1340,7 +1551,7 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
     refine_passes = ip->o.passes - 1; /* the kd-tree's none is its on-demand (interp.h) */
   else if (ip->o.mode == SDR_MODE_COMPATIBLE && ip->refined_for != r)
     refine_passes = ip->o.max_refine_passes;
-  ip->phase = PHASE_REFINE;
+  set_phase(ip, PHASE_REFINE);
   for (pass = 0; pass < refine_passes; pass++) {
     sdr_image_t scratch = {0, 0, NULL};
     sdr_render_opts_t rp = ro;
@@ -1369,7 +1580,7 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
   if (ip->o.mode == SDR_MODE_COMPATIBLE)
     ip->refined_for = r;
   ip->refine_seconds = now_seconds() - t0;
-  ip->phase = PHASE_FINAL; /* the counters go on: sampling time covers every pass */
+  set_phase(ip, PHASE_FINAL); /* the counters go on: sampling time covers every pass */
   if (sdr_render_with(r, &ro, img, st, err, errlen) != 0)
     return -1;
   ip->passes++;
@@ -1394,11 +1605,79 @@ static void add_ray_counters(const tls_t *t, sdr_interp_stats_t *st)
   st->hanging_answers += t->hanging;
 }
 
+/* Add group g's statistics into *st (the totals of several line spaces). */
+static void add_stats(sdr_interp_stats_t *st, const sdr_interp_stats_t *g)
+{
+  st->trees += g->trees;
+  st->rays += g->rays;
+  st->interpolated += g->interpolated;
+  st->marched_depth += g->marched_depth;
+  st->marched_not_final += g->marched_not_final;
+  st->marched_eye_inside += g->marched_eye_inside;
+  st->marched_clipped += g->marched_clipped;
+  st->marched_resolution += g->marched_resolution;
+  st->hanging_answers += g->hanging_answers;
+  st->samples += g->samples;
+  st->new_samples += g->new_samples;
+  st->discarded_samples += g->discarded_samples;
+  st->resamples += g->resamples;
+  st->nodes += g->nodes;
+  st->leaves += g->leaves;
+  st->final_leaves += g->final_leaves;
+  st->vertices += g->vertices;
+  st->bisections += g->bisections;
+  st->prunes += g->prunes;
+  st->bytes += g->bytes;
+  st->peak_bytes += g->peak_bytes;
+  if (g->max_level > st->max_level)
+    st->max_level = g->max_level;
+  st->cracks.final_leaves += g->cracks.final_leaves;
+  st->cracks.cracked_leaves += g->cracks.cracked_leaves;
+  st->cracks.answered += g->cracks.answered;
+  st->cracks.cracked_answers += g->cracks.cracked_answers;
+  st->sample_seconds += g->sample_seconds;
+  st->query_seconds += g->query_seconds;
+  st->march_seconds += g->march_seconds;
+  st->compared += g->compared;
+  st->err_color_sum += g->err_color_sum;
+  st->err_opacity_sum += g->err_opacity_sum;
+  if (g->err_color_max > st->err_color_max) st->err_color_max = g->err_color_max;
+  if (g->err_opacity_max > st->err_opacity_max) st->err_opacity_max = g->err_opacity_max;
+  st->compare_seconds += g->compare_seconds;
+  st->reused_samples += g->reused_samples;
+  st->memo_vertices += g->memo_vertices;
+  st->memo_bytes += g->memo_bytes;
+}
+
+/* sdr_interp_stats or sdr_interp_counters over the groups of ip. */
+static void group_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st,
+                        void (*each)(const sdr_interp_t *, sdr_interp_stats_t *))
+{
+  int g;
+  memset(st, 0, sizeof *st);
+  for (g = 0; g < ip->n_groups; g++) {
+    sdr_interp_stats_t gs;
+    each(ip->group[g], &gs);
+    add_stats(st, &gs);
+  }
+  st->index = ip->o.index;
+  st->channels = ip->channels;
+  st->passes = ip->passes;
+  st->seconds = ip->seconds;
+  st->refine_seconds = ip->refine_seconds;
+  st->groups = ip->n_groups;
+}
+
 void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st)
 {
   const tls_t *t;
   int c;
+  if (ip->n_groups) {
+    group_stats(ip, st, sdr_interp_stats);
+    return;
+  }
   memset(st, 0, sizeof *st);
+  st->groups = 1;
   st->index = ip->o.index;
   st->channels = ip->channels;
   st->passes = ip->passes;
@@ -1450,7 +1729,12 @@ void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st)
 void sdr_interp_counters(const sdr_interp_t *ip, sdr_interp_stats_t *st)
 {
   const tls_t *t;
+  if (ip->n_groups) {
+    group_stats(ip, st, sdr_interp_counters);
+    return;
+  }
   memset(st, 0, sizeof *st);
+  st->groups = 1;
   st->index = ip->o.index;
   st->channels = ip->channels;
   st->passes = ip->passes;
@@ -1500,7 +1784,11 @@ static int trees_to_memo(sdr_interp_t *ip)
 
 int sdr_interp_new_frame(sdr_interp_t *ip, char *err, size_t errlen)
 {
+  int g;
   ip->refined_for = NULL;
+  for (g = 0; g < ip->n_groups; g++)
+    if (sdr_interp_new_frame(ip->group[g], err, errlen) != 0)
+      return -1;
   if (ip->o.mode != SDR_MODE_COMPATIBLE || ip->o.index != SDR_INDEX_SDTREE)
     return 0;
   if (trees_to_memo(ip) != 0) {
@@ -1512,16 +1800,22 @@ int sdr_interp_new_frame(sdr_interp_t *ip, char *err, size_t errlen)
 
 const sd_tree_t *sdr_interp_tree(const sdr_interp_t *ip, int cls)
 {
+  if (ip->n_groups)
+    return sdr_interp_tree(ip->group[0], cls);
   return cls >= 0 && cls < SDR_RAYMAP_CLASSES ? ip->idx[cls].sd : NULL;
 }
 
 const struct sdr_pixmap *sdr_interp_pixmap(const sdr_interp_t *ip)
 {
+  if (ip->n_groups)
+    return sdr_interp_pixmap(ip->group[0]);
   return ip->pixmap.px ? &ip->pixmap : NULL;
 }
 
 const sd_kdtree_t *sdr_interp_kdtree(const sdr_interp_t *ip, int cls)
 {
+  if (ip->n_groups)
+    return sdr_interp_kdtree(ip->group[0], cls);
   return cls >= 0 && cls < SDR_RAYMAP_CLASSES ? ip->idx[cls].kd : NULL;
 }
 
@@ -1580,10 +1874,43 @@ static int class_path(char *buf, size_t n, const char *prefix, int c)
   return k > 0 && (size_t)k < n ? 0 : -1;
 }
 
+/* The file prefix of group g: the prefix itself for the first, "<prefix>.g<g+1>" for the others
+ * (so that a scene with one group keeps the plain names). */
+static int group_prefix(char *buf, size_t n, const char *prefix, int g)
+{
+  int k = g == 0 ? snprintf(buf, n, "%s", prefix) : snprintf(buf, n, "%s.g%d", prefix, g + 1);
+  return k > 0 && (size_t)k < n ? 0 : -1;
+}
+
+/* Run save or load for every group of ip; the number of files, or -1. */
+static int each_group_file(sdr_interp_t *ip, const char *prefix, char *err, size_t errlen,
+                           int (*fn)(sdr_interp_t *, const char *, char *, size_t))
+{
+  char gp[4096];
+  int g, n = 0, k;
+  for (g = 0; g < ip->n_groups; g++) {
+    if (group_prefix(gp, sizeof gp, prefix, g) != 0) {
+      snprintf(err, errlen, "%s: file name too long", prefix);
+      return -1;
+    }
+    if ((k = fn(ip->group[g], gp, err, errlen)) < 0)
+      return -1;
+    n += k;
+  }
+  return n;
+}
+
+static int save_one(sdr_interp_t *ip, const char *prefix, char *err, size_t errlen)
+{
+  return sdr_interp_save(ip, prefix, err, errlen);
+}
+
 int sdr_interp_save(const sdr_interp_t *ip, const char *prefix, char *err, size_t errlen)
 {
   char path[4096];
   int c, n = 0;
+  if (ip->n_groups) /* files are only read here: the cast lets one walker serve load too */
+    return each_group_file((sdr_interp_t *)ip, prefix, err, errlen, save_one);
   if (no_kd_files(ip, "--save-tree", err, errlen) != 0)
     return -1;
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
@@ -1660,6 +1987,11 @@ int sdr_interp_load(sdr_interp_t *ip, const char *prefix, char *err, size_t errl
 {
   char path[4096];
   int c, n = 0;
+  if (ip->n_groups) {
+    n = each_group_file(ip, prefix, err, errlen, sdr_interp_load);
+    ip->o = ip->group[0]->o; /* a loaded tree's parameters are the options (as below) */
+    return n;
+  }
   if (no_kd_files(ip, "--load-tree", err, errlen) != 0)
     return -1;
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
@@ -1702,6 +2034,18 @@ int sdr_interp_dump(const sdr_interp_t *ip, const char *path, int *cls, char *er
 {
   int c, best = -1;
   uint64_t most = 0;
+  if (ip->n_groups) {
+    /* the group whose trees answered the most rays (its pixel map holds its pieces only) */
+    int g, gbest = 0;
+    long long rays = -1;
+    for (g = 0; g < ip->n_groups; g++) {
+      sdr_interp_stats_t gs;
+      sdr_interp_counters(ip->group[g], &gs);
+      if (gs.rays > rays)
+        rays = gs.rays, gbest = g;
+    }
+    return sdr_interp_dump(ip->group[gbest], path, cls, err, errlen);
+  }
   if (no_kd_files(ip, "--dump", err, errlen) != 0)
     return -1;
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++)

@@ -4,7 +4,9 @@
  * kd-tree over the same space (sd_kdtree.h).
  *
  * One index per plane-pair class (raymap.h), created when a ray of that class first comes,
- * all shared by the render threads. Both indexes get the same sampled function, domains and
+ * all shared by the render threads. POV-Ray media in containers whose bounding boxes do not
+ * meet get one such set per group of containers, over the group's own box (sdr_interp_new):
+ * a ray is answered piece by piece, and the pieces composited front to back. Both indexes get the same sampled function, domains and
  * termination parameters; only the cells differ (simplices that form a conforming mesh in
  * compatible mode; boxes whose faces may meet finer boxes: cracks). The tree's function at a 4D
  * point is the smoke integral (sdr_renderer_smoke) over the whole segment of that line inside
@@ -134,8 +136,11 @@ void sdr_interp_opts_from_settings(sdr_interp_opts_t *o, const sdr_settings_t *s
 typedef struct sdr_interp sdr_interp_t;
 
 /* Prepare rendering by interpolation of the scene of r (borrowed: it must outlive the result).
- * No tree is made yet. Returns 0, or -1 with a message (no media, bad options - the kd-tree with
- * mode compatible or a cache budget among them -, out of memory). */
+ * No tree is made yet. POV-Ray media containers whose world bounding boxes meet, transitively,
+ * form a group; with more than one group each gets its own line space over its own box (the
+ * calls below act on all of them; counts add up). O(containers^2). Returns 0, or -1 with a
+ * message (no media, bad options - the kd-tree with mode compatible or a cache budget among
+ * them -, out of memory). */
 int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_interp_t **out,
                    char *err, size_t errlen);
 
@@ -173,6 +178,9 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
 typedef struct sdr_interp_stats {
   sdr_index_t index;
   int channels, trees, passes;         /* passes run in the last render (refine + final) */
+  int groups;                          /* line spaces: 1, or the container groups (see
+                                        * sdr_interp_new); with several, the ray counts below
+                                        * count pieces of rays, one per group's box a ray meets */
   long long rays;                      /* smoke queries of the final pass (rays meeting the box) */
   long long interpolated;              /* answered by a final leaf */
   long long marched_depth;             /* leaf at the depth constraint: marched directly */

@@ -89,8 +89,9 @@ void sdr_interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_stats
   json_num(f, "weight_color", o->weight_color, 1);
   json_num(f, "weight_opacity", o->weight_opacity, 1);
   fprintf(f, "    \"cache_bytes\": %lu,\n", (unsigned long)o->cache_bytes);
-  fprintf(f, "    \"channels\": %d,\n    \"trees\": %d,\n    \"passes_run\": %d,\n", st->channels,
-          st->trees, st->passes);
+  fprintf(f, "    \"channels\": %d,\n    \"trees\": %d,\n    \"line_spaces\": %d,\n"
+             "    \"passes_run\": %d,\n",
+          st->channels, st->trees, st->groups, st->passes);
   fprintf(f, "    \"eye_rays\": %lld,\n    \"rays_meeting_box\": %lld,\n", rs->rays, st->rays);
   fprintf(f, "    \"interpolated\": %lld,\n    \"marched_depth\": %lld,\n", st->interpolated,
           st->marched_depth);

@@ -126,6 +126,11 @@ const sdr_scene_t *sdr_renderer_scene(const sdr_renderer_t *r)
   return r->s;
 }
 
+const struct sdr_geom *sdr_renderer_geom(const sdr_renderer_t *r)
+{
+  return r->g;
+}
+
 void sdr_renderer_eye_ray(const sdr_renderer_t *r, double px, double py, sdr_vec3_t *origin,
                           sdr_vec3_t *dir)
 {

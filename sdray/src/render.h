@@ -80,6 +80,10 @@ long sdr_renderer_smoke(const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b, sdr
 /* The scene a renderer was made from (borrowed). */
 const sdr_scene_t *sdr_renderer_scene(const sdr_renderer_t *r);
 
+/* The renderer's prepared geometry (borrowed): object bounds, intersections (geometry.h). */
+struct sdr_geom;
+const struct sdr_geom *sdr_renderer_geom(const sdr_renderer_t *r);
+
 /* A replacement for sdr_renderer_smoke (the sd-tree plugs in here). Must fill *out for the
  * segment a -> b and return the number of march steps it took (0 when it interpolated), or -1
  * on failure (the render then stops with an error; opts.smoke_error tells why). Called from several threads at once when

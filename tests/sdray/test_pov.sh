@@ -47,7 +47,7 @@ for ref in tests/sdray/pov/*.png; do
 done
 # rendering by interpolation on POV-Ray media: several containers of several shapes (rotated,
 # overlapping, coloured) and density files are held to the same goal against POV-Ray
-for b in containers df3; do
+for b in containers apart df3; do
   sds=scenes/pov/$b.sds
   [ "$b" = df3 ] && sds=$T/df3/df3.sds
   if ! "$SDRAY" -q -t 2 -s 100x75 -r 1 -m on_demand -o "$T/$b-od.png" "$sds" 2>"$T/err"; then
@@ -61,6 +61,25 @@ for b in containers df3; do
     fail "$b, on_demand: mean abs diff $1 $2 $3 (max 2 each), PSNR $5 dB (min 35)"
   fi
 done
+# containers whose boxes do not meet: a line space per group (a sphere in front of a box, so that
+# rays cross two groups, and a column), interpolated and composited piece by piece; the render
+# by interpolation at a size where leaves hold enough rays stays within reach of the march
+if "$SDRAY" -q -t 2 -s 160x120 -r 4 -m march -o "$T/apart-m.png" scenes/pov/apart.sds 2>"$T/err" &&
+   "$SDRAY" -q -t 2 -s 160x120 -r 4 -m on_demand --stats="$T/apart.json" -o "$T/apart-od.png" \
+     scenes/pov/apart.sds 2>>"$T/err"; then
+  spaces=$(sed -n 's/^ *"line_spaces": \([0-9]*\),*$/\1/p' "$T/apart.json")
+  trees=$(sed -n 's/^ *"trees": \([0-9]*\),*$/\1/p' "$T/apart.json")
+  interp=$(sed -n 's/^ *"interpolated": \([0-9]*\),*$/\1/p' "$T/apart.json")
+  set -- $("$IMGDIFF" "$T/apart-od.png" "$T/apart-m.png" 2>&1)
+  echo "apart: $spaces line spaces, $trees trees, $interp pieces interpolated; on_demand against" \
+    "the march: mean abs diff $1 $2 $3, PSNR $5 dB, max $6"
+  if [ "${spaces:-0}" -eq 3 ] && [ "${trees:-0}" -ge 3 ] && [ "${interp:-0}" -gt 1000 ] &&
+     awk -v a="$4" -v p="$5" 'BEGIN { exit !(a <= 0.05 && p >= 50) }'; then ok; else
+    fail "apart: want 3 line spaces, a tree in each, > 1000 pieces interpolated, mean <= 0.05 and PSNR >= 50 dB"
+  fi
+else
+  fail "apart: sdray failed: $(cat "$T/err")"
+fi
 # more containers than a ray's container set holds: a clear error, no output
 {
   echo 'camera { location <0, 0, -20> look_at 0 }'
