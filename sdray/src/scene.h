@@ -1,6 +1,7 @@
 /* scene.h: sdray's scene model, the contract between the parser and the renderer.
  *
- * The parser (parser.c) fills an sdr_scene_t from a .sds file; the renderer only reads it.
+ * The parser (parser.c and parse_*.c) fills an sdr_scene_t from a .sds file; the renderer only
+ * reads it.
  * Everything is in world space, POV-Ray's left-handed convention: +x right, +y up, +z into
  * the screen. Arrays are owned by the scene and freed by sdr_scene_free().
  */

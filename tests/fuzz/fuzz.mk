@@ -22,7 +22,9 @@ FUZZ_BINS    := $(addprefix $(BUILD)/fuzz/fuzz_,$(FUZZ_NAMES))
 FUZZ_OPTS    := -timeout=10 -rss_limit_mb=1536 -malloc_limit_mb=1024 -print_final_stats=1
 
 # what each target links (object stems under sdray/src and libsd/src)
-FUZZ_OBJS_parser := $(addprefix sdray/,fileio lexer parser scene geometry pattern noise) fuzz/vdb_none
+# the parser: parser.c and its layers parse_*.c (parse_impl.h), scene_print.c
+FUZZ_OBJS_parser := $(addprefix sdray/,fileio lexer parser $(basename $(notdir $(wildcard sdray/src/parse_*.c))) \
+                      scene_print scene geometry pattern noise) fuzz/vdb_none
 FUZZ_OBJS_cli    := $(addprefix sdray/,cli fileio image scene) libsd/base # base: the SD_DIM tag
 FUZZ_OBJS_dump   := $(addprefix libsd/,$(basename $(notdir $(LIBSD_SRC))))
 FUZZ_LIBS_cli    := -lOpenEXRCore -lpng16 -lz
@@ -30,14 +32,14 @@ FUZZ_MAXLEN_parser := 4096
 FUZZ_MAXLEN_cli    := 512
 FUZZ_MAXLEN_dump   := 65536
 
-# the parser's work limits, 100x lower: an input that reaches one (a #while making a sphere per
-# turn) then costs the instrumented fuzzer milliseconds instead of 10-30 s; the limit checks run
-# the same code either way
+# the parser's work limits (parse_impl.h), 100x lower, in every file of the parser: an input that
+# reaches one (a #while making a sphere per turn) then costs the instrumented fuzzer milliseconds
+# instead of 10-30 s; the limit checks run the same code either way
 FUZZ_PARSER_LIMITS := -DMAX_OBJECTS=1000 -DMAX_WHILE_ITERATIONS=1000L -DMAX_TOTAL_ITERATIONS=10000L \
                       -DMAX_INCLUDES=100L
 $(BUILD)/fuzz/obj/sdray/%.o: sdray/src/%.c tests/fuzz/fuzz.mk | $(BUILD)/.deps-fuzz $(BUILD)/.deps-image
 	@mkdir -p $(@D)
-	$(FUZZ_CC) $(FUZZ_CFLAGS) $(DEPFLAGS) $(if $(filter parser,$*),$(FUZZ_PARSER_LIMITS)) -c $< -o $@
+	$(FUZZ_CC) $(FUZZ_CFLAGS) $(DEPFLAGS) $(if $(filter parser parse_%,$*),$(FUZZ_PARSER_LIMITS)) -c $< -o $@
 $(BUILD)/fuzz/obj/libsd/%.o: libsd/src/%.c | $(BUILD)/.deps-fuzz
 	@mkdir -p $(@D)
 	$(FUZZ_CC) $(FUZZ_CFLAGS) $(DEPFLAGS) -c $< -o $@

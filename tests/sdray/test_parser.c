@@ -1,10 +1,11 @@
-/* test_parser.c: the scene language (lexer.c, parser.c).
+/* test_parser.c: the scene language (lexer.c, parser.c and its layers parse_*.c).
  *
  *  - golden files: every .sds file in tests/sdray/parser/ is parsed; its dump (sdr_scene_print) must
  *    equal NAME.out, or its error message NAME.err. SDR_REGEN=1 rewrites those files instead of
  *    comparing (review the diff before committing them);
  *  - one test per error message: err_cases below, each with its exact text, and a check that
- *    every message format in parser.c and lexer.c is provoked by some case or golden .err file;
+ *    every message format in the parser's files and lexer.c is provoked by some case or golden
+ *    .err file;
  *  - expressions (precedence, functions, types), includes (relative paths, depth limit, cycles),
  *    and the structure of what the parser builds (CSG child lists, inherited materials,
  *    transforms folded into CSG children, copies of declared objects).
@@ -672,7 +673,7 @@ static void test_include_depth(char generated[][1024], int *ng)
 }
 
 /* Does text match the printf format fmt, each conversion standing for any run of
- * characters? (Enough for the formats used in parser.c and lexer.c.) */
+ * characters? (Enough for the formats used in the parser and lexer.c.) */
 static int format_matches(const char *fmt, const char *text)
 {
   if (*fmt == '\0') return 1; /* a prefix match: " near '...'" may follow */
@@ -758,7 +759,25 @@ static void test_errors(void)
   test_limits(generated, &ng);
   test_number_ranges(generated, &ng);
   test_include_depth(generated, &ng);
-  nf = collect_formats("sdray/src/parser.c", formats, 256, nf);
+  {
+    /* the parser is parser.c and its layers, sdray/src/parse_*.c */
+    DIR *d = opendir("sdray/src");
+    struct dirent *e;
+    int nfiles = 0;
+    CHECK(d != NULL, "sdray/src");
+    while (d != NULL && (e = readdir(d)) != NULL) {
+      size_t n = strlen(e->d_name);
+      char path[512];
+      if ((strncmp(e->d_name, "parse_", 6) != 0 && strcmp(e->d_name, "parser.c") != 0) || n < 2 ||
+          strcmp(e->d_name + n - 2, ".c") != 0)
+        continue;
+      snprintf(path, sizeof path, "sdray/src/%s", e->d_name);
+      nf = collect_formats(path, formats, 256, nf);
+      nfiles++;
+    }
+    if (d != NULL) closedir(d);
+    CHECK(nfiles >= 2, "the parser's files found in sdray/src");
+  }
   nf = collect_formats("sdray/src/lexer.c", formats, 256, nf);
   CHECK(nf > 80, "message formats found in the sources");
   for (i = 0; i < nf; i++) {
