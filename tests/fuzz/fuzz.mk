@@ -25,7 +25,8 @@ FUZZ_OPTS    := -timeout=10 -rss_limit_mb=1536 -malloc_limit_mb=1024 -print_fina
 # the parser: parser.c and its layers parse_*.c (parse_impl.h), scene_print.c
 FUZZ_OBJS_parser := $(addprefix sdray/,fileio lexer parser $(basename $(notdir $(wildcard sdray/src/parse_*.c))) \
                       scene_print scene geometry pattern noise) fuzz/vdb_none
-FUZZ_OBJS_cli    := $(addprefix sdray/,cli fileio image scene) libsd/base # base: the SD_DIM tag
+# the command line: cli.c, the image names and formats, libsd's base.c (the SD_DIM tag)
+FUZZ_OBJS_cli    := $(addprefix sdray/,cli fileio image image_exr image_png scene) libsd/base
 FUZZ_OBJS_dump   := $(addprefix libsd/,$(basename $(notdir $(LIBSD_SRC))))
 FUZZ_LIBS_cli    := -lOpenEXRCore -lpng16 -lz
 FUZZ_MAXLEN_parser := 4096
