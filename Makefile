@@ -57,7 +57,8 @@ include tests/fuzz/fuzz.mk
 # check-format (part of make check) fails when one of them is not formatted. The set grows a
 # directory at a time (sdray/ and tests/ next). FORMAT_PENDING: files that other work in flight
 # is changing, formatted in one commit once it has landed.
-FORMAT_PENDING := libsd/src/tree.c libsd/src/dump.c
+FORMAT_PENDING := libsd/src/tree.c libsd/src/tree_query.c libsd/src/tree_bisect.c \
+                  libsd/src/tree_cache.c libsd/src/tree_impl.h libsd/src/dump.c
 FORMAT_FILES := $(filter-out $(FORMAT_PENDING),$(sort $(wildcard libsd/include/sd/*.h \
                   libsd/src/*.c libsd/src/*.h libsd/examples/*.c sdinspect/src/*.cpp sdinspect/src/*.h)))
 format: | $(BUILD)/.deps-format

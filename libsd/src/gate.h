@@ -22,7 +22,7 @@
 
 typedef struct sd__stripe {
   uint64_t readers; /* shared sections open on this stripe */
-  /* table slots this stripe may claim without asking the tree (see tree.c, reserve) */
+  /* table slots this stripe may claim without asking the tree (tree_bisect.c, sd__tree_reserve) */
   int64_t room_nodes, room_verts;
   uint64_t made_nodes, made_verts; /* slots claimed and not yet added to the tables' counts */
   /* counters, summed by sd_tree_stats */

@@ -1,4 +1,5 @@
-/* tree_internal.h: the sd-tree's state, shared by tree.c and dump.c (not installed). */
+/* tree_internal.h: the sd-tree's state, shared by tree.c (and the files of its implementation,
+ * through tree_impl.h) and dump.c (not installed). */
 #ifndef SD_TREE_INTERNAL_H
 #define SD_TREE_INTERNAL_H
 
@@ -9,9 +10,9 @@
 #include "gate.h"
 #include "params.h"
 
-/* Region counters (tree.c): a vertex inserted at a point bumps the counters of the cubes around
- * it at a few cube levels, so a cursor can tell in one load whether its leaf may have gained a
- * hanging vertex. */
+/* Region counters (tree_query.c): a vertex inserted at a point bumps the counters of the cubes
+ * around it at a few cube levels, so a cursor can tell in one load whether its leaf may have
+ * gained a hanging vertex. */
 #define SD__REGIONS 2048
 
 struct sd_tree {
