@@ -6,15 +6,15 @@
 
 # bench/common/label writes the labels into the side-by-side pictures of both (docs/img).
 BENCH_LABEL_TOOL := $(BUILD)/bench/common/label
-$(BENCH_LABEL_TOOL): bench/common/label.c $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel)
+$(BENCH_LABEL_TOOL): bench/common/label.c $(SDRAY_ARCHIVES_rel) $(SDRAY_LIBSD_rel)
 	@mkdir -p $(@D)
 	$(CC) $(SDRAY_CFLAGS) $(SDRAY_VFLAGS_rel) $(DEPFLAGS) -Ibench/common $< \
-	  $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel) $(SDRAY_LIBS) -o $@
+	  $(SDRAY_ARCHIVES_rel) $(SDRAY_LIBSD_rel) $(SDRAY_LIBS) -o $@
 
 BENCH_PAPER_TOOL := $(BUILD)/bench/paper/sidebyside
-$(BENCH_PAPER_TOOL): bench/paper/sidebyside.c $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel)
+$(BENCH_PAPER_TOOL): bench/paper/sidebyside.c $(SDRAY_ARCHIVES_rel) $(SDRAY_LIBSD_rel)
 	@mkdir -p $(@D)
-	$(CC) $(SDRAY_CFLAGS) $(SDRAY_VFLAGS_rel) $(DEPFLAGS) $< $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel) \
+	$(CC) $(SDRAY_CFLAGS) $(SDRAY_VFLAGS_rel) $(DEPFLAGS) $< $(SDRAY_ARCHIVES_rel) $(SDRAY_LIBSD_rel) \
 	  $(SDRAY_LIBS) -o $@
 
 .PHONY: bench-paper
@@ -28,9 +28,9 @@ bench-paper: $(SDRAY) $(BENCH_PAPER_TOOL) $(BENCH_LABEL_TOOL)
 #   make bench-fig2                                  400x300, 4 rays per pixel
 #   make bench-fig2 BENCH_SIZE=800x600 BENCH_RAYS=9  the paper's size
 BENCH_FIG2_TOOL := $(BUILD)/bench/fig2/detail
-$(BENCH_FIG2_TOOL): bench/fig2/detail.c $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel)
+$(BENCH_FIG2_TOOL): bench/fig2/detail.c $(SDRAY_ARCHIVES_rel) $(SDRAY_LIBSD_rel)
 	@mkdir -p $(@D)
-	$(CC) $(SDRAY_CFLAGS) $(SDRAY_VFLAGS_rel) $(DEPFLAGS) $< $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel) \
+	$(CC) $(SDRAY_CFLAGS) $(SDRAY_VFLAGS_rel) $(DEPFLAGS) $< $(SDRAY_ARCHIVES_rel) $(SDRAY_LIBSD_rel) \
 	  $(SDRAY_LIBS) -o $@
 
 .PHONY: bench-fig2
@@ -44,9 +44,9 @@ bench-fig2: $(SDRAY) $(BENCH_FIG2_TOOL) $(BENCH_LABEL_TOOL)
 #   make bench-scenes                                 400x300, 4 rays per pixel
 #   make bench-scenes BENCH_SIZE=800x600 BENCH_RAYS=9 the paper's size
 BENCH_COMPARE_TOOL := $(BUILD)/bench/scenes/compare
-$(BENCH_COMPARE_TOOL): bench/scenes/compare.c $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel)
+$(BENCH_COMPARE_TOOL): bench/scenes/compare.c $(SDRAY_ARCHIVES_rel) $(SDRAY_LIBSD_rel)
 	@mkdir -p $(@D)
-	$(CC) $(SDRAY_CFLAGS) $(SDRAY_VFLAGS_rel) $(DEPFLAGS) $< $(BUILD)/sdray/rel/libsdr.a \
+	$(CC) $(SDRAY_CFLAGS) $(SDRAY_VFLAGS_rel) $(DEPFLAGS) $< $(SDRAY_ARCHIVES_rel) \
 	  $(SDRAY_LIBSD_rel) $(SDRAY_LIBS) -o $@
 
 .PHONY: bench-scenes

@@ -5,8 +5,9 @@
 # tests/sdinspect/gen_tree.c writes the test dumps, gen_camera.c dumps with pixel maps; check_output.cpp reads sdinspect's files
 # back with VTK; tests/sdinspect/test_*.sh drive the binary (rendering ones under xvfb-run -a).
 # Only these targets wait for the VTK install group ($(BUILD)/.deps-vtk).
-# The camera view reads sdray's pixel map through sdray's own reader: sdray/src/pixmap.c (and
-# fileio.c, which it reads and writes files with) are compiled here as C, -Isdray/src.
+# The camera view reads sdray's pixel map through sdray's own reader: sdinspect links sdray's
+# library of shared pieces (libsdray-common.a: pixmap.c, and fileio.c, which it reads and writes
+# files with; built by sdray/sdray.mk, the release one in build/lib), -Isdray/src for their headers.
 
 SDI_SRC     := $(wildcard sdinspect/src/*.cpp)
 SDI_OBJ     := $(patsubst sdinspect/src/%.cpp,$(BUILD)/sdinspect/%.o,$(SDI_SRC))
@@ -24,16 +25,8 @@ SDI_VTK_LIBS := -lvtkRenderingOpenGL2-9.1 -lvtkRenderingCore-9.1 -lvtkIOImage-9.
                 -lvtkInteractionStyle-9.1 -lvtkCommonColor-9.1 -lX11
 SDI_LIBSD   := $(BUILD)/libsd/d4/libsd.a
 SDINSPECT   := $(BUILD)/bin/sdinspect
-SDI_SDR_SRC := sdray/src/pixmap.c sdray/src/fileio.c
-SDI_SDR_CFLAGS := $(CSTD) $(CPPFLAGS_COMMON) -O2 -g -Isdray/src
-SDI_SDR_OBJ := $(patsubst sdray/src/%.c,$(BUILD)/sdinspect/sdr/%.o,$(SDI_SDR_SRC))
-SDI_SDR_ASAN_OBJ := $(patsubst sdray/src/%.c,$(BUILD)/sdinspect/asan/sdr/%.o,$(SDI_SDR_SRC))
-$(BUILD)/sdinspect/sdr/%.o: sdray/src/%.c
-	@mkdir -p $(@D)
-	$(CC) $(SDI_SDR_CFLAGS) $(DEPFLAGS) -c $< -o $@
-$(BUILD)/sdinspect/asan/sdr/%.o: sdray/src/%.c
-	@mkdir -p $(@D)
-	$(CC) $(SDI_SDR_CFLAGS) $(SAN) $(DEPFLAGS) -c $< -o $@
+SDI_SDR_LIB := $(SDRAY_COMMON_A_rel)
+SDI_SDR_ASAN_LIB := $(SDRAY_COMMON_A_asan)
 
 # One VTK translation unit at a time even under make -j (each takes ~250 MB and a core): the
 # VTK objects are chained by order-only prerequisites (.NOTPARALLEL with targets needs make 4.4).
@@ -47,9 +40,9 @@ $(BUILD)/sdinspect/slice.o: sdinspect/src/slice.cpp | $(BUILD)/.deps-build
 $(BUILD)/sdinspect/%.o: sdinspect/src/%.cpp | $(BUILD)/.deps-vtk
 	@mkdir -p $(@D)
 	$(CXX) $(SDI_CXXFLAGS) $(SDI_VTK_CXXFLAGS) $(DEPFLAGS) -c $< -o $@
-$(SDINSPECT): $(SDI_OBJ) $(SDI_SDR_OBJ) $(SDI_LIBSD) | $(BUILD)/.deps-vtk
+$(SDINSPECT): $(SDI_OBJ) $(SDI_SDR_LIB) $(SDI_LIBSD) | $(BUILD)/.deps-vtk
 	@mkdir -p $(@D)
-	$(CXX) $(SDI_OBJ) $(SDI_SDR_OBJ) $(SDI_LIBSD) $(SDI_VTK_LIBS) -lm -lpthread -o $@
+	$(CXX) $(SDI_OBJ) $(SDI_SDR_LIB) $(SDI_LIBSD) $(SDI_VTK_LIBS) -lm -lpthread -o $@
 ifneq ($(SDI_SRC),)
 ALL_TARGETS += $(SDINSPECT)
 endif
@@ -68,9 +61,9 @@ $(BUILD)/sdinspect/asan/slice.o: sdinspect/src/slice.cpp | $(BUILD)/.deps-build
 $(BUILD)/sdinspect/asan/%.o: sdinspect/src/%.cpp | $(BUILD)/.deps-vtk
 	@mkdir -p $(@D)
 	$(CXX) $(SDI_CXXFLAGS) $(SAN) $(SDI_VTK_CXXFLAGS) $(DEPFLAGS) -c $< -o $@
-$(BUILD)/sdinspect/asan/sdinspect: $(SDI_ASAN_OBJ) $(SDI_SDR_ASAN_OBJ) $(BUILD)/libsd/asan/libsd.a \
+$(BUILD)/sdinspect/asan/sdinspect: $(SDI_ASAN_OBJ) $(SDI_SDR_ASAN_LIB) $(BUILD)/libsd/asan/libsd.a \
                                    | $(BUILD)/.deps-vtk
-	$(CXX) $(SAN) $(SDI_ASAN_OBJ) $(SDI_SDR_ASAN_OBJ) $(BUILD)/libsd/asan/libsd.a \
+	$(CXX) $(SAN) $(SDI_ASAN_OBJ) $(SDI_SDR_ASAN_LIB) $(BUILD)/libsd/asan/libsd.a \
 	  $(SDI_VTK_LIBS) -lvtkViewsCore-9.1 \
 	  -lm -lpthread -o $@
 
@@ -81,10 +74,10 @@ $(SDI_TDIR)/gen_tree: tests/sdinspect/gen_tree.c $(SDI_LIBSD)
 	@mkdir -p $(@D)
 	$(CC) $(CSTD) $(CPPFLAGS_COMMON) $(DEPFLAGS) -O2 -DSD_DIM=4 -Ilibsd/include $< $(SDI_LIBSD) -lm -lpthread -o $@
 # gen_camera writes a dump and its pixel map with pixmap.c, as sdray --dump does.
-$(SDI_TDIR)/gen_camera: tests/sdinspect/gen_camera.c $(SDI_SDR_OBJ) $(SDI_LIBSD)
+$(SDI_TDIR)/gen_camera: tests/sdinspect/gen_camera.c $(SDI_SDR_LIB) $(SDI_LIBSD)
 	@mkdir -p $(@D)
 	$(CC) $(CSTD) $(CPPFLAGS_COMMON) $(DEPFLAGS) -O2 -DSD_DIM=4 -Ilibsd/include -Isdray/src $< \
-	  $(SDI_SDR_OBJ) $(SDI_LIBSD) -lm -lpthread -o $@
+	  $(SDI_SDR_LIB) $(SDI_LIBSD) -lm -lpthread -o $@
 $(SDI_TDIR)/test_slice: tests/sdinspect/test_slice.cpp $(BUILD)/sdinspect/slice.o $(SDI_LIBSD)
 	@mkdir -p $(@D)
 	$(CXX) $(SDI_CXXFLAGS) $(DEPFLAGS) $^ -lm -lpthread -o $@

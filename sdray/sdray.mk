@@ -1,10 +1,14 @@
 # sdray: the scene language, the smoke shader, the marcher, image output, the CLI (C99).
 #
-# sdray/src/*.c except main.c form libsdr.a; main.c is the command line. Tests:
-# tests/sdray/test_*.c (C programs, linked with libsdr.a; run from the repository root) and
-# tests/sdray/test_*.sh (shell tests, given SDRAY=<binary>), built normally and under ASan.
+# sdray/src/*.c except main.c form libsdr.a and libsdray-common.a; main.c is the command line.
+# libsdray-common.a holds the pieces sdinspect shares with sdray (SDRAY_COMMON_SRC: the atomic
+# file writer and helpers, the pixel map); every program of sdray links both archives
+# (SDRAY_ARCHIVES_<variant>, libsdr.a first). Tests: tests/sdray/test_*.c (C programs, linked
+# with them; run from the repository root) and tests/sdray/test_*.sh (shell tests, given
+# SDRAY=<binary>), built normally and under ASan.
 
-SDRAY_SRC     := $(filter-out sdray/src/main.c,$(wildcard sdray/src/*.c))
+SDRAY_COMMON_SRC := sdray/src/fileio.c sdray/src/pixmap.c
+SDRAY_SRC     := $(filter-out sdray/src/main.c $(SDRAY_COMMON_SRC),$(wildcard sdray/src/*.c))
 SDRAY_CXXSRC  := $(wildcard sdray/src/*.cpp)
 SDRAY_CTESTS  := $(basename $(notdir $(wildcard tests/sdray/test_*.c)))
 SDRAY_SHTESTS := $(notdir $(wildcard tests/sdray/test_*.sh))
@@ -19,6 +23,11 @@ SDRAY_VFLAGS_rel  := $(OPT) -O3
 SDRAY_VFLAGS_asan := -O1 -g $(SAN)
 SDRAY_LIBSD_rel   := $(BUILD)/libsd/d4/libsd.a
 SDRAY_LIBSD_asan  := $(BUILD)/libsd/asan/libsd.a
+# the release build's common archive is the one sdinspect links, in build/lib
+SDRAY_COMMON_A_rel  := $(BUILD)/lib/libsdray-common.a
+SDRAY_COMMON_A_asan := $(BUILD)/sdray/asan/libsdray-common.a
+SDRAY_ARCHIVES_rel  := $(BUILD)/sdray/rel/libsdr.a $(SDRAY_COMMON_A_rel)
+SDRAY_ARCHIVES_asan := $(BUILD)/sdray/asan/libsdr.a $(SDRAY_COMMON_A_asan)
 
 define sdray_variant
 $(BUILD)/sdray/$(1)/%.o: sdray/src/%.c | $(BUILD)/.deps-build $(BUILD)/.deps-image
@@ -31,20 +40,23 @@ $(BUILD)/sdray/$(1)/libsdr.a: $(patsubst sdray/src/%.c,$(BUILD)/sdray/$(1)/%.o,$
                               $(patsubst sdray/src/%.cpp,$(BUILD)/sdray/$(1)/%.o,$(SDRAY_CXXSRC))
 	@rm -f $$@
 	$$(AR) rcs $$@ $$^
-$(BUILD)/sdray/$(1)/sdray: $(BUILD)/sdray/$(1)/main.o $(BUILD)/sdray/$(1)/libsdr.a $(SDRAY_LIBSD_$(1))
+$(SDRAY_COMMON_A_$(1)): $(patsubst sdray/src/%.c,$(BUILD)/sdray/$(1)/%.o,$(SDRAY_COMMON_SRC))
+	@mkdir -p $$(@D); rm -f $$@
+	$$(AR) rcs $$@ $$^
+$(BUILD)/sdray/$(1)/sdray: $(BUILD)/sdray/$(1)/main.o $(SDRAY_ARCHIVES_$(1)) $(SDRAY_LIBSD_$(1))
 	$$(CC) $$(SDRAY_VFLAGS_$(1)) $$^ $(SDRAY_LIBS) -o $$@
 $(BUILD)/sdray/$(1)/bin/%.o: sdray/bin/%.c | $(BUILD)/.deps-build $(BUILD)/.deps-image
 	@mkdir -p $$(@D)
 	$$(CC) $$(SDRAY_CFLAGS) $$(SDRAY_VFLAGS_$(1)) $$(DEPFLAGS) -c $$< -o $$@
-$(BUILD)/sdray/$(1)/sdray-merge: $(BUILD)/sdray/$(1)/bin/merge.o $(BUILD)/sdray/$(1)/libsdr.a $(SDRAY_LIBSD_$(1))
+$(BUILD)/sdray/$(1)/sdray-merge: $(BUILD)/sdray/$(1)/bin/merge.o $(SDRAY_ARCHIVES_$(1)) $(SDRAY_LIBSD_$(1))
 	$$(CC) $$(SDRAY_VFLAGS_$(1)) $$^ $(SDRAY_LIBS) -o $$@
-$(BUILD)/tests/sdray/$(1)/tools/%: tests/sdray/tools/%.c $(BUILD)/sdray/$(1)/libsdr.a $(SDRAY_LIBSD_$(1))
+$(BUILD)/tests/sdray/$(1)/tools/%: tests/sdray/tools/%.c $(SDRAY_ARCHIVES_$(1)) $(SDRAY_LIBSD_$(1))
 	@mkdir -p $$(@D)
-	$$(CC) $$(SDRAY_CFLAGS) $$(SDRAY_VFLAGS_$(1)) $$(DEPFLAGS) $$< $(BUILD)/sdray/$(1)/libsdr.a \
+	$$(CC) $$(SDRAY_CFLAGS) $$(SDRAY_VFLAGS_$(1)) $$(DEPFLAGS) $$< $(SDRAY_ARCHIVES_$(1)) \
 	  $(SDRAY_LIBSD_$(1)) $(SDRAY_LIBS) -o $$@
-$(BUILD)/tests/sdray/$(1)/%: tests/sdray/%.c $(BUILD)/sdray/$(1)/libsdr.a $(SDRAY_LIBSD_$(1))
+$(BUILD)/tests/sdray/$(1)/%: tests/sdray/%.c $(SDRAY_ARCHIVES_$(1)) $(SDRAY_LIBSD_$(1))
 	@mkdir -p $$(@D)
-	$$(CC) $$(SDRAY_CFLAGS) $$(SDRAY_VFLAGS_$(1)) $$(DEPFLAGS) -Itests/sdray $$< $(BUILD)/sdray/$(1)/libsdr.a \
+	$$(CC) $$(SDRAY_CFLAGS) $$(SDRAY_VFLAGS_$(1)) $$(DEPFLAGS) -Itests/sdray $$< $(SDRAY_ARCHIVES_$(1)) \
 	  $(SDRAY_LIBSD_$(1)) $(SDRAY_LIBS) -o $$@
 endef
 $(foreach v,rel asan,$(eval $(call sdray_variant,$(v))))
@@ -69,7 +81,7 @@ SDRAY_MPI := $(BUILD)/bin/sdray-mpi
 $(BUILD)/sdray/mpi/mpi.o: sdray/bin/mpi.c | $(BUILD)/.deps-build $(BUILD)/.deps-image $(BUILD)/.deps-mpi
 	@mkdir -p $(@D)
 	$(MPICC) $(SDRAY_CFLAGS) $(SDRAY_VFLAGS_rel) $(DEPFLAGS) -c $< -o $@
-$(BUILD)/sdray/mpi/sdray-mpi: $(BUILD)/sdray/mpi/mpi.o $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBSD_rel)
+$(BUILD)/sdray/mpi/sdray-mpi: $(BUILD)/sdray/mpi/mpi.o $(SDRAY_ARCHIVES_rel) $(SDRAY_LIBSD_rel)
 	$(MPICC) $(SDRAY_VFLAGS_rel) $^ $(SDRAY_LIBS) -o $@
 $(SDRAY_MPI): $(BUILD)/sdray/mpi/sdray-mpi
 	@mkdir -p $(@D); cp $< $@.tmp && mv -f $@.tmp $@
@@ -89,9 +101,9 @@ SDRAY_TEST_BINS := $(foreach v,rel asan,$(addprefix $(BUILD)/tests/sdray/$(v)/,$
 # imgdiff: the 8-bit sRGB image difference of the POV-Ray comparisons (test_pov.sh, bench-pov);
 # gen_grids: density files of known fields (C++ and OpenVDB, like sdray/src/vdb.cpp)
 GEN_GRIDS := $(BUILD)/tests/sdray/gen_grids
-$(GEN_GRIDS): tests/sdray/gen_grids.cpp $(BUILD)/sdray/rel/libsdr.a | $(BUILD)/.deps-vdb
+$(GEN_GRIDS): tests/sdray/gen_grids.cpp $(SDRAY_ARCHIVES_rel) | $(BUILD)/.deps-vdb
 	@mkdir -p $(@D)
-	$(CXX) $(SDRAY_CXXFLAGS) -O2 $< $(BUILD)/sdray/rel/libsdr.a $(SDRAY_LIBS) -o $@
+	$(CXX) $(SDRAY_CXXFLAGS) -O2 $< $(SDRAY_ARCHIVES_rel) $(SDRAY_LIBS) -o $@
 SDRAY_TEST_TOOLS := $(foreach v,rel asan,$(BUILD)/tests/sdray/$(v)/imgdiff) $(GEN_GRIDS)
 
 # scenes/vdb-smoke.sds reads this grid (a path relative to the scene, so it needs BUILD=build):
