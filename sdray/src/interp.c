@@ -566,7 +566,10 @@ static void tree_params(sdr_interp_t *ip, int cls, sd_tree_params_t *p)
     p->min_depth = 4 * (m < 0 ? 0 : m) < ip->o.depth ? 4 * (m < 0 ? 0 : m) : ip->o.depth;
   }
   p->max_depth = ip->o.depth;
-  p->parent_factor = ip->o.parent_factor;
+  /* not in compatible mode: the rule reads the parent's e(S), which exists only if a query
+   * decided the parent before a closure split it, so the conforming mesh (and the image) would
+   * depend on the order of the queries, hence on the threads */
+  p->parent_factor = ip->o.mode == SDR_MODE_COMPATIBLE ? 0.0 : ip->o.parent_factor;
   p->cache_bytes = ip->o.cache_bytes;
   p->mode = ip->o.mode == SDR_MODE_COMPATIBLE ? SD_REFINE_COMPATIBLE
             : ip->o.mode == SDR_MODE_NONE     ? SD_REFINE_NONE

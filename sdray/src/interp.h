@@ -85,7 +85,8 @@ typedef struct sdr_interp_opts {
                              * SDR_DEFAULT_MAX_RAYS; 0 = off) */
   double parent_factor;     /* a leaf is final only if its parent's error was within this many
                              * tolerances (libsd's parent_factor; default
-                             * SDR_DEFAULT_PARENT_FACTOR; 0 = off) */
+                             * SDR_DEFAULT_PARENT_FACTOR; 0 = off; not used in compatible
+                             * mode, where it would make the mesh depend on query order) */
   double budget;            /* samples per eye ray a region of line space may spend before it
                              * stops refining (default SDR_DEFAULT_BUDGET; 0 = off) ... */
   double budget_gain;       /* ... plus this many per eye ray of its leaves that became final

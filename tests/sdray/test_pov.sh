@@ -80,6 +80,22 @@ if "$SDRAY" -q -t 2 -s 160x120 -r 4 -m march -o "$T/apart-m.png" scenes/pov/apar
 else
   fail "apart: sdray failed: $(cat "$T/err")"
 fi
+# compatible mode: the same mesh and image for any thread count (several overlapping
+# containers made a parent's error, read by libsd's parent_factor rule, depend on query order)
+if "$SDRAY" -q -t 1 -s 160x120 -r 4 -m compatible --stats="$T/c1.json" -o "$T/c1.png" \
+     scenes/pov/containers.sds 2>"$T/err" &&
+   "$SDRAY" -q -t 3 -s 160x120 -r 4 -m compatible --stats="$T/c3.json" -o "$T/c3.png" \
+     scenes/pov/containers.sds 2>>"$T/err"; then
+  s1=$(sed -n 's/^ *"samples": \([0-9]*\),*$/\1/p' "$T/c1.json")
+  s3=$(sed -n 's/^ *"samples": \([0-9]*\),*$/\1/p' "$T/c3.json")
+  set -- $("$IMGDIFF" "$T/c3.png" "$T/c1.png" 2>&1)
+  echo "containers, compatible: $s1 samples on 1 thread, $s3 on 3; image difference max $6"
+  if [ -n "$s1" ] && [ "$s1" = "$s3" ] && [ "$6" = 0 ]; then ok; else
+    fail "containers, compatible: 1 and 3 threads differ ($s1 / $s3 samples, max $6)"
+  fi
+else
+  fail "containers, compatible: sdray failed: $(cat "$T/err")"
+fi
 # more containers than a ray's container set holds: a clear error, no output
 {
   echo 'camera { location <0, 0, -20> look_at 0 }'

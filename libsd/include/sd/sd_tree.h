@@ -135,8 +135,12 @@ typedef struct sd_tree_params {
   double min_cell; /**< stop at edges shorter than this (domain units); 0 = off */
   /** > 0: a leaf within the threshold is final only if its parent's error was within
    *  parent_factor x threshold too (two levels must agree: 5 vertex values that meet by chance
-   *  in a varying region no longer end the refinement); 0 = off (default). Not stored in dumps:
-   *  give it again to sd_tree_load. */
+   *  in a varying region no longer end the refinement); 0 = off (default). The parent's error
+   *  is the one stored when a query decided the parent; a parent that a compatible closure split
+   *  before any query reached it has none and does not count, so with this rule a compatible
+   *  mesh depends on the order of the queries (with threads, on the run): leave it 0 in
+   *  compatible mode where the mesh must not. Not stored in dumps: give it again to
+   *  sd_tree_load. */
   double parent_factor;
   sd_resolution_fn resolution; /**< optional pixel-resolution predicate; NULL = off */
   void *resolution_user;
