@@ -58,12 +58,18 @@ struct sd_tree {
  * On failure returns a status and leaves *out NULL. */
 sd_status_t sd__tree_alloc(const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t errlen);
 
-/* The bytes of t's dump (what sd_tree_dump writes) in *out, allocated through t's allocator
- * (*out_cap bytes: free with sd__free); path names it in messages. The same refusals as
- * sd_tree_dump. For sd_tree_dump and for tests that round-trip in memory. */
+/* The bytes of t's dump (what sd_tree_dump writes: version 2) in *out, allocated through t's
+ * allocator (*out_cap bytes: free with sd__free); path names it in messages. The same refusals
+ * as sd_tree_dump. For sd_tree_dump and for tests that round-trip in memory. */
 sd_status_t sd__tree_dump_bytes(const sd_tree_t *t, const char *path, sd_node_aux_fn aux,
                                 void *user, unsigned char **out, size_t *out_n, size_t *out_cap,
                                 char *err, size_t errlen);
+
+/* The same in a given format version, 1 or 2 (docs/dump-format.md): version 1 only for tests
+ * of the loader's older format. */
+sd_status_t sd__tree_dump_version(const sd_tree_t *t, const char *path, sd_node_aux_fn aux,
+                                  void *user, uint32_t version, unsigned char **out,
+                                  size_t *out_n, size_t *out_cap, char *err, size_t errlen);
 
 /* Fold the stripes' counters and claimed slots into the tree and its tables (no query may run):
  * afterwards the counters above and the tables' counts are exact. */
