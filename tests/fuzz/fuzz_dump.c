@@ -1,4 +1,4 @@
-/* fuzz_dump.c: libFuzzer target for the tree dump loader (libsd/src/dump.c).
+/* fuzz_dump.c: libFuzzer target for the tree dump loader (libsd/src/dump.c), versions 1 and 2.
  *
  * Each input is loaded twice through the in-memory entry sd__tree_load_bytes: once as it is
  * (nearly every mutation then stops at the FNV-1a checksum), and once with its last 8 bytes
@@ -6,12 +6,15 @@
  * invariants behind it. A loaded tree must pass sd_tree_check, report its stats and cracks, and
  * answer interpolate-only queries (no sampler: p is NULL, as sdinspect opens dumps) without a
  * crash; a rejected one must say why. A third pass forges: it overwrites fields the input's
- * first bytes choose (domain, weights, threshold, depth, modes, node keys, flags, errors, aux
- * values, vertex keys and values) with values at the edge of validity (infinities, NaN, huge and
- * denormal numbers, keys outside the lattice or past the deepest level), recomputes the
- * checksum and loads that: every field check, not only the checksum, must hold the line. A tree
- * that loads must also dump and load back (every dump libsd writes loads), and answer NULL for
- * vertices off the lattice. Built and run by tests/fuzz/fuzz.mk; by hand:
+ * first bytes choose with values at the edge of validity (infinities, NaN, huge and denormal
+ * numbers, keys outside the lattice or past the deepest level), recomputes the checksum and
+ * loads that: every field check, not only the checksum, must hold the line. The first byte picks
+ * the valid dump it starts from: version 1 (domain, weights, threshold, depth, modes, node keys,
+ * flags, errors, aux values, vertex keys and values) or version 2 (the same header fields,
+ * structure bits, payload bytes and floats, vertex values, extra vertex keys). A tree that loads
+ * must also dump and load back (every dump libsd writes loads), a version-2 file that loads must
+ * dump back to its own bytes (the format has one encoding per tree), and the tree must answer
+ * NULL for vertices off the lattice. Built and run by tests/fuzz/fuzz.mk; by hand:
  *   make build/fuzz/fuzz_dump && nice -n 19 build/fuzz/fuzz_dump -max_len=65536 \
  *     -max_total_time=300 build/fuzz/work/dump tests/fuzz/corpus/dump
  */
@@ -39,6 +42,11 @@ static uint64_t fnv1a(const unsigned char *p, size_t n)
   return h;
 }
 
+static float aux_loaded(void *user, const sd_node_t *n)
+{
+  return sd_tree_node_aux((const sd_tree_t *)user, n->key);
+}
+
 static void exercise(const unsigned char *data, size_t size, int round_trip)
 {
   sd_tree_t *t = NULL;
@@ -56,6 +64,21 @@ static void exercise(const unsigned char *data, size_t size, int round_trip)
   if (sd_tree_check(t, err, sizeof err) != SD_OK) {
     fprintf(stderr, "fuzz_dump: a loaded tree fails its check: %s\n", err);
     abort();
+  }
+  if (size > 12 && data[8] == 2) {
+    /* a version-2 file that loads is the one encoding of its tree (before the queries below
+     * change its counters) */
+    unsigned char *bytes = NULL;
+    size_t n = 0, cap = 0;
+    const int has_aux = (data[20] & 1) != 0;
+    st = sd__tree_dump_bytes(t, "fuzz.dump", has_aux ? aux_loaded : NULL, t, &bytes, &n, &cap,
+                             err, sizeof err);
+    if (st == SD_OK && (n != size || memcmp(bytes, data, size) != 0)) {
+      fprintf(stderr, "fuzz_dump: a version-2 file loads but dumps back to other bytes\n");
+      abort();
+    }
+    if (st == SD_OK)
+      sd__free(sd_allocator_default(), bytes, cap);
   }
   {
     sd_tree_stats_t ts;
@@ -176,6 +199,80 @@ static uint64_t edge_key(unsigned k, uint64_t was)
   }
 }
 
+/* The header fields every version has, edited: 1 if edit c was one of them. */
+static int forge_header(unsigned char *d, unsigned c, unsigned v, size_t which, uint32_t channels)
+{
+  const size_t dom = 24, w = dom + 16 * SD_DIM, after = w + 4 * channels;
+  switch (c % 12) {
+  case 0: put_le(d + dom + 8 * (which % (2 * SD_DIM)), edge_f64(v), 8); return 1;
+  case 1: put_le(d + w + 4 * (which % channels), edge_f32(v), 4); return 1;
+  case 2: put_le(d + after + 4, edge_f64(v), 8); return 1;              /* threshold */
+  case 3: put_le(d + after + 12, edge_u32(v), 4); return 1;             /* max_depth */
+  case 4: put_le(d + after + 16, edge_f64(v), 8); return 1;             /* min_cell */
+  case 5: put_le(d + after + 24 + 4 * (which % 3), edge_u32(v), 4); return 1; /* modes */
+  case 6: put_le(d + after, edge_u32(v), 4); return 1;                  /* distance */
+  default: return 0;
+  }
+}
+
+/* Version 2's sections (docs/dump-format.md), edited: structure bits, payload bytes and floats at
+ * any offset, vertex values, extra vertex keys. 0 if d is not laid out as a version-2 dump. */
+static int forge_v2(unsigned char *d, size_t size, const unsigned char *choice, size_t nchoice,
+                    uint32_t channels)
+{
+  const size_t hb = 24 + 16 * SD_DIM + 4 * channels + 36 + 64 + 32;
+  uint64_t nn, nv, nx, np;
+  size_t p_at, v_at, x_at, i;
+  unsigned edits;
+  if (size < hb + 8)
+    return 0;
+  nn = get_le(d + hb - 32, 8);
+  nv = get_le(d + hb - 24, 8);
+  nx = get_le(d + hb - 16, 8);
+  np = get_le(d + hb - 8, 8);
+  if (nn > 8 * size || nv > size || nx > nv || np > size ||
+      hb + (nn + 7) / 8 + np + nv * 4 * channels + nx * 8 + 8 != size)
+    return 0;
+  p_at = hb + (size_t)((nn + 7) / 8);
+  v_at = p_at + (size_t)np;
+  x_at = v_at + (size_t)((nv - nx) * 4 * channels);
+  edits = nchoice / 3 < 8 ? (unsigned)(nchoice / 3) : 8;
+  for (i = 0; i < edits; i++) {
+    const unsigned c = choice[3 * i], v = choice[3 * i + 1];
+    const size_t which = choice[3 * i + 2] | (size_t)v << 8;
+    if (forge_header(d, c, v, which, channels))
+      continue;
+    switch (c % 12) {
+    case 7:
+      if (nn) {
+        const size_t bit = which % (size_t)nn;
+        d[hb + bit / 8] ^= (unsigned char)(1u << (bit % 8)); /* refined <-> leaf */
+      }
+      break;
+    case 8:
+      if (np)
+        d[p_at + which % np] = (unsigned char)v; /* a gap, flags or float byte */
+      break;
+    case 9:
+      if (np >= 4)
+        put_le(d + p_at + which % (np - 3), edge_f32(v), 4);
+      break;
+    case 10:
+      if (nx) {
+        unsigned char *r = d + x_at + (8 + 4 * channels) * (which % nx);
+        put_le(r, edge_key(v, get_le(r, 8)), 8);
+        break;
+      }
+      /* fall through: no extra vertex, a value instead */
+    default:
+      if (nv > nx)
+        put_le(d + v_at + 4 * (which % ((nv - nx) * channels)), edge_f32(v), 4);
+      break;
+    }
+  }
+  return 1;
+}
+
 /* Overwrite fields of dump d with edge values, the fields and values chosen by the bytes of
  * choice (3 per edit, up to 8 edits); 0 if d is not laid out as a dump. */
 static int forge(unsigned char *d, size_t size, const unsigned char *choice, size_t nchoice)
@@ -189,6 +286,8 @@ static int forge(unsigned char *d, size_t size, const unsigned char *choice, siz
   flags = (uint32_t)get_le(d + 20, 4);
   if (channels < 1 || channels > SD_MAX_CHANNELS || (flags & ~1u))
     return 0;
+  if (get_le(d + 8, 4) == 2)
+    return forge_v2(d, size, choice, nchoice, channels);
   dom = 24;
   w = dom + 16 * SD_DIM;
   after = w + 4 * channels;
@@ -205,14 +304,9 @@ static int forge(unsigned char *d, size_t size, const unsigned char *choice, siz
   for (i = 0; i < edits; i++) {
     const unsigned c = choice[3 * i], v = choice[3 * i + 1];
     const size_t which = choice[3 * i + 2];
+    if (forge_header(d, c, v, which, channels))
+      continue;
     switch (c % 12) {
-    case 0: put_le(d + dom + 8 * (which % (2 * SD_DIM)), edge_f64(v), 8); break;
-    case 1: put_le(d + w + 4 * (which % channels), edge_f32(v), 4); break;
-    case 2: put_le(d + after + 4, edge_f64(v), 8); break;              /* threshold */
-    case 3: put_le(d + after + 12, edge_u32(v), 4); break;             /* max_depth */
-    case 4: put_le(d + after + 16, edge_f64(v), 8); break;             /* min_cell */
-    case 5: put_le(d + after + 24 + 4 * (which % 3), edge_u32(v), 4); break; /* mode, test, measure */
-    case 6: put_le(d + after, edge_u32(v), 4); break;                  /* distance */
     case 7:
       if (nn) {
         unsigned char *r = d + hb + node_rec * (which % nn);
@@ -261,10 +355,10 @@ static int sample_smooth(void *user, const double x[SD_DIM], float *out)
   return 0;
 }
 
-/* A valid dump with aux values, made once: the forger's starting point, so that its edits meet
- * a file that is valid everywhere else. */
-static unsigned char *pristine;
-static size_t pristine_n;
+/* Valid dumps with aux values, versions 1 and 2, made once: the forger's starting points, so
+ * that its edits meet a file that is valid everywhere else. */
+static unsigned char *pristine[2];
+static size_t pristine_n[2];
 
 static void make_pristine(void)
 {
@@ -285,9 +379,10 @@ static void make_pristine(void)
       x[j] = -0.9 + 1.8 * (double)((q * 7 + j * 3) % 11) / 10.0;
     sd_tree_query(t, x, SD_QUERY_REFINE, NULL);
   }
-  if (sd__tree_dump_bytes(t, "pristine", aux_half, NULL, &pristine, &pristine_n, &cap, NULL, 0) !=
-      SD_OK)
-    abort();
+  for (j = 0; j < 2; j++)
+    if (sd__tree_dump_version(t, "pristine", aux_half, NULL, (uint32_t)(j + 1), &pristine[j],
+                              &pristine_n[j], &cap, NULL, 0) != SD_OK)
+      abort();
   sd_tree_destroy(t);
 }
 
@@ -305,19 +400,22 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     exercise(fixed, size, 1);
     free(fixed);
   }
-  /* forged: the valid dump with edge values where the input's bytes say, resealed */
-  if (!pristine)
+  /* forged: a valid dump (the first byte picks its version) with edge values where the input's
+   * bytes say, resealed */
+  if (!pristine[0])
     make_pristine();
-  {
-    unsigned char *f = malloc(pristine_n);
+  if (size > 0) {
+    const int k = data[0] & 1;
+    const size_t pn = pristine_n[k];
+    unsigned char *f = malloc(pn);
     uint64_t h;
     int i;
     if (f == NULL) return 0;
-    memcpy(f, pristine, pristine_n);
-    if (forge(f, pristine_n, data, size)) {
-      h = fnv1a(f, pristine_n - 8);
-      for (i = 0; i < 8; i++) f[pristine_n - 8 + i] = (unsigned char)(h >> (8 * i));
-      exercise(f, pristine_n, 1);
+    memcpy(f, pristine[k], pn);
+    if (forge(f, pn, data + 1, size - 1)) {
+      h = fnv1a(f, pn - 8);
+      for (i = 0; i < 8; i++) f[pn - 8 + i] = (unsigned char)(h >> (8 * i));
+      exercise(f, pn, 1);
     }
     free(f);
   }

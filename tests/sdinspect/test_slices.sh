@@ -32,7 +32,8 @@ done
 # both back the same); the same file twice over
 grep -q 'format="appended"' "$d/s.vtu" && grep -q 'vtkZLibDataCompressor' "$d/s.vtu" ||
   { echo "FAIL: the .vtu is not binary and compressed"; fail=1; }
-grep -q 'format="appended"' "$d/s.vtp" || { echo "FAIL: the .vtp is not binary"; fail=1; }
+grep -q 'format="appended"' "$d/s.vtp" && grep -q 'vtkZLibDataCompressor' "$d/s.vtp" ||
+  { echo "FAIL: the .vtp is not binary and compressed"; fail=1; }
 check "ascii vtu run" "$SDINSPECT" --ascii --vtu "$d/t.vtu" --slice 3=0.123456789 "$SDI_DUMPS/ondemand.dump"
 check "ascii vtu" "$SDI_TOOLS/check_output" vtu "$d/t.vtu" "$SDI_DUMPS/ondemand.dump" 3 0.123456789
 grep -q 'format="ascii"' "$d/t.vtu" || { echo "FAIL: --ascii did not write ASCII"; fail=1; }
