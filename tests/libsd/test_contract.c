@@ -787,29 +787,37 @@ test_files(void)
   CHECK(ta.largest <= 4096, "a refused sparse file made libsd allocate %zu bytes", ta.largest);
   /* a real header whose counts make the file 256 MiB long, checksum wrong: refused after a
    * streamed checksum, again without a large allocation (any size would do: 256 MiB keeps the
-   * valgrind run short) */
+   * valgrind run short); in both dump versions (version 2: 2^31 nodes of one structure bit) */
   CHECK(sd_tree_dump(t, real, NULL, NULL, err, sizeof err) == SD_OK, "dump: %s", err);
   unsigned char head[4096];
   fd = open(real, O_RDONLY);
   const ssize_t hn = read(fd, head, sizeof head);
   close(fd);
-  const size_t hb = 8 + 16 + 16 * SD_DIM + 4 * 2 + 4 + 8 + 4 + 8 + 4 + 4 + 4 + 64 + 16;
-  CHECK(hn > (ssize_t)hb, "header");
-  const uint64_t nodes = ((uint64_t)256 << 20) / 20; /* node records of 20 bytes (no aux) */
-  for (int i = 0; i < 8; i++) {
-    head[hb - 16 + (size_t)i] = (unsigned char)(nodes >> (8 * i));
-    head[hb - 8 + (size_t)i] = 0;
+  const size_t hb2 = 8 + 16 + 16 * SD_DIM + 4 * 2 + 4 + 8 + 4 + 8 + 4 + 4 + 4 + 64 + 32;
+  CHECK(hn > (ssize_t)hb2 && head[8] == 2, "a version-2 header");
+  const uint64_t body = (uint64_t)256 << 20;
+  for (int v = 1; v <= 2; v++) {
+    const size_t hb = v == 1 ? hb2 - 16 : hb2, counts = v == 1 ? hb - 16 : hb - 32;
+    /* version 1: node records of 20 bytes (no aux); version 2: the structure alone */
+    const uint64_t nodes = v == 1 ? body / 20 : 8 * body;
+    head[8] = (unsigned char)v;
+    for (size_t i = counts; i < hb; i++)
+      head[i] = 0;
+    for (int i = 0; i < 8; i++)
+      head[counts + (size_t)i] = (unsigned char)(nodes >> (8 * i));
+    fd = open(file, O_WRONLY | O_CREAT | O_TRUNC, 0600);
+    CHECK(fd >= 0 && write(fd, head, hb) == (ssize_t)hb &&
+              ftruncate(fd, (off_t)(hb + (v == 1 ? nodes * 20 : body) + 8)) == 0,
+          "forged file");
+    close(fd);
+    ta.largest = 0;
+    CHECK(sd_tree_load(file, &pa, &u, err, sizeof err) == SD_ERR_FORMAT, "forged v%d: %s", v, err);
+    CHECK(strstr(err, "checksum") != NULL, "the forged v%d file fails at its checksum: %s", v,
+          err);
+    CHECK(ta.largest <= 65536 + 4096, "a forged 256 MiB v%d dump made libsd allocate %zu bytes",
+          v, ta.largest);
+    CHECK(ta.live_blocks == 0, "leak");
   }
-  fd = open(file, O_WRONLY | O_CREAT | O_TRUNC, 0600);
-  CHECK(fd >= 0 && write(fd, head, hb) == (ssize_t)hb &&
-            ftruncate(fd, (off_t)(hb + nodes * 20 + 8)) == 0, "forged file");
-  close(fd);
-  ta.largest = 0;
-  CHECK(sd_tree_load(file, &pa, &u, err, sizeof err) == SD_ERR_FORMAT, "forged: %s", err);
-  CHECK(strstr(err, "checksum") != NULL, "the forged file fails at its checksum: %s", err);
-  CHECK(ta.largest <= 65536 + 4096, "a forged 256 MiB dump made libsd allocate %zu bytes",
-        ta.largest);
-  CHECK(ta.live_blocks == 0, "leak");
   unlink(file);
   unlink(real);
   unlink(link);
