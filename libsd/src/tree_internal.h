@@ -68,8 +68,8 @@ sd_status_t sd__tree_dump_bytes(const sd_tree_t *t, const char *path, sd_node_au
 /* The same in a given format version, 1 or 2 (docs/dump-format.md): version 1 only for tests
  * of the loader's older format. */
 sd_status_t sd__tree_dump_version(const sd_tree_t *t, const char *path, sd_node_aux_fn aux,
-                                  void *user, uint32_t version, unsigned char **out,
-                                  size_t *out_n, size_t *out_cap, char *err, size_t errlen);
+                                  void *user, uint32_t version, unsigned char **out, size_t *out_n,
+                                  size_t *out_cap, char *err, size_t errlen);
 
 /* Fold the stripes' counters and claimed slots into the tree and its tables (no query may run):
  * afterwards the counters above and the tables' counts are exact. */

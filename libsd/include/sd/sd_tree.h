@@ -326,7 +326,8 @@ SD_API uint64_t sd_tree_reopen_resolution_stops(sd_tree_t *t);
 /** 1 if final leaf s has a hanging vertex (an edge midpoint is a mesh vertex). O(d^2) lookups. */
 SD_API int sd_tree_has_hanging_vertex(const sd_tree_t *t, const sd_simplex_t *s);
 
-/** Write the tree to a dump file (format in docs/dump-format.md). aux, if not NULL, gives one
+/** Write the tree to a dump file (format version 2, docs/dump-format.md: about a bit per node
+ *  and 4 bytes per vertex channel, plus the nodes' payloads). aux, if not NULL, gives one
  *  float per node stored with it (e.g. a per-leaf error the caller measured; NaN = unknown; an
  *  infinite value is refused). Every dump written loads back: a tree sd_tree_load would refuse
  *  (an unsampled vertex, say, after a failed sample) gets SD_ERR_INVALID_ARGUMENT and no file.
@@ -340,15 +341,15 @@ typedef float (*sd_node_aux_fn)(void *user, const sd_node_t *node);
 SD_API sd_status_t sd_tree_dump(const sd_tree_t *t, const char *path, sd_node_aux_fn aux,
                                 void *user, char *err, size_t errlen);
 
-/** Load a dump into a new tree (*out, freed by the caller with sd_tree_destroy). p supplies what
- *  a file cannot hold (sampling and resolution callbacks, allocator, cache budget); p may be NULL
- *  for a tree opened only to inspect or interpolate (refinement that needs a sample then fails
- *  with SD_ERR_CALLBACK). Only a regular file is read (SD_ERR_IO otherwise; a FIFO or device is
- *  opened without blocking and checked before any read). The file is validated completely: a
- *  damaged or hostile file gets SD_ERR_FORMAT and a message naming it, never a crash; nothing
- *  larger than the header is allocated before the file's size matches the counts in its header
- *  and its checksum is right. Per-node aux floats stored in the dump are read with
- *  sd_tree_node_aux. O(file size). */
+/** Load a dump (format version 2 or 1) into a new tree (*out, freed by the caller with
+ *  sd_tree_destroy). p supplies what a file cannot hold (sampling and resolution callbacks,
+ *  allocator, cache budget); p may be NULL for a tree opened only to inspect or interpolate
+ *  (refinement that needs a sample then fails with SD_ERR_CALLBACK). Only a regular file is
+ *  read (SD_ERR_IO otherwise; a FIFO or device is opened without blocking and checked before
+ *  any read). The file is validated completely: a damaged or hostile file gets SD_ERR_FORMAT
+ *  and a message naming it, never a crash; nothing larger than the header is allocated before
+ *  the file's size matches the counts in its header and its checksum is right. Per-node aux
+ *  floats stored in the dump are read with sd_tree_node_aux. O(file size + nodes). */
 SD_API sd_status_t sd_tree_load(const char *path, const sd_tree_params_t *p, sd_tree_t **out,
                                 char *err, size_t errlen);
 
