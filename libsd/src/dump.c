@@ -1129,10 +1129,12 @@ load_v2(sd_tree_t *t, const unsigned char *data, size_t size, const layout_t *L,
                  (unsigned long long)key);
     prev = key;
   }
-  t->filter_stale = 1; /* the vertices went in by the public insert */
+  /* the vertices went in by the public insert: rebuild the vertex filter, which the hanging
+   * tests of the check below and of every later query read */
+  t->filter_stale = 1;
+  sd__tree_settle(t);
   if (t->p.mode == SD_REFINE_COMPATIBLE) {
     /* the one invariant the structure does not imply: no leaf has a hanging vertex */
-    sd__tree_settle(t); /* rebuilds the vertex filter the test reads */
     w.root = w.sp = 0;
     sd_simplex_t s;
     for (i = 0; walk_pop(&w, &s); i++) {

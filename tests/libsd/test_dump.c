@@ -487,6 +487,25 @@ main(void)
       CHECK(r1.values[0] == r2.values[0] && r1.answer == r2.answer, "answers differ after load");
     }
     sd_tree_destroy(u);
+    /* loaded with the sampler, it refines as the original does (the hanging tests of on-demand
+     * refinement read the vertex filter the load rebuilt) */
+    sd_tree_params_t ps;
+    sd_tree_params_init(&ps);
+    ps.sample = smooth;
+    CHECK(sd_tree_load(a, &ps, &u, err, sizeof err) == SD_OK, "load with a sampler: %s", err);
+    for (int q = 0; q < 400; q++) {
+      double x[SD_DIM];
+      sd_query_result_t r1, r2;
+      for (int j = 0; j < SD_DIM; j++)
+        x[j] = 2.0 * test_uniform(&rng) - 1.0;
+      const unsigned f = SD_QUERY_REFINE | SD_QUERY_INTERPOLATE;
+      CHECK(sd_tree_query(t, x, f, &r1) == SD_OK && sd_tree_query(u, x, f, &r2) == SD_OK, "q");
+      CHECK(r1.values[0] == r2.values[0] && r1.answer == r2.answer,
+            "%s: refining answers differ after load", names[mode]);
+    }
+    CHECK(sd_nodes_count(sd_tree_nodes(t)) == sd_nodes_count(sd_tree_nodes(u)),
+          "%s: the loaded tree refined differently", names[mode]);
+    sd_tree_destroy(u);
     inspection_fails(a, mode);
     sd_tree_destroy(t);
   }
