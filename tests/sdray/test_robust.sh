@@ -236,7 +236,8 @@ nothing_new "class 7"
 rc=$?
 expect 1 "class 8: ulimit -f 2" "$T/o/x.png: write failed: File too large"
 nothing_new "class 8: the image's temporary"
-(ulimit -f 8; timeout 120 "$SDRAY" -q --mode on_demand --size 32x24 --save-tree "$T/o/s" \
+# (2 KiB: the 32x24 image fits, its tree's compact dump, about 3.7 KB, does not)
+(ulimit -f 2; timeout 120 "$SDRAY" -q --mode on_demand --size 32x24 --save-tree "$T/o/s" \
   -o "$T/o/x.png" $SMALL >"$L/out" 2>"$L/err" </dev/null)
 rc=$?
 expect 1 "class 8: --save-tree under ulimit -f" "File too large"
