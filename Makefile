@@ -54,13 +54,11 @@ include bench/bench.mk
 include tests/fuzz/fuzz.mk
 
 # Formatting (.clang-format, docs/building.md): `make format` rewrites FORMAT_FILES in place;
-# check-format (part of make check) fails when one of them is not formatted. The set grows a
-# directory at a time (sdray/ and tests/ next). FORMAT_PENDING: files that other work in flight
-# is changing, formatted in one commit once it has landed.
-FORMAT_PENDING := libsd/src/tree.c libsd/src/tree_query.c libsd/src/tree_bisect.c \
-                  libsd/src/tree_cache.c libsd/src/tree_impl.h libsd/src/dump.c
-FORMAT_FILES := $(filter-out $(FORMAT_PENDING),$(sort $(wildcard libsd/include/sd/*.h \
-                  libsd/src/*.c libsd/src/*.h libsd/examples/*.c sdinspect/src/*.cpp sdinspect/src/*.h)))
+# check-format (part of make check) fails when one of them is not formatted: libsd, sdray and
+# sdinspect (tests/ keeps the layout of its tables of cases by hand).
+FORMAT_FILES := $(sort $(wildcard libsd/include/sd/*.h libsd/src/*.c libsd/src/*.h \
+                  libsd/examples/*.c sdray/src/*.c sdray/src/*.h sdray/src/*.cpp sdray/bin/*.c \
+                  sdinspect/src/*.cpp sdinspect/src/*.h))
 format: | $(BUILD)/.deps-format
 	clang-format -i --style=file $(FORMAT_FILES)
 check-format: | $(BUILD)/.deps-format

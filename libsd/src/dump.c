@@ -30,7 +30,7 @@
 #define DUMP_V2 2u
 #define DUMP_HAS_AUX 1u
 #define DUMP_MAX_BYTES ((uint64_t)1 << 36) /* 64 GiB: beyond this a file is refused outright */
-#define KNOWN_FLAGS                                                                          \
+#define KNOWN_FLAGS                                                                                \
   (SD_NODE_REFINED | SD_NODE_FINAL | SD_NODE_DEPTH_STOP | SD_NODE_CRACKED | SD_NODE_RES_STOP)
 
 /* ---- a growable little-endian byte buffer -------------------------------------------------- */
@@ -187,8 +187,12 @@ cmp_key(const void *a, const void *b)
 static const char *
 file_kind(mode_t m)
 {
-  return S_ISDIR(m) ? "a directory" : S_ISFIFO(m) ? "a FIFO" : S_ISCHR(m) ? "a character device"
-         : S_ISBLK(m) ? "a block device" : S_ISSOCK(m) ? "a socket" : "not a regular file";
+  return S_ISDIR(m)    ? "a directory"
+         : S_ISFIFO(m) ? "a FIFO"
+         : S_ISCHR(m)  ? "a character device"
+         : S_ISBLK(m)  ? "a block device"
+         : S_ISSOCK(m) ? "a socket"
+                       : "not a regular file";
 }
 
 /* The name to replace: path itself, or for a symbolic link the file it leads to (the link
@@ -201,9 +205,9 @@ dump_target(const char *path, char **real, char *err, size_t errlen)
   struct stat sb;
   *real = NULL;
   if (lstat(path, &sb) != 0)
-    return errno == ENOENT ? SD_OK
-                           : sd__fail(err, errlen, SD_ERR_IO, "cannot write %s: %s", path,
-                                      strerror(errno));
+    return errno == ENOENT
+               ? SD_OK
+               : sd__fail(err, errlen, SD_ERR_IO, "cannot write %s: %s", path, strerror(errno));
   if (S_ISLNK(sb.st_mode)) {
     if (stat(path, &sb) != 0)
       return sd__fail(err, errlen, SD_ERR_IO,
@@ -212,7 +216,8 @@ dump_target(const char *path, char **real, char *err, size_t errlen)
     if (!S_ISREG(sb.st_mode))
       return sd__fail(err, errlen, SD_ERR_IO,
                       "cannot write %s: it links to %s, not a regular file (refusing to write "
-                      "through it)", path, file_kind(sb.st_mode));
+                      "through it)",
+                      path, file_kind(sb.st_mode));
     *real = realpath(path, NULL);
     if (!*real)
       return sd__fail(err, errlen, SD_ERR_IO, "cannot write %s: cannot resolve the link: %s", path,
@@ -417,15 +422,15 @@ put_header(wbuf_t *b, const sd_tree_t *t, uint32_t version, int has_aux)
 /* The node's aux value, refused (as the loader refuses it) when infinite; so is an e(S) that is
  * not finite. */
 static sd_status_t
-node_aux(const sd_node_t *n, sd_node_aux_fn aux, void *user, float *a, const char *path,
-         char *err, size_t errlen)
+node_aux(const sd_node_t *n, sd_node_aux_fn aux, void *user, float *a, const char *path, char *err,
+         size_t errlen)
 {
   *a = aux ? aux(user, n) : 0.0f;
   if (!isfinite(n->error) || isinf(*a))
     return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT,
                     "%s: node %016llx has an infinite %s (only finite values, or NaN for an "
-                    "unknown aux, can be stored)", path, (unsigned long long)n->key,
-                    isinf(*a) ? "aux value" : "error");
+                    "unknown aux, can be stored)",
+                    path, (unsigned long long)n->key, isinf(*a) ? "aux value" : "error");
   return SD_OK;
 }
 
@@ -458,8 +463,8 @@ put_values(wbuf_t *b, const float *v, int channels)
 
 /* Version 1: the counts, then keyed node and vertex records sorted by key. */
 static sd_status_t
-dump_v1(const sd_tree_t *t, const char *path, sd_node_aux_fn aux, void *user, wbuf_t *b,
-        char *err, size_t errlen)
+dump_v1(const sd_tree_t *t, const char *path, sd_node_aux_fn aux, void *user, wbuf_t *b, char *err,
+        size_t errlen)
 {
   sd_status_t st = SD_OK;
   const size_t nn = sd_nodes_count(t->nodes), nv = sd_verts_count(t->verts);
@@ -509,8 +514,8 @@ done:
 /* The stored vertices that are no vertex of a node (not in seen), sorted, as keyed records. No
  * tree libsd builds has any (a prune sweeps what no leaf uses); a loaded version-1 file may. */
 static sd_status_t
-put_extras(const sd_tree_t *t, const sd_verts_t *seen, wbuf_t *b, uint64_t *count,
-           const char *path, char *err, size_t errlen)
+put_extras(const sd_tree_t *t, const sd_verts_t *seen, wbuf_t *b, uint64_t *count, const char *path,
+           char *err, size_t errlen)
 {
   const size_t nv = sd_verts_count(t->verts), nx = nv - sd_verts_count(seen);
   *count = nx;
@@ -558,8 +563,8 @@ meet_vertex(const sd_tree_t *t, sd_verts_t *seen, sd_key_t key, wbuf_t *vals, co
 /* Version 2: the counts, the structure bits, the payloads, the walk's vertex values, the extra
  * vertices (docs/dump-format.md). */
 static sd_status_t
-dump_v2(const sd_tree_t *t, const char *path, sd_node_aux_fn aux, void *user, wbuf_t *b,
-        char *err, size_t errlen)
+dump_v2(const sd_tree_t *t, const char *path, sd_node_aux_fn aux, void *user, wbuf_t *b, char *err,
+        size_t errlen)
 {
   const size_t nn = sd_nodes_count(t->nodes), nv = sd_verts_count(t->verts);
   const size_t sbytes = (nn + 7) / 8;
@@ -626,8 +631,8 @@ dump_v2(const sd_tree_t *t, const char *path, sd_node_aux_fn aux, void *user, wb
   }
   if (st == SD_OK && i != nn)
     st = sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT,
-                  "%s: %llu nodes lie outside the hierarchy of the roots (not a valid tree)",
-                  path, (unsigned long long)(nn - i));
+                  "%s: %llu nodes lie outside the hierarchy of the roots (not a valid tree)", path,
+                  (unsigned long long)(nn - i));
   uint64_t nx = 0;
   if (st == SD_OK)
     st = put_extras(t, seen, &extra, &nx, path, err, errlen);
@@ -661,8 +666,7 @@ sd__tree_dump_version(const sd_tree_t *t, const char *path, sd_node_aux_fn aux, 
   *out = NULL;
   *out_n = *out_cap = 0;
   if (version != DUMP_V1 && version != DUMP_V2)
-    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "%s: no dump version %u", path,
-                    version);
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "%s: no dump version %u", path, version);
   sd__tree_settle(t); /* the counters and counts of every thread's stripe */
   wbuf_t b = {NULL, 0, 0, &t->alloc, 0};
   put_header(&b, t, version, aux != NULL);
@@ -728,8 +732,8 @@ typedef struct {
  * holds the first avail bytes of a file of size bytes (avail >= the header when the file is that
  * long). */
 static sd_status_t
-check_layout(const unsigned char *data, size_t avail, uint64_t size, const char *path,
-             layout_t *L, char *err, size_t errlen)
+check_layout(const unsigned char *data, size_t avail, uint64_t size, const char *path, layout_t *L,
+             char *err, size_t errlen)
 {
   rbuf_t r = {data, avail, 0};
   if (size < 8 + 16 || avail < 8 + 16 || memcmp(data, DUMP_MAGIC, 8) != 0)
@@ -760,8 +764,7 @@ check_layout(const unsigned char *data, size_t avail, uint64_t size, const char 
     L->extra = L->pay = 0;
     const uint64_t node_rec = 8 + 4 + 4 + 4 + ((L->flags & DUMP_HAS_AUX) ? 4 : 0);
     const uint64_t nn = L->nodes, nv = L->verts;
-    if (nn > body / node_rec || nv > body / (8 + vrec) ||
-        nn * node_rec + nv * (8 + vrec) != body)
+    if (nn > body / node_rec || nv > body / (8 + vrec) || nn * node_rec + nv * (8 + vrec) != body)
       return BAD("%s: truncated or padded (%llu bytes for %llu nodes and %llu vertices)", path,
                  (unsigned long long)size, (unsigned long long)nn, (unsigned long long)nv);
     return SD_OK;
@@ -776,9 +779,9 @@ check_layout(const unsigned char *data, size_t avail, uint64_t size, const char 
   if (nn > 8 * body || nv > body / vrec || nx > nv || np > body ||
       (nn + 7) / 8 + np + nv * vrec + nx * 8 != body)
     return BAD("%s: truncated or padded (%llu bytes for %llu nodes, %llu vertices of which %llu "
-               "extra, and %llu bytes of payloads)", path, (unsigned long long)size,
-               (unsigned long long)nn, (unsigned long long)nv, (unsigned long long)nx,
-               (unsigned long long)np);
+               "extra, and %llu bytes of payloads)",
+               path, (unsigned long long)size, (unsigned long long)nn, (unsigned long long)nv,
+               (unsigned long long)nx, (unsigned long long)np);
   return SD_OK;
 }
 
@@ -1031,8 +1034,8 @@ take_vertex(sd_tree_t *t, sd_key_t key, rbuf_t *r, uint64_t *left, uint32_t chan
 }
 
 static sd_status_t
-load_v2(sd_tree_t *t, const unsigned char *data, size_t size, const layout_t *L,
-        const char *path, char *err, size_t errlen)
+load_v2(sd_tree_t *t, const unsigned char *data, size_t size, const layout_t *L, const char *path,
+        char *err, size_t errlen)
 {
   const uint64_t nn = L->nodes, nv = L->verts, nx = L->extra;
   const uint32_t K = L->channels;
@@ -1052,8 +1055,9 @@ load_v2(sd_tree_t *t, const unsigned char *data, size_t size, const layout_t *L,
     cube_corner(c, x);
     const int got = take_vertex(t, sd_vertex_key(x), &vr, &left, K);
     if (got <= 0)
-      return BAD("%s: %s", path, got < 0 ? "fewer vertex values than the cube's corners"
-                                         : "a vertex value is not finite");
+      return BAD("%s: %s", path,
+                 got < 0 ? "fewer vertex values than the cube's corners"
+                         : "a vertex value is not finite");
   }
   uint64_t next = UINT64_MAX, gap; /* the index of the next node with a payload */
   if (pr.at < p_end) {
@@ -1100,12 +1104,13 @@ load_v2(sd_tree_t *t, const unsigned char *data, size_t size, const layout_t *L,
       if (refined) {
         const int got = take_vertex(t, split_key(s), &vr, &left, K);
         if (got <= 0)
-          return BAD("%s: %s", path, got < 0 ? "more vertices in the hierarchy than values"
-                                             : "a vertex value is not finite");
+          return BAD("%s: %s", path,
+                     got < 0 ? "more vertices in the hierarchy than values"
+                             : "a vertex value is not finite");
       } else if ((n->flags & SD_NODE_FINAL) && !final_ok(t, n, s)) {
         return BAD("%s: inconsistent tree: final leaf %016llx at level %d breaks the "
-                   "termination rule (e(S) = %g, threshold %g)", path,
-                   (unsigned long long)n->key, s->level, (double)n->error, t->p.threshold);
+                   "termination rule (e(S) = %g, threshold %g)",
+                   path, (unsigned long long)n->key, s->level, (double)n->error, t->p.threshold);
       }
     }
   }
@@ -1125,8 +1130,7 @@ load_v2(sd_tree_t *t, const unsigned char *data, size_t size, const layout_t *L,
       return BAD("%s: extra vertex %016llx is a vertex of the hierarchy", path,
                  (unsigned long long)key);
     if (!get_values(&xr, v, K))
-      return BAD("%s: extra vertex %016llx: a value is not finite", path,
-                 (unsigned long long)key);
+      return BAD("%s: extra vertex %016llx: a value is not finite", path, (unsigned long long)key);
     prev = key;
   }
   /* the vertices went in by the public insert: rebuild the vertex filter, which the hanging
@@ -1142,7 +1146,8 @@ load_v2(sd_tree_t *t, const unsigned char *data, size_t size, const layout_t *L,
         walk_push_children(&w, &s);
       else if (sd_tree_has_hanging_vertex(t, &s))
         return BAD("%s: inconsistent tree: compatible tree has a hanging vertex on leaf %016llx "
-                   "(level %d)", path, (unsigned long long)sd_simplex_key(&s), s.level);
+                   "(level %d)",
+                   path, (unsigned long long)sd_simplex_key(&s), s.level);
     }
   }
   return SD_OK;
@@ -1198,8 +1203,7 @@ read_at(int fd, unsigned char *buf, size_t n, uint64_t off)
 }
 
 sd_status_t
-sd_tree_load(const char *path, const sd_tree_params_t *p, sd_tree_t **out, char *err,
-             size_t errlen)
+sd_tree_load(const char *path, const sd_tree_params_t *p, sd_tree_t **out, char *err, size_t errlen)
 {
   if (!out)
     return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "no place for the tree (out is NULL)");

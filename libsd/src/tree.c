@@ -83,10 +83,6 @@ sd_tree_params_init(sd_tree_params_t *p)
 
 /* ---- small helpers --------------------------------------------------------------------- */
 
-
-
-
-
 void
 sd_tree_to_domain(const sd_tree_t *t, const double p[SD_DIM], double x[SD_DIM])
 {
@@ -103,13 +99,7 @@ sd_tree_from_domain(const sd_tree_t *t, const double x[SD_DIM], double p[SD_DIM]
   sd__domain_to_lattice(&t->p, t->scale, x, p);
 }
 
-
-
 /* ---- the vertex filter -------------------------------------------------------------------- */
-
-
-
-
 
 /* Size the filter for the vertex table and fill it with every key (exclusive, or no query
  * running). Without memory the tree goes on without it. */
@@ -431,8 +421,8 @@ sd_tree_check(const sd_tree_t *t, char *err, size_t errlen)
       int ok_depth = s.level >= t->p.max_depth || s.level >= SD_MAX_LEVEL;
       if (!(ok_error || (depth_stop && ok_depth) || res_stop))
         return sd__fail(err, errlen, SD_ERR_FORMAT,
-                        "final leaf at level %d has e(S) = %g above the threshold %g",
-                        s.level, (double)n->error, t->p.threshold);
+                        "final leaf at level %d has e(S) = %g above the threshold %g", s.level,
+                        (double)n->error, t->p.threshold);
       if (depth_stop && !ok_depth && !res_stop)
         return sd__fail(err, errlen, SD_ERR_FORMAT, "depth-stopped leaf above the constraint");
     }
@@ -518,7 +508,6 @@ sd_tree_node_aux(const sd_tree_t *t, sd_key_t key)
   const float *v = t && t->aux ? sd_verts_find(t->aux, key) : NULL;
   return v ? v[0] : NAN;
 }
-
 
 static void
 add_lock_stats(sd_tree_lock_stats_t *a, const sd_tree_lock_stats_t *b)

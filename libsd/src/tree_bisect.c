@@ -38,8 +38,7 @@ take_slots(int64_t *pool, int64_t *mine, int64_t n, int64_t block)
   for (;;) {
     int64_t have = __atomic_load_n(mine, __ATOMIC_RELAXED);
     if (have >= n) {
-      if (__atomic_compare_exchange_n(mine, &have, have - n, 1, __ATOMIC_RELAXED,
-                                      __ATOMIC_RELAXED))
+      if (__atomic_compare_exchange_n(mine, &have, have - n, 1, __ATOMIC_RELAXED, __ATOMIC_RELAXED))
         return 1;
       continue;
     }

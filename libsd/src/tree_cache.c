@@ -14,7 +14,6 @@
 
 /* ---- the LRU cache ---------------------------------------------------------------------- */
 
-
 /* Collapse refined node n (at code pc) whose children are both leaves older than T. Not while
  * its midpoint is pending: the thread sampling it is still refining there, and the vertex would
  * outlive the pair, a hanging vertex of the leaf left. */
@@ -50,8 +49,8 @@ collapse(sd_tree_t *t, const sd_simplex_t *pc, uint32_t stamp)
     sd_nodes_remove(t->nodes, sd_simplex_key(&ch));
   }
   sd_node_t *pn = sd_nodes_find(t->nodes, sd_simplex_key(pc));
-  pn->flags &= ~(uint32_t)(SD_NODE_REFINED | SD_NODE_FINAL | SD_NODE_DEPTH_STOP |
-                           SD_NODE_CRACKED | SD_NODE_RES_STOP);
+  pn->flags &= ~(uint32_t)(SD_NODE_REFINED | SD_NODE_FINAL | SD_NODE_DEPTH_STOP | SD_NODE_CRACKED |
+                           SD_NODE_RES_STOP);
   pn->stamp = stamp;
   t->pruned_nodes += 2;
 }
@@ -266,8 +265,6 @@ prune(sd_tree_t *t, uint32_t now)
   t->prune_floor = budget_bytes(t) + budget_bytes(t) / 4;
 }
 
-
-
 /* The headroom an exclusive section leaves: ROOM, and enough for the largest step there is (a
  * star of the compatible closure) even with a small budget's ROOM. */
 #define GROW_NODES(t) (ROOM_NODES(t) + 2 * SD__STAR_MAX)
@@ -294,8 +291,7 @@ sd__tree_budget_due(const sd_tree_t *t)
 {
   if (!t->p.cache_bytes || budget_bytes(t) < t->prune_floor)
     return 0;
-  return budget_bytes(t) > t->p.cache_bytes ||
-         LOAD(&t->room_nodes_left) < (int64_t)ROOM_NODES(t) ||
+  return budget_bytes(t) > t->p.cache_bytes || LOAD(&t->room_nodes_left) < (int64_t)ROOM_NODES(t) ||
          LOAD(&t->room_verts_left) < (int64_t)ROOM_VERTS(t);
 }
 

@@ -15,7 +15,6 @@
 #include "stores.h"
 #include "tree_internal.h"
 
-
 #define LOAD(p) __atomic_load_n((p), __ATOMIC_RELAXED)
 #define STORE(p, v) __atomic_store_n((p), (v), __ATOMIC_RELAXED)
 #define ADD(p, v) __atomic_fetch_add((p), (v), __ATOMIC_RELAXED)
@@ -115,8 +114,8 @@ flags_set_leaf(sd_node_t *n, uint32_t bits)
   do {
     if (f & SD_NODE_REFINED)
       return 0;
-  } while (!__atomic_compare_exchange_n(&n->flags, &f, f | bits, 1, __ATOMIC_RELAXED,
-                                        __ATOMIC_RELAXED));
+  } while (
+      !__atomic_compare_exchange_n(&n->flags, &f, f | bits, 1, __ATOMIC_RELAXED, __ATOMIC_RELAXED));
   return 1;
 }
 
@@ -262,41 +261,31 @@ key_level(sd_key_t key)
 /* ---- across the files ------------------------------------------------------------------ */
 
 /* The vertex filter (tree.c). */
-void
-sd__tree_filter_rebuild(sd_tree_t *t);
+void sd__tree_filter_rebuild(sd_tree_t *t);
 
 /* The region counters (tree_query.c). */
-int
-sd__tree_region_bump(sd_tree_t *t, const sd_coord_t z[SD_DIM], uint64_t by, int watch);
+int sd__tree_region_bump(sd_tree_t *t, const sd_coord_t z[SD_DIM], uint64_t by, int watch);
 
 /* Vertices (tree_query.c). */
-int
-sd__tree_vertex_values(const sd_tree_t *t, const sd_simplex_t *s, const float *vals[SD_CORNERS]);
-int
-sd__tree_owned_reserve(sd_tree_t *t, owned_t *o);
-int
-sd__tree_sample_at(const sd_tree_t *t, const double p[SD_DIM], float *out);
+int sd__tree_vertex_values(const sd_tree_t *t, const sd_simplex_t *s,
+                           const float *vals[SD_CORNERS]);
+int sd__tree_owned_reserve(sd_tree_t *t, owned_t *o);
+int sd__tree_sample_at(const sd_tree_t *t, const double p[SD_DIM], float *out);
 
 /* The on-demand test (tree_query.c). */
-int
-sd__tree_leaf_hanging(const sd_tree_t *t, const sd_simplex_t *s);
+int sd__tree_leaf_hanging(const sd_tree_t *t, const sd_simplex_t *s);
 
 /* Reserved table slots and bisection (tree_bisect.c). */
-int
-sd__tree_reserve(sd_tree_t *t, sd__stripe_t *sp, const room_t *room);
-void
-sd__tree_unreserve(sd__stripe_t *sp, const room_t *left);
-sd_status_t
-sd__tree_bisect_one(sd_tree_t *t, sd__stripe_t *sp, const sd_simplex_t *s, sd_node_t *n,
-                    owned_t *own, room_t *room, uint32_t now, int watch, int *made, int *hits);
-sd_status_t
-sd__tree_compat_bisect(sd_tree_t *t, sd__stripe_t *sp, const sd_simplex_t *s, owned_t *own,
-                       uint32_t now);
+int sd__tree_reserve(sd_tree_t *t, sd__stripe_t *sp, const room_t *room);
+void sd__tree_unreserve(sd__stripe_t *sp, const room_t *left);
+sd_status_t sd__tree_bisect_one(sd_tree_t *t, sd__stripe_t *sp, const sd_simplex_t *s, sd_node_t *n,
+                                owned_t *own, room_t *room, uint32_t now, int watch, int *made,
+                                int *hits);
+sd_status_t sd__tree_compat_bisect(sd_tree_t *t, sd__stripe_t *sp, const sd_simplex_t *s,
+                                   owned_t *own, uint32_t now);
 
 /* Exclusive sections (tree_cache.c). */
-int
-sd__tree_budget_due(const sd_tree_t *t);
-sd_status_t
-sd__tree_make_room(sd_tree_t *t, sd__stripe_t *sp, uint32_t now);
+int sd__tree_budget_due(const sd_tree_t *t);
+sd_status_t sd__tree_make_room(sd_tree_t *t, sd__stripe_t *sp, uint32_t now);
 
 #endif

@@ -295,8 +295,8 @@ must_split(const sd_tree_t *t, const sd_simplex_t *s, const sd_coord_t v[SD_CORN
 /* Answer from leaf s (its vertices sampled): interpolate, count, stamp. */
 static void
 answer(const sd_tree_t *t, sd__stripe_t *sp, sd_node_t *n, const sd_simplex_t *s,
-       const double lambda[SD_CORNERS], const float *vals[SD_CORNERS], unsigned flags,
-       uint32_t now, int hanging, sd_query_result_t *res)
+       const double lambda[SD_CORNERS], const float *vals[SD_CORNERS], unsigned flags, uint32_t now,
+       int hanging, sd_query_result_t *res)
 {
   STORE(&n->stamp, now);
   if (!res)
@@ -426,8 +426,7 @@ decide(const sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s,
       sd_tree_to_domain(t, pv, dv[i]);
     }
     if (t->p.resolution) {
-      res_stop =
-          t->p.resolution(t->p.resolution_user, s, (const double(*)[SD_DIM])dv, (double)err);
+      res_stop = t->p.resolution(t->p.resolution_user, s, (const double(*)[SD_DIM])dv, (double)err);
       if (res_stop == SD_RESOLUTION_SPLIT)
         return STEP_SPLIT; /* coarser than the predicate allows, whatever its error */
       if (res_stop == SD_RESOLUTION_DIRECT) /* evaluate directly, whatever its error */
@@ -500,7 +499,8 @@ sample_owned(sd_tree_t *t, sd__stripe_t *sp, owned_t *own)
   const int K = t->p.channels;
   float local[64 * 4];
   const size_t need = own->n * (size_t)K;
-  float *buf = need <= sizeof local / sizeof local[0] ? NULL : sd__alloc(&t->alloc, need * sizeof *buf);
+  float *buf =
+      need <= sizeof local / sizeof local[0] ? NULL : sd__alloc(&t->alloc, need * sizeof *buf);
   /* without memory for one buffer, sample in chunks through the local one: failing here would
    * leave the vertices pending for ever, and the tree unusable */
   float *b = buf ? buf : local;
@@ -555,8 +555,8 @@ sample_owned(sd_tree_t *t, sd__stripe_t *sp, owned_t *own)
 /* Take over the orphans among the vertices v of a leaf (values vals, all stored) into own:
  * this thread samples them. How many it took. */
 static size_t
-adopt_orphans(sd_tree_t *t, const sd_coord_t v[SD_CORNERS][SD_DIM],
-              const float *vals[SD_CORNERS], owned_t *own)
+adopt_orphans(sd_tree_t *t, const sd_coord_t v[SD_CORNERS][SD_DIM], const float *vals[SD_CORNERS],
+              owned_t *own)
 {
   size_t n = 0;
   for (int i = 0; i < SD_CORNERS; i++)
@@ -670,8 +670,7 @@ wait_for_others(sd_tree_t *t, sd__stripe_t *sp, const sd_simplex_t *s, uint64_t 
  * if it is refined, descend. NULL when that takes more than a few lookups (the caller then
  * searches from the roots). */
 static sd_node_t *
-locate_from(const sd_tree_t *t, const double p[SD_DIM], sd_simplex_t *s,
-            double lambda[SD_CORNERS])
+locate_from(const sd_tree_t *t, const double p[SD_DIM], sd_simplex_t *s, double lambda[SD_CORNERS])
 {
   sd_node_t *n = sd_nodes_find(t->nodes, sd_simplex_key(s));
   for (int up = 0; !n && up < 4 && s->level > 0; up++) {
@@ -747,8 +746,8 @@ remember(const sd_tree_t *t, sd_tree_cursor_t *c, sd_node_t *n, const sd_simplex
   c->node = n;
   memcpy(c->vals, vals, sizeof c->vals);
   c->answer = answer_of(f);
-  c->hanging = hanging >= 0 ? hanging
-               : t->p.mode != SD_REFINE_COMPATIBLE && sd__tree_leaf_hanging(t, s);
+  c->hanging =
+      hanging >= 0 ? hanging : t->p.mode != SD_REFINE_COMPATIBLE && sd__tree_leaf_hanging(t, s);
   c->region = region >= 0 && region_quiet(seen) ? region : -1;
   c->region_seen = seen;
 }
@@ -782,8 +781,8 @@ typedef struct {
  * q->n at q->s must be refined first (the refine phase goes on from it). The fast path, one
  * locate and one answer, for a leaf that is already final. */
 static int
-query_read(sd_tree_t *t, sd__stripe_t *sp, query_state_t *q, unsigned flags,
-           sd_query_result_t *res, sd_tree_cursor_t *c, sd_status_t *st)
+query_read(sd_tree_t *t, sd__stripe_t *sp, query_state_t *q, unsigned flags, sd_query_result_t *res,
+           sd_tree_cursor_t *c, sd_status_t *st)
 {
   *st = SD_OK;
   for (;;) {
@@ -831,8 +830,7 @@ query_read(sd_tree_t *t, sd__stripe_t *sp, query_state_t *q, unsigned flags,
     answer(t, sp, q->n, &q->s, q->lambda, q->vals, flags, q->now, hanging, res);
     if (c)
       remember(t, c, q->n, &q->s, q->vals,
-               res && res->answer != SD_ANSWER_NONE ? res->hanging : hanging, q->region,
-               q->seen);
+               res && res->answer != SD_ANSWER_NONE ? res->hanging : hanging, q->region, q->seen);
     return 1;
   }
 }
@@ -891,8 +889,8 @@ query_refine(sd_tree_t *t, sd__stripe_t *sp, query_state_t *q, unsigned flags,
     if (clean == -1)
       watch(t, &q->s, &q->region, &q->seen); /* else the parent's counter, which holds s too */
     int forced;
-    const int step = decide(t, q->n, &q->s, (const sd_coord_t(*)[SD_DIM])v, q->vals, clean,
-                            &forced);
+    const int step =
+        decide(t, q->n, &q->s, (const sd_coord_t(*)[SD_DIM])v, q->vals, clean, &forced);
     clean = -1;
     if (step == STEP_RELOCATE)
       continue;
@@ -907,8 +905,7 @@ query_refine(sd_tree_t *t, sd__stripe_t *sp, query_state_t *q, unsigned flags,
       answer(t, sp, q->n, &q->s, q->lambda, q->vals, flags, q->now, hanging, res);
       if (c)
         remember(t, c, q->n, &q->s, q->vals,
-                 res && res->answer != SD_ANSWER_NONE ? res->hanging : hanging, q->region,
-                 q->seen);
+                 res && res->answer != SD_ANSWER_NONE ? res->hanging : hanging, q->region, q->seen);
       break;
     }
     if (step == STEP_SAMPLE_BARY) {
@@ -1084,8 +1081,7 @@ sd_tree_query_cursor(sd_tree_t *t, const double x[SD_DIM], unsigned flags, sd_tr
   const uint64_t entered = sd__gate_enter(&t->gate, sp);
   /* the same leaf, and nothing it depends on changed since it answered: answer from the cache */
   int ans;
-  if (c->leaf.level >= 0 && c->epoch == LOAD(&t->gen) &&
-      cursor_valid(t, c, flags, &ans)) {
+  if (c->leaf.level >= 0 && c->epoch == LOAD(&t->gen) && cursor_valid(t, c, flags, &ans)) {
     sd_simplex_barycentric(&c->leaf, p, lambda);
     if (all_nonnegative(lambda)) {
       const uint32_t now = tick(t, sp);

@@ -31,8 +31,7 @@ sdr_mode_name(sdr_mode_t mode)
 int
 sdr_mode_parse(const char *name, sdr_mode_t *out)
 {
-  int i = sdr_name_lookup(mode_names, N_MODES,
-                          strcmp(name, "on-demand") == 0 ? "on_demand" : name);
+  int i = sdr_name_lookup(mode_names, N_MODES, strcmp(name, "on-demand") == 0 ? "on_demand" : name);
   if (i < 0)
     return -1;
   *out = (sdr_mode_t)i;
@@ -105,7 +104,7 @@ parse_double(const char *opt, const char *s, double lo, int lo_open, double hi, 
   }
   if (errno == ERANGE || v > hi || (lo_open ? !(v > lo) : !(v >= lo))) {
     sdr_set_err(err, errlen, "%s: %s is out of range (%s %g, at most %g)", opt, s,
-            lo_open ? "more than" : "at least", lo, hi);
+                lo_open ? "more than" : "at least", lo, hi);
     return -1;
   }
   *out = v;
@@ -168,7 +167,7 @@ opt_exr_compression(sdr_cli_t *c, const char *opt, const char *val, char *err, s
 {
   if (sdr_exr_compression_parse(val, &c->exr_compression) != 0) {
     sdr_set_err(err, errlen, "%s: unknown EXR compression '%s' (none, rle, zips, zip, piz)", opt,
-            val);
+                val);
     return -1;
   }
   c->has_exr_compression = 1;
@@ -216,7 +215,7 @@ opt_mode(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errle
 {
   if (sdr_mode_parse(val, &c->mode) != 0) {
     sdr_set_err(err, errlen, "%s: unknown mode '%s' (march, compatible, on_demand, none)", opt,
-            val);
+                val);
     return -1;
   }
   c->has_mode = 1;
@@ -331,15 +330,19 @@ opt_region(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t err
     return -1;
   for (k = 0; k < 4; k++) {
     if (v[k] != floor(v[k])) {
-      sdr_set_err(err, errlen, "%s: pixel bounds are integers, got '%s' (fractions: "
-                               "--region-frac)", opt, val);
+      sdr_set_err(err, errlen,
+                  "%s: pixel bounds are integers, got '%s' (fractions: "
+                  "--region-frac)",
+                  opt, val);
       return -1;
     }
     c->region[k] = (int)v[k];
   }
   if (c->region[0] >= c->region[2] || c->region[1] >= c->region[3]) {
-    sdr_set_err(err, errlen, "%s: the region %s is empty (X0 < X1 and Y0 < Y1: X1, Y1 are "
-                             "excluded)", opt, val);
+    sdr_set_err(err, errlen,
+                "%s: the region %s is empty (X0 < X1 and Y0 < Y1: X1, Y1 are "
+                "excluded)",
+                opt, val);
     return -1;
   }
   c->has_region = 1;
@@ -486,7 +489,7 @@ typedef struct opt_def {
   const char *metavar;
   val_kind_t kind;
   opt_fn fn;
-  size_t at, has;   /* offsets into sdr_cli_t */
+  size_t at, has; /* offsets into sdr_cli_t */
   double lo, hi;
   int lo_open;
   const char *help;
@@ -494,122 +497,121 @@ typedef struct opt_def {
 
 #define CUSTOM(fn) VAL_CUSTOM, fn, 0, 0, 0, 0, 0
 #define FLAG(f) VAL_FLAG, NULL, offsetof(sdr_cli_t, f), 0, 0, 0, 0
-#define INT(f, lo, hi) \
+#define INT(f, lo, hi)                                                                             \
   VAL_INT, NULL, offsetof(sdr_cli_t, f), offsetof(sdr_cli_t, has_##f), lo, hi, 0
-#define REAL(f, lo, open, hi) \
+#define REAL(f, lo, open, hi)                                                                      \
   VAL_REAL, NULL, offsetof(sdr_cli_t, f), offsetof(sdr_cli_t, has_##f), lo, hi, open
 
 static const opt_def_t options[] = {
-  {"output", 'o', ARG_REQUIRED, "FILE", CUSTOM(opt_output),
-   "write the image to FILE (.exr or .png; '-' = stdout). Default: EXR to"
-   " stdout, which must not be a terminal"},
-  {"format", 'f', ARG_REQUIRED, "exr|png", CUSTOM(opt_format),
-   "image format; needed for PNG on stdout, else taken from -o's extension"},
-  {"bit-depth", 0, ARG_REQUIRED, "8|16", CUSTOM(opt_bit_depth), "PNG bit depth (default 8)"},
-  {"png16", 0, ARG_NONE, NULL, CUSTOM(opt_png16), "the same as --bit-depth 16"},
-  {"exr-compression", 0, ARG_REQUIRED, "NAME", CUSTOM(opt_exr_compression),
-   "none, rle, zips, zip (default) or piz"},
-  {"width", 'W', ARG_REQUIRED, "N", INT(width, 1, SDR_CLI_MAX_SIDE),
-   "image width in pixels (scene: width)"},
-  {"height", 'H', ARG_REQUIRED, "N", INT(height, 1, SDR_CLI_MAX_SIDE),
-   "image height in pixels (scene: height)"},
-  {"size", 's', ARG_REQUIRED, "WxH", CUSTOM(opt_size), "width and height at once, e.g. 320x240"},
-  {"rays", 'r', ARG_REQUIRED, "N", CUSTOM(opt_rays),
-   "rays per pixel, a perfect square: 1, 4, 9 (3x3 stratified), ..."},
-  {"threads", 't', ARG_REQUIRED, "N", INT(threads, 0, SDR_CLI_MAX_THREADS),
-   "render threads; 0 = all cores (default). The image does not depend on it"},
-  {"mode", 'm', ARG_REQUIRED, "MODE", CUSTOM(opt_mode),
-   "march (every ray marched), compatible, on_demand (also on-demand), none"
-   " (the sd-tree modes: rendering by interpolation)"},
-  {"tolerance", 0, ARG_REQUIRED, "T", REAL(tolerance, 0.0, 1, 255.0),
-   "interpolation accuracy: a leaf interpolates while the pixels its lines would show differ by"
-   " at most T steps of 8-bit sRGB (default 2; scene: tolerance)"},
-  {"threshold", 0, ARG_REQUIRED, "X", REAL(threshold, 0.0, 1, 1e9),
-   "expert: an absolute distance threshold of colour and opacity instead of --tolerance (> 0)"},
-  {"min-rays", 0, ARG_REQUIRED, "N", REAL(min_rays, 0.0, 0, 1e9),
-   "expert: the resolution limit: a leaf holding fewer of the camera's eye rays is not split and"
-   " its rays are marched (default 8; 0 = off; scene: min_rays)"},
-  {"max-rays", 0, ARG_REQUIRED, "N", REAL(max_rays, 0.0, 0, 1e12),
-   "expert: no leaf holding more of the camera's eye rays answers; it is split (default 512; "
-   "0 = off)"},
-  {"budget", 0, ARG_REQUIRED, "F", REAL(budget, 0.0, 0, 1e6),
-   "expert: samples per eye ray a region of line space may spend before it stops refining and "
-   "marches (default 0.02; 0 = no budget)"},
-  {"paper", 0, ARG_NONE, NULL, FLAG(paper),
-   "the paper's method as published: the absolute --threshold (default 0.015) with the vertex "
-   "spread, lines named by the media box's faces, no resolution limit, no sample budget, no "
-   "largest leaf, no parent check (the benchmarks of its tables use it)"},
-  {"line-space", 0, ARG_REQUIRED, "eye|box", CUSTOM(opt_line_space),
-   "expert: name lines by planes through the eye (default: trees for this viewpoint) or by the "
-   "media box's faces (the paper's: trees that serve every eye outside the box)"},
-  {"depth", 0, ARG_REQUIRED, "N", INT(depth, 1, SDR_CLI_MAX_DEPTH),
-   "expert: sd-tree depth constraint (1-51, default 48)"},
-  {"cache-mb", 0, ARG_REQUIRED, "X", REAL(cache_mb, 0.0, 0, 1e9),
-   "sd-tree cache budget of each tree in MiB (0 = unbounded, the default; mode compatible: "
-   "1.5 KiB per eye ray, 16 to 4096 and at most an eighth of the memory, unless given)"},
-  {"passes", 0, ARG_REQUIRED, "N", INT(passes, 1, SDR_CLI_MAX_PASSES),
-   "on-demand passes (1-3)"},
-  {"weight-color", 0, ARG_REQUIRED, "X", REAL(weight_color, 0.0, 0, 1e6),
-   "expert: weight of colour in the absolute distance of --threshold (default 1)"},
-  {"weight-opacity", 0, ARG_REQUIRED, "X", REAL(weight_opacity, 0.0, 0, 1e6),
-   "expert: weight of opacity in the absolute distance of --threshold (default 1)"},
-  {"error", 0, ARG_REQUIRED, "spread|surplus|barycenter", CUSTOM(opt_error),
-   "expert: a leaf's error e(S): the largest difference between its vertices (spread, the "
-   "paper's; default), the surplus of the sample that made it, or the error at its barycentre "
-   "(a sample more per leaf)"},
-  {"distance", 0, ARG_REQUIRED, "max|euclidean|sum", CUSTOM(opt_distance),
-   "expert: how the absolute distance of --threshold combines the weighted channels (default "
-   "max)"},
-  {"index", 0, ARG_REQUIRED, "sdtree|kdtree", CUSTOM(opt_index),
-   "the index over line space of the interpolation modes: sdtree (default) or kdtree (the "
-   "paper's Figure 2 baseline: cracks between cells; modes on_demand and none only, no "
-   "--cache-mb, --dump, --save-tree, --load-tree)"},
-  {"compare", 0, ARG_NONE, NULL, FLAG(compare),
-   "sd-tree modes: march every interpolated ray too and report per-ray errors in --stats"},
-  {"reference", 0, ARG_REQUIRED, "FILE", CUSTOM(opt_reference),
-   "print the pixel error of the render against a marched image FILE (EXR or PNG)"},
-  {"save-tree", 0, ARG_REQUIRED, "PREFIX", CUSTOM(opt_save_tree),
-   "sd-tree modes: save the trees to PREFIX.px .. PREFIX.nz after the render"},
-  {"load-tree", 0, ARG_REQUIRED, "PREFIX", CUSTOM(opt_load_tree),
-   "sd-tree modes: start from the trees saved with --save-tree PREFIX (same smoke)"},
-  {"dump", 0, ARG_REQUIRED, "FILE", CUSTOM(opt_dump_tree),
-   "sd-tree modes: write the busiest tree with per-leaf errors (--compare), and FILE.pixels "
-   "(which leaf answered each pixel), for sdinspect"},
-  {"region", 0, ARG_REQUIRED, "X0,Y0,X1,Y1", CUSTOM(opt_region),
-   "render only the pixels X0 <= x < X1, Y0 <= y < Y1 (0,0 is the top left): EXR keeps the "
-   "whole image as its display window, PNG holds the crop; sdray-merge assembles crops"},
-  {"region-frac", 0, ARG_REQUIRED, "X0,Y0,X1,Y1", CUSTOM(opt_region_frac),
-   "the same in fractions of the width and height, as POV-Ray's +SC +SR +EC +ER (pixel "
-   "floor(f*size))"},
-  {"frames", 0, ARG_REQUIRED, "N|A-B", CUSTOM(opt_frames),
-   "render frames A to B of an animation (N: 1 to N), re-reading the scene at each frame's "
-   "clock; images OUT<frame>.ext as POV-Ray names them; the sd-tree kept across frames"},
-  {"initial-frame", 0, ARG_REQUIRED, "N", INT(initial_frame, 0, SDR_CLI_MAX_FRAME),
-   "the first frame of the whole sequence (default 1; POV-Ray's Initial_Frame)"},
-  {"final-frame", 0, ARG_REQUIRED, "N", INT(final_frame, 0, SDR_CLI_MAX_FRAME),
-   "the last frame of the whole sequence (default: the last of --frames)"},
-  {"initial-clock", 0, ARG_REQUIRED, "X", REAL(initial_clock, -1e9, 0, 1e9),
-   "the clock at the initial frame (default 0)"},
-  {"final-clock", 0, ARG_REQUIRED, "X", REAL(final_clock, -1e9, 0, 1e9),
-   "the clock at the final frame (default 1)"},
-  {"cyclic", 0, ARG_NONE, NULL, FLAG(cyclic),
-   "a cyclic animation: the final clock is one frame after the final frame (POV-Ray's +KC)"},
-  {"clock", 0, ARG_REQUIRED, "X", REAL(clock, -1e9, 0, 1e9),
-   "render one still image with the scene's clock at X (POV-Ray's +K)"},
-  {"camera-step", 0, ARG_REQUIRED, "DX,DY,DZ", CUSTOM(opt_camera_step),
-   "with --frames: move the camera location and look_at by this much per frame after the "
-   "initial one"},
-  {"look-step", 0, ARG_REQUIRED, "DX,DY,DZ", CUSTOM(opt_look_step),
-   "with --frames: move look_at alone by this much per frame (a pan: the same eye point)"},
-  {"quiet", 'q', ARG_NONE, NULL, FLAG(quiet), "no progress bar"},
-  {"progress", 0, ARG_NONE, NULL, FLAG(progress),
-   "a progress bar even when stderr is not a terminal"},
-  {"stats", 0, ARG_OPTIONAL, "FILE", CUSTOM(opt_stats),
-   "print a JSON summary of the render to stderr, or to FILE with --stats=FILE"},
-  {"dump-scene", 0, ARG_NONE, NULL, FLAG(dump_scene),
-   "print the parsed scene (with the options applied) to stdout and exit"},
-  {"help", 'h', ARG_NONE, NULL, FLAG(help), "this help"},
-  {"version", 'V', ARG_NONE, NULL, FLAG(version), "print the version"},
+    {"output", 'o', ARG_REQUIRED, "FILE", CUSTOM(opt_output),
+     "write the image to FILE (.exr or .png; '-' = stdout). Default: EXR to"
+     " stdout, which must not be a terminal"},
+    {"format", 'f', ARG_REQUIRED, "exr|png", CUSTOM(opt_format),
+     "image format; needed for PNG on stdout, else taken from -o's extension"},
+    {"bit-depth", 0, ARG_REQUIRED, "8|16", CUSTOM(opt_bit_depth), "PNG bit depth (default 8)"},
+    {"png16", 0, ARG_NONE, NULL, CUSTOM(opt_png16), "the same as --bit-depth 16"},
+    {"exr-compression", 0, ARG_REQUIRED, "NAME", CUSTOM(opt_exr_compression),
+     "none, rle, zips, zip (default) or piz"},
+    {"width", 'W', ARG_REQUIRED, "N", INT(width, 1, SDR_CLI_MAX_SIDE),
+     "image width in pixels (scene: width)"},
+    {"height", 'H', ARG_REQUIRED, "N", INT(height, 1, SDR_CLI_MAX_SIDE),
+     "image height in pixels (scene: height)"},
+    {"size", 's', ARG_REQUIRED, "WxH", CUSTOM(opt_size), "width and height at once, e.g. 320x240"},
+    {"rays", 'r', ARG_REQUIRED, "N", CUSTOM(opt_rays),
+     "rays per pixel, a perfect square: 1, 4, 9 (3x3 stratified), ..."},
+    {"threads", 't', ARG_REQUIRED, "N", INT(threads, 0, SDR_CLI_MAX_THREADS),
+     "render threads; 0 = all cores (default). The image does not depend on it"},
+    {"mode", 'm', ARG_REQUIRED, "MODE", CUSTOM(opt_mode),
+     "march (every ray marched), compatible, on_demand (also on-demand), none"
+     " (the sd-tree modes: rendering by interpolation)"},
+    {"tolerance", 0, ARG_REQUIRED, "T", REAL(tolerance, 0.0, 1, 255.0),
+     "interpolation accuracy: a leaf interpolates while the pixels its lines would show differ by"
+     " at most T steps of 8-bit sRGB (default 2; scene: tolerance)"},
+    {"threshold", 0, ARG_REQUIRED, "X", REAL(threshold, 0.0, 1, 1e9),
+     "expert: an absolute distance threshold of colour and opacity instead of --tolerance (> 0)"},
+    {"min-rays", 0, ARG_REQUIRED, "N", REAL(min_rays, 0.0, 0, 1e9),
+     "expert: the resolution limit: a leaf holding fewer of the camera's eye rays is not split and"
+     " its rays are marched (default 8; 0 = off; scene: min_rays)"},
+    {"max-rays", 0, ARG_REQUIRED, "N", REAL(max_rays, 0.0, 0, 1e12),
+     "expert: no leaf holding more of the camera's eye rays answers; it is split (default 512; "
+     "0 = off)"},
+    {"budget", 0, ARG_REQUIRED, "F", REAL(budget, 0.0, 0, 1e6),
+     "expert: samples per eye ray a region of line space may spend before it stops refining and "
+     "marches (default 0.02; 0 = no budget)"},
+    {"paper", 0, ARG_NONE, NULL, FLAG(paper),
+     "the paper's method as published: the absolute --threshold (default 0.015) with the vertex "
+     "spread, lines named by the media box's faces, no resolution limit, no sample budget, no "
+     "largest leaf, no parent check (the benchmarks of its tables use it)"},
+    {"line-space", 0, ARG_REQUIRED, "eye|box", CUSTOM(opt_line_space),
+     "expert: name lines by planes through the eye (default: trees for this viewpoint) or by the "
+     "media box's faces (the paper's: trees that serve every eye outside the box)"},
+    {"depth", 0, ARG_REQUIRED, "N", INT(depth, 1, SDR_CLI_MAX_DEPTH),
+     "expert: sd-tree depth constraint (1-51, default 48)"},
+    {"cache-mb", 0, ARG_REQUIRED, "X", REAL(cache_mb, 0.0, 0, 1e9),
+     "sd-tree cache budget of each tree in MiB (0 = unbounded, the default; mode compatible: "
+     "1.5 KiB per eye ray, 16 to 4096 and at most an eighth of the memory, unless given)"},
+    {"passes", 0, ARG_REQUIRED, "N", INT(passes, 1, SDR_CLI_MAX_PASSES), "on-demand passes (1-3)"},
+    {"weight-color", 0, ARG_REQUIRED, "X", REAL(weight_color, 0.0, 0, 1e6),
+     "expert: weight of colour in the absolute distance of --threshold (default 1)"},
+    {"weight-opacity", 0, ARG_REQUIRED, "X", REAL(weight_opacity, 0.0, 0, 1e6),
+     "expert: weight of opacity in the absolute distance of --threshold (default 1)"},
+    {"error", 0, ARG_REQUIRED, "spread|surplus|barycenter", CUSTOM(opt_error),
+     "expert: a leaf's error e(S): the largest difference between its vertices (spread, the "
+     "paper's; default), the surplus of the sample that made it, or the error at its barycentre "
+     "(a sample more per leaf)"},
+    {"distance", 0, ARG_REQUIRED, "max|euclidean|sum", CUSTOM(opt_distance),
+     "expert: how the absolute distance of --threshold combines the weighted channels (default "
+     "max)"},
+    {"index", 0, ARG_REQUIRED, "sdtree|kdtree", CUSTOM(opt_index),
+     "the index over line space of the interpolation modes: sdtree (default) or kdtree (the "
+     "paper's Figure 2 baseline: cracks between cells; modes on_demand and none only, no "
+     "--cache-mb, --dump, --save-tree, --load-tree)"},
+    {"compare", 0, ARG_NONE, NULL, FLAG(compare),
+     "sd-tree modes: march every interpolated ray too and report per-ray errors in --stats"},
+    {"reference", 0, ARG_REQUIRED, "FILE", CUSTOM(opt_reference),
+     "print the pixel error of the render against a marched image FILE (EXR or PNG)"},
+    {"save-tree", 0, ARG_REQUIRED, "PREFIX", CUSTOM(opt_save_tree),
+     "sd-tree modes: save the trees to PREFIX.px .. PREFIX.nz after the render"},
+    {"load-tree", 0, ARG_REQUIRED, "PREFIX", CUSTOM(opt_load_tree),
+     "sd-tree modes: start from the trees saved with --save-tree PREFIX (same smoke)"},
+    {"dump", 0, ARG_REQUIRED, "FILE", CUSTOM(opt_dump_tree),
+     "sd-tree modes: write the busiest tree with per-leaf errors (--compare), and FILE.pixels "
+     "(which leaf answered each pixel), for sdinspect"},
+    {"region", 0, ARG_REQUIRED, "X0,Y0,X1,Y1", CUSTOM(opt_region),
+     "render only the pixels X0 <= x < X1, Y0 <= y < Y1 (0,0 is the top left): EXR keeps the "
+     "whole image as its display window, PNG holds the crop; sdray-merge assembles crops"},
+    {"region-frac", 0, ARG_REQUIRED, "X0,Y0,X1,Y1", CUSTOM(opt_region_frac),
+     "the same in fractions of the width and height, as POV-Ray's +SC +SR +EC +ER (pixel "
+     "floor(f*size))"},
+    {"frames", 0, ARG_REQUIRED, "N|A-B", CUSTOM(opt_frames),
+     "render frames A to B of an animation (N: 1 to N), re-reading the scene at each frame's "
+     "clock; images OUT<frame>.ext as POV-Ray names them; the sd-tree kept across frames"},
+    {"initial-frame", 0, ARG_REQUIRED, "N", INT(initial_frame, 0, SDR_CLI_MAX_FRAME),
+     "the first frame of the whole sequence (default 1; POV-Ray's Initial_Frame)"},
+    {"final-frame", 0, ARG_REQUIRED, "N", INT(final_frame, 0, SDR_CLI_MAX_FRAME),
+     "the last frame of the whole sequence (default: the last of --frames)"},
+    {"initial-clock", 0, ARG_REQUIRED, "X", REAL(initial_clock, -1e9, 0, 1e9),
+     "the clock at the initial frame (default 0)"},
+    {"final-clock", 0, ARG_REQUIRED, "X", REAL(final_clock, -1e9, 0, 1e9),
+     "the clock at the final frame (default 1)"},
+    {"cyclic", 0, ARG_NONE, NULL, FLAG(cyclic),
+     "a cyclic animation: the final clock is one frame after the final frame (POV-Ray's +KC)"},
+    {"clock", 0, ARG_REQUIRED, "X", REAL(clock, -1e9, 0, 1e9),
+     "render one still image with the scene's clock at X (POV-Ray's +K)"},
+    {"camera-step", 0, ARG_REQUIRED, "DX,DY,DZ", CUSTOM(opt_camera_step),
+     "with --frames: move the camera location and look_at by this much per frame after the "
+     "initial one"},
+    {"look-step", 0, ARG_REQUIRED, "DX,DY,DZ", CUSTOM(opt_look_step),
+     "with --frames: move look_at alone by this much per frame (a pan: the same eye point)"},
+    {"quiet", 'q', ARG_NONE, NULL, FLAG(quiet), "no progress bar"},
+    {"progress", 0, ARG_NONE, NULL, FLAG(progress),
+     "a progress bar even when stderr is not a terminal"},
+    {"stats", 0, ARG_OPTIONAL, "FILE", CUSTOM(opt_stats),
+     "print a JSON summary of the render to stderr, or to FILE with --stats=FILE"},
+    {"dump-scene", 0, ARG_NONE, NULL, FLAG(dump_scene),
+     "print the parsed scene (with the options applied) to stdout and exit"},
+    {"help", 'h', ARG_NONE, NULL, FLAG(help), "this help"},
+    {"version", 'V', ARG_NONE, NULL, FLAG(version), "print the version"},
 };
 #define N_OPTIONS (sizeof options / sizeof options[0])
 
@@ -684,8 +686,8 @@ parse_option(int argc, char *const argv[], int *i, sdr_cli_t *c, char *err, size
     }
     if (d->arg == ARG_NONE) {
       if (arg[2] != '\0') {
-        sdr_set_err(err, errlen, "%s takes no value (short options cannot be combined): '%s'", shown,
-                arg);
+        sdr_set_err(err, errlen, "%s takes no value (short options cannot be combined): '%s'",
+                    shown, arg);
         return -1;
       }
     } else if (arg[2] != '\0') {
@@ -699,13 +701,10 @@ parse_option(int argc, char *const argv[], int *i, sdr_cli_t *c, char *err, size
     }
   }
   switch (d->kind) {
-  case VAL_FLAG:
-    *(int *)((char *)c + d->at) = 1;
-    return 0;
+  case VAL_FLAG: *(int *)((char *)c + d->at) = 1; return 0;
   case VAL_INT:
     *(int *)((char *)c + d->has) = 1;
-    return parse_int(shown, val, (long)d->lo, (long)d->hi, (int *)((char *)c + d->at), err,
-                     errlen);
+    return parse_int(shown, val, (long)d->lo, (long)d->hi, (int *)((char *)c + d->at), err, errlen);
   case VAL_REAL:
     *(int *)((char *)c + d->has) = 1;
     return parse_double(shown, val, d->lo, d->lo_open, d->hi, (double *)((char *)c + d->at), err,
@@ -727,19 +726,22 @@ sdr_cli_check_animation(const sdr_cli_t *c, char *err, size_t errlen)
     return -1;
   }
   if (c->has_clock && (c->has_frames || seq)) {
-    sdr_set_err(err, errlen, "--clock renders one still image: it does not go with --frames, "
-                             "--initial-frame, --final-frame, --initial-clock, --final-clock, "
-                             "--cyclic");
+    sdr_set_err(err, errlen,
+                "--clock renders one still image: it does not go with --frames, "
+                "--initial-frame, --final-frame, --initial-clock, --final-clock, "
+                "--cyclic");
     return -1;
   }
   if ((c->has_camera_step || c->has_look_step) && !c->has_frames) {
-    sdr_set_err(err, errlen, "--camera-step and --look-step move the camera per frame: give "
-                             "--frames");
+    sdr_set_err(err, errlen,
+                "--camera-step and --look-step move the camera per frame: give "
+                "--frames");
     return -1;
   }
   if (seq && !c->has_frames) {
-    sdr_set_err(err, errlen, "the sequence options (--initial-frame, --final-frame, "
-                             "--initial-clock, --final-clock, --cyclic) need --frames");
+    sdr_set_err(err, errlen,
+                "the sequence options (--initial-frame, --final-frame, "
+                "--initial-clock, --final-clock, --cyclic) need --frames");
     return -1;
   }
   if (!c->has_frames)
@@ -751,8 +753,10 @@ sdr_cli_check_animation(const sdr_cli_t *c, char *err, size_t errlen)
     return -1;
   }
   if (c->frame_first < first || c->frame_last > last) {
-    sdr_set_err(err, errlen, "--frames %d-%d is not inside the sequence %d-%d (--initial-frame, "
-                             "--final-frame)", c->frame_first, c->frame_last, first, last);
+    sdr_set_err(err, errlen,
+                "--frames %d-%d is not inside the sequence %d-%d (--initial-frame, "
+                "--final-frame)",
+                c->frame_first, c->frame_last, first, last);
     return -1;
   }
   return 0;
@@ -854,7 +858,7 @@ sdr_cli_write_opts(const sdr_cli_t *c, sdr_write_opts_t *o, char *err, size_t er
   if (!to_stdout && sdr_image_format_from_path(c->output, &by_name) == 0) {
     if (c->has_format && c->format != by_name) {
       sdr_set_err(err, errlen, "--format %s contradicts the output name '%s'",
-              sdr_image_format_name(c->format), c->output);
+                  sdr_image_format_name(c->format), c->output);
       return SDR_EXIT_USAGE;
     }
     o->format = by_name;
@@ -862,8 +866,9 @@ sdr_cli_write_opts(const sdr_cli_t *c, sdr_write_opts_t *o, char *err, size_t er
     o->format = c->format;
   } else if (!to_stdout) {
     sdr_set_err(err, errlen,
-            "cannot tell the image format of '%s' from its extension (use .exr or .png, "
-            "or --format)", c->output);
+                "cannot tell the image format of '%s' from its extension (use .exr or .png, "
+                "or --format)",
+                c->output);
     return SDR_EXIT_USAGE;
   }
   if (c->png_bit_depth != 0 && o->format != SDR_FORMAT_PNG) {

@@ -27,22 +27,22 @@ typedef enum sdr_exit {
 } sdr_exit_t;
 
 /* Ranges the options accept. */
-#define SDR_CLI_MAX_SIDE 16384    /* --width, --height (as the scene file) */
-#define SDR_CLI_MAX_RAYS 1024     /* --rays: a perfect square k*k <= this */
-#define SDR_CLI_MAX_THREADS 1024  /* --threads (0 = all cores) */
-#define SDR_CLI_MAX_DEPTH 51      /* --depth (as the scene file) */
-#define SDR_CLI_MAX_PASSES 3      /* --passes */
-#define SDR_CLI_MAX_FRAMES 10000  /* --frames: frames in one run */
+#define SDR_CLI_MAX_SIDE 16384     /* --width, --height (as the scene file) */
+#define SDR_CLI_MAX_RAYS 1024      /* --rays: a perfect square k*k <= this */
+#define SDR_CLI_MAX_THREADS 1024   /* --threads (0 = all cores) */
+#define SDR_CLI_MAX_DEPTH 51       /* --depth (as the scene file) */
+#define SDR_CLI_MAX_PASSES 3       /* --passes */
+#define SDR_CLI_MAX_FRAMES 10000   /* --frames: frames in one run */
 #define SDR_CLI_MAX_FRAME 99999999 /* --frames, --initial-frame, --final-frame: frame numbers */
 
 /* The parsed command line. Strings point into argv (borrowed: argv must outlive it). For every
  * scene setting there is a has_* flag: only given options override the scene. */
 typedef struct sdr_cli {
-  const char *scene_path;      /* the one positional argument; NULL only with help/version */
-  const char *output;          /* -o: a file name, "-" for stdout; NULL = not given (stdout) */
-  int has_format;              /* --format given */
+  const char *scene_path; /* the one positional argument; NULL only with help/version */
+  const char *output;     /* -o: a file name, "-" for stdout; NULL = not given (stdout) */
+  int has_format;         /* --format given */
   sdr_image_format_t format;
-  int png_bit_depth;           /* --bit-depth / --png16: 8 or 16; 0 = not given */
+  int png_bit_depth; /* --bit-depth / --png16: 8 or 16; 0 = not given */
   int has_exr_compression;
   sdr_exr_compression_t exr_compression;
 
@@ -53,48 +53,48 @@ typedef struct sdr_cli {
   sdr_mode_t mode;
 
   /* rendering by interpolation (interp.h); strings borrowed from argv, NULL = not given */
-  int compare;                 /* --compare: march every interpolated ray too (per-ray errors) */
-  const char *reference;       /* --reference FILE: pixel errors against a marched EXR/PNG */
-  const char *save_tree;       /* --save-tree PREFIX: files PREFIX.<class> */
-  const char *load_tree;       /* --load-tree PREFIX */
-  const char *dump_tree;       /* --dump FILE: the busiest tree and FILE.pixels, for sdinspect */
-  int has_frames, frames;      /* --frames N or A-B: how many frames (B - A + 1), see below */
-  int has_camera_step;         /* --camera-step DX,DY,DZ: camera (and look_at) move per frame */
+  int compare;            /* --compare: march every interpolated ray too (per-ray errors) */
+  const char *reference;  /* --reference FILE: pixel errors against a marched EXR/PNG */
+  const char *save_tree;  /* --save-tree PREFIX: files PREFIX.<class> */
+  const char *load_tree;  /* --load-tree PREFIX */
+  const char *dump_tree;  /* --dump FILE: the busiest tree and FILE.pixels, for sdinspect */
+  int has_frames, frames; /* --frames N or A-B: how many frames (B - A + 1), see below */
+  int has_camera_step;    /* --camera-step DX,DY,DZ: camera (and look_at) move per frame */
   double camera_step[3];
-  int has_look_step;           /* --look-step DX,DY,DZ: look_at alone moves per frame (a pan) */
+  int has_look_step; /* --look-step DX,DY,DZ: look_at alone moves per frame (a pan) */
   double look_step[3];
   int has_weight_color, has_weight_opacity;
   double weight_color, weight_opacity; /* --weight-color, --weight-opacity: distance weights */
   int has_max_rays, has_budget;
-  double max_rays, budget;     /* --max-rays, --budget (interp.h) */
-  int paper;                   /* --paper: the paper's method as published (interp_cli.c) */
+  double max_rays, budget; /* --max-rays, --budget (interp.h) */
+  int paper;               /* --paper: the paper's method as published (interp_cli.c) */
   int has_line_space;
-  int line_space;              /* --line-space eye|box (sdr_line_space_t) */
+  int line_space; /* --line-space eye|box (sdr_line_space_t) */
   int has_error_measure;
-  int error_measure;           /* --error spread|barycenter|surplus (sd_error_measure_t) */
+  int error_measure; /* --error spread|barycenter|surplus (sd_error_measure_t) */
   int has_distance;
-  int distance;                /* --distance max|euclidean|sum (sd_distance_t) */
-  sdr_index_t index;           /* --index sdtree|kdtree (default the sd-tree) */
+  int distance;      /* --distance max|euclidean|sum (sd_distance_t) */
+  sdr_index_t index; /* --index sdtree|kdtree (default the sd-tree) */
 
-  int quiet;                   /* --quiet: no progress bar */
-  int progress;                /* --progress: a progress bar even when stderr is no terminal */
-  int stats;                   /* --stats given */
-  const char *stats_path;      /* --stats=FILE; NULL = stderr */
-  int dump_scene;              /* --dump-scene */
-  int help, version;           /* --help / --version: print and exit, nothing else checked */
+  int quiet;              /* --quiet: no progress bar */
+  int progress;           /* --progress: a progress bar even when stderr is no terminal */
+  int stats;              /* --stats given */
+  const char *stats_path; /* --stats=FILE; NULL = stderr */
+  int dump_scene;         /* --dump-scene */
+  int help, version;      /* --help / --version: print and exit, nothing else checked */
 
   /* crops, frames and the animation clock (job.h) */
-  int has_region;              /* --region X0,Y0,X1,Y1: pixels x0 <= x < x1, y0 <= y < y1 */
+  int has_region; /* --region X0,Y0,X1,Y1: pixels x0 <= x < x1, y0 <= y < y1 */
   int region[4];
-  int has_region_frac;         /* --region-frac X0,Y0,X1,Y1: the same in fractions of the size */
+  int has_region_frac; /* --region-frac X0,Y0,X1,Y1: the same in fractions of the size */
   double region_frac[4];
-  int frame_first, frame_last; /* --frames A-B (N means 1-N); valid when has_frames */
+  int frame_first, frame_last;          /* --frames A-B (N means 1-N); valid when has_frames */
   int has_initial_frame, initial_frame; /* --initial-frame, --final-frame: the whole sequence */
   int has_final_frame, final_frame;
   int has_initial_clock, has_final_clock;
-  double initial_clock, final_clock;    /* --initial-clock, --final-clock (default 0 and 1) */
-  int cyclic;                  /* --cyclic: the last frame is not the final clock */
-  int has_clock;               /* --clock X: a still image at this clock */
+  double initial_clock, final_clock; /* --initial-clock, --final-clock (default 0 and 1) */
+  int cyclic;                        /* --cyclic: the last frame is not the final clock */
+  int has_clock;                     /* --clock X: a still image at this clock */
   double clock;
 } sdr_cli_t;
 

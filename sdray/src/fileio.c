@@ -66,8 +66,7 @@ sdr_file_kind(unsigned mode)
 }
 
 int
-sdr_stream_write(FILE *fp, const char *name, const void *data, size_t n, char *err,
-                 size_t errlen)
+sdr_stream_write(FILE *fp, const char *name, const void *data, size_t n, char *err, size_t errlen)
 {
   size_t done;
   errno = 0;
@@ -100,13 +99,17 @@ output_target(const char *path, char **real, char *err, size_t errlen)
   }
   if (S_ISLNK(st.st_mode)) {
     if (stat(path, &st) != 0) {
-      sdr_set_err(err, errlen, "%s: a symbolic link to nothing usable (%s): refusing to write "
-                               "through it", path, strerror(errno));
+      sdr_set_err(err, errlen,
+                  "%s: a symbolic link to nothing usable (%s): refusing to write "
+                  "through it",
+                  path, strerror(errno));
       return -1;
     }
     if (!S_ISREG(st.st_mode)) {
-      sdr_set_err(err, errlen, "%s: a symbolic link to %s, not a regular file: refusing to write "
-                               "through it", path, sdr_file_kind(st.st_mode));
+      sdr_set_err(err, errlen,
+                  "%s: a symbolic link to %s, not a regular file: refusing to write "
+                  "through it",
+                  path, sdr_file_kind(st.st_mode));
       return -1;
     }
     *real = realpath(path, NULL);
@@ -610,8 +613,8 @@ sdr_file_open_input(const char *path, int pipes, int *fd_out, long long *size, c
 }
 
 int
-sdr_file_read_fd(int fd, const char *path, size_t max, unsigned char **data, size_t *n,
-                 char *err, size_t errlen)
+sdr_file_read_fd(int fd, const char *path, size_t max, unsigned char **data, size_t *n, char *err,
+                 size_t errlen)
 {
   unsigned char *buf = NULL;
   size_t size = 0, cap = 0;

@@ -21,8 +21,7 @@ extern "C" {
  * leads to is replaced (the temporary goes beside that file); a link to anything else, or to
  * nothing, is refused. Between sdr_outputs_begin and sdr_outputs_commit the bytes are staged
  * instead (see there). Used for images, pixel maps and sdray's --stats=FILE. O(n). */
-int sdr_file_write_atomic(const char *path, const void *data, size_t n, char *err,
-                          size_t errlen);
+int sdr_file_write_atomic(const char *path, const void *data, size_t n, char *err, size_t errlen);
 
 /* Staged outputs: from sdr_outputs_begin to sdr_outputs_commit or sdr_outputs_abort, every
  * sdr_file_write_atomic writes a complete, synced temporary beside its target (the bytes for

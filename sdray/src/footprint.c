@@ -10,8 +10,9 @@
  * the slopes of the box's corners ahead of the eye (a central projection of a convex body is the
  * hull of its vertices' projections). With the eye inside or on the box every ray meets it:
  * n_sil 0. With no corner ahead, none does: one half-plane that nothing satisfies. */
-static void silhouette(sdr_footprint_t *f, const sdr_raymap_t *m, const double e[3], int k,
-                       int j0, int j1, double sigma)
+static void
+silhouette(sdr_footprint_t *f, const sdr_raymap_t *m, const double e[3], int k, int j0, int j1,
+           double sigma)
 {
   double p[8][2], h[9][2];
   int n = 0, i, lo, hn = 0;
@@ -47,10 +48,9 @@ static void silhouette(sdr_footprint_t *f, const sdr_raymap_t *m, const double e
     const int start = hn;
     for (i = 0; i < n; i++) {
       const double *q = p[lo ? n - 1 - i : i];
-      while (hn >= start + 2 &&
-             (h[hn - 1][0] - h[hn - 2][0]) * (q[1] - h[hn - 2][1]) -
-                     (h[hn - 1][1] - h[hn - 2][1]) * (q[0] - h[hn - 2][0]) <=
-                 0.0)
+      while (hn >= start + 2 && (h[hn - 1][0] - h[hn - 2][0]) * (q[1] - h[hn - 2][1]) -
+                                        (h[hn - 1][1] - h[hn - 2][1]) * (q[0] - h[hn - 2][0]) <=
+                                    0.0)
         hn--;
       h[hn][0] = q[0], h[hn][1] = q[1];
       hn++;
@@ -72,8 +72,8 @@ static void silhouette(sdr_footprint_t *f, const sdr_raymap_t *m, const double e
   f->n_sil = hn < 8 ? hn : 8;
 }
 
-void sdr_footprint_init(sdr_footprint_t *f, const sdr_camera_rays_t *c, const sdr_raymap_t *m,
-                        int cls)
+void
+sdr_footprint_init(sdr_footprint_t *f, const sdr_camera_rays_t *c, const sdr_raymap_t *m, int cls)
 {
   const int k = cls / 2, j0 = (k + 1) % 3, j1 = (k + 2) % 3;
   const double sigma = cls % 2 ? -1.0 : 1.0;
@@ -116,7 +116,8 @@ void sdr_footprint_init(sdr_footprint_t *f, const sdr_camera_rays_t *c, const sd
 
 /* Solve the 4x4 system a x = r for 3 right-hand sides at once (partial pivoting). 0 if
  * singular. */
-static int solve4(double a[4][7])
+static int
+solve4(double a[4][7])
 {
   int col, row, k;
   for (col = 0; col < 4; col++) {
@@ -148,7 +149,8 @@ static int solve4(double a[4][7])
 }
 
 /* Keep the part of polygon p (n vertices) where h0 + h1 w0 + h2 w1 >= 0; returns the new count. */
-static int clip(double p[][2], int n, const double h[3])
+static int
+clip(double p[][2], int n, const double h[3])
 {
   double out[MAX_POLY][2];
   int i, m = 0;
@@ -170,7 +172,8 @@ static int clip(double p[][2], int n, const double h[3])
   return m;
 }
 
-double sdr_footprint_rays(const sdr_footprint_t *f, const double v[5][4])
+double
+sdr_footprint_rays(const sdr_footprint_t *f, const double v[5][4])
 {
   double a[4][7], h[3], poly[MAX_POLY][2], area = 0.0;
   int i, j, n = 4;

@@ -32,12 +32,12 @@ extern "C" {
 
 /* The camera seen from one class: precomputed by sdr_footprint_init. */
 typedef struct sdr_footprint {
-  int valid;          /* 0: the camera has no rays of this class (or is degenerate) */
-  double x0[4];       /* x(0) */
-  double df, db;      /* the sheet's slopes: x(w) = x0 + (df w, db w) */
+  int valid;             /* 0: the camera has no rays of this class (or is degenerate) */
+  double x0[4];          /* x(0) */
+  double df, db;         /* the sheet's slopes: x(w) = x0 + (df w, db w) */
   double q0[3], q[3][2]; /* the image point of slope w: (u tau, v tau, tau) = q0 + q w */
-  double density;     /* eye rays per unit area of the (u, v) image square */
-  int n_sil;          /* half-planes h0 + h1 w0 + h2 w1 >= 0 of the slopes whose ray from the
+  double density;        /* eye rays per unit area of the (u, v) image square */
+  int n_sil;             /* half-planes h0 + h1 w0 + h2 w1 >= 0 of the slopes whose ray from the
                        * eye meets the box (0: all do, the eye is in or on the box) */
   double sil[8][3];
 } sdr_footprint_t;

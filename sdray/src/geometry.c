@@ -8,15 +8,15 @@
 #include <string.h>
 
 #define MAX_DEPTH 64
-#define FACE_NONE (-1)           /* span end made by clipping to the query window: no surface */
+#define FACE_NONE (-1) /* span end made by clipping to the query window: no surface */
 #define FACE_SPHERE 6
 #define FACE_PLANE 7
-#define FACE_SIDE 8              /* cylinder and cone: the lateral surface */
-#define FACE_BASE 9              /* cylinder and cone: the end caps */
+#define FACE_SIDE 8 /* cylinder and cone: the lateral surface */
+#define FACE_BASE 9 /* cylinder and cone: the end caps */
 #define FACE_CAP 10
 #define FACE_TORUS 11
-#define FACE_OPEN 12             /* the missing cap of an `open` cylinder or cone: no surface */
-#define FACES 16                 /* face codes per object */
+#define FACE_OPEN 12 /* the missing cap of an `open` cylinder or cone: no surface */
+#define FACES 16     /* face codes per object */
 
 /* A direction prepared for slab tests: components, reciprocals, and which are zero (a zero
  * component would make 0 * inf = NaN in the slab formula, so it is tested separately). */
@@ -40,11 +40,11 @@ typedef struct span_list {
 
 typedef struct ray {
   double o[3];
-  const dir3_t *w;     /* world-space direction: wbuf, or a parallel light's own (not copied) */
+  const dir3_t *w; /* world-space direction: wbuf, or a parallel light's own (not copied) */
   dir3_t wbuf;
-  const dir3_t *dirs;  /* per object: object-space direction, or NULL (compute) */
-  uint64_t live;       /* with a light grid: bit i = object i may meet this ray; else ~0 */
-  int masked;          /* live is meaningful (the scene has at most 64 objects) */
+  const dir3_t *dirs; /* per object: object-space direction, or NULL (compute) */
+  uint64_t live;      /* with a light grid: bit i = object i may meet this ray; else ~0 */
+  int masked;         /* live is meaningful (the scene has at most 64 objects) */
 } ray_t;
 
 typedef struct bbox {
@@ -52,9 +52,9 @@ typedef struct bbox {
 } bbox_t;
 
 typedef struct light_data {
-  double toward[3];    /* parallel: unit direction toward the light */
-  dir3_t w;            /* parallel: the same, prepared */
-  dir3_t *dirs;        /* parallel: per object, object-space direction */
+  double toward[3]; /* parallel: unit direction toward the light */
+  dir3_t w;         /* parallel: the same, prepared */
+  dir3_t *dirs;     /* parallel: per object, object-space direction */
   /* Parallel lights: a light buffer (Haines & Greenberg). Every shadow ray of the light is a
    * line along `toward`; projected on the plane spanned by u and v it is a single point q. A
    * grid over that plane keeps, per cell, the objects whose projected bounding box meets the
@@ -63,21 +63,22 @@ typedef struct light_data {
   double u[3], v[3];
   double lo_u, lo_v, cell_inv;
   int nu, nv;
-  uint64_t *grid;      /* nu * nv masks, NULL when the scene has more than 64 objects */
-  uint64_t outside;    /* mask for q outside the grid: the unbounded objects */
+  uint64_t *grid;   /* nu * nv masks, NULL when the scene has more than 64 objects */
+  uint64_t outside; /* mask for q outside the grid: the unbounded objects */
 } light_data_t;
 
 struct sdr_geom {
   const sdr_scene_t *s;
-  bbox_t *box;          /* per object, world space (infinite for planes) */
-  double (*corner)[2][3]; /* per object: box corners sorted (min, max), object space */
-  size_t *vis, n_vis;   /* visible roots */
-  size_t *cast, n_cast; /* shadow-casting roots */
+  bbox_t *box;              /* per object, world space (infinite for planes) */
+  double (*corner)[2][3];   /* per object: box corners sorted (min, max), object space */
+  size_t *vis, n_vis;       /* visible roots */
+  size_t *cast, n_cast;     /* shadow-casting roots */
   unsigned char *prim_diff; /* per object: a difference whose children are all primitives */
-  light_data_t *light;  /* per light */
+  light_data_t *light;      /* per light */
 };
 
-static void dir_prepare(dir3_t *p, const double d[3])
+static void
+dir_prepare(dir3_t *p, const double d[3])
 {
   int k;
   for (k = 0; k < 3; k++) {
@@ -88,7 +89,8 @@ static void dir_prepare(dir3_t *p, const double d[3])
   }
 }
 
-static void to_object_point(const sdr_object_t *ob, const double p[3], double out[3])
+static void
+to_object_point(const sdr_object_t *ob, const double p[3], double out[3])
 {
   int k;
   if (!ob->has_xform) {
@@ -100,20 +102,22 @@ static void to_object_point(const sdr_object_t *ob, const double p[3], double ou
              ob->xform.inv_m[k][2] * p[2] + ob->xform.inv_c[k];
 }
 
-static void to_object_dir(const sdr_object_t *ob, const double d[3], double out[3])
+static void
+to_object_dir(const sdr_object_t *ob, const double d[3], double out[3])
 {
   int k;
   for (k = 0; k < 3; k++)
-    out[k] = ob->xform.inv_m[k][0] * d[0] + ob->xform.inv_m[k][1] * d[1] +
-             ob->xform.inv_m[k][2] * d[2];
+    out[k] =
+        ob->xform.inv_m[k][0] * d[0] + ob->xform.inv_m[k][1] * d[1] + ob->xform.inv_m[k][2] * d[2];
 }
 
 /* Clip [*t0, *t1] by the slab box[0] <= o + t d <= box[1] (box[0] <= box[1]) on every axis; 0 if
  * it becomes empty. The side a slab is entered through comes from the sign of d, which makes
  * the same two values as computing both and ordering them, without the unpredictable branch
  * (this is the shadow rays' innermost test). */
-static inline int clip_slabs(const double o[3], const dir3_t *d, const double box[2][3], double *t0,
-                      double *t1, int *ax0, int *ax1)
+static inline int
+clip_slabs(const double o[3], const dir3_t *d, const double box[2][3], double *t0, double *t1,
+           int *ax0, int *ax1)
 {
   int k;
   for (k = 0; k < 3; k++) {
@@ -139,14 +143,16 @@ static inline int clip_slabs(const double o[3], const dir3_t *d, const double bo
   return 1;
 }
 
-static int bbox_hit(const bbox_t *b, const ray_t *r, double tmin, double tmax)
+static int
+bbox_hit(const bbox_t *b, const ray_t *r, double tmin, double tmax)
 {
   int a0 = -1, a1 = -1;
   return clip_slabs(r->o, r->w, b->c, &tmin, &tmax, &a0, &a1);
 }
 
 /* Real roots of t^2 * A + 2 B t + C = 0 in *t0 <= *t1; 0 when none (or A == 0). */
-static int quadratic(double A, double B, double C, double *t0, double *t1)
+static int
+quadratic(double A, double B, double C, double *t0, double *t1)
 {
   double disc = B * B - A * C, q;
   if (A == 0.0 || !(disc > 0.0))
@@ -165,7 +171,8 @@ static int quadratic(double A, double B, double C, double *t0, double *t1)
 
 /* The span of o + t d inside the solid { q(t) <= 0 } for q(t) = A t^2 + 2 B t + C, as a list of
  * up to 2 intervals (A < 0 gives two unbounded ones). */
-static int quadric_spans(double A, double B, double C, double lo[2], double hi[2])
+static int
+quadric_spans(double A, double B, double C, double lo[2], double hi[2])
 {
   double t0, t1;
   if (A == 0.0) { /* linear (or constant) */
@@ -198,8 +205,8 @@ static int quadric_spans(double A, double B, double C, double lo[2], double hi[2
 
 /* Cylinder (k = 0) and cone in object space: axis from a to b, radius r at a growing by k per
  * unit of axis; spans tagged with the side and cap faces. */
-static void eval_axial(const sdr_object_t *ob, long id, const double o[3], const double dd[3],
-                       span_list_t *out)
+static void
+eval_axial(const sdr_object_t *ob, long id, const double o[3], const double dd[3], span_list_t *out)
 {
   double w[3] = {ob->b.x - ob->a.x, ob->b.y - ob->a.y, ob->b.z - ob->a.z};
   double L = sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
@@ -259,7 +266,8 @@ static void eval_axial(const sdr_object_t *ob, long id, const double o[3], const
 }
 
 /* Evaluate the polynomial c[0] + c[1] s + ... + c[n] s^n. */
-static double poly_eval(const double *c, int n, double x)
+static double
+poly_eval(const double *c, int n, double x)
 {
   double v = c[n];
   int i;
@@ -269,7 +277,8 @@ static double poly_eval(const double *c, int n, double x)
 }
 
 /* The root of polynomial c (degree n) in [a, b] where it changes sign, by bisection. */
-static double bisect_root(const double *c, int n, double a, double b, double fa)
+static double
+bisect_root(const double *c, int n, double a, double b, double fa)
 {
   int it;
   for (it = 0; it < 100 && b - a > 1e-15 * (1.0 + fabs(a) + fabs(b)); it++) {
@@ -286,7 +295,8 @@ static double bisect_root(const double *c, int n, double a, double b, double fa)
  * derivative cut [lo, hi] into pieces where it is monotonic, and each piece with a sign change
  * holds exactly one root, found by bisection. Robust where roots are close (grazing rays), unlike
  * the closed forms. Returns the count (at most n). */
-static int poly_roots(const double *c, int n, double lo, double hi, double *r)
+static int
+poly_roots(const double *c, int n, double lo, double hi, double *r)
 {
   double d[4], cut[5], fa;
   int nd = 0, nc = 0, i, k = 0;
@@ -306,7 +316,8 @@ static int poly_roots(const double *c, int n, double lo, double hi, double *r)
   for (i = 0; i + 1 < nc; i++) {
     double fb = poly_eval(c, n, cut[i + 1]);
     if (fa == 0.0) {
-      if (k == 0 || r[k - 1] != cut[i]) r[k++] = cut[i];
+      if (k == 0 || r[k - 1] != cut[i])
+        r[k++] = cut[i];
     } else if ((fa < 0.0) != (fb < 0.0) && fb != 0.0) {
       r[k++] = bisect_root(c, n, cut[i], cut[i + 1], fa);
     }
@@ -318,8 +329,8 @@ static int poly_roots(const double *c, int n, double lo, double hi, double *r)
 }
 
 /* Torus about the y axis, object space: (|p|^2 + R^2 - r^2)^2 <= 4 R^2 (x^2 + z^2). */
-static void eval_torus(const sdr_object_t *ob, long id, const double o[3], const double dd[3],
-                       span_list_t *out)
+static void
+eval_torus(const sdr_object_t *ob, long id, const double o[3], const double dd[3], span_list_t *out)
 {
   double R = ob->r, rr = ob->r2, dl2 = dd[0] * dd[0] + dd[1] * dd[1] + dd[2] * dd[2];
   double dl = sqrt(dl2), u[3] = {dd[0] / dl, dd[1] / dl, dd[2] / dl}, t0, q[3], roots[4];
@@ -353,8 +364,9 @@ static void eval_torus(const sdr_object_t *ob, long id, const double o[3], const
 }
 
 /* The spans of primitive number oi, clipped to (tmin, tmax). */
-static void eval_prim(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin, double tmax,
-                      span_list_t *out)
+static void
+eval_prim(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin, double tmax,
+          span_list_t *out)
 {
   const sdr_object_t *ob = &g->s->objects[oi];
   double o[3], dbuf[3];
@@ -436,7 +448,8 @@ static void eval_prim(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmi
   out->n = m;
 }
 
-static void push(span_list_t *l, double t0, long f0, double t1, long f1)
+static void
+push(span_list_t *l, double t0, long f0, double t1, long f1)
 {
   if (t0 >= t1 || l->n >= SDR_GEOM_MAX_SPANS)
     return;
@@ -456,13 +469,15 @@ static void push(span_list_t *l, double t0, long f0, double t1, long f1)
 }
 
 /* Copy only the used spans: a whole list is 1 KiB, far more than the few spans a ray meets. */
-static void list_copy(span_list_t *dst, const span_list_t *src)
+static void
+list_copy(span_list_t *dst, const span_list_t *src)
 {
   dst->n = src->n;
   memcpy(dst->s, src->s, (size_t)src->n * sizeof src->s[0]);
 }
 
-static void list_union(span_list_t *acc, const span_list_t *b)
+static void
+list_union(span_list_t *acc, const span_list_t *b)
 {
   span_list_t out;
   int i = 0, j = 0;
@@ -478,7 +493,8 @@ static void list_union(span_list_t *acc, const span_list_t *b)
   list_copy(acc, &out);
 }
 
-static void list_intersect(span_list_t *acc, const span_list_t *b)
+static void
+list_intersect(span_list_t *acc, const span_list_t *b)
 {
   span_list_t out;
   int i = 0, j = 0;
@@ -499,7 +515,8 @@ static void list_intersect(span_list_t *acc, const span_list_t *b)
   list_copy(acc, &out);
 }
 
-static void list_subtract(span_list_t *acc, const span_list_t *b)
+static void
+list_subtract(span_list_t *acc, const span_list_t *b)
 {
   span_list_t out;
   int i, j = 0;
@@ -529,8 +546,9 @@ static void list_subtract(span_list_t *acc, const span_list_t *b)
   list_copy(acc, &out);
 }
 
-static void eval(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin, double tmax,
-                 span_list_t *out, int depth)
+static void
+eval(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin, double tmax, span_list_t *out,
+     int depth)
 {
   const sdr_scene_t *s = g->s;
   const sdr_object_t *ob = &s->objects[oi];
@@ -578,7 +596,8 @@ static void eval(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin, do
 
 /* ---- preparation ------------------------------------------------------------------------- */
 
-static void bbox_empty(bbox_t *b)
+static void
+bbox_empty(bbox_t *b)
 {
   int k;
   for (k = 0; k < 3; k++) {
@@ -587,7 +606,8 @@ static void bbox_empty(bbox_t *b)
   }
 }
 
-static void bbox_add(bbox_t *b, const double p[3])
+static void
+bbox_add(bbox_t *b, const double p[3])
 {
   int k;
   for (k = 0; k < 3; k++) {
@@ -599,8 +619,8 @@ static void bbox_add(bbox_t *b, const double p[3])
 }
 
 /* World box of the object-space box [lo, hi] under ob's transform (its 8 corners). */
-static void bbox_of_local(const sdr_object_t *ob, const double lo[3], const double hi[3],
-                          bbox_t *out)
+static void
+bbox_of_local(const sdr_object_t *ob, const double lo[3], const double hi[3], bbox_t *out)
 {
   int c, k;
   bbox_empty(out);
@@ -617,7 +637,8 @@ static void bbox_of_local(const sdr_object_t *ob, const double lo[3], const doub
   }
 }
 
-static int prepare_bounds(sdr_geom_t *g, size_t oi, int depth, char *err, size_t errlen)
+static int
+prepare_bounds(sdr_geom_t *g, size_t oi, int depth, char *err, size_t errlen)
 {
   const sdr_scene_t *s = g->s;
   const sdr_object_t *ob = &s->objects[oi];
@@ -705,7 +726,8 @@ static int prepare_bounds(sdr_geom_t *g, size_t oi, int depth, char *err, size_t
   return 0;
 }
 
-static void normalize3(double v[3])
+static void
+normalize3(double v[3])
 {
   double l = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
   if (l > 0.0) {
@@ -718,7 +740,8 @@ static void normalize3(double v[3])
 #define GRID_N 128
 
 /* floor((x - lo) / cell) as an int, clamped to [-1, n] (x finite, perhaps far outside) */
-static int cell_index(double x, double lo, double cell, int n)
+static int
+cell_index(double x, double lo, double cell, int n)
 {
   double f = floor((x - lo) / cell);
   if (!(f > -1.0))
@@ -728,11 +751,12 @@ static int cell_index(double x, double lo, double cell, int n)
 
 /* The light buffer of a parallel light (see light_data_t); 0, or -1 when out of memory. A scene
  * with more than 64 objects gets none (every query then tests every object). */
-static int light_grid_build(sdr_geom_t *g, light_data_t *ld)
+static int
+light_grid_build(sdr_geom_t *g, light_data_t *ld)
 {
   const sdr_scene_t *s = g->s;
   const double *w = ld->toward;
-  double (*rect)[4], lo_u = HUGE_VAL, lo_v = HUGE_VAL, hi_u = -HUGE_VAL, hi_v = -HUGE_VAL, cell;
+  double(*rect)[4], lo_u = HUGE_VAL, lo_v = HUGE_VAL, hi_u = -HUGE_VAL, hi_v = -HUGE_VAL, cell;
   size_t i;
   int k, a, b;
   if (s->n_objects > 64 || s->n_objects == 0)
@@ -773,15 +797,23 @@ static int light_grid_build(sdr_geom_t *g, light_data_t *ld)
                        (c & 4) ? bb->c[1][2] : bb->c[0][2]};
         double pu = p[0] * ld->u[0] + p[1] * ld->u[1] + p[2] * ld->u[2];
         double pv = p[0] * ld->v[0] + p[1] * ld->v[1] + p[2] * ld->v[2];
-        if (pu < r4[0]) r4[0] = pu;
-        if (pu > r4[1]) r4[1] = pu;
-        if (pv < r4[2]) r4[2] = pv;
-        if (pv > r4[3]) r4[3] = pv;
+        if (pu < r4[0])
+          r4[0] = pu;
+        if (pu > r4[1])
+          r4[1] = pu;
+        if (pv < r4[2])
+          r4[2] = pv;
+        if (pv > r4[3])
+          r4[3] = pv;
       }
-      if (r4[0] < lo_u) lo_u = r4[0];
-      if (r4[1] > hi_u) hi_u = r4[1];
-      if (r4[2] < lo_v) lo_v = r4[2];
-      if (r4[3] > hi_v) hi_v = r4[3];
+      if (r4[0] < lo_u)
+        lo_u = r4[0];
+      if (r4[1] > hi_u)
+        hi_u = r4[1];
+      if (r4[2] < lo_v)
+        lo_v = r4[2];
+      if (r4[3] > hi_v)
+        hi_v = r4[3];
     }
     memcpy(rect[i], r4, sizeof r4);
   }
@@ -811,10 +843,14 @@ static int light_grid_build(sdr_geom_t *g, light_data_t *ld)
       b0 = cell_index(rect[i][2], lo_v, cell, ld->nv) - 1;
       b1 = cell_index(rect[i][3], lo_v, cell, ld->nv) + 1;
     }
-    if (a0 < 0) a0 = 0;
-    if (b0 < 0) b0 = 0;
-    if (a1 > ld->nu - 1) a1 = ld->nu - 1;
-    if (b1 > ld->nv - 1) b1 = ld->nv - 1;
+    if (a0 < 0)
+      a0 = 0;
+    if (b0 < 0)
+      b0 = 0;
+    if (a1 > ld->nu - 1)
+      a1 = ld->nu - 1;
+    if (b1 > ld->nv - 1)
+      b1 = ld->nv - 1;
     for (b = b0; b <= b1; b++)
       for (a = a0; a <= a1; a++)
         ld->grid[(size_t)b * ld->nu + a] |= (uint64_t)1 << i;
@@ -824,7 +860,8 @@ static int light_grid_build(sdr_geom_t *g, light_data_t *ld)
 }
 
 /* The objects a shadow ray of a parallel light from p may meet (all, without a grid). */
-static uint64_t light_live(const light_data_t *ld, const double p[3])
+static uint64_t
+light_live(const light_data_t *ld, const double p[3])
 {
   double pu, pv;
   int a, b;
@@ -839,7 +876,8 @@ static uint64_t light_live(const light_data_t *ld, const double p[3])
   return ld->grid[(size_t)b * ld->nu + a];
 }
 
-int sdr_geom_new(const sdr_scene_t *s, sdr_geom_t **out, char *err, size_t errlen)
+int
+sdr_geom_new(const sdr_scene_t *s, sdr_geom_t **out, char *err, size_t errlen)
 {
   sdr_geom_t *g;
   size_t i, j, n = s->n_objects ? s->n_objects : 1;
@@ -914,7 +952,8 @@ int sdr_geom_new(const sdr_scene_t *s, sdr_geom_t **out, char *err, size_t errle
   return 0;
 }
 
-void sdr_geom_destroy(sdr_geom_t *g)
+void
+sdr_geom_destroy(sdr_geom_t *g)
 {
   size_t i;
   if (!g)
@@ -933,7 +972,8 @@ void sdr_geom_destroy(sdr_geom_t *g)
 
 /* ---- queries ----------------------------------------------------------------------------- */
 
-static void ray_init(ray_t *r, sdr_vec3_t o, sdr_vec3_t d)
+static void
+ray_init(ray_t *r, sdr_vec3_t o, sdr_vec3_t d)
 {
   double dd[3] = {d.x, d.y, d.z};
   r->o[0] = o.x, r->o[1] = o.y, r->o[2] = o.z;
@@ -945,12 +985,14 @@ static void ray_init(ray_t *r, sdr_vec3_t o, sdr_vec3_t d)
 }
 
 /* A span end that is a surface a ray can hit (not the query window, not an open cap). */
-static int is_surface(long f)
+static int
+is_surface(long f)
 {
   return f != FACE_NONE && f % FACES != FACE_OPEN;
 }
 
-static sdr_vec3_t face_normal(const sdr_geom_t *g, long f, const ray_t *r, double t)
+static sdr_vec3_t
+face_normal(const sdr_geom_t *g, long f, const ray_t *r, double t)
 {
   const sdr_object_t *ob = &g->s->objects[f / FACES];
   int face = (int)(f % FACES);
@@ -1000,8 +1042,9 @@ static sdr_vec3_t face_normal(const sdr_geom_t *g, long f, const ray_t *r, doubl
   return res;
 }
 
-int sdr_geom_intersect(const sdr_geom_t *g, sdr_vec3_t o, sdr_vec3_t d, double tmin, double tmax,
-                       sdr_hit_t *hit)
+int
+sdr_geom_intersect(const sdr_geom_t *g, sdr_vec3_t o, sdr_vec3_t d, double tmin, double tmax,
+                   sdr_hit_t *hit)
 {
   ray_t r;
   span_list_t l;
@@ -1037,7 +1080,8 @@ int sdr_geom_intersect(const sdr_geom_t *g, sdr_vec3_t o, sdr_vec3_t d, double t
 /* Does a span list cross a surface? A shadow ray is blocked where it passes through a surface,
  * as in POV-Ray: a point inside a solid (in front of a plane used as a wall, say) is not in its
  * shadow unless the ray leaves the solid before the light. */
-static int crosses(const span_list_t *l)
+static int
+crosses(const span_list_t *l)
 {
   int k;
   for (k = 0; k < l->n; k++)
@@ -1050,8 +1094,8 @@ static int crosses(const span_list_t *l)
  * eval's list, without building lists where that is not needed: a union does if a child does,
  * and a difference of primitives (a wall minus its windows) does unless the cutters' intervals
  * cover the first primitive's interval. */
-static int occludes(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin, double tmax,
-                    int depth)
+static int
+occludes(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin, double tmax, int depth)
 {
   const sdr_scene_t *s = g->s;
   const sdr_object_t *ob = &s->objects[oi];
@@ -1111,7 +1155,8 @@ static int occludes(const sdr_geom_t *g, size_t oi, const ray_t *r, double tmin,
   return crosses(&l);
 }
 
-static int occluded_ray(const sdr_geom_t *g, const ray_t *r, double tmin, double tmax)
+static int
+occluded_ray(const sdr_geom_t *g, const ray_t *r, double tmin, double tmax)
 {
   size_t i;
   for (i = 0; i < g->n_cast; i++)
@@ -1120,7 +1165,8 @@ static int occluded_ray(const sdr_geom_t *g, const ray_t *r, double tmin, double
   return 0;
 }
 
-int sdr_geom_occluded(const sdr_geom_t *g, sdr_vec3_t o, sdr_vec3_t d, double tmin, double tmax)
+int
+sdr_geom_occluded(const sdr_geom_t *g, sdr_vec3_t o, sdr_vec3_t d, double tmin, double tmax)
 {
   ray_t r;
   ray_init(&r, o, d);
@@ -1129,7 +1175,8 @@ int sdr_geom_occluded(const sdr_geom_t *g, sdr_vec3_t o, sdr_vec3_t d, double tm
 
 /* Shadow rays start this far (relative to the size of the coordinates) from the point, so a
  * point on a surface does not shadow itself. */
-static double self_eps(const double p[3])
+static double
+self_eps(const double p[3])
 {
   double m = fabs(p[0]);
   if (fabs(p[1]) > m)
@@ -1139,7 +1186,8 @@ static double self_eps(const double p[3])
   return 1e-7 * (1.0 + m);
 }
 
-int sdr_geom_light_blocked(const sdr_geom_t *g, size_t li, const sdr_vec3_t *pp)
+int
+sdr_geom_light_blocked(const sdr_geom_t *g, size_t li, const sdr_vec3_t *pp)
 {
   const sdr_light_t *L = &g->s->lights[li];
   const sdr_vec3_t p = *pp;
@@ -1175,7 +1223,8 @@ int sdr_geom_light_blocked(const sdr_geom_t *g, size_t li, const sdr_vec3_t *pp)
   }
 }
 
-sdr_vec3_t sdr_geom_light_dir(const sdr_geom_t *g, size_t li, sdr_vec3_t p, double *dist)
+sdr_vec3_t
+sdr_geom_light_dir(const sdr_geom_t *g, size_t li, sdr_vec3_t p, double *dist)
 {
   const sdr_light_t *L = &g->s->lights[li];
   sdr_vec3_t v;
@@ -1195,7 +1244,8 @@ sdr_vec3_t sdr_geom_light_dir(const sdr_geom_t *g, size_t li, sdr_vec3_t p, doub
   return v;
 }
 
-int sdr_geom_inside(const sdr_geom_t *g, sdr_vec3_t p)
+int
+sdr_geom_inside(const sdr_geom_t *g, sdr_vec3_t p)
 {
   /* p is inside a solid iff an (arbitrary) ray through it has a span containing t = 0 */
   sdr_vec3_t d = {0.5773502691896258, 0.5773502691896258, 0.5773502691896257};
@@ -1213,8 +1263,9 @@ int sdr_geom_inside(const sdr_geom_t *g, sdr_vec3_t p)
   return 0;
 }
 
-int sdr_geom_object_spans(const sdr_geom_t *g, size_t oi, sdr_vec3_t o, sdr_vec3_t d, double tmin,
-                          double tmax, double *t0, double *t1, int max)
+int
+sdr_geom_object_spans(const sdr_geom_t *g, size_t oi, sdr_vec3_t o, sdr_vec3_t d, double tmin,
+                      double tmax, double *t0, double *t1, int max)
 {
   ray_t r;
   span_list_t l;
@@ -1231,14 +1282,16 @@ int sdr_geom_object_spans(const sdr_geom_t *g, size_t oi, sdr_vec3_t o, sdr_vec3
   return n;
 }
 
-void sdr_geom_object_bounds(const sdr_geom_t *g, size_t oi, sdr_vec3_t *lo, sdr_vec3_t *hi)
+void
+sdr_geom_object_bounds(const sdr_geom_t *g, size_t oi, sdr_vec3_t *lo, sdr_vec3_t *hi)
 {
   const bbox_t *b = &g->box[oi];
   lo->x = b->c[0][0], lo->y = b->c[0][1], lo->z = b->c[0][2];
   hi->x = b->c[1][0], hi->y = b->c[1][1], hi->z = b->c[1][2];
 }
 
-int sdr_geom_object_inside(const sdr_geom_t *g, size_t oi, sdr_vec3_t p)
+int
+sdr_geom_object_inside(const sdr_geom_t *g, size_t oi, sdr_vec3_t p)
 {
   sdr_vec3_t d = {0.5773502691896258, 0.5773502691896258, 0.5773502691896257};
   ray_t r;

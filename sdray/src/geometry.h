@@ -40,9 +40,9 @@ void sdr_geom_destroy(sdr_geom_t *g);
 
 /* A ray's first surface hit. */
 typedef struct sdr_hit {
-  double t;                  /* ray parameter of the hit */
-  sdr_vec3_t normal;         /* unit world-space normal, sign arbitrary (face it yourself) */
-  const sdr_object_t *prim;  /* the primitive whose surface was hit (material: prim->mat) */
+  double t;                 /* ray parameter of the hit */
+  sdr_vec3_t normal;        /* unit world-space normal, sign arbitrary (face it yourself) */
+  const sdr_object_t *prim; /* the primitive whose surface was hit (material: prim->mat) */
 } sdr_hit_t;
 
 /* First surface of a visible root object along o + t*d with tmin < t < tmax (d need not be

@@ -32,7 +32,7 @@ sdr_image_init(sdr_image_t *img, int width, int height, char *err, size_t errlen
   if (width < 1 || height < 1 || width > MAX_SIDE || height > MAX_SIDE ||
       (size_t)width * (size_t)height > MAX_PIXELS) {
     sdr_set_err(err, errlen, "bad image size %dx%d (each side 1..%d, at most %zu pixels)", width,
-            height, MAX_SIDE, MAX_PIXELS);
+                height, MAX_SIDE, MAX_PIXELS);
     return -1;
   }
   img->rgba = calloc((size_t)width * (size_t)height * 4, sizeof(float));
@@ -196,8 +196,8 @@ sdr_buffer_write_at(sdr_buffer_t *b, const void *src, size_t n, size_t offset)
 }
 
 int
-sdr_image_encode(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffer_t *out,
-                 char *err, size_t errlen)
+sdr_image_encode(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffer_t *out, char *err,
+                 size_t errlen)
 {
   sdr_write_opts_t defaults;
   if (opts == NULL) {
@@ -216,7 +216,6 @@ sdr_image_encode(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffe
   return -1;
 }
 
-
 int
 sdr_image_write_stream(const sdr_image_t *img, const sdr_write_opts_t *opts, FILE *fp,
                        const char *name, char *err, size_t errlen)
@@ -231,8 +230,8 @@ sdr_image_write_stream(const sdr_image_t *img, const sdr_write_opts_t *opts, FIL
 }
 
 int
-sdr_image_write(const sdr_image_t *img, const sdr_write_opts_t *opts, const char *path,
-                char *err, size_t errlen)
+sdr_image_write(const sdr_image_t *img, const sdr_write_opts_t *opts, const char *path, char *err,
+                size_t errlen)
 {
   sdr_buffer_t buf;
   int rc;
@@ -251,8 +250,8 @@ sdr_image_write(const sdr_image_t *img, const sdr_write_opts_t *opts, const char
 /* Read path and decode it as want (-1: whichever its first bytes say); expect_w x expect_h is
  * the size required (0: any), checked from the header before the pixels are allocated; info may be NULL. */
 static int
-read_image(const char *path, int want, int expect_w, int expect_h, sdr_image_t *img,
-           int *bit_depth, sdr_image_info_t *info, char *err, size_t errlen)
+read_image(const char *path, int want, int expect_w, int expect_h, sdr_image_t *img, int *bit_depth,
+           sdr_image_info_t *info, char *err, size_t errlen)
 {
   static const unsigned char exr_magic[4] = {0x76, 0x2f, 0x31, 0x01};
   unsigned char *mem = NULL, sig[8] = {0};
@@ -265,8 +264,8 @@ read_image(const char *path, int want, int expect_w, int expect_h, sdr_image_t *
   file.expect_w = expect_w;
   file.expect_h = expect_h;
   if (strcmp(path, "-") == 0) {
-    if (sdr_file_read_fd(STDIN_FILENO, "<stdin>", MAX_STDIN_BYTES, &mem, &file.size, err,
-                         errlen) != 0)
+    if (sdr_file_read_fd(STDIN_FILENO, "<stdin>", MAX_STDIN_BYTES, &mem, &file.size, err, errlen) !=
+        0)
       return -1;
     file.data = mem;
     memcpy(sig, mem, file.size < 8 ? file.size : 8);
@@ -291,8 +290,8 @@ read_image(const char *path, int want, int expect_w, int expect_h, sdr_image_t *
   if (want == SDR_FORMAT_EXR || (want < 0 && is_exr)) {
     rc = sdr_decode_exr(path, &file, img, info, err, errlen);
   } else if (want == SDR_FORMAT_PNG || (want < 0 && is_png)) {
-    rc = sdr_decode_png(path, &file, sig, img, info != NULL ? &info->bit_depth : bit_depth, info, err,
-                    errlen);
+    rc = sdr_decode_png(path, &file, sig, img, info != NULL ? &info->bit_depth : bit_depth, info,
+                        err, errlen);
   } else {
     sdr_set_err(err, errlen, "%s: neither an EXR nor a PNG file", path);
     rc = -1;
@@ -310,8 +309,7 @@ sdr_image_read_exr(const char *path, sdr_image_t *img, char *err, size_t errlen)
 }
 
 int
-sdr_image_read_png(const char *path, sdr_image_t *img, int *bit_depth, char *err,
-                   size_t errlen)
+sdr_image_read_png(const char *path, sdr_image_t *img, int *bit_depth, char *err, size_t errlen)
 {
   return read_image(path, SDR_FORMAT_PNG, 0, 0, img, bit_depth, NULL, err, errlen);
 }
@@ -349,8 +347,10 @@ sdr_image_errors(const sdr_image_t *img, const sdr_image_t *ref, int ox, int oy,
       double a = fabs((double)p[3] - q[3]);
       csum += c;
       asum += a;
-      if (c > cmax) cmax = c;
-      if (a > amax) amax = a;
+      if (c > cmax)
+        cmax = c;
+      if (a > amax)
+        amax = a;
     }
   out[0] = n ? csum / n : 0.0, out[1] = cmax, out[2] = n ? asum / n : 0.0, out[3] = amax;
 }

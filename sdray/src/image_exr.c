@@ -16,9 +16,9 @@
 
 /* ORDER sdr_exr_compression_t */
 static const char *const exr_compression_names[] = {"none", "rle", "zips", "zip", "piz"};
-static const exr_compression_t exr_compression_codes[] = {
-  EXR_COMPRESSION_NONE, EXR_COMPRESSION_RLE, EXR_COMPRESSION_ZIPS, EXR_COMPRESSION_ZIP,
-  EXR_COMPRESSION_PIZ};
+static const exr_compression_t exr_compression_codes[] = {EXR_COMPRESSION_NONE, EXR_COMPRESSION_RLE,
+                                                          EXR_COMPRESSION_ZIPS, EXR_COMPRESSION_ZIP,
+                                                          EXR_COMPRESSION_PIZ};
 #define N_EXR_COMPRESSIONS (sizeof exr_compression_names / sizeof exr_compression_names[0])
 
 const char *
@@ -43,12 +43,12 @@ sdr_exr_compression_parse(const char *name, sdr_exr_compression_t *out)
 
 /* Per-context I/O state, reached from the library callbacks through user_data. */
 typedef struct exr_io {
-  sdr_buffer_t *out;          /* writing */
-  const unsigned char *in;    /* reading: the file in memory, or */
-  int in_fd;                  /* its descriptor (-1: in memory), read where the library asks */
+  sdr_buffer_t *out;       /* writing */
+  const unsigned char *in; /* reading: the file in memory, or */
+  int in_fd;               /* its descriptor (-1: in memory), read where the library asks */
   size_t in_size;
   int out_of_memory;
-  char msg[256];              /* the library's first error message */
+  char msg[256]; /* the library's first error message */
 } exr_io_t;
 
 static void
@@ -95,8 +95,7 @@ exr_mem_read(exr_const_context_t ctxt, void *ud, void *buffer, uint64_t sz, uint
     return (int64_t)n;
   }
   while (done < n) {
-    ssize_t k = pread(io->in_fd, (unsigned char *)buffer + done, n - done,
-                      (off_t)(offset + done));
+    ssize_t k = pread(io->in_fd, (unsigned char *)buffer + done, n - done, (off_t)(offset + done));
     if (k < 0 && errno == EINTR)
       continue;
     if (k <= 0)
@@ -120,7 +119,7 @@ exr_fail(exr_result_t rc, const exr_io_t *io, const char *what, char *err, size_
     sdr_set_err(err, errlen, "%s: out of memory", what);
   else
     sdr_set_err(err, errlen, "%s: %s", what,
-            io->msg[0] ? io->msg : exr_get_default_error_message(rc));
+                io->msg[0] ? io->msg : exr_get_default_error_message(rc));
   return -1;
 }
 
@@ -170,8 +169,8 @@ sdr_encode_exr(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffer_
     return exr_fail(rc, &io, "EXR encoder", err, errlen);
   rc = exr_add_part(ctx, NULL, EXR_STORAGE_SCANLINE, &part);
   if (rc == EXR_ERR_SUCCESS)
-    rc = exr_initialize_required_attr_simple(
-      ctx, part, w, h, exr_compression_codes[opts->exr_compression]);
+    rc = exr_initialize_required_attr_simple(ctx, part, w, h,
+                                             exr_compression_codes[opts->exr_compression]);
   for (c = 0; c < 4 && rc == EXR_ERR_SUCCESS; c++)
     rc = exr_add_channel(ctx, part, chan[c], EXR_PIXEL_HALF, EXR_PERCEPTUALLY_LINEAR, 1, 1);
   if (rc == EXR_ERR_SUCCESS && opts->full_width > 0) {
@@ -219,7 +218,7 @@ sdr_encode_exr(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffer_
       ch->user_pixel_stride = 4 * (int32_t)sizeof(float);
       ch->user_line_stride = w * 4 * (int32_t)sizeof(float);
       ch->encode_from_ptr =
-        (const uint8_t *)(img->rgba + ((size_t)(ci.start_y - y0) * (size_t)w) * 4 + (size_t)comp);
+          (const uint8_t *)(img->rgba + ((size_t)(ci.start_y - y0) * (size_t)w) * 4 + (size_t)comp);
     }
     if (rc != EXR_ERR_SUCCESS)
       break;
@@ -272,7 +271,7 @@ sdr_decode_exr(const char *path, const img_src_t *file, sdr_image_t *img, sdr_im
   rc = exr_start_read(&ctx, path, &init);
   if (rc != EXR_ERR_SUCCESS) {
     sdr_set_err(err, errlen, "%s: not a readable EXR file: %s", path,
-            io.msg[0] ? io.msg : exr_get_default_error_message(rc));
+                io.msg[0] ? io.msg : exr_get_default_error_message(rc));
     return -1;
   }
   rc = exr_get_count(ctx, &count);
@@ -330,8 +329,8 @@ sdr_decode_exr(const char *path, const img_src_t *file, sdr_image_t *img, sdr_im
         info->has_position = 1;
       }
     }
-    if (rc == EXR_ERR_SUCCESS && exr_attr_get_string(ctx, 0, "sdrayJob", &jlen, &job) ==
-                                     EXR_ERR_SUCCESS && job != NULL)
+    if (rc == EXR_ERR_SUCCESS &&
+        exr_attr_get_string(ctx, 0, "sdrayJob", &jlen, &job) == EXR_ERR_SUCCESS && job != NULL)
       snprintf(info->job, sizeof info->job, "%.*s", (int)jlen, job);
   }
   if (rc == EXR_ERR_SUCCESS && !what[0])
@@ -340,7 +339,7 @@ sdr_decode_exr(const char *path, const img_src_t *file, sdr_image_t *img, sdr_im
     snprintf(what, sizeof what, "bad scanlines per chunk");
   if (rc != EXR_ERR_SUCCESS || what[0]) {
     sdr_set_err(err, errlen, "%s: %s", path,
-            what[0] ? what : (io.msg[0] ? io.msg : exr_get_default_error_message(rc)));
+                what[0] ? what : (io.msg[0] ? io.msg : exr_get_default_error_message(rc)));
     exr_finish(&ctx);
     sdr_image_free(img);
     return -1;
@@ -411,7 +410,7 @@ sdr_decode_exr(const char *path, const img_src_t *file, sdr_image_t *img, sdr_im
   exr_finish(&ctx);
   if (rc != EXR_ERR_SUCCESS) {
     sdr_set_err(err, errlen, "%s: EXR decoding failed: %s", path,
-            io.msg[0] ? io.msg : exr_get_default_error_message(rc));
+                io.msg[0] ? io.msg : exr_get_default_error_message(rc));
     sdr_image_free(img);
     return -1;
   }

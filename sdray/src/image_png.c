@@ -32,19 +32,19 @@ quantise(double v, unsigned maxv, int is_colour)
  * nothing libpng's longjmp returns over is an automatic variable of that function (whose value
  * would be indeterminate after the jump, C99 7.13.2.1). */
 typedef struct png_job {
-  sdr_buffer_t *out;          /* writing: the encoded file */
+  sdr_buffer_t *out; /* writing: the encoded file */
   const sdr_image_t *src;
   const sdr_write_opts_t *opts;
-  unsigned char *row;         /* one packed output row */
-  const unsigned char *in;    /* reading: the file in memory, or */
-  int in_fd;                  /* its descriptor (-1: in memory), read as libpng asks */
+  unsigned char *row;      /* one packed output row */
+  const unsigned char *in; /* reading: the file in memory, or */
+  int in_fd;               /* its descriptor (-1: in memory), read as libpng asks */
   size_t in_size, in_pos;
-  int expect_w, expect_h;     /* the size the caller wants (0: any), checked before decoding */
+  int expect_w, expect_h; /* the size the caller wants (0: any), checked before decoding */
   sdr_image_t *dst;
-  unsigned char *raw;         /* decoded samples, 8- or 16-bit RGBA */
+  unsigned char *raw; /* decoded samples, 8- or 16-bit RGBA */
   png_bytep *rows;
-  size_t bps;                 /* bytes per decoded sample */
-  int depth;                  /* the file's bit depth */
+  size_t bps; /* bytes per decoded sample */
+  int depth;  /* the file's bit depth */
   png_structp png;
   png_infop info;
   char msg[256];              /* libpng's first error message */
@@ -202,7 +202,6 @@ sdr_encode_png(const sdr_image_t *img, const sdr_write_opts_t *opts, sdr_buffer_
   return rc;
 }
 
-
 int
 sdr_png_signature(const unsigned char sig[8])
 {
@@ -328,7 +327,8 @@ sdr_decode_png(const char *path, const img_src_t *file, const unsigned char *sig
       *bit_depth = j.depth;
   } else {
     sdr_image_free(img);
-    sdr_set_err(err, errlen, "%s: PNG decoding failed: %s", path, j.msg[0] ? j.msg : "unknown error");
+    sdr_set_err(err, errlen, "%s: PNG decoding failed: %s", path,
+                j.msg[0] ? j.msg : "unknown error");
   }
   free(j.raw);
   free(j.rows);

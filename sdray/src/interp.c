@@ -35,17 +35,17 @@ typedef struct index {
  * list on first use, summed by sdr_interp_stats. */
 typedef struct tls {
   struct tls *next;
-  index_t idx[SDR_RAYMAP_CLASSES];      /* this thread's copy of the index pointers */
+  index_t idx[SDR_RAYMAP_CLASSES];          /* this thread's copy of the index pointers */
   sd_tree_cursor_t cur[SDR_RAYMAP_CLASSES]; /* coherent queries: adjacent rays, same leaf */
   sd_kdtree_cursor_t kcur[SDR_RAYMAP_CLASSES];
   long long rays, interpolated, marched_depth, marched_not_final, marched_eye_inside;
   long long marched_clipped, marched_resolution, hanging, compared;
-  long long memo_hits;                  /* samples answered from the memo (compatible) */
-  uint64_t sampled;                     /* samples taken (the smoke marched for a line) */
+  long long memo_hits; /* samples answered from the memo (compatible) */
+  uint64_t sampled;    /* samples taken (the smoke marched for a line) */
   double sample_seconds, query_seconds, march_seconds, compare_seconds;
-  int untimed;                          /* queries since the last timed one */
+  int untimed; /* queries since the last timed one */
   double ec_sum, ec_max, eo_sum, eo_max;
-  int px, py, pray;                     /* the pixel and ray being rendered (ray_begin) */
+  int px, py, pray; /* the pixel and ray being rendered (ray_begin) */
 } tls_t;
 
 /* Largest colour error seen per leaf key (for the dump's aux), open addressing. */
@@ -58,10 +58,10 @@ typedef struct leaf_err {
 /* The sample budget of the regions of one class's tree (see resolution_stop): open addressing
  * over the keys of the regions' nodes, under the class's region_lock. */
 typedef struct region {
-  sd_key_t key;   /* SD_KEY_NONE: free */
-  float rays;     /* the current camera's eye rays in the region */
-  float spent;    /* samples its queries took since the camera was set */
-  float credit;   /* eye rays in its leaves that became final (it has shown it interpolates) */
+  sd_key_t key; /* SD_KEY_NONE: free */
+  float rays;   /* the current camera's eye rays in the region */
+  float spent;  /* samples its queries took since the camera was set */
+  float credit; /* eye rays in its leaves that became final (it has shown it interpolates) */
 } region_t;
 
 typedef struct class_ctx {
@@ -70,7 +70,7 @@ typedef struct class_ctx {
   int region_level;  /* the regions are the nodes at this level (-1: no budget) */
   region_t *regions; /* table of cap slots (a power of two) */
   size_t cap, n;
-  int full;          /* the table could not grow: no more budgets (refine as without them) */
+  int full; /* the table could not grow: no more budgets (refine as without them) */
   pthread_mutex_t region_lock; /* the table: charged after queries, read by the predicate */
 } class_ctx_t;
 
@@ -83,45 +83,45 @@ enum { PHASE_REFINE = 0, PHASE_FINAL = 1 };
 #define DISPLAY_TABLE 4096
 
 struct sdr_interp {
-  const sdr_renderer_t *r;             /* samples come from this renderer (media, lights) */
+  const sdr_renderer_t *r; /* samples come from this renderer (media, lights) */
   sdr_interp_opts_t o;
-  sdr_raymap_t full;                   /* the media box */
+  sdr_raymap_t full;                    /* the media box */
   sdr_raymap_t map[SDR_RAYMAP_CLASSES]; /* per class: the box, or with the eye inside the part
                                         * of it ahead of the eye (see set_boxes) */
-  int map_ok[SDR_RAYMAP_CLASSES];      /* 0: that part is empty (the eye is on its far face) */
-  int boxes_set, eye_inside, from_eye; /* how map[] was last set (set_boxes) */
+  int map_ok[SDR_RAYMAP_CLASSES];       /* 0: that part is empty (the eye is on its far face) */
+  int boxes_set, eye_inside, from_eye;  /* how map[] was last set (set_boxes) */
   double eye[3];
   sdr_footprint_t fp[SDR_RAYMAP_CLASSES]; /* the current camera's rays per leaf, per class */
-  sdr_camera_rays_t cam;               /* the camera the footprints and trees were set for */
+  sdr_camera_rays_t cam;                  /* the camera the footprints and trees were set for */
   int have_cam;
-  int channels;                        /* smoke channels: 2 (grey) or 6 */
-  int surf;                            /* index of the 3 surface channels (= channels) */
-  int guard;                           /* guard channels after them: 0 or 4 (see tree_params) */
-  int guard_at;                        /* index of the first guard channel */
-  double guard_weight;                 /* weight of a guard channel in the distance */
-  double budget;                       /* opts.budget, 0 in compatible mode: the budgets depend
+  int channels;                     /* smoke channels: 2 (grey) or 6 */
+  int surf;                         /* index of the 3 surface channels (= channels) */
+  int guard;                        /* guard channels after them: 0 or 4 (see tree_params) */
+  int guard_at;                     /* index of the first guard channel */
+  double guard_weight;              /* weight of a guard channel in the distance */
+  double budget;                    /* opts.budget, 0 in compatible mode: the budgets depend
                                         * on the order of the queries, and a compatible image
                                         * must not */
-  double tol;                          /* distance below which two points coincide */
-  float display[DISPLAY_TABLE + 2];    /* display_step's table */
+  double tol;                       /* distance below which two points coincide */
+  float display[DISPLAY_TABLE + 2]; /* display_step's table */
   index_t idx[SDR_RAYMAP_CLASSES];
   class_ctx_t ctx[SDR_RAYMAP_CLASSES];
   leaf_err_t leaf_err[SDR_RAYMAP_CLASSES];
   int phase, passes;
   double seconds, refine_seconds;
-  sdr_pixmap_t pixmap;                 /* the last render's pixels (o.record_pixels) */
+  sdr_pixmap_t pixmap; /* the last render's pixels (o.record_pixels) */
   /* Compatible mode: every frame's mesh is refined from the roots for that frame's rays (so a
    * frame never depends on the frames before it), and the samples of earlier frames' trees and
    * of loaded trees are kept here, by lattice key, to answer the sampling callback. */
   sd_verts_t *memo[SDR_RAYMAP_CLASSES];
   sdr_raymap_t memo_map[SDR_RAYMAP_CLASSES]; /* the line space of the memo's samples */
-  const sdr_renderer_t *refined_for;   /* compatible: the renderer whose whole image the trees
+  const sdr_renderer_t *refined_for;         /* compatible: the renderer whose whole image the trees
                                         * were refined for; its crops skip the refine passes */
-  pthread_mutex_t lock;                /* idx[] creation, the tls list, leaf_err */
+  pthread_mutex_t lock;                      /* idx[] creation, the tls list, leaf_err */
   pthread_key_t key;
   tls_t *tls_list;
-  pthread_mutex_t fail_lock;           /* fail, fail_msg */
-  int fail;                            /* a smoke query failed: fail_msg says why (the first) */
+  pthread_mutex_t fail_lock; /* fail, fail_msg */
+  int fail;                  /* a smoke query failed: fail_msg says why (the first) */
   char fail_msg[512];
   /* POV-Ray media in containers whose bounding boxes do not meet: each group of containers
    * (those whose boxes meet, transitively) has a line space of its own over its own box, and
@@ -137,7 +137,8 @@ static void note_failure(sdr_interp_t *ip, const char *fmt, ...)
     __attribute__((format(printf, 2, 3)))
 #endif
     ;
-static void note_failure(sdr_interp_t *ip, const char *fmt, ...)
+static void
+note_failure(sdr_interp_t *ip, const char *fmt, ...)
 {
   va_list ap;
   pthread_mutex_lock(&ip->fail_lock);
@@ -150,7 +151,8 @@ static void note_failure(sdr_interp_t *ip, const char *fmt, ...)
   pthread_mutex_unlock(&ip->fail_lock);
 }
 
-static void interp_smoke_error(void *user, char *err, size_t errlen)
+static void
+interp_smoke_error(void *user, char *err, size_t errlen)
 {
   sdr_interp_t *ip = user;
   int g;
@@ -167,14 +169,16 @@ static void interp_smoke_error(void *user, char *err, size_t errlen)
 /* One final-pass query in this many is timed for query_seconds (see interp_smoke). */
 #define QUERY_TIMING_STRIDE 8
 
-static double now_seconds(void)
+static double
+now_seconds(void)
 {
   struct timespec ts;
   clock_gettime(CLOCK_MONOTONIC, &ts);
   return ts.tv_sec + 1e-9 * ts.tv_nsec;
 }
 
-void sdr_interp_opts_init(sdr_interp_opts_t *o)
+void
+sdr_interp_opts_init(sdr_interp_opts_t *o)
 {
   memset(o, 0, sizeof *o);
   o->index = SDR_INDEX_SDTREE;
@@ -197,7 +201,8 @@ void sdr_interp_opts_init(sdr_interp_opts_t *o)
   o->min_extent = 1.0 / 16.0;
 }
 
-void sdr_interp_opts_from_settings(sdr_interp_opts_t *o, const sdr_settings_t *s)
+void
+sdr_interp_opts_from_settings(sdr_interp_opts_t *o, const sdr_settings_t *s)
 {
   o->mode = s->mode;
   o->passes = s->passes;
@@ -216,7 +221,8 @@ void sdr_interp_opts_from_settings(sdr_interp_opts_t *o, const sdr_settings_t *s
     o->cache_bytes = sdr_compatible_default_bytes((double)s->width * s->height * s->rays_per_pixel);
 }
 
-size_t sdr_compatible_default_bytes(double rays)
+size_t
+sdr_compatible_default_bytes(double rays)
 {
   const long pages = sysconf(_SC_PHYS_PAGES), page = sysconf(_SC_PAGESIZE);
   const double mib = 1048576.0;
@@ -230,7 +236,8 @@ size_t sdr_compatible_default_bytes(double rays)
   return (size_t)b;
 }
 
-static tls_t *get_tls(sdr_interp_t *ip)
+static tls_t *
+get_tls(sdr_interp_t *ip)
 {
   tls_t *t = pthread_getspecific(ip->key);
   int c;
@@ -257,7 +264,8 @@ static tls_t *get_tls(sdr_interp_t *ip)
 /* The memo's values for domain point x of class cls, or NULL. x is a lattice point mapped to the
  * domain as libsd maps it (lo + q / (SD_N / (hi - lo))); a point that does not map back exactly
  * is not looked up (it is sampled). Read-only during a render: safe from any thread. */
-static const float *memo_find(const sdr_interp_t *ip, int cls, const double x[SD_DIM])
+static const float *
+memo_find(const sdr_interp_t *ip, int cls, const double x[SD_DIM])
 {
   const sdr_raymap_t *m = &ip->memo_map[cls];
   sd_coord_t q[SD_DIM];
@@ -276,7 +284,8 @@ static const float *memo_find(const sdr_interp_t *ip, int cls, const double x[SD
 }
 
 /* The sampled function: the smoke over the whole segment of line x inside the box. */
-static int sample_line(void *user, const double x[SD_DIM], float *out)
+static int
+sample_line(void *user, const double x[SD_DIM], float *out)
 {
   class_ctx_t *c = user;
   sdr_interp_t *ip = c->ip;
@@ -312,9 +321,10 @@ static int sample_line(void *user, const double x[SD_DIM], float *out)
   }
   if (!isfinite(sm.color.r + sm.color.g + sm.color.b + sm.opacity.r + sm.opacity.g +
                 sm.opacity.b)) {
-    note_failure(ip, "the smoke of line (%g, %g, %g, %g) of class %s is not a finite number: "
-                 "the media's values overflow", x[0], x[1], x[2], x[3],
-                 sdr_raymap_class_name(c->cls));
+    note_failure(ip,
+                 "the smoke of line (%g, %g, %g, %g) of class %s is not a finite number: "
+                 "the media's values overflow",
+                 x[0], x[1], x[2], x[3], sdr_raymap_class_name(c->cls));
     return -1;
   }
   if (ip->channels == 2) {
@@ -341,7 +351,8 @@ static int sample_line(void *user, const double x[SD_DIM], float *out)
 /* 8-bit sRGB steps of linear value v, as a PNG shows it (colour clamped to [0,1], sRGB curve,
  * x 255), but continued above 1 with the curve's slope there so that bright values of an EXR
  * still count: the unit of the display tolerance. */
-static double display_step(const sdr_interp_t *ip, double v)
+static double
+display_step(const sdr_interp_t *ip, double v)
 {
   double f;
   int i;
@@ -354,7 +365,8 @@ static double display_step(const sdr_interp_t *ip, double v)
   return ip->display[i] + (f - i) * (ip->display[i + 1] - ip->display[i]);
 }
 
-static void display_init(sdr_interp_t *ip)
+static void
+display_init(sdr_interp_t *ip)
 {
   int i;
   for (i = 0; i <= DISPLAY_TABLE + 1; i++) {
@@ -370,7 +382,8 @@ static void display_init(sdr_interp_t *ip)
  * two lines' surface colours (the darker is where a step is smallest, the brighter where opacity
  * matters most). So a difference in the smoke counts for what it changes on the screen: much
  * over black, little in bright smoke. The guard channels count as in tree_params. */
-static double display_distance(void *user, const float *a, const float *b, int channels)
+static double
+display_distance(void *user, const float *a, const float *b, int channels)
 {
   const sdr_interp_t *ip = user;
   const int grey = ip->channels == 2, op = grey ? 1 : 3;
@@ -398,15 +411,16 @@ static double display_distance(void *user, const float *a, const float *b, int c
 }
 
 /* The threshold the trees compare e(S) with: the display tolerance, or the absolute one. */
-static double tree_threshold(const sdr_interp_t *ip)
+static double
+tree_threshold(const sdr_interp_t *ip)
 {
   return ip->o.tolerance > 0.0 ? ip->o.tolerance : ip->o.threshold;
 }
 
 /* The domain point of lattice point q of class cls's tree (libsd's map: lattice [0, SD_N]^4 onto
  * the tree's domain box). */
-static void lattice_to_line(const sdr_interp_t *ip, int cls, const sd_coord_t q[SD_DIM],
-                            double x[SD_DIM])
+static void
+lattice_to_line(const sdr_interp_t *ip, int cls, const sd_coord_t q[SD_DIM], double x[SD_DIM])
 {
   const sdr_raymap_t *m = &ip->map[cls];
   int j;
@@ -416,7 +430,8 @@ static void lattice_to_line(const sdr_interp_t *ip, int cls, const sd_coord_t q[
 
 /* The region of s (its ancestor at the class's region level) and its entry in the budget table,
  * made on first use. NULL when s is above the region level, or the table cannot grow. */
-static region_t *region_of(class_ctx_t *c, const sd_simplex_t *s)
+static region_t *
+region_of(class_ctx_t *c, const sd_simplex_t *s)
 {
   sd_simplex_t a = *s;
   sd_key_t key;
@@ -466,7 +481,8 @@ static region_t *region_of(class_ctx_t *c, const sd_simplex_t *s)
 }
 
 /* Charge the samples a query took to the region of the leaf that answered it. */
-static void charge(sdr_interp_t *ip, int cls, const sd_simplex_t *leaf, uint64_t samples)
+static void
+charge(sdr_interp_t *ip, int cls, const sd_simplex_t *leaf, uint64_t samples)
 {
   class_ctx_t *c = &ip->ctx[cls];
   region_t *reg;
@@ -496,8 +512,8 @@ static void charge(sdr_interp_t *ip, int cls, const sd_simplex_t *leaf, uint64_t
  *    resolution limit and its samples would be lost; the budget bounds that loss to a few
  *    percent of the march, while a coherent region finishes far below it.
  * Called by libsd from any thread (the regions have their own lock). */
-static int resolution_stop(void *user, const sd_simplex_t *s, const double v[SD_CORNERS][SD_DIM],
-                           double error)
+static int
+resolution_stop(void *user, const sd_simplex_t *s, const double v[SD_CORNERS][SD_DIM], double error)
 {
   class_ctx_t *c = user;
   const sdr_interp_t *ip = c->ip;
@@ -529,7 +545,8 @@ static int resolution_stop(void *user, const sd_simplex_t *s, const double v[SD_
   return n < ip->o.min_rays ? SD_RESOLUTION_DIRECT : SD_RESOLUTION_CONTINUE;
 }
 
-static void tree_params(sdr_interp_t *ip, int cls, sd_tree_params_t *p)
+static void
+tree_params(sdr_interp_t *ip, int cls, sd_tree_params_t *p)
 {
   int i, k;
   sd_tree_params_init(p);
@@ -587,9 +604,9 @@ static void tree_params(sdr_interp_t *ip, int cls, sd_tree_params_t *p)
 typedef struct idx_answer {
   sd_answer_t answer;
   double values[SD_MAX_CHANNELS];
-  sd_key_t key;   /* the answering leaf's key (sd_simplex_key or sd_kdcell_key) */
-  int level;      /* its level (sd-tree) or depth (kd-tree): the same volume scale */
-  int cracked;    /* sd-tree: a hanging vertex; kd-tree: a finer neighbour across a face */
+  sd_key_t key;      /* the answering leaf's key (sd_simplex_key or sd_kdcell_key) */
+  int level;         /* its level (sd-tree) or depth (kd-tree): the same volume scale */
+  int cracked;       /* sd-tree: a hanging vertex; kd-tree: a finer neighbour across a face */
   sd_simplex_t leaf; /* sd-tree: the answering leaf (level -1 for the kd-tree) */
 } idx_answer_t;
 
@@ -601,13 +618,15 @@ typedef struct idx_stats {
   int max_level;
 } idx_stats_t;
 
-static int index_made(const sdr_interp_t *ip, int cls)
+static int
+index_made(const sdr_interp_t *ip, int cls)
 {
   return ip->idx[cls].sd != NULL || ip->idx[cls].kd != NULL;
 }
 
 /* Make the index of class cls (the lock held). 0, or -1 (the sampling callback or memory). */
-static int index_new(sdr_interp_t *ip, int cls)
+static int
+index_new(sdr_interp_t *ip, int cls)
 {
   sd_tree_params_t p;
   char err[256];
@@ -627,7 +646,8 @@ static int index_new(sdr_interp_t *ip, int cls)
   return 0;
 }
 
-static void index_destroy(index_t *x)
+static void
+index_destroy(index_t *x)
 {
   sd_tree_destroy(x->sd);
   sd_kdtree_destroy(x->kd);
@@ -636,7 +656,8 @@ static void index_destroy(index_t *x)
 }
 
 /* The index of class cls, made on first use (under the lock: made once). NULL on failure. */
-static const index_t *get_index(sdr_interp_t *ip, tls_t *t, int cls)
+static const index_t *
+get_index(sdr_interp_t *ip, tls_t *t, int cls)
 {
   const index_t *x = &t->idx[cls];
   if (x->sd || x->kd)
@@ -651,8 +672,8 @@ static const index_t *get_index(sdr_interp_t *ip, tls_t *t, int cls)
 
 /* Query the point q in index x (flags SD_QUERY_*) with this thread's cursor of class cls; a
  * may be NULL for refine-only queries. Returns the libsd status. */
-static sd_status_t index_query(tls_t *t, const index_t *x, int cls, const double q[4],
-                               unsigned flags, idx_answer_t *a)
+static sd_status_t
+index_query(tls_t *t, const index_t *x, int cls, const double q[4], unsigned flags, idx_answer_t *a)
 {
   sd_status_t st;
   if (x->kd) {
@@ -682,7 +703,8 @@ static sd_status_t index_query(tls_t *t, const index_t *x, int cls, const double
 }
 
 /* The message of a failed query (the sampling callback keeps its own, more precise one). */
-static void query_failed(sdr_interp_t *ip, const index_t *x, int cls, sd_status_t st)
+static void
+query_failed(sdr_interp_t *ip, const index_t *x, int cls, sd_status_t st)
 {
   size_t bytes = 0;
   if (x->sd) {
@@ -703,7 +725,8 @@ static void query_failed(sdr_interp_t *ip, const index_t *x, int cls, sd_status_
 
 /* The counters of class cls's index and, when cs is not NULL, its crack statistics (O(nodes)).
  * Returns 0 when the class has no index (*st zeroed). */
-static int index_stats(const sdr_interp_t *ip, int cls, idx_stats_t *st, sd_crack_stats_t *cs)
+static int
+index_stats(const sdr_interp_t *ip, int cls, idx_stats_t *st, sd_crack_stats_t *cs)
 {
   const index_t *x = &ip->idx[cls];
   memset(st, 0, sizeof *st);
@@ -750,7 +773,8 @@ static int index_stats(const sdr_interp_t *ip, int cls, idx_stats_t *st, sd_crac
 }
 
 /* The message of the calls that need sd-tree files. */
-static int no_kd_files(const sdr_interp_t *ip, const char *what, char *err, size_t errlen)
+static int
+no_kd_files(const sdr_interp_t *ip, const char *what, char *err, size_t errlen)
 {
   if (ip->o.index != SDR_INDEX_KDTREE)
     return 0;
@@ -758,7 +782,8 @@ static int no_kd_files(const sdr_interp_t *ip, const char *what, char *err, size
   return -1;
 }
 
-static void leaf_err_note(leaf_err_t *m, sd_key_t key, float e)
+static void
+leaf_err_note(leaf_err_t *m, sd_key_t key, float e)
 {
   size_t i;
   if (m->n * 2 >= m->cap) {
@@ -796,7 +821,8 @@ static void leaf_err_note(leaf_err_t *m, sd_key_t key, float e)
   }
 }
 
-static float leaf_err_get(const leaf_err_t *m, sd_key_t key)
+static float
+leaf_err_get(const leaf_err_t *m, sd_key_t key)
 {
   size_t i;
   if (m->cap == 0)
@@ -810,7 +836,8 @@ static float leaf_err_get(const leaf_err_t *m, sd_key_t key)
   return NAN;
 }
 
-static double dist3(sdr_vec3_t p, sdr_vec3_t q)
+static double
+dist3(sdr_vec3_t p, sdr_vec3_t q)
 {
   double dx = p.x - q.x, dy = p.y - q.y, dz = p.z - q.z;
   return sqrt(dx * dx + dy * dy + dz * dz);
@@ -819,7 +846,8 @@ static double dist3(sdr_vec3_t p, sdr_vec3_t q)
 /* How one eye-ray segment a -> b relates to its line's segment in the box. */
 enum { RAY_WHOLE, RAY_EYE_INSIDE, RAY_CLIPPED, RAY_EMPTY };
 
-static int classify(const sdr_interp_t *ip, sdr_vec3_t a, sdr_vec3_t b, int *cls, double x[4])
+static int
+classify(const sdr_interp_t *ip, sdr_vec3_t a, sdr_vec3_t b, int *cls, double x[4])
 {
   sdr_vec3_t d, la, lb;
   d.x = b.x - a.x, d.y = b.y - a.y, d.z = b.z - a.z;
@@ -837,12 +865,14 @@ static int classify(const sdr_interp_t *ip, sdr_vec3_t a, sdr_vec3_t b, int *cls
   return RAY_WHOLE;
 }
 
-static double mean3(sdr_rgb_t c)
+static double
+mean3(sdr_rgb_t c)
 {
   return (c.r + c.g + c.b) / 3.0;
 }
 
-static void values_to_smoke(const sdr_interp_t *ip, const double *v, sdr_smoke_t *out)
+static void
+values_to_smoke(const sdr_interp_t *ip, const double *v, sdr_smoke_t *out)
 {
   double c[6];
   int k;
@@ -863,7 +893,8 @@ static void values_to_smoke(const sdr_interp_t *ip, const double *v, sdr_smoke_t
   out->opacity.r = c[3], out->opacity.g = c[4], out->opacity.b = c[5];
 }
 
-static long march(tls_t *t, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b, sdr_smoke_t *out)
+static long
+march(tls_t *t, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b, sdr_smoke_t *out)
 {
   double t0 = now_seconds();
   long n = sdr_renderer_smoke(r, a, b, out);
@@ -873,8 +904,9 @@ static long march(tls_t *t, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b,
 
 /* Record the final pass's ray in the pixel map (if kept). Each pixel is rendered by one thread,
  * so no lock is needed. */
-static void note_ray(sdr_interp_t *ip, const tls_t *t, sdr_ray_kind_t kind, int cls,
-                     const idx_answer_t *a, double ec, double eo)
+static void
+note_ray(sdr_interp_t *ip, const tls_t *t, sdr_ray_kind_t kind, int cls, const idx_answer_t *a,
+         double ec, double eo)
 {
   if (!ip->pixmap.px)
     return;
@@ -883,7 +915,8 @@ static void note_ray(sdr_interp_t *ip, const tls_t *t, sdr_ray_kind_t kind, int 
 }
 
 /* The renderer tells which pixel's ray comes next (render.h's ray_begin). */
-static void interp_ray_begin(void *user, int x, int y, int ray)
+static void
+interp_ray_begin(void *user, int x, int y, int ray)
 {
   sdr_interp_t *ip = user;
   tls_t *t;
@@ -906,8 +939,9 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
  * transmittance x colour, transmittance x= 1 - opacity, per channel): the boxes do not meet, so
  * no medium spans two pieces and the composite is the segment's smoke. A ray meeting no group's
  * box (it passes between them) is counted by the first group as one that meets no media. */
-static long groups_smoke(sdr_interp_t *ip, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b,
-                         sdr_smoke_t *out)
+static long
+groups_smoke(sdr_interp_t *ip, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b,
+             sdr_smoke_t *out)
 {
   const double o[3] = {a.x, a.y, a.z}, d[3] = {b.x - a.x, b.y - a.y, b.z - a.z};
   double t0[SDR_MAX_GROUPS], t1[SDR_MAX_GROUPS], T[3] = {1, 1, 1};
@@ -966,8 +1000,8 @@ static long groups_smoke(sdr_interp_t *ip, const sdr_renderer_t *r, sdr_vec3_t a
 }
 
 /* The smoke function plugged into the renderer (render.h). */
-static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b,
-                         sdr_smoke_t *out)
+static long
+interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b, sdr_smoke_t *out)
 {
   sdr_interp_t *ip = user;
   tls_t *t = ip->n_groups ? NULL : get_tls(ip);
@@ -1038,8 +1072,7 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
   }
   charge(ip, cls, &res.leaf, t->sampled - taken);
   if (timed)
-    t->query_seconds +=
-        QUERY_TIMING_STRIDE * ((now_seconds() - q0) - (t->sample_seconds - s0));
+    t->query_seconds += QUERY_TIMING_STRIDE * ((now_seconds() - q0) - (t->sample_seconds - s0));
   if (res.answer == SD_ANSWER_INTERPOLATED) {
     values_to_smoke(ip, res.values, out);
     t->interpolated++;
@@ -1065,8 +1098,10 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
       eo = fabs(mean3(out->opacity) - mean3(truth.opacity));
       t->ec_sum += ec;
       t->eo_sum += eo;
-      if (ec > t->ec_max) t->ec_max = ec;
-      if (eo > t->eo_max) t->eo_max = eo;
+      if (ec > t->ec_max)
+        t->ec_max = ec;
+      if (eo > t->eo_max)
+        t->eo_max = eo;
       pthread_mutex_lock(&ip->lock);
       leaf_err_note(&ip->leaf_err[cls], res.key, (float)ec);
       pthread_mutex_unlock(&ip->lock);
@@ -1084,8 +1119,9 @@ static long interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_
 
 /* An interpolator over the lines through the box lo..hi (the media's, or one container
  * group's). */
-static int interp_new_box(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_vec3_t lo,
-                          sdr_vec3_t hi, sdr_interp_t **out, char *err, size_t errlen)
+static int
+interp_new_box(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_vec3_t lo, sdr_vec3_t hi,
+               sdr_interp_t **out, char *err, size_t errlen)
 {
   const sdr_scene_t *s = sdr_renderer_scene(r);
   sdr_interp_t *ip;
@@ -1100,8 +1136,9 @@ static int interp_new_box(const sdr_renderer_t *r, const sdr_interp_opts_t *o, s
     return -1;
   }
   if (o->index == SDR_INDEX_KDTREE && o->mode == SDR_MODE_COMPATIBLE) {
-    snprintf(err, errlen, "the kd-tree has no compatible mode (a kd-tree cannot be made "
-                          "conforming): use mode on_demand or none");
+    snprintf(err, errlen,
+             "the kd-tree has no compatible mode (a kd-tree cannot be made "
+             "conforming): use mode on_demand or none");
     return -1;
   }
   if (o->index == SDR_INDEX_KDTREE && o->cache_bytes > 0) {
@@ -1109,10 +1146,9 @@ static int interp_new_box(const sdr_renderer_t *r, const sdr_interp_opts_t *o, s
     return -1;
   }
   if (!(o->threshold > 0.0) || !(o->tolerance >= 0.0) || !isfinite(o->tolerance) ||
-      !(o->min_rays >= 0.0) || !isfinite(o->min_rays) || o->depth < 1 ||
-      o->depth > SD_MAX_LEVEL || o->passes < 1 || o->passes > 3 || !(o->weight_color >= 0.0) ||
-      !(o->weight_opacity >= 0.0) || o->max_refine_passes < 1 ||
-      !(o->min_extent >= 0.0 && o->min_extent <= 1.0)) {
+      !(o->min_rays >= 0.0) || !isfinite(o->min_rays) || o->depth < 1 || o->depth > SD_MAX_LEVEL ||
+      o->passes < 1 || o->passes > 3 || !(o->weight_color >= 0.0) || !(o->weight_opacity >= 0.0) ||
+      o->max_refine_passes < 1 || !(o->min_extent >= 0.0 && o->min_extent <= 1.0)) {
     snprintf(err, errlen,
              "bad interpolation options (threshold > 0, tolerance >= 0, min_rays >= 0, depth "
              "1..%d, passes 1..3)",
@@ -1188,7 +1224,8 @@ static int interp_new_box(const sdr_renderer_t *r, const sdr_interp_opts_t *o, s
 /* The container groups of POV-Ray media: containers whose world bounding boxes meet (touching
  * counts), transitively, share a group; each group's box is the union of its containers'. With
  * one group (or the AppNote shader's one box) ip keeps its one domain. 0, or -1 with a message. */
-static int make_groups(sdr_interp_t *ip, char *err, size_t errlen)
+static int
+make_groups(sdr_interp_t *ip, char *err, size_t errlen)
 {
   const sdr_scene_t *s = sdr_renderer_scene(ip->r);
   const sdr_geom_t *geo = sdr_renderer_geom(ip->r);
@@ -1246,8 +1283,9 @@ static int make_groups(sdr_interp_t *ip, char *err, size_t errlen)
   return 0;
 }
 
-int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_interp_t **out,
-                   char *err, size_t errlen)
+int
+sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_interp_t **out, char *err,
+               size_t errlen)
 {
   const sdr_scene_t *s = sdr_renderer_scene(r);
   *out = NULL;
@@ -1265,7 +1303,8 @@ int sdr_interp_new(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_inte
   return 0;
 }
 
-void sdr_interp_destroy(sdr_interp_t *ip)
+void
+sdr_interp_destroy(sdr_interp_t *ip)
 {
   int c;
   tls_t *t;
@@ -1293,12 +1332,14 @@ void sdr_interp_destroy(sdr_interp_t *ip)
   free(ip);
 }
 
-const sdr_interp_opts_t *sdr_interp_opts(const sdr_interp_t *ip)
+const sdr_interp_opts_t *
+sdr_interp_opts(const sdr_interp_t *ip)
 {
   return ip->n_groups ? sdr_interp_opts(ip->group[0]) : &ip->o;
 }
 
-int sdr_interp_eye_inside(const sdr_interp_t *ip, const sdr_renderer_t *r)
+int
+sdr_interp_eye_inside(const sdr_interp_t *ip, const sdr_renderer_t *r)
 {
   sdr_vec3_t o, d;
   const sdr_raymap_t *m = &ip->full;
@@ -1309,7 +1350,8 @@ int sdr_interp_eye_inside(const sdr_interp_t *ip, const sdr_renderer_t *r)
 
 /* 1 if class c's index covers the domain map[c] gives it now (a tree loaded or made for this
  * view), 0 if it covers another. */
-static int same_domain(const sdr_interp_t *ip, int c)
+static int
+same_domain(const sdr_interp_t *ip, int c)
 {
   const sdr_raymap_t *m = &ip->map[c];
   const sd_tree_params_t *p;
@@ -1342,7 +1384,8 @@ static int same_domain(const sdr_interp_t *ip, int c)
  * E and leaves where it leaves the box, so its segment is its line's whole segment in the part.
  *
  * Returns 1 if a tree was dropped. */
-static int set_boxes(sdr_interp_t *ip, const sdr_renderer_t *r)
+static int
+set_boxes(sdr_interp_t *ip, const sdr_renderer_t *r)
 {
   sdr_vec3_t o, d;
   double e[3], size;
@@ -1389,7 +1432,8 @@ static int set_boxes(sdr_interp_t *ip, const sdr_renderer_t *r)
  * rays halves about every two levels (its cross-section with the 2D sheet of eye rays halves with
  * every two halvings of its volume), so the level where a node holds SDR_REGION_RAYS rays is
  * about 2 log2(rays in a root / SDR_REGION_RAYS). The budgets restart. */
-static void set_regions(sdr_interp_t *ip, int c)
+static void
+set_regions(sdr_interp_t *ip, int c)
 {
   class_ctx_t *x = &ip->ctx[c];
   sd_simplex_t root;
@@ -1420,7 +1464,8 @@ static void set_regions(sdr_interp_t *ip, int c)
 
 /* The camera of renderer r: the footprints of its rays (the resolution limit), and the
  * resolution stops of trees made for another camera reopened. */
-static void set_camera(sdr_interp_t *ip, const sdr_renderer_t *r)
+static void
+set_camera(sdr_interp_t *ip, const sdr_renderer_t *r)
 {
   const sdr_settings_t *set = &sdr_renderer_scene(r)->settings;
   sdr_camera_rays_t cam;
@@ -1441,7 +1486,8 @@ static void set_camera(sdr_interp_t *ip, const sdr_renderer_t *r)
 }
 
 /* Bisections and LRU prunes summed over the trees, and how many trees exist. */
-static uint64_t total_bisections(const sdr_interp_t *ip, int *trees, uint64_t *prunes)
+static uint64_t
+total_bisections(const sdr_interp_t *ip, int *trees, uint64_t *prunes)
 {
   uint64_t b = 0;
   int c;
@@ -1470,7 +1516,8 @@ static uint64_t total_bisections(const sdr_interp_t *ip, int *trees, uint64_t *p
 
 /* Zero the per-thread counters. The thread-local tree pointers go stale when trees are replaced
  * (load: keep_trees 0); the cursors are reset in any case (a cheap miss at the next query). */
-static void reset_counters(sdr_interp_t *ip, int keep_trees)
+static void
+reset_counters(sdr_interp_t *ip, int keep_trees)
 {
   tls_t *t;
   for (t = ip->tls_list; t; t = t->next) {
@@ -1489,7 +1536,8 @@ static void reset_counters(sdr_interp_t *ip, int keep_trees)
   }
 }
 
-void sdr_interp_set_view(sdr_interp_t *ip, const sdr_renderer_t *r)
+void
+sdr_interp_set_view(sdr_interp_t *ip, const sdr_renderer_t *r)
 {
   int g;
   for (g = 0; g < ip->n_groups; g++)
@@ -1501,7 +1549,8 @@ void sdr_interp_set_view(sdr_interp_t *ip, const sdr_renderer_t *r)
 }
 
 /* The phase of ip and its groups' (interp_smoke reads each one's own). */
-static void set_phase(sdr_interp_t *ip, int phase)
+static void
+set_phase(sdr_interp_t *ip, int phase)
 {
   int g;
   ip->phase = phase;
@@ -1511,7 +1560,8 @@ static void set_phase(sdr_interp_t *ip, int phase)
 
 /* A new render: no failure yet, and (opts.record_pixels) an empty pixel map of the image, for
  * ip and its groups. 0, or -1 with a message. */
-static int render_begin(sdr_interp_t *ip, const sdr_renderer_t *r, char *err, size_t errlen)
+static int
+render_begin(sdr_interp_t *ip, const sdr_renderer_t *r, char *err, size_t errlen)
 {
   int g;
   ip->fail = 0;
@@ -1530,8 +1580,9 @@ static int render_begin(sdr_interp_t *ip, const sdr_renderer_t *r, char *err, si
   return 0;
 }
 
-int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_render_opts_t *o,
-                      sdr_image_t *img, sdr_render_stats_t *st, char *err, size_t errlen)
+int
+sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_render_opts_t *o,
+                  sdr_image_t *img, sdr_render_stats_t *st, char *err, size_t errlen)
 {
   sdr_render_opts_t ro;
   sdr_render_stats_t tmp_st;
@@ -1594,7 +1645,8 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
 }
 
 /* Add thread t's per-ray counters and sample counts into *st (both stats calls). */
-static void add_ray_counters(const tls_t *t, sdr_interp_stats_t *st)
+static void
+add_ray_counters(const tls_t *t, sdr_interp_stats_t *st)
 {
   st->reused_samples += (uint64_t)t->memo_hits;
   st->new_samples += (uint64_t)t->sampled; /* the callback's calls: every vertex sample */
@@ -1609,7 +1661,8 @@ static void add_ray_counters(const tls_t *t, sdr_interp_stats_t *st)
 }
 
 /* Add group g's statistics into *st (the totals of several line spaces). */
-static void add_stats(sdr_interp_stats_t *st, const sdr_interp_stats_t *g)
+static void
+add_stats(sdr_interp_stats_t *st, const sdr_interp_stats_t *g)
 {
   st->trees += g->trees;
   st->rays += g->rays;
@@ -1644,8 +1697,10 @@ static void add_stats(sdr_interp_stats_t *st, const sdr_interp_stats_t *g)
   st->compared += g->compared;
   st->err_color_sum += g->err_color_sum;
   st->err_opacity_sum += g->err_opacity_sum;
-  if (g->err_color_max > st->err_color_max) st->err_color_max = g->err_color_max;
-  if (g->err_opacity_max > st->err_opacity_max) st->err_opacity_max = g->err_opacity_max;
+  if (g->err_color_max > st->err_color_max)
+    st->err_color_max = g->err_color_max;
+  if (g->err_opacity_max > st->err_opacity_max)
+    st->err_opacity_max = g->err_opacity_max;
   st->compare_seconds += g->compare_seconds;
   st->reused_samples += g->reused_samples;
   st->memo_vertices += g->memo_vertices;
@@ -1653,8 +1708,9 @@ static void add_stats(sdr_interp_stats_t *st, const sdr_interp_stats_t *g)
 }
 
 /* sdr_interp_stats or sdr_interp_counters over the groups of ip. */
-static void group_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st,
-                        void (*each)(const sdr_interp_t *, sdr_interp_stats_t *))
+static void
+group_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st,
+            void (*each)(const sdr_interp_t *, sdr_interp_stats_t *))
 {
   int g;
   memset(st, 0, sizeof *st);
@@ -1671,7 +1727,8 @@ static void group_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st,
   st->groups = ip->n_groups;
 }
 
-void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st)
+void
+sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st)
 {
   const tls_t *t;
   int c;
@@ -1723,13 +1780,16 @@ void sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st)
     st->compared += t->compared;
     st->err_color_sum += t->ec_sum;
     st->err_opacity_sum += t->eo_sum;
-    if (t->ec_max > st->err_color_max) st->err_color_max = t->ec_max;
-    if (t->eo_max > st->err_opacity_max) st->err_opacity_max = t->eo_max;
+    if (t->ec_max > st->err_color_max)
+      st->err_color_max = t->ec_max;
+    if (t->eo_max > st->err_opacity_max)
+      st->err_opacity_max = t->eo_max;
     st->compare_seconds += t->compare_seconds;
   }
 }
 
-void sdr_interp_counters(const sdr_interp_t *ip, sdr_interp_stats_t *st)
+void
+sdr_interp_counters(const sdr_interp_t *ip, sdr_interp_stats_t *st)
 {
   const tls_t *t;
   if (ip->n_groups) {
@@ -1750,7 +1810,8 @@ void sdr_interp_counters(const sdr_interp_t *ip, sdr_interp_stats_t *st)
 /* Compatible mode: move the samples of every tree into the memo and drop the trees, so that the
  * next render refines its mesh from the roots (answering samples from the memo). 0, or -1 out of
  * memory (nothing lost: the trees that were not moved yet are kept). */
-static int trees_to_memo(sdr_interp_t *ip)
+static int
+trees_to_memo(sdr_interp_t *ip)
 {
   int c;
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
@@ -1785,7 +1846,8 @@ static int trees_to_memo(sdr_interp_t *ip)
   return 0;
 }
 
-int sdr_interp_new_frame(sdr_interp_t *ip, char *err, size_t errlen)
+int
+sdr_interp_new_frame(sdr_interp_t *ip, char *err, size_t errlen)
 {
   int g;
   ip->refined_for = NULL;
@@ -1801,21 +1863,24 @@ int sdr_interp_new_frame(sdr_interp_t *ip, char *err, size_t errlen)
   return 0;
 }
 
-const sd_tree_t *sdr_interp_tree(const sdr_interp_t *ip, int cls)
+const sd_tree_t *
+sdr_interp_tree(const sdr_interp_t *ip, int cls)
 {
   if (ip->n_groups)
     return sdr_interp_tree(ip->group[0], cls);
   return cls >= 0 && cls < SDR_RAYMAP_CLASSES ? ip->idx[cls].sd : NULL;
 }
 
-const struct sdr_pixmap *sdr_interp_pixmap(const sdr_interp_t *ip)
+const struct sdr_pixmap *
+sdr_interp_pixmap(const sdr_interp_t *ip)
 {
   if (ip->n_groups)
     return sdr_interp_pixmap(ip->group[0]);
   return ip->pixmap.px ? &ip->pixmap : NULL;
 }
 
-const sd_kdtree_t *sdr_interp_kdtree(const sdr_interp_t *ip, int cls)
+const sd_kdtree_t *
+sdr_interp_kdtree(const sdr_interp_t *ip, int cls)
 {
   if (ip->n_groups)
     return sdr_interp_kdtree(ip->group[0], cls);
@@ -1830,13 +1895,15 @@ typedef struct aux_ctx {
   const leaf_err_t *m;
 } aux_ctx_t;
 
-static float node_aux(void *user, const sd_node_t *node)
+static float
+node_aux(void *user, const sd_node_t *node)
 {
   const aux_ctx_t *a = user;
   return leaf_err_get(a->m, node->key);
 }
 
-static int dump_one(const sdr_interp_t *ip, int c, const char *path, char *err, size_t errlen)
+static int
+dump_one(const sdr_interp_t *ip, int c, const char *path, char *err, size_t errlen)
 {
   aux_ctx_t a;
   char msg[512];
@@ -1871,7 +1938,8 @@ static int dump_one(const sdr_interp_t *ip, int c, const char *path, char *err, 
   return 0;
 }
 
-static int class_path(char *buf, size_t n, const char *prefix, int c)
+static int
+class_path(char *buf, size_t n, const char *prefix, int c)
 {
   int k = snprintf(buf, n, "%s.%s", prefix, class_suffix[c]);
   return k > 0 && (size_t)k < n ? 0 : -1;
@@ -1879,15 +1947,17 @@ static int class_path(char *buf, size_t n, const char *prefix, int c)
 
 /* The file prefix of group g: the prefix itself for the first, "<prefix>.g<g+1>" for the others
  * (so that a scene with one group keeps the plain names). */
-static int group_prefix(char *buf, size_t n, const char *prefix, int g)
+static int
+group_prefix(char *buf, size_t n, const char *prefix, int g)
 {
   int k = g == 0 ? snprintf(buf, n, "%s", prefix) : snprintf(buf, n, "%s.g%d", prefix, g + 1);
   return k > 0 && (size_t)k < n ? 0 : -1;
 }
 
 /* Run save or load for every group of ip; the number of files, or -1. */
-static int each_group_file(sdr_interp_t *ip, const char *prefix, char *err, size_t errlen,
-                           int (*fn)(sdr_interp_t *, const char *, char *, size_t))
+static int
+each_group_file(sdr_interp_t *ip, const char *prefix, char *err, size_t errlen,
+                int (*fn)(sdr_interp_t *, const char *, char *, size_t))
 {
   char gp[4096];
   int g, n = 0, k;
@@ -1903,12 +1973,14 @@ static int each_group_file(sdr_interp_t *ip, const char *prefix, char *err, size
   return n;
 }
 
-static int save_one(sdr_interp_t *ip, const char *prefix, char *err, size_t errlen)
+static int
+save_one(sdr_interp_t *ip, const char *prefix, char *err, size_t errlen)
 {
   return sdr_interp_save(ip, prefix, err, errlen);
 }
 
-int sdr_interp_save(const sdr_interp_t *ip, const char *prefix, char *err, size_t errlen)
+int
+sdr_interp_save(const sdr_interp_t *ip, const char *prefix, char *err, size_t errlen)
 {
   char path[4096];
   int c, n = 0;
@@ -1930,7 +2002,8 @@ int sdr_interp_save(const sdr_interp_t *ip, const char *prefix, char *err, size_
   return n;
 }
 
-static sdr_mode_t mode_of_tree(sd_refine_mode_t m)
+static sdr_mode_t
+mode_of_tree(sd_refine_mode_t m)
 {
   return m == SD_REFINE_COMPATIBLE ? SDR_MODE_COMPATIBLE
          : m == SD_REFINE_NONE     ? SDR_MODE_NONE
@@ -1940,8 +2013,9 @@ static sdr_mode_t mode_of_tree(sd_refine_mode_t m)
 /* Does loaded tree t fit class c of this scene (its domain) and the options (its parameters)?
  * adopt: take its parameters as the options (the first tree loaded: libsd keeps a dump's
  * parameters, so the options must say what is really used); else they must be equal. */
-static int check_loaded(sdr_interp_t *ip, int c, const sd_tree_t *t, const sd_tree_params_t *want,
-                        int adopt, const char *path, char *err, size_t errlen)
+static int
+check_loaded(sdr_interp_t *ip, int c, const sd_tree_t *t, const sd_tree_params_t *want, int adopt,
+             const char *path, char *err, size_t errlen)
 {
   const sd_tree_params_t *lp = sd_tree_params(t);
   const int k = ip->channels;
@@ -1953,7 +2027,8 @@ static int check_loaded(sdr_interp_t *ip, int c, const sd_tree_t *t, const sd_tr
   }
   for (j = 0; j < 4; j++)
     if (lp->domain_lo[j] != want->domain_lo[j] || lp->domain_hi[j] != want->domain_hi[j]) {
-      snprintf(err, errlen, "%s: the tree covers [%g, %g] on line axis %d, but class %s here "
+      snprintf(err, errlen,
+               "%s: the tree covers [%g, %g] on line axis %d, but class %s here "
                "needs [%g, %g] (made for another media box or view, or from inside the box)",
                path, lp->domain_lo[j], lp->domain_hi[j], j, sdr_raymap_class_name(c),
                want->domain_lo[j], want->domain_hi[j]);
@@ -1977,16 +2052,18 @@ static int check_loaded(sdr_interp_t *ip, int c, const sd_tree_t *t, const sd_tr
       lp->distance != ip->o.distance || mode_of_tree(lp->mode) != ip->o.mode ||
       lp->weights[0] != (float)ip->o.weight_color ||
       lp->weights[k / 2] != (float)ip->o.weight_opacity) {
-    snprintf(err, errlen, "%s: made with other parameters (threshold %g, depth %d, mode %s) than "
-             "the trees loaded before it (threshold %g, depth %d, mode %s)", path, lp->threshold,
-             lp->max_depth, sdr_mode_name(mode_of_tree(lp->mode)), tree_threshold(ip),
-             ip->o.depth, sdr_mode_name(ip->o.mode));
+    snprintf(err, errlen,
+             "%s: made with other parameters (threshold %g, depth %d, mode %s) than "
+             "the trees loaded before it (threshold %g, depth %d, mode %s)",
+             path, lp->threshold, lp->max_depth, sdr_mode_name(mode_of_tree(lp->mode)),
+             tree_threshold(ip), ip->o.depth, sdr_mode_name(ip->o.mode));
     return -1;
   }
   return 0;
 }
 
-int sdr_interp_load(sdr_interp_t *ip, const char *prefix, char *err, size_t errlen)
+int
+sdr_interp_load(sdr_interp_t *ip, const char *prefix, char *err, size_t errlen)
 {
   char path[4096];
   int c, n = 0;
@@ -2033,7 +2110,8 @@ int sdr_interp_load(sdr_interp_t *ip, const char *prefix, char *err, size_t errl
   return n;
 }
 
-int sdr_interp_dump(const sdr_interp_t *ip, const char *path, int *cls, char *err, size_t errlen)
+int
+sdr_interp_dump(const sdr_interp_t *ip, const char *path, int *cls, char *err, size_t errlen)
 {
   int c, best = -1;
   uint64_t most = 0;

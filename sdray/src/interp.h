@@ -69,43 +69,43 @@ typedef enum sdr_line_space {
 #define SDR_DEFAULT_PARENT_FACTOR 3.0
 
 typedef struct sdr_interp_opts {
-  sdr_index_t index;        /* SDR_INDEX_SDTREE (default) or SDR_INDEX_KDTREE */
-  sdr_mode_t mode;          /* SDR_MODE_COMPATIBLE, SDR_MODE_ON_DEMAND or SDR_MODE_NONE */
+  sdr_index_t index;           /* SDR_INDEX_SDTREE (default) or SDR_INDEX_KDTREE */
+  sdr_mode_t mode;             /* SDR_MODE_COMPATIBLE, SDR_MODE_ON_DEMAND or SDR_MODE_NONE */
   sdr_line_space_t line_space; /* SDR_LINES_EYE (default) or SDR_LINES_BOX */
-  int passes;               /* on-demand passes 1..3 (the sd-tree's other modes ignore it; the
+  int passes;                  /* on-demand passes 1..3 (the sd-tree's other modes ignore it; the
                              * kd-tree uses it in both of its modes) */
-  double tolerance;         /* > 0: e(S) in what a viewer sees, 8-bit sRGB steps of the pixel
+  double tolerance;            /* > 0: e(S) in what a viewer sees, 8-bit sRGB steps of the pixel
                              * the lines would show (the default, SDR_DEFAULT_TOLERANCE); 0: the
                              * absolute threshold below with the weighted distance */
-  double threshold;         /* absolute distance threshold of e(S) (> 0), when tolerance is 0 */
-  double min_rays;          /* the resolution limit: a leaf holding fewer of the camera's eye
+  double threshold;            /* absolute distance threshold of e(S) (> 0), when tolerance is 0 */
+  double min_rays;             /* the resolution limit: a leaf holding fewer of the camera's eye
                              * rays is not bisected and its rays are marched (footprint.h;
                              * default SDR_DEFAULT_MIN_RAYS; 0 = off; the sd-tree only) */
-  double max_rays;          /* no leaf holding more eye rays is final (default
+  double max_rays;             /* no leaf holding more eye rays is final (default
                              * SDR_DEFAULT_MAX_RAYS; 0 = off) */
-  double parent_factor;     /* a leaf is final only if its parent's error was within this many
+  double parent_factor;        /* a leaf is final only if its parent's error was within this many
                              * tolerances (libsd's parent_factor; default
                              * SDR_DEFAULT_PARENT_FACTOR; 0 = off; not used in compatible
                              * mode, where it would make the mesh depend on query order) */
-  double budget;            /* samples per eye ray a region of line space may spend before it
+  double budget;               /* samples per eye ray a region of line space may spend before it
                              * stops refining (default SDR_DEFAULT_BUDGET; 0 = off) ... */
-  double budget_gain;       /* ... plus this many per eye ray of its leaves that became final
+  double budget_gain;          /* ... plus this many per eye ray of its leaves that became final
                              * (default SDR_DEFAULT_BUDGET_GAIN) ... */
-  double budget_max;        /* ... up to this many per eye ray (SDR_DEFAULT_BUDGET_MAX) */
-  int depth;                /* depth constraint (tree levels, 1..SD_MAX_LEVEL) */
+  double budget_max;           /* ... up to this many per eye ray (SDR_DEFAULT_BUDGET_MAX) */
+  int depth;                   /* depth constraint (tree levels, 1..SD_MAX_LEVEL) */
   sd_error_measure_t error_measure; /* e(S): SD_ERROR_SURPLUS (default), the paper's
                              * SD_ERROR_VERTEX_SPREAD, or SD_ERROR_BARYCENTER (a sample more) */
-  size_t cache_bytes;       /* LRU budget of EACH tree; 0 = unbounded (the kd-tree: must be 0) */
-  sd_distance_t distance;   /* the weighted distance over colour and opacity */
-  double weight_color;      /* channel weights of the distance (default 1, 1) */
+  size_t cache_bytes;     /* LRU budget of EACH tree; 0 = unbounded (the kd-tree: must be 0) */
+  sd_distance_t distance; /* the weighted distance over colour and opacity */
+  double weight_color;    /* channel weights of the distance (default 1, 1) */
   double weight_opacity;
-  int compare;              /* also march every interpolated ray: per-ray errors (slow) */
-  int max_refine_passes;    /* compatible: stop refining after this many passes (default 16) */
-  double min_extent;        /* no leaf is final while wider than this fraction of the domain in
+  int compare;           /* also march every interpolated ray: per-ray errors (slow) */
+  int max_refine_passes; /* compatible: stop refining after this many passes (default 16) */
+  double min_extent;     /* no leaf is final while wider than this fraction of the domain in
                              * a line coordinate (default 1/16; 0 = off; only with the max
                              * distance): a minimum depth, so that a coarse leaf whose corner
                              * lines all miss the box cannot answer zero for lines that meet it */
-  int record_pixels;        /* keep a pixel map of each render (pixmap.h): which leaf answered
+  int record_pixels;     /* keep a pixel map of each render (pixmap.h): which leaf answered
                              * each pixel; sdr_interp_dump then writes it beside the dump */
 } sdr_interp_opts_t;
 
@@ -178,41 +178,41 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
 /* What the last sdr_interp_render did, and the trees as they are. */
 typedef struct sdr_interp_stats {
   sdr_index_t index;
-  int channels, trees, passes;         /* passes run in the last render (refine + final) */
-  int groups;                          /* line spaces: 1, or the container groups (see
+  int channels, trees, passes;   /* passes run in the last render (refine + final) */
+  int groups;                    /* line spaces: 1, or the container groups (see
                                         * sdr_interp_new); with several, the ray counts below
                                         * count pieces of rays, one per group's box a ray meets */
-  long long rays;                      /* smoke queries of the final pass (rays meeting the box) */
-  long long interpolated;              /* answered by a final leaf */
-  long long marched_depth;             /* leaf at the depth constraint: marched directly */
-  long long marched_not_final;         /* leaf not final (pruned by the cache): marched */
-  long long marched_eye_inside;        /* the ray starts inside the box: marched */
-  long long marched_clipped;           /* a surface inside the box cuts the segment: marched */
-  long long marched_resolution;        /* the leaf reached the resolution limit (min_rays)
+  long long rays;                /* smoke queries of the final pass (rays meeting the box) */
+  long long interpolated;        /* answered by a final leaf */
+  long long marched_depth;       /* leaf at the depth constraint: marched directly */
+  long long marched_not_final;   /* leaf not final (pruned by the cache): marched */
+  long long marched_eye_inside;  /* the ray starts inside the box: marched */
+  long long marched_clipped;     /* a surface inside the box cuts the segment: marched */
+  long long marched_resolution;  /* the leaf reached the resolution limit (min_rays)
                                         * with its error above the tolerance: marched */
-  long long hanging_answers;           /* interpolated by a leaf with a hanging vertex (the
+  long long hanging_answers;     /* interpolated by a leaf with a hanging vertex (the
                                         * kd-tree: by a cell with a finer face neighbour) */
-  uint64_t samples, new_samples;       /* vertex samples: held by the trees, taken this render
+  uint64_t samples, new_samples; /* vertex samples: held by the trees, taken this render
                                         * (the kd-tree: callback calls, discarded included) */
-  uint64_t discarded_samples;          /* kd-tree: samples of a point another thread stored
+  uint64_t discarded_samples;    /* kd-tree: samples of a point another thread stored
                                         * first (sd_kdtree_stats; 0 on one thread) */
   uint64_t resamples, nodes, leaves, final_leaves, vertices, bisections, prunes;
-                                       /* bisections: the kd-tree's splits */
-  size_t bytes, peak_bytes;            /* tree memory now and at its peak (sum over trees) */
-  int max_level;                       /* the deepest leaf (kd-tree: depth, the same scale) */
-  sd_crack_stats_t cracks;             /* summed over the trees (sd_tree_cracks or
+  /* bisections: the kd-tree's splits */
+  size_t bytes, peak_bytes; /* tree memory now and at its peak (sum over trees) */
+  int max_level;            /* the deepest leaf (kd-tree: depth, the same scale) */
+  sd_crack_stats_t cracks;  /* summed over the trees (sd_tree_cracks or
                                         * sd_kdtree_cracks: the same meaning) */
-  double seconds;                      /* all passes, wall clock */
-  double refine_seconds;               /* wall clock of the refine-only passes */
-  double sample_seconds;               /* time in the sampling callback (summed over threads) */
-  double query_seconds;                /* time in tree queries minus sampling: locate+interpolate
+  double seconds;           /* all passes, wall clock */
+  double refine_seconds;    /* wall clock of the refine-only passes */
+  double sample_seconds;    /* time in the sampling callback (summed over threads) */
+  double query_seconds;     /* time in tree queries minus sampling: locate+interpolate
                                         * (estimated: every 8th query is timed, x 8) */
-  double march_seconds;                /* time marching rays directly (not the compare) */
+  double march_seconds;     /* time marching rays directly (not the compare) */
   /* with opts.compare: per-ray absolute errors of the mean colour and opacity, over the rays
    * meeting the box (rays marched directly count as exact) */
   long long compared;
   double err_color_sum, err_color_max, err_opacity_sum, err_opacity_max;
-  double compare_seconds;              /* time of the compare marches (summed over threads) */
+  double compare_seconds; /* time of the compare marches (summed over threads) */
   /* compatible mode: samples answered from the memo (earlier frames' and loaded trees' samples;
    * not counted in new_samples), and the memo's size */
   uint64_t reused_samples, memo_vertices;

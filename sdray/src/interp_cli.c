@@ -11,8 +11,9 @@
 
 #define ERRLEN 1024
 
-int sdr_print_reference(const sdr_cli_t *cli, const sdr_image_t *img, double out[4], char *err,
-                        size_t errlen)
+int
+sdr_print_reference(const sdr_cli_t *cli, const sdr_image_t *img, double out[4], char *err,
+                    size_t errlen)
 {
   sdr_image_t ref = {0, 0, NULL};
   double e[4];
@@ -22,8 +23,8 @@ int sdr_print_reference(const sdr_cli_t *cli, const sdr_image_t *img, double out
     return -1;
   }
   if (ref.width != img->width || ref.height != img->height) {
-    snprintf(err, errlen, "%s: the reference is %dx%d, the render %dx%d", cli->reference,
-             ref.width, ref.height, img->width, img->height);
+    snprintf(err, errlen, "%s: the reference is %dx%d, the render %dx%d", cli->reference, ref.width,
+             ref.height, img->width, img->height);
     sdr_image_free(&ref);
     return -1;
   }
@@ -35,7 +36,8 @@ int sdr_print_reference(const sdr_cli_t *cli, const sdr_image_t *img, double out
   return 0;
 }
 
-void sdr_print_errors(const char *reference, const double e[4])
+void
+sdr_print_errors(const char *reference, const double e[4])
 {
   fprintf(stderr,
           "sdray: against %s (per pixel): colour error avg %.6f max %.6f, alpha error avg %.6f "
@@ -44,7 +46,8 @@ void sdr_print_errors(const char *reference, const double e[4])
 }
 
 /* FILE.ext -> FILE-0007.ext for frame 7 of several. */
-static int frame_path(char *buf, size_t n, const char *out, int f, int frames)
+static int
+frame_path(char *buf, size_t n, const char *out, int f, int frames)
 {
   const char *dot = strrchr(out, '.'), *slash = strrchr(out, '/');
   int k;
@@ -57,7 +60,8 @@ static int frame_path(char *buf, size_t n, const char *out, int f, int frames)
   return k > 0 && (size_t)k < n ? 0 : -1;
 }
 
-static void json_num(FILE *f, const char *name, double v, int comma)
+static void
+json_num(FILE *f, const char *name, double v, int comma)
 {
   if (isfinite(v))
     fprintf(f, "    \"%s\": %.9g%s\n", name, v, comma ? "," : "");
@@ -65,14 +69,16 @@ static void json_num(FILE *f, const char *name, double v, int comma)
     fprintf(f, "    \"%s\": null%s\n", name, comma ? "," : "");
 }
 
-void sdr_interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_stats_t *st,
-                        const sdr_render_stats_t *rs, int frame, long peak_rss_kb,
-                        const double *ref)
+void
+sdr_interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_stats_t *st,
+                const sdr_render_stats_t *rs, int frame, long peak_rss_kb, const double *ref)
 {
   double rays = (double)rs->rays, through = (double)st->rays;
   const char *dist[] = {"max", "euclidean", "sum"};
-  fprintf(f, "{\n    \"frame\": %d,\n    \"index\": \"%s\",\n    \"mode\": \"%s\",\n"
-             "    \"passes_option\": %d,\n", frame, sdr_index_name(o->index),
+  fprintf(f,
+          "{\n    \"frame\": %d,\n    \"index\": \"%s\",\n    \"mode\": \"%s\",\n"
+          "    \"passes_option\": %d,\n",
+          frame, sdr_index_name(o->index),
           o->mode == SDR_MODE_COMPATIBLE ? "compatible"
           : o->mode == SDR_MODE_NONE     ? "none"
                                          : "on_demand",
@@ -89,8 +95,9 @@ void sdr_interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_stats
   json_num(f, "weight_color", o->weight_color, 1);
   json_num(f, "weight_opacity", o->weight_opacity, 1);
   fprintf(f, "    \"cache_bytes\": %lu,\n", (unsigned long)o->cache_bytes);
-  fprintf(f, "    \"channels\": %d,\n    \"trees\": %d,\n    \"line_spaces\": %d,\n"
-             "    \"passes_run\": %d,\n",
+  fprintf(f,
+          "    \"channels\": %d,\n    \"trees\": %d,\n    \"line_spaces\": %d,\n"
+          "    \"passes_run\": %d,\n",
           st->channels, st->trees, st->groups, st->passes);
   fprintf(f, "    \"eye_rays\": %lld,\n    \"rays_meeting_box\": %lld,\n", rs->rays, st->rays);
   fprintf(f, "    \"interpolated\": %lld,\n    \"marched_depth\": %lld,\n", st->interpolated,
@@ -102,14 +109,13 @@ void sdr_interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_stats
   fprintf(f, "    \"hanging_answers\": %lld,\n", st->hanging_answers);
   /* the fractions of the rays meeting the media: how each was answered */
   json_num(f, "fraction_interpolated", through > 0 ? st->interpolated / through : 0.0, 1);
-  json_num(f, "fraction_marched_resolution",
-           through > 0 ? st->marched_resolution / through : 0.0, 1);
-  json_num(f, "fraction_marched_eye_inside",
-           through > 0 ? st->marched_eye_inside / through : 0.0, 1);
+  json_num(f, "fraction_marched_resolution", through > 0 ? st->marched_resolution / through : 0.0,
+           1);
+  json_num(f, "fraction_marched_eye_inside", through > 0 ? st->marched_eye_inside / through : 0.0,
+           1);
   json_num(f, "fraction_marched_other",
-           through > 0
-               ? (st->marched_depth + st->marched_not_final + st->marched_clipped) / through
-               : 0.0,
+           through > 0 ? (st->marched_depth + st->marched_not_final + st->marched_clipped) / through
+                       : 0.0,
            1);
   json_num(f, "samples_per_ray", through > 0 ? st->new_samples / through : 0.0, 1);
   fprintf(f, "    \"samples\": %llu,\n    \"new_samples\": %llu,\n    \"resamples\": %llu,\n",
@@ -132,8 +138,7 @@ void sdr_interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_stats
                                    : 0.0,
            1);
   json_num(f, "pct_cracked_rays",
-           st->cracks.answered ? 100.0 * st->cracks.cracked_answers / st->cracks.answered : 0.0,
-           1);
+           st->cracks.answered ? 100.0 * st->cracks.cracked_answers / st->cracks.answered : 0.0, 1);
   json_num(f, "rays_per_sample", st->new_samples ? rays / st->new_samples : 0.0, 1);
   json_num(f, "seconds", st->seconds, 1);
   json_num(f, "refine_seconds", st->refine_seconds, 1);
@@ -147,15 +152,16 @@ void sdr_interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_stats
              1);
   }
   json_num(f, "march_seconds", st->march_seconds, 1);
-  json_num(f, "sample_us", st->new_samples ? 1e6 * st->sample_seconds / st->new_samples : 0.0,
-           1);
-  fprintf(f, "    \"tree_bytes\": %lu,\n    \"tree_peak_bytes\": %lu,\n",
-          (unsigned long)st->bytes, (unsigned long)st->peak_bytes);
+  json_num(f, "sample_us", st->new_samples ? 1e6 * st->sample_seconds / st->new_samples : 0.0, 1);
+  fprintf(f, "    \"tree_bytes\": %lu,\n    \"tree_peak_bytes\": %lu,\n", (unsigned long)st->bytes,
+          (unsigned long)st->peak_bytes);
   fprintf(f, "    \"peak_rss_kb\": %ld,\n", peak_rss_kb);
   if (ref) {
     fputs("    \"reference\": {", f);
-    fprintf(f, "\"color_avg\": %.9g, \"color_max\": %.9g, \"alpha_avg\": %.9g, "
-               "\"alpha_max\": %.9g},\n", ref[0], ref[1], ref[2], ref[3]);
+    fprintf(f,
+            "\"color_avg\": %.9g, \"color_max\": %.9g, \"alpha_avg\": %.9g, "
+            "\"alpha_max\": %.9g},\n",
+            ref[0], ref[1], ref[2], ref[3]);
   }
   fprintf(f, "    \"compared\": %lld", st->compared);
   if (st->compared > 0) {
@@ -174,14 +180,16 @@ void sdr_interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_stats
   fputs("  }", f);
 }
 
-long sdr_peak_rss_kb(void)
+long
+sdr_peak_rss_kb(void)
 {
   struct rusage ru;
   return getrusage(RUSAGE_SELF, &ru) == 0 ? ru.ru_maxrss : -1;
 }
 
-int sdr_interp_opts_from_cli(const sdr_cli_t *cli, const sdr_scene_t *s, sdr_interp_opts_t *io,
-                             char *err, size_t errlen)
+int
+sdr_interp_opts_from_cli(const sdr_cli_t *cli, const sdr_scene_t *s, sdr_interp_opts_t *io,
+                         char *err, size_t errlen)
 {
   sdr_interp_opts_init(io);
   sdr_interp_opts_from_settings(io, &s->settings);
@@ -212,15 +220,15 @@ int sdr_interp_opts_from_cli(const sdr_cli_t *cli, const sdr_scene_t *s, sdr_int
                           ? "mode compatible does not apply: a kd-tree cannot be made "
                             "conforming (use --mode on_demand or none)"
                       : io->cache_bytes > 0 ? "--cache-mb (or the scene's cache_mb) does not "
-                                             "apply: the kd-tree has no LRU cache (the sd-tree "
-                                             "only)"
-                      : cli->dump_tree     ? "--dump does not apply: there is no kd-tree dump "
-                                             "format (the sd-tree only)"
-                      : cli->save_tree     ? "--save-tree does not apply: there is no kd-tree "
-                                             "file format (the sd-tree only)"
-                      : cli->load_tree     ? "--load-tree does not apply: there is no kd-tree "
-                                             "file format (the sd-tree only)"
-                                           : NULL;
+                                              "apply: the kd-tree has no LRU cache (the sd-tree "
+                                              "only)"
+                      : cli->dump_tree      ? "--dump does not apply: there is no kd-tree dump "
+                                              "format (the sd-tree only)"
+                      : cli->save_tree      ? "--save-tree does not apply: there is no kd-tree "
+                                              "file format (the sd-tree only)"
+                      : cli->load_tree      ? "--load-tree does not apply: there is no kd-tree "
+                                              "file format (the sd-tree only)"
+                                            : NULL;
     if (bad) {
       snprintf(err, errlen, "--index kdtree: %s", bad);
       return -1;
@@ -230,8 +238,9 @@ int sdr_interp_opts_from_cli(const sdr_cli_t *cli, const sdr_scene_t *s, sdr_int
   return 0;
 }
 
-int sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_opts_t *wo,
-                   const sdr_render_opts_t *ro, sdr_render_stats_t *st_out, char **json)
+int
+sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_opts_t *wo,
+               const sdr_render_opts_t *ro, sdr_render_stats_t *st_out, char **json)
 {
   char err[ERRLEN], path[4096];
   sdr_renderer_t *r0 = NULL;
@@ -265,13 +274,12 @@ int sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_o
       goto done;
     }
     if (n == 0) {
-      fprintf(stderr, "sdray: error: --load-tree: no file %s.px .. %s.nz exists\n",
-              cli->load_tree, cli->load_tree);
+      fprintf(stderr, "sdray: error: --load-tree: no file %s.px .. %s.nz exists\n", cli->load_tree,
+              cli->load_tree);
       goto done;
     }
     if (!cli->quiet)
-      fprintf(stderr, "sdray: loaded %d tree%s from %s.*\n", n, n == 1 ? "" : "s",
-              cli->load_tree);
+      fprintf(stderr, "sdray: loaded %d tree%s from %s.*\n", n, n == 1 ? "" : "s", cli->load_tree);
     {
       /* libsd keeps a dump's own parameters: say so when they are not the ones asked for */
       const sdr_interp_opts_t *used = sdr_interp_opts(ip);
@@ -286,8 +294,8 @@ int sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_o
                 "depth %d, weights %g/%g; those are used (not mode %s, %s %g, depth %d, "
                 "weights %g/%g)\n",
                 sdr_mode_name(used->mode), unit, got, used->depth, used->weight_color,
-                used->weight_opacity, sdr_mode_name(io.mode), unit, want, io.depth,
-                io.weight_color, io.weight_opacity);
+                used->weight_opacity, sdr_mode_name(io.mode), unit, want, io.depth, io.weight_color,
+                io.weight_opacity);
     }
   }
   fj = open_memstream(&frames_json, &frames_len);

@@ -306,9 +306,12 @@ load_frame_scene(sdr_job_t *j, int f, sdr_scene_t **out, char *msg, size_t n)
   }
   if (s->settings.mode == SDR_MODE_MARCH && (c->dump_tree || c->save_tree || c->load_tree)) {
     /* options that promise a tree file: a usage error when no tree is made */
-    snprintf(msg, n, "sdray: error: %s needs an interpolating mode (--mode compatible, on_demand "
-                     "or none): %s",
-             c->dump_tree ? "--dump" : c->save_tree ? "--save-tree" : "--load-tree",
+    snprintf(msg, n,
+             "sdray: error: %s needs an interpolating mode (--mode compatible, on_demand "
+             "or none): %s",
+             c->dump_tree   ? "--dump"
+             : c->save_tree ? "--save-tree"
+                            : "--load-tree",
              s->media.present ? "the mode is march" : "the scene has no media");
     scene_release(s, NULL);
     return SDR_EXIT_USAGE;

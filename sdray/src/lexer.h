@@ -19,7 +19,9 @@ extern "C" {
 #define SDR_LEX_MAX_STRING 1023 /* string literal length limit */
 
 /* The reserved words, ALPHABETICALLY SORTED (sdr_keyword_lookup bisects this list; the parser
- * test checks that every keyword maps back to itself). K(CODE_SUFFIX, "spelling"). */
+ * test checks that every keyword maps back to itself). K(CODE_SUFFIX, "spelling"). Laid out by
+ * hand: the formatter cannot wrap one macro of 200 items. */
+// clang-format off
 #define SDR_KEYWORDS(K)                                                                   \
   K(AA_LEVEL, "aa_level") K(AA_THRESHOLD, "aa_threshold") K(ABS, "abs")                   \
   K(ABSORPTION, "absorption") K(ACOS, "acos") K(ALBEDO, "albedo") K(AMBIENT, "ambient")   \
@@ -72,13 +74,15 @@ extern "C" {
   K(VROTATE, "vrotate") K(WEIGHT_COLOR, "weight_color")                                   \
   K(WEIGHT_OPACITY, "weight_opacity") K(WIDTH, "width") K(WRINKLES, "wrinkles")           \
   K(X, "x") K(Y, "y") K(YES, "yes") K(Z, "z")
+// clang-format on
 
 /* The directives, `#name` (ALPHABETICALLY SORTED as well). */
-#define SDR_DIRECTIVES(X)                                                                 \
-  X(DECLARE, "declare") X(ELSE, "else") X(ELSEIF, "elseif") X(END, "end") X(FOR, "for")  \
-  X(IF, "if")                                                                             \
-  X(IFDEF, "ifdef") X(IFNDEF, "ifndef") X(INCLUDE, "include") X(LOCAL, "local")           \
+// clang-format off
+#define SDR_DIRECTIVES(X)                                                                         \
+  X(DECLARE, "declare") X(ELSE, "else") X(ELSEIF, "elseif") X(END, "end") X(FOR, "for")          \
+  X(IF, "if") X(IFDEF, "ifdef") X(IFNDEF, "ifndef") X(INCLUDE, "include") X(LOCAL, "local")      \
   X(MACRO, "macro") X(UNDEF, "undef") X(VERSION, "version") X(WHILE, "while")
+// clang-format on
 
 #define SDR_X_ENUM_KW(name, text) SDR_KW_##name,
 #define SDR_X_ENUM_DIR(name, text) SDR_DIR_##name,
@@ -92,28 +96,26 @@ typedef enum sdr_tok_kind {
   SDR_TOK_GE,     /* >= */
   SDR_TOK_NE,     /* != */
   SDR_DIR_FIRST_,
-  SDR_DIRECTIVES(SDR_X_ENUM_DIR)
-  SDR_KW_FIRST_,
-  SDR_KEYWORDS(SDR_X_ENUM_KW)
-  SDR_TOK_LIMIT_
+  SDR_DIRECTIVES(SDR_X_ENUM_DIR) SDR_KW_FIRST_,
+  SDR_KEYWORDS(SDR_X_ENUM_KW) SDR_TOK_LIMIT_
 } sdr_tok_kind_t;
 #undef SDR_X_ENUM_KW
 #undef SDR_X_ENUM_DIR
 
 typedef struct sdr_token {
-  int kind;       /* a character code (< 256) or an sdr_tok_kind_t */
-  double num;     /* SDR_TOK_NUMBER */
+  int kind;                          /* a character code (< 256) or an sdr_tok_kind_t */
+  double num;                        /* SDR_TOK_NUMBER */
   char text[SDR_LEX_MAX_STRING + 1]; /* identifier, string contents, or the spelling */
-  int line, col;  /* 1-based position of the first character; tabs count as one column */
-  size_t pos;     /* byte offset of the first character */
+  int line, col; /* 1-based position of the first character; tabs count as one column */
+  size_t pos;    /* byte offset of the first character */
 } sdr_token_t;
 
 typedef struct sdr_lexer {
   const char *src; /* not owned; must outlive the lexer */
   size_t len;
-  size_t pos;      /* next byte to read */
-  int line, col;   /* position of src[pos] */
-  char msg[128];   /* after SDR_TOK_ERROR: what went wrong (no position, no "error:") */
+  size_t pos;    /* next byte to read */
+  int line, col; /* position of src[pos] */
+  char msg[128]; /* after SDR_TOK_ERROR: what went wrong (no position, no "error:") */
 } sdr_lexer_t;
 
 /* Start lexing src[0..len). Allocates nothing. */

@@ -49,8 +49,8 @@ mode_renderer(sdr_mode_t mode)
 
 typedef struct progress {
   FILE *fp;
-  double t0;     /* monotonic start time */
-  int shown;     /* last percentage drawn, -1 = none yet */
+  double t0; /* monotonic start time */
+  int shown; /* last percentage drawn, -1 = none yet */
 } progress_t;
 
 static double
@@ -114,8 +114,16 @@ progress_end(progress_t *p)
 /* ---- stats -------------------------------------------------------------------------------- */
 
 /* The writers of json.h under the names this file has always used. */
-static void json_string(FILE *f, const char *s) { sdr_json_string(f, s); }
-static void json_number(FILE *f, double v) { sdr_json_number(f, v); }
+static void
+json_string(FILE *f, const char *s)
+{
+  sdr_json_string(f, s);
+}
+static void
+json_number(FILE *f, double v)
+{
+  sdr_json_number(f, v);
+}
 #define json_range sdr_json_range
 
 /* The --stats summary as one JSON object, with member "interp": extra when extra is not NULL.
@@ -193,35 +201,53 @@ check_writable_suffixed(const char *path, const char *suffix, char *err, size_t 
 static int
 check_march_options(const sdr_cli_t *cli, const char *why)
 {
-  const char *bad = cli->dump_tree    ? "--dump"
-                    : cli->save_tree  ? "--save-tree"
-                    : cli->load_tree  ? "--load-tree"
-                    : cli->has_frames ? "--frames"
+  const char *bad = cli->dump_tree         ? "--dump"
+                    : cli->save_tree       ? "--save-tree"
+                    : cli->load_tree       ? "--load-tree"
+                    : cli->has_frames      ? "--frames"
                     : cli->has_camera_step ? "--camera-step"
                     : cli->has_look_step   ? "--look-step"
                                            : NULL;
   char tuning[512] = "";
   if (bad) {
-    fprintf(stderr, "sdray: error: %s needs an interpolating mode (--mode compatible, on_demand "
-                    "or none): %s\n", bad, why);
+    fprintf(stderr,
+            "sdray: error: %s needs an interpolating mode (--mode compatible, on_demand "
+            "or none): %s\n",
+            bad, why);
     return SDR_EXIT_USAGE;
   }
-  if (cli->has_threshold) strcat(tuning, " --threshold");
-  if (cli->has_depth) strcat(tuning, " --depth");
-  if (cli->has_cache_mb) strcat(tuning, " --cache-mb");
-  if (cli->has_passes) strcat(tuning, " --passes");
-  if (cli->has_distance) strcat(tuning, " --distance");
-  if (cli->has_weight_color) strcat(tuning, " --weight-color");
-  if (cli->has_weight_opacity) strcat(tuning, " --weight-opacity");
-  if (cli->has_tolerance) strcat(tuning, " --tolerance");
-  if (cli->has_min_rays) strcat(tuning, " --min-rays");
-  if (cli->has_max_rays) strcat(tuning, " --max-rays");
-  if (cli->has_budget) strcat(tuning, " --budget");
-  if (cli->has_line_space) strcat(tuning, " --line-space");
-  if (cli->has_error_measure) strcat(tuning, " --error-measure");
-  if (cli->paper) strcat(tuning, " --paper");
-  if (cli->compare) strcat(tuning, " --compare");
-  if (cli->index != SDR_INDEX_SDTREE) strcat(tuning, " --index");
+  if (cli->has_threshold)
+    strcat(tuning, " --threshold");
+  if (cli->has_depth)
+    strcat(tuning, " --depth");
+  if (cli->has_cache_mb)
+    strcat(tuning, " --cache-mb");
+  if (cli->has_passes)
+    strcat(tuning, " --passes");
+  if (cli->has_distance)
+    strcat(tuning, " --distance");
+  if (cli->has_weight_color)
+    strcat(tuning, " --weight-color");
+  if (cli->has_weight_opacity)
+    strcat(tuning, " --weight-opacity");
+  if (cli->has_tolerance)
+    strcat(tuning, " --tolerance");
+  if (cli->has_min_rays)
+    strcat(tuning, " --min-rays");
+  if (cli->has_max_rays)
+    strcat(tuning, " --max-rays");
+  if (cli->has_budget)
+    strcat(tuning, " --budget");
+  if (cli->has_line_space)
+    strcat(tuning, " --line-space");
+  if (cli->has_error_measure)
+    strcat(tuning, " --error-measure");
+  if (cli->paper)
+    strcat(tuning, " --paper");
+  if (cli->compare)
+    strcat(tuning, " --compare");
+  if (cli->index != SDR_INDEX_SDTREE)
+    strcat(tuning, " --index");
   if (tuning[0])
     fprintf(stderr, "sdray: warning:%s: no effect in mode march (%s)\n", tuning, why);
   return 0;
@@ -274,7 +300,8 @@ run(const sdr_cli_t *cli)
         (cli->dump_tree != NULL && check_writable_suffixed(cli->dump_tree, "", err, sizeof err)) ||
         (cli->dump_tree != NULL &&
          check_writable_suffixed(cli->dump_tree, ".pixels", err, sizeof err)) ||
-        (cli->save_tree != NULL && check_writable_suffixed(cli->save_tree, ".px", err, sizeof err))) {
+        (cli->save_tree != NULL &&
+         check_writable_suffixed(cli->save_tree, ".px", err, sizeof err))) {
       fprintf(stderr, "sdray: error: %s\n", err);
       return SDR_EXIT_FAILURE;
     }
@@ -315,8 +342,9 @@ run(const sdr_cli_t *cli)
   render = mode_renderer(scene.settings.mode);
   if (render == NULL && !scene.media.present) {
     /* nothing to interpolate: the march of every ray is exact and costs nothing */
-    fprintf(stderr, "%s: warning: mode %s: the scene has no media, so there is nothing to "
-                    "interpolate; rendering as march\n",
+    fprintf(stderr,
+            "%s: warning: mode %s: the scene has no media, so there is nothing to "
+            "interpolate; rendering as march\n",
             cli->scene_path, sdr_mode_name(scene.settings.mode));
     scene.settings.mode = SDR_MODE_MARCH;
     render = mode_renderer(scene.settings.mode);
@@ -356,9 +384,8 @@ run(const sdr_cli_t *cli)
     return SDR_EXIT_FAILURE;
   }
 
-  snprintf(comment, sizeof comment, "sdray %s, %s, mode %s, %d rays per pixel",
-           SD_VERSION_STRING, cli->scene_path, sdr_mode_name(scene.settings.mode),
-           scene.settings.rays_per_pixel);
+  snprintf(comment, sizeof comment, "sdray %s, %s, mode %s, %d rays per pixel", SD_VERSION_STRING,
+           cli->scene_path, sdr_mode_name(scene.settings.mode), scene.settings.rays_per_pixel);
   wo.comment = comment;
   rc = SDR_EXIT_OK;
   if (cli->reference != NULL && sdr_print_reference(cli, &img, NULL, err, sizeof err) != 0) {

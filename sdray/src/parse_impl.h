@@ -25,12 +25,12 @@
 #include "pattern.h"
 
 #define MAX_INCLUDE_DEPTH 16
-#define MAX_NESTING 64           /* blocks, expressions, CSG trees, directives */
+#define MAX_NESTING 64 /* blocks, expressions, CSG trees, directives */
 #define MAX_FILE_SIZE (16L << 20)
 /* The work limits below may be lowered at build time (tests/fuzz/fuzz.mk does, so that an input
  * reaching one costs the instrumented fuzzer milliseconds, not seconds). */
 #ifndef MAX_OBJECTS
-#define MAX_OBJECTS 100000       /* in the store, declared objects and copies included */
+#define MAX_OBJECTS 100000 /* in the store, declared objects and copies included */
 #endif
 #ifndef MAX_WHILE_ITERATIONS
 #define MAX_WHILE_ITERATIONS 100000L
@@ -48,7 +48,12 @@
 #define NO_INDEX ((size_t)-1)
 
 typedef enum vtype {
-  VT_FLOAT, VT_VECTOR, VT_COLOR, VT_OBJECT, VT_PIGMENT, VT_FINISH,
+  VT_FLOAT,
+  VT_VECTOR,
+  VT_COLOR,
+  VT_OBJECT,
+  VT_PIGMENT,
+  VT_FINISH,
   VT_DENSITY, /* a density { } block: obj indexes the parser's density store */
   VT_MEDIA,   /* a media { } block (POV-Ray media): obj indexes the parser's media store */
   VT_MACRO    /* a #macro: obj indexes the parser's macros */
@@ -85,7 +90,7 @@ typedef struct src_file {
   const char *name; /* owned by the parser's name list */
   char *text;       /* owned */
   size_t len;
-  char *real;       /* canonical path for cycle detection (owned), or NULL */
+  char *real; /* canonical path for cycle detection (owned), or NULL */
   sdr_lexer_t lx;
 } src_file_t;
 
@@ -122,7 +127,7 @@ typedef struct pobj {
    * as in POV-Ray) */
   size_t media_first, media_n;
   sdr_xform_t media_base;
-  loc_t media_at;     /* the interior keyword, for messages */
+  loc_t media_at; /* the interior keyword, for messages */
 } pobj_t;
 
 /* A #macro: its parameters and a copy of its body (the text up to its #end). */
@@ -130,10 +135,10 @@ typedef struct macro {
   char name[SDR_LEX_MAX_IDENT + 1];
   char params[16][SDR_LEX_MAX_IDENT + 1];
   int nparams;
-  char *body;         /* owned */
+  char *body; /* owned */
   size_t len;
-  const char *file;   /* where it was defined (kept in the parser's name list) */
-  int line, col;      /* of the body's first character */
+  const char *file; /* where it was defined (kept in the parser's name list) */
+  int line, col;    /* of the body's first character */
 } macro_t;
 
 typedef struct sdr_parser {
@@ -171,15 +176,15 @@ typedef struct sdr_parser {
   int nframes;
   int expr_depth;
   int dir_depth;
-  int drop_semicolon; /* the next token may be an optional ';' after a declared object */
-  int rel_ok; /* inside parentheses: comparisons, & | and ?: are allowed (POV's rule) */
-  int noeval; /* > 0 in the branch ?: does not take: no arithmetic errors there */
+  int drop_semicolon;    /* the next token may be an optional ';' after a declared object */
+  int rel_ok;            /* inside parentheses: comparisons, & | and ?: are allowed (POV's rule) */
+  int noeval;            /* > 0 in the branch ?: does not take: no arithmetic errors there */
   long total_iterations; /* #while and #for rounds so far */
   long includes;         /* #include directives read so far */
   int camera_line;
-  int media_line;         /* the AppNote / physical media (one per scene) */
-  loc_t media_at;         /* its media keyword, for the checks made once the scene is whole */
-  int pov_media_line;     /* the first POV-Ray media */
+  int media_line;     /* the AppNote / physical media (one per scene) */
+  loc_t media_at;     /* its media keyword, for the checks made once the scene is whole */
+  int pov_media_line; /* the first POV-Ray media */
   size_t lights_cap;
   /* POV-Ray media and density blocks, as parsed (templates: each container gets its own copy,
    * placed by its transform, at the end) */
@@ -190,23 +195,23 @@ typedef struct sdr_parser {
   size_t caps_grids;
   macro_t *macros;
   size_t nmacros, capmacros;
-  int no_expand;          /* > 0: an identifier is a name being defined, not a macro call */
-  size_t skip_end;        /* byte offset of the #end that ended the last skip_block */
-  int warned_noise_gen;   /* the noise_generator 1/2 substitution was reported */
+  int no_expand;        /* > 0: an identifier is a name being defined, not a macro call */
+  size_t skip_end;      /* byte offset of the #end that ended the last skip_block */
+  int warned_noise_gen; /* the noise_generator 1/2 substitution was reported */
 } sdr_parser_t;
 
 /* What a density { } block said, in both readings: POV-Ray's pattern block (d) and the AppNote
  * noise (octaves, frequency, lacunarity/lambda, gain/omega, smokevary, use_noise). */
 typedef struct dens_read {
-  size_t idx;          /* its density in the store */
+  size_t idx; /* its density in the store */
   int octaves, has_octaves;
   double frequency, lambda, omega, smokevary;
   int has_frequency, has_lambda, has_omega, has_smokevary;
   int use_noise, has_use_noise;
   int has_xform;
-  loc_t pov_at;        /* the first POV-Ray-only item (has_pov) */
+  loc_t pov_at; /* the first POV-Ray-only item (has_pov) */
   int has_pov;
-  loc_t appnote_at;    /* the first AppNote-only item (has_appnote) */
+  loc_t appnote_at; /* the first AppNote-only item (has_appnote) */
   int has_appnote;
 } dens_read_t;
 
@@ -214,10 +219,10 @@ typedef struct dens_read {
 typedef struct objctx {
   size_t idx;
   const char *what;
-  int top;          /* a top-level object (may hold the media) */
-  int rotated;      /* a rotate or matrix was seen at rot */
+  int top;     /* a top-level object (may hold the media) */
+  int rotated; /* a rotate or matrix was seen at rot */
   loc_t rot;
-  int media;        /* an interior with media was parsed */
+  int media; /* an interior with media was parsed */
 } objctx_t;
 
 /* ---- errors and memory (parser.c) ---- */

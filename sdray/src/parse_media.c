@@ -21,9 +21,9 @@
 
 /* The reading of one media block. */
 typedef struct media_read {
-  sdr_media_t lm;      /* the AppNote / physical reading */
-  sdr_pov_media_t pm;  /* the POV-Ray reading (densities: the store from pm.first_density) */
-  int explicit_int;    /* integrator given */
+  sdr_media_t lm;     /* the AppNote / physical reading */
+  sdr_pov_media_t pm; /* the POV-Ray reading (densities: the store from pm.first_density) */
+  int explicit_int;   /* integrator given */
   int has_pov, has_appnote;
   loc_t pov_at, appnote_at;
   int has_scattering, scat_type;
@@ -35,7 +35,8 @@ typedef struct media_read {
   int ndens;
 } media_read_t;
 
-static void note_pov(int *has, loc_t *at, const loc_t *l)
+static void
+note_pov(int *has, loc_t *at, const loc_t *l)
 {
   if (!*has) {
     *has = 1;
@@ -43,7 +44,8 @@ static void note_pov(int *has, loc_t *at, const loc_t *l)
   }
 }
 
-static size_t new_density(sdr_parser_t *p)
+static size_t
+new_density(sdr_parser_t *p)
 {
   if (sdr_grow(p, (void **)&p->pdens, &p->cappdens, p->npdens + 1, sizeof *p->pdens) != 0)
     return NO_INDEX;
@@ -52,7 +54,8 @@ static size_t new_density(sdr_parser_t *p)
 }
 
 /* The inverse of a transform: swap the two halves. O(1). */
-void sdr_xform_invert(sdr_xform_t *t)
+void
+sdr_xform_invert(sdr_xform_t *t)
 {
   sdr_xform_t r;
   memcpy(r.m, t->inv_m, sizeof r.m);
@@ -63,17 +66,20 @@ void sdr_xform_invert(sdr_xform_t *t)
 }
 
 /* map -> ('color_map' | 'colour_map' | 'density_map') '{' { '[' float [','] colour ']' } '}' */
-static void parse_map(sdr_parser_t *p, sdr_density_t *d)
+static void
+parse_map(sdr_parser_t *p, sdr_density_t *d)
 {
   loc_t kw = sdr_here(p), at;
   const char *what = sdr_token_kind_name(sdr_peek(p)->kind);
   sdr_consume(p);
   d->n_map = 0;
-  if (!sdr_begin_block(p, what, &kw)) return;
+  if (!sdr_begin_block(p, what, &kw))
+    return;
   while (!p->failed && !sdr_end_block(p)) {
     loc_t bl = sdr_here(p);
     double v, c[5];
-    if (!sdr_expect(p, '[') || !sdr_open_block(p, ']', "[", &bl)) return;
+    if (!sdr_expect(p, '[') || !sdr_open_block(p, ']', "[", &bl))
+      return;
     at = sdr_here(p);
     {
       int saved = p->rel_ok;
@@ -81,7 +87,8 @@ static void parse_map(sdr_parser_t *p, sdr_density_t *d)
       v = sdr_parse_float(p);
       p->rel_ok = saved;
     }
-    if (p->failed) return;
+    if (p->failed)
+      return;
     if (d->n_map > 0 && v < d->map[d->n_map - 1].value) {
       sdr_perr(p, &at, "map entries must be in increasing order");
       return;
@@ -92,23 +99,27 @@ static void parse_map(sdr_parser_t *p, sdr_density_t *d)
     }
     sdr_accept(p, ',');
     sdr_parse_color5(p, c);
-    if (p->failed) return;
+    if (p->failed)
+      return;
     d->map[d->n_map].value = v;
     d->map[d->n_map].color.r = c[0];
     d->map[d->n_map].color.g = c[1];
     d->map[d->n_map].color.b = c[2];
     d->n_map++;
-    if (!p->failed && !sdr_end_block(p)) sdr_perr_here(p, "expected ']'");
+    if (!p->failed && !sdr_end_block(p))
+      sdr_perr_here(p, "expected ']'");
   }
-  if (!p->failed && d->n_map == 0) sdr_perr(p, &kw, "'%s' needs at least one entry", what);
+  if (!p->failed && d->n_map == 0)
+    sdr_perr(p, &kw, "'%s' needs at least one entry", what);
 }
 
-static int is_pattern_keyword(int k)
+static int
+is_pattern_keyword(int k)
 {
   return k == SDR_KW_SPHERICAL || k == SDR_KW_BOXED || k == SDR_KW_CYLINDRICAL ||
          k == SDR_KW_PLANAR || k == SDR_KW_ONION || k == SDR_KW_GRADIENT || k == SDR_KW_BOZO ||
-         k == SDR_KW_SPOTTED || k == SDR_KW_BUMPS || k == SDR_KW_GRANITE ||
-         k == SDR_KW_WRINKLES || k == SDR_KW_DENTS || k == SDR_KW_DENSITY_FILE;
+         k == SDR_KW_SPOTTED || k == SDR_KW_BUMPS || k == SDR_KW_GRANITE || k == SDR_KW_WRINKLES ||
+         k == SDR_KW_DENTS || k == SDR_KW_DENSITY_FILE;
 }
 
 static size_t read_grid(sdr_parser_t *p, int vdb, const char *file, const char *grid,
@@ -116,7 +127,8 @@ static size_t read_grid(sdr_parser_t *p, int vdb, const char *file, const char *
 
 /* density_file -> 'density_file' ('df3' STRING | 'vdb' STRING ['grid' STRING]
  *                 ['emission_grid' STRING] ['unit'])   (paths relative to the scene file) */
-static void parse_density_file(sdr_parser_t *p, sdr_density_t *d)
+static void
+parse_density_file(sdr_parser_t *p, sdr_density_t *d)
 {
   loc_t at = sdr_here(p), fl;
   char file[SDR_LEX_MAX_STRING + 1], grid[SDR_LEX_MAX_STRING + 1] = "density";
@@ -169,8 +181,10 @@ static void parse_density_file(sdr_parser_t *p, sdr_density_t *d)
   (void)at;
   d->kind = SDR_PAT_DENSITY_FILE;
   d->grid = read_grid(p, vdb, file, grid, emis[0] ? emis : NULL, &fl);
-  if (!vdb) d->interpolate = 0; /* POV-Ray's default: no interpolation */
-  else d->interpolate = 1;
+  if (!vdb)
+    d->interpolate = 0; /* POV-Ray's default: no interpolation */
+  else
+    d->interpolate = 1;
 }
 
 /* density_block -> 'density' '{' [IDENT | pattern | colour] {density_item} '}'
@@ -184,15 +198,18 @@ static void parse_density_file(sdr_parser_t *p, sdr_density_t *d)
  *   | 'freq' float | 'lacunarity' float | 'gain' float | 'smokevary' float | 'use_noise' bool
  * The transforms move the pattern (POV-Ray's pattern transforms; in the AppNote reading, the
  * noise). Read into the store (dr->idx). */
-void sdr_parse_density_block(sdr_parser_t *p, dens_read_t *dr, const loc_t *kw)
+void
+sdr_parse_density_block(sdr_parser_t *p, dens_read_t *dr, const loc_t *kw)
 {
   sdr_density_t *d;
   size_t idx;
   memset(dr, 0, sizeof *dr);
   idx = new_density(p);
-  if (idx == NO_INDEX) return;
+  if (idx == NO_INDEX)
+    return;
   dr->idx = idx;
-  if (!sdr_begin_block(p, "density", kw)) return;
+  if (!sdr_begin_block(p, "density", kw))
+    return;
   /* the leading item: a declared density, a pattern, or a colour */
   {
     const sdr_token_t *t = sdr_peek(p);
@@ -215,18 +232,21 @@ void sdr_parse_density_block(sdr_parser_t *p, dens_read_t *dr, const loc_t *kw)
         parse_density_file(p, d);
       } else {
         sdr_consume(p);
-        d->kind = k == SDR_KW_SPHERICAL ? SDR_PAT_SPHERICAL
-                : k == SDR_KW_BOXED ? SDR_PAT_BOXED
-                : k == SDR_KW_CYLINDRICAL ? SDR_PAT_CYLINDRICAL
-                : k == SDR_KW_PLANAR ? SDR_PAT_PLANAR
-                : k == SDR_KW_ONION ? SDR_PAT_ONION
-                : k == SDR_KW_GRADIENT ? SDR_PAT_GRADIENT
-                : k == SDR_KW_GRANITE ? SDR_PAT_GRANITE
-                : k == SDR_KW_WRINKLES ? SDR_PAT_WRINKLES
-                : k == SDR_KW_DENTS ? SDR_PAT_DENTS : SDR_PAT_BOZO;
-        if (k == SDR_KW_GRADIENT) d->gradient = sdr_parse_vector(p);
+        d->kind = k == SDR_KW_SPHERICAL     ? SDR_PAT_SPHERICAL
+                  : k == SDR_KW_BOXED       ? SDR_PAT_BOXED
+                  : k == SDR_KW_CYLINDRICAL ? SDR_PAT_CYLINDRICAL
+                  : k == SDR_KW_PLANAR      ? SDR_PAT_PLANAR
+                  : k == SDR_KW_ONION       ? SDR_PAT_ONION
+                  : k == SDR_KW_GRADIENT    ? SDR_PAT_GRADIENT
+                  : k == SDR_KW_GRANITE     ? SDR_PAT_GRANITE
+                  : k == SDR_KW_WRINKLES    ? SDR_PAT_WRINKLES
+                  : k == SDR_KW_DENTS       ? SDR_PAT_DENTS
+                                            : SDR_PAT_BOZO;
+        if (k == SDR_KW_GRADIENT)
+          d->gradient = sdr_parse_vector(p);
         /* the same noise as bozo, but POV-Ray's grey default map */
-        if (k == SDR_KW_SPOTTED || k == SDR_KW_BUMPS) d->kind = SDR_PAT_SPOTTED;
+        if (k == SDR_KW_SPOTTED || k == SDR_KW_BUMPS)
+          d->kind = SDR_PAT_SPOTTED;
       }
     } else if (sdr_starts_expression(p) && t->kind != SDR_TOK_IDENT) {
       double c[5];
@@ -260,7 +280,9 @@ void sdr_parse_density_block(sdr_parser_t *p, dens_read_t *dr, const loc_t *kw)
       continue;
     }
     switch (k) {
-    case SDR_KW_COLOR_MAP: case SDR_KW_COLOUR_MAP: case SDR_KW_DENSITY_MAP:
+    case SDR_KW_COLOR_MAP:
+    case SDR_KW_COLOUR_MAP:
+    case SDR_KW_DENSITY_MAP:
       note_pov(&dr->has_pov, &dr->pov_at, &at);
       parse_map(p, d);
       break;
@@ -275,29 +297,36 @@ void sdr_parse_density_block(sdr_parser_t *p, dens_read_t *dr, const loc_t *kw)
       dr->octaves = (int)sdr_parse_int(p, "octaves", 1, 16);
       dr->has_octaves = 1;
       break;
-    case SDR_KW_OMEGA: case SDR_KW_GAIN:
+    case SDR_KW_OMEGA:
+    case SDR_KW_GAIN:
       sdr_consume(p);
       dr->omega = sdr_parse_positive(p, k == SDR_KW_OMEGA ? "omega" : "gain");
       dr->has_omega = 1;
-      if (k == SDR_KW_GAIN) note_pov(&dr->has_appnote, &dr->appnote_at, &at);
+      if (k == SDR_KW_GAIN)
+        note_pov(&dr->has_appnote, &dr->appnote_at, &at);
       break;
-    case SDR_KW_LAMBDA: case SDR_KW_LACUNARITY:
+    case SDR_KW_LAMBDA:
+    case SDR_KW_LACUNARITY:
       sdr_consume(p);
       dr->lambda = sdr_parse_positive(p, k == SDR_KW_LAMBDA ? "lambda" : "lacunarity");
       dr->has_lambda = 1;
-      if (k == SDR_KW_LACUNARITY) note_pov(&dr->has_appnote, &dr->appnote_at, &at);
+      if (k == SDR_KW_LACUNARITY)
+        note_pov(&dr->has_appnote, &dr->appnote_at, &at);
       break;
-    case SDR_KW_FREQUENCY: case SDR_KW_FREQ:
+    case SDR_KW_FREQUENCY:
+    case SDR_KW_FREQ:
       sdr_consume(p);
       dr->frequency = sdr_parse_float(p);
       dr->has_frequency = 1;
-      if (k == SDR_KW_FREQ) note_pov(&dr->has_appnote, &dr->appnote_at, &at);
+      if (k == SDR_KW_FREQ)
+        note_pov(&dr->has_appnote, &dr->appnote_at, &at);
       break;
     case SDR_KW_SMOKEVARY:
       sdr_consume(p);
       dr->smokevary = sdr_parse_nonneg(p, "smokevary");
       dr->has_smokevary = 1;
-      if (d->kind != SDR_PAT_SMOKE) note_pov(&dr->has_appnote, &dr->appnote_at, &at);
+      if (d->kind != SDR_PAT_SMOKE)
+        note_pov(&dr->has_appnote, &dr->appnote_at, &at);
       break;
     case SDR_KW_USE_NOISE:
       sdr_consume(p);
@@ -315,14 +344,20 @@ void sdr_parse_density_block(sdr_parser_t *p, dens_read_t *dr, const loc_t *kw)
       note_pov(&dr->has_pov, &dr->pov_at, &at);
       d->noise_generator = (int)sdr_parse_int(p, "noise_generator", 1, 3);
       break;
-    case SDR_KW_RAMP_WAVE: case SDR_KW_SINE_WAVE: case SDR_KW_TRIANGLE_WAVE:
-    case SDR_KW_SCALLOP_WAVE: case SDR_KW_CUBIC_WAVE: case SDR_KW_POLY_WAVE:
+    case SDR_KW_RAMP_WAVE:
+    case SDR_KW_SINE_WAVE:
+    case SDR_KW_TRIANGLE_WAVE:
+    case SDR_KW_SCALLOP_WAVE:
+    case SDR_KW_CUBIC_WAVE:
+    case SDR_KW_POLY_WAVE:
       sdr_consume(p);
       note_pov(&dr->has_pov, &dr->pov_at, &at);
-      d->wave = k == SDR_KW_RAMP_WAVE ? SDR_WAVE_RAMP : k == SDR_KW_SINE_WAVE ? SDR_WAVE_SINE
-              : k == SDR_KW_TRIANGLE_WAVE ? SDR_WAVE_TRIANGLE
-              : k == SDR_KW_SCALLOP_WAVE ? SDR_WAVE_SCALLOP
-              : k == SDR_KW_CUBIC_WAVE ? SDR_WAVE_CUBIC : SDR_WAVE_POLY;
+      d->wave = k == SDR_KW_RAMP_WAVE       ? SDR_WAVE_RAMP
+                : k == SDR_KW_SINE_WAVE     ? SDR_WAVE_SINE
+                : k == SDR_KW_TRIANGLE_WAVE ? SDR_WAVE_TRIANGLE
+                : k == SDR_KW_SCALLOP_WAVE  ? SDR_WAVE_SCALLOP
+                : k == SDR_KW_CUBIC_WAVE    ? SDR_WAVE_CUBIC
+                                            : SDR_WAVE_POLY;
       if (k == SDR_KW_POLY_WAVE && sdr_starts_expression(p))
         p->pdens[idx].exponent = sdr_parse_float(p);
       break;
@@ -342,37 +377,50 @@ void sdr_parse_density_block(sdr_parser_t *p, dens_read_t *dr, const loc_t *kw)
 
 /* The density blocks of a media in the POV-Ray reading: octaves, omega and lambda are the
  * turbulence's (the smoke pattern's fBm for `smoke`), frequency the pattern's. */
-void sdr_density_as_pov(sdr_parser_t *p, const dens_read_t *dr)
+void
+sdr_density_as_pov(sdr_parser_t *p, const dens_read_t *dr)
 {
   sdr_density_t *d = &p->pdens[dr->idx];
   if (d->kind == SDR_PAT_SMOKE) {
-    if (dr->has_octaves) d->octaves = dr->octaves;
-    if (dr->has_lambda) d->lacunarity = dr->lambda;
-    if (dr->has_omega) d->gain = dr->omega;
-    if (dr->has_frequency) d->freq = dr->frequency;
-    if (dr->has_smokevary) d->smokevary = dr->smokevary;
+    if (dr->has_octaves)
+      d->octaves = dr->octaves;
+    if (dr->has_lambda)
+      d->lacunarity = dr->lambda;
+    if (dr->has_omega)
+      d->gain = dr->omega;
+    if (dr->has_frequency)
+      d->freq = dr->frequency;
+    if (dr->has_smokevary)
+      d->smokevary = dr->smokevary;
     return;
   }
-  if (dr->has_octaves) d->turb_octaves = dr->octaves;
-  if (dr->has_lambda) d->lambda = dr->lambda;
-  if (dr->has_omega) d->omega = dr->omega;
-  if (dr->has_frequency) d->frequency = dr->frequency;
+  if (dr->has_octaves)
+    d->turb_octaves = dr->octaves;
+  if (dr->has_lambda)
+    d->lambda = dr->lambda;
+  if (dr->has_omega)
+    d->omega = dr->omega;
+  if (dr->has_frequency)
+    d->frequency = dr->frequency;
   if ((d->noise_generator == 1 || d->noise_generator == 2 ||
        (d->noise_generator == 0 && p->scene->noise_generator != 3)) &&
-      (d->kind == SDR_PAT_BOZO || d->kind == SDR_PAT_SPOTTED || d->kind == SDR_PAT_GRANITE || d->kind == SDR_PAT_WRINKLES ||
-       d->kind == SDR_PAT_DENTS) && !p->warned_noise_gen) {
+      (d->kind == SDR_PAT_BOZO || d->kind == SDR_PAT_SPOTTED || d->kind == SDR_PAT_GRANITE ||
+       d->kind == SDR_PAT_WRINKLES || d->kind == SDR_PAT_DENTS) &&
+      !p->warned_noise_gen) {
     p->warned_noise_gen = 1;
     sdr_pwarn(p, dr->pov_at.file, dr->pov_at.line,
-          "noise_generator 1 and 2 (POV-Ray's default is 2) draw on a table of random numbers "
-          "sdray does not have: sdray evaluates this pattern with noise_generator 3 (POV-Ray's "
-          "Perlin noise); write noise_generator 3 for POV-Ray's own values");
+              "noise_generator 1 and 2 (POV-Ray's default is 2) draw on a table of random numbers "
+              "sdray does not have: sdray evaluates this pattern with noise_generator 3 (POV-Ray's "
+              "Perlin noise); write noise_generator 3 for POV-Ray's own values");
   }
 }
 
 /* The density blocks of a media in the AppNote reading: the noise parameters and transform. */
-static void density_as_appnote(sdr_parser_t *p, const dens_read_t *dr, sdr_media_t *m)
+static void
+density_as_appnote(sdr_parser_t *p, const dens_read_t *dr, sdr_media_t *m)
 {
-  if (dr->has_octaves) m->octaves = dr->octaves;
+  if (dr->has_octaves)
+    m->octaves = dr->octaves;
   if (dr->has_frequency) {
     if (!(dr->frequency > 0.0)) {
       sdr_perr(p, &dr->appnote_at, "'freq' must be > 0");
@@ -380,10 +428,14 @@ static void density_as_appnote(sdr_parser_t *p, const dens_read_t *dr, sdr_media
     }
     m->freq = dr->frequency;
   }
-  if (dr->has_lambda) m->lacunarity = dr->lambda;
-  if (dr->has_omega) m->gain = dr->omega;
-  if (dr->has_smokevary) m->smokevary = dr->smokevary;
-  if (dr->has_use_noise) m->use_noise = dr->use_noise;
+  if (dr->has_lambda)
+    m->lacunarity = dr->lambda;
+  if (dr->has_omega)
+    m->gain = dr->omega;
+  if (dr->has_smokevary)
+    m->smokevary = dr->smokevary;
+  if (dr->has_use_noise)
+    m->use_noise = dr->use_noise;
   if (dr->has_xform) {
     /* compose the pattern -> world maps in order; the scene keeps world -> noise */
     sdr_xform_invert(&m->noise_xform);
@@ -393,10 +445,11 @@ static void density_as_appnote(sdr_parser_t *p, const dens_read_t *dr, sdr_media
   }
 }
 
-void sdr_check_rgb_range(sdr_parser_t *p, sdr_rgb_t c, const char *what, double hi,
-                         const loc_t *at)
+void
+sdr_check_rgb_range(sdr_parser_t *p, sdr_rgb_t c, const char *what, double hi, const loc_t *at)
 {
-  if (p->failed) return;
+  if (p->failed)
+    return;
   if (!(c.r >= 0 && c.g >= 0 && c.b >= 0 && c.r <= hi && c.g <= hi && c.b <= hi)) {
     if (hi > 1.0)
       sdr_perr(p, at, "'%s' components must be >= 0", what);
@@ -407,18 +460,22 @@ void sdr_check_rgb_range(sdr_parser_t *p, sdr_rgb_t c, const char *what, double 
 
 /* scattering -> 'scattering' '{' int [','] colour {'eccentricity' float | 'extinction' float}
  * '}'   (type 1 isotropic, 2 Mie hazy, 3 Mie murky, 4 Rayleigh, 5 Henyey-Greenstein) */
-static void parse_scattering(sdr_parser_t *p, media_read_t *mr)
+static void
+parse_scattering(sdr_parser_t *p, media_read_t *mr)
 {
   loc_t kw = sdr_here(p), at;
   double type;
   sdr_consume(p);
-  if (!sdr_begin_block(p, "scattering", &kw)) return;
+  if (!sdr_begin_block(p, "scattering", &kw))
+    return;
   at = sdr_here(p);
   type = sdr_parse_float(p);
-  if (p->failed) return;
+  if (p->failed)
+    return;
   if (type != floor(type) || type < 1.0 || type > 5.0) {
-    sdr_perr(p, &at, "scattering type must be 1 (isotropic), 2 (Mie hazy), 3 (Mie murky), "
-                 "4 (Rayleigh) or 5 (Henyey-Greenstein)");
+    sdr_perr(p, &at,
+             "scattering type must be 1 (isotropic), 2 (Mie hazy), 3 (Mie murky), "
+             "4 (Rayleigh) or 5 (Henyey-Greenstein)");
     return;
   }
   mr->has_scattering = 1;
@@ -455,14 +512,16 @@ static void parse_scattering(sdr_parser_t *p, media_read_t *mr)
  * finite and still overflow inside the shader, which would give NaN pixels, or lose the
  * noise's fractional part (integer lattice cells past 2^52), which would give a noise that is 0
  * everywhere. Reported at the media keyword, naming the parameters. */
-void sdr_check_media_numbers(sdr_parser_t *p)
+void
+sdr_check_media_numbers(sdr_parser_t *p)
 {
   const sdr_media_t *m = &p->scene->media;
   const sdr_scene_t *s = p->scene;
   const double two52 = 4503599627370496.0;
   double ext = 0.0, amp = 0.0, g = 1.0, lights = 0.0, scat, diag, bound, phase = 1.0;
   int i, o;
-  if (p->failed || !m->present) return;
+  if (p->failed || !m->present)
+    return;
   if (m->use_noise) {
     /* the noise coordinates of the box's corners (the world -> noise map is affine) */
     for (i = 0; i < 8; i++) {
@@ -471,29 +530,36 @@ void sdr_check_media_numbers(sdr_parser_t *p)
       c.y = (i & 2) ? m->box_max.y : m->box_min.y;
       c.z = (i & 4) ? m->box_max.z : m->box_min.z;
       q = m->has_noise_xform ? sdr_xform_point(&m->noise_xform, c) : c;
-      if (!(fabs(q.x) <= ext)) ext = fabs(q.x);
-      if (!(fabs(q.y) <= ext)) ext = fabs(q.y);
-      if (!(fabs(q.z) <= ext)) ext = fabs(q.z);
+      if (!(fabs(q.x) <= ext))
+        ext = fabs(q.x);
+      if (!(fabs(q.y) <= ext))
+        ext = fabs(q.y);
+      if (!(fabs(q.z) <= ext))
+        ext = fabs(q.z);
     }
     ext *= m->freq * fmax(1.0, pow(m->lacunarity, m->octaves - 1));
     if (!(ext <= two52)) {
-      sdr_perr(p, &p->media_at, "the noise is too fine for the media box: its coordinates reach %g "
-           "(at most 2^52 = %g, past which the noise has no fractional part); lower "
-           "'frequency' or 'lacunarity', or the density block's scale", ext, two52);
+      sdr_perr(p, &p->media_at,
+               "the noise is too fine for the media box: its coordinates reach %g "
+               "(at most 2^52 = %g, past which the noise has no fractional part); lower "
+               "'frequency' or 'lacunarity', or the density block's scale",
+               ext, two52);
       return;
     }
     for (o = 0; o < m->octaves; o++, g *= m->gain)
       amp += g;
     if (!(amp * m->smokevary * 4.0 < HUGE_VAL)) {
-      sdr_perr(p, &p->media_at, "'gain' %g over %d octaves (times 'smokevary' %g) overflows: the "
-           "noise sum is not a finite number", m->gain, m->octaves, m->smokevary);
+      sdr_perr(p, &p->media_at,
+               "'gain' %g over %d octaves (times 'smokevary' %g) overflows: the "
+               "noise sum is not a finite number",
+               m->gain, m->octaves, m->smokevary);
       return;
     }
   }
   for (i = 0; i < (int)s->n_lights; i++)
     if (s->lights[i].media_interaction)
-      lights += fabs(s->lights[i].color.r) + fabs(s->lights[i].color.g) +
-                fabs(s->lights[i].color.b);
+      lights +=
+          fabs(s->lights[i].color.r) + fabs(s->lights[i].color.g) + fabs(s->lights[i].color.b);
   scat = fmax(m->scatter.r, fmax(m->scatter.g, m->scatter.b));
   diag = sqrt((m->box_max.x - m->box_min.x) * (m->box_max.x - m->box_min.x) +
               (m->box_max.y - m->box_min.y) * (m->box_max.y - m->box_min.y) +
@@ -505,14 +571,17 @@ void sdr_check_media_numbers(sdr_parser_t *p)
   bound = phase * m->density * fmax(1.0, scat) * fmax(1.0, lights) * fmax(1.0, m->lightscale) *
           fmax(1.0, diag) * fmax(1.0, m->stepsize) * fmax(1.0, diag / m->stepsize) * 1e16;
   if (!(bound < HUGE_VAL))
-    sdr_perr(p, &p->media_at, "the media's numbers overflow together (density %g, scatter %g, "
-         "lights %g, lightscale %g, box diagonal %g, stepsize %g): the smoke would not be a "
-         "finite number", m->density, scat, lights, m->lightscale, diag, m->stepsize);
+    sdr_perr(p, &p->media_at,
+             "the media's numbers overflow together (density %g, scatter %g, "
+             "lights %g, lightscale %g, box diagonal %g, stepsize %g): the smoke would not be a "
+             "finite number",
+             m->density, scat, lights, m->lightscale, diag, m->stepsize);
 }
 
 /* Settle the reading of a media block: the AppNote / physical model into lm, or POV-Ray media
  * (returns 1). Reports the keywords the chosen model does not have. */
-static int media_decide(sdr_parser_t *p, media_read_t *mr, const loc_t *kw)
+static int
+media_decide(sdr_parser_t *p, media_read_t *mr, const loc_t *kw)
 {
   int i, pov;
   if (mr->explicit_int)
@@ -520,61 +589,71 @@ static int media_decide(sdr_parser_t *p, media_read_t *mr, const loc_t *kw)
   else
     pov = !mr->has_appnote;
   for (i = 0; i < mr->ndens; i++) {
-    if (pov && mr->dens[i].has_appnote && !mr->explicit_int) pov = 0;
+    if (pov && mr->dens[i].has_appnote && !mr->explicit_int)
+      pov = 0;
   }
   if (!pov) {
-    if (mr->lm.integrator == SDR_INTEGRATOR_POV) mr->lm.integrator = SDR_INTEGRATOR_APPNOTE;
+    if (mr->lm.integrator == SDR_INTEGRATOR_POV)
+      mr->lm.integrator = SDR_INTEGRATOR_APPNOTE;
     if (mr->has_pov) {
-      sdr_perr(p, &mr->pov_at, "this is POV-Ray media, but the block also uses the AppNote "
-                           "shader's keywords (from line %d): write 'integrator pov' and drop "
-                           "them, or drop this one",
-           mr->appnote_at.line ? mr->appnote_at.line : kw->line);
+      sdr_perr(p, &mr->pov_at,
+               "this is POV-Ray media, but the block also uses the AppNote "
+               "shader's keywords (from line %d): write 'integrator pov' and drop "
+               "them, or drop this one",
+               mr->appnote_at.line ? mr->appnote_at.line : kw->line);
       return 0;
     }
     for (i = 0; i < mr->ndens; i++) {
       if (mr->dens[i].has_pov) {
-        sdr_perr(p, &mr->dens[i].pov_at, "density patterns, maps and turbulence need POV-Ray media "
-                                     "(the AppNote shader's density block takes the noise "
-                                     "items only)");
+        sdr_perr(p, &mr->dens[i].pov_at,
+                 "density patterns, maps and turbulence need POV-Ray media "
+                 "(the AppNote shader's density block takes the noise "
+                 "items only)");
         return 0;
       }
       density_as_appnote(p, &mr->dens[i], &mr->lm);
     }
     if (mr->has_scattering) {
       if (mr->scat_type != 1 && mr->scat_type != 5) {
-        sdr_perr(p, &mr->scat_at, "the AppNote shader takes scattering type 1 (isotropic) or 5 "
-                              "(Henyey-Greenstein) only");
+        sdr_perr(p, &mr->scat_at,
+                 "the AppNote shader takes scattering type 1 (isotropic) or 5 "
+                 "(Henyey-Greenstein) only");
         return 0;
       }
       if (mr->pm.extinction != 1.0) {
-        sdr_perr(p, &mr->ext_at, "only 'extinction 1' is supported (the AppNote extinction is "
-                             "'density')");
+        sdr_perr(p, &mr->ext_at,
+                 "only 'extinction 1' is supported (the AppNote extinction is "
+                 "'density')");
         return 0;
       }
       mr->lm.phase = mr->scat_type == 1 ? SDR_PHASE_ISOTROPIC : SDR_PHASE_HG;
       mr->lm.hg_g = mr->pm.eccentricity;
       mr->lm.scatter = mr->pm.scattering;
     }
-    if (mr->has_jitter) mr->lm.jitter = sdr_truth(mr->jitter);
+    if (mr->has_jitter)
+      mr->lm.jitter = sdr_truth(mr->jitter);
     if (!p->failed && !(mr->lm.integend > mr->lm.integstart))
       sdr_perr(p, kw, "'integend' must be greater than 'integstart'");
     return 0;
   }
   if (mr->has_appnote) {
-    sdr_perr(p, &mr->appnote_at, "this keyword belongs to sdray's AppNote shader, not to POV-Ray "
-                             "media (write 'integrator appnote' to use the shader)");
+    sdr_perr(p, &mr->appnote_at,
+             "this keyword belongs to sdray's AppNote shader, not to POV-Ray "
+             "media (write 'integrator appnote' to use the shader)");
     return 0;
   }
   for (i = 0; i < mr->ndens; i++) {
     if (mr->dens[i].has_appnote) {
-      sdr_perr(p, &mr->dens[i].appnote_at, "this keyword belongs to sdray's AppNote shader, not to "
-                                       "POV-Ray media (write 'integrator appnote' to use the "
-                                       "shader)");
+      sdr_perr(p, &mr->dens[i].appnote_at,
+               "this keyword belongs to sdray's AppNote shader, not to "
+               "POV-Ray media (write 'integrator appnote' to use the "
+               "shader)");
       return 0;
     }
     sdr_density_as_pov(p, &mr->dens[i]);
   }
-  if (mr->has_jitter) mr->pm.jitter = mr->jitter;
+  if (mr->has_jitter)
+    mr->pm.jitter = mr->jitter;
   mr->pm.n_density = (size_t)mr->ndens;
   return 1;
 }
@@ -591,7 +670,8 @@ static int media_decide(sdr_parser_t *p, media_read_t *mr, const loc_t *kw)
  * 'integrator' ('appnote' | 'physical' | 'pov') chooses (see above).
  * Returns 1 and sets *pov_idx (the media store) for POV-Ray media, 0 for the AppNote reading
  * (written to the scene), -1 after an error. */
-int sdr_parse_media(sdr_parser_t *p, size_t *pov_idx)
+int
+sdr_parse_media(sdr_parser_t *p, size_t *pov_idx)
 {
   static const char *const integrators[] = {"appnote", "physical", "pov"};
   static const char *const phases[] = {"isotropic", "hg"};
@@ -607,7 +687,8 @@ int sdr_parse_media(sdr_parser_t *p, size_t *pov_idx)
   sdr_pov_media_init(&mr->pm);
   mr->pm.line = kw.line;
   sdr_consume(p);
-  if (!sdr_begin_block(p, "media", &kw)) goto done;
+  if (!sdr_begin_block(p, "media", &kw))
+    goto done;
   /* media { M ... }: start from a declared (POV-Ray) media */
   if (sdr_peek(p)->kind == SDR_TOK_IDENT && sdr_sym_find(p, sdr_peek(p)->text) &&
       sdr_sym_find(p, sdr_peek(p)->text)->val.type == VT_MEDIA) {
@@ -618,7 +699,8 @@ int sdr_parse_media(sdr_parser_t *p, size_t *pov_idx)
     mr->pm.line = kw.line;
     for (k = 0; k < src->n_density && !p->failed; k++) {
       size_t d = new_density(p);
-      if (d == NO_INDEX) goto done;
+      if (d == NO_INDEX)
+        goto done;
       p->pdens[d] = p->pdens[src->first_density + k];
       if (mr->ndens < 16) {
         memset(&mr->dens[mr->ndens], 0, sizeof mr->dens[0]);
@@ -666,8 +748,8 @@ int sdr_parse_media(sdr_parser_t *p, size_t *pov_idx)
       continue;
     case SDR_KW_INTEGRATOR:
       sdr_consume(p);
-      mr->lm.integrator = (sdr_integrator_t)sdr_parse_name(p, integrators, 3,
-                                                        "'appnote', 'physical' or 'pov'");
+      mr->lm.integrator =
+          (sdr_integrator_t)sdr_parse_name(p, integrators, 3, "'appnote', 'physical' or 'pov'");
       mr->explicit_int = 1;
       continue;
     case SDR_KW_STEPSIZE:
@@ -700,7 +782,9 @@ int sdr_parse_media(sdr_parser_t *p, size_t *pov_idx)
         sdr_check_rgb_range(p, mr->pm.emission, "emission", HUGE_VAL, &at);
         break;
       case SDR_KW_METHOD: mr->pm.method = (int)sdr_parse_int(p, "method", 1, 3); break;
-      case SDR_KW_INTERVALS: mr->pm.intervals = (int)sdr_parse_int(p, "intervals", 1, 1000000); break;
+      case SDR_KW_INTERVALS:
+        mr->pm.intervals = (int)sdr_parse_int(p, "intervals", 1, 1000000);
+        break;
       case SDR_KW_SAMPLES:
         mr->pm.min_samples = (int)sdr_parse_int(p, "samples", 1, 100000);
         mr->pm.max_samples = mr->pm.min_samples;
@@ -740,11 +824,12 @@ int sdr_parse_media(sdr_parser_t *p, size_t *pov_idx)
       at = sdr_here(p);
       switch (k) {
       case SDR_KW_OCTAVES: m->octaves = (int)sdr_parse_int(p, "octaves", 1, 16); break;
-      case SDR_KW_FREQ: case SDR_KW_FREQUENCY: m->freq = sdr_parse_positive(p, "freq"); break;
-      case SDR_KW_LACUNARITY: case SDR_KW_LAMBDA:
-        m->lacunarity = sdr_parse_positive(p, "lacunarity");
-        break;
-      case SDR_KW_GAIN: case SDR_KW_OMEGA: m->gain = sdr_parse_positive(p, "gain"); break;
+      case SDR_KW_FREQ:
+      case SDR_KW_FREQUENCY: m->freq = sdr_parse_positive(p, "freq"); break;
+      case SDR_KW_LACUNARITY:
+      case SDR_KW_LAMBDA: m->lacunarity = sdr_parse_positive(p, "lacunarity"); break;
+      case SDR_KW_GAIN:
+      case SDR_KW_OMEGA: m->gain = sdr_parse_positive(p, "gain"); break;
       case SDR_KW_SMOKEVARY: m->smokevary = sdr_parse_nonneg(p, "smokevary"); break;
       case SDR_KW_USE_NOISE: m->use_noise = sdr_parse_bool_opt(p); break;
       case SDR_KW_LIGHTSCALE: m->lightscale = sdr_parse_nonneg(p, "lightscale"); break;
@@ -777,12 +862,14 @@ int sdr_parse_media(sdr_parser_t *p, size_t *pov_idx)
     }
     if (k == SDR_TOK_IDENT && strcmp(sdr_peek(p)->text, "collect") == 0) {
       sdr_consume(p); /* photons: sdray has none */
-      if (sdr_starts_expression(p)) sdr_parse_float(p);
+      if (sdr_starts_expression(p))
+        sdr_parse_float(p);
       continue;
     }
     sdr_bad_item(p, "media");
   }
-  if (p->failed) goto done;
+  if (p->failed)
+    goto done;
   mr->pm.first_density = first_density;
   rc = media_decide(p, mr, &kw);
   if (p->failed) {
@@ -809,28 +896,33 @@ done:
 }
 
 /* interior -> 'interior' '{' {media | 'ior' float} '}' */
-void sdr_parse_interior(sdr_parser_t *p, objctx_t *c)
+void
+sdr_parse_interior(sdr_parser_t *p, objctx_t *c)
 {
   loc_t kw = sdr_here(p);
   pobj_t *po;
   sdr_consume(p);
-  if (!sdr_begin_block(p, "interior", &kw)) return;
+  if (!sdr_begin_block(p, "interior", &kw))
+    return;
   while (!p->failed && !sdr_end_block(p)) {
     if (sdr_peek(p)->kind == SDR_KW_MEDIA) {
       loc_t ml = sdr_here(p);
       size_t pi = 0;
       int r = sdr_parse_media(p, &pi);
-      if (r < 0) return;
+      if (r < 0)
+        return;
       po = &p->objs[c->idx];
       if (r == 0) { /* the AppNote / physical media: one box, as before */
         if (p->media_line) {
           sdr_perr(p, &ml, "only one media volume is supported (the first is at line %d)",
-               p->media_line);
+                   p->media_line);
           return;
         }
         if (p->pov_media_line) {
-          sdr_perr(p, &ml, "the AppNote shader and POV-Ray media (line %d) cannot be mixed in one "
-                       "scene", p->pov_media_line);
+          sdr_perr(p, &ml,
+                   "the AppNote shader and POV-Ray media (line %d) cannot be mixed in one "
+                   "scene",
+                   p->pov_media_line);
           return;
         }
         if (po->o.kind != SDR_SHAPE_BOX) {
@@ -846,11 +938,14 @@ void sdr_parse_interior(sdr_parser_t *p, objctx_t *c)
         c->media = 1;
       } else {
         if (p->media_line) {
-          sdr_perr(p, &ml, "the AppNote shader (line %d) and POV-Ray media cannot be mixed in one "
-                       "scene", p->media_line);
+          sdr_perr(p, &ml,
+                   "the AppNote shader (line %d) and POV-Ray media cannot be mixed in one "
+                   "scene",
+                   p->media_line);
           return;
         }
-        if (!p->pov_media_line) p->pov_media_line = ml.line;
+        if (!p->pov_media_line)
+          p->pov_media_line = ml.line;
         if (po->media_n == 0) {
           po->media_first = pi;
           po->media_base = po->o.xform;
@@ -874,8 +969,9 @@ void sdr_parse_interior(sdr_parser_t *p, objctx_t *c)
 
 /* The density file grid for a density_file pattern: read it (once per path and grid names),
  * relative to the directory of the file being read. Returns its index in scene->grids. */
-static size_t read_grid(sdr_parser_t *p, int vdb, const char *file, const char *grid,
-                        const char *emission, const loc_t *at)
+static size_t
+read_grid(sdr_parser_t *p, int vdb, const char *file, const char *grid, const char *emission,
+          const loc_t *at)
 {
   sdr_scene_t *s = p->scene;
   char path[4096 + SDR_LEX_MAX_STRING + 2], names[2 * SDR_LEX_MAX_STRING + 4], why[1024];
@@ -903,9 +999,11 @@ static size_t read_grid(sdr_parser_t *p, int vdb, const char *file, const char *
   g.vdb = vdb;
   g.path = sdr_dup_str(path);
   g.names = sdr_dup_str(names);
-  if (!g.path || !g.names || sdr_grow(p, (void **)&s->grids, &p->caps_grids, s->n_grids + 1, sizeof *s->grids)) {
+  if (!g.path || !g.names ||
+      sdr_grow(p, (void **)&s->grids, &p->caps_grids, s->n_grids + 1, sizeof *s->grids)) {
     sdr_grid_free(&g);
-    if (!p->failed) sdr_perr(p, at, "out of memory");
+    if (!p->failed)
+      sdr_perr(p, at, "out of memory");
     return 0;
   }
   s->grids[s->n_grids] = g;

@@ -19,7 +19,8 @@
 
 #include "fileio.h"
 
-static const char *frame_name(frame_kind_t k)
+static const char *
+frame_name(frame_kind_t k)
 {
   return k == FRAME_WHILE ? "#while" : k == FRAME_FOR ? "#for" : "#if";
 }
@@ -30,7 +31,8 @@ static const char *frame_name(frame_kind_t k)
  * anything is read: a regular file (its size bounded before reading), or a pipe or FIFO (as
  * `sdray <(gen)` gives; bounded while reading); a device or directory is refused, and a FIFO
  * without a writer does not block the open. Returns 0, or -1 with a reason. */
-int sdr_read_file(const char *path, char **text, size_t *len, char *why, size_t whylen)
+int
+sdr_read_file(const char *path, char **text, size_t *len, char *why, size_t whylen)
 {
   unsigned char *data = NULL;
   long long size;
@@ -83,18 +85,22 @@ int sdr_read_file(const char *path, char **text, size_t *len, char *why, size_t 
   return 0;
 }
 
-static const char *keep_name(sdr_parser_t *p, const char *name)
+static const char *
+keep_name(sdr_parser_t *p, const char *name)
 {
   char *d;
-  if (sdr_grow(p, (void **)&p->names, &p->capnames, p->nnames + 1, sizeof *p->names) != 0) return NULL;
+  if (sdr_grow(p, (void **)&p->names, &p->capnames, p->nnames + 1, sizeof *p->names) != 0)
+    return NULL;
   d = sdr_dup_str(name);
-  if (d == NULL) return NULL;
+  if (d == NULL)
+    return NULL;
   p->names[p->nnames++] = d;
   return d;
 }
 
 /* Push a source buffer (text owned from now on). */
-int sdr_push_file(sdr_parser_t *p, const char *name, char *text, size_t len)
+int
+sdr_push_file(sdr_parser_t *p, const char *name, char *text, size_t len)
 {
   src_file_t *f = &p->files[p->nfiles];
   f->name = keep_name(p, name);
@@ -113,7 +119,8 @@ int sdr_push_file(sdr_parser_t *p, const char *name, char *text, size_t len)
 static void sym_remove(sdr_parser_t *p, long idx);
 
 /* Forget the #local names of the file at include depth `depth` (it has ended). */
-static void drop_locals(sdr_parser_t *p, int depth)
+static void
+drop_locals(sdr_parser_t *p, int depth)
 {
   long i = p->depth_head[depth];
   while (i >= 0) {
@@ -124,7 +131,8 @@ static void drop_locals(sdr_parser_t *p, int depth)
   p->depth_head[depth] = -1;
 }
 
-void sdr_pop_file(sdr_parser_t *p)
+void
+sdr_pop_file(sdr_parser_t *p)
 {
   src_file_t *f = &p->files[--p->nfiles];
   free(f->text);
@@ -139,7 +147,8 @@ static void invoke_macro(sdr_parser_t *p, size_t mi, const sdr_token_t *t);
 
 /* Fetch the next raw token of the innermost file into *t (directives included). Lexical errors
  * are reported here. */
-static int raw_next(sdr_parser_t *p, sdr_token_t *t)
+static int
+raw_next(sdr_parser_t *p, sdr_token_t *t)
 {
   src_file_t *f = &p->files[p->nfiles - 1];
   int k = sdr_lexer_next(&f->lx, t);
@@ -156,22 +165,26 @@ static int raw_next(sdr_parser_t *p, sdr_token_t *t)
 
 /* The lookahead token, fetched if needed. Handles directives and the ends of included files.
  * After an error it is always end of file. */
-const sdr_token_t *sdr_peek(sdr_parser_t *p)
+const sdr_token_t *
+sdr_peek(sdr_parser_t *p)
 {
   while (!p->has_tok) {
     int k;
     if (p->failed) {
       p->tok.kind = SDR_TOK_EOF;
       p->tok.text[0] = '\0';
-      if (p->tok_file == NULL) p->tok_file = p->files[0].name;
+      if (p->tok_file == NULL)
+        p->tok_file = p->files[0].name;
       p->has_tok = 1;
       break;
     }
     k = raw_next(p, &p->tok);
-    if (p->failed) continue;
+    if (p->failed)
+      continue;
     if (p->drop_semicolon) {
       p->drop_semicolon = 0;
-      if (k == ';') continue;
+      if (k == ';')
+        continue;
     }
     if (k == SDR_TOK_EOF) {
       int depth = p->nfiles - 1;
@@ -180,7 +193,7 @@ const sdr_token_t *sdr_peek(sdr_parser_t *p)
         const frame_t *fr = &p->frames[p->nframes - 1];
         sdr_loc_of(&p->tok, p->tok_file, &l);
         sdr_perr(p, &l, "missing '#end' to close '%s' opened at line %d", frame_name(fr->kind),
-             fr->line);
+                 fr->line);
         continue;
       }
       if (depth > 0) {
@@ -202,20 +215,25 @@ const sdr_token_t *sdr_peek(sdr_parser_t *p)
   return &p->tok;
 }
 
-void sdr_consume(sdr_parser_t *p)
+void
+sdr_consume(sdr_parser_t *p)
 {
   sdr_peek(p);
-  if (p->tok.kind != SDR_TOK_EOF) p->has_tok = 0;
+  if (p->tok.kind != SDR_TOK_EOF)
+    p->has_tok = 0;
 }
 
-int sdr_accept(sdr_parser_t *p, int kind)
+int
+sdr_accept(sdr_parser_t *p, int kind)
 {
-  if (sdr_peek(p)->kind != kind) return 0;
+  if (sdr_peek(p)->kind != kind)
+    return 0;
   sdr_consume(p);
   return 1;
 }
 
-static const char *kind_spelling(int kind, char buf[2])
+static const char *
+kind_spelling(int kind, char buf[2])
 {
   if (kind < 256) {
     buf[0] = (char)kind;
@@ -225,16 +243,19 @@ static const char *kind_spelling(int kind, char buf[2])
   return sdr_token_kind_name(kind);
 }
 
-int sdr_expect(sdr_parser_t *p, int kind)
+int
+sdr_expect(sdr_parser_t *p, int kind)
 {
   char b[2];
-  if (sdr_accept(p, kind)) return 1;
+  if (sdr_accept(p, kind))
+    return 1;
   sdr_perr_here(p, "expected '%s'", kind_spelling(kind, b));
   return 0;
 }
 
 /* Open a block or bracket: the token that opens it has been consumed at location at. */
-int sdr_open_block(sdr_parser_t *p, char closer, const char *what, const loc_t *at)
+int
+sdr_open_block(sdr_parser_t *p, char closer, const char *what, const loc_t *at)
 {
   if (p->nopen >= MAX_NESTING) {
     sdr_perr(p, at, "blocks nested too deeply (max %d)", MAX_NESTING);
@@ -249,15 +270,18 @@ int sdr_open_block(sdr_parser_t *p, char closer, const char *what, const loc_t *
 }
 
 /* '{' after a block keyword (already consumed at kw). */
-int sdr_begin_block(sdr_parser_t *p, const char *what, const loc_t *kw)
+int
+sdr_begin_block(sdr_parser_t *p, const char *what, const loc_t *kw)
 {
-  if (!sdr_expect(p, '{')) return 0;
+  if (!sdr_expect(p, '{'))
+    return 0;
   return sdr_open_block(p, '}', what, kw);
 }
 
 /* Consume the closer if it is next and pop the block; returns 1 when the block ended. At end of
  * file it reports the unclosed block (via perr_here) and also returns 1. */
-int sdr_end_block(sdr_parser_t *p)
+int
+sdr_end_block(sdr_parser_t *p)
 {
   char closer = p->open[p->nopen - 1].closer;
   if (sdr_accept(p, (unsigned char)closer)) {
@@ -275,20 +299,25 @@ int sdr_end_block(sdr_parser_t *p)
 
 /* Symbols live in a hash table (FNV-1a of the name), so that a scene with very many names
  * stays linear. A name may exist once per depth; the deepest visible one wins. */
-static unsigned long sym_hash(const sdr_parser_t *p, const char *name)
+static unsigned long
+sym_hash(const sdr_parser_t *p, const char *name)
 {
   unsigned long h = 2166136261ul;
-  for (; *name; name++) h = ((h ^ (unsigned char)*name) * 16777619ul) & 0xfffffffful;
+  for (; *name; name++)
+    h = ((h ^ (unsigned char)*name) * 16777619ul) & 0xfffffffful;
   return h & (p->sym_nb - 1);
 }
 
 /* (Re)build the hash heads with nb buckets, relinking every symbol in use. Returns 0 or -1. */
-static int sym_rehash(sdr_parser_t *p, size_t nb)
+static int
+sym_rehash(sdr_parser_t *p, size_t nb)
 {
   long *heads = malloc(nb * sizeof *heads);
   size_t i;
-  if (heads == NULL) return -1;
-  for (i = 0; i < nb; i++) heads[i] = -1;
+  if (heads == NULL)
+    return -1;
+  for (i = 0; i < nb; i++)
+    heads[i] = -1;
   free(p->sym_head);
   p->sym_head = heads;
   p->sym_nb = nb;
@@ -301,15 +330,18 @@ static int sym_rehash(sdr_parser_t *p, size_t nb)
   return 0;
 }
 
-int sdr_sym_init(sdr_parser_t *p)
+int
+sdr_sym_init(sdr_parser_t *p)
 {
   int i;
-  for (i = 0; i <= MAX_INCLUDE_DEPTH; i++) p->depth_head[i] = -1;
+  for (i = 0; i <= MAX_INCLUDE_DEPTH; i++)
+    p->depth_head[i] = -1;
   p->sym_free = -1;
   return sym_rehash(p, SYM_BUCKETS_MIN);
 }
 
-symbol_t *sdr_sym_find(sdr_parser_t *p, const char *name)
+symbol_t *
+sdr_sym_find(sdr_parser_t *p, const char *name)
 {
   symbol_t *best = NULL;
   long i;
@@ -319,7 +351,8 @@ symbol_t *sdr_sym_find(sdr_parser_t *p, const char *name)
   return best;
 }
 
-static void sym_set(sdr_parser_t *p, const char *name, int depth, const value_t *v)
+static void
+sym_set(sdr_parser_t *p, const char *name, int depth, const value_t *v)
 {
   unsigned long h = sym_hash(p, name);
   long i;
@@ -341,7 +374,8 @@ static void sym_set(sdr_parser_t *p, const char *name, int depth, const value_t 
     i = p->sym_free;
     p->sym_free = p->syms[i].next;
   } else {
-    if (sdr_grow(p, (void **)&p->syms, &p->capsyms, p->nsyms + 1, sizeof *p->syms) != 0) return;
+    if (sdr_grow(p, (void **)&p->syms, &p->capsyms, p->nsyms + 1, sizeof *p->syms) != 0)
+      return;
     i = (long)p->nsyms++;
   }
   sy = &p->syms[i];
@@ -355,11 +389,14 @@ static void sym_set(sdr_parser_t *p, const char *name, int depth, const value_t 
 }
 
 /* Unlink a symbol from its hash chain and free its slot (the caller fixes the depth list). */
-static void sym_remove(sdr_parser_t *p, long idx)
+static void
+sym_remove(sdr_parser_t *p, long idx)
 {
   long *link = &p->sym_head[sym_hash(p, p->syms[idx].name)];
-  while (*link >= 0 && *link != idx) link = &p->syms[*link].next;
-  if (*link == idx) *link = p->syms[idx].next;
+  while (*link >= 0 && *link != idx)
+    link = &p->syms[*link].next;
+  if (*link == idx)
+    *link = p->syms[idx].next;
   p->syms[idx].name[0] = '\0';
   p->syms[idx].next = p->sym_free;
   p->sym_free = idx;
@@ -372,7 +409,8 @@ static void sym_remove(sdr_parser_t *p, long idx)
  * directive right after it is not run before the #if or #while has decided) */
 static int clock_name_refused(sdr_parser_t *p, const char *name);
 
-static int parse_condition(sdr_parser_t *p, const char *what)
+static int
+parse_condition(sdr_parser_t *p, const char *what)
 {
   loc_t at = sdr_here(p);
   value_t v;
@@ -385,19 +423,22 @@ static int parse_condition(sdr_parser_t *p, const char *what)
   p->rel_ok = 1;
   sdr_parse_expr(p, &v);
   p->rel_ok = saved;
-  if (p->failed || !sdr_expect(p, ')') || !sdr_check_float(p, &v, &at)) return 0;
+  if (p->failed || !sdr_expect(p, ')') || !sdr_check_float(p, &v, &at))
+    return 0;
   return sdr_truth(v.v[0]);
 }
 
 /* Skip raw tokens up to the #end (or, with to_else, an #else / #elseif) that matches an
  * #if or #while at line `line`; returns the directive that stopped it. */
-static int skip_block(sdr_parser_t *p, int to_else, const char *what, int line)
+static int
+skip_block(sdr_parser_t *p, int to_else, const char *what, int line)
 {
   int depth = 0;
   sdr_token_t t;
   for (;;) {
     int k = raw_next(p, &t);
-    if (p->failed) return SDR_TOK_EOF;
+    if (p->failed)
+      return SDR_TOK_EOF;
     if (k == SDR_TOK_EOF) {
       loc_t l;
       sdr_loc_of(&t, p->tok_file, &l);
@@ -409,7 +450,8 @@ static int skip_block(sdr_parser_t *p, int to_else, const char *what, int line)
       depth++;
     } else if (k == SDR_DIR_END) {
       p->skip_end = t.pos;
-      if (depth == 0) return k;
+      if (depth == 0)
+        return k;
       depth--;
     } else if ((k == SDR_DIR_ELSE || k == SDR_DIR_ELSEIF) && depth == 0 && to_else) {
       return k;
@@ -417,7 +459,8 @@ static int skip_block(sdr_parser_t *p, int to_else, const char *what, int line)
   }
 }
 
-static int push_frame(sdr_parser_t *p, frame_kind_t kind, const sdr_token_t *d)
+static int
+push_frame(sdr_parser_t *p, frame_kind_t kind, const sdr_token_t *d)
 {
   frame_t *f;
   if (p->nframes >= MAX_NESTING) {
@@ -436,7 +479,8 @@ static int push_frame(sdr_parser_t *p, frame_kind_t kind, const sdr_token_t *d)
 
 /* if -> '#if' condition ... {'#elseif' condition ...} ['#else' ...] '#end'
  * ifdef -> ('#ifdef' | '#ifndef') '(' IDENT ')' ... ['#else' ...] '#end' */
-static void directive_if(sdr_parser_t *p, const sdr_token_t *d)
+static void
+directive_if(sdr_parser_t *p, const sdr_token_t *d)
 {
   int taken;
   if (d->kind == SDR_DIR_IF) {
@@ -455,9 +499,11 @@ static void directive_if(sdr_parser_t *p, const sdr_token_t *d)
     }
     p->no_expand--;
     taken = sdr_sym_find(p, sdr_peek(p)->text) != NULL;
-    if (d->kind == SDR_DIR_IFNDEF) taken = !taken;
+    if (d->kind == SDR_DIR_IFNDEF)
+      taken = !taken;
     sdr_consume(p);
-    if (!sdr_expect(p, ')')) return;
+    if (!sdr_expect(p, ')'))
+      return;
   }
   while (!p->failed && !taken) {
     int k = skip_block(p, 1, sdr_token_kind_name(d->kind), d->line);
@@ -469,17 +515,20 @@ static void directive_if(sdr_parser_t *p, const sdr_token_t *d)
       return; /* #end or failure: nothing taken */
     }
   }
-  if (!p->failed) push_frame(p, FRAME_IF, d);
+  if (!p->failed)
+    push_frame(p, FRAME_IF, d);
 }
 
 /* while -> '#while' condition ... '#end' */
-static void directive_while(sdr_parser_t *p, const sdr_token_t *d)
+static void
+directive_while(sdr_parser_t *p, const sdr_token_t *d)
 {
   const sdr_lexer_t *lx = &p->files[p->nfiles - 1].lx;
   size_t pos = lx->pos;
   int lline = lx->line, lcol = lx->col;
   if (!parse_condition(p, "#while")) {
-    if (!p->failed) skip_block(p, 0, "#while", d->line);
+    if (!p->failed)
+      skip_block(p, 0, "#while", d->line);
     return;
   }
   if (push_frame(p, FRAME_WHILE, d)) {
@@ -492,7 +541,8 @@ static void directive_while(sdr_parser_t *p, const sdr_token_t *d)
 
 /* Whether a #for variable at v has not passed the end (a little slack for steps like 0.1 that
  * accumulate rounding). */
-static int for_continues(double v, double end, double step)
+static int
+for_continues(double v, double end, double step)
 {
   double slack = 1e-9 * fabs(step);
   return step > 0 ? v <= end + slack : v >= end - slack;
@@ -500,7 +550,8 @@ static int for_continues(double v, double end, double step)
 
 /* for -> '#for' '(' IDENT ',' expr ',' expr [',' expr] ')' ... '#end'   (POV-Ray 3.7: the
  * variable runs from the start to the end inclusive, by the step, default 1) */
-static void directive_for(sdr_parser_t *p, const sdr_token_t *d)
+static void
+directive_for(sdr_parser_t *p, const sdr_token_t *d)
 {
   char name[SDR_LEX_MAX_IDENT + 1];
   double start, end = 0.0, step = 1.0;
@@ -518,20 +569,25 @@ static void directive_for(sdr_parser_t *p, const sdr_token_t *d)
     return;
   }
   p->no_expand--;
-  if (clock_name_refused(p, sdr_peek(p)->text)) return;
+  if (clock_name_refused(p, sdr_peek(p)->text))
+    return;
   strcpy(name, sdr_peek(p)->text);
   sdr_consume(p);
-  if (!sdr_expect(p, ',')) return;
+  if (!sdr_expect(p, ','))
+    return;
   p->rel_ok = 1;
   start = sdr_parse_float(p);
-  if (!p->failed && sdr_expect(p, ',')) end = sdr_parse_float(p);
+  if (!p->failed && sdr_expect(p, ','))
+    end = sdr_parse_float(p);
   if (!p->failed && sdr_accept(p, ',')) {
     loc_t at = sdr_here(p);
     step = sdr_parse_float(p);
-    if (!p->failed && step == 0.0) sdr_perr(p, &at, "the '#for' step must not be 0");
+    if (!p->failed && step == 0.0)
+      sdr_perr(p, &at, "the '#for' step must not be 0");
   }
   p->rel_ok = saved;
-  if (p->failed || !sdr_expect(p, ')')) return;
+  if (p->failed || !sdr_expect(p, ')'))
+    return;
   sdr_set_float(&v, start);
   sym_set(p, name, p->nfiles - 1, &v);
   if (!for_continues(start, end, step)) {
@@ -550,7 +606,8 @@ static void directive_for(sdr_parser_t *p, const sdr_token_t *d)
   }
 }
 
-static void directive_end(sdr_parser_t *p, const sdr_token_t *d, int kind)
+static void
+directive_end(sdr_parser_t *p, const sdr_token_t *d, int kind)
 {
   frame_t *f = p->nframes > 0 ? &p->frames[p->nframes - 1] : NULL;
   loc_t l;
@@ -576,7 +633,8 @@ static void directive_end(sdr_parser_t *p, const sdr_token_t *d, int kind)
     size_t end_pos = lx->pos;
     int end_line = lx->line, end_col = lx->col;
     if (++f->iterations > MAX_WHILE_ITERATIONS) {
-      sdr_perr(p, &l, "'%s' loop ran more than %ld times", frame_name(f->kind), MAX_WHILE_ITERATIONS);
+      sdr_perr(p, &l, "'%s' loop ran more than %ld times", frame_name(f->kind),
+               MAX_WHILE_ITERATIONS);
       return;
     }
     if (++p->total_iterations > MAX_TOTAL_ITERATIONS) {
@@ -602,7 +660,8 @@ static void directive_end(sdr_parser_t *p, const sdr_token_t *d, int kind)
     lx->pos = f->pos;
     lx->line = f->lline;
     lx->col = f->lcol;
-    if (parse_condition(p, "#while")) return; /* go round again */
+    if (parse_condition(p, "#while"))
+      return; /* go round again */
     lx->pos = end_pos;
     lx->line = end_line;
     lx->col = end_col;
@@ -613,17 +672,19 @@ static void directive_end(sdr_parser_t *p, const sdr_token_t *d, int kind)
 /* ---- the animation clock ---------------------------------------------------------------- */
 
 /* POV-Ray's animation identifiers, predefined (read-only) floats. */
-static const char *const clock_names[] = {"clock",       "clock_delta",   "clock_on",
-                                          "frame_number", "initial_clock", "final_clock",
+static const char *const clock_names[] = {"clock",         "clock_delta",   "clock_on",
+                                          "frame_number",  "initial_clock", "final_clock",
                                           "initial_frame", "final_frame"};
 #define N_CLOCK_NAMES (sizeof clock_names / sizeof clock_names[0])
 
-void sdr_anim_init(sdr_anim_t *a)
+void
+sdr_anim_init(sdr_anim_t *a)
 {
   memset(a, 0, sizeof *a);
 }
 
-void sdr_define_clock(sdr_parser_t *p, const sdr_anim_t *a)
+void
+sdr_define_clock(sdr_parser_t *p, const sdr_anim_t *a)
 {
   const double vals[N_CLOCK_NAMES] = {a->clock,         a->clock_delta,   a->clock_on ? 1.0 : 0.0,
                                       a->frame_number,  a->initial_clock, a->final_clock,
@@ -638,12 +699,14 @@ void sdr_define_clock(sdr_parser_t *p, const sdr_anim_t *a)
 
 /* The clock's names cannot be declared, undefined or used as loop variables (as in POV-Ray,
  * where they are keywords): 1 (and an error) when name is one. */
-static int clock_name_refused(sdr_parser_t *p, const char *name)
+static int
+clock_name_refused(sdr_parser_t *p, const char *name)
 {
   size_t i;
   for (i = 0; i < N_CLOCK_NAMES; i++)
     if (strcmp(name, clock_names[i]) == 0) {
-      sdr_perr_here(p, "'%s' is set by the animation (--clock, --frames) and cannot be changed", name);
+      sdr_perr_here(p, "'%s' is set by the animation (--clock, --frames) and cannot be changed",
+                    name);
       return 1;
     }
   return 0;
@@ -651,7 +714,8 @@ static int clock_name_refused(sdr_parser_t *p, const char *name)
 
 /* declare -> ('#declare' | '#local') IDENT '=' (expr ';' | object [';'] | pigment [';']
  *            | finish [';']) */
-static void directive_declare(sdr_parser_t *p, int local)
+static void
+directive_declare(sdr_parser_t *p, int local)
 {
   char name[SDR_LEX_MAX_IDENT + 1];
   value_t v;
@@ -662,11 +726,13 @@ static void directive_declare(sdr_parser_t *p, int local)
     sdr_perr_here(p, "expected an identifier");
     return;
   }
-  if (clock_name_refused(p, sdr_peek(p)->text)) return;
+  if (clock_name_refused(p, sdr_peek(p)->text))
+    return;
   strcpy(name, sdr_peek(p)->text);
   sdr_consume(p);
   p->no_expand--;
-  if (!sdr_expect(p, '=')) return;
+  if (!sdr_expect(p, '='))
+    return;
   k = sdr_peek(p)->kind;
   memset(&v, 0, sizeof v);
   if (k == SDR_KW_DENSITY) {
@@ -674,10 +740,12 @@ static void directive_declare(sdr_parser_t *p, int local)
     dens_read_t dr;
     sdr_consume(p);
     sdr_parse_density_block(p, &dr, &kw);
-    if (p->failed) return;
+    if (p->failed)
+      return;
     if (dr.has_appnote) {
-      sdr_perr(p, &dr.appnote_at, "a declared density is POV-Ray's: this keyword belongs to sdray's "
-                              "AppNote shader");
+      sdr_perr(p, &dr.appnote_at,
+               "a declared density is POV-Ray's: this keyword belongs to sdray's "
+               "AppNote shader");
       return;
     }
     sdr_density_as_pov(p, &dr);
@@ -687,10 +755,12 @@ static void directive_declare(sdr_parser_t *p, int local)
     loc_t kw = sdr_here(p);
     size_t mi = 0;
     int r = sdr_parse_media(p, &mi);
-    if (r < 0) return;
+    if (r < 0)
+      return;
     if (r == 0) {
-      sdr_perr(p, &kw, "a declared media must be POV-Ray media (the AppNote shader's media goes "
-                   "directly in its box)");
+      sdr_perr(p, &kw,
+               "a declared media must be POV-Ray media (the AppNote shader's media goes "
+               "directly in its box)");
       return;
     }
     v.type = VT_MEDIA;
@@ -708,16 +778,19 @@ static void directive_declare(sdr_parser_t *p, int local)
     sdr_parse_finish_block(p, v.v);
   } else {
     sdr_parse_expr(p, &v);
-    if (p->failed) return;
+    if (p->failed)
+      return;
     if (v.type == VT_FLOAT || v.type == VT_VECTOR || v.type == VT_COLOR) {
       /* the value is stored before the ';' is read: reading past it may run a directive */
       sym_set(p, name, depth, &v);
-      if (sdr_peek(p)->kind != ';') sdr_perr_here(p, "expected ';' after the value of '%s'", name);
+      if (sdr_peek(p)->kind != ';')
+        sdr_perr_here(p, "expected ';' after the value of '%s'", name);
       sdr_consume(p);
       return;
     }
   }
-  if (p->failed) return;
+  if (p->failed)
+    return;
   sym_set(p, name, depth, &v);
   /* An optional ';' may follow. Looking for it here would run the directive after it inside
    * this one (and a long run of declarations would nest deeper and deeper), so the token
@@ -726,7 +799,8 @@ static void directive_declare(sdr_parser_t *p, int local)
 }
 
 /* include -> '#include' STRING   (relative to the including file) */
-static void directive_include(sdr_parser_t *p)
+static void
+directive_include(sdr_parser_t *p)
 {
   loc_t at = sdr_here(p);
   char path[4096 + SDR_LEX_MAX_STRING + 2], why[512];
@@ -769,7 +843,8 @@ static void directive_include(sdr_parser_t *p)
 
 /* macro -> '#macro' IDENT '(' [IDENT {',' IDENT}] ')' ... '#end'   (the body is kept as text
  * and read again at each call) */
-static void directive_macro(sdr_parser_t *p, const sdr_token_t *d)
+static void
+directive_macro(sdr_parser_t *p, const sdr_token_t *d)
 {
   macro_t m;
   const src_file_t *f;
@@ -799,18 +874,22 @@ static void directive_macro(sdr_parser_t *p, const sdr_token_t *d)
     }
     strcpy(m.params[m.nparams++], sdr_peek(p)->text);
     sdr_consume(p);
-    if (sdr_peek(p)->kind != ')' && !sdr_expect(p, ',')) break;
+    if (sdr_peek(p)->kind != ')' && !sdr_expect(p, ','))
+      break;
   }
   p->no_expand--;
-  if (p->failed) return;
+  if (p->failed)
+    return;
   /* the ')' is consumed without fetching more: the lexer stands at the body's first character */
-  if (!sdr_expect(p, ')')) return;
+  if (!sdr_expect(p, ')'))
+    return;
   f = &p->files[p->nfiles - 1];
   start = f->lx.pos;
   m.line = f->lx.line;
   m.col = f->lx.col;
   m.file = f->name;
-  if (skip_block(p, 0, "#macro", d->line) != SDR_DIR_END) return;
+  if (skip_block(p, 0, "#macro", d->line) != SDR_DIR_END)
+    return;
   m.len = p->skip_end - start;
   m.body = malloc(m.len + 1);
   if (!m.body) {
@@ -832,7 +911,8 @@ static void directive_macro(sdr_parser_t *p, const sdr_token_t *d)
 
 /* call -> MACRO '(' [arg {',' arg}] ')'   (arg: an expression, or any declared identifier):
  * the body is read in place, as a file of its own whose #local names are the parameters. */
-static void invoke_macro(sdr_parser_t *p, size_t mi, const sdr_token_t *t)
+static void
+invoke_macro(sdr_parser_t *p, size_t mi, const sdr_token_t *t)
 {
   value_t args[16];
   int n = 0, saved = p->rel_ok;
@@ -845,7 +925,8 @@ static void invoke_macro(sdr_parser_t *p, size_t mi, const sdr_token_t *t)
     sdr_perr(p, &at, "macro calls and #include nested too deeply (max %d)", MAX_INCLUDE_DEPTH);
     return;
   }
-  if (!sdr_expect(p, '(')) return;
+  if (!sdr_expect(p, '('))
+    return;
   p->rel_ok = 1;
   while (!p->failed && sdr_peek(p)->kind != ')') {
     const sdr_token_t *a = sdr_peek(p);
@@ -860,24 +941,29 @@ static void invoke_macro(sdr_parser_t *p, size_t mi, const sdr_token_t *t)
     } else {
       sdr_parse_expr(p, &args[n++]);
     }
-    if (p->failed || sdr_peek(p)->kind == ')') break;
-    if (!sdr_expect(p, ',')) break;
+    if (p->failed || sdr_peek(p)->kind == ')')
+      break;
+    if (!sdr_expect(p, ','))
+      break;
   }
   p->rel_ok = saved;
-  if (p->failed) return;
+  if (p->failed)
+    return;
   if (n != m->nparams) {
     sdr_perr(p, &at, "macro '%s' takes %d argument%s, not %d", m->name, m->nparams,
-         m->nparams == 1 ? "" : "s", n);
+             m->nparams == 1 ? "" : "s", n);
     return;
   }
-  if (!sdr_expect(p, ')')) return; /* nothing fetched after it: the body comes next */
+  if (!sdr_expect(p, ')'))
+    return; /* nothing fetched after it: the body comes next */
   text = malloc(m->len + 1);
   if (!text) {
     sdr_perr(p, &at, "out of memory");
     return;
   }
   memcpy(text, m->body, m->len);
-  if (sdr_push_file(p, m->file, text, m->len) != 0) return;
+  if (sdr_push_file(p, m->file, text, m->len) != 0)
+    return;
   f = &p->files[p->nfiles - 1];
   free(f->real); /* a macro body is no file of its own: no #include cycle through it */
   f->real = NULL;
@@ -885,11 +971,13 @@ static void invoke_macro(sdr_parser_t *p, size_t mi, const sdr_token_t *t)
   f->lx.col = m->col;
   {
     int i;
-    for (i = 0; i < n; i++) sym_set(p, p->macros[mi].params[i], p->nfiles - 1, &args[i]);
+    for (i = 0; i < n; i++)
+      sym_set(p, p->macros[mi].params[i], p->nfiles - 1, &args[i]);
   }
 }
 
-static void handle_directive(sdr_parser_t *p, const sdr_token_t *d, const char *file)
+static void
+handle_directive(sdr_parser_t *p, const sdr_token_t *d, const char *file)
 {
   loc_t l;
   sdr_loc_of(d, file, &l);
@@ -905,7 +993,8 @@ static void handle_directive(sdr_parser_t *p, const sdr_token_t *d, const char *
   case SDR_DIR_VERSION:
     /* version -> '#version' float ';'  (accepted; the language has one version) */
     sdr_parse_float(p);
-    if (!p->failed && sdr_peek(p)->kind != ';') sdr_perr_here(p, "expected ';' after '#version'");
+    if (!p->failed && sdr_peek(p)->kind != ';')
+      sdr_perr_here(p, "expected ';' after '#version'");
     sdr_consume(p);
     break;
   case SDR_DIR_MACRO: directive_macro(p, d); break;
@@ -922,14 +1011,18 @@ static void handle_directive(sdr_parser_t *p, const sdr_token_t *d, const char *
         sdr_perr_here(p, "undeclared identifier");
       } else {
         long idx = (long)(s - p->syms), *link = &p->depth_head[s->depth];
-        while (*link >= 0 && *link != idx) link = &p->syms[*link].dnext;
-        if (*link == idx) *link = s->dnext;
+        while (*link >= 0 && *link != idx)
+          link = &p->syms[*link].dnext;
+        if (*link == idx)
+          *link = s->dnext;
         sym_remove(p, idx);
         sdr_consume(p);
       }
     }
     break;
-  case SDR_DIR_IF: case SDR_DIR_IFDEF: case SDR_DIR_IFNDEF: directive_if(p, d); break;
+  case SDR_DIR_IF:
+  case SDR_DIR_IFDEF:
+  case SDR_DIR_IFNDEF: directive_if(p, d); break;
   case SDR_DIR_WHILE: directive_while(p, d); break;
   case SDR_DIR_FOR: directive_for(p, d); break;
   default: directive_end(p, d, d->kind); break; /* #else, #elseif, #end */

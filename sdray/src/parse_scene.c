@@ -12,19 +12,22 @@
 
 /* ---- from the store to the scene -------------------------------------------------------- */
 
-static size_t count_tree(const sdr_parser_t *p, size_t idx, size_t *nkids)
+static size_t
+count_tree(const sdr_parser_t *p, size_t idx, size_t *nkids)
 {
   const sdr_object_t *o = &p->objs[idx].o;
   size_t i, n = 1;
   *nkids += o->n_children;
-  for (i = 0; i < o->n_children; i++) n += count_tree(p, p->kids[o->first_child + i], nkids);
+  for (i = 0; i < o->n_children; i++)
+    n += count_tree(p, p->kids[o->first_child + i], nkids);
   return n;
 }
 
 /* Copy a tree into the scene in depth-first order, resolving materials: a shape or CSG without
  * its own pigment (finish) takes the enclosing CSG's, as POV-Ray's textures do. */
-static size_t emit(sdr_parser_t *p, size_t idx, const sdr_material_t *inherited, int no_shadow,
-                   int hollow, const sdr_xform_t *parent)
+static size_t
+emit(sdr_parser_t *p, size_t idx, const sdr_material_t *inherited, int no_shadow, int hollow,
+     const sdr_xform_t *parent)
 {
   sdr_scene_t *s = p->scene;
   const pobj_t *po = &p->objs[idx];
@@ -59,19 +62,23 @@ static size_t emit(sdr_parser_t *p, size_t idx, const sdr_material_t *inherited,
 }
 
 /* A media container below the top level (in a CSG): the first one, or NO_INDEX. */
-static size_t nested_container(const sdr_parser_t *p, size_t idx, int top)
+static size_t
+nested_container(const sdr_parser_t *p, size_t idx, int top)
 {
   const pobj_t *po = &p->objs[idx];
   size_t i;
-  if (!top && po->media_n) return idx;
+  if (!top && po->media_n)
+    return idx;
   for (i = 0; i < po->o.n_children; i++) {
     size_t r = nested_container(p, p->kids[po->o.first_child + i], 0);
-    if (r != NO_INDEX) return r;
+    if (r != NO_INDEX)
+      return r;
   }
   return NO_INDEX;
 }
 
-static void perr_at_line(sdr_parser_t *p, const char *file, int line, const char *fmt, ...)
+static void
+perr_at_line(sdr_parser_t *p, const char *file, int line, const char *fmt, ...)
 {
   loc_t l;
   va_list ap;
@@ -88,7 +95,8 @@ static void perr_at_line(sdr_parser_t *p, const char *file, int line, const char
  * media and density blocks, placed by the transforms written after its interior (POV-Ray's
  * rule); then the bounding box of them all becomes scene->media's box (the domain of the sd-tree
  * modes). Returns 0, or -1 after an error. */
-int sdr_emit_containers(sdr_parser_t *p)
+int
+sdr_emit_containers(sdr_parser_t *p)
 {
   sdr_scene_t *s = p->scene;
   size_t i, nc = 0, nm = 0, nd = 0;
@@ -99,15 +107,18 @@ int sdr_emit_containers(sdr_parser_t *p)
     size_t k, nested = nested_container(p, p->roots[i], 1);
     if (nested != NO_INDEX) {
       sdr_perr(p, &p->objs[nested].media_at,
-           "a media container must be a top-level object (not inside a CSG)");
+               "a media container must be a top-level object (not inside a CSG)");
       return -1;
     }
-    if (!po->media_n) continue;
+    if (!po->media_n)
+      continue;
     nc++;
     nm += po->media_n;
-    for (k = 0; k < po->media_n; k++) nd += p->pmed[po->media_first + k].n_density;
+    for (k = 0; k < po->media_n; k++)
+      nd += p->pmed[po->media_first + k].n_density;
   }
-  if (nc == 0) return 0;
+  if (nc == 0)
+    return 0;
   s->containers = calloc(nc, sizeof *s->containers);
   s->pov_media = calloc(nm, sizeof *s->pov_media);
   s->densities = calloc(nd ? nd : 1, sizeof *s->densities);
@@ -132,32 +143,40 @@ int sdr_emit_containers(sdr_parser_t *p)
     sdr_xform_t after;
     sdr_vec3_t lo, hi;
     size_t k, j;
-    if (!po->media_n) continue;
+    if (!po->media_n)
+      continue;
     if (!po->has_pigment) {
       /* POV-Ray's default pigment is opaque black: the media cannot be seen */
       sdr_pwarn(p, po->media_at.file, po->media_at.line,
-            "the media container has no pigment: POV-Ray renders it opaque black (its default "
-            "pigment), hiding the media; add pigment { rgbt 1 }");
+                "the media container has no pigment: POV-Ray renders it opaque black (its default "
+                "pigment), hiding the media; add pigment { rgbt 1 }");
       continue;
     }
     if (o->mat.transmit != 1.0) {
       sdr_perr(p, &po->media_at,
-           "a media container must be fully transparent (pigment { rgbt 1 })");
+               "a media container must be fully transparent (pigment { rgbt 1 })");
       break;
     }
     /* the domain of the sd-tree: the containers' bounding box */
     sdr_geom_object_bounds(g, s->roots[i], &lo, &hi);
-    if (!(isfinite(lo.x) && isfinite(lo.y) && isfinite(lo.z) && isfinite(hi.x) &&
-          isfinite(hi.y) && isfinite(hi.z))) {
-      sdr_perr(p, &po->media_at, "a media container must be bounded (intersect a plane with a box)");
+    if (!(isfinite(lo.x) && isfinite(lo.y) && isfinite(lo.z) && isfinite(hi.x) && isfinite(hi.y) &&
+          isfinite(hi.z))) {
+      sdr_perr(p, &po->media_at,
+               "a media container must be bounded (intersect a plane with a box)");
       break;
     }
-    if (lo.x < mb->box_min.x) mb->box_min.x = lo.x;
-    if (lo.y < mb->box_min.y) mb->box_min.y = lo.y;
-    if (lo.z < mb->box_min.z) mb->box_min.z = lo.z;
-    if (hi.x > mb->box_max.x) mb->box_max.x = hi.x;
-    if (hi.y > mb->box_max.y) mb->box_max.y = hi.y;
-    if (hi.z > mb->box_max.z) mb->box_max.z = hi.z;
+    if (lo.x < mb->box_min.x)
+      mb->box_min.x = lo.x;
+    if (lo.y < mb->box_min.y)
+      mb->box_min.y = lo.y;
+    if (lo.z < mb->box_min.z)
+      mb->box_min.z = lo.z;
+    if (hi.x > mb->box_max.x)
+      mb->box_max.x = hi.x;
+    if (hi.y > mb->box_max.y)
+      mb->box_max.y = hi.y;
+    if (hi.z > mb->box_max.z)
+      mb->box_max.z = hi.z;
     o->mat.transmit = 1.0; /* the container is not a surface */
     o->container = (int)s->n_containers + 1;
     c = &s->containers[s->n_containers++];
@@ -167,10 +186,12 @@ int sdr_emit_containers(sdr_parser_t *p)
     c->hollow = o->hollow;
     c->no_shadow = o->no_shadow;
     c->line = po->media_at.line;
-    if (!mb->line) mb->line = c->line;
+    if (!mb->line)
+      mb->line = c->line;
     if (!o->hollow)
-      sdr_pwarn(p, po->media_at.file, po->media_at.line,
-            "the media container is not hollow: POV-Ray computes no media in it (add 'hollow')");
+      sdr_pwarn(
+          p, po->media_at.file, po->media_at.line,
+          "the media container is not hollow: POV-Ray computes no media in it (add 'hollow')");
     /* the transforms after the interior: final object -> world after inverse(at interior) */
     after = po->media_base;
     sdr_xform_invert(&after);
@@ -186,15 +207,16 @@ int sdr_emit_containers(sdr_parser_t *p)
       }
     }
   }
-  if (s->n_containers == 0) s->media.present = 0;
+  if (s->n_containers == 0)
+    s->media.present = 0;
   /* POV-Ray: a camera inside a solid that is not hollow sees no media at all */
   for (i = 0; i < p->nroots && !p->failed; i++) {
     const sdr_object_t *o = &s->objects[s->roots[i]];
     if (!o->hollow && sdr_geom_object_inside(g, s->roots[i], s->camera.location)) {
       s->camera_in_solid = o->line;
       sdr_pwarn(p, p->files[0].name, o->line,
-            "the camera is inside this object, which is not hollow: POV-Ray computes no media "
-            "at all then (add 'hollow' to it)");
+                "the camera is inside this object, which is not hollow: POV-Ray computes no media "
+                "at all then (add 'hollow' to it)");
       break;
     }
   }
@@ -202,19 +224,24 @@ int sdr_emit_containers(sdr_parser_t *p)
   return p->failed ? -1 : 0;
 }
 
-int sdr_emit_scene(sdr_parser_t *p)
+int
+sdr_emit_scene(sdr_parser_t *p)
 {
   sdr_scene_t *s = p->scene;
   size_t i, nobj = 0, nkids = 0;
   sdr_material_t def;
-  for (i = 0; i < p->nroots; i++) nobj += count_tree(p, p->roots[i], &nkids);
-  if (nobj == 0) return 0;
+  for (i = 0; i < p->nroots; i++)
+    nobj += count_tree(p, p->roots[i], &nkids);
+  if (nobj == 0)
+    return 0;
   s->objects = calloc(nobj, sizeof *s->objects);
   s->roots = calloc(p->nroots, sizeof *s->roots);
   s->children = calloc(nkids ? nkids : 1, sizeof *s->children);
-  if (s->objects == NULL || s->roots == NULL || s->children == NULL) return -1;
+  if (s->objects == NULL || s->roots == NULL || s->children == NULL)
+    return -1;
   sdr_material_default(&def);
-  for (i = 0; i < p->nroots; i++) s->roots[i] = emit(p, p->roots[i], &def, 0, 0, NULL);
+  for (i = 0; i < p->nroots; i++)
+    s->roots[i] = emit(p, p->roots[i], &def, 0, 0, NULL);
   s->n_roots = p->nroots;
   return 0;
 }

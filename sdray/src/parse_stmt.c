@@ -11,7 +11,8 @@
 /* camera -> 'camera' '{' {camera_item} '}'
  * camera_item -> 'perspective' | 'location' vector | 'look_at' vector | 'angle' float
  *              | 'right' vector | 'up' vector | 'sky' vector | 'direction' vector */
-static void parse_camera(sdr_parser_t *p)
+static void
+parse_camera(sdr_parser_t *p)
 {
   sdr_camera_t *cam = &p->scene->camera;
   loc_t kw = sdr_here(p), at;
@@ -22,18 +23,37 @@ static void parse_camera(sdr_parser_t *p)
   }
   p->camera_line = kw.line;
   p->scene->has_camera = 1;
-  if (!sdr_begin_block(p, "camera", &kw)) return;
+  if (!sdr_begin_block(p, "camera", &kw))
+    return;
   while (!p->failed && !sdr_end_block(p)) {
     int k = sdr_peek(p)->kind;
     at = sdr_here(p);
     switch (k) {
     case SDR_KW_PERSPECTIVE: sdr_consume(p); break;
-    case SDR_KW_LOCATION: sdr_consume(p); cam->location = sdr_parse_vector(p); break;
-    case SDR_KW_LOOK_AT: sdr_consume(p); cam->look_at = sdr_parse_vector(p); break;
-    case SDR_KW_RIGHT: sdr_consume(p); cam->right = sdr_parse_vector(p); break;
-    case SDR_KW_UP: sdr_consume(p); cam->up = sdr_parse_vector(p); break;
-    case SDR_KW_SKY: sdr_consume(p); cam->sky = sdr_parse_vector(p); break;
-    case SDR_KW_DIRECTION: sdr_consume(p); cam->direction = sdr_parse_vector(p); break;
+    case SDR_KW_LOCATION:
+      sdr_consume(p);
+      cam->location = sdr_parse_vector(p);
+      break;
+    case SDR_KW_LOOK_AT:
+      sdr_consume(p);
+      cam->look_at = sdr_parse_vector(p);
+      break;
+    case SDR_KW_RIGHT:
+      sdr_consume(p);
+      cam->right = sdr_parse_vector(p);
+      break;
+    case SDR_KW_UP:
+      sdr_consume(p);
+      cam->up = sdr_parse_vector(p);
+      break;
+    case SDR_KW_SKY:
+      sdr_consume(p);
+      cam->sky = sdr_parse_vector(p);
+      break;
+    case SDR_KW_DIRECTION:
+      sdr_consume(p);
+      cam->direction = sdr_parse_vector(p);
+      break;
     case SDR_KW_ANGLE:
       sdr_consume(p);
       at = sdr_here(p);
@@ -55,7 +75,8 @@ static void parse_camera(sdr_parser_t *p)
  *   | 'shadowless' | 'media_interaction' bool_opt | 'media_attenuation' bool_opt | transform
  * (POV-Ray's meaning: radius and falloff are half angles in degrees for spotlights, lengths for
  * cylinder lights, and only count after 'spotlight' or 'cylinder', as in POV-Ray) */
-static void parse_light(sdr_parser_t *p)
+static void
+parse_light(sdr_parser_t *p)
 {
   sdr_light_t l;
   loc_t kw = sdr_here(p), pa, at;
@@ -66,10 +87,12 @@ static void parse_light(sdr_parser_t *p)
   memset(&l, 0, sizeof l);
   l.media_interaction = 1;
   l.line = kw.line;
-  if (!sdr_begin_block(p, "light_source", &kw)) return;
+  if (!sdr_begin_block(p, "light_source", &kw))
+    return;
   l.location = sdr_parse_vector(p);
   sdr_accept(p, ',');
-  if (!p->failed) l.color = sdr_parse_rgb(p);
+  if (!p->failed)
+    l.color = sdr_parse_rgb(p);
   while (!p->failed && !sdr_end_block(p)) {
     int k = sdr_peek(p)->kind;
     at = sdr_here(p);
@@ -81,8 +104,14 @@ static void parse_light(sdr_parser_t *p)
       continue;
     }
     switch (k) {
-    case SDR_KW_PARALLEL: sdr_consume(p); l.parallel = 1; break;
-    case SDR_KW_SHADOWLESS: sdr_consume(p); l.shadowless = 1; break;
+    case SDR_KW_PARALLEL:
+      sdr_consume(p);
+      l.parallel = 1;
+      break;
+    case SDR_KW_SHADOWLESS:
+      sdr_consume(p);
+      l.shadowless = 1;
+      break;
     case SDR_KW_SPOTLIGHT:
       sdr_consume(p);
       l.kind = SDR_LIGHT_SPOT;
@@ -104,30 +133,48 @@ static void parse_light(sdr_parser_t *p)
       l.point_at = sdr_parse_vector(p);
       has_point_at = 1;
       break;
-    case SDR_KW_RADIUS: case SDR_KW_FALLOFF: case SDR_KW_TIGHTNESS: {
+    case SDR_KW_RADIUS:
+    case SDR_KW_FALLOFF:
+    case SDR_KW_TIGHTNESS: {
       double v;
       sdr_consume(p);
       if (l.kind == SDR_LIGHT_POINT) {
         sdr_perr(p, &at, "'%s' needs 'spotlight' or 'cylinder' before it", sdr_token_kind_name(k));
         return;
       }
-      v = k == SDR_KW_TIGHTNESS ? sdr_parse_nonneg(p, "tightness") : sdr_parse_nonneg(p,
-                                                                            sdr_token_kind_name(k));
+      v = k == SDR_KW_TIGHTNESS ? sdr_parse_nonneg(p, "tightness")
+                                : sdr_parse_nonneg(p, sdr_token_kind_name(k));
       if (k != SDR_KW_TIGHTNESS && l.kind == SDR_LIGHT_SPOT)
         v = cos(v * 3.14159265358979323846 / 180.0);
-      if (k == SDR_KW_RADIUS) l.radius = v;
-      else if (k == SDR_KW_FALLOFF) l.falloff = v;
-      else l.tightness = v;
+      if (k == SDR_KW_RADIUS)
+        l.radius = v;
+      else if (k == SDR_KW_FALLOFF)
+        l.falloff = v;
+      else
+        l.tightness = v;
       break;
     }
-    case SDR_KW_FADE_DISTANCE: sdr_consume(p); l.fade_distance = sdr_parse_float(p); break;
-    case SDR_KW_FADE_POWER: sdr_consume(p); l.fade_power = sdr_parse_nonneg(p, "fade_power"); break;
-    case SDR_KW_MEDIA_INTERACTION: sdr_consume(p); l.media_interaction = sdr_parse_bool_opt(p); break;
-    case SDR_KW_MEDIA_ATTENUATION: sdr_consume(p); l.media_attenuation = sdr_parse_bool_opt(p); break;
+    case SDR_KW_FADE_DISTANCE:
+      sdr_consume(p);
+      l.fade_distance = sdr_parse_float(p);
+      break;
+    case SDR_KW_FADE_POWER:
+      sdr_consume(p);
+      l.fade_power = sdr_parse_nonneg(p, "fade_power");
+      break;
+    case SDR_KW_MEDIA_INTERACTION:
+      sdr_consume(p);
+      l.media_interaction = sdr_parse_bool_opt(p);
+      break;
+    case SDR_KW_MEDIA_ATTENUATION:
+      sdr_consume(p);
+      l.media_attenuation = sdr_parse_bool_opt(p);
+      break;
     default: sdr_bad_item(p, "light_source"); break;
     }
   }
-  if (p->failed) return;
+  if (p->failed)
+    return;
   if (has_point_at && !l.parallel && l.kind == SDR_LIGHT_POINT) {
     sdr_perr(p, &pa, "'point_at' needs 'parallel', 'spotlight' or 'cylinder'");
     return;
@@ -147,11 +194,13 @@ static void parse_light(sdr_parser_t *p)
 
 /* global_settings -> 'global_settings' '{' {'ambient_light' colour | 'assumed_gamma' float
  *                    | 'max_trace_level' int} '}'   (the last two accepted, no effect) */
-static void parse_global_settings(sdr_parser_t *p)
+static void
+parse_global_settings(sdr_parser_t *p)
 {
   loc_t kw = sdr_here(p), at;
   sdr_consume(p);
-  if (!sdr_begin_block(p, "global_settings", &kw)) return;
+  if (!sdr_begin_block(p, "global_settings", &kw))
+    return;
   while (!p->failed && !sdr_end_block(p)) {
     if (sdr_accept(p, SDR_KW_AMBIENT_LIGHT)) {
       at = sdr_here(p);
@@ -170,13 +219,16 @@ static void parse_global_settings(sdr_parser_t *p)
 }
 
 /* background -> 'background' '{' colour '}' */
-static void parse_background(sdr_parser_t *p)
+static void
+parse_background(sdr_parser_t *p)
 {
   loc_t kw = sdr_here(p);
   sdr_consume(p);
-  if (!sdr_begin_block(p, "background", &kw)) return;
+  if (!sdr_begin_block(p, "background", &kw))
+    return;
   p->scene->background = sdr_parse_rgb(p);
-  if (!p->failed && !sdr_end_block(p)) sdr_bad_item(p, "background");
+  if (!p->failed && !sdr_end_block(p))
+    sdr_bad_item(p, "background");
 }
 
 /* render -> 'render' '{' {'width' int | 'height' int | 'rays' int | 'mode' MODE | 'passes' int
@@ -184,13 +236,15 @@ static void parse_background(sdr_parser_t *p)
  *           | 'weight_opacity' float | 'depth' int | 'cache_mb' float | 'threads' int} '}'
  * MODE -> 'march' | 'compatible' | 'on_demand' | 'none'
  * A threshold (absolute error) replaces the tolerance (display error): the later one counts. */
-static void parse_render(sdr_parser_t *p)
+static void
+parse_render(sdr_parser_t *p)
 {
   static const char *const modes[] = {"march", "compatible", "on_demand", "none"};
   sdr_settings_t *st = &p->scene->settings;
   loc_t kw = sdr_here(p), at;
   sdr_consume(p);
-  if (!sdr_begin_block(p, "render", &kw)) return;
+  if (!sdr_begin_block(p, "render", &kw))
+    return;
   while (!p->failed && !sdr_end_block(p)) {
     int k = sdr_peek(p)->kind;
     if (k == SDR_KW_OUTPUT_ALPHA) {
@@ -213,7 +267,8 @@ static void parse_render(sdr_parser_t *p)
     case SDR_KW_RAYS: {
       double r = sdr_parse_float(p);
       int q = r >= 1 && r <= 1024 ? (int)floor(sqrt(r) + 0.5) : 0; /* no overflow in casts */
-      if (p->failed) break;
+      if (p->failed)
+        break;
       if (r != floor(r) || r < 1 || r > 1024 || (double)(q * q) != r) {
         sdr_perr(p, &at, "'rays' must be a perfect square in 1..1024 (1, 4, 9, 16, ...)");
         break;
@@ -222,8 +277,8 @@ static void parse_render(sdr_parser_t *p)
       break;
     }
     case SDR_KW_MODE:
-      st->mode = (sdr_mode_t)sdr_parse_name(p, modes, 4,
-                                        "'march', 'compatible', 'on_demand' or 'none'");
+      st->mode =
+          (sdr_mode_t)sdr_parse_name(p, modes, 4, "'march', 'compatible', 'on_demand' or 'none'");
       break;
     case SDR_KW_PASSES: st->passes = (int)sdr_parse_int(p, "passes", 1, 3); break;
     case SDR_KW_THRESHOLD:
@@ -246,7 +301,8 @@ static void parse_render(sdr_parser_t *p)
 
 /* scene -> {item} EOF
  * item -> camera | light | object | global_settings | background | render */
-void sdr_parse_scene(sdr_parser_t *p)
+void
+sdr_parse_scene(sdr_parser_t *p)
 {
   while (!p->failed && sdr_peek(p)->kind != SDR_TOK_EOF) {
     int k = sdr_peek(p)->kind;

@@ -32,12 +32,12 @@ int sdr_scene_parse(const char *name, const char *text, size_t len, sdr_scene_t 
 /* POV-Ray's animation clock, which the scene reads as the read-only floats clock, clock_delta,
  * clock_on, frame_number, initial_clock, final_clock, initial_frame and final_frame. */
 typedef struct sdr_anim {
-  double clock;          /* the frame's time */
-  double clock_delta;    /* the time between frames (0 for a still image) */
+  double clock;       /* the frame's time */
+  double clock_delta; /* the time between frames (0 for a still image) */
   double initial_clock, final_clock;
-  int frame_number;      /* the frame rendered (0 for a still image) */
+  int frame_number;               /* the frame rendered (0 for a still image) */
   int initial_frame, final_frame; /* the whole sequence (0, 0 for a still image) */
-  int clock_on;          /* 1 while rendering an animation */
+  int clock_on;                   /* 1 while rendering an animation */
 } sdr_anim_t;
 
 /* All zero: a still image, as POV-Ray without animation options (--clock sets clock alone). */

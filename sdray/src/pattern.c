@@ -15,13 +15,15 @@
 /* ---- POV-Ray's noise_generator 3 ------------------------------------------------------------ */
 
 /* POV-Ray's generator: x := x * 1812433253 + 12345 on 32-bit integers, 15 bits from bit 16 on. */
-static unsigned lcg_next(uint32_t *x)
+static unsigned
+lcg_next(uint32_t *x)
 {
   *x = *x * 1812433253u + 12345u;
   return (unsigned)((*x >> 16) & 0x7FFFu);
 }
 
-void sdr_povnoise_init(sdr_povnoise_t *n)
+void
+sdr_povnoise_init(sdr_povnoise_t *n)
 {
   const int N = SDR_POVNOISE_N;
   uint32_t x = 1;
@@ -59,7 +61,8 @@ void sdr_povnoise_init(sdr_povnoise_t *n)
 
 /* the lattice cell and offsets of one coordinate (a large shift keeps floor() of negative
  * coordinates in one integer range, as POV-Ray does) */
-static void setup(double p, int *b0, int *b1, double *r0, double *r1)
+static void
+setup(double p, int *b0, int *b1, double *r0, double *r1)
 {
   double t = p + 10000000.023157213;
   int it = (int)floor(t);
@@ -69,10 +72,19 @@ static void setup(double p, int *b0, int *b1, double *r0, double *r1)
   *r1 = *r0 - 1.0;
 }
 
-static double scurve(double t) { return t * t * (3.0 - 2.0 * t); }
-static double lerp(double t, double a, double b) { return a + t * (b - a); }
+static double
+scurve(double t)
+{
+  return t * t * (3.0 - 2.0 * t);
+}
+static double
+lerp(double t, double a, double b)
+{
+  return a + t * (b - a);
+}
 
-double sdr_povnoise_solid(const sdr_povnoise_t *n, const double p[3])
+double
+sdr_povnoise_solid(const sdr_povnoise_t *n, const double p[3])
 {
   int bx0, bx1, by0, by1, bz0, bz1, b00, b10, b01, b11, i, j;
   double rx0, rx1, ry0, ry1, rz0, rz1, sx, sy, sz, a, b, c, d, u, v;
@@ -89,7 +101,7 @@ double sdr_povnoise_solid(const sdr_povnoise_t *n, const double p[3])
   sx = scurve(rx0);
   sy = scurve(ry0);
   sz = scurve(rz0);
-#define AT(idx, x, y, z) (q = n->grad[idx], (x) * q[0] + (y) * q[1] + (z) * q[2])
+#define AT(idx, x, y, z) (q = n->grad[idx], (x)*q[0] + (y)*q[1] + (z)*q[2])
   u = AT(b00 + bz0, rx0, ry0, rz0);
   v = AT(b10 + bz0, rx1, ry0, rz0);
   a = lerp(sx, u, v);
@@ -108,13 +120,15 @@ double sdr_povnoise_solid(const sdr_povnoise_t *n, const double p[3])
   return lerp(sz, c, d);
 }
 
-double sdr_povnoise(const sdr_povnoise_t *n, const double p[3])
+double
+sdr_povnoise(const sdr_povnoise_t *n, const double p[3])
 {
   double s = 0.5 * (1.59 * sdr_povnoise_solid(n, p) + 0.985);
   return s < 0.0 ? 0.0 : s > 1.0 ? 1.0 : s;
 }
 
-void sdr_povnoise_vec(const sdr_povnoise_t *n, const double p[3], double out[3])
+void
+sdr_povnoise_vec(const sdr_povnoise_t *n, const double p[3], double out[3])
 {
   /* three decorrelated solid noises (offset lattices), scaled to about [-1, 1] */
   static const double off[3][3] = {{0.0, 0.0, 0.0}, {31.416, -17.32, 11.7}, {-7.77, 43.21, -23.9}};
@@ -128,17 +142,20 @@ void sdr_povnoise_vec(const sdr_povnoise_t *n, const double p[3], double out[3])
 /* ---- patterns ------------------------------------------------------------------------------- */
 
 /* POV-Ray's CLIP_DENSITY: a distance r becomes 1 - r on [0, 1], 0 beyond 1 (1 below 0). */
-static double clip_density(double r)
+static double
+clip_density(double r)
 {
   return r < 0.0 ? 1.0 : r > 1.0 ? 0.0 : 1.0 - r;
 }
 
-static int noise_gen(const sdr_density_t *d, const sdr_scene_t *s)
+static int
+noise_gen(const sdr_density_t *d, const sdr_scene_t *s)
 {
   return d->noise_generator ? d->noise_generator : (s->noise_generator ? s->noise_generator : 2);
 }
 
-static double granite(const sdr_povnoise_t *nz, const double p[3], int gen)
+static double
+granite(const sdr_povnoise_t *nz, const double p[3], int gen)
 {
   double v = 0.0, freq = 1.0;
   int i;
@@ -156,7 +173,8 @@ static double granite(const sdr_povnoise_t *nz, const double p[3], int gen)
   return v;
 }
 
-static double wrinkles(const sdr_povnoise_t *nz, const double p[3], int gen)
+static double
+wrinkles(const sdr_povnoise_t *nz, const double p[3], int gen)
 {
   double lambda = 2.0, omega = 0.5, v;
   int i;
@@ -181,7 +199,8 @@ static double wrinkles(const sdr_povnoise_t *nz, const double p[3], int gen)
 }
 
 /* POV-Ray's tricubic kernel through fb (t = 0) and fc (t = 1), in single precision as there. */
-static float intp3(float t, float fa, float fb, float fc, float fd)
+static float
+intp3(float t, float fa, float fb, float fc, float fd)
 {
   float b = (fc - fa) * 0.5f, d = (fd - fb) * 0.5f;
   float e = 2.0f * (fb - fc) + b + d, f = -3.0f * (fb - fc) - 2.0f * b - d;
@@ -190,17 +209,19 @@ static float intp3(float t, float fa, float fb, float fc, float fd)
 
 /* A df3 grid in the unit cube, POV-Ray's density_file pattern: voxel (i, j, k) sits at
  * (i, j, k) / size; trilinear interpolation wraps from the last voxel to the first. */
-static double df3_value(const sdr_grid_t *g, int interp, const double p[3])
+static double
+df3_value(const sdr_grid_t *g, int interp, const double p[3])
 {
   const size_t sx = (size_t)g->nx, sy = (size_t)g->ny, sz = (size_t)g->nz;
   double ex = p[0], ey = p[1], ez = p[2];
-#define V(x, y, z) ((double)g->raw[((z) * sy + (y)) * sx + (x)] / g->raw_max)
+#define V(x, y, z) ((double)g->raw[((z)*sy + (y)) * sx + (x)] / g->raw_max)
   if (!(ex >= 0.0 && ex < 1.0 && ey >= 0.0 && ey < 1.0 && ez >= 0.0 && ez < 1.0) || !sx || !sy ||
       !sz)
     return 0.0;
   switch (interp % 10) {
   case 0: {
-    size_t x = (size_t)(ex * (double)sx), y = (size_t)(ey * (double)sy), z = (size_t)(ez * (double)sz);
+    size_t x = (size_t)(ex * (double)sx), y = (size_t)(ey * (double)sy),
+           z = (size_t)(ez * (double)sz);
     if (x >= sx || y >= sy || z >= sz)
       return 0.0;
     return V(x, y, z);
@@ -215,9 +236,11 @@ static double df3_value(const sdr_grid_t *g, int interp, const double p[3])
     xi = 1.0 - xx;
     yi = 1.0 - yy;
     return ((V(x1, y1, z1) * xi + V(x2, y1, z1) * xx) * yi +
-            (V(x1, y2, z1) * xi + V(x2, y2, z1) * xx) * yy) * (1.0 - zz) +
+            (V(x1, y2, z1) * xi + V(x2, y2, z1) * xx) * yy) *
+               (1.0 - zz) +
            ((V(x1, y1, z2) * xi + V(x2, y1, z2) * xx) * yi +
-            (V(x1, y2, z2) * xi + V(x2, y2, z2) * xx) * yy) * zz;
+            (V(x1, y2, z2) * xi + V(x2, y2, z2) * xx) * yy) *
+               zz;
   }
   default: { /* tricubic; unsigned index arithmetic wraps below 0 as POV-Ray's does */
     double xx = ex * (double)sx, yy = ey * (double)sy, zz = ez * (double)sz;
@@ -250,7 +273,8 @@ static double df3_value(const sdr_grid_t *g, int interp, const double p[3])
 /* An OpenVDB grid: trilinear in index space, zero (the background) outside the active box.
  * unit: the active box fills the unit cube (voxel centres at (i + 1/2) / n); else p is in the
  * grid's world space. */
-static double vdb_value(const sdr_grid_t *g, const float *data, int unit, const double p[3])
+static double
+vdb_value(const sdr_grid_t *g, const float *data, int unit, const double p[3])
 {
   double x[3];
   int n[3] = {g->nx, g->ny, g->nz}, b[3], k;
@@ -287,8 +311,8 @@ static double vdb_value(const sdr_grid_t *g, const float *data, int unit, const 
 }
 
 /* the pattern-space point of world point p: inverse transform, then the turbulence */
-static void pattern_point(const sdr_density_t *d, const sdr_povnoise_t *nz, const double p[3],
-                          double q[3])
+static void
+pattern_point(const sdr_density_t *d, const sdr_povnoise_t *nz, const double p[3], double q[3])
 {
   sdr_vec3_t w = {p[0], p[1], p[2]}, t = sdr_xform_inv_point(&d->xform, w);
   q[0] = t.x, q[1] = t.y, q[2] = t.z;
@@ -309,8 +333,9 @@ static void pattern_point(const sdr_density_t *d, const sdr_povnoise_t *nz, cons
   }
 }
 
-static double raw_value(const sdr_density_t *d, const sdr_scene_t *s, const sdr_povnoise_t *nz,
-                        const double q[3], int emission, int *post)
+static double
+raw_value(const sdr_density_t *d, const sdr_scene_t *s, const sdr_povnoise_t *nz, const double q[3],
+          int emission, int *post)
 {
   double r;
   *post = 1;
@@ -318,8 +343,10 @@ static double raw_value(const sdr_density_t *d, const sdr_scene_t *s, const sdr_
   case SDR_PAT_SPHERICAL: return clip_density(sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2]));
   case SDR_PAT_BOXED:
     r = fabs(q[0]);
-    if (fabs(q[1]) > r) r = fabs(q[1]);
-    if (fabs(q[2]) > r) r = fabs(q[2]);
+    if (fabs(q[1]) > r)
+      r = fabs(q[1]);
+    if (fabs(q[2]) > r)
+      r = fabs(q[2]);
     return clip_density(r);
   case SDR_PAT_CYLINDRICAL: return clip_density(sqrt(q[0] * q[0] + q[2] * q[2]));
   case SDR_PAT_PLANAR: return clip_density(fabs(q[1]));
@@ -327,7 +354,8 @@ static double raw_value(const sdr_density_t *d, const sdr_scene_t *s, const sdr_
   case SDR_PAT_GRADIENT:
     r = q[0] * d->gradient.x + q[1] * d->gradient.y + q[2] * d->gradient.z;
     return r > 1.0 ? fmod(r, 1.0) : r;
-  case SDR_PAT_BOZO: case SDR_PAT_SPOTTED: return sdr_povnoise(nz, q);
+  case SDR_PAT_BOZO:
+  case SDR_PAT_SPOTTED: return sdr_povnoise(nz, q);
   case SDR_PAT_GRANITE: return granite(nz, q, noise_gen(d, s));
   case SDR_PAT_WRINKLES: return wrinkles(nz, q, noise_gen(d, s));
   case SDR_PAT_DENTS: r = sdr_povnoise(nz, q); return r * r * r;
@@ -360,7 +388,8 @@ static double raw_value(const sdr_density_t *d, const sdr_scene_t *s, const sdr_
 }
 
 /* POV-Ray's frequency, phase and wave shaping of a pattern value */
-static double post_value(const sdr_density_t *d, double v)
+static double
+post_value(const sdr_density_t *d, double v)
 {
   if (d->frequency != 0.0)
     v = fmod(v * d->frequency + d->phase, 1.00001);
@@ -379,8 +408,9 @@ static double post_value(const sdr_density_t *d, double v)
   }
 }
 
-static double value_at(const sdr_density_t *d, const sdr_scene_t *s, const sdr_povnoise_t *nz,
-                       const double p[3], int emission)
+static double
+value_at(const sdr_density_t *d, const sdr_scene_t *s, const sdr_povnoise_t *nz, const double p[3],
+         int emission)
 {
   double q[3], v;
   int post;
@@ -389,18 +419,19 @@ static double value_at(const sdr_density_t *d, const sdr_scene_t *s, const sdr_p
   return post ? post_value(d, v) : v;
 }
 
-double sdr_pattern_value(const sdr_density_t *d, const sdr_scene_t *s, const sdr_povnoise_t *nz,
-                         const double p[3])
+double
+sdr_pattern_value(const sdr_density_t *d, const sdr_scene_t *s, const sdr_povnoise_t *nz,
+                  const double p[3])
 {
   return value_at(d, s, nz, p, 0);
 }
 
 /* POV-Ray's colour map lookup: the entries around v, blended linearly (equal values: a step). */
-static sdr_rgb_t map_lookup(const sdr_map_entry_t *m, int n, double v)
+static sdr_rgb_t
+map_lookup(const sdr_map_entry_t *m, int n, double v)
 {
-  static const sdr_map_entry_t bozo_map[6] = {
-      {0.4, {1, 1, 1}}, {0.4, {0, 1, 0}}, {0.6, {0, 1, 0}},
-      {0.6, {0, 0, 1}}, {0.8, {0, 0, 1}}, {0.8, {1, 0, 0}}};
+  static const sdr_map_entry_t bozo_map[6] = {{0.4, {1, 1, 1}}, {0.4, {0, 1, 0}}, {0.6, {0, 1, 0}},
+                                              {0.6, {0, 0, 1}}, {0.8, {0, 0, 1}}, {0.8, {1, 0, 0}}};
   const sdr_map_entry_t *prev, *cur;
   sdr_rgb_t c;
   double f;
@@ -431,8 +462,9 @@ static sdr_rgb_t map_lookup(const sdr_map_entry_t *m, int n, double v)
   return c;
 }
 
-void sdr_density_color(const sdr_density_t *d, const sdr_scene_t *s, const sdr_povnoise_t *nz,
-                       const double p[3], sdr_rgb_t *out, sdr_rgb_t *emission)
+void
+sdr_density_color(const sdr_density_t *d, const sdr_scene_t *s, const sdr_povnoise_t *nz,
+                  const double p[3], sdr_rgb_t *out, sdr_rgb_t *emission)
 {
   int n;
   double v;
@@ -454,8 +486,8 @@ void sdr_density_color(const sdr_density_t *d, const sdr_scene_t *s, const sdr_p
   }
 }
 
-int sdr_density_support(const sdr_density_t *d, const sdr_scene_t *s, sdr_vec3_t *lo,
-                        sdr_vec3_t *hi)
+int
+sdr_density_support(const sdr_density_t *d, const sdr_scene_t *s, sdr_vec3_t *lo, sdr_vec3_t *hi)
 {
   const sdr_grid_t *g;
   int c;
@@ -483,12 +515,18 @@ int sdr_density_support(const sdr_density_t *d, const sdr_scene_t *s, sdr_vec3_t
       q = sdr_xform_point(&g->index_to_world, i);
     }
     w = sdr_xform_point(&d->xform, q);
-    if (w.x < lo->x) lo->x = w.x;
-    if (w.y < lo->y) lo->y = w.y;
-    if (w.z < lo->z) lo->z = w.z;
-    if (w.x > hi->x) hi->x = w.x;
-    if (w.y > hi->y) hi->y = w.y;
-    if (w.z > hi->z) hi->z = w.z;
+    if (w.x < lo->x)
+      lo->x = w.x;
+    if (w.y < lo->y)
+      lo->y = w.y;
+    if (w.z < lo->z)
+      lo->z = w.z;
+    if (w.x > hi->x)
+      hi->x = w.x;
+    if (w.y > hi->y)
+      hi->y = w.y;
+    if (w.z > hi->z)
+      hi->z = w.z;
   }
   return 1;
 }
@@ -497,7 +535,8 @@ int sdr_density_support(const sdr_density_t *d, const sdr_scene_t *s, sdr_vec3_t
 
 #define DF3_MAX_VOXELS (1u << 30)
 
-void sdr_grid_free(sdr_grid_t *g)
+void
+sdr_grid_free(sdr_grid_t *g)
 {
   free(g->data);
   free(g->raw);
@@ -507,7 +546,8 @@ void sdr_grid_free(sdr_grid_t *g)
   memset(g, 0, sizeof *g);
 }
 
-int sdr_df3_read(const char *path, sdr_grid_t *g, char *err, size_t errlen)
+int
+sdr_df3_read(const char *path, sdr_grid_t *g, char *err, size_t errlen)
 {
   FILE *f = fopen(path, "rb");
   unsigned char h[6];

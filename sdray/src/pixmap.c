@@ -13,7 +13,8 @@ static const unsigned char magic[8] = {'s', 'd', 'r', '-', 'p', 'i', 'x', '\n'};
 #define PIXMAP_VERSION 1u
 #define KEY_NONE UINT64_MAX
 
-static void rec_clear(sdr_pixel_rec_t *r)
+static void
+rec_clear(sdr_pixel_rec_t *r)
 {
   memset(r, 0, sizeof *r);
   r->key = KEY_NONE;
@@ -22,18 +23,20 @@ static void rec_clear(sdr_pixel_rec_t *r)
   r->err_color = r->err_opacity = NAN;
 }
 
-int sdr_pixmap_init(sdr_pixmap_t *m, uint32_t width, uint32_t height, uint32_t rays, char *err,
-                    size_t errlen)
+int
+sdr_pixmap_init(sdr_pixmap_t *m, uint32_t width, uint32_t height, uint32_t rays, char *err,
+                size_t errlen)
 {
   memset(m, 0, sizeof *m);
   m->dump_class = -1;
   if (width < 1 || height < 1 || width > SDR_PIXMAP_LIMIT || height > SDR_PIXMAP_LIMIT) {
     sdr_set_err(err, errlen, "pixel map size %ux%u out of range (1..%d per side)", (unsigned)width,
-            (unsigned)height, SDR_PIXMAP_LIMIT);
+                (unsigned)height, SDR_PIXMAP_LIMIT);
     return -1;
   }
   if (rays < 1 || rays > 65535) {
-    sdr_set_err(err, errlen, "pixel map: %u rays per pixel out of range (1..65535)", (unsigned)rays);
+    sdr_set_err(err, errlen, "pixel map: %u rays per pixel out of range (1..65535)",
+                (unsigned)rays);
     return -1;
   }
   m->px = malloc((size_t)width * height * sizeof *m->px);
@@ -46,7 +49,8 @@ int sdr_pixmap_init(sdr_pixmap_t *m, uint32_t width, uint32_t height, uint32_t r
   return 0;
 }
 
-void sdr_pixmap_free(sdr_pixmap_t *m)
+void
+sdr_pixmap_free(sdr_pixmap_t *m)
 {
   if (!m)
     return;
@@ -55,14 +59,16 @@ void sdr_pixmap_free(sdr_pixmap_t *m)
   m->width = m->height = 0;
 }
 
-void sdr_pixmap_clear(sdr_pixmap_t *m)
+void
+sdr_pixmap_clear(sdr_pixmap_t *m)
 {
   size_t i, n = (size_t)m->width * m->height;
   for (i = 0; i < n; i++)
     rec_clear(&m->px[i]);
 }
 
-static float fmax_nan(float a, float b)
+static float
+fmax_nan(float a, float b)
 {
   if (isnan(b))
     return a;
@@ -71,8 +77,9 @@ static float fmax_nan(float a, float b)
   return a;
 }
 
-void sdr_pixmap_note(sdr_pixmap_t *m, int x, int y, int ray, sdr_ray_kind_t kind, uint64_t key,
-                     int cls, int level, int hanging, float err_color, float err_opacity)
+void
+sdr_pixmap_note(sdr_pixmap_t *m, int x, int y, int ray, sdr_ray_kind_t kind, uint64_t key, int cls,
+                int level, int hanging, float err_color, float err_opacity)
 {
   sdr_pixel_rec_t *r;
   if (!m->px || x < 0 || y < 0 || (uint32_t)x >= m->width || (uint32_t)y >= m->height)
@@ -98,7 +105,8 @@ void sdr_pixmap_note(sdr_pixmap_t *m, int x, int y, int ray, sdr_ray_kind_t kind
 
 /* ---- encoding ------------------------------------------------------------------------- */
 
-static uint64_t fnv1a(const unsigned char *p, size_t n)
+static uint64_t
+fnv1a(const unsigned char *p, size_t n)
 {
   uint64_t h = 0xcbf29ce484222325ULL;
   size_t i;
@@ -109,7 +117,8 @@ static uint64_t fnv1a(const unsigned char *p, size_t n)
   return h;
 }
 
-static void put(unsigned char **p, uint64_t v, int bytes)
+static void
+put(unsigned char **p, uint64_t v, int bytes)
 {
   int i;
   for (i = 0; i < bytes; i++)
@@ -117,7 +126,8 @@ static void put(unsigned char **p, uint64_t v, int bytes)
   *p += bytes;
 }
 
-static uint64_t get(const unsigned char **p, int bytes)
+static uint64_t
+get(const unsigned char **p, int bytes)
 {
   uint64_t v = 0;
   int i;
@@ -127,22 +137,24 @@ static uint64_t get(const unsigned char **p, int bytes)
   return v;
 }
 
-static uint32_t float_bits(float f)
+static uint32_t
+float_bits(float f)
 {
   uint32_t u;
   memcpy(&u, &f, sizeof u);
   return u;
 }
 
-static float bits_float(uint32_t u)
+static float
+bits_float(uint32_t u)
 {
   float f;
   memcpy(&f, &u, sizeof f);
   return f;
 }
 
-int sdr_pixmap_encode(const sdr_pixmap_t *m, unsigned char **out, size_t *n, char *err,
-                      size_t errlen)
+int
+sdr_pixmap_encode(const sdr_pixmap_t *m, unsigned char **out, size_t *n, char *err, size_t errlen)
 {
   size_t np = (size_t)m->width * m->height, size, i;
   unsigned char *buf, *p;
@@ -188,7 +200,8 @@ int sdr_pixmap_encode(const sdr_pixmap_t *m, unsigned char **out, size_t *n, cha
   return 0;
 }
 
-int sdr_pixmap_write(const sdr_pixmap_t *m, const char *path, char *err, size_t errlen)
+int
+sdr_pixmap_write(const sdr_pixmap_t *m, const char *path, char *err, size_t errlen)
 {
   unsigned char *buf;
   size_t n;
@@ -203,13 +216,15 @@ int sdr_pixmap_write(const sdr_pixmap_t *m, const char *path, char *err, size_t 
 /* ---- decoding ------------------------------------------------------------------------- */
 
 /* A float field: finite and >= 0, or NaN (unknown). */
-static int error_ok(float f)
+static int
+error_ok(float f)
 {
   return isnan(f) || (isfinite(f) && f >= 0.0f);
 }
 
-int sdr_pixmap_decode(sdr_pixmap_t *m, const unsigned char *data, size_t n, const char *name,
-                      char *err, size_t errlen)
+int
+sdr_pixmap_decode(sdr_pixmap_t *m, const unsigned char *data, size_t n, const char *name, char *err,
+                  size_t errlen)
 {
   const unsigned char *p = data, *tail;
   uint32_t version, w, h, rays, flags;
@@ -225,7 +240,7 @@ int sdr_pixmap_decode(sdr_pixmap_t *m, const unsigned char *data, size_t n, cons
   version = (uint32_t)get(&p, 4);
   if (version != PIXMAP_VERSION) {
     sdr_set_err(err, errlen, "%s: pixel map version %u (this build reads version %u)", name,
-            (unsigned)version, PIXMAP_VERSION);
+                (unsigned)version, PIXMAP_VERSION);
     return -1;
   }
   w = (uint32_t)get(&p, 4);
@@ -240,7 +255,7 @@ int sdr_pixmap_decode(sdr_pixmap_t *m, const unsigned char *data, size_t n, cons
   want = SDR_PIXMAP_HEADER_BYTES + np * SDR_PIXMAP_RECORD_BYTES + 8;
   if (n != want) {
     sdr_set_err(err, errlen, "%s: %zu bytes, but a %ux%u pixel map has %zu (truncated or damaged)",
-            name, n, (unsigned)w, (unsigned)h, want);
+                name, n, (unsigned)w, (unsigned)h, want);
     return -1;
   }
   tail = data + n - 8;
@@ -285,8 +300,8 @@ int sdr_pixmap_decode(sdr_pixmap_t *m, const unsigned char *data, size_t n, cons
     if (pad1 || pad2 || r->kind >= SDR_RAY_KINDS || r->cls < -1 || r->cls > 5 ||
         (uint32_t)r->interpolated + r->marched > rays || r->hanging > r->interpolated ||
         (r->key == KEY_NONE && r->level != 0) || (r->kind == SDR_RAY_NO_MEDIA && r->cls != -1) ||
-        (r->key != KEY_NONE) != sdr_ray_kind_has_leaf(r->kind) ||
-        !error_ok(r->err_color) || !error_ok(r->err_opacity)) {
+        (r->key != KEY_NONE) != sdr_ray_kind_has_leaf(r->kind) || !error_ok(r->err_color) ||
+        !error_ok(r->err_opacity)) {
       sdr_set_err(err, errlen, "%s: pixel (%zu, %zu): invalid record", name, i % w, i / w);
       sdr_pixmap_free(m);
       return -1;
@@ -295,7 +310,8 @@ int sdr_pixmap_decode(sdr_pixmap_t *m, const unsigned char *data, size_t n, cons
   return 0;
 }
 
-int sdr_pixmap_read(sdr_pixmap_t *m, const char *path, char *err, size_t errlen)
+int
+sdr_pixmap_read(sdr_pixmap_t *m, const char *path, char *err, size_t errlen)
 {
   unsigned char head[SDR_PIXMAP_HEADER_BYTES], *data = NULL;
   const unsigned char *p = head + sizeof magic;
@@ -328,15 +344,16 @@ int sdr_pixmap_read(sdr_pixmap_t *m, const char *path, char *err, size_t errlen)
   h = get(&p, 4);
   if (w < 1 || h < 1 || w > SDR_PIXMAP_LIMIT || h > SDR_PIXMAP_LIMIT) {
     close(fd);
-    sdr_set_err(err, errlen, "%s: image size %ux%u out of range", path, (unsigned)w,
-                (unsigned)h);
+    sdr_set_err(err, errlen, "%s: image size %ux%u out of range", path, (unsigned)w, (unsigned)h);
     return -1;
   }
   want = SDR_PIXMAP_HEADER_BYTES + w * h * SDR_PIXMAP_RECORD_BYTES + 8;
   if ((uint64_t)size != want) {
     close(fd);
-    sdr_set_err(err, errlen, "%s: %lld bytes, but a %ux%u pixel map has %llu (truncated or "
-                "damaged)", path, size, (unsigned)w, (unsigned)h, (unsigned long long)want);
+    sdr_set_err(err, errlen,
+                "%s: %lld bytes, but a %ux%u pixel map has %llu (truncated or "
+                "damaged)",
+                path, size, (unsigned)w, (unsigned)h, (unsigned long long)want);
     return -1;
   }
   rc = sdr_file_read_fd(fd, path, (size_t)want, &data, &n, err, errlen);
@@ -348,10 +365,11 @@ int sdr_pixmap_read(sdr_pixmap_t *m, const char *path, char *err, size_t errlen)
   return rc;
 }
 
-const char *sdr_ray_kind_name(int kind)
+const char *
+sdr_ray_kind_name(int kind)
 {
-  static const char *const names[SDR_RAY_KINDS] = {
-      "no media", "interpolated", "depth stop", "not final", "eye inside", "clipped",
-      "resolution limit"};
+  static const char *const names[SDR_RAY_KINDS] = {"no media",        "interpolated", "depth stop",
+                                                   "not final",       "eye inside",   "clipped",
+                                                   "resolution limit"};
   return kind >= 0 && kind < SDR_RAY_KINDS ? names[kind] : "?";
 }

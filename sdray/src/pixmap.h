@@ -34,17 +34,17 @@ typedef enum sdr_ray_kind {
 
 /* 1 for the kinds whose ray a leaf of a tree answered (it has a key and a level): interpolated,
  * depth stop, not final, resolution limit. */
-#define sdr_ray_kind_has_leaf(k)                                                               \
+#define sdr_ray_kind_has_leaf(k)                                                                   \
   (((k) >= SDR_RAY_INTERPOLATED && (k) <= SDR_RAY_NOT_FINAL) || (k) == SDR_RAY_RES_STOP)
 
 /* One pixel. The "centre ray" is ray n / 2 of the pixel's n = k * k stratified rays (row-major
  * on the sub-pixel grid): the centre cell when k is odd. */
 typedef struct sdr_pixel_rec {
-  uint64_t key;         /* node key of the leaf that answered the centre ray (interpolated,
+  uint64_t key;          /* node key of the leaf that answered the centre ray (interpolated,
                          * depth stop or not final), else UINT64_MAX */
-  int8_t cls;           /* plane-pair class of the centre ray (raymap.h), -1 if it has none */
-  uint8_t kind;         /* sdr_ray_kind_t of the centre ray */
-  uint8_t level;        /* level of that leaf (0 when key is UINT64_MAX) */
+  int8_t cls;            /* plane-pair class of the centre ray (raymap.h), -1 if it has none */
+  uint8_t kind;          /* sdr_ray_kind_t of the centre ray */
+  uint8_t level;         /* level of that leaf (0 when key is UINT64_MAX) */
   uint16_t interpolated; /* the pixel's rays answered by interpolation */
   uint16_t hanging;      /* ... of which by a leaf with a hanging vertex when it answered */
   uint16_t marched;      /* the pixel's rays marched directly (any reason) */
@@ -56,12 +56,12 @@ typedef struct sdr_pixel_rec {
 /* A pixel map: width x height records, row-major from the top-left pixel. */
 typedef struct sdr_pixmap {
   uint32_t width, height;
-  uint32_t rays;         /* rays per pixel n */
-  int32_t dump_class;    /* class of the tree written to the companion dump, -1 if none */
-  uint32_t flags;        /* SDR_PIXMAP_* */
-  uint64_t dump_nodes;   /* nodes and vertices of that tree when the map was written: lets a */
+  uint32_t rays;          /* rays per pixel n */
+  int32_t dump_class;     /* class of the tree written to the companion dump, -1 if none */
+  uint32_t flags;         /* SDR_PIXMAP_* */
+  uint64_t dump_nodes;    /* nodes and vertices of that tree when the map was written: lets a */
   uint64_t dump_vertices; /* reader tell that a dump and a map belong together */
-  sdr_pixel_rec_t *px;   /* width * height records, owned */
+  sdr_pixel_rec_t *px;    /* width * height records, owned */
 } sdr_pixmap_t;
 
 /* flags */

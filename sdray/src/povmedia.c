@@ -13,24 +13,24 @@
 
 #include "pattern.h"
 
-#define EPS 1.0e-10              /* POV-Ray's EPSILON */
-#define SHADOW_TOL 1.0e-3        /* POV-Ray's SHADOW_TOLERANCE and SMALL_TOLERANCE */
-#define MAX_DIST 1.0e7           /* POV-Ray's MAX_DISTANCE */
+#define EPS 1.0e-10       /* POV-Ray's EPSILON */
+#define SHADOW_TOL 1.0e-3 /* POV-Ray's SHADOW_TOLERANCE and SMALL_TOLERANCE */
+#define MAX_DIST 1.0e7    /* POV-Ray's MAX_DISTANCE */
 #define MAX_CONTAINERS 64
-#define MAX_PIECE_MEDIA 64       /* media blocks in one piece of a ray */
-#define MAX_SPANS 8              /* pieces of one container along one ray */
-#define MAX_LIT 64               /* lit intervals of one piece */
+#define MAX_PIECE_MEDIA 64 /* media blocks in one piece of a ray */
+#define MAX_SPANS 8        /* pieces of one container along one ray */
+#define MAX_LIT 64         /* lit intervals of one piece */
 
-typedef uint64_t cset_t;         /* a set of containers: bit i = container i */
+typedef uint64_t cset_t; /* a set of containers: bit i = container i */
 
 /* A media block prepared for sampling. */
 typedef struct pmedia {
   const sdr_pov_media_t *m;
   double ext[3], emi[3], sca[3];
-  int constant;                  /* no density: POV-Ray's is_constant */
-  int plain;                     /* no density or the first one plain (the shadow fast path) */
+  int constant; /* no density: POV-Ray's is_constant */
+  int plain;    /* no density or the first one plain (the shadow fast path) */
   int use_ext, use_scat;
-  double *threshold;             /* max_samples variance thresholds (methods 1, 2) */
+  double *threshold; /* max_samples variance thresholds (methods 1, 2) */
 } pmedia_t;
 
 struct sdr_pov {
@@ -38,12 +38,12 @@ struct sdr_pov {
   const sdr_geom_t *g;
   sdr_povnoise_t noise;
   pmedia_t *pm;
-  size_t *mlights, n_mlights;    /* the media-interacting lights */
-  cset_t hollow;                 /* containers whose media POV-Ray computes */
-  cset_t shadowing;              /* containers that dim shadow rays (not no_shadow) */
-  cset_t bounded;                /* containers whose media is zero outside sup_lo..sup_hi */
+  size_t *mlights, n_mlights; /* the media-interacting lights */
+  cset_t hollow;              /* containers whose media POV-Ray computes */
+  cset_t shadowing;           /* containers that dim shadow rays (not no_shadow) */
+  cset_t bounded;             /* containers whose media is zero outside sup_lo..sup_hi */
   double sup_lo[MAX_CONTAINERS][3], sup_hi[MAX_CONTAINERS][3];
-  int disabled;                  /* the camera is inside a solid that is not hollow */
+  int disabled; /* the camera is inside a solid that is not hollow */
 };
 
 /* ---- deterministic random numbers -------------------------------------------------------- */
@@ -52,14 +52,16 @@ typedef struct rng {
   uint64_t s;
 } rng_t;
 
-static uint64_t mix64(uint64_t z)
+static uint64_t
+mix64(uint64_t z)
 {
   z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9u;
   z = (z ^ (z >> 27)) * 0x94d049bb133111ebu;
   return z ^ (z >> 31);
 }
 
-static void rng_seed(rng_t *r, const double *v, int n)
+static void
+rng_seed(rng_t *r, const double *v, int n)
 {
   uint64_t h = 0x9e3779b97f4a7c15u;
   int i;
@@ -71,7 +73,8 @@ static void rng_seed(rng_t *r, const double *v, int n)
   r->s = h;
 }
 
-static double rng_next(rng_t *r)
+static double
+rng_next(rng_t *r)
 {
   r->s += 0x9e3779b97f4a7c15u;
   return (double)(mix64(r->s) >> 11) * (1.0 / 9007199254740992.0);
@@ -81,7 +84,8 @@ static double rng_next(rng_t *r)
 
 /* The regularised upper incomplete gamma Q(a, x) (series below a + 1, continued fraction
  * above). */
-static double gamma_q(double a, double x)
+static double
+gamma_q(double a, double x)
 {
   double gln = lgamma(a);
   if (x <= 0.0)
@@ -104,9 +108,11 @@ static double gamma_q(double a, double x)
       double an = -i * (i - a), del;
       b += 2.0;
       d = an * d + b;
-      if (fabs(d) < 1e-300) d = 1e-300;
+      if (fabs(d) < 1e-300)
+        d = 1e-300;
       c = b + an / c;
-      if (fabs(c) < 1e-300) c = 1e-300;
+      if (fabs(c) < 1e-300)
+        c = 1e-300;
       d = 1.0 / d;
       del = d * c;
       h *= del;
@@ -118,7 +124,8 @@ static double gamma_q(double a, double x)
 }
 
 /* x with P(chi-square(df) > x) = y (Cephes' chdtri), by bisection. */
-static double chdtri(double df, double y)
+static double
+chdtri(double df, double y)
 {
   double lo = 0.0, hi = 1.0;
   int i;
@@ -139,8 +146,8 @@ static double chdtri(double df, double y)
 /* The box outside which all of container c's media is zero (every media has a density of
  * bounded support, an OpenVDB grid: the intersection of its densities' boxes; the container:
  * the union over its media). Returns 0 when some media reaches everywhere. */
-static int container_support(const sdr_scene_t *s, const sdr_container_t *c, double lo[3],
-                             double hi[3])
+static int
+container_support(const sdr_scene_t *s, const sdr_container_t *c, double lo[3], double hi[3])
 {
   size_t k, j;
   int a;
@@ -155,18 +162,26 @@ static int container_support(const sdr_scene_t *s, const sdr_container_t *c, dou
       if (!sdr_density_support(&s->densities[m->first_density + j], s, &l, &h))
         continue;
       bounded = 1;
-      if (l.x > ml[0]) ml[0] = l.x;
-      if (l.y > ml[1]) ml[1] = l.y;
-      if (l.z > ml[2]) ml[2] = l.z;
-      if (h.x < mh[0]) mh[0] = h.x;
-      if (h.y < mh[1]) mh[1] = h.y;
-      if (h.z < mh[2]) mh[2] = h.z;
+      if (l.x > ml[0])
+        ml[0] = l.x;
+      if (l.y > ml[1])
+        ml[1] = l.y;
+      if (l.z > ml[2])
+        ml[2] = l.z;
+      if (h.x < mh[0])
+        mh[0] = h.x;
+      if (h.y < mh[1])
+        mh[1] = h.y;
+      if (h.z < mh[2])
+        mh[2] = h.z;
     }
     if (!bounded)
       return 0;
     for (a = 0; a < 3; a++) {
-      if (ml[a] < lo[a]) lo[a] = ml[a];
-      if (mh[a] > hi[a]) hi[a] = mh[a];
+      if (ml[a] < lo[a])
+        lo[a] = ml[a];
+      if (mh[a] > hi[a])
+        hi[a] = mh[a];
     }
   }
   return c->n_media > 0;
@@ -176,8 +191,9 @@ static int container_support(const sdr_scene_t *s, const sdr_container_t *c, dou
  * their media is zero (density files' active voxels), when they all have one. Returns 0 when
  * nothing is left. POV-Ray has no such files; for them this only moves the samples to where
  * the density is. */
-static int clip_support(const sdr_pov_t *pv, cset_t set, const double o[3], const double d[3],
-                        double *t0, double *t1)
+static int
+clip_support(const sdr_pov_t *pv, cset_t set, const double o[3], const double d[3], double *t0,
+             double *t1)
 {
   double lo[3] = {HUGE_VAL, HUGE_VAL, HUGE_VAL}, hi[3] = {-HUGE_VAL, -HUGE_VAL, -HUGE_VAL};
   double a = *t0, b = *t1;
@@ -189,8 +205,10 @@ static int clip_support(const sdr_pov_t *pv, cset_t set, const double o[3], cons
     if (!((set >> i) & 1u))
       continue;
     for (k = 0; k < 3; k++) {
-      if (pv->sup_lo[i][k] < lo[k]) lo[k] = pv->sup_lo[i][k];
-      if (pv->sup_hi[i][k] > hi[k]) hi[k] = pv->sup_hi[i][k];
+      if (pv->sup_lo[i][k] < lo[k])
+        lo[k] = pv->sup_lo[i][k];
+      if (pv->sup_hi[i][k] > hi[k])
+        hi[k] = pv->sup_hi[i][k];
     }
   }
   for (k = 0; k < 3; k++) {
@@ -200,8 +218,10 @@ static int clip_support(const sdr_pov_t *pv, cset_t set, const double o[3], cons
         double w = u;
         u = v, v = w;
       }
-      if (u > a) a = u;
-      if (v < b) b = v;
+      if (u > a)
+        a = u;
+      if (v < b)
+        b = v;
     } else if (o[k] < lo[k] || o[k] > hi[k]) {
       return 0;
     }
@@ -212,15 +232,15 @@ static int clip_support(const sdr_pov_t *pv, cset_t set, const double o[3], cons
   return 1;
 }
 
-int sdr_pov_new(const sdr_scene_t *s, const sdr_geom_t *g, sdr_pov_t **out, char *err,
-                size_t errlen)
+int
+sdr_pov_new(const sdr_scene_t *s, const sdr_geom_t *g, sdr_pov_t **out, char *err, size_t errlen)
 {
   sdr_pov_t *pv;
   size_t i;
   *out = NULL;
   if (s->n_containers > MAX_CONTAINERS) {
-    snprintf(err, errlen, "too many media containers (%lu, max %d)",
-             (unsigned long)s->n_containers, MAX_CONTAINERS);
+    snprintf(err, errlen, "too many media containers (%lu, max %d)", (unsigned long)s->n_containers,
+             MAX_CONTAINERS);
     return -1;
   }
   pv = calloc(1, sizeof *pv);
@@ -249,8 +269,8 @@ int sdr_pov_new(const sdr_scene_t *s, const sdr_geom_t *g, sdr_pov_t **out, char
     p->emi[0] = m->emission.r, p->emi[1] = m->emission.g, p->emi[2] = m->emission.b;
     p->sca[0] = m->scattering.r, p->sca[1] = m->scattering.g, p->sca[2] = m->scattering.b;
     p->use_scat = p->sca[0] != 0.0 || p->sca[1] != 0.0 || p->sca[2] != 0.0;
-    p->use_ext = p->use_scat || m->absorption.r != 0.0 || m->absorption.g != 0.0 ||
-                 m->absorption.b != 0.0;
+    p->use_ext =
+        p->use_scat || m->absorption.r != 0.0 || m->absorption.g != 0.0 || m->absorption.b != 0.0;
     p->constant = m->n_density == 0;
     p->plain = m->n_density == 0 || s->densities[m->first_density].kind == SDR_PAT_PLAIN;
     p->threshold = calloc((size_t)(m->max_samples > 0 ? m->max_samples : 1), sizeof(double));
@@ -284,7 +304,8 @@ int sdr_pov_new(const sdr_scene_t *s, const sdr_geom_t *g, sdr_pov_t **out, char
   return 0;
 }
 
-void sdr_pov_destroy(sdr_pov_t *pv)
+void
+sdr_pov_destroy(sdr_pov_t *pv)
 {
   size_t i;
   if (!pv)
@@ -299,17 +320,23 @@ void sdr_pov_destroy(sdr_pov_t *pv)
 
 /* ---- lights ------------------------------------------------------------------------------ */
 
-static sdr_vec3_t v3(double x, double y, double z)
+static sdr_vec3_t
+v3(double x, double y, double z)
 {
   sdr_vec3_t v;
   v.x = x, v.y = y, v.z = z;
   return v;
 }
 
-static double dot3(sdr_vec3_t a, sdr_vec3_t b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+static double
+dot3(sdr_vec3_t a, sdr_vec3_t b)
+{
+  return a.x * b.x + a.y * b.y + a.z * b.z;
+}
 
 /* the unit direction location -> point_at (spotlights, parallel and cylinder lights) */
-static sdr_vec3_t light_axis(const sdr_light_t *L)
+static sdr_vec3_t
+light_axis(const sdr_light_t *L)
 {
   sdr_vec3_t d = v3(L->point_at.x - L->location.x, L->point_at.y - L->location.y,
                     L->point_at.z - L->location.z);
@@ -319,7 +346,8 @@ static sdr_vec3_t light_axis(const sdr_light_t *L)
   return d;
 }
 
-sdr_vec3_t sdr_light_ray(const sdr_light_t *L, sdr_vec3_t p, double *dist)
+sdr_vec3_t
+sdr_light_ray(const sdr_light_t *L, sdr_vec3_t p, double *dist)
 {
   sdr_vec3_t w;
   if (L->kind == SDR_LIGHT_CYLINDER) { /* along the beam, toward the light */
@@ -341,7 +369,8 @@ sdr_vec3_t sdr_light_ray(const sdr_light_t *L, sdr_vec3_t p, double *dist)
 }
 
 /* smooth step 0 -> 1 between low and high (POV-Ray's cubic_spline) */
-static double cubic_spline(double low, double high, double pos)
+static double
+cubic_spline(double low, double high, double pos)
 {
   if (pos < low)
     return 0.0;
@@ -351,7 +380,8 @@ static double cubic_spline(double low, double high, double pos)
   return (3.0 - 2.0 * pos) * pos * pos;
 }
 
-double sdr_light_attenuation(const sdr_light_t *L, sdr_vec3_t p, sdr_vec3_t w, double dist)
+double
+sdr_light_attenuation(const sdr_light_t *L, sdr_vec3_t p, sdr_vec3_t w, double dist)
 {
   double a = 1.0;
   if (L->kind == SDR_LIGHT_SPOT) {
@@ -364,8 +394,8 @@ double sdr_light_attenuation(const sdr_light_t *L, sdr_vec3_t p, sdr_vec3_t w, d
     if (L->radius > 0.0 && c < L->radius)
       a *= cubic_spline(L->falloff, L->radius, c);
   } else if (L->kind == SDR_LIGHT_CYLINDER) {
-    sdr_vec3_t ax = light_axis(L), v = v3(p.x - L->location.x, p.y - L->location.y,
-                                          p.z - L->location.z), q;
+    sdr_vec3_t ax = light_axis(L),
+               v = v3(p.x - L->location.x, p.y - L->location.y, p.z - L->location.z), q;
     double k = dot3(v, ax), len;
     if (!(k > 0.0))
       return 0.0;
@@ -394,16 +424,16 @@ typedef struct piece {
   const sdr_pov_t *pv;
   const pmedia_t *med[MAX_PIECE_MEDIA];
   int nmed;
-  cset_t set;                    /* the containers the piece lies in */
+  cset_t set; /* the containers the piece lies in */
   double o[3], d[3], depth;
-  int shadow;                    /* a shadow ray: extinction only */
+  int shadow; /* a shadow ray: extinction only */
   rng_t *rng;
-  const pmedia_t *im;            /* the media with the most intervals: its settings rule */
+  const pmedia_t *im; /* the media with the most intervals: its settings rule */
   double aa_threshold;
-  int use_scat, use_ext, fast;   /* fast: POV-Ray's all_constant_and_light_ray */
+  int use_scat, use_ext, fast; /* fast: POV-Ray's all_constant_and_light_ray */
   lit_light_t lights[MAX_LIT];
   int nl;
-  long samples;                  /* density samples taken */
+  long samples; /* density samples taken */
 } piece_t;
 
 typedef struct ival {
@@ -418,7 +448,8 @@ static double shadow_transmit(const sdr_pov_t *pv, sdr_vec3_t p, sdr_vec3_t w, d
 
 /* The light of media-interacting light l at point h of the piece (POV-Ray's TestShadow): 0 when
  * none arrives. */
-static int light_at(const piece_t *pc, size_t li, sdr_vec3_t h, double col[3], sdr_vec3_t *w)
+static int
+light_at(const piece_t *pc, size_t li, sdr_vec3_t h, double col[3], sdr_vec3_t *w)
 {
   const sdr_pov_t *pv = pc->pv;
   const sdr_light_t *L = &pv->s->lights[li];
@@ -438,7 +469,8 @@ static int light_at(const piece_t *pc, size_t li, sdr_vec3_t h, double col[3], s
 }
 
 /* POV-Ray's phase functions, averaged over the media of the piece (isotropic = 1). */
-static double phase_avg(const piece_t *pc, double alpha)
+static double
+phase_avg(const piece_t *pc, double alpha)
 {
   double k = 0.0;
   int i;
@@ -446,7 +478,9 @@ static double phase_avg(const piece_t *pc, double alpha)
     const sdr_pov_media_t *m = pc->med[i]->m;
     switch (m->type) {
     case SDR_SCATTER_RAYLEIGH: k += 0.799372013 * (1.0 + alpha * alpha); break;
-    case SDR_SCATTER_MIE_HAZY: k += 0.576655375 * (1.0 + 9.0 * pow(0.5 * (1.0 + alpha), 8.0)); break;
+    case SDR_SCATTER_MIE_HAZY:
+      k += 0.576655375 * (1.0 + 9.0 * pow(0.5 * (1.0 + alpha), 8.0));
+      break;
     case SDR_SCATTER_MIE_MURKY:
       k += 0.495714547 * (1.0 + 50.0 * pow(0.5 * (1.0 + alpha), 32.0));
       break;
@@ -464,7 +498,8 @@ static double phase_avg(const piece_t *pc, double alpha)
 /* One media sample at fraction d0 of interval iv (POV-Ray's ComputeOneMediaSample): *col gets
  * the emitted and scattered light times the interval length, *od the optical depth estimate of
  * the whole interval; methods 1 and 2 also accumulate into the interval. */
-static void sample(piece_t *pc, ival_t *iv, double d0, int method, double col[3], double od[3])
+static void
+sample(piece_t *pc, ival_t *iv, double d0, int method, double col[3], double od[3])
 {
   const sdr_pov_t *pv = pc->pv;
   const sdr_scene_t *s = pv->s;
@@ -519,7 +554,8 @@ static void sample(piece_t *pc, ival_t *iv, double d0, int method, double col[3]
   iv->samples++;
 }
 
-static double cdist(const double a[3], const double b[3])
+static double
+cdist(const double a[3], const double b[3])
 {
   return fabs(a[0] - b[0]) + fabs(a[1] - b[1]) + fabs(a[2] - b[2]);
 }
@@ -527,9 +563,9 @@ static double cdist(const double a[3], const double b[3])
 /* POV-Ray's adaptive refinement of [d1, d3] (fractions of the interval): the samples at the ends
  * and the middle are averaged 1:1:1, halves refined where neighbours differ by more than
  * aa_threshold, to depth. */
-static void refine(piece_t *pc, ival_t *iv, double d1, double d3, const double C1[3],
-                   const double C3[3], const double o1[3], const double o3[3], int depth,
-                   double R[3], double O[3])
+static void
+refine(piece_t *pc, ival_t *iv, double d1, double d3, const double C1[3], const double C3[3],
+       const double o1[3], const double o3[3], int depth, double R[3], double O[3])
 {
   double jitter = pc->im->m->jitter, d2 = 0.5 * (d1 + d3), C2[3], o2[3], R2[3], O2[3];
   int c;
@@ -562,7 +598,8 @@ static void refine(piece_t *pc, ival_t *iv, double d1, double d3, const double C
 /* Method 3 on one interval (POV-Ray 3.7.0: samples/2 + 1 sub-intervals of 1/(that + 1) of the
  * interval each, so the last stretch of the interval is not sampled; each sub-interval's light
  * is attenuated by the optical depth before it). */
-static void adaptive(piece_t *pc, ival_t *iv)
+static void
+adaptive(piece_t *pc, ival_t *iv)
 {
   const sdr_pov_media_t *m = pc->im->m;
   int sc = (int)(m->min_samples / 2.0) + 1, j, c;
@@ -588,7 +625,8 @@ static void adaptive(piece_t *pc, ival_t *iv)
 }
 
 /* Methods 1 and 2 (and the shadow rays of constant media) on one interval. */
-static void regular(piece_t *pc, ival_t *iv)
+static void
+regular(piece_t *pc, ival_t *iv)
 {
   const sdr_pov_media_t *m = pc->im->m;
   int j, c, N = m->min_samples;
@@ -617,11 +655,11 @@ static void regular(piece_t *pc, ival_t *iv)
 }
 
 /* POV-Ray's spotlight cone along the piece: the lit stretch [*t1, *t2], or 0. */
-static int spot_interval(const piece_t *pc, const sdr_light_t *L, double *d1, double *d2)
+static int
+spot_interval(const piece_t *pc, const sdr_light_t *L, double *d1, double *d2)
 {
   sdr_vec3_t ax = light_axis(L), dir = v3(pc->d[0], pc->d[1], pc->d[2]);
-  sdr_vec3_t V1 = v3(pc->o[0] - L->location.x, pc->o[1] - L->location.y,
-                     pc->o[2] - L->location.z);
+  sdr_vec3_t V1 = v3(pc->o[0] - L->location.x, pc->o[1] - L->location.y, pc->o[2] - L->location.z);
   double m = 1.0 / (L->falloff * L->falloff), k1 = dot3(dir, ax), k2 = dot3(V1, ax);
   double l = sqrt(dot3(V1, V1)), k3, k4, a, b, c, d;
   int inside = l > EPS ? (k2 / l >= L->falloff) : 0;
@@ -688,11 +726,11 @@ static int spot_interval(const piece_t *pc, const sdr_light_t *L, double *d1, do
 }
 
 /* POV-Ray's cylinder-light beam along the piece. */
-static int cylinder_interval(const piece_t *pc, const sdr_light_t *L, double *d1, double *d2)
+static int
+cylinder_interval(const piece_t *pc, const sdr_light_t *L, double *d1, double *d2)
 {
   sdr_vec3_t ax = light_axis(L), dir = v3(pc->d[0], pc->d[1], pc->d[2]);
-  sdr_vec3_t V1 = v3(pc->o[0] - L->location.x, pc->o[1] - L->location.y,
-                     pc->o[2] - L->location.z);
+  sdr_vec3_t V1 = v3(pc->o[0] - L->location.x, pc->o[1] - L->location.y, pc->o[2] - L->location.z);
   double k1 = dot3(dir, ax), k2 = dot3(V1, ax), a, b, c, d, k3, k4;
   if (k1 <= 0.0 && k2 < 0.0)
     return 0;
@@ -731,7 +769,8 @@ static int cylinder_interval(const piece_t *pc, const sdr_light_t *L, double *d1
   return 0;
 }
 
-static int cmp_double(const void *a, const void *b)
+static int
+cmp_double(const void *a, const void *b)
 {
   double x = *(const double *)a, y = *(const double *)b;
   return x < y ? -1 : x > y;
@@ -739,7 +778,8 @@ static int cmp_double(const void *a, const void *b)
 
 /* Add interval [s0, s0 + ds) to the running result (POV-Ray's ComputeMediaColour, one interval
  * at a time: Te += te / samples * exp(-Od); Od += od / samples). */
-static void run_interval(piece_t *pc, int lit, double s0, double ds, double Te[3], double Od[3])
+static void
+run_interval(piece_t *pc, int lit, double s0, double ds, double Te[3], double Od[3])
 {
   ival_t iv;
   int c;
@@ -762,11 +802,15 @@ static void run_interval(piece_t *pc, int lit, double s0, double ds, double Te[3
 
 /* The media of one piece (POV-Ray's ComputeMedia): Te, the light it sends toward the piece's
  * start, and Od, its optical depth, per channel. */
-static void piece_media(piece_t *pc, double Te[3], double Od[3])
+static void
+piece_media(piece_t *pc, double Te[3], double Od[3])
 {
   const sdr_pov_t *pv = pc->pv;
   double s0[MAX_LIT], s1[MAX_LIT];
-  struct { int lit; double a, b; } li[2 * MAX_LIT + 2];
+  struct {
+    int lit;
+    double a, b;
+  } li[2 * MAX_LIT + 2];
   int nli = 0, i, j, intervals;
   const pmedia_t *im = pc->med[0];
   Te[0] = Te[1] = Te[2] = Od[0] = Od[1] = Od[2] = 0.0;
@@ -873,7 +917,8 @@ static void piece_media(piece_t *pc, double Te[3], double Od[3])
 
 /* Fill the piece's media list from the container set (in container order). 0 when the piece
  * has no media POV-Ray would compute (empty, or a container that is not hollow). */
-static int piece_setup(piece_t *pc, const sdr_pov_t *pv, cset_t set)
+static int
+piece_setup(piece_t *pc, const sdr_pov_t *pv, cset_t set)
 {
   const sdr_scene_t *s = pv->s;
   size_t i, k;
@@ -900,7 +945,8 @@ typedef struct cross {
   int c;
 } cross_t;
 
-static int cmp_cross(const void *a, const void *b)
+static int
+cmp_cross(const void *a, const void *b)
 {
   const cross_t *x = a, *y = b;
   return x->t < y->t ? -1 : x->t > y->t ? 1 : x->c - y->c;
@@ -908,8 +954,9 @@ static int cmp_cross(const void *a, const void *b)
 
 /* The boundary crossings in (t0, t1) of the containers in mask (sorted) and the set of those
  * the ray is inside at t0. */
-static int crossings(const sdr_pov_t *pv, cset_t mask, sdr_vec3_t o, sdr_vec3_t d, double t0,
-                     double t1, cross_t *out, int max, cset_t *start)
+static int
+crossings(const sdr_pov_t *pv, cset_t mask, sdr_vec3_t o, sdr_vec3_t d, double t0, double t1,
+          cross_t *out, int max, cset_t *start)
 {
   const sdr_scene_t *s = pv->s;
   size_t i;
@@ -936,8 +983,9 @@ static int crossings(const sdr_pov_t *pv, cset_t mask, sdr_vec3_t o, sdr_vec3_t 
 /* The transmittance of the container media between p and the light (POV-Ray's shadow ray: the
  * media of each container is taken over the stretch that ends where the ray leaves or enters a
  * container, starting from the set the point lies in). */
-static double shadow_transmit(const sdr_pov_t *pv, sdr_vec3_t p, sdr_vec3_t w, double dist,
-                              cset_t set, rng_t *rng, double T[3])
+static double
+shadow_transmit(const sdr_pov_t *pv, sdr_vec3_t p, sdr_vec3_t w, double dist, cset_t set,
+                rng_t *rng, double T[3])
 {
   cross_t cr[MAX_CONTAINERS * MAX_SPANS * 2];
   cset_t ignored;
@@ -969,12 +1017,12 @@ static double shadow_transmit(const sdr_pov_t *pv, sdr_vec3_t p, sdr_vec3_t w, d
   return T[0];
 }
 
-long sdr_pov_ray(const sdr_pov_t *pv, sdr_vec3_t o, sdr_vec3_t d, double t0, double t1,
-                 sdr_smoke_t *out)
+long
+sdr_pov_ray(const sdr_pov_t *pv, sdr_vec3_t o, sdr_vec3_t d, double t0, double t1, sdr_smoke_t *out)
 {
   cross_t cr[MAX_CONTAINERS * MAX_SPANS * 2 + 1];
-  cset_t set, all = pv->s->n_containers >= 64 ? ~(cset_t)0
-                                              : (((cset_t)1 << pv->s->n_containers) - 1);
+  cset_t set,
+      all = pv->s->n_containers >= 64 ? ~(cset_t)0 : (((cset_t)1 << pv->s->n_containers) - 1);
   double C[3] = {0, 0, 0}, T[3] = {1, 1, 1}, start = t0;
   double seed[7] = {o.x, o.y, o.z, d.x, d.y, d.z, t1};
   long samples = 0;
@@ -1013,8 +1061,9 @@ long sdr_pov_ray(const sdr_pov_t *pv, sdr_vec3_t o, sdr_vec3_t d, double t0, dou
   return samples;
 }
 
-int sdr_pov_surface_light(const sdr_pov_t *pv, size_t li, sdr_vec3_t p, sdr_vec3_t o,
-                          sdr_vec3_t d, double t_hit, sdr_rgb_t *col, sdr_vec3_t *dir)
+int
+sdr_pov_surface_light(const sdr_pov_t *pv, size_t li, sdr_vec3_t p, sdr_vec3_t o, sdr_vec3_t d,
+                      double t_hit, sdr_rgb_t *col, sdr_vec3_t *dir)
 {
   const sdr_light_t *L = &pv->s->lights[li];
   double dist, a, T[3];
@@ -1034,8 +1083,7 @@ int sdr_pov_surface_light(const sdr_pov_t *pv, size_t li, sdr_vec3_t p, sdr_vec3
     cset_t start, set = 0;
     int n, i;
     /* the containers the eye ray is inside when it reaches the surface */
-    n = crossings(pv, pv->shadowing, o, d, 0.0, t_hit, cr, (int)(sizeof cr / sizeof cr[0]),
-                  &start);
+    n = crossings(pv, pv->shadowing, o, d, 0.0, t_hit, cr, (int)(sizeof cr / sizeof cr[0]), &start);
     set = start;
     for (i = 0; i < n; i++)
       set ^= (cset_t)1 << cr[i].c;

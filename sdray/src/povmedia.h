@@ -53,8 +53,8 @@ long sdr_pov_ray(const sdr_pov_t *pv, sdr_vec3_t o, sdr_vec3_t d, double t0, dou
  * t = t_hit: attenuation (spotlight, cylinder, fade), shadows and the container media on the way,
  * POV-Ray's TestShadow. Returns 0 when no light arrives, else 1 with *col and the unit direction
  * toward the light in *dir. */
-int sdr_pov_surface_light(const sdr_pov_t *pv, size_t li, sdr_vec3_t p, sdr_vec3_t o,
-                          sdr_vec3_t d, double t_hit, sdr_rgb_t *col, sdr_vec3_t *dir);
+int sdr_pov_surface_light(const sdr_pov_t *pv, size_t li, sdr_vec3_t p, sdr_vec3_t o, sdr_vec3_t d,
+                          double t_hit, sdr_rgb_t *col, sdr_vec3_t *dir);
 
 /* POV-Ray's Attenuate_Light: the spotlight / cylinder falloff and the fade of light L at a
  * point that sees the light in unit direction w (toward it) at shadow-ray distance dist, from

@@ -3,19 +3,22 @@
 
 #include <math.h>
 
-static void to_arr(sdr_vec3_t v, double a[3])
+static void
+to_arr(sdr_vec3_t v, double a[3])
 {
   a[0] = v.x, a[1] = v.y, a[2] = v.z;
 }
 
-static sdr_vec3_t from_arr(const double a[3])
+static sdr_vec3_t
+from_arr(const double a[3])
 {
   sdr_vec3_t v;
   v.x = a[0], v.y = a[1], v.z = a[2];
   return v;
 }
 
-int sdr_raymap_init(sdr_raymap_t *m, sdr_vec3_t box_min, sdr_vec3_t box_max)
+int
+sdr_raymap_init(sdr_raymap_t *m, sdr_vec3_t box_min, sdr_vec3_t box_max)
 {
   int k, c;
   to_arr(box_min, m->lo);
@@ -37,7 +40,8 @@ int sdr_raymap_init(sdr_raymap_t *m, sdr_vec3_t box_min, sdr_vec3_t box_max)
   return 0;
 }
 
-int sdr_raymap_class(sdr_vec3_t d)
+int
+sdr_raymap_class(sdr_vec3_t d)
 {
   double a[3];
   int k = 0;
@@ -50,13 +54,15 @@ int sdr_raymap_class(sdr_vec3_t d)
 }
 
 /* The planes of class c: front (entered first) and back coordinates along its axis. */
-static void planes(const sdr_raymap_t *m, int c, double *front, double *back)
+static void
+planes(const sdr_raymap_t *m, int c, double *front, double *back)
 {
   *front = m->front[c];
   *back = m->back[c];
 }
 
-int sdr_raymap_eye_plane(sdr_raymap_t *m, int cls, const double eye[3], double slab)
+int
+sdr_raymap_eye_plane(sdr_raymap_t *m, int cls, const double eye[3], double slab)
 {
   const int ax = cls / 2;
   int i;
@@ -78,7 +84,8 @@ int sdr_raymap_eye_plane(sdr_raymap_t *m, int cls, const double eye[3], double s
   return 0;
 }
 
-int sdr_raymap_point(const sdr_raymap_t *m, sdr_vec3_t o, sdr_vec3_t d, int *cls, double x[4])
+int
+sdr_raymap_point(const sdr_raymap_t *m, sdr_vec3_t o, sdr_vec3_t d, int *cls, double x[4])
 {
   double oo[3], dd[3], pf, pb;
   int c, ax, i;
@@ -102,8 +109,9 @@ int sdr_raymap_point(const sdr_raymap_t *m, sdr_vec3_t o, sdr_vec3_t d, int *cls
   return 0;
 }
 
-void sdr_raymap_line(const sdr_raymap_t *m, int cls, const double x[4], sdr_vec3_t *front,
-                     sdr_vec3_t *back)
+void
+sdr_raymap_line(const sdr_raymap_t *m, int cls, const double x[4], sdr_vec3_t *front,
+                sdr_vec3_t *back)
 {
   double f[3], b[3], pf, pb;
   int ax = cls / 2, i;
@@ -119,8 +127,9 @@ void sdr_raymap_line(const sdr_raymap_t *m, int cls, const double x[4], sdr_vec3
   *back = from_arr(b);
 }
 
-int sdr_box_clip(const double lo[3], const double hi[3], const double o[3], const double d[3],
-                 double *t0, double *t1)
+int
+sdr_box_clip(const double lo[3], const double hi[3], const double o[3], const double d[3],
+             double *t0, double *t1)
 {
   int k;
   for (k = 0; k < 3; k++) {
@@ -145,8 +154,8 @@ int sdr_box_clip(const double lo[3], const double hi[3], const double o[3], cons
   return *t0 < *t1;
 }
 
-int sdr_raymap_segment(const sdr_raymap_t *m, int cls, const double x[4], sdr_vec3_t *a,
-                       sdr_vec3_t *b)
+int
+sdr_raymap_segment(const sdr_raymap_t *m, int cls, const double x[4], sdr_vec3_t *a, sdr_vec3_t *b)
 {
   sdr_vec3_t fv, bv;
   double f[3], e[3], d[3], t0 = -HUGE_VAL, t1 = HUGE_VAL, p[3], q[3];
@@ -168,7 +177,8 @@ int sdr_raymap_segment(const sdr_raymap_t *m, int cls, const double x[4], sdr_ve
   return 1;
 }
 
-const char *sdr_raymap_class_name(int cls)
+const char *
+sdr_raymap_class_name(int cls)
 {
   static const char *const names[SDR_RAYMAP_CLASSES] = {"+X", "-X", "+Y", "-Y", "+Z", "-Z"};
   return cls >= 0 && cls < SDR_RAYMAP_CLASSES ? names[cls] : "?";

@@ -29,10 +29,10 @@ extern "C" {
 
 /* The media box and the 4D domains of its 6 classes. */
 typedef struct sdr_raymap {
-  double lo[3], hi[3];                       /* the media box */
-  double front[SDR_RAYMAP_CLASSES];          /* per class: the front and back planes' coordinate */
-  double back[SDR_RAYMAP_CLASSES];           /* along its axis (the box faces, see init) */
-  double dom_lo[SDR_RAYMAP_CLASSES][4];      /* per class: s, t, u, v lower bounds */
+  double lo[3], hi[3];                  /* the media box */
+  double front[SDR_RAYMAP_CLASSES];     /* per class: the front and back planes' coordinate */
+  double back[SDR_RAYMAP_CLASSES];      /* along its axis (the box faces, see init) */
+  double dom_lo[SDR_RAYMAP_CLASSES][4]; /* per class: s, t, u, v lower bounds */
   double dom_hi[SDR_RAYMAP_CLASSES][4];
 } sdr_raymap_t;
 

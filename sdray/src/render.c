@@ -25,17 +25,35 @@ struct sdr_renderer {
   int width, height;
 };
 
-static sdr_vec3_t v3(double x, double y, double z)
+static sdr_vec3_t
+v3(double x, double y, double z)
 {
   sdr_vec3_t v;
   v.x = x, v.y = y, v.z = z;
   return v;
 }
-static sdr_vec3_t vsub(sdr_vec3_t a, sdr_vec3_t b) { return v3(a.x - b.x, a.y - b.y, a.z - b.z); }
-static double vdot(sdr_vec3_t a, sdr_vec3_t b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
-static double vlen(sdr_vec3_t a) { return sqrt(vdot(a, a)); }
-static sdr_vec3_t vscale(sdr_vec3_t a, double k) { return v3(a.x * k, a.y * k, a.z * k); }
-static sdr_vec3_t vcross(sdr_vec3_t a, sdr_vec3_t b)
+static sdr_vec3_t
+vsub(sdr_vec3_t a, sdr_vec3_t b)
+{
+  return v3(a.x - b.x, a.y - b.y, a.z - b.z);
+}
+static double
+vdot(sdr_vec3_t a, sdr_vec3_t b)
+{
+  return a.x * b.x + a.y * b.y + a.z * b.z;
+}
+static double
+vlen(sdr_vec3_t a)
+{
+  return sqrt(vdot(a, a));
+}
+static sdr_vec3_t
+vscale(sdr_vec3_t a, double k)
+{
+  return v3(a.x * k, a.y * k, a.z * k);
+}
+static sdr_vec3_t
+vcross(sdr_vec3_t a, sdr_vec3_t b)
 {
   return v3(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
 }
@@ -43,7 +61,8 @@ static sdr_vec3_t vcross(sdr_vec3_t a, sdr_vec3_t b)
 /* POV-Ray's camera set-up: angle fixes the direction length from the right vector; look_at
  * turns direction toward the target and rebuilds right and up from sky, keeping the lengths and
  * the handedness of the given vectors (left-handed by default). */
-static int camera_setup(sdr_renderer_t *r, char *err, size_t errlen)
+static int
+camera_setup(sdr_renderer_t *r, char *err, size_t errlen)
 {
   const sdr_camera_t *c = &r->s->camera;
   sdr_vec3_t dir = c->direction, right = c->right, up = c->up, to;
@@ -82,7 +101,8 @@ static int camera_setup(sdr_renderer_t *r, char *err, size_t errlen)
   return 0;
 }
 
-int sdr_renderer_new(const sdr_scene_t *s, sdr_renderer_t **out, char *err, size_t errlen)
+int
+sdr_renderer_new(const sdr_scene_t *s, sdr_renderer_t **out, char *err, size_t errlen)
 {
   sdr_renderer_t *r;
   *out = NULL;
@@ -111,7 +131,8 @@ int sdr_renderer_new(const sdr_scene_t *s, sdr_renderer_t **out, char *err, size
   return 0;
 }
 
-void sdr_renderer_destroy(sdr_renderer_t *r)
+void
+sdr_renderer_destroy(sdr_renderer_t *r)
 {
   if (!r)
     return;
@@ -121,29 +142,33 @@ void sdr_renderer_destroy(sdr_renderer_t *r)
   free(r);
 }
 
-const sdr_scene_t *sdr_renderer_scene(const sdr_renderer_t *r)
+const sdr_scene_t *
+sdr_renderer_scene(const sdr_renderer_t *r)
 {
   return r->s;
 }
 
-const struct sdr_geom *sdr_renderer_geom(const sdr_renderer_t *r)
+const struct sdr_geom *
+sdr_renderer_geom(const sdr_renderer_t *r)
 {
   return r->g;
 }
 
-void sdr_renderer_eye_ray(const sdr_renderer_t *r, double px, double py, sdr_vec3_t *origin,
-                          sdr_vec3_t *dir)
+void
+sdr_renderer_eye_ray(const sdr_renderer_t *r, double px, double py, sdr_vec3_t *origin,
+                     sdr_vec3_t *dir)
 {
   double u = px / r->width - 0.5, v = 0.5 - py / r->height;
-  sdr_vec3_t d = v3(r->dir.x + u * r->right.x + v * r->up.x,
-                    r->dir.y + u * r->right.y + v * r->up.y,
-                    r->dir.z + u * r->right.z + v * r->up.z);
+  sdr_vec3_t d =
+      v3(r->dir.x + u * r->right.x + v * r->up.x, r->dir.y + u * r->right.y + v * r->up.y,
+         r->dir.z + u * r->right.z + v * r->up.z);
   *origin = r->eye;
   *dir = vscale(d, 1.0 / vlen(d));
 }
 
-void sdr_renderer_camera(const sdr_renderer_t *r, sdr_vec3_t *eye, sdr_vec3_t *dir,
-                         sdr_vec3_t *right, sdr_vec3_t *up)
+void
+sdr_renderer_camera(const sdr_renderer_t *r, sdr_vec3_t *eye, sdr_vec3_t *dir, sdr_vec3_t *right,
+                    sdr_vec3_t *up)
 {
   if (eye)
     *eye = r->eye;
@@ -155,8 +180,9 @@ void sdr_renderer_camera(const sdr_renderer_t *r, sdr_vec3_t *eye, sdr_vec3_t *d
     *up = r->up;
 }
 
-int sdr_renderer_surface(const sdr_renderer_t *r, sdr_vec3_t o, sdr_vec3_t dir, double *t_hit,
-                         sdr_rgb_t *color)
+int
+sdr_renderer_surface(const sdr_renderer_t *r, sdr_vec3_t o, sdr_vec3_t dir, double *t_hit,
+                     sdr_rgb_t *color)
 {
   const sdr_scene_t *s = r->s;
   sdr_hit_t h;
@@ -206,8 +232,9 @@ int sdr_renderer_surface(const sdr_renderer_t *r, sdr_vec3_t o, sdr_vec3_t dir, 
   return 1;
 }
 
-int sdr_renderer_media_segment(const sdr_renderer_t *r, sdr_vec3_t o, sdr_vec3_t dir, double t_max,
-                               sdr_vec3_t *a, sdr_vec3_t *b)
+int
+sdr_renderer_media_segment(const sdr_renderer_t *r, sdr_vec3_t o, sdr_vec3_t dir, double t_max,
+                           sdr_vec3_t *a, sdr_vec3_t *b)
 {
   const sdr_media_t *m = &r->s->media;
   const double oo[3] = {o.x, o.y, o.z}, dd[3] = {dir.x, dir.y, dir.z};
@@ -221,7 +248,8 @@ int sdr_renderer_media_segment(const sdr_renderer_t *r, sdr_vec3_t o, sdr_vec3_t
   return 1;
 }
 
-long sdr_renderer_smoke(const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b, sdr_smoke_t *out)
+long
+sdr_renderer_smoke(const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b, sdr_smoke_t *out)
 {
   if (r->pov) {
     sdr_vec3_t d = vsub(b, a);
@@ -235,7 +263,8 @@ long sdr_renderer_smoke(const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b, sdr
   return sdr_shader_segment(r->sh, a, b, out);
 }
 
-void sdr_render_opts_init(sdr_render_opts_t *o)
+void
+sdr_render_opts_init(sdr_render_opts_t *o)
 {
   memset(o, 0, sizeof *o);
 }
@@ -254,18 +283,18 @@ typedef struct job {
   const sdr_render_opts_t *o;
   sdr_image_t *img;
   row_stats_t *rows;
-  int k;             /* sub-pixel grid is k x k */
-  int alpha;         /* alpha is coverage (output_alpha) rather than 1 */
-  int box[4];        /* the pixels rendered: x0 <= x < x1, y0 <= y < y1 (sdr_render_region) */
-  int rows_total;    /* y1 - y0 */
+  int k;          /* sub-pixel grid is k x k */
+  int alpha;      /* alpha is coverage (output_alpha) rather than 1 */
+  int box[4];     /* the pixels rendered: x0 <= x < x1, y0 <= y < y1 (sdr_render_region) */
+  int rows_total; /* y1 - y0 */
   pthread_mutex_t lock;
   int next_row, rows_done, failed;
-  int nonfinite;     /* a smoke value was not finite (failed is set too) */
-  int bad_x, bad_y;  /* where */
+  int nonfinite;    /* a smoke value was not finite (failed is set too) */
+  int bad_x, bad_y; /* where */
 } job_t;
 
-static long march_default(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b,
-                          sdr_smoke_t *out)
+static long
+march_default(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b, sdr_smoke_t *out)
 {
   (void)user;
   return sdr_renderer_smoke(r, a, b, out);
@@ -273,7 +302,8 @@ static long march_default(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr
 
 /* Render row i of the box (image row box[1] + i); returns 0, -1 when the smoke function failed,
  * or -2 when a smoke value or a pixel is not a finite number (*bad_x: the pixel). */
-static int render_row(job_t *j, int i, int *bad_x)
+static int
+render_row(job_t *j, int i, int *bad_x)
 {
   const sdr_renderer_t *r = j->r;
   sdr_smoke_fn fn = j->o->smoke ? j->o->smoke : march_default;
@@ -316,10 +346,14 @@ static int render_row(job_t *j, int i, int *bad_x)
         cm = (sm.color.r + sm.color.g + sm.color.b) / 3.0;
         om = (sm.opacity.r + sm.opacity.g + sm.opacity.b) / 3.0;
         acc[3] += hit || !j->alpha ? 1.0 : om;
-        if (cm < st->cmin) st->cmin = cm;
-        if (cm > st->cmax) st->cmax = cm;
-        if (om < st->omin) st->omin = om;
-        if (om > st->omax) st->omax = om;
+        if (cm < st->cmin)
+          st->cmin = cm;
+        if (cm > st->cmax)
+          st->cmax = cm;
+        if (om < st->omin)
+          st->omin = om;
+        if (om > st->omax)
+          st->omax = om;
         st->csum += cm;
         st->osum += om;
       }
@@ -335,7 +369,8 @@ static int render_row(job_t *j, int i, int *bad_x)
   return 0;
 }
 
-static void *worker(void *arg)
+static void *
+worker(void *arg)
 {
   job_t *j = arg;
   for (;;) {
@@ -362,15 +397,17 @@ static void *worker(void *arg)
   return NULL;
 }
 
-static double now_seconds(void)
+static double
+now_seconds(void)
 {
   struct timespec ts;
   clock_gettime(CLOCK_MONOTONIC, &ts);
   return ts.tv_sec + 1e-9 * ts.tv_nsec;
 }
 
-int sdr_render_region(const sdr_render_opts_t *o, int width, int height, int box[4], char *err,
-                      size_t errlen)
+int
+sdr_render_region(const sdr_render_opts_t *o, int width, int height, int box[4], char *err,
+                  size_t errlen)
 {
   const int *g = o ? o->region : NULL;
   if (!g || (g[0] == 0 && g[1] == 0 && g[2] == 0 && g[3] == 0)) {
@@ -388,8 +425,9 @@ int sdr_render_region(const sdr_render_opts_t *o, int width, int height, int box
   return 0;
 }
 
-int sdr_render_with(const sdr_renderer_t *r, const sdr_render_opts_t *o, sdr_image_t *img,
-                    sdr_render_stats_t *st, char *err, size_t errlen)
+int
+sdr_render_with(const sdr_renderer_t *r, const sdr_render_opts_t *o, sdr_image_t *img,
+                sdr_render_stats_t *st, char *err, size_t errlen)
 {
   const sdr_scene_t *s = r->s;
   sdr_render_opts_t defaults;
@@ -450,8 +488,10 @@ int sdr_render_with(const sdr_renderer_t *r, const sdr_render_opts_t *o, sdr_ima
   pthread_mutex_destroy(&j.lock);
   if (j.failed) {
     if (j.nonfinite)
-      snprintf(err, errlen, "pixel (%d, %d) is not a finite number: the scene's values overflow "
-               "(a huge density, gain, frequency, light or colour?)", j.bad_x, j.bad_y);
+      snprintf(err, errlen,
+               "pixel (%d, %d) is not a finite number: the scene's values overflow "
+               "(a huge density, gain, frequency, light or colour?)",
+               j.bad_x, j.bad_y);
     else if (o->smoke_error)
       o->smoke_error(o->smoke_user, err, errlen);
     else
@@ -468,10 +508,14 @@ int sdr_render_with(const sdr_renderer_t *r, const sdr_render_opts_t *o, sdr_ima
     for (i = 0; i < j.rows_total; i++) {
       const row_stats_t *w = &j.rows[i];
       st->steps += w->steps;
-      if (w->cmin < st->color_min) st->color_min = w->cmin;
-      if (w->cmax > st->color_max) st->color_max = w->cmax;
-      if (w->omin < st->opacity_min) st->opacity_min = w->omin;
-      if (w->omax > st->opacity_max) st->opacity_max = w->omax;
+      if (w->cmin < st->color_min)
+        st->color_min = w->cmin;
+      if (w->cmax > st->color_max)
+        st->color_max = w->cmax;
+      if (w->omin < st->opacity_min)
+        st->opacity_min = w->omin;
+      if (w->omax > st->opacity_max)
+        st->opacity_max = w->omax;
       csum += w->csum;
       osum += w->osum;
     }
@@ -483,8 +527,9 @@ int sdr_render_with(const sdr_renderer_t *r, const sdr_render_opts_t *o, sdr_ima
   return rc;
 }
 
-int sdr_render(const sdr_scene_t *s, const sdr_render_opts_t *o, sdr_image_t *img,
-               sdr_render_stats_t *st, char *err, size_t errlen)
+int
+sdr_render(const sdr_scene_t *s, const sdr_render_opts_t *o, sdr_image_t *img,
+           sdr_render_stats_t *st, char *err, size_t errlen)
 {
   sdr_renderer_t *r;
   int rc;

@@ -93,11 +93,11 @@ typedef long (*sdr_smoke_fn)(void *user, const sdr_renderer_t *r, sdr_vec3_t a, 
                              sdr_smoke_t *out);
 
 typedef struct sdr_render_opts {
-  int threads;                                  /* 0 = the scene's setting (0 there = all cores) */
+  int threads;                                   /* 0 = the scene's setting (0 there = all cores) */
   void (*progress)(void *user, double fraction); /* optional; see sdr_render */
-  void *user;                                   /* passed to progress, not touched */
-  sdr_smoke_fn smoke;                           /* NULL = ray-march every segment */
-  void *smoke_user;                             /* passed to smoke and ray_begin, not touched */
+  void *user;                                    /* passed to progress, not touched */
+  sdr_smoke_fn smoke;                            /* NULL = ray-march every segment */
+  void *smoke_user;                              /* passed to smoke and ray_begin, not touched */
   /* Optional: called on the worker thread before each eye ray with its pixel (x, y) and its
    * index 0..n-1 among the pixel's n rays (row-major on the sub-pixel grid), so that the smoke
    * function can tell which pixel it serves (sdray's pixel map). */
@@ -121,10 +121,10 @@ void sdr_render_opts_init(sdr_render_opts_t *o);
 /* Per-render statistics. Per-ray colour and opacity are the mean of the three channels of the
  * smoke of each eye ray (rays missing the media count as 0), over all eye rays. */
 typedef struct sdr_render_stats {
-  double seconds;       /* wall-clock time of the render */
-  int threads;          /* threads actually used */
-  long long rays;       /* eye rays (width * height * rays per pixel) */
-  long long steps;      /* march steps over all eye rays (what opts.smoke reported) */
+  double seconds;  /* wall-clock time of the render */
+  int threads;     /* threads actually used */
+  long long rays;  /* eye rays (width * height * rays per pixel) */
+  long long steps; /* march steps over all eye rays (what opts.smoke reported) */
   double color_min, color_max, color_mean;
   double opacity_min, opacity_max, opacity_mean;
 } sdr_render_stats_t;

@@ -9,7 +9,8 @@
 #include <stdlib.h>
 #include <string.h>
 
-static sdr_vec3_t vec3(double x, double y, double z)
+static sdr_vec3_t
+vec3(double x, double y, double z)
 {
   sdr_vec3_t v;
   v.x = x;
@@ -18,14 +19,16 @@ static sdr_vec3_t vec3(double x, double y, double z)
   return v;
 }
 
-static sdr_rgb_t grey(double v)
+static sdr_rgb_t
+grey(double v)
 {
   sdr_rgb_t c;
   c.r = c.g = c.b = v;
   return c;
 }
 
-static void media_init(sdr_media_t *m)
+static void
+media_init(sdr_media_t *m)
 {
   memset(m, 0, sizeof *m);
   m->integrator = SDR_INTEGRATOR_APPNOTE;
@@ -47,7 +50,8 @@ static void media_init(sdr_media_t *m)
   m->phase = SDR_PHASE_ISOTROPIC;
 }
 
-void sdr_scene_init(sdr_scene_t *s)
+void
+sdr_scene_init(sdr_scene_t *s)
 {
   memset(s, 0, sizeof *s);
   s->camera.location = vec3(0, 0, 0);
@@ -80,7 +84,8 @@ void sdr_scene_init(sdr_scene_t *s)
   s->settings.output_alpha = 0;
 }
 
-void sdr_pov_media_init(sdr_pov_media_t *m)
+void
+sdr_pov_media_init(sdr_pov_media_t *m)
 {
   memset(m, 0, sizeof *m);
   m->type = SDR_SCATTER_ISOTROPIC;
@@ -95,7 +100,8 @@ void sdr_pov_media_init(sdr_pov_media_t *m)
   m->ratio = 0.9;
 }
 
-void sdr_density_init(sdr_density_t *d)
+void
+sdr_density_init(sdr_density_t *d)
 {
   memset(d, 0, sizeof *d);
   d->kind = SDR_PAT_PLAIN;
@@ -113,12 +119,14 @@ void sdr_density_init(sdr_density_t *d)
   d->smokevary = 1.0;
 }
 
-static int is_grey(sdr_rgb_t c)
+static int
+is_grey(sdr_rgb_t c)
 {
   return c.r == c.g && c.r == c.b;
 }
 
-int sdr_scene_media_is_grey(const sdr_scene_t *s)
+int
+sdr_scene_media_is_grey(const sdr_scene_t *s)
 {
   const sdr_media_t *m = &s->media;
   size_t i, k;
@@ -146,7 +154,8 @@ int sdr_scene_media_is_grey(const sdr_scene_t *s)
   return 1;
 }
 
-void sdr_scene_free(sdr_scene_t *s)
+void
+sdr_scene_free(sdr_scene_t *s)
 {
   size_t i;
   for (i = 0; i < s->n_grids; i++) { /* sdr_grid_free's work, without linking pattern.c */
@@ -171,33 +180,40 @@ void sdr_scene_free(sdr_scene_t *s)
 
 /* ---- transforms ----------------------------------------------------------------------- */
 
-static void mat_identity(double m[3][3])
+static void
+mat_identity(double m[3][3])
 {
   int i, j;
   for (i = 0; i < 3; i++)
-    for (j = 0; j < 3; j++) m[i][j] = i == j ? 1.0 : 0.0;
+    for (j = 0; j < 3; j++)
+      m[i][j] = i == j ? 1.0 : 0.0;
 }
 
 /* r := a * b on row-major 3x3 matrices given by their first element (flat pointers, because
  * C99 will not pass a double[3][3] where a const one is expected); r may alias neither. */
-static void mat_mul(double r[3][3], const double *a, const double *b)
+static void
+mat_mul(double r[3][3], const double *a, const double *b)
 {
   int i, j, k;
   for (i = 0; i < 3; i++)
     for (j = 0; j < 3; j++) {
       double s = 0.0;
-      for (k = 0; k < 3; k++) s += a[i * 3 + k] * b[k * 3 + j];
+      for (k = 0; k < 3; k++)
+        s += a[i * 3 + k] * b[k * 3 + j];
       r[i][j] = s;
     }
 }
 
-static void mat_apply(const double *m, const double v[3], double r[3])
+static void
+mat_apply(const double *m, const double v[3], double r[3])
 {
   int i;
-  for (i = 0; i < 3; i++) r[i] = m[i * 3] * v[0] + m[i * 3 + 1] * v[1] + m[i * 3 + 2] * v[2];
+  for (i = 0; i < 3; i++)
+    r[i] = m[i * 3] * v[0] + m[i * 3 + 1] * v[1] + m[i * 3 + 2] * v[2];
 }
 
-void sdr_xform_identity(sdr_xform_t *t)
+void
+sdr_xform_identity(sdr_xform_t *t)
 {
   mat_identity(t->m);
   mat_identity(t->inv_m);
@@ -208,20 +224,24 @@ void sdr_xform_identity(sdr_xform_t *t)
 /* Composition "a, then b": M = Mb Ma, c = Mb ca + cb; the inverse runs the other way:
  * inv_M = inv_Ma inv_Mb, inv_c = inv_Ma inv_cb + inv_ca. Everything is read before written, so
  * b may be a copy of a. */
-void sdr_xform_then(sdr_xform_t *a, const sdr_xform_t *b)
+void
+sdr_xform_then(sdr_xform_t *a, const sdr_xform_t *b)
 {
   sdr_xform_t r;
   int i;
   mat_mul(r.m, &b->m[0][0], &a->m[0][0]);
   mat_apply(&b->m[0][0], a->c, r.c);
-  for (i = 0; i < 3; i++) r.c[i] += b->c[i];
+  for (i = 0; i < 3; i++)
+    r.c[i] += b->c[i];
   mat_mul(r.inv_m, &a->inv_m[0][0], &b->inv_m[0][0]);
   mat_apply(&a->inv_m[0][0], b->inv_c, r.inv_c);
-  for (i = 0; i < 3; i++) r.inv_c[i] += a->inv_c[i];
+  for (i = 0; i < 3; i++)
+    r.inv_c[i] += a->inv_c[i];
   *a = r;
 }
 
-void sdr_xform_translate(sdr_xform_t *t, sdr_vec3_t v)
+void
+sdr_xform_translate(sdr_xform_t *t, sdr_vec3_t v)
 {
   sdr_xform_identity(t);
   t->c[0] = v.x;
@@ -232,7 +252,8 @@ void sdr_xform_translate(sdr_xform_t *t, sdr_vec3_t v)
   t->inv_c[2] = -v.z;
 }
 
-void sdr_xform_scale(sdr_xform_t *t, sdr_vec3_t v)
+void
+sdr_xform_scale(sdr_xform_t *t, sdr_vec3_t v)
 {
   sdr_xform_identity(t);
   t->m[0][0] = v.x;
@@ -245,12 +266,14 @@ void sdr_xform_scale(sdr_xform_t *t, sdr_vec3_t v)
 
 /* cos and sin of an angle in degrees, exact at multiples of 90 so that `rotate y*90` gives
  * clean matrices (and clean golden dumps) instead of 6e-17 residues. */
-static void cos_sin_deg(double deg, double *c, double *s)
+static void
+cos_sin_deg(double deg, double *c, double *s)
 {
   double q = deg / 90.0;
   if (q == floor(q) && fabs(q) < 1e15) {
     long k = (long)fmod(q, 4.0);
-    if (k < 0) k += 4;
+    if (k < 0)
+      k += 4;
     *c = k == 0 ? 1.0 : k == 2 ? -1.0 : 0.0;
     *s = k == 1 ? 1.0 : k == 3 ? -1.0 : 0.0;
     return;
@@ -263,7 +286,8 @@ static void cos_sin_deg(double deg, double *c, double *s)
  * (rotate x*90 takes +y to +z, y*90 takes +x to -z, z*90 takes +x to +y, checked with POV-Ray
  * 3.7's vrotate); with the left-handed axes they turn clockwise when seen from the positive end
  * of the axis. The inverse of a rotation is its transpose. */
-static void axis_rotation(sdr_xform_t *t, int axis, double deg)
+static void
+axis_rotation(sdr_xform_t *t, int axis, double deg)
 {
   double c, s;
   int i = (axis + 1) % 3, j = (axis + 2) % 3, a, b;
@@ -274,10 +298,12 @@ static void axis_rotation(sdr_xform_t *t, int axis, double deg)
   t->m[j][i] = s;
   t->m[j][j] = c;
   for (a = 0; a < 3; a++)
-    for (b = 0; b < 3; b++) t->inv_m[a][b] = t->m[b][a];
+    for (b = 0; b < 3; b++)
+      t->inv_m[a][b] = t->m[b][a];
 }
 
-void sdr_xform_rotate(sdr_xform_t *t, sdr_vec3_t degrees)
+void
+sdr_xform_rotate(sdr_xform_t *t, sdr_vec3_t degrees)
 {
   sdr_xform_t r;
   axis_rotation(t, 0, degrees.x);
@@ -287,30 +313,35 @@ void sdr_xform_rotate(sdr_xform_t *t, sdr_vec3_t degrees)
   sdr_xform_then(t, &r);
 }
 
-static sdr_vec3_t affine(const double m[3][3], const double c[3], sdr_vec3_t p)
+static sdr_vec3_t
+affine(const double m[3][3], const double c[3], sdr_vec3_t p)
 {
   return vec3(m[0][0] * p.x + m[0][1] * p.y + m[0][2] * p.z + c[0],
               m[1][0] * p.x + m[1][1] * p.y + m[1][2] * p.z + c[1],
               m[2][0] * p.x + m[2][1] * p.y + m[2][2] * p.z + c[2]);
 }
 
-sdr_vec3_t sdr_xform_point(const sdr_xform_t *t, sdr_vec3_t p)
+sdr_vec3_t
+sdr_xform_point(const sdr_xform_t *t, sdr_vec3_t p)
 {
   return affine(t->m, t->c, p);
 }
 
-sdr_vec3_t sdr_xform_inv_point(const sdr_xform_t *t, sdr_vec3_t p)
+sdr_vec3_t
+sdr_xform_inv_point(const sdr_xform_t *t, sdr_vec3_t p)
 {
   return affine(t->inv_m, t->inv_c, p);
 }
 
-sdr_vec3_t sdr_xform_vector(const sdr_xform_t *t, sdr_vec3_t v)
+sdr_vec3_t
+sdr_xform_vector(const sdr_xform_t *t, sdr_vec3_t v)
 {
   static const double zero[3] = {0.0, 0.0, 0.0};
   return affine(t->m, zero, v);
 }
 
-sdr_vec3_t sdr_xform_inv_vector(const sdr_xform_t *t, sdr_vec3_t v)
+sdr_vec3_t
+sdr_xform_inv_vector(const sdr_xform_t *t, sdr_vec3_t v)
 {
   static const double zero[3] = {0.0, 0.0, 0.0};
   return affine(t->inv_m, zero, v);
@@ -318,9 +349,10 @@ sdr_vec3_t sdr_xform_inv_vector(const sdr_xform_t *t, sdr_vec3_t v)
 
 /* Normals transform with the inverse transpose, so that they stay perpendicular to
  * transformed tangents. Not normalised: the caller normalises when it needs a unit normal. */
-sdr_vec3_t sdr_xform_normal(const sdr_xform_t *t, sdr_vec3_t n)
+sdr_vec3_t
+sdr_xform_normal(const sdr_xform_t *t, sdr_vec3_t n)
 {
-  const double (*w)[3] = t->inv_m;
+  const double(*w)[3] = t->inv_m;
   return vec3(w[0][0] * n.x + w[1][0] * n.y + w[2][0] * n.z,
               w[0][1] * n.x + w[1][1] * n.y + w[2][1] * n.z,
               w[0][2] * n.x + w[1][2] * n.y + w[2][2] * n.z);

@@ -10,13 +10,16 @@
 /* ---- the dump --------------------------------------------------------------------------- */
 
 /* Numbers in the dump: 10 significant digits, and no "-0". */
-static void put_num(FILE *f, double v)
+static void
+put_num(FILE *f, double v)
 {
-  if (v == 0.0) v = 0.0;
+  if (v == 0.0)
+    v = 0.0;
   fprintf(f, "%.10g", v);
 }
 
-static void put_vec(FILE *f, double x, double y, double z)
+static void
+put_vec(FILE *f, double x, double y, double z)
 {
   fputc('<', f);
   put_num(f, x);
@@ -27,25 +30,29 @@ static void put_vec(FILE *f, double x, double y, double z)
   fputc('>', f);
 }
 
-static void put_v3(FILE *f, const char *label, sdr_vec3_t v)
+static void
+put_v3(FILE *f, const char *label, sdr_vec3_t v)
 {
   fprintf(f, " %s ", label);
   put_vec(f, v.x, v.y, v.z);
 }
 
-static void put_rgb(FILE *f, const char *label, sdr_rgb_t c)
+static void
+put_rgb(FILE *f, const char *label, sdr_rgb_t c)
 {
   fprintf(f, " %s ", label);
   put_vec(f, c.r, c.g, c.b);
 }
 
-static void put_f(FILE *f, const char *label, double v)
+static void
+put_f(FILE *f, const char *label, double v)
 {
   fprintf(f, " %s ", label);
   put_num(f, v);
 }
 
-static void put_xform(FILE *f, const char *indent, const char *label, const sdr_xform_t *t)
+static void
+put_xform(FILE *f, const char *indent, const char *label, const sdr_xform_t *t)
 {
   int i;
   fprintf(f, "%s%s", indent, label);
@@ -58,7 +65,8 @@ static void put_xform(FILE *f, const char *indent, const char *label, const sdr_
   fputc('\n', f);
 }
 
-static const char *shape_name(sdr_shape_kind_t k)
+static const char *
+shape_name(sdr_shape_kind_t k)
 {
   switch (k) {
   case SDR_SHAPE_BOX: return "box";
@@ -73,21 +81,24 @@ static const char *shape_name(sdr_shape_kind_t k)
   }
 }
 
-static const char *pattern_name(sdr_pattern_kind_t k)
+static const char *
+pattern_name(sdr_pattern_kind_t k)
 {
-  static const char *const names[] = {"plain", "spherical", "boxed", "cylindrical", "planar",
-                                      "onion", "gradient", "bozo", "spotted", "granite",
-                                      "wrinkles", "dents", "smoke", "density_file"};
+  static const char *const names[] = {"plain",    "spherical", "boxed", "cylindrical", "planar",
+                                      "onion",    "gradient",  "bozo",  "spotted",     "granite",
+                                      "wrinkles", "dents",     "smoke", "density_file"};
   return (unsigned)k < sizeof names / sizeof names[0] ? names[k] : "?";
 }
 
 /* The POV-Ray media of the dump: each container, its media blocks and their densities. */
-static void print_pov_media(const sdr_scene_t *s, FILE *f)
+static void
+print_pov_media(const sdr_scene_t *s, FILE *f)
 {
   static const char *const waves[] = {"ramp", "sine", "triangle", "scallop", "cubic", "poly"};
   size_t i, k, j;
   int e;
-  if (s->camera_in_solid) fprintf(f, "camera_in_solid line %d\n", s->camera_in_solid);
+  if (s->camera_in_solid)
+    fprintf(f, "camera_in_solid line %d\n", s->camera_in_solid);
   for (i = 0; i < s->n_containers; i++) {
     const sdr_container_t *c = &s->containers[i];
     fprintf(f, "container %lu object %lu line %d hollow %d no_shadow %d media %lu\n",
@@ -111,13 +122,16 @@ static void print_pov_media(const sdr_scene_t *s, FILE *f)
       put_f(f, "confidence", m->confidence);
       put_f(f, "variance", m->variance);
       put_f(f, "ratio", m->ratio);
-      if (m->stepsize > 0.0) put_f(f, "stepsize", m->stepsize);
+      if (m->stepsize > 0.0)
+        put_f(f, "stepsize", m->stepsize);
       fprintf(f, " densities %lu\n", (unsigned long)m->n_density);
       for (j = 0; j < m->n_density; j++) {
         const sdr_density_t *d = &s->densities[m->first_density + j];
         fprintf(f, "    density %s", pattern_name(d->kind));
-        if (d->kind == SDR_PAT_PLAIN) put_rgb(f, "color", d->color);
-        if (d->kind == SDR_PAT_GRADIENT) put_v3(f, "vector", d->gradient);
+        if (d->kind == SDR_PAT_PLAIN)
+          put_rgb(f, "color", d->color);
+        if (d->kind == SDR_PAT_GRADIENT)
+          put_v3(f, "vector", d->gradient);
         if (d->kind == SDR_PAT_DENSITY_FILE)
           fprintf(f, " grid %lu interpolate %d unit %d", (unsigned long)d->grid, d->interpolate,
                   d->unit);
@@ -132,7 +146,8 @@ static void print_pov_media(const sdr_scene_t *s, FILE *f)
         put_f(f, "frequency", d->frequency);
         put_f(f, "phase", d->phase);
         fprintf(f, " wave %s", waves[d->wave]);
-        if (d->wave == SDR_WAVE_POLY) put_f(f, "exponent", d->exponent);
+        if (d->wave == SDR_WAVE_POLY)
+          put_f(f, "exponent", d->exponent);
         if (d->has_turb) {
           put_v3(f, "turbulence", d->turb);
           fprintf(f, " octaves %d", d->turb_octaves);
@@ -157,12 +172,13 @@ static void print_pov_media(const sdr_scene_t *s, FILE *f)
   }
   for (i = 0; i < s->n_grids; i++) {
     const sdr_grid_t *g = &s->grids[i];
-    fprintf(f, "grid %lu %s %dx%dx%d%s\n", (unsigned long)i, g->vdb ? "vdb" : "df3", g->nx,
-            g->ny, g->nz, g->emission ? " emission" : "");
+    fprintf(f, "grid %lu %s %dx%dx%d%s\n", (unsigned long)i, g->vdb ? "vdb" : "df3", g->nx, g->ny,
+            g->nz, g->emission ? " emission" : "");
   }
 }
 
-static void print_object(const sdr_scene_t *s, size_t idx, int depth, FILE *f)
+static void
+print_object(const sdr_scene_t *s, size_t idx, int depth, FILE *f)
 {
   const sdr_object_t *o = &s->objects[idx];
   char indent[2 * MAX_NESTING + 3];
@@ -173,23 +189,37 @@ static void print_object(const sdr_scene_t *s, size_t idx, int depth, FILE *f)
   fprintf(f, "%.*sobject %lu %s line %d", 2 * d, indent, (unsigned long)idx, shape_name(o->kind),
           o->line);
   switch (o->kind) {
-  case SDR_SHAPE_BOX: put_v3(f, "min", o->a); put_v3(f, "max", o->b); break;
-  case SDR_SHAPE_SPHERE: put_v3(f, "center", o->a); put_f(f, "radius", o->r); break;
-  case SDR_SHAPE_PLANE: put_v3(f, "normal", o->a); put_f(f, "offset", o->r); break;
+  case SDR_SHAPE_BOX:
+    put_v3(f, "min", o->a);
+    put_v3(f, "max", o->b);
+    break;
+  case SDR_SHAPE_SPHERE:
+    put_v3(f, "center", o->a);
+    put_f(f, "radius", o->r);
+    break;
+  case SDR_SHAPE_PLANE:
+    put_v3(f, "normal", o->a);
+    put_f(f, "offset", o->r);
+    break;
   case SDR_SHAPE_CYLINDER:
     put_v3(f, "base", o->a);
     put_v3(f, "cap", o->b);
     put_f(f, "radius", o->r);
-    if (o->open) fputs(" open", f);
+    if (o->open)
+      fputs(" open", f);
     break;
   case SDR_SHAPE_CONE:
     put_v3(f, "base", o->a);
     put_f(f, "base_radius", o->r);
     put_v3(f, "cap", o->b);
     put_f(f, "cap_radius", o->r2);
-    if (o->open) fputs(" open", f);
+    if (o->open)
+      fputs(" open", f);
     break;
-  case SDR_SHAPE_TORUS: put_f(f, "major", o->r); put_f(f, "minor", o->r2); break;
+  case SDR_SHAPE_TORUS:
+    put_f(f, "major", o->r);
+    put_f(f, "minor", o->r2);
+    break;
   default: fprintf(f, " children %lu", (unsigned long)o->n_children); break;
   }
   fputc('\n', f);
@@ -199,14 +229,17 @@ static void print_object(const sdr_scene_t *s, size_t idx, int depth, FILE *f)
   put_f(f, "ambient", o->mat.ambient);
   put_f(f, "diffuse", o->mat.diffuse);
   fprintf(f, " no_shadow %d hollow %d", o->no_shadow, o->hollow);
-  if (o->container) fprintf(f, " container %d", o->container - 1);
+  if (o->container)
+    fprintf(f, " container %d", o->container - 1);
   fputc('\n', f);
-  if (o->has_xform) put_xform(f, indent, " xform", &o->xform);
+  if (o->has_xform)
+    put_xform(f, indent, " xform", &o->xform);
   for (i = 0; i < o->n_children; i++)
     print_object(s, s->children[o->first_child + i], depth + 1, f);
 }
 
-void sdr_scene_print(const sdr_scene_t *s, FILE *f)
+void
+sdr_scene_print(const sdr_scene_t *s, FILE *f)
 {
   static const char *const modes[] = {"march", "compatible", "on_demand", "none"};
   const sdr_settings_t *st = &s->settings;
@@ -245,7 +278,8 @@ void sdr_scene_print(const sdr_scene_t *s, FILE *f)
     fprintf(f, "\n  parallel %d", l->parallel);
     put_v3(f, "point_at", l->point_at);
     fprintf(f, " shadowless %d media_interaction %d", l->shadowless, l->media_interaction);
-    if (l->media_attenuation) fputs(" media_attenuation 1", f);
+    if (l->media_attenuation)
+      fputs(" media_attenuation 1", f);
     if (l->kind != SDR_LIGHT_POINT) {
       int spot = l->kind == SDR_LIGHT_SPOT;
       fprintf(f, "\n  %s", spot ? "spotlight" : "cylinder");
@@ -267,13 +301,14 @@ void sdr_scene_print(const sdr_scene_t *s, FILE *f)
     put_v3(f, "max", m->box_max);
     if (m->integrator == SDR_INTEGRATOR_POV) {
       fputs(" integrator pov", f);
-      if (s->noise_generator != 2) fprintf(f, " noise_generator %d", s->noise_generator);
+      if (s->noise_generator != 2)
+        fprintf(f, " noise_generator %d", s->noise_generator);
       fputc('\n', f);
       print_pov_media(s, f);
       goto objects;
     }
-    fprintf(f, " integrator %s\n ", m->integrator == SDR_INTEGRATOR_PHYSICAL ? "physical"
-                                                                              : "appnote");
+    fprintf(f, " integrator %s\n ",
+            m->integrator == SDR_INTEGRATOR_PHYSICAL ? "physical" : "appnote");
     put_f(f, "density", m->density);
     put_f(f, "stepsize", m->stepsize);
     put_f(f, "lightscale", m->lightscale);
@@ -291,11 +326,13 @@ void sdr_scene_print(const sdr_scene_t *s, FILE *f)
     fprintf(f, " phase %s", m->phase == SDR_PHASE_HG ? "hg" : "isotropic");
     put_f(f, "hg_g", m->hg_g);
     fprintf(f, " self_shadow %d\n", m->self_shadow);
-    if (m->has_noise_xform) put_xform(f, "  ", "noise_xform", &m->noise_xform);
+    if (m->has_noise_xform)
+      put_xform(f, "  ", "noise_xform", &m->noise_xform);
   } else {
     fputs("media none\n", f);
   }
 objects:
   fprintf(f, "objects %lu roots %lu\n", (unsigned long)s->n_objects, (unsigned long)s->n_roots);
-  for (i = 0; i < s->n_roots; i++) print_object(s, s->roots[i], 0, f);
+  for (i = 0; i < s->n_roots; i++)
+    print_object(s, s->roots[i], 0, f);
 }

@@ -17,17 +17,18 @@ struct sdr_shader {
   const sdr_scene_t *s;
   const sdr_geom_t *g;
   const sdr_media_t *m;
-  size_t *lights;  /* indices of the media-interacting lights */
+  size_t *lights; /* indices of the media-interacting lights */
   size_t n_lights;
   double nm[3][3]; /* world point -> noise lookup point: nm p + nc (noise transform, freq) */
   double nc[3];
-  double sc[3];    /* scatter per channel */
-  int grey;        /* all three scatter channels equal: one exp per step */
+  double sc[3]; /* scatter per channel */
+  int grey;     /* all three scatter channels equal: one exp per step */
   double box_lo[3], box_hi[3];
 };
 
-int sdr_shader_new(const sdr_scene_t *s, const sdr_geom_t *g, sdr_shader_t **out, char *err,
-                   size_t errlen)
+int
+sdr_shader_new(const sdr_scene_t *s, const sdr_geom_t *g, sdr_shader_t **out, char *err,
+               size_t errlen)
 {
   const sdr_media_t *m = &s->media;
   sdr_shader_t *sh;
@@ -48,8 +49,7 @@ int sdr_shader_new(const sdr_scene_t *s, const sdr_geom_t *g, sdr_shader_t **out
       return -1;
     }
     if (m->phase == SDR_PHASE_HG && !(fabs(m->hg_g) < 1.0)) {
-      snprintf(err, errlen, "Henyey-Greenstein eccentricity must be in (-1, 1) (line %d)",
-               m->line);
+      snprintf(err, errlen, "Henyey-Greenstein eccentricity must be in (-1, 1) (line %d)", m->line);
       return -1;
     }
   }
@@ -83,7 +83,8 @@ int sdr_shader_new(const sdr_scene_t *s, const sdr_geom_t *g, sdr_shader_t **out
   return 0;
 }
 
-void sdr_shader_destroy(sdr_shader_t *sh)
+void
+sdr_shader_destroy(sdr_shader_t *sh)
 {
   if (!sh)
     return;
@@ -91,7 +92,8 @@ void sdr_shader_destroy(sdr_shader_t *sh)
   free(sh);
 }
 
-static void noise_point(const sdr_shader_t *sh, const double p[3], double q[3])
+static void
+noise_point(const sdr_shader_t *sh, const double p[3], double q[3])
 {
   int j;
   for (j = 0; j < 3; j++)
@@ -99,7 +101,8 @@ static void noise_point(const sdr_shader_t *sh, const double p[3], double q[3])
 }
 
 /* smoothstep(-1, 1, smokevary * fBm) at lookup point q; extra octaves only when `all`. */
-static double field_q(const sdr_shader_t *sh, const double q[3], int all)
+static double
+field_q(const sdr_shader_t *sh, const double q[3], int all)
 {
   const sdr_media_t *m = sh->m;
   double s = sdr_noise3(q[0], q[1], q[2]);
@@ -114,7 +117,8 @@ static double field_q(const sdr_shader_t *sh, const double q[3], int all)
   return s * s * (3.0 - 2.0 * s);
 }
 
-double sdr_shader_field(const sdr_shader_t *sh, sdr_vec3_t p, int lit)
+double
+sdr_shader_field(const sdr_shader_t *sh, sdr_vec3_t p, int lit)
 {
   double pp[3] = {p.x, p.y, p.z}, q[3];
   if (!sh->m->use_noise)
@@ -125,7 +129,8 @@ double sdr_shader_field(const sdr_shader_t *sh, sdr_vec3_t p, int lit)
 
 /* The share of light L's colour that reaches p: the spotlight or cylinder falloff and the fade
  * (POV-Ray's meaning, as on surfaces); 1 at once for a plain point light, the common case. */
-static double light_gain(const sdr_light_t *L, const sdr_vec3_t *p)
+static double
+light_gain(const sdr_light_t *L, const sdr_vec3_t *p)
 {
   double dist;
   sdr_vec3_t w;
@@ -136,7 +141,8 @@ static double light_gain(const sdr_light_t *L, const sdr_vec3_t *p)
 }
 
 /* The AppNote's li: sum of the colours of the unblocked media-interacting lights. */
-static void light_at(const sdr_shader_t *sh, const sdr_vec3_t *p, double li[3])
+static void
+light_at(const sdr_shader_t *sh, const sdr_vec3_t *p, double li[3])
 {
   size_t i;
   li[0] = li[1] = li[2] = 0.0;
@@ -154,7 +160,8 @@ static void light_at(const sdr_shader_t *sh, const sdr_vec3_t *p, double li[3])
   }
 }
 
-sdr_rgb_t sdr_shader_light(const sdr_shader_t *sh, sdr_vec3_t p)
+sdr_rgb_t
+sdr_shader_light(const sdr_shader_t *sh, sdr_vec3_t p)
 {
   double li[3];
   sdr_rgb_t c;
@@ -165,7 +172,8 @@ sdr_rgb_t sdr_shader_light(const sdr_shader_t *sh, sdr_vec3_t p)
 
 /* A uniform number in [0, 1) from the seed and the segment (splitmix64 finaliser over the bits
  * of the endpoints): the same segment gets the same offset in any thread and any order. */
-static double jitter_u(unsigned seed, sdr_vec3_t a, sdr_vec3_t b)
+static double
+jitter_u(unsigned seed, sdr_vec3_t a, sdr_vec3_t b)
 {
   double v[6] = {a.x, a.y, a.z, b.x, b.y, b.z};
   uint64_t h = 0x9e3779b97f4a7c15u ^ (uint64_t)seed;
@@ -184,8 +192,9 @@ static double jitter_u(unsigned seed, sdr_vec3_t a, sdr_vec3_t b)
 }
 
 /* The AppNote loop (docs/sdray.md, steps 1-4); the viewer-side end of the segment plays the ray origin. */
-static long march_appnote(const sdr_shader_t *sh, sdr_vec3_t a, const double D[3], double len,
-                          double u, sdr_smoke_t *out)
+static long
+march_appnote(const sdr_shader_t *sh, sdr_vec3_t a, const double D[3], double len, double u,
+              sdr_smoke_t *out)
 {
   const sdr_media_t *m = sh->m;
   const double pa[3] = {a.x, a.y, a.z};
@@ -258,8 +267,8 @@ static long march_appnote(const sdr_shader_t *sh, sdr_vec3_t a, const double D[3
 
 /* Transmittance of the smoke from p toward light l (self-shadowing), midpoint rule with twice
  * the media step, up to the media box boundary or the light. */
-static void light_transmittance(const sdr_shader_t *sh, sdr_vec3_t p, sdr_vec3_t w, double dist,
-                                double Tl[3])
+static void
+light_transmittance(const sdr_shader_t *sh, sdr_vec3_t p, sdr_vec3_t w, double dist, double Tl[3])
 {
   const sdr_media_t *m = sh->m;
   const double pp[3] = {p.x, p.y, p.z}, ww[3] = {w.x, w.y, w.z};
@@ -298,7 +307,8 @@ static void light_transmittance(const sdr_shader_t *sh, sdr_vec3_t p, sdr_vec3_t
     Tl[k] = exp(-tau * sh->sc[k]);
 }
 
-static double phase(const sdr_media_t *m, double cos_theta)
+static double
+phase(const sdr_media_t *m, double cos_theta)
 {
   double g = m->hg_g, den;
   if (m->phase != SDR_PHASE_HG)
@@ -307,8 +317,9 @@ static double phase(const sdr_media_t *m, double cos_theta)
   return (1.0 - g * g) / (4.0 * PI * den * sqrt(den));
 }
 
-static long march_physical(const sdr_shader_t *sh, sdr_vec3_t a, const double D[3], double len,
-                           double u, sdr_smoke_t *out)
+static long
+march_physical(const sdr_shader_t *sh, sdr_vec3_t a, const double D[3], double len, double u,
+               sdr_smoke_t *out)
 {
   const sdr_media_t *m = sh->m;
   const sdr_scene_t *s = sh->s;
@@ -367,7 +378,8 @@ static long march_physical(const sdr_shader_t *sh, sdr_vec3_t a, const double D[
   return n;
 }
 
-long sdr_shader_segment(const sdr_shader_t *sh, sdr_vec3_t a, sdr_vec3_t b, sdr_smoke_t *out)
+long
+sdr_shader_segment(const sdr_shader_t *sh, sdr_vec3_t a, sdr_vec3_t b, sdr_smoke_t *out)
 {
   double D[3] = {b.x - a.x, b.y - a.y, b.z - a.z};
   double len = sqrt(D[0] * D[0] + D[1] * D[1] + D[2] * D[2]), u;

@@ -17,24 +17,28 @@ namespace {
 // More voxels than this in the active bounding box is refused (4 GiB of floats).
 const double kMaxVoxels = 1024.0 * 1024.0 * 1024.0;
 
-void fail(char *err, std::size_t errlen, const char *path, const std::string &why)
+void
+fail(char *err, std::size_t errlen, const char *path, const std::string &why)
 {
   std::snprintf(err, errlen, "%s: %s", path, why.c_str());
 }
 
 // The names of the grids of a file, for "no grid named X (the file has: a, b)".
-std::string grid_names(const openvdb::GridPtrVec &grids)
+std::string
+grid_names(const openvdb::GridPtrVec &grids)
 {
   std::string s;
   for (const auto &g : grids) {
-    if (!s.empty()) s += ", ";
+    if (!s.empty())
+      s += ", ";
     s += "'" + g->getName() + "'";
   }
   return s.empty() ? "no grids" : s;
 }
 
-openvdb::FloatGrid::Ptr float_grid(const openvdb::GridPtrVec &grids, const char *path,
-                                   const char *name, char *err, std::size_t errlen)
+openvdb::FloatGrid::Ptr
+float_grid(const openvdb::GridPtrVec &grids, const char *path, const char *name, char *err,
+           std::size_t errlen)
 {
   openvdb::GridBase::Ptr base;
   for (const auto &g : grids)
@@ -43,27 +47,30 @@ openvdb::FloatGrid::Ptr float_grid(const openvdb::GridPtrVec &grids, const char 
       break;
     }
   if (!base) {
-    fail(err, errlen, path, std::string("no grid named '") + name + "' (the file has " +
-                                grid_names(grids) + ")");
+    fail(err, errlen, path,
+         std::string("no grid named '") + name + "' (the file has " + grid_names(grids) + ")");
     return nullptr;
   }
   if (!base->isType<openvdb::FloatGrid>()) {
-    fail(err, errlen, path, std::string("grid '") + name + "' holds " + base->valueType() +
-                                " values, not float: a density must be a float grid");
+    fail(err, errlen, path,
+         std::string("grid '") + name + "' holds " + base->valueType() +
+             " values, not float: a density must be a float grid");
     return nullptr;
   }
   if (!base->transform().isLinear()) {
-    fail(err, errlen, path, std::string("grid '") + name +
-                                "' has a non-linear (frustum) transform, which sdray cannot place");
+    fail(err, errlen, path,
+         std::string("grid '") + name +
+             "' has a non-linear (frustum) transform, which sdray cannot place");
     return nullptr;
   }
   return openvdb::gridPtrCast<openvdb::FloatGrid>(base);
 }
 
-}  // namespace
+} // namespace
 
-extern "C" int sdr_vdb_read(const char *path, const char *grid, const char *emission,
-                            sdr_grid_t *g, char *err, std::size_t errlen)
+extern "C" int
+sdr_vdb_read(const char *path, const char *grid, const char *emission, sdr_grid_t *g, char *err,
+             std::size_t errlen)
 {
   std::memset(g, 0, sizeof *g);
   std::ifstream in(path, std::ios::binary);
@@ -87,16 +94,19 @@ extern "C" int sdr_vdb_read(const char *path, const char *grid, const char *emis
       fail(err, errlen, path, "corrupt or truncated VDB file (it ends too soon)");
       return -1;
     }
-    if (!grids) grids = std::make_shared<openvdb::GridPtrVec>();
+    if (!grids)
+      grids = std::make_shared<openvdb::GridPtrVec>();
     openvdb::FloatGrid::Ptr d = float_grid(*grids, path, grid, err, errlen);
-    if (!d) return -1;
+    if (!d)
+      return -1;
     openvdb::FloatGrid::Ptr e;
     if (emission) {
       e = float_grid(*grids, path, emission, err, errlen);
-      if (!e) return -1;
+      if (!e)
+        return -1;
       if (e->transform() != d->transform()) {
-        fail(err, errlen, path, std::string("grids '") + grid + "' and '" + emission +
-                                    "' have different transforms");
+        fail(err, errlen, path,
+             std::string("grids '") + grid + "' and '" + emission + "' have different transforms");
         return -1;
       }
     }
@@ -108,14 +118,16 @@ extern "C" int sdr_vdb_read(const char *path, const char *grid, const char *emis
     const openvdb::Coord lo = bb.min(), dim = bb.dim();
     const double n = double(dim.x()) * dim.y() * dim.z();
     if (n > kMaxVoxels) {
-      fail(err, errlen, path, std::string("grid '") + grid + "' spans " +
-                                  std::to_string(dim.x()) + "x" + std::to_string(dim.y()) + "x" +
-                                  std::to_string(dim.z()) + " voxels: too large (max 2^30)");
+      fail(err, errlen, path,
+           std::string("grid '") + grid + "' spans " + std::to_string(dim.x()) + "x" +
+               std::to_string(dim.y()) + "x" + std::to_string(dim.z()) +
+               " voxels: too large (max 2^30)");
       return -1;
     }
     const std::size_t count = std::size_t(n);
     g->data = static_cast<float *>(std::malloc(count * sizeof(float)));
-    if (e) g->emission = static_cast<float *>(std::malloc(count * sizeof(float)));
+    if (e)
+      g->emission = static_cast<float *>(std::malloc(count * sizeof(float)));
     if (!g->data || (e && !g->emission)) {
       std::free(g->data);
       std::free(g->emission);

@@ -23,8 +23,8 @@ extern "C" {
  * naming the file in err ("cannot open", "not a VDB file", "no grid named", "is not a float
  * grid", "no active voxels", "too large", "corrupt or truncated"); *g is then empty.
  * O(voxels of the bounding box). */
-int sdr_vdb_read(const char *path, const char *grid, const char *emission, sdr_grid_t *g,
-                 char *err, size_t errlen);
+int sdr_vdb_read(const char *path, const char *grid, const char *emission, sdr_grid_t *g, char *err,
+                 size_t errlen);
 
 #ifdef __cplusplus
 }
