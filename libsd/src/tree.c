@@ -298,7 +298,7 @@ sd_tree_destroy(sd_tree_t *t)
 /* ---- statistics, cracks, checks --------------------------------------------------------- */
 
 void
-sd_tree_stats(const sd_tree_t *t, sd_tree_stats_t *st)
+sd_tree_counters(const sd_tree_t *t, sd_tree_stats_t *st)
 {
   if (!st)
     return;
@@ -321,6 +321,14 @@ sd_tree_stats(const sd_tree_t *t, sd_tree_stats_t *st)
   st->vertices = sd_verts_count(t->verts);
   st->bytes = tree_bytes(t);
   st->peak_bytes = t->peak_bytes > st->bytes ? t->peak_bytes : st->bytes;
+}
+
+void
+sd_tree_stats(const sd_tree_t *t, sd_tree_stats_t *st)
+{
+  sd_tree_counters(t, st);
+  if (!t || !st)
+    return;
   size_t cur = 0;
   const sd_node_t *n;
   while ((n = sd_nodes_next(t->nodes, &cur)) != NULL) {

@@ -1505,7 +1505,13 @@ total_bisections(const sdr_interp_t *ip, int *trees, uint64_t *prunes)
   }
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
     idx_stats_t st;
-    if (index_stats(ip, c, &st, NULL)) {
+    if (ip->idx[c].sd) { /* the counters alone: no walk over millions of nodes between passes */
+      sd_tree_stats_t ts;
+      sd_tree_counters(ip->idx[c].sd, &ts);
+      b += ts.bisections;
+      *prunes += ts.prunes;
+      ++*trees;
+    } else if (index_stats(ip, c, &st, NULL)) {
       b += st.bisections;
       *prunes += st.prunes;
       ++*trees;

@@ -688,6 +688,20 @@ test_answers_oracle(void)
         checked++;
       }
       CHECK(checked > 1000, "only %ld interpolated answers checked", checked);
+      /* the counters without the walk agree with the full statistics */
+      {
+        sd_tree_stats_t full, quick;
+        sd_tree_stats(t, &full);
+        sd_tree_counters(t, &quick);
+        CHECK(quick.bisections == full.bisections && quick.samples == full.samples &&
+                  quick.nodes == full.nodes && quick.vertices == full.vertices &&
+                  quick.queries == full.queries && quick.prunes == full.prunes &&
+                  quick.bytes == full.bytes && quick.leaves == 0 && quick.max_level == 0 &&
+                  full.leaves > 0,
+              "sd_tree_counters: %llu bisections, %llu nodes; sd_tree_stats: %llu, %llu",
+              (unsigned long long)quick.bisections, (unsigned long long)quick.nodes,
+              (unsigned long long)full.bisections, (unsigned long long)full.nodes);
+      }
       /* the brute-force test is not vacuous: it finds the on-demand mesh's hanging vertices on
        * the leaves no query has used since a neighbour was split (and in mode none), and none
        * in compatible mode */

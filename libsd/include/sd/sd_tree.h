@@ -259,6 +259,12 @@ typedef struct sd_tree_stats {
 /** Fill *st. O(nodes) for the leaf counts and the histogram. */
 SD_API void sd_tree_stats(const sd_tree_t *t, sd_tree_stats_t *st);
 
+/** The counters of sd_tree_stats without walking the nodes: everything but leaves,
+ *  final_leaves, depth_stopped, max_level and depth_histogram (zero here). O(threads), for a
+ *  caller that polls a large tree often (sdray asks after every refine pass whether one
+ *  bisected anything). Safe wherever sd_tree_stats is. */
+SD_API void sd_tree_counters(const sd_tree_t *t, sd_tree_stats_t *st);
+
 /** Crack statistics as in the paper's Table 1, on the tree as it is now. A final leaf is cracked
  *  when a mesh vertex lies on its closure that is not one of its vertices (the exact vertex-hash
  *  test). A query counts as answered by a cracked leaf when its leaf is cracked now or has been
