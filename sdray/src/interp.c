@@ -959,20 +959,8 @@ groups_smoke(sdr_interp_t *ip, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t
     t0[i] = u0, t1[i] = u1, order[i] = g;
     n++;
   }
-  if (n == 0) { /* between the groups' boxes: no media */
-    sdr_interp_t *g0 = ip->group[0];
-    tls_t *t;
-    if (ip->phase == PHASE_REFINE)
-      return 0;
-    t = get_tls(g0);
-    if (!t) {
-      note_failure(g0, "out of memory for a render thread's counters");
-      return -1;
-    }
-    t->rays++;
-    note_ray(g0, t, SDR_RAY_NO_MEDIA, -1, NULL, NAN, NAN);
-    return 0;
-  }
+  if (n == 0) /* between the groups' boxes: an empty segment is counted as meeting no media */
+    return interp_smoke(ip->group[0], r, a, a, out);
   for (i = 0; i < n; i++) {
     sdr_smoke_t sm;
     /* the segment's own ends where a piece keeps them: they tell the eye inside a box, or a
