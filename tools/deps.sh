@@ -30,7 +30,7 @@ pkgs_for() {
     peer)     echo "povray povray-includes time" ;;
     format)   echo "clang-format" ;;
     docs)     echo "groff-base" ;;
-    vdb)      echo "libopenvdb-dev" ;;
+    vdb)      echo "libopenvdb-dev libboost-dev" ;;
     mpi)      echo "libopenmpi-dev openmpi-bin" ;;
     *) echo "tools/deps.sh: error: unknown group '$1'" >&2; exit 2 ;;
   esac
