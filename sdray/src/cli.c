@@ -538,6 +538,9 @@ static const opt_def_t options[] = {
     {"budget", 0, ARG_REQUIRED, "F", REAL(budget, 0.0, 0, 1e6),
      "expert: samples per eye ray a region of line space may spend before it stops refining and "
      "marches (default 0.02; 0 = no budget)"},
+    {"light-guard", 0, ARG_REQUIRED, "F", REAL(light_guard, 0.0, 0, 1e6),
+     "expert: a leaf whose lines pass through a point or spot light inside the media, or within F"
+     " times the leaf's width of it, is split down to the resolution limit (default 1; 0 = off)"},
     {"paper", 0, ARG_NONE, NULL, FLAG(paper),
      "the paper's method as published: the absolute --threshold (default 0.015) with the vertex "
      "spread, lines named by the media box's faces, no resolution limit, no sample budget, no "

@@ -129,6 +129,10 @@ struct sdr_interp {
    * stay unused. n_groups is 0 for one domain (this one). */
   int n_groups;
   struct sdr_interp **group;
+  /* The positions of the lights inside the box that light the media (point and spot lights; see
+   * near_lamp), set with the view. */
+  double (*lamp)[3];
+  size_t n_lamps;
 };
 
 /* Keep the first failure's message for the render's error (render.h's smoke_error). */
@@ -192,6 +196,7 @@ sdr_interp_opts_init(sdr_interp_opts_t *o)
   o->budget_gain = SDR_DEFAULT_BUDGET_GAIN;
   o->budget_max = SDR_DEFAULT_BUDGET_MAX;
   o->parent_factor = SDR_DEFAULT_PARENT_FACTOR;
+  o->light_guard = SDR_DEFAULT_LIGHT_GUARD;
   o->depth = SDR_DEFAULT_DEPTH;
   o->error_measure = SD_ERROR_VERTEX_SPREAD;
   o->distance = SD_DISTANCE_MAX;
@@ -495,6 +500,73 @@ charge(sdr_interp_t *ip, int cls, const sd_simplex_t *leaf, uint64_t samples)
   pthread_mutex_unlock(&c->region_lock);
 }
 
+/* 1 if a line of the leaf with vertex lines v (class cls) passes through one of the lights
+ * inside the class's part of the box, or within light_guard times the leaf's width of it.
+ * Near a light the light reaching the media falls off as 1 / r^2, so the smoke of a line grows
+ * as 1 / (its distance to the light) and has a singularity where the line meets the light: five
+ * vertex lines around that place can agree within the tolerance while the lines between them
+ * (the ones near the light) are far brighter (a spotlight's apex seen from the stage). Every
+ * line of the class crosses the plane through the light orthogonal to the class's axis, at a
+ * point that is an affine function of the line's 4D point; so where the leaf's lines cross that
+ * plane is exactly the convex hull of where its 5 vertex lines do, and the test is the distance
+ * of the light from that hull against its diameter. O(lights). */
+static int
+near_lamp(const sdr_interp_t *ip, int cls, const double v[SD_CORNERS][SD_DIM])
+{
+  const sdr_raymap_t *m = &ip->map[cls];
+  const int k = cls / 2, j0 = (k + 1) % 3, j1 = (k + 2) % 3;
+  double f[SD_CORNERS][3], g[SD_CORNERS][3];
+  size_t l;
+  int i;
+  for (i = 0; i < SD_CORNERS; i++) {
+    sdr_vec3_t a, b;
+    sdr_raymap_line(m, cls, v[i], &a, &b);
+    f[i][0] = a.x, f[i][1] = a.y, f[i][2] = a.z;
+    g[i][0] = b.x, g[i][1] = b.y, g[i][2] = b.z;
+  }
+  for (l = 0; l < ip->n_lamps; l++) {
+    const double *p = ip->lamp[l];
+    double q[SD_CORNERS][2], diam2 = 0.0, d2 = HUGE_VAL, lam;
+    int a, b, c, inside = 0;
+    if (!(p[0] > m->lo[0] && p[0] < m->hi[0] && p[1] > m->lo[1] && p[1] < m->hi[1] &&
+          p[2] > m->lo[2] && p[2] < m->hi[2]))
+      continue;
+    for (i = 0; i < SD_CORNERS; i++) {
+      const double dk = g[i][k] - f[i][k];
+      if (!(fabs(dk) > 0.0))
+        return 0; /* no line of the class is parallel to its planes: cannot happen */
+      lam = (p[k] - f[i][k]) / dk;
+      q[i][0] = f[i][j0] + lam * (g[i][j0] - f[i][j0]) - p[j0];
+      q[i][1] = f[i][j1] + lam * (g[i][j1] - f[i][j1]) - p[j1];
+    }
+    /* the light is the origin: inside a triangle of the points, or near a segment of them (the
+     * hull's boundary is among the 10 segments) */
+    for (a = 0; a < SD_CORNERS && !inside; a++)
+      for (b = a + 1; b < SD_CORNERS; b++) {
+        const double ex = q[b][0] - q[a][0], ey = q[b][1] - q[a][1], e2 = ex * ex + ey * ey;
+        double t = e2 > 0.0 ? -(q[a][0] * ex + q[a][1] * ey) / e2 : 0.0, dx, dy;
+        if (e2 > diam2)
+          diam2 = e2;
+        t = t < 0.0 ? 0.0 : t > 1.0 ? 1.0 : t;
+        dx = q[a][0] + t * ex, dy = q[a][1] + t * ey;
+        if (dx * dx + dy * dy < d2)
+          d2 = dx * dx + dy * dy;
+        for (c = b + 1; c < SD_CORNERS; c++) {
+          const double s0 = q[a][0] * q[b][1] - q[a][1] * q[b][0];
+          const double s1 = q[b][0] * q[c][1] - q[b][1] * q[c][0];
+          const double s2 = q[c][0] * q[a][1] - q[c][1] * q[a][0];
+          if ((s0 >= 0.0 && s1 >= 0.0 && s2 >= 0.0) || (s0 <= 0.0 && s1 <= 0.0 && s2 <= 0.0)) {
+            inside = 1;
+            break;
+          }
+        }
+      }
+    if (inside || d2 <= ip->o.light_guard * ip->o.light_guard * diam2)
+      return 1;
+  }
+  return 0;
+}
+
 /* The renderer's economy, asked by libsd for every leaf it decides (sd_resolution_fn), with the
  * current camera's eye rays in the leaf (footprint.h):
  *  - a leaf holding more than opts.max_rays eye rays is split whatever its error: no leaf that
@@ -538,6 +610,8 @@ resolution_stop(void *user, const sd_simplex_t *s, const double v[SD_CORNERS][SD
     if (over)
       return SD_RESOLUTION_DIRECT;
   }
+  if (ip->n_lamps && ip->o.light_guard > 0.0 && near_lamp(ip, c->cls, v))
+    return n >= ip->o.min_rays ? SD_RESOLUTION_SPLIT : SD_RESOLUTION_DIRECT;
   if (ip->o.max_rays > 0.0 && n > ip->o.max_rays)
     return SD_RESOLUTION_SPLIT;
   if (error <= tree_threshold(ip))
@@ -1309,6 +1383,7 @@ sdr_interp_destroy(sdr_interp_t *ip)
     free(ip->ctx[c].regions);
     pthread_mutex_destroy(&ip->ctx[c].region_lock);
   }
+  free(ip->lamp);
   sdr_pixmap_free(&ip->pixmap);
   while ((t = ip->tls_list)) {
     ip->tls_list = t->next;
@@ -1530,6 +1605,34 @@ reset_counters(sdr_interp_t *ip, int keep_trees)
   }
 }
 
+/* The lights near_lamp watches: point and spot lights that light the media, inside the box. A
+ * failed allocation leaves none (the guard is off, the render goes on). */
+static void
+set_lamps(sdr_interp_t *ip, const sdr_renderer_t *r)
+{
+  const sdr_scene_t *s = sdr_renderer_scene(r);
+  size_t i, n = 0;
+  free(ip->lamp);
+  ip->lamp = NULL;
+  ip->n_lamps = 0;
+  if (!(ip->o.light_guard > 0.0) || s->n_lights == 0)
+    return;
+  if (!(ip->lamp = malloc(s->n_lights * sizeof *ip->lamp)))
+    return;
+  for (i = 0; i < s->n_lights; i++) {
+    const sdr_light_t *L = &s->lights[i];
+    const double p[3] = {L->location.x, L->location.y, L->location.z};
+    if (L->parallel || !L->media_interaction ||
+        (L->kind != SDR_LIGHT_POINT && L->kind != SDR_LIGHT_SPOT))
+      continue;
+    if (!(p[0] > ip->full.lo[0] && p[0] < ip->full.hi[0] && p[1] > ip->full.lo[1] &&
+          p[1] < ip->full.hi[1] && p[2] > ip->full.lo[2] && p[2] < ip->full.hi[2]))
+      continue;
+    memcpy(ip->lamp[n++], p, sizeof p);
+  }
+  ip->n_lamps = n;
+}
+
 void
 sdr_interp_set_view(sdr_interp_t *ip, const sdr_renderer_t *r)
 {
@@ -1539,6 +1642,7 @@ sdr_interp_set_view(sdr_interp_t *ip, const sdr_renderer_t *r)
   if (ip->n_groups)
     return;
   reset_counters(ip, !set_boxes(ip, r));
+  set_lamps(ip, r);
   set_camera(ip, r);
 }
 

@@ -68,6 +68,10 @@ typedef enum sdr_line_space {
 /* Two levels must agree before a leaf is final (sd_tree_params_t.parent_factor). */
 #define SDR_DEFAULT_PARENT_FACTOR 3.0
 
+/* A leaf whose lines pass through a light inside the media, or nearer to it than this many
+ * times the leaf's own width there, is split down to the resolution limit (see near_lamp). */
+#define SDR_DEFAULT_LIGHT_GUARD 1.0
+
 typedef struct sdr_interp_opts {
   sdr_index_t index;           /* SDR_INDEX_SDTREE (default) or SDR_INDEX_KDTREE */
   sdr_mode_t mode;             /* SDR_MODE_COMPATIBLE, SDR_MODE_ON_DEMAND or SDR_MODE_NONE */
@@ -92,6 +96,8 @@ typedef struct sdr_interp_opts {
   double budget_gain;          /* ... plus this many per eye ray of its leaves that became final
                              * (default SDR_DEFAULT_BUDGET_GAIN) ... */
   double budget_max;           /* ... up to this many per eye ray (SDR_DEFAULT_BUDGET_MAX) */
+  double light_guard;          /* lights inside the media: the margin of near_lamp in leaf
+                             * widths (default SDR_DEFAULT_LIGHT_GUARD; 0 = off) */
   int depth;                   /* depth constraint (tree levels, 1..SD_MAX_LEVEL) */
   sd_error_measure_t error_measure; /* e(S): SD_ERROR_SURPLUS (default), the paper's
                              * SD_ERROR_VERTEX_SPREAD, or SD_ERROR_BARYCENTER (a sample more) */

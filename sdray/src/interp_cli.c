@@ -89,6 +89,7 @@ sdr_interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_stats_t *s
   json_num(f, "min_rays", o->min_rays, 1);
   json_num(f, "max_rays", o->max_rays, 1);
   json_num(f, "budget", o->budget, 1);
+  json_num(f, "light_guard", o->light_guard, 1);
   fprintf(f, "    \"line_space\": \"%s\",\n", o->line_space == SDR_LINES_BOX ? "box" : "eye");
   fprintf(f, "    \"depth\": %d,\n    \"distance\": \"%s\",\n", o->depth,
           dist[o->distance >= 0 && o->distance <= 2 ? o->distance : 0]);
@@ -201,10 +202,13 @@ sdr_interp_opts_from_cli(const sdr_cli_t *cli, const sdr_scene_t *s, sdr_interp_
     io->min_rays = cli->has_min_rays ? cli->min_rays : 0.0;
     io->max_rays = cli->has_max_rays ? cli->max_rays : 0.0;
     io->budget = cli->has_budget ? cli->budget : 0.0;
+    io->light_guard = 0.0;
     io->parent_factor = 0.0;
     if (!cli->has_depth)
       io->depth = 40; /* the depth constraint before the resolution limit made it a backstop */
   }
+  if (cli->has_light_guard)
+    io->light_guard = cli->light_guard;
   if (cli->has_line_space)
     io->line_space = (sdr_line_space_t)cli->line_space;
   if (cli->has_error_measure)

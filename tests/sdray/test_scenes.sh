@@ -64,6 +64,23 @@ done
 [ "$(json marched_eye_inside "$T/in.json")" -lt "$(($(json rays_meeting_box "$T/in.json") / 50))" ] &&
   ok || fail "room-inside: $(json marched_eye_inside "$T/in.json") rays marched for the eye"
 
+# lights inside the media: the stage's spotlights hang just above the frame, inside the haze, so
+# leaves across the top of the image hold lines that pass through a light; their five vertex
+# lines agree while the lines between them are far brighter. The light guard splits such leaves
+# down to the resolution limit; without it the top rows are off by more than 8/255.
+if [ -n "${IMGDIFF:-}" ]; then
+  "$SDRAY" -q -s 100x75 -r 4 -t 1 -m march -o "$T/stage-m.exr" scenes/heldout/stage.sds &&
+    "$SDRAY" -q -s 100x75 -r 4 -t 1 --stats="$T/stage.json" -o "$T/stage-g.exr" \
+      scenes/heldout/stage.sds &&
+    "$SDRAY" -q -s 100x75 -r 4 -t 1 --light-guard 0 -o "$T/stage-0.exr" scenes/heldout/stage.sds \
+      2>"$T/err" || fail "stage: $(cat "$T/err")"
+  g=$("$IMGDIFF" "$T/stage-m.exr" "$T/stage-g.exr" | awk '{ print $6 }')
+  u=$("$IMGDIFF" "$T/stage-m.exr" "$T/stage-0.exr" | awk '{ print $6 }')
+  [ "${g:-99}" -le 4 ] && ok || fail "stage with the light guard: $g/255 off the march"
+  [ "${u:-0}" -gt 8 ] && ok || fail "stage without the light guard: only $u/255 off (the check proves nothing)"
+  grep -q '"light_guard": 1,' "$T/stage.json" && ok || fail "stage: --stats has no light_guard 1"
+fi
+
 if [ "$fails" -ne 0 ]; then
   echo "test_scenes.sh: $checks checks passed, $fails failed"
   exit 1
