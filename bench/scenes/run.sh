@@ -15,7 +15,9 @@
 #              BENCH_SIZE      WxH, default 400x300;  BENCH_RAYS  rays per pixel, default 4
 #              SCENES          scene files, default scenes/bench/*.sds scenes/warehouse.sds
 #              MODES           default "on_demand compatible"; each is `--mode M`, and
-#                              on_demand2 / on_demand3 mean `--mode on_demand --passes 2 / 3`
+#                              on_demand2 / on_demand3 mean `--mode on_demand --passes 2 / 3`,
+#                              spread means `--mode on_demand --error spread` (the paper's
+#                              vertex spread within the tolerance instead of the surplus)
 #              EXTRA           more sdray options for the interpolated runs (default none)
 #              OUT             work folder, default build/bench/scenes
 #              IMG             strip folder, default docs/img (IMG= to skip the strips)
@@ -75,6 +77,7 @@ for SCENE in $SCENES; do
     case $m in
       on_demand2) args="--mode on_demand --passes 2" ;;
       on_demand3) args="--mode on_demand --passes 3" ;;
+      spread) args="--mode on_demand --error spread" ;;
       *) args="--mode $m" ;;
     esac
     l=$(load)

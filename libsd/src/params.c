@@ -25,6 +25,8 @@ sd__params_check(const sd_tree_params_t *p, int depth_limit, char *err, size_t e
     return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "unknown distance %d", (int)p->distance);
   if (!(p->parent_factor >= 0.0) || !isfinite(p->parent_factor))
     return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "parent factor must be finite and >= 0");
+  if (!(p->spread_factor >= 0.0) || !isfinite(p->spread_factor))
+    return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "spread factor must be finite and >= 0");
   if (!(p->min_cell >= 0.0))
     return sd__fail(err, errlen, SD_ERR_INVALID_ARGUMENT, "minimum cell size must be >= 0");
   for (int j = 0; j < SD_DIM; j++) {

@@ -401,14 +401,20 @@ decide(const sd_tree_t *t, sd_node_t *n, const sd_simplex_t *s,
     double e = -1.0;
     if (t->p.error_measure == SD_ERROR_SURPLUS && s->level > 0)
       e = surplus(t, s, vals);
-    if (e < 0.0) {
-      e = 0.0;
+    /* the vertex spread: the measure itself, or the bound on it that spread_factor sets (no
+     * surplus known: the spread alone) */
+    if (e < 0.0 || t->p.spread_factor > 0.0) {
+      double spread = 0.0;
       for (int i = 0; i < SD_CORNERS; i++)
         for (int j = i + 1; j < SD_CORNERS; j++) {
           double d = distance(t, vals[i], vals[j]);
-          if (d > e)
-            e = d;
+          if (d > spread)
+            spread = d;
         }
+      if (e < 0.0)
+        e = spread;
+      else if (spread / t->p.spread_factor > e)
+        e = spread / t->p.spread_factor;
     }
     err = stored_error(e);
     set_error(n, err);

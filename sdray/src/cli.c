@@ -525,8 +525,10 @@ static const opt_def_t options[] = {
      "march (every ray marched), compatible, on_demand (also on-demand), none"
      " (the sd-tree modes: rendering by interpolation)"},
     {"tolerance", 0, ARG_REQUIRED, "T", REAL(tolerance, 0.0, 1, 255.0),
-     "interpolation accuracy: a leaf interpolates while the pixels its lines would show differ by"
-     " at most T steps of 8-bit sRGB (default 2; scene: tolerance)"},
+     "interpolation accuracy in steps of 8-bit sRGB (default 2; scene: tolerance): on demand a "
+     "leaf interpolates while the pixel its newest vertex line shows is within T/2 of what its "
+     "parent predicted there and its vertex lines' pixels within 1.5 T of each other; in "
+     "compatible mode while they are within T"},
     {"threshold", 0, ARG_REQUIRED, "X", REAL(threshold, 0.0, 1, 1e9),
      "expert: an absolute distance threshold of colour and opacity instead of --tolerance (> 0)"},
     {"min-rays", 0, ARG_REQUIRED, "N", REAL(min_rays, 0.0, 0, 1e9),
@@ -559,9 +561,13 @@ static const opt_def_t options[] = {
     {"weight-opacity", 0, ARG_REQUIRED, "X", REAL(weight_opacity, 0.0, 0, 1e6),
      "expert: weight of opacity in the absolute distance of --threshold (default 1)"},
     {"error", 0, ARG_REQUIRED, "spread|surplus|barycenter", CUSTOM(opt_error),
-     "expert: a leaf's error e(S): the largest difference between its vertices (spread, the "
-     "paper's; default), the surplus of the sample that made it, or the error at its barycentre "
-     "(a sample more per leaf)"},
+     "expert: a leaf's error e(S): the surplus of the sample that made it, bounded below by the "
+     "spread over --spread-factor (surplus, the default on demand), the largest difference "
+     "between its vertices (spread, the paper's; the default in compatible mode and for the "
+     "kd-tree), or the error at its barycentre (a sample more per leaf)"},
+    {"spread-factor", 0, ARG_REQUIRED, "K", REAL(spread_factor, 0.0, 0, 1e6),
+     "expert: with --error surplus, a leaf's vertices may differ by at most K times what its "
+     "surplus may (default 3; 0 = the surplus alone)"},
     {"distance", 0, ARG_REQUIRED, "max|euclidean|sum", CUSTOM(opt_distance),
      "expert: how the absolute distance of --threshold combines the weighted channels (default "
      "max)"},

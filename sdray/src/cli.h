@@ -65,8 +65,9 @@ typedef struct sdr_cli {
   double look_step[3];
   int has_weight_color, has_weight_opacity;
   double weight_color, weight_opacity; /* --weight-color, --weight-opacity: distance weights */
-  int has_max_rays, has_budget, has_light_guard;
+  int has_max_rays, has_budget, has_light_guard, has_spread_factor;
   double max_rays, budget, light_guard; /* --max-rays, --budget, --light-guard (interp.h) */
+  double spread_factor;                 /* --spread-factor (interp.h) */
   int paper; /* --paper: the paper's method as published (interp_cli.c) */
   int has_line_space;
   int line_space; /* --line-space eye|box (sdr_line_space_t) */

@@ -198,7 +198,8 @@ sdr_interp_opts_init(sdr_interp_opts_t *o)
   o->parent_factor = SDR_DEFAULT_PARENT_FACTOR;
   o->light_guard = SDR_DEFAULT_LIGHT_GUARD;
   o->depth = SDR_DEFAULT_DEPTH;
-  o->error_measure = SD_ERROR_VERTEX_SPREAD;
+  o->error_measure = SD_ERROR_SURPLUS;
+  o->spread_factor = SDR_DEFAULT_SPREAD_FACTOR;
   o->distance = SD_DISTANCE_MAX;
   o->weight_color = 1.0;
   o->weight_opacity = 1.0;
@@ -419,7 +420,10 @@ display_distance(void *user, const float *a, const float *b, int channels)
 static double
 tree_threshold(const sdr_interp_t *ip)
 {
-  return ip->o.tolerance > 0.0 ? ip->o.tolerance : ip->o.threshold;
+  if (!(ip->o.tolerance > 0.0))
+    return ip->o.threshold;
+  return ip->o.error_measure == SD_ERROR_SURPLUS ? SDR_SURPLUS_SHARE * ip->o.tolerance
+                                                 : ip->o.tolerance;
 }
 
 /* The domain point of lattice point q of class cls's tree (libsd's map: lattice [0, SD_N]^4 onto
@@ -650,6 +654,7 @@ tree_params(sdr_interp_t *ip, int cls, sd_tree_params_t *p)
   }
   p->threshold = tree_threshold(ip);
   p->error_measure = ip->o.error_measure;
+  p->spread_factor = ip->o.error_measure == SD_ERROR_SURPLUS ? ip->o.spread_factor : 0.0;
   /* the surplus of a linear function is 0: the guard channels cannot make a minimum size under
    * it, so a minimum depth does (a leaf at level 4 m spans at most 2^-m of each coordinate) */
   if (ip->o.error_measure == SD_ERROR_SURPLUS && ip->o.min_extent > 0.0) {
@@ -1210,10 +1215,11 @@ interp_new_box(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_vec3_t l
   if (!(o->threshold > 0.0) || !(o->tolerance >= 0.0) || !isfinite(o->tolerance) ||
       !(o->min_rays >= 0.0) || !isfinite(o->min_rays) || o->depth < 1 || o->depth > SD_MAX_LEVEL ||
       o->passes < 1 || o->passes > 3 || !(o->weight_color >= 0.0) || !(o->weight_opacity >= 0.0) ||
-      o->max_refine_passes < 1 || !(o->min_extent >= 0.0 && o->min_extent <= 1.0)) {
+      o->max_refine_passes < 1 || !(o->min_extent >= 0.0 && o->min_extent <= 1.0) ||
+      !(o->spread_factor >= 0.0 && isfinite(o->spread_factor))) {
     snprintf(err, errlen,
              "bad interpolation options (threshold > 0, tolerance >= 0, min_rays >= 0, depth "
-             "1..%d, passes 1..3)",
+             "1..%d, passes 1..3, spread factor >= 0)",
              SD_MAX_LEVEL);
     return -1;
   }
@@ -1224,6 +1230,9 @@ interp_new_box(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_vec3_t l
   }
   ip->r = r;
   ip->o = *o;
+  if (!o->error_explicit && o->error_measure == SD_ERROR_SURPLUS &&
+      (o->mode == SDR_MODE_COMPATIBLE || o->index == SDR_INDEX_KDTREE))
+    ip->o.error_measure = SD_ERROR_VERTEX_SPREAD;
   if (sdr_raymap_init(&ip->full, lo, hi) != 0) {
     free(ip);
     snprintf(err, errlen, "the media box is empty or not finite");
@@ -1237,7 +1246,7 @@ interp_new_box(const sdr_renderer_t *r, const sdr_interp_opts_t *o, sdr_vec3_t l
   ip->surf = ip->channels;
   ip->guard_at = ip->surf + 3;
   /* the guard is a minimum leaf size only under a max distance (see tree_params) */
-  ip->guard = o->min_extent > 0.0 && o->error_measure != SD_ERROR_SURPLUS &&
+  ip->guard = o->min_extent > 0.0 && ip->o.error_measure != SD_ERROR_SURPLUS &&
                       (o->tolerance > 0.0 || o->distance == SD_DISTANCE_MAX)
                   ? 4
                   : 0;

@@ -68,6 +68,13 @@ typedef enum sdr_line_space {
 /* Two levels must agree before a leaf is final (sd_tree_params_t.parent_factor). */
 #define SDR_DEFAULT_PARENT_FACTOR 3.0
 
+/* On demand a leaf's error is its surplus (the distance between its newest vertex's sample and
+ * its parent's interpolant there), compared with this share of the display tolerance, and at
+ * least its vertex spread divided by SDR_DEFAULT_SPREAD_FACTOR (libsd's spread_factor): with the
+ * tolerance of 2 steps, the surplus within 1 step and the spread within 3. */
+#define SDR_SURPLUS_SHARE 0.5
+#define SDR_DEFAULT_SPREAD_FACTOR 3.0
+
 /* A leaf whose lines pass through a light inside the media, or nearer to it than this many
  * times the leaf's own width there, is split down to the resolution limit (see near_lamp). */
 #define SDR_DEFAULT_LIGHT_GUARD 1.0
@@ -100,7 +107,13 @@ typedef struct sdr_interp_opts {
                              * widths (default SDR_DEFAULT_LIGHT_GUARD; 0 = off) */
   int depth;                   /* depth constraint (tree levels, 1..SD_MAX_LEVEL) */
   sd_error_measure_t error_measure; /* e(S): SD_ERROR_SURPLUS (default), the paper's
-                             * SD_ERROR_VERTEX_SPREAD, or SD_ERROR_BARYCENTER (a sample more) */
+                             * SD_ERROR_VERTEX_SPREAD, or SD_ERROR_BARYCENTER (a sample more).
+                             * Unless error_explicit, compatible mode and the kd-tree use the
+                             * spread instead of the surplus (a compatible mesh must not depend
+                             * on the order of the samples; the kd-tree knows no other) */
+  int error_explicit;               /* error_measure was asked for: keep it in every mode */
+  double spread_factor;             /* SD_ERROR_SURPLUS: e(S) is at least the vertex spread / this
+                             * (default SDR_DEFAULT_SPREAD_FACTOR; 0 = the surplus alone) */
   size_t cache_bytes;     /* LRU budget of EACH tree; 0 = unbounded (the kd-tree: must be 0) */
   sd_distance_t distance; /* the weighted distance over colour and opacity */
   double weight_color;    /* channel weights of the distance (default 1, 1) */

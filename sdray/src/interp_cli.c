@@ -90,6 +90,11 @@ sdr_interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_stats_t *s
   json_num(f, "max_rays", o->max_rays, 1);
   json_num(f, "budget", o->budget, 1);
   json_num(f, "light_guard", o->light_guard, 1);
+  fprintf(f, "    \"error\": \"%s\",\n",
+          o->error_measure == SD_ERROR_SURPLUS      ? "surplus"
+          : o->error_measure == SD_ERROR_BARYCENTER ? "barycenter"
+                                                    : "spread");
+  json_num(f, "spread_factor", o->error_measure == SD_ERROR_SURPLUS ? o->spread_factor : 0.0, 1);
   fprintf(f, "    \"line_space\": \"%s\",\n", o->line_space == SDR_LINES_BOX ? "box" : "eye");
   fprintf(f, "    \"depth\": %d,\n    \"distance\": \"%s\",\n", o->depth,
           dist[o->distance >= 0 && o->distance <= 2 ? o->distance : 0]);
@@ -199,6 +204,7 @@ sdr_interp_opts_from_cli(const sdr_cli_t *cli, const sdr_scene_t *s, sdr_interp_
     io->tolerance = 0.0;
     io->line_space = SDR_LINES_BOX;
     io->error_measure = SD_ERROR_VERTEX_SPREAD;
+    io->error_explicit = 1;
     io->min_rays = cli->has_min_rays ? cli->min_rays : 0.0;
     io->max_rays = cli->has_max_rays ? cli->max_rays : 0.0;
     io->budget = cli->has_budget ? cli->budget : 0.0;
@@ -211,8 +217,12 @@ sdr_interp_opts_from_cli(const sdr_cli_t *cli, const sdr_scene_t *s, sdr_interp_
     io->light_guard = cli->light_guard;
   if (cli->has_line_space)
     io->line_space = (sdr_line_space_t)cli->line_space;
-  if (cli->has_error_measure)
+  if (cli->has_error_measure) {
     io->error_measure = (sd_error_measure_t)cli->error_measure;
+    io->error_explicit = 1;
+  }
+  if (cli->has_spread_factor)
+    io->spread_factor = cli->spread_factor;
   if (cli->has_distance)
     io->distance = (sd_distance_t)cli->distance;
   io->compare = cli->compare;

@@ -773,7 +773,7 @@ sdr_run_job(const sdr_cli_t *c, const sdr_write_opts_t *wo, const sdr_render_opt
       sdr_interp_stats_t ist;
       sdr_interp_stats(j->ip, &ist);
       fputs(nframes ? ", " : "", fi);
-      sdr_interp_json(fi, &j->io, &ist, &st, f, sdr_peak_rss_kb(), ref);
+      sdr_interp_json(fi, sdr_interp_opts(j->ip), &ist, &st, f, sdr_peak_rss_kb(), ref);
       if (!c->quiet && j->seq.last > j->seq.first)
         fprintf(stderr,
                 "sdray: frame %d: %.3f s, %llu new samples (%llu reused), %lld of %lld "

@@ -240,6 +240,8 @@ check_march_options(const sdr_cli_t *cli, const char *why)
     strcat(tuning, " --budget");
   if (cli->has_light_guard)
     strcat(tuning, " --light-guard");
+  if (cli->has_spread_factor)
+    strcat(tuning, " --spread-factor");
   if (cli->has_line_space)
     strcat(tuning, " --line-space");
   if (cli->has_error_measure)

@@ -1146,9 +1146,11 @@ test_parent_factor(void)
 }
 
 /* SD_ERROR_SURPLUS: a linear function has no surplus, so the roots' children are final at once
- * and interpolate it exactly; on a smooth one every final leaf's error is its surplus */
+ * and interpolate it exactly; on a smooth one every final leaf's error is its surplus. With a
+ * spread factor K every final leaf's error is the larger of its surplus and its vertex spread / K
+ * (so a linear function refines until the spread is within K thresholds) */
 static void
-test_surplus(void)
+test_surplus(double spread_factor)
 {
   for (int fn = F_LINEAR; fn <= F_SMOOTH; fn++) {
     sampler_t smp;
@@ -1160,9 +1162,15 @@ test_surplus(void)
     p.threshold = 0.002;
     p.max_depth = 4 * SD_DIM;
     p.error_measure = SD_ERROR_SURPLUS;
+    p.spread_factor = -1.0;
+    CHECK(sd_tree_new(&p, &t, err, sizeof err) == SD_ERR_INVALID_ARGUMENT, "spread factor -1");
+    p.spread_factor = NAN;
+    CHECK(sd_tree_new(&p, &t, err, sizeof err) == SD_ERR_INVALID_ARGUMENT, "spread factor NaN");
+    p.spread_factor = spread_factor;
     CHECK(sd_tree_new(&p, &t, err, sizeof err) == SD_OK, "%s", err);
     smp.tree = t;
     uint64_t rng = 33;
+    int deepest = 0;
     for (int q = 0; q < 300; q++) {
       double x[SD_DIM];
       float f[2];
@@ -1171,9 +1179,13 @@ test_surplus(void)
       CHECK(sd_tree_query(t, x, SD_QUERY_REFINE | SD_QUERY_INTERPOLATE, &r) == SD_OK, "query");
       eval(fn, x, f);
       if (fn == F_LINEAR)
-        CHECK(r.leaf.level <= 1 && fabs(r.values[0] - f[0]) < 1e-5,
+        CHECK((spread_factor > 0.0 || r.leaf.level <= 1) && fabs(r.values[0] - f[0]) < 1e-5,
               "linear: level %d, error %g", r.leaf.level, fabs(r.values[0] - f[0]));
+      deepest = r.leaf.level > deepest ? r.leaf.level : deepest;
     }
+    if (fn == F_LINEAR && spread_factor > 0.0)
+      CHECK(deepest > 1, "linear, spread factor %g: the spread bound refines (level %d)",
+            spread_factor, deepest);
     check_tree(t, "surplus");
     size_t cur = 0;
     const sd_node_t *n;
@@ -1195,7 +1207,20 @@ test_surplus(void)
         double d = fabs((double)m[c] - 0.5 * ((double)a[c] + (double)b[c]));
         e = d > e ? d : e;
       }
-      CHECK(fabs(e - (double)n->error) < 1e-6, "stored error %g, surplus %g", (double)n->error, e);
+      if (spread_factor > 0.0)
+        for (int i = 0; i < SD_CORNERS; i++)
+          for (int j = i + 1; j < SD_CORNERS; j++) {
+            const float *vi = sd_tree_vertex(t, w[i]), *vj = sd_tree_vertex(t, w[j]);
+            CHECK(vi && vj, "a final leaf's vertices are stored");
+            for (int c = 0; c < 2; c++) {
+              double d = fabs((double)vi[c] - (double)vj[c]) / spread_factor;
+              e = d > e ? d : e;
+            }
+          }
+      CHECK(fabs(e - (double)n->error) < 1e-6, "stored error %g, expected %g", (double)n->error,
+            e);
+      CHECK((double)n->error <= p.threshold * (1.0 + 1e-6), "final at error %g",
+            (double)n->error);
     }
     sd_tree_destroy(t);
     sampler_free(&smp);
@@ -1220,7 +1245,8 @@ main(void)
   RUN(test_resolution());
   RUN(test_distance_fn());
   RUN(test_parent_factor());
-  RUN(test_surplus());
+  RUN(test_surplus(0.0));
+  RUN(test_surplus(3.0));
   printf("test_tree (d=%d): %ld checks: ok\n", SD_DIM, sd_test_checks);
   return 0;
 }

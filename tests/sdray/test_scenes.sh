@@ -67,18 +67,24 @@ done
 # lights inside the media: the stage's spotlights hang just above the frame, inside the haze, so
 # leaves across the top of the image hold lines that pass through a light; their five vertex
 # lines agree while the lines between them are far brighter. The light guard splits such leaves
-# down to the resolution limit; without it the top rows are off by more than 8/255.
+# down to the resolution limit; without it, with the vertex spread as the error, the top rows
+# are off by more than 8/255 (the default surplus happens to refine there anyway at this size).
 if [ -n "${IMGDIFF:-}" ]; then
   "$SDRAY" -q -s 100x75 -r 4 -t 1 -m march -o "$T/stage-m.exr" scenes/heldout/stage.sds &&
-    "$SDRAY" -q -s 100x75 -r 4 -t 1 --stats="$T/stage.json" -o "$T/stage-g.exr" \
+    "$SDRAY" -q -s 100x75 -r 4 -t 1 --stats="$T/stage.json" -o "$T/stage-d.exr" \
       scenes/heldout/stage.sds &&
-    "$SDRAY" -q -s 100x75 -r 4 -t 1 --light-guard 0 -o "$T/stage-0.exr" scenes/heldout/stage.sds \
-      2>"$T/err" || fail "stage: $(cat "$T/err")"
+    "$SDRAY" -q -s 100x75 -r 4 -t 1 --error spread -o "$T/stage-g.exr" scenes/heldout/stage.sds &&
+    "$SDRAY" -q -s 100x75 -r 4 -t 1 --error spread --light-guard 0 -o "$T/stage-0.exr" \
+      scenes/heldout/stage.sds 2>"$T/err" || fail "stage: $(cat "$T/err")"
+  d=$("$IMGDIFF" "$T/stage-m.exr" "$T/stage-d.exr" | awk '{ print $6 }')
   g=$("$IMGDIFF" "$T/stage-m.exr" "$T/stage-g.exr" | awk '{ print $6 }')
   u=$("$IMGDIFF" "$T/stage-m.exr" "$T/stage-0.exr" | awk '{ print $6 }')
-  [ "${g:-99}" -le 4 ] && ok || fail "stage with the light guard: $g/255 off the march"
-  [ "${u:-0}" -gt 8 ] && ok || fail "stage without the light guard: only $u/255 off (the check proves nothing)"
+  [ "${d:-99}" -le 4 ] && ok || fail "stage with the defaults: $d/255 off the march"
+  [ "${g:-99}" -le 4 ] && ok || fail "stage, spread, with the light guard: $g/255 off the march"
+  [ "${u:-0}" -gt 8 ] && ok || fail "stage, spread, without the light guard: only $u/255 off (the check proves nothing)"
   grep -q '"light_guard": 1,' "$T/stage.json" && ok || fail "stage: --stats has no light_guard 1"
+  grep -q '"error": "surplus",' "$T/stage.json" && grep -q '"spread_factor": 3,' "$T/stage.json" &&
+    ok || fail "stage: --stats does not give the surplus with spread factor 3"
 fi
 
 if [ "$fails" -ne 0 ]; then

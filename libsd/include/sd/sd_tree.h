@@ -152,6 +152,14 @@ typedef struct sd_tree_params {
   const sd_allocator_t *alloc;      /**< NULL = libc; copied, must stay valid */
   int lock_stats;                   /**< time every lock wait and hold (sd_tree_lock_stats);
                                          costs two clock reads per section; 0 (default) = off */
+  /** SD_ERROR_SURPLUS only, > 0: e(S) is the larger of the surplus and the vertex spread divided
+   *  by spread_factor, so a leaf is final only if its newest vertex lies within the threshold
+   *  of its parent's interpolant AND its vertices within spread_factor x threshold of each
+   *  other: the surplus forgives a gradient (linear interpolation is exact on one), the bound on
+   *  the spread keeps the leaves that are too coarse for the surplus's single witness. 0 = the
+   *  surplus alone (default). No extra sample or lookup. Not stored in dumps: give it again to
+   *  sd_tree_load. */
+  double spread_factor;
 } sd_tree_params_t;
 
 /** Fill p with the defaults above (channels 0 and sample NULL: the caller must set them). */
