@@ -48,6 +48,16 @@ sdr_index_name(sdr_index_t index)
   return (unsigned)index < N_INDEXES ? index_names[index] : "?";
 }
 
+/* ORDER sd_error_measure_t */
+static const char *const error_names[] = {"spread", "barycenter", "surplus"};
+#define N_ERRORS (sizeof error_names / sizeof error_names[0])
+
+const char *
+sdr_error_name(sd_error_measure_t e)
+{
+  return (unsigned)e < N_ERRORS ? error_names[e] : "?";
+}
+
 int
 sdr_index_parse(const char *name, sdr_index_t *out)
 {
@@ -418,9 +428,7 @@ opt_line_space(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t
 static int
 opt_error(sdr_cli_t *c, const char *opt, const char *val, char *err, size_t errlen)
 {
-  /* ORDER sd_error_measure_t */
-  static const char *const names[] = {"spread", "barycenter", "surplus"};
-  int i = sdr_name_lookup(names, sizeof names / sizeof names[0], val);
+  int i = sdr_name_lookup(error_names, N_ERRORS, val);
   if (i >= 0) {
     c->error_measure = i;
     c->has_error_measure = 1;

@@ -136,6 +136,10 @@ int sdr_mode_parse(const char *name, sdr_mode_t *out);
 const char *sdr_index_name(sdr_index_t index);
 int sdr_index_parse(const char *name, sdr_index_t *out);
 
+/* The name --error gives an error measure: "spread", "barycenter", "surplus" ("?" for an
+ * unknown value). */
+const char *sdr_error_name(sd_error_measure_t e);
+
 #ifdef __cplusplus
 }
 #endif

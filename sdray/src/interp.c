@@ -504,6 +504,14 @@ charge(sdr_interp_t *ip, int cls, const sd_simplex_t *leaf, uint64_t samples)
   pthread_mutex_unlock(&c->region_lock);
 }
 
+/* 1 if p lies inside the open box lo..hi. */
+static int
+strictly_inside(const double lo[3], const double hi[3], const double p[3])
+{
+  return p[0] > lo[0] && p[0] < hi[0] && p[1] > lo[1] && p[1] < hi[1] && p[2] > lo[2] &&
+         p[2] < hi[2];
+}
+
 /* 1 if a line of the leaf with vertex lines v (class cls) passes through one of the lights
  * inside the class's part of the box, or within light_guard times the leaf's width of it.
  * Near a light the light reaching the media falls off as 1 / r^2, so the smoke of a line grows
@@ -521,20 +529,20 @@ near_lamp(const sdr_interp_t *ip, int cls, const double v[SD_CORNERS][SD_DIM])
   const int k = cls / 2, j0 = (k + 1) % 3, j1 = (k + 2) % 3;
   double f[SD_CORNERS][3], g[SD_CORNERS][3];
   size_t l;
-  int i;
-  for (i = 0; i < SD_CORNERS; i++) {
-    sdr_vec3_t a, b;
-    sdr_raymap_line(m, cls, v[i], &a, &b);
-    f[i][0] = a.x, f[i][1] = a.y, f[i][2] = a.z;
-    g[i][0] = b.x, g[i][1] = b.y, g[i][2] = b.z;
-  }
+  int i, have_lines = 0;
   for (l = 0; l < ip->n_lamps; l++) {
     const double *p = ip->lamp[l];
     double q[SD_CORNERS][2], diam2 = 0.0, d2 = HUGE_VAL, lam;
     int a, b, c, inside = 0;
-    if (!(p[0] > m->lo[0] && p[0] < m->hi[0] && p[1] > m->lo[1] && p[1] < m->hi[1] &&
-          p[2] > m->lo[2] && p[2] < m->hi[2]))
+    if (!strictly_inside(m->lo, m->hi, p))
       continue;
+    for (i = 0; i < SD_CORNERS && !have_lines; i++) {
+      sdr_vec3_t fa, fb;
+      sdr_raymap_line(m, cls, v[i], &fa, &fb);
+      f[i][0] = fa.x, f[i][1] = fa.y, f[i][2] = fa.z;
+      g[i][0] = fb.x, g[i][1] = fb.y, g[i][2] = fb.z;
+    }
+    have_lines = 1;
     for (i = 0; i < SD_CORNERS; i++) {
       const double dk = g[i][k] - f[i][k];
       if (!(fabs(dk) > 0.0))
@@ -1634,10 +1642,8 @@ set_lamps(sdr_interp_t *ip, const sdr_renderer_t *r)
     if (L->parallel || !L->media_interaction ||
         (L->kind != SDR_LIGHT_POINT && L->kind != SDR_LIGHT_SPOT))
       continue;
-    if (!(p[0] > ip->full.lo[0] && p[0] < ip->full.hi[0] && p[1] > ip->full.lo[1] &&
-          p[1] < ip->full.hi[1] && p[2] > ip->full.lo[2] && p[2] < ip->full.hi[2]))
-      continue;
-    memcpy(ip->lamp[n++], p, sizeof p);
+    if (strictly_inside(ip->full.lo, ip->full.hi, p))
+      memcpy(ip->lamp[n++], p, sizeof p);
   }
   ip->n_lamps = n;
 }

@@ -90,10 +90,7 @@ sdr_interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_stats_t *s
   json_num(f, "max_rays", o->max_rays, 1);
   json_num(f, "budget", o->budget, 1);
   json_num(f, "light_guard", o->light_guard, 1);
-  fprintf(f, "    \"error\": \"%s\",\n",
-          o->error_measure == SD_ERROR_SURPLUS      ? "surplus"
-          : o->error_measure == SD_ERROR_BARYCENTER ? "barycenter"
-                                                    : "spread");
+  fprintf(f, "    \"error\": \"%s\",\n", sdr_error_name(o->error_measure));
   json_num(f, "spread_factor", o->error_measure == SD_ERROR_SURPLUS ? o->spread_factor : 0.0, 1);
   fprintf(f, "    \"line_space\": \"%s\",\n", o->line_space == SDR_LINES_BOX ? "box" : "eye");
   fprintf(f, "    \"depth\": %d,\n    \"distance\": \"%s\",\n", o->depth,
