@@ -67,6 +67,15 @@ check-bench-scenes: $(SDRAY) $(BENCH_COMPARE_TOOL)
 	  $(RUNTEST) bench/scenes sh tests/bench/test_bench_scenes.sh
 CHECK_TARGETS += check-bench-scenes
 
+# make bench-threads: the interpolating renderer from 1 to 2 (or more) threads, every mode
+# rendered TRIALS times, interleaved, with medians of the per-trial ratios (bench/threads/run.sh;
+# docs/results.md, "Threads: repeated, interleaved"). About 8 minutes on 2 cores at 800x600x9.
+#   make bench-threads                                   warehouse 800x600x9, 1 and 2 threads
+#   make bench-threads THREADS="1 2 4 8 16" TRIALS=5     a larger machine
+.PHONY: bench-threads
+bench-threads: $(SDRAY)
+	SDRAY=$(SDRAY) BENCH_SIZE=$(BENCH_SIZE) BENCH_RAYS=$(BENCH_RAYS) sh bench/threads/run.sh
+
 # make bench-pov: sdray's POV-Ray media against POV-Ray 3.7 (bench/pov/run.sh): per scene of
 # scenes/pov/, bench/pov/df3.pov and the peer warehouse, the mean absolute difference per
 # channel in 8-bit sRGB, the PSNR and both renderers' CPU time; see docs/results.md, "POV-Ray

@@ -129,6 +129,11 @@ struct sdr_interp {
    * stay unused. n_groups is 0 for one domain (this one). */
   int n_groups;
   struct sdr_interp **group;
+  /* Compatible mode: the last refinement could not reach the conforming mesh (the cache budget
+   * pruned it, or the passes ran out). Which leaves survived a prune depends on the order in
+   * which the threads queried, so the final pass marches every ray: the image stays the same
+   * for any thread count (the march's, for the rays meeting the media). */
+  int unfinished;
   /* The positions of the lights inside the box that light the media (point and spot lights; see
    * near_lamp), set with the view. */
   double (*lamp)[3];
@@ -1126,6 +1131,11 @@ interp_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b, sd
              NAN);
     return march(t, r, a, b, out);
   }
+  if (ip->unfinished) {
+    t->marched_not_final++;
+    note_ray(ip, t, SDR_RAY_NOT_FINAL, cls, NULL, NAN, NAN);
+    return march(t, r, a, b, out);
+  }
   if (!(tr = get_index(ip, t, cls)))
     return -1;
   /* The clock costs ~20 ns a read, a few % of a render at 4 M rays: time one query in
@@ -1693,6 +1703,16 @@ render_begin(sdr_interp_t *ip, const sdr_renderer_t *r, char *err, size_t errlen
   return 0;
 }
 
+/* Set the unfinished flag of ip and of its container groups' interpolators. */
+static void
+set_unfinished(sdr_interp_t *ip, int on)
+{
+  int g;
+  ip->unfinished = on;
+  for (g = 0; g < ip->n_groups; g++)
+    set_unfinished(ip->group[g], on);
+}
+
 int
 sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_render_opts_t *o,
                   sdr_image_t *img, sdr_render_stats_t *st, char *err, size_t errlen)
@@ -1719,6 +1739,8 @@ sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_render_op
   else if (ip->o.mode == SDR_MODE_COMPATIBLE && ip->refined_for != r)
     refine_passes = ip->o.max_refine_passes;
   set_phase(ip, PHASE_REFINE);
+  if (refine_passes > 0)
+    set_unfinished(ip, ip->o.mode == SDR_MODE_COMPATIBLE);
   for (pass = 0; pass < refine_passes; pass++) {
     sdr_image_t scratch = {0, 0, NULL};
     sdr_render_opts_t rp = ro;
@@ -1741,8 +1763,12 @@ sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_render_op
      * (the cache budget) is the last one: the trees cannot hold what the rays need, so another
      * pass would only prune and redo the same refinement (16 times over); the final pass marches
      * the rays whose leaves are not final instead */
-    if (compat && ((b1 == b0 && trees1 == trees0) || p1 != p0))
+    if (compat && p1 != p0)
       break;
+    if (compat && b1 == b0 && trees1 == trees0) {
+      set_unfinished(ip, 0);
+      break;
+    }
   }
   if (ip->o.mode == SDR_MODE_COMPATIBLE)
     ip->refined_for = r;
@@ -1835,6 +1861,7 @@ group_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st,
   st->index = ip->o.index;
   st->channels = ip->channels;
   st->passes = ip->passes;
+  st->unfinished = ip->unfinished;
   st->seconds = ip->seconds;
   st->refine_seconds = ip->refine_seconds;
   st->groups = ip->n_groups;
@@ -1854,6 +1881,7 @@ sdr_interp_stats(const sdr_interp_t *ip, sdr_interp_stats_t *st)
   st->index = ip->o.index;
   st->channels = ip->channels;
   st->passes = ip->passes;
+  st->unfinished = ip->unfinished;
   st->seconds = ip->seconds;
   st->refine_seconds = ip->refine_seconds;
   for (c = 0; c < SDR_RAYMAP_CLASSES; c++) {
@@ -1914,6 +1942,7 @@ sdr_interp_counters(const sdr_interp_t *ip, sdr_interp_stats_t *st)
   st->index = ip->o.index;
   st->channels = ip->channels;
   st->passes = ip->passes;
+  st->unfinished = ip->unfinished;
   st->seconds = ip->seconds;
   st->refine_seconds = ip->refine_seconds;
   for (t = ip->tls_list; t; t = t->next)

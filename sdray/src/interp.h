@@ -198,6 +198,9 @@ int sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_rende
 typedef struct sdr_interp_stats {
   sdr_index_t index;
   int channels, trees, passes;   /* passes run in the last render (refine + final) */
+  int unfinished;                /* compatible: the refinement did not reach the conforming
+                                        * mesh (cache budget, or the passes ran out), so the
+                                        * final pass marched every ray (marched_not_final) */
   int groups;                    /* line spaces: 1, or the container groups (see
                                         * sdr_interp_new); with several, the ray counts below
                                         * count pieces of rays, one per group's box a ray meets */

@@ -100,8 +100,8 @@ sdr_interp_json(FILE *f, const sdr_interp_opts_t *o, const sdr_interp_stats_t *s
   fprintf(f, "    \"cache_bytes\": %lu,\n", (unsigned long)o->cache_bytes);
   fprintf(f,
           "    \"channels\": %d,\n    \"trees\": %d,\n    \"line_spaces\": %d,\n"
-          "    \"passes_run\": %d,\n",
-          st->channels, st->trees, st->groups, st->passes);
+          "    \"passes_run\": %d,\n    \"unfinished\": %d,\n",
+          st->channels, st->trees, st->groups, st->passes, st->unfinished);
   fprintf(f, "    \"eye_rays\": %lld,\n    \"rays_meeting_box\": %lld,\n", rs->rays, st->rays);
   fprintf(f, "    \"interpolated\": %lld,\n    \"marched_depth\": %lld,\n", st->interpolated,
           st->marched_depth);
@@ -376,14 +376,18 @@ sdr_run_interp(const sdr_cli_t *cli, const sdr_scene_t *s, const sdr_write_opts_
     }
     sdr_image_free(&img);
     sdr_interp_stats(ip, &ist);
-    if (sdr_interp_opts(ip)->mode == SDR_MODE_COMPATIBLE && ist.prunes > 0 &&
-        ist.marched_not_final > 0)
+    if (ist.unfinished && ist.prunes > 0)
       fprintf(stderr,
               "sdray: warning: %sthe cache budget (%.1f MiB per tree) cannot hold the conforming "
-              "tree: refinement stopped after %d pass%s and %lld of %lld rays were marched "
-              "instead (--cache-mb 0: unbounded)\n",
+              "tree: refinement stopped after %d pass%s and all %lld rays were marched instead "
+              "(--cache-mb 0: unbounded)\n",
               frames > 1 ? "this frame: " : "", sdr_interp_opts(ip)->cache_bytes / 1048576.0,
-              ist.passes - 1, ist.passes == 2 ? "" : "es", ist.marched_not_final, ist.rays);
+              ist.passes - 1, ist.passes == 2 ? "" : "es", ist.rays);
+    else if (ist.unfinished)
+      fprintf(stderr,
+              "sdray: warning: %sthe mesh did not conform after %d refine passes: all %lld rays "
+              "were marched instead\n",
+              frames > 1 ? "this frame: " : "", ist.passes - 1, ist.rays);
     if (!cli->quiet && frames > 1)
       fprintf(stderr, "sdray: frame %d: %.3f s, %llu new samples, %lld of %lld rays interpolated\n",
               f, st.seconds, (unsigned long long)ist.new_samples, ist.interpolated, ist.rays);

@@ -1,7 +1,8 @@
 /* test_interp.c: rendering by interpolation (interp.h) and the line map (raymap.h) on small
  * scenes: the map and its inverse, every mode within an error bound of the marched image, every
  * ray accounted for, a crack-free compatible tree, compatible images independent of the thread
- * count, save + load + re-render, the eye inside the box. */
+ * count, over a cache budget the march's image, save + load + re-render, the eye inside the
+ * box. */
 #include <stdint.h>
 #include <unistd.h>
 
@@ -199,6 +200,51 @@ static void test_threads(void)
   sdr_scene_free(&s);
 }
 
+/* Compatible with a cache budget too small for the conforming mesh: which leaves survive a prune
+ * depends on the order of the threads' queries, so every ray is marched. The image is the
+ * march's, bit for bit, for 1 and 3 threads. */
+static void test_overflow(void)
+{
+  sdr_scene_t s;
+  sdr_renderer_t *r;
+  sdr_render_opts_t o;
+  sdr_render_stats_t ms;
+  sdr_image_t march = {0, 0, NULL};
+  run_t x[2];
+  char err[512];
+  int i;
+  small_smoke(&s);
+  CHECK(sdr_renderer_new(&s, &r, err, sizeof err) == 0, "%s", err);
+  sdr_render_opts_init(&o);
+  o.threads = 1;
+  CHECK(sdr_render_with(r, &o, &march, &ms, err, sizeof err) == 0, "%s", err);
+  for (i = 0; i < 2; i++) {
+    sdr_interp_opts_t io;
+    sdr_interp_t *ip;
+    sdr_interp_opts_init(&io);
+    paper_opts(&io);
+    io.mode = SDR_MODE_COMPATIBLE;
+    io.threshold = 0.03;
+    io.cache_bytes = 48 * 1024;
+    CHECK(sdr_interp_new(r, &io, &ip, err, sizeof err) == 0, "new: %s", err);
+    render_interp(ip, r, i == 0 ? 1 : 3, &x[i]);
+    accounted(&x[i], "compatible over budget");
+    CHECK(x[i].is.prunes > 0 && x[i].is.unfinished,
+          "the budget pruned (%llu prunes, unfinished %d)", (unsigned long long)x[i].is.prunes,
+          x[i].is.unfinished);
+    CHECK(x[i].is.interpolated == 0 && x[i].is.marched_not_final > 0,
+          "every ray marched: %lld interpolated, %lld marched", x[i].is.interpolated,
+          x[i].is.marched_not_final);
+    CHECK(memcmp(x[i].img.rgba, march.rgba, sizeof(float) * 4 * W * H) == 0,
+          "over budget, %d thread(s): the march's image", i == 0 ? 1 : 3);
+    sdr_interp_destroy(ip);
+    sdr_image_free(&x[i].img);
+  }
+  sdr_image_free(&march);
+  sdr_renderer_destroy(r);
+  sdr_scene_free(&s);
+}
+
 /* Save the trees, load them into a new interpolator: re-rendering gives the image (and the
  * samples) of a re-render with the trees kept in memory; compatible: samples nothing and gives
  * the image of the first render. */
@@ -309,6 +355,7 @@ int main(void)
   test_raymap();
   test_modes();
   test_threads();
+  test_overflow();
   test_save_load();
   test_eye_inside();
   printf("test_interp: ok\n");
