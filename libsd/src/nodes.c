@@ -203,43 +203,74 @@ sd_nodes_locate(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *leaf,
   return n;
 }
 
+/* The galloping search probes every LOCATE_STRIDE-th level, LOCATE_BATCH levels at a time:
+ * the batch's keys are computed and their slots prefetched before the first is looked at, so a
+ * query in a table larger than the caches waits for a batch's misses together rather than for a
+ * chain of dependent ones (the keys depend on the point alone, not on what a lookup finds). */
+#define LOCATE_STRIDE 4
+#define LOCATE_BATCH 2
+
+/* Extend p's path (path[0..*have], with barycentrics) down to level `to`. */
+static void
+extend_path(sd_simplex_t path[], double lam[][SD_CORNERS], int *have, int to)
+{
+  for (; *have < to; (*have)++) {
+    path[*have + 1] = path[*have];
+    memcpy(lam[*have + 1], lam[*have], sizeof lam[*have]);
+    sd_simplex_descend(&path[*have + 1], lam[*have + 1]);
+  }
+}
+
 sd_node_t *
 sd_nodes_locate_fast(const sd_nodes_t *t, const double p[SD_DIM], sd_simplex_t *leaf,
                      double lambda[SD_CORNERS])
 {
-  /* path[l] and lam[l] are p's simplex and barycentrics at level l, computed lazily */
+  /* path[l], lam[l] and key[l]: p's simplex, barycentrics and key at level l, made as needed */
   sd_simplex_t path[SD_MAX_LEVEL + 1];
   double lam[SD_MAX_LEVEL + 1][SD_CORNERS];
+  sd_key_t key[SD_MAX_LEVEL + 1];
   int have = 0;
   if (!t || !p || !leaf || !lambda)
     return NULL;
   sd_simplex_locate_root(p, &path[0], lam[0]);
   sd_node_t *found = sd_nodes_find(t, sd_simplex_key(&path[0]));
-  int lo = 0, hi = -1;
-  if (found && refined(found)) {
-    /* gallop: probe every 8 levels until a level is missing, then bisect [lo, hi) */
-    for (int step = 8;;) {
-      int target = lo + step > SD_MAX_LEVEL ? SD_MAX_LEVEL : lo + step;
-      if (target == lo)
+  /* path[lo] is stored (found); path[hi] is not (-1: no such level seen yet) */
+  int lo = 0, hi = -1, at_leaf = !found || !refined(found);
+  while (!at_leaf && hi < 0 && lo < SD_MAX_LEVEL) {
+    int probe[LOCATE_BATCH], np = 0;
+    for (int l = lo + LOCATE_STRIDE; np < LOCATE_BATCH; l += LOCATE_STRIDE) {
+      probe[np++] = l < SD_MAX_LEVEL ? l : SD_MAX_LEVEL;
+      if (l >= SD_MAX_LEVEL)
         break;
-      for (; have < target; have++) {
-        path[have + 1] = path[have];
-        memcpy(lam[have + 1], lam[have], sizeof lam[have]);
-        sd_simplex_descend(&path[have + 1], lam[have + 1]);
-      }
-      sd_node_t *n = sd_nodes_find(t, sd_simplex_key(&path[target]));
+    }
+    extend_path(path, lam, &have, probe[np - 1]);
+    for (int i = 0; i < np; i++) {
+      key[probe[i]] = sd_simplex_key(&path[probe[i]]);
+      sd__table_prefetch(&t->tab, key[probe[i]]);
+    }
+    for (int i = 0; i < np; i++) {
+      sd_node_t *n = sd_nodes_find(t, key[probe[i]]);
       if (!n) {
-        hi = target;
+        hi = probe[i];
         break;
       }
-      lo = target;
+      lo = probe[i];
       found = n;
-      if (!refined(n))
+      if (!refined(n)) {
+        at_leaf = 1;
         break;
+      }
+    }
+  }
+  if (!at_leaf && hi > lo + 1) {
+    /* the leaf is at a level in [lo, hi): fetch the levels between together, then bisect */
+    for (int l = lo + 1; l < hi; l++) {
+      key[l] = sd_simplex_key(&path[l]);
+      sd__table_prefetch(&t->tab, key[l]);
     }
     while (hi - lo > 1) {
       int mid = lo + (hi - lo) / 2;
-      sd_node_t *n = sd_nodes_find(t, sd_simplex_key(&path[mid]));
+      sd_node_t *n = sd_nodes_find(t, key[mid]);
       if (!n) {
         hi = mid;
         continue;

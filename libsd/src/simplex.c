@@ -201,6 +201,24 @@ sd_simplex_split_vertex(const sd_simplex_t *s, sd_coord_t z[SD_DIM])
     z[j] = t[j];
 }
 
+/* Child c of s in place, s at a level below SD_MAX_LEVEL (unchecked: for this file's callers,
+ * which have checked). */
+static inline void
+to_child(sd_simplex_t *s, int c)
+{
+  const int k = tag_of(s);
+  const sd_coord_t h = cube_of(s);
+  s->level = (int8_t)(s->level + 1);
+  if (c) {
+    /* child1 = (l+1, (a_2..a_k, -a_1, a_{k+1}..a_d), t + h e(a_1)) */
+    int a1 = s->a[0];
+    for (int i = 0; i + 1 < k; i++)
+      s->a[i] = s->a[i + 1];
+    s->a[k - 1] = (int8_t)-a1;
+    add_axis(s->t, a1, h);
+  }
+}
+
 sd_status_t
 sd_simplex_child(const sd_simplex_t *s, int c, sd_simplex_t *out)
 {
@@ -208,18 +226,8 @@ sd_simplex_child(const sd_simplex_t *s, int c, sd_simplex_t *out)
     return SD_ERR_INVALID_ARGUMENT;
   if (s->level >= SD_MAX_LEVEL)
     return SD_ERR_LIMIT; /* the child would not fit the key */
-  const int k = tag_of(s);
-  const sd_coord_t h = cube_of(s);
   sd_simplex_t r = *s;
-  r.level = (int8_t)(s->level + 1);
-  if (c) {
-    /* child1 = (l+1, (a_2..a_k, -a_1, a_{k+1}..a_d), t + h e(a_1)) */
-    int a1 = s->a[0];
-    for (int i = 0; i + 1 < k; i++)
-      r.a[i] = s->a[i + 1];
-    r.a[k - 1] = (int8_t)-a1;
-    add_axis(r.t, a1, h);
-  }
+  to_child(&r, c);
   *out = r;
   return SD_OK;
 }
@@ -473,12 +481,12 @@ sd_simplex_descend(sd_simplex_t *s, double lambda[SD_CORNERS])
     return -1; /* no child fits the key: s and lambda stay as they are */
   const int k = tag_of(s);
   if (lambda[0] >= lambda[k]) {
-    sd_simplex_child(s, 0, s);
+    to_child(s, 0);
     lambda[0] -= lambda[k];
     lambda[k] *= 2.0;
     return 0;
   }
-  sd_simplex_child(s, 1, s);
+  to_child(s, 1);
   const double l0 = lambda[0], lk = lambda[k];
   for (int i = 0; i + 1 < k; i++)
     lambda[i] = lambda[i + 1];

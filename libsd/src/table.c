@@ -14,9 +14,17 @@
  * table grow by half instead of doubling (less memory between growths); the same map, monotone in
  * the hash, keeps a rehash writing the new array nearly in order.
  */
+/* madvise and MADV_HUGEPAGE (Linux) are outside POSIX: glibc declares them with these */
+#if defined(__linux__)
+#define _DEFAULT_SOURCE
+#endif
 #include "table.h"
 
+#include <stdint.h>
 #include <string.h>
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
 
 #include "gate.h"
 #include "internal.h"
@@ -56,6 +64,24 @@ block_bytes(size_t cap, size_t stride)
   return cap * (stride + 1);
 }
 
+/* Ask the kernel for huge pages under a large slot array from libc's allocator. Lookups land at
+ * random in it: with 4 KiB pages each one in a table of tens of MB misses the TLB as well as the
+ * caches, and the page walk doubles the wait. Advice only (nothing depends on it being taken),
+ * and never on memory the caller's own allocator provides. */
+static void
+advise_huge(const sd__table_t *t, void *p, size_t n)
+{
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+  const uintptr_t huge = (uintptr_t)1 << 21;
+  const uintptr_t a = ((uintptr_t)p + huge - 1) & ~(huge - 1);
+  const uintptr_t e = ((uintptr_t)p + n) & ~(huge - 1);
+  if (t->alloc.alloc == sd_allocator_default()->alloc && n >= 4 * huge && e > a)
+    (void)madvise((void *)a, e - a, MADV_HUGEPAGE);
+#else
+  (void)t, (void)p, (void)n;
+#endif
+}
+
 /* An empty array of cap slots: only the control bytes say so (an empty slot's bytes are never
  * read), which keeps a growth to writing what it moves. */
 static void
@@ -81,6 +107,7 @@ sd__table_init(sd__table_t *t, size_t stride, size_t capacity, const sd_allocato
   t->slots = sd__alloc(&t->alloc, block_bytes(cap, stride));
   if (!t->slots)
     return SD_ERR_OUT_OF_MEMORY;
+  advise_huge(t, t->slots, block_bytes(cap, stride));
   t->cap = cap;
   t->ctrl = t->slots + cap * stride;
   t->limit = limit_of(cap);
@@ -187,6 +214,7 @@ rehash(sd__table_t *t, size_t cap)
   unsigned char *block = sd__alloc(&t->alloc, block_bytes(cap, t->stride));
   if (!block)
     return SD_ERR_OUT_OF_MEMORY;
+  advise_huge(t, block, block_bytes(cap, t->stride));
   fill_empty(t, block, cap);
   unsigned char *old = t->slots, *old_ctrl = t->ctrl;
   const size_t old_cap = t->cap;
@@ -293,6 +321,7 @@ rehash_shared(sd__table_t *t, size_t cap, sd__gate_t *g)
   r.block = sd__alloc(&t->alloc, block_bytes(cap, t->stride));
   if (!r.block)
     return SD_ERR_OUT_OF_MEMORY;
+  advise_huge(t, r.block, block_bytes(cap, t->stride));
   r.cap = cap;
   r.old = t->slots;
   r.old_ctrl = t->ctrl;
