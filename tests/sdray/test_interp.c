@@ -177,25 +177,32 @@ static void test_modes(void)
   sdr_scene_free(&s);
 }
 
-/* Compatible: refine until stable, then interpolate only: the same image for 1 and 2 threads. */
+/* Compatible: refine until stable, then interpolate only: the same image for 1, 2, 4 and 8
+ * threads (more threads than cores: the interleavings differ the more). */
 static void test_threads(void)
 {
+  static const int threads[] = {2, 4, 8};
   sdr_scene_t s;
   sdr_renderer_t *r;
   run_t a, b;
   char err[512];
+  size_t i;
   small_smoke(&s);
   CHECK(sdr_renderer_new(&s, &r, err, sizeof err) == 0, "%s", err);
   one_mode(r, SDR_MODE_COMPATIBLE, 1, 1, &a, NULL);
-  one_mode(r, SDR_MODE_COMPATIBLE, 1, 2, &b, NULL);
-  CHECK(a.rs.threads == 1 && b.rs.threads == 2, "threads used: %d, %d", a.rs.threads,
-        b.rs.threads);
-  CHECK(memcmp(a.img.rgba, b.img.rgba, sizeof(float) * 4 * W * H) == 0,
-        "compatible: 1 and 2 threads give the same image");
-  CHECK(a.is.samples == b.is.samples, "the same samples: %llu, %llu",
-        (unsigned long long)a.is.samples, (unsigned long long)b.is.samples);
+  CHECK(a.rs.threads == 1 && !a.is.unfinished, "1 thread, a finished refinement");
+  for (i = 0; i < sizeof threads / sizeof threads[0]; i++) {
+    one_mode(r, SDR_MODE_COMPATIBLE, 1, threads[i], &b, NULL);
+    CHECK(b.rs.threads == threads[i], "threads used: %d of %d", b.rs.threads, threads[i]);
+    CHECK(memcmp(a.img.rgba, b.img.rgba, sizeof(float) * 4 * W * H) == 0,
+          "compatible: 1 and %d threads give the same image", threads[i]);
+    CHECK(a.is.samples == b.is.samples && a.is.nodes == b.is.nodes,
+          "the same samples and nodes on %d threads: %llu, %llu; %llu, %llu", threads[i],
+          (unsigned long long)a.is.samples, (unsigned long long)b.is.samples,
+          (unsigned long long)a.is.nodes, (unsigned long long)b.is.nodes);
+    sdr_image_free(&b.img);
+  }
   sdr_image_free(&a.img);
-  sdr_image_free(&b.img);
   sdr_renderer_destroy(r);
   sdr_scene_free(&s);
 }
