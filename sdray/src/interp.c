@@ -1748,6 +1748,7 @@ sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_render_op
     /* O(nodes): only compatible mode needs it (many crops of one frame render many passes) */
     uint64_t p0 = 0, p1 = 0, b0 = compat ? total_bisections(ip, &trees0, &p0) : 0, b1;
     rp.progress = NULL; /* the bar shows the final pass */
+    rp.no_shading = 1;  /* its image is thrown away: only the rays' segments matter */
     /* The conforming mesh depends on every ray of the image (the closure of one ray's
      * bisections reaches its neighbours'), so a crop in compatible mode refines for the whole
      * image: its pixels are then those of the whole render. */

@@ -327,7 +327,14 @@ render_row(job_t *j, int i, int *bad_x)
         if (j->o->ray_begin)
           j->o->ray_begin(j->o->smoke_user, x, y, sy * k + sx);
         sdr_renderer_eye_ray(r, x + (sx + 0.5) / k, y + (sy + 0.5) / k, &o, &d);
-        hit = sdr_renderer_surface(r, o, d, &t_hit, &surf);
+        if (j->o->no_shading) {
+          sdr_hit_t h;
+          hit = sdr_geom_intersect(r->g, o, d, 0.0, HUGE_VAL, &h);
+          t_hit = hit ? h.t : HUGE_VAL;
+          surf = r->s->background;
+        } else {
+          hit = sdr_renderer_surface(r, o, d, &t_hit, &surf);
+        }
         memset(&sm, 0, sizeof sm);
         if (sdr_renderer_media_segment(r, o, d, t_hit, &a, &b)) {
           long n = fn(j->o->smoke_user, r, a, b, &sm);

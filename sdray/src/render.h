@@ -113,6 +113,11 @@ typedef struct sdr_render_opts {
    * image (the same eye rays), so a crop of the march is bit-identical to the same pixels of the
    * whole render. ray_begin still gets whole-image coordinates. */
   int region[4];
+  /* 1: the image is thrown away (a refine-only pass of rendering by interpolation): each eye
+   * ray is intersected with the surfaces for where its media segment ends, but the surfaces are
+   * not shaded (no light or shadow rays), and the pixels are the smoke over the background. The
+   * smoke function sees exactly the segments of a full render. */
+  int no_shading;
 } sdr_render_opts_t;
 
 /* Set every option to its default (0 / NULL). Call first, then set fields (forward-compatible). */

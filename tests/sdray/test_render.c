@@ -227,6 +227,62 @@ static void test_threads_identical(void)
   sdr_scene_free(&s);
 }
 
+/* The segments a smoke function is handed, summed (one thread: no lock needed). */
+typedef struct seg_log {
+  long long calls;
+  double sum;
+} seg_log_t;
+
+static long logging_smoke(void *user, const sdr_renderer_t *r, sdr_vec3_t a, sdr_vec3_t b,
+                          sdr_smoke_t *out)
+{
+  seg_log_t *l = user;
+  l->calls++;
+  l->sum += a.x + 3 * a.y + 7 * a.z + 11 * b.x + 13 * b.y + 17 * b.z;
+  return sdr_renderer_smoke(r, a, b, out);
+}
+
+/* opts.no_shading (refine-only passes): the smoke function sees exactly the segments of a full
+ * render, and the pixels are the smoke over the background, the surfaces unshaded. */
+static void test_no_shading(void)
+{
+  sdr_scene_t s;
+  sdr_image_t a = {0, 0, NULL}, b = {0, 0, NULL}, c = {0, 0, NULL};
+  sdr_render_stats_t sa, sb;
+  sdr_render_opts_t o;
+  seg_log_t la = {0, 0.0}, lb = {0, 0.0};
+  size_t i, n = 24 * 18 * 4, differ = 0;
+  fx_warehouse(&s);
+  s.settings.width = 24;
+  s.settings.height = 18;
+  s.settings.rays_per_pixel = 4;
+  sdr_render_opts_init(&o);
+  o.threads = 1;
+  o.smoke = logging_smoke;
+  o.smoke_user = &la;
+  render_ok(&s, &o, &a, &sa);
+  o.smoke_user = &lb;
+  o.no_shading = 1;
+  render_ok(&s, &o, &b, &sb);
+  CHECK(la.calls > 0 && la.calls == lb.calls && la.sum == lb.sum && sa.steps == sb.steps,
+        "no_shading: the same segments (%lld and %lld calls, sums %.17g and %.17g)", la.calls,
+        lb.calls, la.sum, lb.sum);
+  /* with the smoke transparent, a pixel shows only what is behind it: the background */
+  o.smoke = const_smoke;
+  o.smoke_user = NULL;
+  render_ok(&s, &o, &c, NULL);
+  for (i = 0; i < n; i += 4) {
+    differ += a.rgba[i] != b.rgba[i];
+    CHECK(c.rgba[i] == (float)(0.25 + 0.5 * s.background.r) || c.rgba[i] == (float)s.background.r,
+          "no_shading: pixel %zu is the smoke over the background (%g)", i / 4, c.rgba[i]);
+  }
+  CHECK(differ > 0, "the shaded surfaces show in the full render only");
+  sdr_image_free(&a);
+  sdr_image_free(&b);
+  sdr_image_free(&c);
+  sdr_scene_free(&s);
+}
+
 /* A crop (opts.region) is the same pixels as the whole render, ray for ray; empty crops and
  * crops leaving the image are refused. */
 static void test_region(void)
@@ -319,6 +375,7 @@ int main(void)
   test_compositing();
   test_plugin_and_progress();
   test_threads_identical();
+  test_no_shading();
   test_region();
   test_scenes();
   printf("test_render: ok\n");
