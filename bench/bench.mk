@@ -75,6 +75,13 @@ CHECK_TARGETS += check-bench-scenes
 .PHONY: bench-threads
 bench-threads: $(SDRAY)
 	SDRAY=$(SDRAY) BENCH_SIZE=$(BENCH_SIZE) BENCH_RAYS=$(BENCH_RAYS) sh bench/threads/run.sh
+# the benchmark itself on a tiny image, 1-3 threads: its table is whole, and the march's and
+# compatible mode's images are the same files for every thread count
+.PHONY: check-bench-threads
+check-bench-threads: $(SDRAY)
+	@mkdir -p $(BUILD)/tmp
+	@SDRAY=$(SDRAY) TMPDIR=$(BUILD)/tmp $(RUNTEST) bench/threads sh tests/bench/test_bench_threads.sh
+CHECK_TARGETS += check-bench-threads
 
 # make bench-pov: sdray's POV-Ray media against POV-Ray 3.7 (bench/pov/run.sh): per scene of
 # scenes/pov/, bench/pov/df3.pov and the peer warehouse, the mean absolute difference per
