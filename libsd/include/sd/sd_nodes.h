@@ -99,7 +99,7 @@ SD_API sd_node_t *sd_nodes_locate(const sd_nodes_t *t, const double p[SD_DIM], s
 /** The same leaf as sd_nodes_locate, found by a galloping then binary search over the levels
  *  of p's path (the hierarchy is closed under parent, so "stored" is monotone along the path):
  *  O(depth) arithmetic but only O(log depth) lookups, which are the cache misses, prefetched in
- *  batches of four probes so that they overlap. */
+ *  batches of two probes so that they overlap. */
 SD_API sd_node_t *sd_nodes_locate_fast(const sd_nodes_t *t, const double p[SD_DIM],
                                        sd_simplex_t *leaf, double lambda[SD_CORNERS]);
 
