@@ -55,7 +55,7 @@ median() {
     if (NR % 2) printf "%.3f", v[(NR + 1) / 2]; else printf "%.3f", (v[NR / 2] + v[NR / 2 + 1]) / 2 }'
 }
 minmax() { sort -g | awk 'NR == 1 { lo = $1 } { hi = $1 } END { printf "%.2f-%.2f", lo, hi }'; }
-reverse() { for x in "$@"; do r="$x${r:+ $r}"; done; echo "$r"; r=""; }
+reverse() { r=""; for x in "$@"; do r="$x${r:+ $r}"; done; echo "$r"; }
 
 BASE=${THREADS%% *}
 echo "bench-threads: $SCENE at ${SIZE}x$RAYS, options: $TUNE; threads: $THREADS; $TRIALS trials"

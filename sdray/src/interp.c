@@ -1762,8 +1762,9 @@ sdr_interp_render(sdr_interp_t *ip, const sdr_renderer_t *r, const sdr_render_op
     b1 = compat ? total_bisections(ip, &trees1, &p1) : 0;
     /* compatible: stable when a pass neither bisected nor made a tree. A pass that had to prune
      * (the cache budget) is the last one: the trees cannot hold what the rays need, so another
-     * pass would only prune and redo the same refinement (16 times over); the final pass marches
-     * the rays whose leaves are not final instead */
+     * pass would only prune and redo the same refinement (16 times over). Only a pass that
+     * bisected nothing leaves the conforming mesh, the same for any order of the queries;
+     * otherwise (a prune, or the passes ran out) the final pass marches every ray */
     if (compat && p1 != p0)
       break;
     if (compat && b1 == b0 && trees1 == trees0) {

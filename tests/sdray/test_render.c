@@ -267,7 +267,7 @@ static void test_no_shading(void)
   CHECK(la.calls > 0 && la.calls == lb.calls && la.sum == lb.sum && sa.steps == sb.steps,
         "no_shading: the same segments (%lld and %lld calls, sums %.17g and %.17g)", la.calls,
         lb.calls, la.sum, lb.sum);
-  /* with the smoke transparent, a pixel shows only what is behind it: the background */
+  /* under a constant smoke (colour 0.25, opacity 0.5) a pixel shows the background behind it */
   o.smoke = const_smoke;
   o.smoke_user = NULL;
   render_ok(&s, &o, &c, NULL);
